@@ -1,0 +1,5 @@
+"""``python -m rectify`` runs the command line."""
+
+from rectify.cli import main
+
+main()
