@@ -51,7 +51,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from rectify.errors import DegenerateError, InputError
+from rectify.errors import InputError
 
 __all__ = [
     "x",
@@ -475,7 +475,7 @@ def angle_between(a, b) -> np.ndarray | float:
 def atangens(n, d):
     """The seed's ``Atangens``: ``atan2(n, d)`` in (-π, π], element-wise.
 
-    Raises :class:`~rectify.errors.DegenerateError` where the seed sets ``flag = 1``:
+    Raises :class:`~rectify.errors.InputError` where the seed sets ``flag = 1``:
     both ``|n|`` and ``|d|`` at most 1e-16 (no direction).
     """
     n = _finite(n, "numerator n")
@@ -484,7 +484,7 @@ def atangens(n, d):
     if np.any(bad):
         idx = np.argwhere(np.broadcast_to(bad, np.broadcast_shapes(n.shape, d.shape)))
         where = f" at index {tuple(int(v) for v in idx[0])}" if n.ndim or d.ndim else ""
-        raise DegenerateError(f"atangens: both arguments are zero{where}; no angle is defined")
+        raise InputError(f"atangens: both arguments are zero{where}; no angle is defined")
     out = np.arctan2(n, d)
     return float(out) if out.ndim == 0 else out
 
@@ -498,7 +498,7 @@ def acosinus(value):
     v = _finite(value, "cosine")
     bad = v * v > 1.0
     if np.any(bad):
-        first = v[bad].flat[0] if v.ndim else float(v)
+        first = float(v[bad].flat[0]) if v.ndim else float(v)
         raise InputError(f"acosinus: expected a cosine in [-1, 1], got {first!r}")
     out = np.arctan2(np.sqrt(1.0 - v * v), v)
     return float(out) if out.ndim == 0 else out
