@@ -4,6 +4,7 @@
 registers every command on it.
 """
 
+from rectify.cli import warp  # noqa: F401  (registers the command)
 from rectify.cli.app import app, main
 
 __all__ = ["app", "main"]

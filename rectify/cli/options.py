@@ -1,0 +1,92 @@
+"""Shared command-line options and their parsing (no mathematics here)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+InputImage = Annotated[
+    Path,
+    typer.Argument(exists=True, dir_okay=False, readable=True, help="Source image.",
+                   show_default=False),
+]
+PointsFile = Annotated[
+    Path,
+    typer.Argument(exists=True, dir_okay=False, readable=True, show_default=False,
+                   help="Control points: .csv (col,row,x,y[,name][,enabled]), .json or "
+                        "QGIS .points."),
+]
+Output = Annotated[
+    Path, typer.Option("--output", "-o", help="Output image (.png, .jpg, .tif).",
+                       show_default=False)
+]
+Overwrite = Annotated[bool, typer.Option("--overwrite", help="Replace existing output files.")]
+Interp = Annotated[
+    str, typer.Option("--interp", help="Interpolation: nearest, linear, cubic or lanczos.")
+]
+Background = Annotated[
+    str | None,
+    typer.Option("--background", help="Outside the source: 'transparent' (adds alpha; PNG/TIFF), "
+                 "a grey value V or a colour R,G,B. Default black.", show_default=False),
+]
+MaxPixels = Annotated[
+    float, typer.Option("--max-pixels", help="Refuse outputs larger than this many megapixels.")
+]
+IgnoreExif = Annotated[
+    bool,
+    typer.Option("--ignore-exif", help="Use the stored pixel order. By default the EXIF "
+                 "orientation is applied: control points refer to the image as a viewer "
+                 "shows it."),
+]
+Quality = Annotated[
+    int | None, typer.Option("--quality", min=1, max=100, help="JPEG quality (default 95).",
+                                show_default=False)
+]
+WorldFile = Annotated[
+    bool, typer.Option("--world-file", help="Write an ESRI world file beside the output "
+                       "(.pgw/.jgw/.tfw), and a .prj when the points carry a CRS.")
+]
+NoAntialias = Annotated[
+    bool, typer.Option("--no-antialias", help="Do not pre-reduce the source when the output "
+                       "is much coarser than it.")
+]
+
+
+def parse_numbers(text: str, count: int, what: str) -> tuple[float, ...]:
+    """Parse ``count`` comma-separated numbers or raise a usage error naming ``what``."""
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise typer.BadParameter(f"expected {count} comma-separated numbers, got {text!r}",
+                                 param_hint=what) from None
+    if len(values) != count:
+        raise typer.BadParameter(f"expected {count} comma-separated numbers, got {text!r}",
+                                 param_hint=what)
+    return values
+
+
+def parse_extent(text: str | None):
+    """``points``, ``image`` or ``XMIN,YMIN,XMAX,YMAX``."""
+    if text is None or text.strip().lower() == "points":
+        return "points"
+    if text.strip().lower() == "image":
+        return "image"
+    return parse_numbers(text, 4, "--extent")
+
+
+def parse_size(text: str | None) -> tuple[int, int | None] | None:
+    """``W`` or ``WxH`` in pixels."""
+    if text is None:
+        return None
+    parts = text.lower().split("x")
+    try:
+        values = [int(p) for p in parts]
+    except ValueError:
+        raise typer.BadParameter(f"expected W or WxH in pixels, got {text!r}",
+                                 param_hint="--size") from None
+    if len(values) not in (1, 2) or min(values) < 1:
+        raise typer.BadParameter(f"expected W or WxH in positive pixels, got {text!r}",
+                                 param_hint="--size")
+    return (values[0], values[1] if len(values) == 2 else None)

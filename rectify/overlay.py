@@ -1,0 +1,131 @@
+"""The check picture: the source image with control points, residuals and output outline.
+
+Conventions: image ``(col, row)``, pixel centres at integers, y down (OpenCV drawing
+uses the same frame; coordinates are drawn with 4 fractional bits of sub-pixel
+precision). Residuals are ``observed - fitted`` in image pixels and are drawn from the
+fitted position to the observed one, exaggerated by a factor written on the picture.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+
+import cv2
+import numpy as np
+
+from rectify import raster
+from rectify.points import ControlPoints
+from rectify.projective import ProjectiveMapping
+from rectify.warp import OutputGrid
+
+__all__ = ["draw_overlay", "residual_exaggeration"]
+
+_SHIFT = 4  # sub-pixel bits for cv2 drawing
+_MAX_SIDE = 3000  # the picture is reduced to at most this many pixels on its long side
+
+ENABLED = (40, 200, 40)  # BGR
+DISABLED = (160, 160, 160)
+RESIDUAL = (0, 0, 255)
+OUTLINE = (255, 160, 0)
+
+
+def residual_exaggeration(residuals: np.ndarray, diagonal: float) -> float:
+    """A round factor (1, 2, 5 × 10^k) drawing the largest residual at ~5 % of ``diagonal``."""
+    biggest = float(np.max(np.hypot(residuals[:, 0], residuals[:, 1]))) if len(residuals) else 0
+    if biggest <= 0:
+        return 1.0
+    raw = 0.05 * diagonal / biggest
+    k = 10 ** math.floor(math.log10(raw))
+    for m in (5, 2, 1):
+        if m * k <= raw:
+            return float(m * k)
+    return float(k)
+
+
+def _pt(p: np.ndarray, s: float) -> tuple[int, int]:
+    # pixel centre c in the full image is at (c + 0.5) / s - 0.5 in the reduced one
+    q = (np.asarray(p, dtype=np.float64) + 0.5) / s - 0.5
+    return int(round(q[0] * (1 << _SHIFT))), int(round(q[1] * (1 << _SHIFT)))
+
+
+def draw_overlay(
+    image_path: str | os.PathLike,
+    pts: ControlPoints,
+    mapping: ProjectiveMapping,
+    grid: OutputGrid,
+    out: str | os.PathLike,
+    *,
+    ignore_exif: bool = False,
+    overwrite: bool = False,
+    valid_sign: float = 1.0,
+) -> float:
+    """Write the check picture to ``out`` (PNG or JPEG); returns the exaggeration used."""
+    probe = raster.image_size(image_path, ignore_exif=ignore_exif)
+    factor = 1
+    while max(probe) / factor > _MAX_SIDE and factor < 8:
+        factor *= 2
+    img = raster.read_image(image_path, ignore_exif=ignore_exif, reduce=factor)
+    canvas = _to_bgr8(img.pixels)
+    s = float(img.scale)
+    h, w = canvas.shape[:2]
+    thick = max(1, round(max(h, w) / 800))
+
+    # outline of the output grid, edges sampled so the horizon cut stays visible
+    t = np.linspace(0.0, 1.0, 200)
+    x0, y0, x1, y1 = grid.extent
+    ring = np.concatenate([
+        np.column_stack([x0 + t * (x1 - x0), np.full_like(t, y1)]),
+        np.column_stack([np.full_like(t, x1), y1 - t * (y1 - y0)]),
+        np.column_stack([x1 - t * (x1 - x0), np.full_like(t, y0)]),
+        np.column_stack([np.full_like(t, x0), y0 + t * (y1 - y0)]),
+    ])
+    H = mapping.matrix
+    hom = ring @ H[:, :2].T + H[:, 2]
+    ok = hom[:, 2] * valid_sign > 0
+    img_ring = hom[:, :2] / np.where(ok, hom[:, 2], 1.0)[:, None]
+    poly = [_pt(p, s) for p, good in zip(img_ring, ok) if good and np.all(np.abs(p) < 1e7)]
+    if len(poly) > 1:
+        cv2.polylines(canvas, [np.array(poly, dtype=np.int32)], True, OUTLINE, thick,
+                      cv2.LINE_AA, _SHIFT)
+
+    enabled = pts.enabled
+    fitted = mapping(pts.object)
+    residuals = pts.image - fitted
+    finite = np.all(np.isfinite(residuals), axis=1)
+    scale = residual_exaggeration(residuals[enabled & finite], math.hypot(*img.pixels.shape[:2])
+                                  * s)
+    radius = max(3, 2 * thick + 2) << _SHIFT
+    font = 0.4 + max(h, w) / 2500
+    for name, obs, fit, on, good in zip(pts.names, pts.image, fitted, enabled, finite):
+        colour = ENABLED if on else DISABLED
+        cv2.circle(canvas, _pt(obs, s), radius, colour, thick, cv2.LINE_AA, _SHIFT)
+        if good:
+            tip = fit + scale * (obs - fit)
+            cv2.arrowedLine(canvas, _pt(fit, s), _pt(tip, s), RESIDUAL, thick, cv2.LINE_AA,
+                            _SHIFT, 0.2)
+        label = (np.asarray(obs) + 0.5) / s - 0.5 + radius / (1 << _SHIFT) + 2
+        cv2.putText(canvas, name, (int(label[0]), int(label[1])), cv2.FONT_HERSHEY_SIMPLEX,
+                    font, colour, thick, cv2.LINE_AA)
+    text = f"residuals x{scale:g}   rms {mapping.rms:.3g} px"
+    cv2.putText(canvas, text, (10, int(30 * font + 10)), cv2.FONT_HERSHEY_SIMPLEX, font,
+                (0, 0, 0), thick + 2, cv2.LINE_AA)
+    cv2.putText(canvas, text, (10, int(30 * font + 10)), cv2.FONT_HERSHEY_SIMPLEX, font,
+                (255, 255, 255), thick, cv2.LINE_AA)
+    raster.write_image(out, canvas, overwrite=overwrite)
+    return scale
+
+
+def _to_bgr8(pixels: np.ndarray) -> np.ndarray:
+    p = pixels
+    if p.dtype == np.uint16:
+        p = (p >> 8).astype(np.uint8)
+    elif p.dtype != np.uint8:
+        finite = p[np.isfinite(p)]
+        lo, hi = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
+        p = np.clip((p - lo) / max(hi - lo, 1e-12) * 255, 0, 255).astype(np.uint8)
+    if p.ndim == 2:
+        return cv2.cvtColor(p, cv2.COLOR_GRAY2BGR)
+    if p.shape[2] == 4:
+        return cv2.cvtColor(p, cv2.COLOR_BGRA2BGR)
+    return np.ascontiguousarray(p)

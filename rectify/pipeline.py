@@ -1,0 +1,318 @@
+"""Whole jobs on files: control points → projective mapping → output grid → warp → file.
+
+This is the one warp path of the project: ``rectify warp``, ``verticals``, ``ortho`` and
+``batch`` all end in :func:`warp_file`, which takes a homography from object (output
+plane) coordinates to image ``(col, row)`` and an :class:`~rectify.warp.OutputGrid`.
+
+Conventions are those of :mod:`rectify.warp`: image ``(col, row)`` with pixel centres at
+integers and y down; object x right/east, y up/north; grids bound pixel edges.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from rectify import points as points_io
+from rectify import raster
+from rectify.errors import DegenerateError, InputError, OutputError
+from rectify.files import check_writable, write_text
+from rectify.projective import ProjectiveMapping
+from rectify.warp import (
+    DEFAULT_MAX_PIXELS,
+    DEFAULT_TILE,
+    INTERPOLATIONS,
+    OutputGrid,
+    check_valid_side,
+    parse_background,
+    reduction_factor,
+    scale_matrix,
+    warp_array,
+    warp_weights,
+)
+
+__all__ = [
+    "WarpOptions",
+    "WarpResult",
+    "fit_points",
+    "default_resolution",
+    "image_extent",
+    "plan_grid",
+    "warp_file",
+    "rectify_file",
+]
+
+_ALPHA_FORMATS = (".png", ".tif", ".tiff", ".webp")
+
+
+@dataclass(frozen=True)
+class WarpOptions:
+    """Options shared by every command that writes a warped image."""
+
+    interp: str = "linear"
+    background: str | None = None
+    max_pixels: int = DEFAULT_MAX_PIXELS
+    ignore_exif: bool = False
+    quality: int | None = None
+    overwrite: bool = False
+    world_file: bool = False
+    antialias: bool = True
+    tile: int = DEFAULT_TILE
+
+    def __post_init__(self):
+        if self.interp not in INTERPOLATIONS:
+            raise InputError(
+                f"interpolation: expected one of {', '.join(INTERPOLATIONS)}, got {self.interp!r}"
+            )
+        parse_background(self.background)
+        if self.max_pixels < 1:
+            raise InputError(f"max pixels: expected a positive number, got {self.max_pixels}")
+        if self.quality is not None and not 1 <= self.quality <= 100:
+            raise InputError(f"quality: expected 1..100, got {self.quality}")
+
+
+@dataclass
+class WarpResult:
+    """What :func:`warp_file` did."""
+
+    output: Path
+    grid: OutputGrid
+    reduction: int
+    source_shape: tuple[int, ...]
+    orientation: int
+    world_file: Path | None = None
+    prj: Path | None = None
+    extra: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return {
+            "output": str(self.output),
+            "grid": self.grid.to_dict(),
+            "source_reduction": self.reduction,
+            "source_shape": list(self.source_shape),
+            "exif_orientation": self.orientation,
+            "world_file": None if self.world_file is None else str(self.world_file),
+            "prj": None if self.prj is None else str(self.prj),
+            **self.extra,
+        }
+
+
+# --------------------------------------------------------------------------- fitting
+
+
+def fit_points(pts: points_io.ControlPoints, *, refine: bool = False,
+               robust: bool = False) -> ProjectiveMapping:
+    """Fit the 8- or 11-parameter mapping to the enabled control points."""
+    used = pts.used()
+    used.require(4 if pts.dim == 2 else 6)
+    return ProjectiveMapping.fit(
+        used.object, used.image, names=used.names, refine=refine, robust=robust
+    )
+
+
+def default_resolution(mapping: ProjectiveMapping, object_points: np.ndarray) -> float:
+    """Object units per pixel that keep the source's sampling at the control points.
+
+    The local scale of the object-to-image homography ``H`` at object point ``x`` is
+    ``sqrt(|det H| / w(x)³)`` image pixels per object unit (``w`` the denominator); the
+    resolution is the reciprocal of its median over the points.
+    """
+    H = mapping.matrix
+    pts = np.asarray(object_points, dtype=np.float64)
+    w = pts @ H[2, :2] + H[2, 2]
+    scale = np.sqrt(np.abs(np.linalg.det(H) / w**3))
+    res = 1.0 / float(np.median(scale))
+    if not (math.isfinite(res) and res > 0):
+        raise DegenerateError("cannot derive a resolution from the control points")
+    return res
+
+
+def image_extent(mapping: ProjectiveMapping, image_size: tuple[int, int], valid_sign: float,
+                 limit: tuple[float, float, float, float]) -> tuple[float, float, float, float]:
+    """Object extent of the whole source footprint, clipped where it nears the horizon.
+
+    The image border (pixel edges, 64 points a side) is mapped to the object plane; only
+    points on the control points' side of the horizon count, and the result is clipped
+    to ``limit`` (the control points' box grown 4 times its size each way), because
+    towards the horizon the footprint grows without bound.
+    """
+    width, height = image_size
+    t = np.linspace(0.0, 1.0, 65)
+    xs, ys = -0.5 + t * width, -0.5 + t * height
+    border = np.concatenate([
+        np.column_stack([xs, np.full_like(xs, -0.5)]),
+        np.column_stack([xs, np.full_like(xs, height - 0.5)]),
+        np.column_stack([np.full_like(ys, -0.5), ys]),
+        np.column_stack([np.full_like(ys, width - 0.5), ys]),
+    ])
+    Hinv = np.linalg.inv(mapping.matrix)
+    h = border @ Hinv[:, :2].T + Hinv[:, 2]
+    obj = h[:, :2] / h[:, 2:3]
+    w = obj @ mapping.matrix[2, :2] + mapping.matrix[2, 2]
+    ok = (w * valid_sign > 0) & np.all(np.isfinite(obj), axis=1)
+    if not ok.any():
+        raise DegenerateError("the whole image lies beyond the mapping's horizon")
+    lo, hi = obj[ok].min(axis=0), obj[ok].max(axis=0)
+    xmin, ymin = max(lo[0], limit[0]), max(lo[1], limit[1])
+    xmax, ymax = min(hi[0], limit[2]), min(hi[1], limit[3])
+    if not (xmax > xmin and ymax > ymin):
+        raise DegenerateError("the image footprint does not overlap the control points")
+    return (xmin, ymin, xmax, ymax)
+
+
+def plan_grid(
+    mapping: ProjectiveMapping,
+    pts: points_io.ControlPoints,
+    *,
+    extent="points",
+    resolution: float | None = None,
+    size: tuple[int, int | None] | None = None,
+    image_size: tuple[int, int] | None = None,
+) -> OutputGrid:
+    """Output grid from ``--extent`` (``"points"``, ``"image"`` or 4 numbers) and
+    ``--resolution`` or ``--size``; with neither, :func:`default_resolution`."""
+    used = pts.used()
+    obj = used.object[:, :2]
+    lo, hi = obj.min(axis=0), obj.max(axis=0)
+    box = (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
+    if resolution is not None and size is not None:
+        raise InputError("give either a resolution or a size, not both")
+    if isinstance(extent, str) and extent == "points":
+        ext = box
+    elif isinstance(extent, str) and extent == "image":
+        if image_size is None:
+            raise InputError("--extent image needs the image size")
+        dx, dy = box[2] - box[0], box[3] - box[1]
+        limit = (box[0] - 4 * dx, box[1] - 4 * dy, box[2] + 4 * dx, box[3] + 4 * dy)
+        sign = check_valid_side(warp_weights(mapping.matrix, obj), used.names)
+        ext = image_extent(mapping, image_size, sign, limit)
+    else:
+        ext = tuple(float(v) for v in extent)
+    if size is not None:
+        return OutputGrid.from_size(ext, size[0], size[1])
+    if resolution is None:
+        resolution = default_resolution(mapping, obj)
+    return OutputGrid.from_resolution(ext, resolution)
+
+
+# --------------------------------------------------------------------------- warping
+
+
+def _check_output(image_path: Path, out: Path, options: WarpOptions) -> None:
+    if out.resolve() == image_path.resolve():
+        raise OutputError(f"{out}: the output may not be the input image")
+    check_writable(out, options.overwrite)
+    background = parse_background(options.background)
+    if background == "transparent" and out.suffix.lower() not in _ALPHA_FORMATS:
+        raise OutputError(
+            f"{out}: --background transparent needs a format with alpha "
+            f"({', '.join(_ALPHA_FORMATS)}), not {out.suffix or 'no extension'}"
+        )
+    if options.world_file:
+        check_writable(raster.world_file_path(out), options.overwrite)
+
+
+def warp_file(
+    image_path: str | os.PathLike,
+    object_to_image: np.ndarray,
+    grid: OutputGrid,
+    out: str | os.PathLike,
+    options: WarpOptions = WarpOptions(),
+    *,
+    valid_sign: float = 1.0,
+    crs: str | None = None,
+) -> WarpResult:
+    """Warp an image file onto ``grid`` and write it (atomically) to ``out``.
+
+    Parameters
+    ----------
+    image_path : the source image.
+    object_to_image : (3, 3) homography, ``[col, row, 1]ᵀ ∝ H @ [x, y, 1]ᵀ``.
+    grid : the output grid in object coordinates.
+    out : the output file; its extension chooses the format.
+    options : :class:`WarpOptions`.
+    valid_sign : sign of the homography's weight on the valid side of its horizon.
+    crs : CRS text for a ``.prj`` beside the world file.
+
+    The output size is checked against ``options.max_pixels`` and the output path for
+    existence before the image is decoded. When the output is more than about 2x
+    coarser than the source everywhere, the source is decoded reduced by a power of two
+    (JPEG: in the decoder) and the scale composed into the matrix.
+    """
+    image_path, out = Path(image_path), Path(out)
+    grid.check_size(options.max_pixels)
+    _check_output(image_path, out, options)
+    image_from_grid = np.asarray(object_to_image, dtype=np.float64) @ grid.object_from_grid
+    factor = 1
+    if options.antialias and options.interp != "nearest":
+        factor = reduction_factor(image_from_grid, (grid.height, grid.width),
+                                  valid_sign=valid_sign)
+    img = raster.read_image(image_path, ignore_exif=options.ignore_exif, reduce=factor)
+    matrix = scale_matrix(img.scale) @ image_from_grid
+    pixels = warp_array(
+        img.pixels, matrix, (grid.height, grid.width), interp=options.interp,
+        background=parse_background(options.background), valid_sign=valid_sign,
+        tile=options.tile,
+    )
+    raster.write_image(out, pixels, overwrite=options.overwrite, quality=options.quality)
+    result = WarpResult(out, grid, img.scale, tuple(img.pixels.shape), img.orientation)
+    if options.world_file:
+        result.world_file = raster.write_world_file(out, grid.world_file,
+                                                    overwrite=options.overwrite)
+        if crs:
+            result.prj = raster.write_prj(out, crs, overwrite=options.overwrite)
+    return result
+
+
+def rectify_file(
+    image_path: str | os.PathLike,
+    points_path: str | os.PathLike,
+    out: str | os.PathLike,
+    *,
+    extent="points",
+    resolution: float | None = None,
+    size: tuple[int, int | None] | None = None,
+    options: WarpOptions = WarpOptions(),
+    refine: bool = False,
+    robust: bool = False,
+    report: str | os.PathLike | None = None,
+    overlay: str | os.PathLike | None = None,
+) -> WarpResult:
+    """Rectify an image onto the object plane of its 2D control points (``rectify warp``)."""
+    image_path = Path(image_path)
+    pts = points_io.read(points_path)
+    if pts.dim != 2:
+        raise InputError(
+            f"{points_path}: the control points have 3D object coordinates; use "
+            "`rectify ortho` to rectify onto a plane or a terrain"
+        )
+    for extra in (report, overlay):
+        if extra is not None:
+            check_writable(extra, options.overwrite)
+    mapping = fit_points(pts, refine=refine, robust=robust)
+    used = pts.used()
+    sign = check_valid_side(warp_weights(mapping.matrix, used.object), used.names)
+    image_size = None
+    if isinstance(extent, str) and extent == "image":
+        image_size = raster.image_size(image_path, ignore_exif=options.ignore_exif)
+    grid = plan_grid(mapping, pts, extent=extent, resolution=resolution, size=size,
+                     image_size=image_size)
+    result = warp_file(image_path, mapping.matrix, grid, out, options, valid_sign=sign,
+                       crs=pts.crs)
+    result.extra["points"] = str(points_path)
+    if pts.qgis_rows is not None:
+        result.extra["qgis_rows"] = pts.qgis_rows
+    if report is not None:
+        doc = {"mapping": mapping.to_dict(), **result.to_dict()}
+        write_text(report, json.dumps(doc, indent=2) + "\n", overwrite=options.overwrite)
+    if overlay is not None:
+        from rectify.overlay import draw_overlay
+
+        draw_overlay(image_path, pts, mapping, grid, overlay, ignore_exif=options.ignore_exif,
+                     overwrite=options.overwrite, valid_sign=sign)
+    return result
