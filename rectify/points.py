@@ -1,0 +1,835 @@
+"""Control-point sets and their three file formats: CSV, JSON and QGIS ``.points``.
+
+Conventions (those of the whole package):
+
+- Image coordinates are ``(col, row)``: x to the right, y **down**, **pixel centres at
+  integer coordinates**, origin at the centre of the top-left pixel (OpenCV and
+  scikit-image). The top-left corner of the image is ``(-0.5, -0.5)``.
+- Object coordinates are x right or east, y **up** or north, z up (3D): metres on a
+  façade's plane, map units on a map.
+- QGIS Georeferencer ``.points`` files put the pixel origin at the top-left pixel
+  **corner** and, in QGIS 3, count y negative downwards. On input::
+
+      col = sourceX - 0.5
+      row = -sourceY - 0.5      (QGIS 3: all sourceY <= 0, ``qgis_rows="negative"``)
+      row = sourceY - 0.5       (writers with positive rows: all sourceY >= 0,
+                                 ``qgis_rows="positive"``)
+
+  The convention is decided by the sign of ``sourceY`` over the whole file; a file with
+  both signs is refused. Files are written in the QGIS 3 convention.
+
+File formats, chosen by the extension (case-insensitive):
+
+``.csv``
+    A header row naming the columns, case-insensitive, surrounding whitespace ignored:
+    ``col``, ``row`` (image), ``x``, ``y`` and optionally ``z`` (object), ``name`` and
+    ``enabled`` (``1``/``0``, ``true``/``false``, ``yes``/``no``). Other columns are
+    ignored. ``#`` outside double quotes starts a comment, on a line of its own or after
+    the values. An optional first line ``#CRS: <text>`` carries the coordinate reference
+    system, as in ``.points`` files (to other CSV readers it is a comment).
+``.json``
+    ``{"crs": "...", "points": [{"name": "P1", "image": [col, row],
+    "object": [x, y(, z)], "enabled": true}, ...]}``; ``crs``, ``name`` and ``enabled``
+    are optional.
+``.points``
+    QGIS Georeferencer: an optional first line ``#CRS: <WKT>`` (the WKT contains commas;
+    its text is kept verbatim), then the header ``mapX,mapY,sourceX,sourceY,enable,dX,dY,
+    residual``. QGIS 2 wrote ``pixelX,pixelY`` for ``sourceX,sourceY`` and no ``dX,dY,
+    residual``; both are read. Rows with ``enable=0`` are kept, disabled. The format has no
+    names: points are named ``P1``, ``P2``, ... by row. ``dX, dY, residual`` are ignored on
+    input; on output they are zero, or image residuals ``observed - fitted`` in pixels
+    turned into the file's y-up pixel frame: ``dX = residual col``, ``dY = -residual row``,
+    ``residual = hypot(dX, dY)``.
+
+Every value written is the shortest decimal string that reads back as the same float64
+(``repr``); the half-pixel shift of ``.points`` files is applied in exact decimal
+arithmetic, so every format reads back the float64 values that were written.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import decimal
+import json
+import math
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from rectify.errors import FileFormatError, InputError, OutputError
+from rectify.files import write_text
+
+__all__ = ["ControlPoints", "SUFFIXES", "read", "write"]
+
+#: File extensions understood by :func:`read` and :func:`write`.
+SUFFIXES = (".csv", ".json", ".points")
+
+_QGIS_ROWS = ("negative", "positive")
+_TRUE = frozenset({"1", "true", "yes"})
+_FALSE = frozenset({"0", "false", "no"})
+_CRS_PREFIX = "#crs:"
+# Enough digits to add or subtract 0.5 exactly to any float64 written by repr()
+# (at most 17 significant digits, decimal exponents -324 to 308).
+_EXACT = decimal.Context(prec=1000)
+_HALF = decimal.Decimal("0.5")
+
+
+@dataclass(frozen=True, kw_only=True, eq=False, repr=False)
+class ControlPoints:
+    """A set of control points: image positions and the object points they show.
+
+    Parameters
+    ----------
+    image : array_like, shape (N, 2)
+        Image coordinates ``(col, row)``, pixel centres at integers, y down.
+    object : array_like, shape (N, 2) or (N, 3)
+        Object coordinates ``(x, y)`` or ``(x, y, z)``, x right/east, y up/north, z up.
+    names : sequence of str, optional
+        One unique, non-empty, printable name per point, without surrounding whitespace.
+        Default ``P1``, ``P2``, ..., ``PN``.
+    enabled : array_like of bool, shape (N,), optional
+        Which points take part in a fit (default all). ``0``/``1`` are accepted.
+    crs : str, optional
+        Coordinate reference system of the object coordinates (WKT or any CRS string),
+        carried through unchanged. Surrounding whitespace is dropped; empty means None.
+    source : path, optional
+        The file the points were read from, named in error messages.
+    qgis_rows : {"negative", "positive"}, optional
+        The ``sourceY`` convention found in a QGIS ``.points`` file.
+
+    Raises
+    ------
+    InputError
+        On wrong shapes, non-finite coordinates, or bad or duplicate names.
+
+    Notes
+    -----
+    The arrays are float64 (``enabled`` bool) copies, marked read-only. Two sets compare
+    equal when every field is equal, arrays element by element.
+    """
+
+    image: np.ndarray
+    object: np.ndarray
+    names: tuple[str, ...] = None  # type: ignore[assignment]
+    enabled: np.ndarray = None  # type: ignore[assignment]
+    crs: str | None = None
+    source: Path | None = None
+    qgis_rows: str | None = None
+
+    def __post_init__(self) -> None:
+        image = _float_array(self.image, "image points")
+        obj = _float_array(self.object, "object points")
+        if image.ndim != 2 or image.shape[1] != 2:
+            raise InputError(f"expected (N, 2) image points, got {image.shape}")
+        n = image.shape[0]
+        if obj.ndim != 2 or obj.shape[1] not in (2, 3):
+            raise InputError(f"expected (N, 2) or (N, 3) object points, got {obj.shape}")
+        if obj.shape[0] != n:
+            raise InputError(
+                f"expected {n} object points like the image points, got {obj.shape[0]}"
+            )
+        for label, values in (("image", image), ("object", obj)):
+            bad = np.flatnonzero(~np.isfinite(values).all(axis=1))
+            if bad.size:
+                raise InputError(
+                    f"expected finite {label} coordinates, got {values[bad[0]].tolist()} "
+                    f"at point {bad[0]}"
+                )
+
+        if isinstance(self.names, str):
+            raise InputError(f"expected a sequence of names, got the str {self.names!r}")
+        names = tuple(f"P{i + 1}" for i in range(n)) if self.names is None else tuple(self.names)
+        if not all(isinstance(name, str) for name in names):
+            raise InputError(f"expected str names, got {names!r}")
+        if len(names) != n:
+            raise InputError(f"expected {n} names, got {len(names)}")
+        for name in names:
+            problem = _name_problem(name)
+            if problem:
+                raise InputError(problem)
+        seen: dict[str, int] = {}
+        for i, name in enumerate(names):
+            if name in seen:
+                raise InputError(f"duplicate name {name!r} at points {seen[name]} and {i}")
+            seen[name] = i
+
+        enabled = _enabled_array(self.enabled, n)
+
+        crs = self.crs
+        if crs is not None:
+            if not isinstance(crs, str):
+                raise InputError(f"expected the CRS as a str, got {type(crs).__name__}")
+            crs = crs.strip() or None
+        if self.qgis_rows not in (None, *_QGIS_ROWS):
+            raise InputError(
+                f"expected qgis_rows 'negative', 'positive' or None, got {self.qgis_rows!r}"
+            )
+        source = None if self.source is None else Path(self.source)
+
+        for array in (image, obj, enabled):
+            array.setflags(write=False)
+        for field, value in (
+            ("image", image),
+            ("object", obj),
+            ("names", names),
+            ("enabled", enabled),
+            ("crs", crs),
+            ("source", source),
+        ):
+            object.__setattr__(self, field, value)
+
+    @property
+    def n(self) -> int:
+        """Number of points, enabled or not."""
+        return self.image.shape[0]
+
+    @property
+    def dim(self) -> int:
+        """Dimension of the object points: 2 (plane) or 3 (space)."""
+        return self.object.shape[1]
+
+    def used(self) -> ControlPoints:
+        """Return the enabled points only.
+
+        Returns
+        -------
+        ControlPoints
+            A set with the enabled points in their order, all enabled, with the same
+            ``crs``, ``source`` and ``qgis_rows``.
+        """
+        keep = self.enabled
+        return dataclasses.replace(
+            self,
+            image=self.image[keep],
+            object=self.object[keep],
+            names=tuple(name for name, k in zip(self.names, keep) if k),
+            enabled=np.ones(int(keep.sum()), dtype=bool),
+        )
+
+    def require(self, minimum: int, purpose: str | None = None) -> ControlPoints:
+        """Raise unless at least ``minimum`` points are enabled.
+
+        Parameters
+        ----------
+        minimum : int
+            Smallest acceptable number of enabled points.
+        purpose : str, optional
+            What needs them, for the message. Default "the 8-parameter mapping" for 2D
+            object points and "the 11-parameter mapping" for 3D.
+
+        Returns
+        -------
+        ControlPoints
+            ``self``, so that calls chain: ``read(path).require(4).used()``.
+
+        Raises
+        ------
+        InputError
+            ``"points.csv: 3 enabled control points, the 8-parameter mapping needs at
+            least 4"``.
+        """
+        count = int(self.enabled.sum())
+        if count < minimum:
+            if purpose is None:
+                purpose = "the 8-parameter mapping" if self.dim == 2 else "the 11-parameter mapping"
+            label = self.source if self.source is not None else "control points"
+            noun = "control point" if count == 1 else "control points"
+            raise InputError(f"{label}: {count} enabled {noun}, {purpose} needs at least {minimum}")
+        return self
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, ControlPoints):
+            return NotImplemented
+        return (
+            self.names == other.names
+            and self.image.shape == other.image.shape
+            and self.object.shape == other.object.shape
+            and bool(np.array_equal(self.image, other.image))
+            and bool(np.array_equal(self.object, other.object))
+            and bool(np.array_equal(self.enabled, other.enabled))
+            and self.crs == other.crs
+            and self.source == other.source
+            and self.qgis_rows == other.qgis_rows
+        )
+
+    __hash__ = None  # type: ignore[assignment]
+
+    def __repr__(self) -> str:
+        crs = (
+            None if self.crs is None else (self.crs[:40] + "…" if len(self.crs) > 40 else self.crs)
+        )
+        return (
+            f"ControlPoints(n={self.n}, dim={self.dim}, enabled={int(self.enabled.sum())}, "
+            f"names={self.names!r}, crs={crs!r}, source={self.source!r}, "
+            f"qgis_rows={self.qgis_rows!r})"
+        )
+
+
+# --------------------------------------------------------------------------- reading
+
+
+def read(path: str | os.PathLike) -> ControlPoints:
+    """Read a control-point file, choosing the format by its extension.
+
+    Parameters
+    ----------
+    path : path
+        A ``.csv``, ``.json`` or QGIS ``.points`` file (UTF-8, a byte-order mark is
+        allowed). See the module docstring for the formats.
+
+    Returns
+    -------
+    ControlPoints
+        All points, enabled or not, with ``source=path``; ``crs`` from the file if it
+        has one; ``qgis_rows`` set for ``.points`` files.
+
+    Raises
+    ------
+    InputError
+        Unknown extension, or the file cannot be read.
+    FileFormatError
+        The content is malformed; the message names the file, the line and the column
+        (the point and the key for JSON).
+    """
+    path = Path(path)
+    suffix = path.suffix.lower()
+    reader = {".csv": _read_csv, ".json": _read_json, ".points": _read_points}.get(suffix)
+    if reader is None:
+        got = f"extension {path.suffix!r}" if path.suffix else "no extension"
+        raise InputError(
+            f"{path}: control-point file with {got}, expected one of {', '.join(SUFFIXES)}"
+        )
+    try:
+        with open(path, encoding="utf-8-sig", newline=None) as f:
+            text = f.read()
+    except UnicodeDecodeError as e:
+        raise FileFormatError(f"{path}: not UTF-8 text ({e.reason} at byte {e.start})") from None
+    except OSError as e:
+        raise InputError(f"{path}: cannot read control points: {e.strerror or e}") from None
+    return reader(path, text)
+
+
+def _read_csv(path: Path, text: str) -> ControlPoints:
+    table = _Table.parse(path, text)
+    rows = table.records(required=("col", "row", "x", "y"), optional=("z", "name", "enabled"))
+    xyz = ("x", "y", "z") if rows[0].has("z") else ("x", "y")
+    names: list[str] = []
+    first_line: dict[str, int] = {}
+    for k, row in enumerate(rows):
+        name = (row.has("name") and row.text("name")) or f"P{k + 1}"
+        problem = _name_problem(name)
+        if problem:
+            raise FileFormatError(f"{row.where('name')}: {problem}")
+        if name in first_line:
+            raise FileFormatError(
+                f"{row.where('name')}: duplicate name {name!r} (first on line {first_line[name]})"
+            )
+        first_line[name] = row.line
+        names.append(name)
+    return ControlPoints(
+        image=np.array([[row.number("col"), row.number("row")] for row in rows]),
+        object=np.array([[row.number(key) for key in xyz] for row in rows]),
+        names=tuple(names),
+        enabled=np.array([row.flag("enabled") if row.has("enabled") else True for row in rows]),
+        crs=table.crs,
+        source=path,
+    )
+
+
+def _read_points(path: Path, text: str) -> ControlPoints:
+    table = _Table.parse(path, text)
+    rows = table.records(
+        required=("mapx", "mapy", "sourcex", "sourcey"),
+        optional=("enable", "dx", "dy", "residual"),
+        aliases={"pixelx": "sourcex", "pixely": "sourcey", "enabled": "enable"},
+    )
+    obj = np.array([[row.number("mapx"), row.number("mapy")] for row in rows])
+    source = np.array([[row.number("sourcex"), row.number("sourcey")] for row in rows])
+    sign = np.sign(source[:, 1])
+    if (sign < 0).any() and (sign > 0).any():
+        below = [row.line for row, s in zip(rows, sign) if s < 0]
+        above = [row.line for row, s in zip(rows, sign) if s > 0]
+        raise FileFormatError(
+            f"{path}: column {rows[0].header('sourcey')!r} has both signs (negative on "
+            f"{_lines(below)}, positive on {_lines(above)}); expected all <= 0 (QGIS 3, rows "
+            "counted negative downwards) or all >= 0 (positive rows), every point inside "
+            "the image"
+        )
+    positive = bool((sign > 0).any())
+    image = [
+        [_from_qgis(row.text("sourcex")), _from_qgis(row.text("sourcey"), negate=not positive)]
+        for row in rows
+    ]
+    return ControlPoints(
+        image=np.array(image),
+        object=obj,
+        enabled=np.array([row.flag("enable") if row.has("enable") else True for row in rows]),
+        crs=table.crs,
+        source=path,
+        qgis_rows="positive" if positive else "negative",
+    )
+
+
+def _read_json(path: Path, text: str) -> ControlPoints:
+    try:
+        doc = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise FileFormatError(
+            f"{path}, line {e.lineno}, column {e.colno}: invalid JSON: {e.msg}"
+        ) from None
+    if not isinstance(doc, dict) or "points" not in doc:
+        raise FileFormatError(
+            f'{path}: expected a JSON object with a "points" list, got {_json_kind(doc)}'
+        )
+    crs = doc.get("crs")
+    if crs is not None and not isinstance(crs, str):
+        raise FileFormatError(
+            f"{path}, key 'crs': expected a string or null, got {_json_kind(crs)}"
+        )
+    items = doc["points"]
+    if not isinstance(items, list):
+        raise FileFormatError(f"{path}, key 'points': expected a list, got {_json_kind(items)}")
+    if not items:
+        raise FileFormatError(f"{path}, key 'points': no control points, the list is empty")
+
+    image, obj, names, enabled = [], [], [], []
+    first_index: dict[str, int] = {}
+    for i, item in enumerate(items):
+        if not isinstance(item, dict):
+            raise FileFormatError(
+                f"{path}, points[{i}]: expected an object, got {_json_kind(item)}"
+            )
+        name = item.get("name", f"P{i + 1}")
+        label = f"{path}, points[{i}]"
+        if not isinstance(name, str):
+            raise FileFormatError(f"{label}, key 'name': expected a string, got {_json_kind(name)}")
+        problem = _name_problem(name)
+        if problem:
+            raise FileFormatError(f"{label}, key 'name': {problem}")
+        label = f"{label} ({name!r})"
+        if name in first_index:
+            raise FileFormatError(
+                f"{label}, key 'name': duplicate name {name!r} "
+                f"(first at points[{first_index[name]}])"
+            )
+        first_index[name] = i
+        names.append(name)
+        image.append(_json_numbers(item, "image", (2,), label, "[col, row]"))
+        if obj:
+            dims, expected = (len(obj[0]),), f"{len(obj[0])} coordinates like points[0]"
+        else:
+            dims, expected = (2, 3), "[x, y] or [x, y, z]"
+        obj.append(_json_numbers(item, "object", dims, label, expected))
+        flag = item.get("enabled", True)
+        if not isinstance(flag, bool):
+            raise FileFormatError(
+                f"{label}, key 'enabled': expected true or false, got {_json_kind(flag)}"
+            )
+        enabled.append(flag)
+    return ControlPoints(
+        image=np.array(image),
+        object=np.array(obj),
+        names=tuple(names),
+        enabled=np.array(enabled, dtype=bool),
+        crs=crs,
+        source=path,
+    )
+
+
+# --------------------------------------------------------------------------- writing
+
+
+def write(
+    points: ControlPoints,
+    path: str | os.PathLike,
+    overwrite: bool = False,
+    *,
+    residuals: ArrayLike | None = None,
+) -> Path:
+    """Write a control-point file atomically, choosing the format by its extension.
+
+    Parameters
+    ----------
+    points : ControlPoints
+        The points, enabled and disabled. ``.points`` files hold 2D object points only,
+        rows at or below the image's top edge (``row >= -0.5``), and no names.
+    path : path
+        Target ``.csv``, ``.json`` or ``.points`` file.
+    overwrite : bool
+        Replace an existing file.
+    residuals : array_like, shape (N, 2), optional
+        For ``.points`` files only: image residuals ``observed - fitted`` in pixels,
+        ``(col, row)``, one per point (disabled ones included), written as QGIS's
+        ``dX = col``, ``dY = -row`` and ``residual = hypot(dX, dY)``. Default zeros.
+
+    Returns
+    -------
+    Path
+        The path written.
+
+    Raises
+    ------
+    OutputError
+        Unknown extension, the file exists without ``overwrite``, or its folder does not.
+    InputError
+        The points cannot be held by the format (see above, and a CRS with line breaks
+        in a CSV or ``.points`` file), or ``residuals`` are malformed or given for a
+        CSV or JSON file.
+    """
+    if not isinstance(points, ControlPoints):
+        raise InputError(f"expected ControlPoints, got {type(points).__name__}")
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in SUFFIXES:
+        got = f"extension {path.suffix!r}" if path.suffix else "no extension"
+        raise OutputError(
+            f"{path}: control-point file with {got}, expected one of {', '.join(SUFFIXES)}"
+        )
+    if points.n == 0:
+        raise InputError(f"{path}: no control points to write")
+    if residuals is not None and suffix != ".points":
+        raise InputError(f"{path}: residuals are written to .points files only, not {suffix}")
+    if suffix == ".csv":
+        text = _csv_text(points, path)
+    elif suffix == ".json":
+        text = _json_text(points)
+    else:
+        text = _points_text(points, path, residuals)
+    return write_text(path, text, overwrite)
+
+
+def _csv_text(points: ControlPoints, path: Path) -> str:
+    lines = _crs_line(points, path)
+    columns = ["name", "col", "row", "x", "y", "z"][: 5 + (points.dim == 3)] + ["enabled"]
+    lines.append(",".join(columns))
+    for name, ij, xyz, flag in zip(points.names, points.image, points.object, points.enabled):
+        fields = [_quote(name), *map(_float_text, ij), *map(_float_text, xyz), "1" if flag else "0"]
+        lines.append(",".join(fields))
+    return "\n".join(lines) + "\n"
+
+
+def _json_text(points: ControlPoints) -> str:
+    rows = [
+        json.dumps(
+            {
+                "name": name,
+                "image": [float(v) for v in ij],
+                "object": [float(v) for v in xyz],
+                "enabled": bool(flag),
+            },
+            ensure_ascii=False,
+        )
+        for name, ij, xyz, flag in zip(points.names, points.image, points.object, points.enabled)
+    ]
+    head = "{\n"
+    if points.crs is not None:
+        head += f'  "crs": {json.dumps(points.crs, ensure_ascii=False)},\n'
+    return head + '  "points": [\n    ' + ",\n    ".join(rows) + "\n  ]\n}\n"
+
+
+def _points_text(points: ControlPoints, path: Path, residuals: ArrayLike | None) -> str:
+    if points.dim != 2:
+        raise InputError(f"{path}: QGIS .points files hold 2D object points, got 3D")
+    above = np.flatnonzero(points.image[:, 1] < -0.5)
+    if above.size:
+        i = above[0]
+        raise InputError(
+            f"{path}: point {points.names[i]!r} has row {float(points.image[i, 1])!r}, above the "
+            "image's top edge (row -0.5); a .points file cannot hold it unambiguously"
+        )
+    if residuals is None:
+        res = None
+    else:
+        res = _float_array(residuals, "residuals")
+        if res.shape != (points.n, 2):
+            raise InputError(f"expected ({points.n}, 2) residuals, got {res.shape}")
+        if not np.isfinite(res).all():
+            raise InputError("expected finite residuals")
+    lines = _crs_line(points, path)
+    lines.append("mapX,mapY,sourceX,sourceY,enable,dX,dY,residual")
+    for i in range(points.n):
+        col, row = (float(v) for v in points.image[i])
+        x, y = (_float_text(v) for v in points.object[i])
+        if res is None:
+            dxy = "0,0,0"
+        else:
+            dx, dy = float(res[i, 0]), -float(res[i, 1])
+            dxy = f"{dx!r},{dy!r},{math.hypot(dx, dy)!r}"
+        source = f"{_to_qgis(col)},{_to_qgis(row, negate=True)}"
+        lines.append(f"{x},{y},{source},{int(points.enabled[i])},{dxy}")
+    return "\n".join(lines) + "\n"
+
+
+def _crs_line(points: ControlPoints, path: Path) -> list[str]:
+    if points.crs is None:
+        return []
+    if "\n" in points.crs or "\r" in points.crs:
+        raise InputError(
+            f"{path}: the CRS has line breaks, a {path.suffix} file holds it on one line "
+            "(write JSON, or pass the WKT on one line)"
+        )
+    return [f"#CRS: {points.crs}"]
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+@dataclass(frozen=True)
+class _Table:
+    """Lines of a comma-separated file: an optional ``#CRS:`` line, a header, rows.
+
+    ``rows`` holds ``(line number, stripped cells)``; line numbers count from 1.
+    """
+
+    path: Path
+    crs: str | None
+    header_line: int
+    header: list[str]
+    rows: list[tuple[int, list[str]]]
+
+    @classmethod
+    def parse(cls, path: Path, text: str) -> _Table:
+        lines = text.split("\n")
+        crs = None
+        if lines[0].strip().lower().startswith(_CRS_PREFIX):
+            crs = lines[0].strip()[len(_CRS_PREFIX) :].strip() or None
+            lines[0] = ""
+        header_line, header, rows = 0, [], []
+        for number, line in enumerate(lines, start=1):
+            content = _strip_comment(line).strip()
+            if not content:
+                continue
+            try:
+                cells = [c.strip() for c in next(csv.reader([content], skipinitialspace=True))]
+            except csv.Error as e:
+                raise FileFormatError(f"{path}, line {number}: {e}") from None
+            if not header_line:
+                header_line, header = number, cells
+                continue
+            if len(cells) != len(header):
+                raise FileFormatError(
+                    f"{path}, line {number}: expected {len(header)} fields as in the "
+                    f"header on line {header_line}, got {len(cells)}"
+                )
+            rows.append((number, cells))
+        if not header_line:
+            raise FileFormatError(f"{path}: empty file, expected a header row naming the columns")
+        if not rows:
+            raise FileFormatError(
+                f"{path}: no control points, only the header on line {header_line}"
+            )
+        return cls(path, crs, header_line, header, rows)
+
+    def records(
+        self,
+        required: Sequence[str],
+        optional: Sequence[str],
+        aliases: dict[str, str] | None = None,
+    ) -> list[_Row]:
+        """Check the header for the columns and return the rows.
+
+        Column names are matched case-insensitively, after ``aliases`` (lower case) are
+        replaced; columns neither required nor optional are ignored.
+        """
+        aliases = aliases or {}
+        index: dict[str, int] = {}
+        for i, cell in enumerate(self.header):
+            key = aliases.get(cell.lower(), cell.lower())
+            if key not in (*required, *optional):
+                continue
+            if key in index:
+                raise FileFormatError(
+                    f"{self.path}, line {self.header_line}: column {_case(key)!r} appears "
+                    f"twice (as {self.header[index[key]]!r} and {cell!r})"
+                )
+            index[key] = i
+        missing = [key for key in required if key not in index]
+        if missing:
+            found = ", ".join(repr(c) for c in self.header)
+            raise FileFormatError(
+                f"{self.path}, line {self.header_line}: missing column(s) "
+                f"{', '.join(repr(_case(k)) for k in missing)} (found {found}); "
+                f"expected {', '.join(_case(k) for k in required)} and optionally "
+                f"{', '.join(_case(k) for k in optional)}"
+            )
+        return [_Row(self, line, cells, index) for line, cells in self.rows]
+
+
+@dataclass(frozen=True)
+class _Row:
+    """One data row of a :class:`_Table`, its cells looked up by canonical column name."""
+
+    table: _Table
+    line: int
+    cells: list[str]
+    index: dict[str, int]
+
+    def has(self, key: str) -> bool:
+        return key in self.index
+
+    def header(self, key: str) -> str:
+        """The column's name as the file spells it."""
+        return self.table.header[self.index[key]]
+
+    def where(self, key: str) -> str:
+        """``"points.csv, line 4, column 'x'"``."""
+        return f"{self.table.path}, line {self.line}, column {self.header(key)!r}"
+
+    def text(self, key: str) -> str:
+        return self.cells[self.index[key]]
+
+    def number(self, key: str) -> float:
+        """The cell's finite float value, or a :class:`FileFormatError` naming the cell."""
+        text = self.text(key)
+        try:
+            value = float(text)
+        except ValueError:
+            raise FileFormatError(f"{self.where(key)}: expected a number, got {text!r}") from None
+        if not math.isfinite(value):
+            raise FileFormatError(f"{self.where(key)}: expected a finite number, got {text!r}")
+        return value
+
+    def flag(self, key: str) -> bool:
+        """The cell's truth value: 1/0, true/false or yes/no (any case)."""
+        text = self.text(key).lower()
+        if text in _TRUE:
+            return True
+        if text in _FALSE:
+            return False
+        raise FileFormatError(
+            f"{self.where(key)}: expected 1 or 0 (true/false, yes/no), got {self.text(key)!r}"
+        )
+
+
+_CANONICAL = {
+    "mapx": "mapX",
+    "mapy": "mapY",
+    "sourcex": "sourceX",
+    "sourcey": "sourceY",
+    "dx": "dX",
+    "dy": "dY",
+}
+
+
+def _case(key: str) -> str:
+    return _CANONICAL.get(key, key)
+
+
+def _strip_comment(line: str) -> str:
+    """Drop everything from the first ``#`` that is not inside double quotes."""
+    quoted = False
+    for i, ch in enumerate(line):
+        if ch == '"':
+            quoted = not quoted
+        elif ch == "#" and not quoted:
+            return line[:i]
+    return line
+
+
+def _from_qgis(text: str, negate: bool = False) -> float:
+    """``±text - 0.5`` for a QGIS corner coordinate, exact in decimal, rounded once."""
+    value = decimal.Decimal(text)
+    return float(_EXACT.subtract(value.copy_negate() if negate else value, _HALF))
+
+
+def _to_qgis(value: float, negate: bool = False) -> str:
+    """``±(value + 0.5)`` as a decimal string that :func:`_from_qgis` maps back to ``value``.
+
+    The shift is applied to ``repr(value)``, the shortest decimal that rounds to
+    ``value``, in exact decimal arithmetic.
+    """
+    shifted = _EXACT.add(decimal.Decimal(repr(float(value))), _HALF)
+    return format(shifted.copy_negate() if negate else shifted, "f")
+
+
+def _float_text(value: float) -> str:
+    return repr(float(value))
+
+
+def _quote(name: str) -> str:
+    """Quote a CSV name that holds a comma, a quote or a comment sign."""
+    if any(ch in name for ch in ',"#'):
+        return '"' + name.replace('"', '""') + '"'
+    return name
+
+
+def _name_problem(name: str) -> str | None:
+    """Why ``name`` is not a valid point name, or None."""
+    if not name:
+        return "expected a non-empty name"
+    if name != name.strip() or not name.isprintable():
+        return f"expected a printable name without surrounding whitespace, got {name!r}"
+    return None
+
+
+def _lines(numbers: list[int]) -> str:
+    shown = ", ".join(str(n) for n in numbers[:5])
+    more = f" and {len(numbers) - 5} more" if len(numbers) > 5 else ""
+    return f"line{'s' if len(numbers) > 1 else ''} {shown}{more}"
+
+
+def _float_array(values: ArrayLike, what: str) -> np.ndarray:
+    try:
+        return np.array(values, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InputError(f"expected numbers as {what}, got {values!r}") from None
+
+
+def _enabled_array(values: ArrayLike | None, n: int) -> np.ndarray:
+    if values is None:
+        return np.ones(n, dtype=bool)
+    array = np.array(values)
+    if array.shape != (n,):
+        raise InputError(f"expected ({n},) enabled flags, got {array.shape}")
+    if array.dtype != bool:
+        if array.dtype.kind not in "iuf" or not np.isin(array, (0, 1)).all():
+            raise InputError(f"expected bool or 0/1 enabled flags, got {array.tolist()}")
+        array = array.astype(bool)
+    return array
+
+
+def _json_numbers(
+    item: dict[str, Any], key: str, sizes: tuple[int, ...], label: str, expected: str
+) -> list[float]:
+    if key not in item:
+        raise FileFormatError(f"{label}: missing key {key!r}, expected {expected}")
+    value = item[key]
+    where = f"{label}, key {key!r}"
+    if not isinstance(value, list) or len(value) not in sizes:
+        raise FileFormatError(f"{where}: expected {expected}, got {_json_text_of(value)}")
+    numbers = []
+    for v in value:
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise FileFormatError(f"{where}: expected numbers, got {_json_text_of(value)}")
+        try:
+            f = float(v)
+        except OverflowError:
+            f = math.inf
+        if not math.isfinite(f):
+            raise FileFormatError(f"{where}: expected finite numbers, got {_json_text_of(value)}")
+        numbers.append(f)
+    return numbers
+
+
+def _json_kind(value: object) -> str:
+    kinds: dict[type, str] = {
+        dict: "an object",
+        list: "a list",
+        str: "a string",
+        bool: "a boolean",
+        int: "a number",
+        float: "a number",
+        type(None): "null",
+    }
+    return kinds.get(type(value), type(value).__name__)
+
+
+def _json_text_of(value: object) -> str:
+    text = json.dumps(value, ensure_ascii=False)
+    return text if len(text) <= 60 else text[:57] + "..."
