@@ -337,6 +337,10 @@ def warp_array(
         raise DegenerateError("the output-to-image homography is singular")
     if src.dtype not in (np.uint8, np.uint16, np.float32):
         raise InputError(f"image dtype {src.dtype} is not supported (uint8, uint16, float32)")
+    if not (src.ndim == 2 or (src.ndim == 3 and src.shape[2] in (1, 3, 4))):
+        raise InputError(f"expected an (H, W) or (H, W, 1|3|4) image, got shape {src.shape}")
+    if src.ndim == 3 and src.shape[2] == 1:
+        src = src[..., 0]
     out_h, out_w = (int(v) for v in shape)
     channels = 1 if src.ndim == 2 else src.shape[2]
     add_alpha = background == "transparent" and channels in (1, 3)
