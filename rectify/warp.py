@@ -17,8 +17,9 @@ Conventions
   mapping, ``WARP_INVERSE_MAP``): no mapping is ever inverted to rectify.
 
 The warp runs in tiles. Each tile's footprint in the source is cropped before OpenCV sees
-it, so neither output nor source needs to fit OpenCV's 16-bit coordinate limit
-(``SHRT_MAX``, opencv/opencv#26860), and no full-size coordinate maps are built: peak
+it, so no OpenCV call sees more than a tile of output or its footprint of source (OpenCV's
+``remap`` asserts sizes below ``SHRT_MAX``, opencv/opencv#26860, and its fixed-point
+coordinates are 16-bit), and no full-size coordinate maps are built: peak
 memory is source + output + one tile. Output pixels whose point lies beyond the
 mapping's horizon (the homogeneous weight ``w`` has the other sign than on the valid
 side) are background, never mirrored content.

@@ -172,7 +172,8 @@ def test_parse_background_errors():
 
 
 def test_wide_output_beyond_shrt_max():
-    """A 40000 px wide output: OpenCV's own warp refuses widths above 32767."""
+    """A 40000 px wide output, warped in tiles (``cv2.remap`` asserts sizes below
+    SHRT_MAX, opencv/opencv#26860; the tiles keep every OpenCV call below it)."""
     src = texture(64, 2000)
     H = np.array([[0.05, 0, 0.0], [0, 1.0, 0], [0, 0, 1.0]])  # output col j → source 0.05 j
     out = warp_array(src, H, (64, 40000), interp="nearest")
