@@ -28,18 +28,17 @@ from rectify.warp import (
     DEFAULT_TILE,
     INTERPOLATIONS,
     OutputGrid,
-    check_valid_side,
     parse_background,
     reduction_factor,
     scale_matrix,
     warp_array,
-    warp_weights,
 )
 
 __all__ = [
     "WarpOptions",
     "WarpResult",
     "fit_points",
+    "solve_report",
     "default_resolution",
     "image_extent",
     "plan_grid",
@@ -106,13 +105,63 @@ class WarpResult:
 
 
 def fit_points(pts: points_io.ControlPoints, *, refine: bool = False,
-               robust: bool = False) -> ProjectiveMapping:
-    """Fit the 8- or 11-parameter mapping to the enabled control points."""
+               robust: str | None = None) -> ProjectiveMapping:
+    """Fit the 8- or 11-parameter mapping to the enabled control points.
+
+    ``robust`` is ``None``, ``"snooping"`` or ``"ransac"`` (see
+    :meth:`~rectify.projective.ProjectiveMapping.fit`).
+    """
     used = pts.used()
     used.require(4 if pts.dim == 2 else 6)
     return ProjectiveMapping.fit(
         used.object, used.image, names=used.names, refine=refine, robust=robust
     )
+
+
+def solve_report(pts: points_io.ControlPoints, mapping: ProjectiveMapping) -> dict:
+    """The adjustment of ``mapping`` to ``pts`` as plain data (``rectify solve --json``).
+
+    Keys: ``model``, ``matrix``, ``params``, ``front_sign``, ``rms``, ``sigma0``,
+    ``redundancy``, ``leave_one_out_rms``, ``condition``, ``rejected``, ``worst``,
+    ``points`` (one entry per point of the file, in file order), and the file's ``crs``
+    and QGIS row convention. Disabled points are not in the fit; they are reported as
+    independent check points with ``"enabled": false`` and their residual
+    ``observed - fitted``.
+    """
+    rep = mapping.to_dict()["report"]
+    by_name = {p["name"]: p for p in rep["points"]}
+    fitted_all = mapping(pts.object)
+    points = []
+    for i, name in enumerate(pts.names):
+        if pts.enabled[i]:
+            entry = dict(by_name[name])
+            entry["enabled"] = True
+        else:
+            res = pts.image[i] - fitted_all[i]
+            entry = {
+                "name": name, "object": pts.object[i].tolist(), "image": pts.image[i].tolist(),
+                "fitted": _none_if_nan(fitted_all[i]), "residual": _none_if_nan(res),
+                "enabled": False, "rejected": False,
+            }
+        entry["index"] = i
+        points.append(entry)
+    return {
+        "model": f"{mapping.to_dict()['n_params']}-parameter",
+        "points_file": None if pts.source is None else str(pts.source),
+        "crs": pts.crs,
+        "qgis_rows": pts.qgis_rows,
+        "matrix": mapping.matrix.tolist(),
+        "params": mapping.params.tolist(),
+        "front_sign": mapping.front_sign,
+        **{k: rep[k] for k in ("n_points", "n_params", "redundancy", "rms", "sigma0",
+                               "leave_one_out_rms", "condition", "refined", "robust",
+                               "rejected", "worst", "covariance")},
+        "points": points,
+    }
+
+
+def _none_if_nan(v: np.ndarray):
+    return None if not np.all(np.isfinite(v)) else [float(a) for a in v]
 
 
 def default_resolution(mapping: ProjectiveMapping, object_points: np.ndarray) -> float:
@@ -189,8 +238,7 @@ def plan_grid(
             raise InputError("--extent image needs the image size")
         dx, dy = box[2] - box[0], box[3] - box[1]
         limit = (box[0] - 4 * dx, box[1] - 4 * dy, box[2] + 4 * dx, box[3] + 4 * dy)
-        sign = check_valid_side(warp_weights(mapping.matrix, obj), used.names)
-        ext = image_extent(mapping, image_size, sign, limit)
+        ext = image_extent(mapping, image_size, float(mapping.front_sign), limit)
     else:
         ext = tuple(float(v) for v in extent)
     if size is not None:
@@ -279,7 +327,7 @@ def rectify_file(
     size: tuple[int, int | None] | None = None,
     options: WarpOptions = WarpOptions(),
     refine: bool = False,
-    robust: bool = False,
+    robust: str | None = None,
     report: str | os.PathLike | None = None,
     overlay: str | os.PathLike | None = None,
 ) -> WarpResult:
@@ -295,8 +343,7 @@ def rectify_file(
         if extra is not None:
             check_writable(extra, options.overwrite)
     mapping = fit_points(pts, refine=refine, robust=robust)
-    used = pts.used()
-    sign = check_valid_side(warp_weights(mapping.matrix, used.object), used.names)
+    sign = float(mapping.front_sign)
     image_size = None
     if isinstance(extent, str) and extent == "image":
         image_size = raster.image_size(image_path, ignore_exif=options.ignore_exif)
@@ -308,7 +355,7 @@ def rectify_file(
     if pts.qgis_rows is not None:
         result.extra["qgis_rows"] = pts.qgis_rows
     if report is not None:
-        doc = {"mapping": mapping.to_dict(), **result.to_dict()}
+        doc = {"adjustment": solve_report(pts, mapping), **result.to_dict()}
         write_text(report, json.dumps(doc, indent=2) + "\n", overwrite=options.overwrite)
     if overlay is not None:
         from rectify.overlay import draw_overlay

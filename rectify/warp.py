@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from rectify.errors import DegenerateError, HorizonError, InputError, OutputError
+from rectify.errors import DegenerateError, InputError, OutputError
 
 __all__ = [
     "OutputGrid",
@@ -45,8 +45,6 @@ __all__ = [
     "local_scale",
     "reduction_factor",
     "translation",
-    "warp_weights",
-    "check_valid_side",
 ]
 
 INTERPOLATIONS = {
@@ -436,21 +434,3 @@ def _unpremultiply(bgra: np.ndarray) -> np.ndarray:
     if np.issubdtype(bgra.dtype, np.integer):
         return np.clip(np.round(out), 0, full).astype(bgra.dtype)
     return out
-
-
-def warp_weights(H: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Homogeneous weight ``w = H[2] @ [x, y, 1]`` of (N, 2) points under a 3x3 ``H``."""
-    p = np.asarray(points, dtype=np.float64)[:, :2]
-    return p @ H[2, :2] + H[2, 2]
-
-
-def check_valid_side(weights: np.ndarray, names=None) -> float:
-    """Sign of the homogeneous weight shared by all control points; HorizonError if mixed."""
-    w = np.asarray(weights, dtype=np.float64)
-    if np.all(w > 0):
-        return 1.0
-    if np.all(w < 0):
-        return -1.0
-    bad = np.flatnonzero(np.sign(w) != np.sign(np.median(w)))
-    label = ", ".join(str(names[i]) if names is not None else f"#{i}" for i in bad[:5])
-    raise HorizonError(f"control points lie on both sides of the horizon ({label})")

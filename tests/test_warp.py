@@ -6,10 +6,9 @@ import pytest
 from skimage.transform import ProjectiveTransform
 from skimage.transform import warp as sk_warp
 
-from rectify.errors import HorizonError, InputError, OutputError
+from rectify.errors import InputError, OutputError
 from rectify.warp import (
     OutputGrid,
-    check_valid_side,
     local_scale,
     parse_background,
     reduction_factor,
@@ -126,13 +125,6 @@ def test_horizon_is_background_not_mirror():
         out = warp_array(src, H, (100, 200), interp="nearest", background=(7, 7, 7), tile=tile)
         assert (out[:, 100:] == 7).all()
         assert (out[:, :60] == 200).all()
-
-
-def test_valid_side_sign():
-    assert check_valid_side(np.array([2.0, 0.5])) == 1.0
-    assert check_valid_side(np.array([-2.0, -0.5])) == -1.0
-    with pytest.raises(HorizonError, match="both sides of the horizon.*B"):
-        check_valid_side(np.array([1.0, -1.0, 2.0]), names=["A", "B", "C"])
 
 
 def test_transparent_background_adds_alpha():

@@ -1,0 +1,87 @@
+"""``rectify solve``: fit the mapping to a control-point file and print the adjustment."""
+
+from __future__ import annotations
+
+import json
+import math
+from typing import Annotated
+
+import typer
+
+from rectify.cli import options as opt
+from rectify.cli.app import app
+
+
+def _fmt(v, spec=".3f") -> str:
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "–"
+    return format(v, spec)
+
+
+@app.command("solve")
+def solve_cli(
+    points: opt.PointsFile,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the report as JSON.")] = False,
+    refine: Annotated[bool, typer.Option(
+        "--refine", help="Refine the linear fit on the geometric image error.")] = False,
+    robust: Annotated[str | None, typer.Option(
+        "--robust", help="Reject blunders: 'snooping' (Baarda's data snooping, one point at "
+        "a time) or 'ransac'.", show_default=False)] = None,
+) -> None:
+    """Fit the 8-parameter (2D object points) or 11-parameter (3D) mapping and report it.
+
+    Per point: residual observed − fitted in image pixels, standardized residual,
+    leave-one-out error (the point predicted from all the others), and a flag on a
+    suspected blunder (standardized residual above 3.29). Disabled points are shown as
+    independent check points.
+    """
+    from rectify import points as points_io
+    from rectify.pipeline import fit_points, solve_report
+
+    if robust is not None and robust not in ("snooping", "ransac"):
+        raise typer.BadParameter(f"expected 'snooping' or 'ransac', got {robust!r}",
+                                 param_hint="--robust")
+    pts = points_io.read(points)
+    mapping = fit_points(pts, refine=refine, robust=robust)
+    report = solve_report(pts, mapping)
+    if as_json:
+        typer.echo(json.dumps(report, indent=2))
+        return
+    _print_table(report)
+
+
+def _print_table(rep: dict) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    worst = rep["worst"]["name"] if rep["worst"] and rep["worst"]["exceeds"] else None
+    table = Table(title=f"{rep['model']} mapping, {rep['points_file']}", title_justify="left")
+    for col, just in (("point", "left"), ("use", "center"), ("v col", "right"),
+                      ("v row", "right"), ("|v| px", "right"), ("std", "right"),
+                      ("LOO px", "right"), ("", "left")):
+        table.add_column(col, justify=just)
+    for p in rep["points"]:
+        v = p["residual"]
+        length = None if v is None else math.hypot(*v)
+        std = p.get("standardized")
+        std_max = None if std is None or None in std else max(abs(s) for s in std)
+        loo = p.get("leave_one_out")
+        loo_len = None if loo is None or None in loo else math.hypot(*loo)
+        if not p["enabled"]:
+            use, flag = "check", "disabled"
+        elif p.get("rejected"):
+            use, flag = "no", "rejected"
+        else:
+            use, flag = "yes", "blunder?" if p["name"] == worst else ""
+        table.add_row(p["name"], use, _fmt(None if v is None else v[0]),
+                      _fmt(None if v is None else v[1]), _fmt(length), _fmt(std_max, ".2f"),
+                      _fmt(loo_len), flag)
+    console = Console()
+    console.print(table)
+    console.print(
+        f"points {rep['n_points']}, unknowns {rep['n_params']}, redundancy {rep['redundancy']}"
+        f"; RMS {_fmt(rep['rms'], '.4g')} px, σ0 {_fmt(rep['sigma0'], '.4g')}, "
+        f"leave-one-out RMS {_fmt(rep['leave_one_out_rms'], '.4g')} px"
+    )
+    if rep["qgis_rows"]:
+        console.print(f"QGIS file with {rep['qgis_rows']} source rows")
