@@ -30,7 +30,6 @@ from rectify.warp import (
     OutputGrid,
     parse_background,
     reduction_factor,
-    scale_matrix,
     warp_array,
 )
 
@@ -301,7 +300,7 @@ def warp_file(
         factor = reduction_factor(image_from_grid, (grid.height, grid.width),
                                   valid_sign=valid_sign)
     img = raster.read_image(image_path, ignore_exif=options.ignore_exif, reduce=factor)
-    matrix = scale_matrix(img.scale) @ image_from_grid
+    matrix = img.reduced_from_full @ image_from_grid
     pixels = warp_array(
         img.pixels, matrix, (grid.height, grid.width), interp=options.interp,
         background=parse_background(options.background), valid_sign=valid_sign,

@@ -34,6 +34,7 @@ import cv2
 import numpy as np
 
 from rectify.errors import DegenerateError, InputError, OutputError
+from rectify.raster import premultiply, unpremultiply
 
 __all__ = [
     "OutputGrid",
@@ -41,7 +42,6 @@ __all__ = [
     "DEFAULT_MAX_PIXELS",
     "warp_array",
     "parse_background",
-    "scale_matrix",
     "local_scale",
     "reduction_factor",
     "translation",
@@ -193,17 +193,6 @@ def translation(dx: float, dy: float) -> np.ndarray:
     return np.array([[1.0, 0.0, dx], [0.0, 1.0, dy], [0.0, 0.0, 1.0]])
 
 
-def scale_matrix(scale: float) -> np.ndarray:
-    """``reduced_from_full`` for a source reduced by ``scale`` with pixel centres at integers.
-
-    A reduced pixel covers ``scale × scale`` full pixels, so full coordinate ``c`` is at
-    reduced coordinate ``(c + 0.5) / scale - 0.5``.
-    """
-    s = float(scale)
-    off = 0.5 / s - 0.5
-    return np.array([[1.0 / s, 0.0, off], [0.0, 1.0 / s, off], [0.0, 0.0, 1.0]])
-
-
 def _apply(H: np.ndarray, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Apply a 3x3 homography to (N, 2) points; returns the points and their weights ``w``."""
     h = pts @ H[:, :2].T + H[:, 2]
@@ -351,10 +340,10 @@ def warp_array(
         full = _full_value(src.dtype)
         work = np.dstack([work, np.full(src.shape[:2], full, dtype=src.dtype)])
     elif has_alpha:
-        work = _premultiply(src)
+        work = premultiply(src)
     out_channels = 1 if work.ndim == 2 else work.shape[2]
     out = np.empty((out_h, out_w) if out_channels == 1 else (out_h, out_w, out_channels),
-                   dtype=src.dtype)
+                   dtype=work.dtype)
     border = _border_value(background if not (add_alpha or has_alpha) else None,
                            out_channels, src.dtype)
     flags = INTERPOLATIONS[interp] | cv2.WARP_INVERSE_MAP
@@ -402,7 +391,7 @@ def warp_array(
                 res[beyond] = _fill(border, out_channels, src.dtype)
             block[...] = res.reshape(block.shape)
     if has_alpha:
-        out = _unpremultiply(out)
+        out = unpremultiply(out, dtype=src.dtype)
     return out
 
 
@@ -414,23 +403,3 @@ def _fill(border, channels: int, dtype):
     return values[0] if channels == 1 else values
 
 
-def _premultiply(bgra: np.ndarray) -> np.ndarray:
-    full = _full_value(bgra.dtype)
-    a = bgra[..., 3:4].astype(np.float32) / full
-    out = bgra.astype(np.float32)
-    out[..., :3] *= a
-    if np.issubdtype(bgra.dtype, np.integer):
-        return np.round(out).astype(bgra.dtype)
-    return out
-
-
-def _unpremultiply(bgra: np.ndarray) -> np.ndarray:
-    full = _full_value(bgra.dtype)
-    out = bgra.astype(np.float32)
-    a = out[..., 3:4]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        colour = np.where(a > 0, out[..., :3] * (full / np.maximum(a, 1e-30)), 0.0)
-    out[..., :3] = colour
-    if np.issubdtype(bgra.dtype, np.integer):
-        return np.clip(np.round(out), 0, full).astype(bgra.dtype)
-    return out

@@ -12,7 +12,6 @@ from rectify.warp import (
     local_scale,
     parse_background,
     reduction_factor,
-    scale_matrix,
     warp_array,
 )
 
@@ -186,17 +185,3 @@ def test_local_scale_and_reduction_factor():
     # a perspective grid is reduced only by what its finest part allows
     Hp = np.array([[6.0, 0, 0], [0, 6.0, 0], [0.05, 0, 1.0]])
     assert reduction_factor(Hp, (100, 100)) == 1
-
-
-def test_scale_matrix_centres():
-    """Reduced by 4, full pixel centre 1.5 (between pixels 1 and 2 of the first block)
-    is at reduced coordinate 0: the centre of the first reduced pixel."""
-    S = scale_matrix(4)
-    np.testing.assert_allclose(S @ [1.5, 1.5, 1], [0, 0, 1])
-    np.testing.assert_allclose(S @ [5.5, 9.5, 1], [1, 2, 1])
-    src = texture(400, 400)
-    reduced = cv2.resize(src, (100, 100), interpolation=cv2.INTER_AREA)
-    H = np.diag([4.0, 4.0, 1.0]) @ np.array([[1, 0, 0.375], [0, 1, 0.375], [0, 0, 1]])
-    via_reduced = warp_array(reduced, S @ H, (100, 100))
-    direct = cv2.resize(src, (100, 100), interpolation=cv2.INTER_AREA)
-    assert np.abs(via_reduced.astype(int) - direct)[2:-2, 2:-2].max() <= 2
