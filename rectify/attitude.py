@@ -63,6 +63,11 @@ each angle moves on from where it was: no 2π and no π jumps, only the small ch
 one time step. The roots are taken one after the other, and each uses the cosine of the
 one before, which selects matching branches (see :class:`Simulator`).
 
+The seed's procedures check out against the matrices: ``MatObj3Da`` and ``MatObj3Db`` are
+``A41ᵀ`` and ``B41ᵀ`` (here ``rotation.aircraft_a(...).T`` and ``aircraft_b(...).T``), the
+rate equations of ``Integ`` are :func:`rate_matrix_a` and :func:`rate_matrix_b`, and every
+``Atan3`` call's arguments give the angle assigned (see ``_b_from_o`` and ``_a_from_o``).
+
 Near the *derived* sequence's own singularity (a 90° bank in level flight for B, the
 vertical for A) its first and last angles turn by up to π within a few steps, and the
 three independent branch choices can stop belonging together. Each step therefore checks
@@ -562,14 +567,14 @@ class Simulator:
             T[2] -= self._yaw_rate * math.sin(roll) * math.cos(pitch)
 
         jx, jy, jz = self._inertia
-        wx, wy, wz = w
-        gyroscopic = np.array([(jy - jz) * wy * wz, (jz - jx) * wz * wx, (jx - jy) * wx * wy])
-        w_new = w + self._dt * (gyroscopic + T) / self._inertia
-
-        if mode_a:
-            a_new = np.asarray(self._a) + self._dt * (rate_matrix_a(*self._a) @ w_new)
-        else:
-            b_new = np.asarray(self._b) + self._dt * (rate_matrix_b(*self._b) @ w_new)
+        wx, wy, wz = (float(v) for v in w)
+        with np.errstate(over="ignore", invalid="ignore"):
+            gyroscopic = np.array([(jy - jz) * wy * wz, (jz - jx) * wz * wx, (jx - jy) * wx * wy])
+            w_new = w + self._dt * (gyroscopic + T) / self._inertia
+            if mode_a:
+                a_new = np.asarray(self._a) + self._dt * (rate_matrix_a(*self._a) @ w_new)
+            else:
+                b_new = np.asarray(self._b) + self._dt * (rate_matrix_b(*self._b) @ w_new)
         integrated = a_new if mode_a else b_new
         if not (np.all(np.isfinite(w_new)) and np.all(np.isfinite(integrated))):
             raise DegenerateError(
