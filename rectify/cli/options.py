@@ -9,12 +9,12 @@ import typer
 
 InputImage = Annotated[
     Path,
-    typer.Argument(exists=True, dir_okay=False, readable=True, help="Source image.",
+    typer.Argument(help="Source image.",
                    show_default=False),
 ]
 PointsFile = Annotated[
     Path,
-    typer.Argument(exists=True, dir_okay=False, readable=True, show_default=False,
+    typer.Argument(show_default=False,
                    help="Control points: .csv (col,row,x,y[,name][,enabled]), .json or "
                         "QGIS .points."),
 ]
@@ -90,3 +90,21 @@ def parse_size(text: str | None) -> tuple[int, int | None] | None:
         raise typer.BadParameter(f"expected W or WxH in positive pixels, got {text!r}",
                                  param_hint="--size")
     return (values[0], values[1] if len(values) == 2 else None)
+
+
+Robust = Annotated[
+    str | None,
+    typer.Option("--robust", help="Reject blunders among many control points: 'snooping' "
+                 "(Baarda's data snooping, one point at a time) or 'ransac'. Rejected points "
+                 "are listed in the report.", show_default=False),
+]
+Refine = Annotated[
+    bool, typer.Option("--refine", help="Refine the linear fit on the geometric image error.")
+]
+
+
+def check_robust(robust: str | None) -> str | None:
+    if robust is not None and robust not in ("snooping", "ransac"):
+        raise typer.BadParameter(f"expected 'snooping' or 'ransac', got {robust!r}",
+                                 param_hint="--robust")
+    return robust

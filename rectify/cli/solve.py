@@ -22,11 +22,8 @@ def _fmt(v, spec=".3f") -> str:
 def solve_cli(
     points: opt.PointsFile,
     as_json: Annotated[bool, typer.Option("--json", help="Print the report as JSON.")] = False,
-    refine: Annotated[bool, typer.Option(
-        "--refine", help="Refine the linear fit on the geometric image error.")] = False,
-    robust: Annotated[str | None, typer.Option(
-        "--robust", help="Reject blunders: 'snooping' (Baarda's data snooping, one point at "
-        "a time) or 'ransac'.", show_default=False)] = None,
+    refine: opt.Refine = False,
+    robust: opt.Robust = None,
 ) -> None:
     """Fit the 8-parameter (2D object points) or 11-parameter (3D) mapping and report it.
 
@@ -38,11 +35,8 @@ def solve_cli(
     from rectify import points as points_io
     from rectify.pipeline import fit_points, solve_report
 
-    if robust is not None and robust not in ("snooping", "ransac"):
-        raise typer.BadParameter(f"expected 'snooping' or 'ransac', got {robust!r}",
-                                 param_hint="--robust")
     pts = points_io.read(points)
-    mapping = fit_points(pts, refine=refine, robust=robust)
+    mapping = fit_points(pts, refine=refine, robust=opt.check_robust(robust))
     report = solve_report(pts, mapping)
     if as_json:
         typer.echo(json.dumps(report, indent=2))

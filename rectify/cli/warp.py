@@ -35,11 +35,8 @@ def warp_cli(
     overlay: Annotated[Path | None, typer.Option(
         "--overlay", help="Write the source with control points, exaggerated residuals and "
         "the rectified area outlined (PNG/JPEG).", show_default=False)] = None,
-    refine: Annotated[bool, typer.Option(
-        "--refine", help="Refine the fit on the geometric image error.")] = False,
-    robust: Annotated[bool, typer.Option(
-        "--robust", help="Reject blunders among many control points (listed in the "
-        "report).")] = False,
+    refine: opt.Refine = False,
+    robust: opt.Robust = None,
     quality: opt.Quality = None,
     max_pixels: opt.MaxPixels = 500.0,
     ignore_exif: opt.IgnoreExif = False,
@@ -63,7 +60,8 @@ def warp_cli(
     )
     result = rectify_file(
         image, points, output, extent=opt.parse_extent(extent), resolution=resolution,
-        size=opt.parse_size(size), options=options, refine=refine, robust=robust,
+        size=opt.parse_size(size), options=options, refine=refine,
+        robust=opt.check_robust(robust),
         report=report, overlay=overlay,
     )
     g = result.grid

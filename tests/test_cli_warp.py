@@ -1,0 +1,365 @@
+"""`rectify solve` and `rectify warp` end to end, on real files through OpenCV's codecs."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import cv2
+import numpy as np
+import pytest
+from conftest import PlaneScene, invoke, psnr, smooth_texture, write_csv
+
+from rectify import points as points_io
+
+# --- the main job ---------------------------------------------------------------------
+
+
+def test_facade_rectified_matches_texture(tmp_path, runner, facade_scene):
+    scene = facade_scene
+    img = tmp_path / "facade.png"
+    cv2.imwrite(str(img), scene.image)
+    obj, im = scene.control_points(8)
+    pts = write_csv(tmp_path / "facade.csv", obj, im)
+    out = tmp_path / "out.png"
+    r = invoke(runner, "warp", img, pts, "-o", out, "--resolution", "0.01",
+               "--extent", "0,0,6,4")
+    assert r.exit_code == 0, r.stderr
+    got = cv2.imread(str(out), cv2.IMREAD_UNCHANGED)
+    assert got.shape == scene.texture.shape
+    inner = (slice(10, -10), slice(10, -10))
+    assert psnr(got[inner], scene.texture[inner]) > 30
+    # a one-texel shift of the truth must be clearly worse (the test sees misregistration)
+    shifted = np.roll(scene.texture, 1, axis=1)
+    assert psnr(got[inner], shifted[inner]) < psnr(got[inner], scene.texture[inner]) - 3
+
+
+def test_skimage_text_example(tmp_path, runner):
+    """scikit-image's gallery example: the same four corners through ``skimage.transform
+    .warp`` and through ``rectify warp``; the extent puts our pixel centres on skimage's
+    integer output coordinates."""
+    from skimage import data, transform
+
+    text = data.text()
+    src = np.array([[0, 0], [0, 50], [300, 50], [300, 0]], dtype=float)
+    dst = np.array([[155, 15], [65, 40], [260, 130], [360, 95]], dtype=float)
+    tform = transform.ProjectiveTransform.from_estimate(src, dst)
+    ref = transform.warp(text, tform, output_shape=(50, 300), order=1, preserve_range=True)
+    img = tmp_path / "text.png"
+    cv2.imwrite(str(img), text)
+    obj = np.column_stack([src[:, 0], -src[:, 1]])  # object y up
+    pts = write_csv(tmp_path / "text.csv", obj, dst)
+    out = tmp_path / "text_rect.png"
+    r = invoke(runner, "warp", img, pts, "-o", out, "--extent", "-0.5,-49.5,299.5,0.5",
+               "--resolution", "1")
+    assert r.exit_code == 0, r.stderr
+    got = cv2.imread(str(out), cv2.IMREAD_UNCHANGED)
+    assert got.shape == (50, 300)
+    assert psnr(got, ref) >= 33
+
+
+def test_default_grid_keeps_source_sampling(tmp_path, runner, facade_scene):
+    img = tmp_path / "facade.png"
+    cv2.imwrite(str(img), facade_scene.image)
+    obj, im = facade_scene.control_points(6)
+    pts = write_csv(tmp_path / "f.csv", obj, im)
+    report = tmp_path / "report.json"
+    out = tmp_path / "out.png"
+    r = invoke(runner, "warp", img, pts, "-o", out, "--report", report)
+    assert r.exit_code == 0, r.stderr
+    doc = json.loads(report.read_text())
+    # ~87 image pixels per metre on this façade: about 1.15 cm per pixel
+    assert 0.009 < doc["grid"]["resolution"] < 0.014
+    lo, hi = obj.min(axis=0), obj.max(axis=0)
+    assert doc["grid"]["extent"][0] == pytest.approx(lo[0])
+    assert doc["grid"]["extent"][3] == pytest.approx(hi[1])
+    assert doc["adjustment"]["rms"] < 1e-6
+    assert doc["adjustment"]["model"] == "8-parameter"
+
+
+def test_map_utm_world_file_and_prj(tmp_path, runner):
+    """A map in UTM coordinates: the world file carries the centre of the upper-left pixel
+    and the .prj the CRS of the points file."""
+    tex = smooth_texture(300, 400, seed=5)
+    origin = (500000.0, 5400000.0)
+    res = 5.0  # 5 m texels: 2000 m x 1500 m
+    H_map = np.array([[0.35, 0.02, 0.0], [0.01, -0.34, 0.0], [0.0, 0.0, 1.0]])
+    shift = np.array([[1, 0, -origin[0]], [0, 1, -origin[1]], [0, 0, 1]], float)
+    H = np.array([[1, 0, 40.0], [0, 1, 560.0], [0, 0, 1]]) @ H_map @ shift
+    scene = PlaneScene(H, tex, res, (800, 620), origin=origin)
+    obj, im = scene.control_points(9, seed=4)
+    crs = 'PROJCS["ETRS89 / UTM zone 32N",GEOGCS["ETRS89"],UNIT["metre",1]]'
+    cp = points_io.ControlPoints(image=im, object=obj, crs=crs)
+    points_io.write(cp, tmp_path / "map.points")
+    img = tmp_path / "map.jpg"
+    cv2.imwrite(str(img), scene.image, [cv2.IMWRITE_JPEG_QUALITY, 95])
+    out = tmp_path / "map_rect.tif"
+    ext = ",".join(repr(v) for v in scene.extent)
+    r = invoke(runner, "warp", img, tmp_path / "map.points", "-o", out, "--resolution", "5",
+               "--extent", ext, "--world-file")
+    assert r.exit_code == 0, r.stderr
+    lines = (tmp_path / "map_rect.tfw").read_text().split()
+    np.testing.assert_allclose([float(v) for v in lines],
+                               [5.0, 0.0, 0.0, -5.0, origin[0] + 2.5, origin[1] + 1500 - 2.5])
+    assert (tmp_path / "map_rect.prj").read_text().strip() == crs
+    got = cv2.imread(str(out), cv2.IMREAD_UNCHANGED)
+    inner = (slice(8, -8), slice(8, -8))
+    assert psnr(got[inner], tex[inner]) > 28
+
+
+def test_qgis_points_give_the_same_output_as_csv(tmp_path, runner, facade_scene):
+    img = tmp_path / "f.png"
+    cv2.imwrite(str(img), facade_scene.image)
+    obj, im = facade_scene.control_points(7)
+    csv = write_csv(tmp_path / "f.csv", obj, im)
+    points_io.write(points_io.read(csv), tmp_path / "f.points")
+    outs = []
+    for name, pts in (("a.png", csv), ("b.png", tmp_path / "f.points")):
+        r = invoke(runner, "warp", img, pts, "-o", tmp_path / name, "--resolution", "0.02")
+        assert r.exit_code == 0, r.stderr
+        outs.append((tmp_path / name).read_bytes())
+    assert outs[0] == outs[1]
+
+
+def test_sixteen_bit_and_alpha(tmp_path, runner, facade_scene):
+    img16 = tmp_path / "f16.png"
+    cv2.imwrite(str(img16), facade_scene.image.astype(np.uint16) * 257)
+    obj, im = facade_scene.control_points(6)
+    pts = write_csv(tmp_path / "f.csv", obj, im)
+    out = tmp_path / "o16.png"
+    assert invoke(runner, "warp", img16, pts, "-o", out, "--resolution", "0.02").exit_code == 0
+    got = cv2.imread(str(out), cv2.IMREAD_UNCHANGED)
+    assert got.dtype == np.uint16 and got.shape[2] == 3
+    assert got.max() > 255
+    out_a = tmp_path / "oa.png"
+    r = invoke(runner, "warp", img16, pts, "-o", out_a, "--resolution", "0.1",
+               "--extent", "-30,-30,36,34", "--background", "transparent")
+    assert r.exit_code == 0, r.stderr
+    got = cv2.imread(str(out_a), cv2.IMREAD_UNCHANGED)
+    assert got.shape[2] == 4 and got.dtype == np.uint16
+    assert got[0, 0, 3] == 0 and got[got.shape[0] // 2, got.shape[1] // 2, 3] == 65535
+
+
+def test_exif_orientation_6(tmp_path, runner, facade_scene):
+    """A JPEG stored rotated with EXIF orientation 6: the control points refer to the
+    image as shown, so the result equals that of the upright file."""
+    from PIL import Image
+
+    upright = facade_scene.image
+    stored = np.ascontiguousarray(np.rot90(upright, k=1))  # shown after a 90° cw turn
+    pil = Image.fromarray(cv2.cvtColor(stored, cv2.COLOR_BGR2RGB))
+    exif = Image.Exif()
+    exif[0x0112] = 6
+    rotated = tmp_path / "rot.jpg"
+    pil.save(rotated, quality=98, exif=exif)
+    plain = tmp_path / "plain.png"
+    cv2.imwrite(str(plain), upright)
+    obj, im = facade_scene.control_points(6)
+    pts = write_csv(tmp_path / "f.csv", obj, im)
+    a, b = tmp_path / "a.png", tmp_path / "b.png"
+    assert invoke(runner, "warp", plain, pts, "-o", a, "--resolution", "0.02").exit_code == 0
+    assert invoke(runner, "warp", rotated, pts, "-o", b, "--resolution", "0.02").exit_code == 0
+    ga, gb = cv2.imread(str(a)), cv2.imread(str(b))
+    assert psnr(ga[5:-5, 5:-5], gb[5:-5, 5:-5]) > 30
+    c = tmp_path / "c.png"
+    r = invoke(runner, "warp", rotated, pts, "-o", c, "--resolution", "0.02", "--ignore-exif")
+    if r.exit_code == 0:  # the stored frame does not show the façade where the points say
+        assert psnr(ga[5:-5, 5:-5], cv2.imread(str(c))[5:-5, 5:-5]) < 20
+
+
+def test_very_wide_output(tmp_path, runner, facade_scene):
+    img = tmp_path / "f.png"
+    cv2.imwrite(str(img), facade_scene.image)
+    obj, im = facade_scene.control_points(6)
+    pts = write_csv(tmp_path / "f.csv", obj, im)
+    out = tmp_path / "wide.png"
+    r = invoke(runner, "warp", img, pts, "-o", out, "--size", "40000",
+               "--extent", "0,1.9,6,2.0")
+    assert r.exit_code == 0, r.stderr
+    got = cv2.imread(str(out), cv2.IMREAD_UNCHANGED)
+    assert got.shape[1] == 40000 and got.shape[0] == 667
+    assert got[300, 39000].any() and got[300, 100].any()
+
+
+def test_horizon_is_background(tmp_path, runner):
+    """A ground plane photographed towards its horizon: output pixels beyond the horizon
+    are background, never mirrored content."""
+    tex = smooth_texture(200, 200, seed=9)
+    # the horizon 1 + 0.1 y = 0 is the line y = -10
+    H = np.array([[50.0, 0, 300.0], [0, -20.0, 200.0], [0, 0.1, 1.0]])
+    scene = PlaneScene(H, tex, 0.05, (600, 400))
+    obj, im = scene.control_points(6)
+    img = tmp_path / "ground.png"
+    cv2.imwrite(str(img), np.full((400, 600, 3), 180, np.uint8))
+    pts = write_csv(tmp_path / "g.csv", obj, im)
+    out = tmp_path / "g.png"
+    r = invoke(runner, "warp", img, pts, "-o", out, "--extent", "0,-20,10,10",
+               "--resolution", "0.1", "--background", "0,0,255")
+    assert r.exit_code == 0, r.stderr
+    got = cv2.imread(str(out))
+    rows_beyond = got[-95:]  # y < -10.5
+    assert (rows_beyond == [255, 0, 0]).all()
+    assert (got[:50] == 180).all()
+
+
+def test_overlay_is_written(tmp_path, runner, facade_scene):
+    img = tmp_path / "f.png"
+    cv2.imwrite(str(img), facade_scene.image)
+    obj, im = facade_scene.control_points(6)
+    im[2] += [3.0, -2.0]  # a visible residual
+    pts = write_csv(tmp_path / "f.csv", obj, im)
+    ov = tmp_path / "overlay.png"
+    r = invoke(runner, "warp", img, pts, "-o", tmp_path / "o.png", "--overlay", ov)
+    assert r.exit_code == 0, r.stderr
+    pic = cv2.imread(str(ov))
+    assert pic.shape == facade_scene.image.shape
+    red = (pic[..., 2] > 200) & (pic[..., 1] < 60) & (pic[..., 0] < 60)
+    assert red.sum() > 50  # residual arrows drawn
+
+
+# --- solve -----------------------------------------------------------------------------
+
+
+def test_solve_json_and_table(tmp_path, runner, facade_scene):
+    obj, im = facade_scene.control_points(14)
+    rng = np.random.default_rng(2)
+    im = im + rng.normal(0, 0.5, im.shape)
+    im[5] += [12.0, -9.0]  # a blunder
+    pts = write_csv(tmp_path / "f.csv", obj, im, enabled=[1] * 13 + [0])
+    r = invoke(runner, "solve", pts, "--json")
+    assert r.exit_code == 0, r.stderr
+    doc = json.loads(r.stdout)
+    for key in ("model", "matrix", "params", "rms", "sigma0", "redundancy", "points"):
+        assert key in doc
+    assert doc["redundancy"] == 2 * 13 - 8
+    assert doc["worst"]["name"] == "P6"
+    assert [p["enabled"] for p in doc["points"]][-1] is False
+    r = invoke(runner, "solve", pts)
+    assert r.exit_code == 0
+    assert "P6" in r.stdout and "blunder?" in r.stdout and "redundancy 18" in r.stdout
+    r = invoke(runner, "solve", pts, "--json", "--robust", "snooping")
+    doc = json.loads(r.stdout)
+    assert doc["rejected"] == ["P6"]
+
+
+# --- bad input: one error line, exit 1, no output file ---------------------------------
+
+
+def _bad(runner, tmp_path, args, match, code=1):
+    before = set(tmp_path.iterdir())
+    r = invoke(runner, *args)
+    assert r.exit_code == code, (r.exit_code, r.stdout, r.stderr)
+    lines = r.stderr.strip().splitlines()
+    if code == 1:
+        assert len(lines) == 1 and lines[0].startswith("error: "), r.stderr
+        assert match in lines[0], lines[0]
+        assert "Traceback" not in r.stderr
+    assert set(tmp_path.iterdir()) == before, "an output file appeared"
+
+
+@pytest.fixture
+def good(tmp_path, facade_scene):
+    img = tmp_path / "f.png"
+    cv2.imwrite(str(img), facade_scene.image)
+    obj, im = facade_scene.control_points(6)
+    pts = write_csv(tmp_path / "f.csv", obj, im)
+    return img, pts, obj, im
+
+
+def test_missing_image(tmp_path, runner, good):
+    _, pts, _, _ = good
+    _bad(runner, tmp_path, ["warp", tmp_path / "nope.jpg", pts, "-o", tmp_path / "o.png"],
+         "nope.jpg")
+
+
+def test_corrupt_image(tmp_path, runner, good):
+    _, pts, _, _ = good
+    bad = tmp_path / "bad.jpg"
+    bad.write_bytes(b"\xff\xd8\xff\xe0 not really a jpeg" * 10)
+    _bad(runner, tmp_path, ["warp", bad, pts, "-o", tmp_path / "o.png"], "bad.jpg")
+
+
+def test_three_points(tmp_path, runner, good):
+    img, _, obj, im = good
+    pts = write_csv(tmp_path / "three.csv", obj[:3], im[:3])
+    _bad(runner, tmp_path, ["warp", img, pts, "-o", tmp_path / "o.png"], "at least 4")
+
+
+def test_collinear_points(tmp_path, runner, good):
+    img, _, _, _ = good
+    obj = np.array([[0, 0], [1, 1], [2, 2], [3, 3], [4, 4.0]])
+    im = obj * 50 + 100
+    pts = write_csv(tmp_path / "col.csv", obj, im)
+    _bad(runner, tmp_path, ["warp", img, pts, "-o", tmp_path / "o.png"], "collinear")
+
+
+def test_nan_in_points(tmp_path, runner, good):
+    img, _, obj, im = good
+    pts = tmp_path / "nan.csv"
+    write_csv(pts, obj, im)
+    text = pts.read_text().splitlines()
+    text[3] = text[3].rsplit(",", 1)[0] + ",nan"
+    pts.write_text("\n".join(text) + "\n")
+    _bad(runner, tmp_path, ["warp", img, pts, "-o", tmp_path / "o.png"], "line 4")
+
+
+def test_missing_column(tmp_path, runner, good):
+    img, _, _, _ = good
+    pts = tmp_path / "nocol.csv"
+    pts.write_text("col,row,x\n1,2,3\n")
+    _bad(runner, tmp_path, ["warp", img, pts, "-o", tmp_path / "o.png"], "'y'")
+
+
+def test_huge_output(tmp_path, runner, good):
+    img, pts, _, _ = good
+    _bad(runner, tmp_path, ["warp", img, pts, "-o", tmp_path / "o.png", "--resolution",
+                            "0.00001"], "MP")
+
+
+def test_existing_output_is_kept(tmp_path, runner, good):
+    img, pts, _, _ = good
+    out = tmp_path / "o.png"
+    out.write_bytes(b"keep me")
+    _bad(runner, tmp_path, ["warp", img, pts, "-o", out, "--resolution", "0.05"], "--overwrite")
+    assert out.read_bytes() == b"keep me"
+    r = invoke(runner, "warp", img, pts, "-o", out, "--resolution", "0.05", "--overwrite")
+    assert r.exit_code == 0 and out.read_bytes() != b"keep me"
+
+
+def test_output_may_not_be_input(tmp_path, runner, good):
+    img, pts, _, _ = good
+    _bad(runner, tmp_path, ["warp", img, pts, "-o", img, "--overwrite"], "input")
+
+
+def test_transparent_jpeg_refused(tmp_path, runner, good):
+    img, pts, _, _ = good
+    _bad(runner, tmp_path, ["warp", img, pts, "-o", tmp_path / "o.jpg", "--background",
+                            "transparent"], "alpha")
+
+
+def test_3d_points_point_to_ortho(tmp_path, runner, good):
+    img, _, _, _ = good
+    pts = tmp_path / "p3.csv"
+    pts.write_text("col,row,x,y,z\n" + "\n".join(
+        f"{10 * i},{7 * i * i},{i},{i * i % 5},{i % 3}" for i in range(7)) + "\n")
+    _bad(runner, tmp_path, ["warp", img, pts, "-o", tmp_path / "o.png"], "rectify ortho")
+
+
+def test_usage_error_exit_2(tmp_path, runner, good):
+    img, pts, _, _ = good
+    _bad(runner, tmp_path, ["warp", img, pts, "-o", tmp_path / "o.png", "--size", "abc"],
+         "", code=2)
+    _bad(runner, tmp_path, ["warp", img, pts, "-o", tmp_path / "o.png", "--size", "10",
+                            "--resolution", "1"], "", code=2)
+
+
+def test_console_script_no_traceback(tmp_path, good):
+    """Through the real entry point: one line, exit 1; --debug shows the traceback."""
+    img, _, _, _ = good
+    cmd = [sys.executable, "-m", "rectify", "solve", str(tmp_path / "missing.csv")]
+    p = subprocess.run(cmd, capture_output=True, text=True)
+    assert p.returncode == 1
+    assert p.stderr.startswith("error: ") and len(p.stderr.strip().splitlines()) == 1
+    p = subprocess.run(cmd[:3] + ["--debug"] + cmd[3:], capture_output=True, text=True)
+    assert p.returncode == 1 and "Traceback" in p.stderr
