@@ -51,12 +51,14 @@ header bytes instead. Unreadable or garbage EXIF gives an empty :class:`Exif`.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import io
 import math
 import os
 import struct
-from collections.abc import Callable, Sequence
+import threading
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 
 import cv2
@@ -371,10 +373,11 @@ class _Probe:
     exif: Exif = Exif()
     size: tuple[int, int] | None = None  # stored (width, height) from the header
     jpeg_frame: _JpegFrame | None = None
-    jpeg_truncated: bool = False
+    truncated: str | None = None  # why the file is known to be cut short
     tiff_orientation: tuple[str, _Entry] | None = None  # IFD0 orientation entry of a TIFF
 
 
+_JPEG_NO_EOI = "truncated JPEG: no end-of-image marker"
 _SOF_MARKERS = frozenset(range(0xC0, 0xD0)) - {0xC4, 0xC8, 0xCC}
 _JPEG_STANDALONE = frozenset(range(0xD0, 0xD8)) | {0x01, 0xD8}
 _JPEG_TAIL_BYTES = 1 << 20
@@ -396,7 +399,7 @@ def _scan_jpeg(f: io.BufferedIOBase, size: int) -> _Probe:
             byte = f.read(1)
             if not byte:
                 return _Probe("jpeg", _parse_exif_block(exif_block), jpeg_frame=frame,
-                              jpeg_truncated=True)
+                              truncated=_JPEG_NO_EOI)
             marker = byte[0]
         pos = f.tell()
         if marker in _JPEG_STANDALONE:
@@ -421,11 +424,12 @@ def _scan_jpeg(f: io.BufferedIOBase, size: int) -> _Probe:
             scan_start = pos + length
             break
         pos += length
-    truncated = False
+    truncated = None
     if scan_start is not None:
         tail_start = max(scan_start, size - _JPEG_TAIL_BYTES)
         f.seek(tail_start)
-        truncated = b"\xff\xd9" not in f.read()
+        if b"\xff\xd9" not in f.read():
+            truncated = _JPEG_NO_EOI
     size = (frame.width, frame.height) if frame and frame.width and frame.height else None
     return _Probe("jpeg", _parse_exif_block(exif_block), size, frame, truncated)
 
@@ -437,15 +441,14 @@ def _scan_png(f: io.BufferedIOBase, size: int) -> _Probe:
     while pos + 8 <= size:
         f.seek(pos)
         length, ctype = struct.unpack(">I4s", f.read(8))
+        if ctype == b"IEND":
+            return _Probe("png", exif, dims)
         if ctype == b"IHDR" and length >= 8:
             dims = struct.unpack(">II", f.read(8))
-        elif ctype == b"eXIf":
+        elif ctype == b"eXIf" and exif == Exif():
             exif = _parse_exif_block(f.read(min(length, _CHUNK_CAP)))
-            break
-        elif ctype == b"IEND":
-            break
         pos += 12 + length
-    return _Probe("png", exif, dims)
+    return _Probe("png", exif, dims, truncated="truncated PNG: no IEND chunk")
 
 
 def _webp_size(fourcc: bytes, data: bytes) -> tuple[int, int] | None:
@@ -716,6 +719,34 @@ _REDUCED_GREY = {2: cv2.IMREAD_REDUCED_GRAYSCALE_2, 4: cv2.IMREAD_REDUCED_GRAYSC
                  8: cv2.IMREAD_REDUCED_GRAYSCALE_8}
 
 
+_quiet_lock = threading.Lock()
+_quiet_depth = 0
+_quiet_saved_level = 0
+
+
+@contextlib.contextmanager
+def _quiet_opencv() -> Iterator[None]:
+    """Silence OpenCV's log (codec warnings and errors) while a codec runs.
+
+    Failures become rectify errors with their own message; the command line promises a
+    single ``error:`` line. Nested and concurrent uses restore the level once, at the end.
+    """
+    global _quiet_depth, _quiet_saved_level
+    logging = cv2.utils.logging
+    with _quiet_lock:
+        if _quiet_depth == 0:
+            _quiet_saved_level = logging.getLogLevel()
+            logging.setLogLevel(logging.LOG_LEVEL_SILENT)
+        _quiet_depth += 1
+    try:
+        yield
+    finally:
+        with _quiet_lock:
+            _quiet_depth -= 1
+            if _quiet_depth == 0:
+                logging.setLogLevel(_quiet_saved_level)
+
+
 def _cannot_decode(path: Path, why: str = "unsupported format or corrupt file") -> InputError:
     return InputError(f"cannot decode {path} as an image ({why})")
 
@@ -731,9 +762,11 @@ def _decode(path: Path, flags: int, probe: _Probe) -> np.ndarray:
             fmt = {3: "H", 4: "I"}.get(entry.type)
             if fmt is not None and entry.count == 1:
                 struct.pack_into(bo + fmt, data, entry.field_offset, 1)
-            pixels = cv2.imdecode(np.frombuffer(data, np.uint8), flags)
+            with _quiet_opencv():
+                pixels = cv2.imdecode(np.frombuffer(data, np.uint8), flags)
         else:
-            pixels = cv2.imread(os.fspath(path), flags)
+            with _quiet_opencv():
+                pixels = cv2.imread(os.fspath(path), flags)
     except cv2.error:
         pixels = None
     except OSError as e:
@@ -801,8 +834,8 @@ def read_image(path: str | os.PathLike, *, ignore_exif: bool = False, reduce: in
     if reduce not in REDUCTIONS or isinstance(reduce, bool):
         raise InputError(f"reduce must be one of 1, 2, 4, 8, got {reduce!r}")
     probe = _probe(path)
-    if probe.jpeg_truncated:
-        raise _cannot_decode(path, "truncated JPEG: no end-of-image marker")
+    if probe.truncated:
+        raise _cannot_decode(path, probe.truncated)
     frame = probe.jpeg_frame
     by_decoder = (reduce > 1 and frame is not None and frame.precision == 8
                   and frame.height > 0 and frame.width > 0)
@@ -860,8 +893,8 @@ def image_size(path: str | os.PathLike, *, ignore_exif: bool = False) -> tuple[i
     """
     path = Path(path)
     probe = _probe(path)
-    if probe.jpeg_truncated:
-        raise _cannot_decode(path, "truncated JPEG: no end-of-image marker")
+    if probe.truncated:
+        raise _cannot_decode(path, probe.truncated)
     if probe.size is not None:
         width, height = probe.size
     else:
@@ -976,7 +1009,7 @@ def write_image(path: str | os.PathLike, pixels: np.ndarray, *, overwrite: bool 
     path = Path(path)
     pixels = np.asarray(pixels)
     params = _write_params(path, pixels, quality)
-    with atomic_output(path, overwrite) as tmp:
+    with atomic_output(path, overwrite) as tmp, _quiet_opencv():
         try:
             ok = cv2.imwrite(os.fspath(tmp), pixels, params)
         except cv2.error as e:

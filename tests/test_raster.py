@@ -1,0 +1,713 @@
+"""Tests of rectify.raster: real files through OpenCV, EXIF against Pillow, geometry of
+reduced decoding, world files, premultiplied alpha and the error messages."""
+
+import math
+import struct
+
+import cv2
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from PIL import Image as PILImage
+from PIL import ImageOps, TiffImagePlugin
+
+from rectify import raster
+from rectify.errors import DegenerateError, FileFormatError, InputError, OutputError
+
+RNG_SEED = 20261214
+
+
+def rng(offset=0):
+    return np.random.default_rng(RNG_SEED + offset)
+
+
+def random_pixels(shape, dtype, offset=0):
+    g = rng(offset)
+    if np.dtype(dtype).kind == "f":
+        return g.random(shape, dtype=np.float32)
+    return g.integers(0, np.iinfo(dtype).max, size=shape, endpoint=True, dtype=dtype)
+
+
+def folder_is(tmp_path, names):
+    """Assert the folder holds exactly ``names``: nothing partial, no temporary file."""
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(names)
+
+
+def gaussian_blob(height, width, cx, cy, sigma=5.0):
+    y, x = np.mgrid[0:height, 0:width]
+    return np.exp(-((x - cx) ** 2 + (y - cy) ** 2) / (2 * sigma**2))
+
+
+def centroid(channel, background):
+    """Intensity-weighted centre ``(col, row)`` above a known background level."""
+    w = channel.astype(np.float64) - background
+    rows, cols = np.mgrid[0 : w.shape[0], 0 : w.shape[1]]
+    return np.array([(w * cols).sum() / w.sum(), (w * rows).sum() / w.sum()])
+
+
+def pillow_exif(orientation=None, make=None, model=None, focal=None, f35=None):
+    exif = PILImage.Exif()
+    if orientation is not None:
+        exif[0x0112] = orientation
+    if make is not None:
+        exif[0x010F] = make
+    if model is not None:
+        exif[0x0110] = model
+    sub = exif.get_ifd(0x8769)
+    if focal is not None:
+        sub[0x920A] = TiffImagePlugin.IFDRational(*focal)
+    if f35 is not None:
+        sub[0xA405] = f35
+    return exif
+
+
+def tiff_block(byte_order, ifd0, exif_ifd=()):
+    """A TIFF structure written independently of the parser under test.
+
+    Entries are ``(tag, type, value)``: type 2 a str, 3/4 an int, 5 a ``(num, den)`` pair.
+    Values longer than 4 bytes go to a data area after the IFDs.
+    """
+    bo = byte_order
+
+    def encode(typ, value):
+        if typ == 2:
+            raw = value.encode() + b"\0"
+            return raw, len(raw)
+        if typ == 5:
+            return struct.pack(bo + "II", *value), 1
+        return struct.pack(bo + {3: "H", 4: "I"}[typ], value), 1
+
+    ifd0 = list(ifd0)
+    ifd0_offset = 8
+    n0 = len(ifd0) + (1 if exif_ifd else 0)
+    sub_offset = ifd0_offset + 2 + 12 * n0 + 4
+    data_offset = sub_offset + (2 + 12 * len(exif_ifd) + 4 if exif_ifd else 0)
+    if exif_ifd:
+        ifd0.append((0x8769, 4, sub_offset))
+    data = bytearray()
+
+    def ifd(entries):
+        out = bytearray(struct.pack(bo + "H", len(entries)))
+        for tag, typ, value in sorted(entries):
+            raw, count = encode(typ, value)
+            if len(raw) <= 4:
+                field = raw.ljust(4, b"\0")
+            else:
+                field = struct.pack(bo + "I", data_offset + len(data))
+                data.extend(raw)
+            out += struct.pack(bo + "HHI", tag, typ, count) + field
+        return out + b"\0\0\0\0"
+
+    head = (b"II" if bo == "<" else b"MM") + struct.pack(bo + "HI", 42, ifd0_offset)
+    body = ifd(ifd0) + (ifd(list(exif_ifd)) if exif_ifd else b"")
+    return head + body + bytes(data)
+
+
+def jpeg_with_app1(path, payload, pixels=None):
+    """Write a JPEG whose first segment after SOI is APP1 ``Exif\\0\\0`` + payload."""
+    if pixels is None:
+        pixels = np.full((8, 8), 100, np.uint8)
+    encoded = cv2.imencode(".jpg", pixels)[1].tobytes()
+    segment = b"Exif\0\0" + payload
+    app1 = b"\xff\xe1" + struct.pack(">H", len(segment) + 2) + segment
+    path.write_bytes(encoded[:2] + app1 + encoded[2:])
+    return path
+
+
+CAMERA_BLOCK_FIELDS = dict(
+    orientation=6,
+    make="Acme",
+    model="Rectifier 3000",
+    focal_length_mm=4.25,
+    focal_length_35mm=26.0,
+    focal_plane_x_resolution=4000 / 6.17,
+    focal_plane_y_resolution=3000 / 4.55,
+    focal_plane_resolution_unit=4,
+    pixel_x_dimension=4000,
+    pixel_y_dimension=3000,
+)
+
+
+def camera_block(byte_order):
+    return tiff_block(
+        byte_order,
+        [(0x0112, 3, 6), (0x010F, 2, "Acme"), (0x0110, 2, "Rectifier 3000")],
+        [
+            (0x920A, 5, (17, 4)),
+            (0xA405, 3, 26),
+            (0xA20E, 5, (4000 * 100, 617)),
+            (0xA20F, 5, (3000 * 100, 455)),
+            (0xA210, 3, 4),
+            (0xA002, 4, 4000),
+            (0xA003, 3, 3000),
+        ],
+    )
+
+
+# --- round trips through real files -------------------------------------------------------
+
+ROUND_TRIPS = [
+    (ext, dtype, channels)
+    for ext, dtypes in [
+        (".png", [np.uint8, np.uint16]),
+        (".tif", [np.uint8, np.uint16, np.float32]),
+        (".tiff", [np.uint16]),
+    ]
+    for dtype in dtypes
+    for channels in (1, 3, 4)
+]
+
+
+@pytest.mark.parametrize(("ext", "dtype", "channels"), ROUND_TRIPS)
+def test_round_trip_keeps_dtype_channels_and_pixels(tmp_path, ext, dtype, channels):
+    shape = (23, 37) if channels == 1 else (23, 37, channels)
+    pixels = random_pixels(shape, dtype)
+    path = raster.write_image(tmp_path / f"img{ext}", pixels)
+    img = raster.read_image(path)
+    assert img.pixels.dtype == np.dtype(dtype)
+    assert img.pixels.shape == shape
+    np.testing.assert_array_equal(img.pixels, pixels)
+    assert (img.orientation, img.scale, img.full_size) == (1, 1, (37, 23))
+    assert (img.width, img.height, img.channels) == (37, 23, channels)
+    folder_is(tmp_path, [f"img{ext}"])
+
+
+@pytest.mark.parametrize("channels", [3, 4])
+def test_webp_lossless_round_trip(tmp_path, channels):
+    pixels = random_pixels((19, 28, channels), np.uint8)
+    if channels == 4:
+        pixels[..., 3] = 255  # colour under alpha 0 is not kept by lossless WebP
+        pixels[::3, :, 3] = 17
+    path = raster.write_image(tmp_path / "img.webp", pixels)
+    np.testing.assert_array_equal(raster.read_image(path).pixels, pixels)
+    assert raster.image_size(path) == (28, 19)
+
+
+def test_channel_order_is_bgr_against_pillow(tmp_path):
+    bgra = np.zeros((2, 3, 4), np.uint8)
+    bgra[0, 0] = (255, 0, 0, 255)  # blue
+    bgra[0, 1] = (0, 255, 0, 255)  # green
+    bgra[0, 2] = (0, 0, 255, 128)  # red, half transparent
+    raster.write_image(tmp_path / "order.png", bgra)
+    rgba = np.asarray(PILImage.open(tmp_path / "order.png").convert("RGBA"))
+    np.testing.assert_array_equal(rgba[0], [(0, 0, 255, 255), (0, 255, 0, 255), (255, 0, 0, 128)])
+
+    rgb = random_pixels((5, 7, 3), np.uint8)
+    PILImage.fromarray(rgb).save(tmp_path / "pillow.png")
+    np.testing.assert_array_equal(raster.read_image(tmp_path / "pillow.png").pixels,
+                                  rgb[..., ::-1])
+
+
+def test_jpeg_default_quality_is_95_and_quality_is_passed(tmp_path):
+    gradient = np.add.outer(np.arange(40), np.arange(60)).astype(np.uint8) * 3
+    pixels = np.dstack([gradient, gradient[::-1], rng().integers(0, 255, (40, 60), np.uint8)])
+    default = raster.write_image(tmp_path / "default.jpg", pixels)
+    low = raster.write_image(tmp_path / "low.jpeg", pixels, quality=30)
+    for path, quality in ((default, 95), (low, 30)):
+        encoded = cv2.imencode(".jpg", pixels, [cv2.IMWRITE_JPEG_QUALITY, quality])[1]
+        assert path.read_bytes() == encoded.tobytes()
+    err_default = np.abs(raster.read_image(default).pixels.astype(int) - pixels).mean()
+    err_low = np.abs(raster.read_image(low).pixels.astype(int) - pixels).mean()
+    assert err_default < err_low
+    grey = raster.write_image(tmp_path / "grey.JPG", gradient)
+    assert raster.read_image(grey).pixels.ndim == 2
+
+
+def test_write_image_overwrite(tmp_path):
+    first = np.zeros((4, 5), np.uint8)
+    second = np.full((4, 5), 7, np.uint8)
+    path = raster.write_image(tmp_path / "a.png", first)
+    with pytest.raises(OutputError, match=r"a\.png: exists already \(use --overwrite"):
+        raster.write_image(path, second)
+    np.testing.assert_array_equal(raster.read_image(path).pixels, first)
+    raster.write_image(path, second, overwrite=True)
+    np.testing.assert_array_equal(raster.read_image(path).pixels, second)
+    folder_is(tmp_path, ["a.png"])
+
+
+# --- EXIF orientation ---------------------------------------------------------------------
+
+
+def asymmetric_rgb():
+    """An image no flip or transpose maps onto itself: a gradient plus a marked corner."""
+    rows, cols = np.mgrid[0:12, 0:17]
+    rgb = np.dstack([rows * 20, cols * 15, (rows * cols) % 251]).astype(np.uint8)
+    rgb[0, 0] = (255, 255, 255)
+    return rgb
+
+
+@pytest.mark.parametrize("orientation", range(1, 9))
+@pytest.mark.parametrize("ext", [".tif", ".png"])
+def test_orientation_lossless_matches_pillow_exif_transpose(tmp_path, orientation, ext):
+    path = tmp_path / f"o{orientation}{ext}"
+    PILImage.fromarray(asymmetric_rgb()).save(path, exif=pillow_exif(orientation))
+    viewer = np.asarray(ImageOps.exif_transpose(PILImage.open(path)))[..., ::-1]
+    img = raster.read_image(path)
+    np.testing.assert_array_equal(img.pixels, viewer)
+    assert img.orientation == img.exif.orientation == orientation
+    assert img.full_size == raster.image_size(path) == (viewer.shape[1], viewer.shape[0])
+
+    stored = raster.read_image(path, ignore_exif=True)
+    np.testing.assert_array_equal(stored.pixels, asymmetric_rgb()[..., ::-1])
+    assert stored.orientation == 1 and stored.exif.orientation == orientation
+    assert raster.image_size(path, ignore_exif=True) == (17, 12)
+
+
+@pytest.mark.parametrize("orientation", range(1, 9))
+def test_orientation_jpeg_matches_pillow_on_the_same_decoded_pixels(tmp_path, orientation):
+    path = tmp_path / f"o{orientation}.jpg"
+    PILImage.fromarray(asymmetric_rgb()).save(path, exif=pillow_exif(orientation), quality=100)
+    stored = raster.read_image(path, ignore_exif=True).pixels
+    as_pillow = PILImage.fromarray(stored[..., ::-1].copy())
+    as_pillow.getexif()[0x0112] = orientation
+    viewer = np.asarray(ImageOps.exif_transpose(as_pillow))[..., ::-1]
+    img = raster.read_image(path)
+    np.testing.assert_array_equal(img.pixels, viewer)
+    assert img.orientation == orientation
+
+
+def test_orientation_of_16_bit_and_float_tiff(tmp_path):
+    for dtype in (np.uint16, np.float32):
+        stored = random_pixels((9, 14), dtype)
+        path = tmp_path / f"six_{np.dtype(dtype).name}.tif"
+        PILImage.fromarray(stored).save(path, exif=pillow_exif(6))
+        img = raster.read_image(path)
+        assert img.pixels.dtype == np.dtype(dtype)
+        np.testing.assert_array_equal(img.pixels, np.rot90(stored, k=-1))  # quarter turn
+        np.testing.assert_array_equal(raster.read_image(path, ignore_exif=True).pixels, stored)
+
+
+@pytest.mark.parametrize("orientation", range(1, 9))
+def test_orientation_matrix_agrees_with_apply_orientation(orientation):
+    height, width = 5, 8
+    stored = np.arange(height * width).reshape(height, width)
+    shown = raster.apply_orientation(stored, orientation)
+    assert shown.flags.c_contiguous
+    m = raster.orientation_matrix(orientation, width, height)
+    rows, cols = np.mgrid[0:height, 0:width]
+    col_d, row_d, one = m @ np.stack([cols.ravel(), rows.ravel(), np.ones(cols.size)])
+    np.testing.assert_array_equal(one, 1.0)
+    np.testing.assert_array_equal(shown[row_d.astype(int), col_d.astype(int)], stored.ravel())
+
+
+def test_orientation_six_is_a_quarter_turn_with_stored_row_zero_on_the_right():
+    stored = np.array([[1, 2, 3], [4, 5, 6]])
+    np.testing.assert_array_equal(raster.apply_orientation(stored, 6), [[4, 1], [5, 2], [6, 3]])
+    np.testing.assert_array_equal(raster.apply_orientation(stored, 8), [[3, 6], [2, 5], [1, 4]])
+    with pytest.raises(InputError, match="orientation 1 to 8, got 9"):
+        raster.apply_orientation(stored, 9)
+
+
+# --- reduced decoding ---------------------------------------------------------------------
+
+BLOB_H, BLOB_W, BLOB_CX, BLOB_CY = 203, 301, 141.3, 87.6  # sizes that are no multiple of 8
+
+
+REDUCED_MODES = {
+    "grey.jpg": {2: cv2.IMREAD_REDUCED_GRAYSCALE_2, 4: cv2.IMREAD_REDUCED_GRAYSCALE_4,
+                 8: cv2.IMREAD_REDUCED_GRAYSCALE_8},
+    "colour.jpg": {2: cv2.IMREAD_REDUCED_COLOR_2, 4: cv2.IMREAD_REDUCED_COLOR_4,
+                   8: cv2.IMREAD_REDUCED_COLOR_8},
+}
+
+
+def reduced_formula(c, s):
+    return (np.asarray(c) + 0.5) / s - 0.5
+
+
+@pytest.mark.parametrize("s", [2, 4, 8])
+@pytest.mark.parametrize("kind", ["grey.jpg", "colour.jpg", "grey.png", "bgra.png"])
+def test_reduced_decoding_follows_the_documented_geometry(tmp_path, kind, s):
+    blob = gaussian_blob(BLOB_H, BLOB_W, BLOB_CX, BLOB_CY)
+    grey = np.rint(30 + 200 * blob).astype(np.uint8)
+    if kind == "colour.jpg":  # the feature only in red: goes through subsampled chroma
+        pixels = np.dstack([np.full_like(grey, 30), np.full_like(grey, 30), grey])
+    elif kind == "bgra.png":
+        pixels = np.dstack([grey, grey, grey, np.full_like(grey, 255)])
+    else:
+        pixels = grey
+    path = tmp_path / kind
+    raster.write_image(path, pixels, quality=100 if kind.endswith(".jpg") else None)
+
+    img = raster.read_image(path, reduce=s)
+    assert img.scale == s
+    assert img.full_size == (BLOB_W, BLOB_H)
+    assert img.pixels.shape[:2] == (math.ceil(BLOB_H / s), math.ceil(BLOB_W / s))
+    channel = img.pixels if img.pixels.ndim == 2 else img.pixels[..., 2]
+    found = centroid(channel, 30)
+    expected = reduced_formula([BLOB_CX, BLOB_CY], s)
+    np.testing.assert_allclose(found, expected, atol=0.05)
+    np.testing.assert_allclose((img.reduced_from_full @ [BLOB_CX, BLOB_CY, 1])[:2], expected)
+    # the half-pixel slip this guards against is far outside the tolerance
+    assert np.abs(found - np.array([BLOB_CX, BLOB_CY]) / s).min() > 0.2
+
+    if kind.endswith(".jpg"):  # decoded reduced by libjpeg, not decoded in full
+        np.testing.assert_array_equal(img.pixels, cv2.imread(str(path), REDUCED_MODES[kind][s]))
+
+
+@pytest.mark.parametrize("orientation", [3, 6, 8])
+@pytest.mark.parametrize("ext", [".jpg", ".tif"])
+def test_reduced_from_full_holds_in_the_displayed_frame(tmp_path, orientation, ext):
+    grey = np.rint(30 + 200 * gaussian_blob(BLOB_H, BLOB_W, BLOB_CX, BLOB_CY)).astype(np.uint8)
+    path = tmp_path / f"o{orientation}{ext}"
+    PILImage.fromarray(grey).save(path, exif=pillow_exif(orientation), quality=100)
+    full = raster.read_image(path)
+    shown = centroid(full.pixels, 30)
+    for s in (2, 4, 8):
+        img = raster.read_image(path, reduce=s)
+        assert img.orientation == orientation and img.full_size == full.full_size
+        expected = (img.reduced_from_full @ [*shown, 1])[:2]
+        np.testing.assert_allclose(centroid(img.pixels, 30), expected, atol=0.05)
+    np.testing.assert_array_equal(full.reduced_from_full, np.eye(3))
+
+
+def test_reduced_sizes_round_up_and_tiny_images_keep_one_pixel(tmp_path):
+    path = raster.write_image(tmp_path / "tiny.png", random_pixels((5, 9, 3), np.uint16))
+    assert raster.read_image(path, reduce=2).pixels.shape == (3, 5, 3)
+    assert raster.read_image(path, reduce=8).pixels.shape == (1, 2, 3)
+    assert raster.read_image(path, reduce=8).pixels.dtype == np.uint16
+
+
+def test_reducing_bgra_lets_no_colour_bleed_from_transparent_pixels(tmp_path):
+    pixels = np.zeros((8, 8, 4), np.uint8)
+    pixels[..., 1] = 255  # green under alpha 0
+    pixels[:, 1::2] = (0, 0, 200, 255)  # opaque red in every other column
+    path = raster.write_image(tmp_path / "stripes.png", pixels)
+    reduced = raster.read_image(path, reduce=2).pixels
+    np.testing.assert_array_equal(reduced[..., :3], np.broadcast_to([0, 0, 200], (4, 4, 3)))
+    np.testing.assert_array_equal(reduced[..., 3], 128)
+
+
+# --- EXIF values --------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("byte_order", ["<", ">"])
+def test_exif_from_hand_built_blocks_in_both_byte_orders(tmp_path, byte_order):
+    path = jpeg_with_app1(tmp_path / "camera.jpg", camera_block(byte_order))
+    exif = raster.read_exif(path)
+    for name, value in CAMERA_BLOCK_FIELDS.items():
+        assert getattr(exif, name) == pytest.approx(value), name
+    assert raster.read_image(path).orientation == 6
+
+
+def test_exif_written_by_pillow_in_jpeg_and_tiff(tmp_path):
+    exif = pillow_exif(orientation=8, make="Canon", model="EOS 5D", focal=(24, 1), f35=24)
+    PILImage.fromarray(asymmetric_rgb()).save(tmp_path / "pillow.jpg", exif=exif)
+    found = raster.read_exif(tmp_path / "pillow.jpg")
+    assert (found.orientation, found.make, found.model) == (8, "Canon", "EOS 5D")
+    assert (found.focal_length_mm, found.focal_length_35mm) == (24.0, 24.0)
+    assert found.focal_plane_x_resolution is None
+    # Pillow's TIFF writer keeps IFD0 tags only
+    PILImage.fromarray(asymmetric_rgb()).save(tmp_path / "pillow.tif", exif=exif)
+    found = raster.read_exif(tmp_path / "pillow.tif")
+    assert (found.orientation, found.make, found.model) == (8, "Canon", "EOS 5D")
+
+
+def grey_tiff_file(path, byte_order, pixels, ifd0_extra, exif_ifd):
+    """An uncompressed 8-bit grey TIFF file, IFD0 and Exif sub-IFD written by hand."""
+    height, width = pixels.shape
+
+    def build(strip_offset):
+        ifd0 = [(256, 4, width), (257, 4, height), (258, 3, 8), (259, 3, 1), (262, 3, 1),
+                (273, 4, strip_offset), (277, 3, 1), (278, 4, height),
+                (279, 4, pixels.size), *ifd0_extra]
+        return tiff_block(byte_order, ifd0, exif_ifd)
+
+    header = build(0)
+    path.write_bytes(build(len(header)) + pixels.tobytes())
+    return path
+
+
+@pytest.mark.parametrize("byte_order", ["<", ">"])
+def test_exif_of_a_tiff_file_with_an_exif_sub_ifd(tmp_path, byte_order):
+    pixels = random_pixels((6, 10), np.uint8)
+    block_ifd0 = [(0x0112, 3, 6), (0x010F, 2, "Acme"), (0x0110, 2, "Rectifier 3000")]
+    path = grey_tiff_file(tmp_path / "hand.tif", byte_order, pixels, block_ifd0,
+                          [(0x920A, 5, (17, 4)), (0xA405, 3, 26), (0xA002, 4, 4000)])
+    exif = raster.read_exif(path)
+    assert (exif.orientation, exif.make, exif.model) == (6, "Acme", "Rectifier 3000")
+    assert (exif.focal_length_mm, exif.focal_length_35mm) == (4.25, 26.0)
+    assert exif.pixel_x_dimension == 4000
+    np.testing.assert_array_equal(raster.read_image(path).pixels, np.rot90(pixels, k=-1))
+    np.testing.assert_array_equal(raster.read_image(path, ignore_exif=True).pixels, pixels)
+    assert raster.image_size(path) == (6, 10)
+
+
+def test_exif_block_is_the_one_opencv_reports(tmp_path):
+    block = camera_block(">")
+    path = tmp_path / "meta.jpg"
+    assert cv2.imwriteWithMetadata(str(path), np.zeros((8, 8), np.uint8),
+                                   [cv2.IMAGE_METADATA_EXIF], [np.frombuffer(block, np.uint8)])
+    _, kinds, blocks = cv2.imreadWithMetadata(str(path), cv2.IMREAD_UNCHANGED)
+    assert list(kinds) == [cv2.IMAGE_METADATA_EXIF] and bytes(blocks[0].ravel()) == block
+    assert raster.read_exif(path) == raster.read_exif(jpeg_with_app1(tmp_path / "b.jpg", block))
+    assert raster.read_exif(path).model == "Rectifier 3000"
+
+
+def test_focal_length_in_pixels():
+    exif = raster.Exif(**CAMERA_BLOCK_FIELDS)
+    f_px = 4.25 * 4000 / 6.17
+    assert exif.focal_length_px(4000, 3000) == pytest.approx(f_px)
+    assert exif.focal_length_px(1500, 2000) == pytest.approx(f_px / 2)  # rotated, reduced
+    only_35mm = raster.Exif(focal_length_35mm=26.0)
+    assert only_35mm.focal_length_px(4000, 3000) == pytest.approx(26.0 / 43.2666 * 5000, 1e-5)
+    inch = raster.Exif(focal_length_mm=50.0, focal_plane_x_resolution=2540.0)
+    assert inch.focal_length_px(100, 100) == pytest.approx(5000.0)  # unit 2 (inch) default
+    assert raster.Exif(focal_length_mm=50.0).focal_length_px(100, 100) is None
+    assert raster.Exif().focal_length_px(100, 100) is None
+
+
+def test_exif_without_metadata_and_other_formats(tmp_path):
+    raster.write_image(tmp_path / "plain.png", np.zeros((3, 4), np.uint8))
+    cv2.imwrite(str(tmp_path / "plain.bmp"), np.zeros((3, 4), np.uint8))
+    assert raster.read_exif(tmp_path / "plain.png") == raster.Exif()
+    assert raster.read_exif(tmp_path / "plain.bmp") == raster.Exif()
+    assert raster.read_image(tmp_path / "plain.bmp").pixels.shape == (3, 4)
+    with pytest.raises(InputError, match=r"nothing\.jpg: no such file"):
+        raster.read_exif(tmp_path / "nothing.jpg")
+
+
+def test_every_truncation_of_an_exif_block_gives_a_usable_image(tmp_path):
+    block = camera_block("<")
+    pixels = random_pixels((8, 8), np.uint8)
+    for n in range(len(block)):
+        path = jpeg_with_app1(tmp_path / "cut.jpg", block[:n], pixels)
+        exif = raster.read_exif(path)
+        assert isinstance(exif, raster.Exif)
+        img = raster.read_image(path)
+        assert img.pixels.shape == (8, 8) and img.orientation in (1, 6)
+    assert raster.read_exif(path).orientation == 6  # the last cut still holds IFD0
+
+
+@settings(max_examples=150, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(data=st.data())
+def test_garbage_exif_never_raises(tmp_path, data):
+    block = bytearray(camera_block(data.draw(st.sampled_from(["<", ">"]))))
+    for _ in range(data.draw(st.integers(1, 12))):
+        position = data.draw(st.integers(0, len(block) - 1))
+        block[position] = data.draw(st.integers(0, 255))
+    if data.draw(st.booleans()):
+        block = bytearray(data.draw(st.binary(max_size=64)))
+    path = jpeg_with_app1(tmp_path / "garbage.jpg", bytes(block))
+    exif = raster.read_exif(path)
+    assert exif.orientation is None or 1 <= exif.orientation <= 8
+    assert raster.read_image(path).pixels.shape == (8, 8)
+
+
+def test_garbage_tiff_header_gives_empty_exif(tmp_path):
+    path = tmp_path / "bad.tif"
+    path.write_bytes(b"II*\0" + struct.pack("<I", 10**9) + b"\0" * 32)
+    assert raster.read_exif(path) == raster.Exif()
+
+
+# --- errors -------------------------------------------------------------------------------
+
+
+def test_missing_and_undecodable_files(tmp_path):
+    with pytest.raises(InputError, match=r"missing\.png: no such file"):
+        raster.read_image(tmp_path / "missing.png")
+    with pytest.raises(InputError, match="is a folder"):
+        raster.read_image(tmp_path)
+    (tmp_path / "text.png").write_text("not an image")
+    with pytest.raises(InputError, match=r"cannot decode .*text\.png as an image"):
+        raster.read_image(tmp_path / "text.png")
+    whole = cv2.imencode(".jpg", random_pixels((64, 64, 3), np.uint8))[1].tobytes()
+    (tmp_path / "cut.jpg").write_bytes(whole[: len(whole) // 2])
+    with pytest.raises(InputError, match=r"cannot decode .*cut\.jpg as an image \(truncated"):
+        raster.read_image(tmp_path / "cut.jpg")
+    with pytest.raises(InputError, match="truncated"):
+        raster.image_size(tmp_path / "cut.jpg")
+    whole = cv2.imencode(".png", random_pixels((64, 64, 3), np.uint8))[1].tobytes()
+    (tmp_path / "cut.png").write_bytes(whole[: len(whole) // 2])
+    with pytest.raises(InputError, match=r"cannot decode .*cut\.png as an image"):
+        raster.read_image(tmp_path / "cut.png")
+
+
+def test_codecs_print_nothing_on_failure_or_on_warnings(tmp_path, capfd):
+    whole = cv2.imencode(".tif", random_pixels((64, 64, 3), np.uint8))[1].tobytes()
+    (tmp_path / "cut.tif").write_bytes(whole[: len(whole) // 2])
+    raster.write_image(tmp_path / "bgra.tif", random_pixels((4, 4, 4), np.uint8))
+    capfd.readouterr()
+    with pytest.raises(InputError, match=r"cannot decode .*cut\.tif"):
+        raster.read_image(tmp_path / "cut.tif")
+    assert raster.read_image(tmp_path / "bgra.tif").channels == 4  # libtiff warns here
+    assert capfd.readouterr() == ("", "")
+
+
+@pytest.mark.parametrize("dtype", [np.int8, np.int16, np.int32, np.float64])
+def test_unsupported_pixel_types_are_refused_on_reading(tmp_path, dtype):
+    path = tmp_path / "odd.tif"
+    assert cv2.imwrite(str(path), np.ones((4, 4), dtype))
+    assert cv2.imread(str(path), cv2.IMREAD_UNCHANGED).dtype == np.dtype(dtype)
+    with pytest.raises(InputError, match=f"unsupported pixel type {np.dtype(dtype).name}: "
+                                         "expected uint8, uint16 or float32"):
+        raster.read_image(path)
+
+
+def test_reduce_must_be_a_power_of_two_up_to_eight(tmp_path):
+    path = raster.write_image(tmp_path / "a.png", np.zeros((4, 4), np.uint8))
+    for bad in (0, 3, 16, 2.5, True):
+        with pytest.raises(InputError, match="reduce must be one of 1, 2, 4, 8"):
+            raster.read_image(path, reduce=bad)
+
+
+WRITE_ERRORS = [
+    ("a.jpg", np.zeros((4, 4, 4), np.uint8), {}, "JPEG has no alpha channel"),
+    ("a.jpg", np.zeros((4, 4), np.uint16), {}, r"JPEG holds 8-bit pixels only, got grey uint16"),
+    ("a.jpeg", np.zeros((4, 4, 3), np.float32), {}, r"8-bit pixels only.*use \.tif"),
+    ("a.png", np.zeros((4, 4), np.float32), {}, r"PNG holds no float pixels.*use \.tif"),
+    ("a.bmp", np.zeros((4, 4), np.uint8), {}, r"cannot write \.bmp: expected one of \.png, "),
+    ("a", np.zeros((4, 4), np.uint8), {}, "without extension"),
+    ("a.tif", np.zeros((4, 4), bool), {}, "cannot write bool pixels"),
+    ("a.tif", np.zeros((4, 4), np.float64), {}, "cannot write float64 pixels"),
+    ("a.tif", np.zeros((4, 4, 2), np.uint8), {}, r"shape \(4, 4, 2\)"),
+    ("a.tif", np.zeros((0, 4), np.uint8), {}, "empty image"),
+    ("a.png", np.zeros((4, 4), np.uint8), {"quality": 90}, "quality applies to .jpg"),
+    ("a.jpg", np.zeros((4, 4), np.uint8), {"quality": 101}, "quality must be an integer 1 to"),
+    ("a.webp", np.zeros((4, 4), np.uint8), {}, "WebP stores no grey images"),
+    ("wide.jpg", np.zeros((1, 70000), np.uint8), {}, "OpenCV could not write"),
+]
+
+
+@pytest.mark.parametrize(("name", "pixels", "kwargs", "message"), WRITE_ERRORS)
+def test_write_errors_leave_no_file(tmp_path, name, pixels, kwargs, message):
+    with pytest.raises(OutputError, match=message):
+        raster.write_image(tmp_path / name, pixels, **kwargs)
+    folder_is(tmp_path, [])
+
+
+def test_interrupted_write_leaves_no_file(tmp_path, monkeypatch):
+    def interrupted(path, pixels, params):
+        with open(path, "wb") as f:
+            f.write(b"partial")
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cv2, "imwrite", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        raster.write_image(tmp_path / "a.png", np.zeros((4, 4), np.uint8))
+    folder_is(tmp_path, [])
+
+
+def test_writable_extensions():
+    assert set(raster.writable_extensions()) >= {".png", ".jpg", ".jpeg", ".tif", ".tiff"}
+    assert (".webp" in raster.writable_extensions()) == cv2.haveImageWriter("x.webp")
+
+
+# --- world files --------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("image", "world"),
+    [("a.png", "a.pgw"), ("a.jpg", "a.jgw"), ("a.jpeg", "a.jgw"), ("a.tif", "a.tfw"),
+     ("a.tiff", "a.tfw"), ("a.webp", "a.wpw"), ("a.bmp", "a.bpw"), ("A.TIF", "A.TFW"),
+     ("dir.d/scan", "dir.d/scan.wld")],
+)
+def test_world_file_path(image, world):
+    assert raster.world_file_path(image).as_posix() == world
+
+
+def test_world_file_round_trip_with_an_asymmetric_grid(tmp_path):
+    # rotated, sheared, unequal pixel sizes: every coefficient distinct and needing repr
+    params = (0.25 + 1e-13, 0.1 + 0.2, -0.02, -0.5000000000001, 1000.125 / 3, 2000.375 / 7)
+    image = tmp_path / "map.tif"
+    written = raster.write_world_file(image, params)
+    assert written == tmp_path / "map.tfw"
+    lines = written.read_text().splitlines()
+    assert [float(v) for v in lines] == list(params)  # ESRI order A, D, B, E, C, F
+    assert raster.read_world_file(image) == params
+    assert raster.read_world_file(written) == params
+    with pytest.raises(OutputError, match="exists already"):
+        raster.write_world_file(image, params)
+    raster.write_world_file(image, params[::-1], overwrite=True)
+    assert raster.read_world_file(image) == params[::-1]
+
+
+@pytest.mark.parametrize("name", ["map.tifw", "map.wld"])
+def test_world_file_found_under_other_names(tmp_path, name):
+    (tmp_path / name).write_text("2\n0\n0\n-2\n101\n199\n\n")
+    assert raster.read_world_file(tmp_path / "map.tif") == (2.0, 0.0, 0.0, -2.0, 101.0, 199.0)
+
+
+def test_world_file_errors(tmp_path):
+    with pytest.raises(InputError, match=r"no world file beside it \(looked for map\.tfw, "
+                                         r"map\.tifw, map\.wld\)"):
+        raster.read_world_file(tmp_path / "map.tif")
+    with pytest.raises(InputError, match=r"gone\.pgw: no such file"):
+        raster.read_world_file(tmp_path / "gone.pgw")
+    (tmp_path / "five.tfw").write_text("1\n0\n0\n-1\n5\n")
+    with pytest.raises(FileFormatError, match=r"five\.tfw: expected 6 lines .* got 5"):
+        raster.read_world_file(tmp_path / "five.tfw")
+    (tmp_path / "word.tfw").write_text("1\n0\nzero\n-1\n5\n6\n")
+    with pytest.raises(FileFormatError, match=r"word\.tfw, line 3: expected a number, got 'zero'"):
+        raster.read_world_file(tmp_path / "word.tfw")
+    (tmp_path / "nan.tfw").write_text("1\n0\n0\n-1\nnan\n6\n")
+    with pytest.raises(FileFormatError, match=r"nan\.tfw, line 5"):
+        raster.read_world_file(tmp_path / "nan.tfw")
+    with pytest.raises(InputError, match="expected 6 numbers"):
+        raster.write_world_file(tmp_path / "x.png", (1, 0, 0, -1, 0))
+    with pytest.raises(InputError, match="C must be finite"):
+        raster.write_world_file(tmp_path / "x.png", (1, 0, 0, -1, math.inf, 0))
+    with pytest.raises(DegenerateError, match="A·E - B·D is 0"):
+        raster.write_world_file(tmp_path / "x.png", (1, 2, 0.5, 1, 0, 0))
+    assert not (tmp_path / "x.pgw").exists()
+
+
+def test_write_prj(tmp_path):
+    wkt = 'GEOGCS["WGS 84",DATUM["WGS_1984",SPHEROID["WGS 84",6378137,298.257223563]]]'
+    path = raster.write_prj(tmp_path / "map.png", f"  {wkt}\n")
+    assert path == tmp_path / "map.prj" and path.read_text() == wkt + "\n"
+    with pytest.raises(OutputError, match="exists already"):
+        raster.write_prj(tmp_path / "map.png", wkt)
+    with pytest.raises(InputError, match="expected WKT text"):
+        raster.write_prj(tmp_path / "other.png", "  ")
+    folder_is(tmp_path, ["map.prj"])
+
+
+# --- premultiplied alpha ------------------------------------------------------------------
+
+
+def test_premultiply_round_trip_is_exact_for_every_uint8_pair():
+    colour, alpha = np.meshgrid(np.arange(256), np.arange(256), indexing="ij")
+    bgra = np.stack([colour, 255 - colour, colour // 2, alpha], axis=-1).astype(np.uint8)
+    pre = raster.premultiply(bgra)
+    assert pre.dtype == np.float32
+    np.testing.assert_allclose(pre[..., :3], bgra[..., :3] * (alpha[..., None] / 255.0),
+                               rtol=1e-6, atol=1e-4)
+    np.testing.assert_array_equal(pre[..., 3], alpha)
+    back = raster.unpremultiply(pre, dtype=np.uint8)
+    visible = alpha > 0
+    np.testing.assert_array_equal(back[visible], bgra[visible])
+    np.testing.assert_array_equal(back[~visible], 0)
+
+
+def test_premultiply_round_trip_uint16_and_float32():
+    bgra16 = random_pixels((64, 64, 4), np.uint16, 1)
+    bgra16[:4, :, 3] = 0
+    bgra16[4:8, :, 3] = 1
+    back = raster.unpremultiply(raster.premultiply(bgra16), dtype=np.uint16)
+    np.testing.assert_array_equal(back[4:], bgra16[4:])
+    np.testing.assert_array_equal(back[:4], 0)
+
+    bgraf = random_pixels((64, 64, 4), np.float32, 2)
+    bgraf[:4, :, 3] = 0.0
+    back = raster.unpremultiply(raster.premultiply(bgraf), dtype=np.float32)
+    assert back.dtype == np.float32
+    np.testing.assert_allclose(back[4:], bgraf[4:], rtol=2e-7)
+    np.testing.assert_array_equal(back[:4], 0.0)
+
+
+def test_unpremultiply_clips_interpolation_overshoot():
+    pre = np.array([[[300.0, 10.0, -5.0, 270.0], [40.0, 40.0, 40.0, -3.0]]], np.float32)
+    np.testing.assert_array_equal(raster.unpremultiply(pre, dtype=np.uint8),
+                                  [[[255, 10, 0, 255], [0, 0, 0, 0]]])
+
+
+def test_premultiply_refuses_non_bgra():
+    with pytest.raises(InputError, match=r"expected BGRA pixels of shape \(H, W, 4\), got"):
+        raster.premultiply(np.zeros((4, 4, 3), np.uint8))
+    with pytest.raises(InputError, match="expected uint8, uint16 or float32 pixels, got int32"):
+        raster.premultiply(np.zeros((4, 4, 4), np.int32))
+    with pytest.raises(InputError, match="expected dtype uint8, uint16 or float32, got int8"):
+        raster.unpremultiply(np.zeros((4, 4, 4), np.float32), dtype=np.int8)
