@@ -1,0 +1,1237 @@
+"""The projective mapping from object to image: 8 and 11 parameters, by least squares.
+
+Conventions
+-----------
+- Vectors are column vectors and a matrix applies on the left:
+  ``[f, h, 1]ᵀ ∝ matrix @ [xᵀ, 1]ᵀ``.
+- Object coordinates ``x``: x right (east), y up (north), z up, in object units (metres on a
+  façade, map units on a map). A 2D object is a plane, a 3D object is space.
+- Image coordinates ``(f, h) = (col, row)``: x right, y down, pixel centres at integer
+  coordinates, origin at the centre of the top-left pixel.
+- The mapping runs **object → image**, as in the seed (G. Hoffmann, *Euler Angles and
+  Projections*, section *Projective Mapping*)::
+
+      D = 1 + cᵀx,    f = (a0 + aᵀx) / D,    h = (b0 + bᵀx) / D
+
+  with the parameters in the seed's order ``p = (aᵀ, bᵀ, cᵀ, a0, b0)ᵀ``: 8 of them for a 2D
+  object (plane to plane, at least 4 control points), 11 for a 3D object (at least 6). The
+  homogeneous form is ::
+
+      matrix = [[a1, a2, (a3,) a0],
+                [b1, b2, (b3,) b0],
+                [c1, c2, (c3,)  1]]          # (3, 3) or (3, 4), matrix[2, -1] == 1
+
+- The horizon is the line (2D) or plane (3D) ``1 + cᵀx = 0``, whose image is at infinity. The
+  control points lie on one side of it, the *front*; a point on the horizon or beyond it has
+  no image (a real camera does not see it) and maps to NaN instead of to a mirrored point.
+  ``front_sign`` is the sign of ``1 + cᵀx`` on the front. It is +1 unless the origin of the
+  object coordinates is itself beyond the horizon, which happens, for instance, with map
+  coordinates of UTM magnitude and a slightly tilted photograph of the map.
+
+Estimation
+----------
+Multiplying by the denominator makes each control point ``(x_i, f_i, h_i)`` give two linear
+equations, the rows of the seed's design matrix ``M``::
+
+    [x_iᵀ, 0ᵀ, −f_i x_iᵀ, 1, 0] p = f_i
+    [0ᵀ, x_iᵀ, −h_i x_iᵀ, 0, 1] p = h_i
+
+and with weights ``W`` the normal equations ``MᵀWM p = MᵀWq``, ``q = (f_1, h_1, …)ᵀ``, are
+solved by a Cholesky factorisation ``MᵀWM = LLᵀ`` and two triangular solves. Both point sets
+are normalised first (Hartley 1997: centroid to the origin, mean distance from it √2 in the
+plane, √3 in space) so that ``MᵀWM`` is well conditioned also for map coordinates of UTM
+magnitude; the solution is transformed back. Residuals of ``Mp = q`` recomputed from ``M``
+correct the solution (corrected semi-normal equations, Björck 1996, sect. 6.6), which gives
+the accuracy of an orthogonal factorisation without its cost. Optionally the linear solution
+is refined by Levenberg-Marquardt on the geometric error in the image, and blunders are
+rejected by iterative data snooping (Baarda 1968) or RANSAC (Fischler and Bolles 1981).
+
+A degenerate configuration raises :class:`~rectify.errors.DegenerateError` (or
+:class:`~rectify.errors.HorizonError`) naming the points: too few points, collinear or
+coplanar points, a normal matrix singular at a Cholesky pivot, control points on both
+sides of the horizon. Bad input raises :class:`~rectify.errors.InputError`. No fit returns a
+NaN or identity matrix.
+
+References
+----------
+- G. Hoffmann, *Euler Angles and Projections*, section *Projective Mapping* (the seed).
+- R. I. Hartley (1997), In defense of the eight-point algorithm. IEEE Trans. PAMI 19(6),
+  580-593, doi:10.1109/34.601246.
+- Å. Björck (1996), *Numerical Methods for Least Squares Problems*. SIAM,
+  doi:10.1137/1.9781611971484.
+- W. Baarda (1968), *A Testing Procedure for Use in Geodetic Networks*. Netherlands
+  Geodetic Commission, Publications on Geodesy 2(5).
+- D. W. Marquardt (1963), An algorithm for least-squares estimation of nonlinear
+  parameters. J. SIAM 11(2), 431-441, doi:10.1137/0111030.
+- M. A. Fischler, R. C. Bolles (1981), Random sample consensus. Comm. ACM 24(6), 381-395,
+  doi:10.1145/358669.358692.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from rectify.errors import DegenerateError, HorizonError, InputError, RectifyError
+
+__all__ = ["BAARDA_CRITICAL", "AdjustmentReport", "ProjectiveMapping"]
+
+BAARDA_CRITICAL = 3.29
+"""Critical value of a standardized residual in data snooping (Baarda 1968): the two-sided
+normal quantile for a significance level of 0.001."""
+
+_EPS = float(np.finfo(float).eps)
+
+_FLAT_TOL = 1e-9
+"""Relative flatness below which points count as collinear (2D) or coplanar (3D): the
+distance from the line or plane over the extent of the points, in normalised coordinates."""
+
+_PIVOT_TOL = 1e-14
+"""Smallest admissible Cholesky pivot of the equilibrated (unit-diagonal) normal matrix."""
+
+_SINGULAR_TOL = 1e-13
+"""Smallest admissible ratio of singular values of an equilibrated mapping matrix."""
+
+_HORIZON_TOL = 1e-12
+"""Denominators (normalised so that it is 1 at the centroid) at or below this are on the
+horizon."""
+
+_MIN_POINTS = {2: 4, 3: 6}
+
+
+# --------------------------------------------------------------------------------------
+# Linear algebra: Cholesky factorisation and triangular solves (numpy only)
+# --------------------------------------------------------------------------------------
+
+
+class _SingularError(Exception):
+    """The normal matrix is singular to working precision at pivot ``index``."""
+
+    def __init__(self, index: int, pivot: float):
+        super().__init__(f"pivot {index} is {pivot:.3g}")
+        self.index = index
+        self.pivot = pivot
+
+
+class _Cholesky:
+    """Cholesky factorisation ``A = S L Lᵀ S`` of a symmetric positive definite matrix.
+
+    ``S = diag(A)^(-1/2)`` equilibrates ``A`` to unit diagonal (Jacobi scaling), so that the
+    pivots are relative: the pivot of column ``k`` is the part of that column not explained
+    by the columns before it, ``d_k = 1 − Σ_{j<k} l_kj²``, and ``d_k <= _PIVOT_TOL`` means
+    that the matrix is singular to working precision. Column by column
+    (Cholesky-Banachiewicz)::
+
+        l_kk = √d_k,    l_ik = (a_ik − Σ_{j<k} l_ij l_kj) / l_kk    (i > k)
+
+    Then ``A y = b`` is ``L z = S b`` (forward substitution), ``Lᵀ w = z`` (back
+    substitution), ``y = S w``.
+    """
+
+    def __init__(self, A: np.ndarray):
+        diag = np.diag(A).copy()
+        if not np.all(diag > 0) or not np.all(np.isfinite(A)):
+            k = int(np.argmin(np.where(np.isfinite(diag), diag, -np.inf)))
+            raise _SingularError(k, float(diag[k]))
+        self.scale = 1.0 / np.sqrt(diag)
+        As = A * self.scale[:, None] * self.scale[None, :]
+        n = As.shape[0]
+        L = np.zeros_like(As)
+        for k in range(n):
+            pivot = As[k, k] - L[k, :k] @ L[k, :k]
+            if not pivot > _PIVOT_TOL:
+                raise _SingularError(k, float(pivot))
+            L[k, k] = math.sqrt(pivot)
+            L[k + 1 :, k] = (As[k + 1 :, k] - L[k + 1 :, :k] @ L[k, :k]) / L[k, k]
+        self.L = L
+        self._As = As
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        """Solve ``A y = b`` for a vector or for the columns of a matrix ``b``."""
+        L = self.L
+        n = L.shape[0]
+        scale = self.scale if b.ndim == 1 else self.scale[:, None]
+        z = np.array(b * scale, dtype=float)
+        for k in range(n):  # forward substitution, L z = S b
+            z[k] = (z[k] - L[k, :k] @ z[:k]) / L[k, k]
+        for k in range(n - 1, -1, -1):  # back substitution, Lᵀ w = z
+            z[k] = (z[k] - L[k + 1 :, k] @ z[k + 1 :]) / L[k, k]
+        return z * scale
+
+    def inverse(self) -> np.ndarray:
+        """``A⁻¹``, column by column from the factorisation."""
+        return self.solve(np.eye(self.L.shape[0]))
+
+    def condition(self) -> float:
+        """The 1-norm condition number of the equilibrated matrix, ``‖S A S‖₁ ‖(S A S)⁻¹‖₁``."""
+        n = self.L.shape[0]
+        inv_scaled = self.solve(np.eye(n)) / (self.scale[:, None] * self.scale[None, :])
+        return float(np.abs(self._As).sum(axis=0).max() * np.abs(inv_scaled).sum(axis=0).max())
+
+
+def _equilibrated_singular_ratio(H: np.ndarray) -> float:
+    """Smallest over largest singular value of ``H`` after row and column scaling.
+
+    Diagonal scaling leaves a singular matrix singular but removes the bad scaling of a
+    mapping between coordinates of very different magnitudes (pixels and UTM metres), so
+    the ratio measures how close the mapping is to a singular one.
+    """
+    G = np.array(H, dtype=float)
+    for _ in range(4):
+        rows = np.abs(G).max(axis=1, keepdims=True)
+        rows[rows == 0] = 1.0
+        G = G / rows
+        cols = np.abs(G).max(axis=0, keepdims=True)
+        cols[cols == 0] = 1.0
+        G = G / cols
+    s = np.linalg.svd(G, compute_uv=False)
+    return float(s[-1] / s[0]) if s[0] > 0 else 0.0
+
+
+# --------------------------------------------------------------------------------------
+# The seed's equations
+# --------------------------------------------------------------------------------------
+
+
+def _matrix_from_params(p: np.ndarray, d: int, last: float = 1.0) -> np.ndarray:
+    """The homogeneous (3, d+1) matrix of ``p = (aᵀ, bᵀ, cᵀ, a0, b0)``; ``last`` is the 1."""
+    H = np.empty((3, d + 1))
+    H[0, :d], H[1, :d], H[2, :d] = p[:d], p[d : 2 * d], p[2 * d : 3 * d]
+    H[0, d], H[1, d], H[2, d] = p[3 * d], p[3 * d + 1], last
+    return H
+
+
+def _params_from_matrix(H: np.ndarray) -> np.ndarray:
+    """``p = (aᵀ, bᵀ, cᵀ, a0, b0)`` read off a (3, d+1) matrix (its last element is not in p)."""
+    d = H.shape[1] - 1
+    return np.concatenate([H[0, :d], H[1, :d], H[2, :d], H[:2, d]])
+
+
+def _design(x: np.ndarray, fh: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The seed's design matrix ``M`` (two rows per point) and right side ``q``.
+
+    Rows ``[xᵀ, 0ᵀ, −f xᵀ, 1, 0]`` and ``[0ᵀ, xᵀ, −h xᵀ, 0, 1]``, right side ``(f, h)``.
+    """
+    n, d = x.shape
+    M = np.zeros((2 * n, 3 * d + 2))
+    M[0::2, :d] = x
+    M[1::2, d : 2 * d] = x
+    M[0::2, 2 * d : 3 * d] = -fh[:, :1] * x
+    M[1::2, 2 * d : 3 * d] = -fh[:, 1:] * x
+    M[0::2, 3 * d] = 1.0
+    M[1::2, 3 * d + 1] = 1.0
+    return M, fh.reshape(-1)
+
+
+def _model(p: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Image points ``(f, h)`` and denominators ``D = 1 + cᵀx`` of the parameters ``p``."""
+    d = x.shape[1]
+    H = _matrix_from_params(p, d)
+    D = x @ H[2, :d] + 1.0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        fh = (x @ H[:2, :d].T + H[:2, d]) / D[:, None]
+    return fh, D
+
+
+def _model_jacobian(p: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Model ``(f, h)``, denominators ``D`` and Jacobian ``J = ∂(f, h)/∂p`` (2 rows per point).
+
+    Differentiating ``f = (a0 + aᵀx)/D`` and ``h = (b0 + bᵀx)/D`` gives the seed's rows of
+    ``M`` with the modelled ``(f, h)`` in place of the observed ones, divided by ``D``::
+
+        ∂f/∂p = [xᵀ, 0ᵀ, −f xᵀ, 1, 0] / D,    ∂h/∂p = [0ᵀ, xᵀ, −h xᵀ, 0, 1] / D
+    """
+    fh, D = _model(p, x)
+    J, _ = _design(x, fh)
+    return fh, D, J / np.repeat(D, 2)[:, None]
+
+
+class _Frame(NamedTuple):
+    """Hartley's normalisation ``x' = s (x − centroid)`` of a point set."""
+
+    centroid: np.ndarray
+    scale: float
+
+    @classmethod
+    def of(cls, points: np.ndarray) -> _Frame:
+        """Centroid to the origin, mean distance from it √d (Hartley 1997)."""
+        centroid = points.mean(axis=0)
+        mean_distance = float(np.sqrt(((points - centroid) ** 2).sum(axis=1)).mean())
+        return cls(centroid, math.sqrt(points.shape[1]) / mean_distance)
+
+    def apply(self, points: np.ndarray) -> np.ndarray:
+        return (points - self.centroid) * self.scale
+
+    def matrix(self) -> np.ndarray:
+        """``T`` with ``[x'ᵀ, 1]ᵀ = T [xᵀ, 1]ᵀ``."""
+        d = self.centroid.shape[0]
+        T = np.eye(d + 1)
+        T[:d, :d] *= self.scale
+        T[:d, d] = -self.scale * self.centroid
+        return T
+
+    def inverse_matrix(self) -> np.ndarray:
+        """``T⁻¹`` with ``[xᵀ, 1]ᵀ = T⁻¹ [x'ᵀ, 1]ᵀ``."""
+        d = self.centroid.shape[0]
+        T = np.eye(d + 1)
+        T[:d, :d] /= self.scale
+        T[:d, d] = self.centroid
+        return T
+
+
+class _Solution(NamedTuple):
+    """A fitted mapping with the normalisation it was fitted in."""
+
+    matrix: np.ndarray  # seed form, matrix[2, -1] == 1
+    front_sign: int
+    params_n: np.ndarray  # parameters in the normalised frames
+    object_frame: _Frame
+    image_frame: _Frame
+    normal: _Cholesky  # the factorised normal matrix of the (last) linear step
+
+
+# --------------------------------------------------------------------------------------
+# Input checks
+# --------------------------------------------------------------------------------------
+
+
+class _Labels:
+    """Names points in messages: by name when names were given, else by index."""
+
+    def __init__(self, names: tuple[str, ...] | None, index: np.ndarray | None = None):
+        self.names = names
+        self.index = index  # positions of a subset in the caller's list
+
+    def __call__(self, idx: Sequence[int] | np.ndarray) -> str:
+        idx = [int(i) for i in np.atleast_1d(idx)]
+        if self.index is not None:
+            idx = [int(self.index[i]) for i in idx]
+        text = [self.names[i] if self.names is not None else str(i) for i in idx]
+        if len(text) > 12:
+            text = text[:10] + [f"… ({len(text) - 10} more)"]
+        word = "point" if len(idx) == 1 else "points"
+        return f"{word} {', '.join(text)}"
+
+
+def _lie(idx: np.ndarray) -> str:
+    return "lies" if len(idx) == 1 else "lie"
+
+
+def _as_points(values: Any, what: str, dims: tuple[int, ...]) -> np.ndarray:
+    expected = " or ".join(f"(N, {d})" for d in dims)
+    try:
+        arr = np.array(values, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"expected {expected} {what} points as numbers: {exc}") from None
+    if arr.ndim != 2 or arr.shape[1] not in dims:
+        raise InputError(f"expected {expected} {what} points, got shape {arr.shape}")
+    return arr
+
+
+def _check_finite(arr: np.ndarray, what: str, labels: _Labels) -> None:
+    bad = np.flatnonzero(~np.all(np.isfinite(arr), axis=1))
+    if bad.size:
+        raise InputError(f"{what} {labels(bad)}: coordinates are not finite (NaN or inf)")
+
+
+def _check_duplicates(arr: np.ndarray, what: str, labels: _Labels) -> None:
+    _, first, inverse, counts = np.unique(
+        arr, axis=0, return_index=True, return_inverse=True, return_counts=True
+    )
+    if np.any(counts > 1):
+        group = int(np.flatnonzero(counts > 1)[0])
+        members = np.flatnonzero(inverse.reshape(-1) == group)
+        raise InputError(f"{what} {labels(members)} are duplicates: the same coordinates twice")
+
+
+def _flatness(centred: np.ndarray) -> np.ndarray:
+    """Singular values of centred points over the largest one (1, s2/s1, s3/s1)."""
+    s = np.linalg.svd(centred, compute_uv=False)
+    return s / s[0]
+
+
+def _collinear_triple(points: np.ndarray) -> tuple[int, int, int] | None:
+    """Among 4 points, a triple whose third point is within ``_FLAT_TOL`` of the line through
+    the other two, relative to the longest side of the triangle."""
+    for triple in ((0, 1, 2), (0, 1, 3), (0, 2, 3), (1, 2, 3)):
+        p, q, r = points[list(triple)]
+        longest = max(np.hypot(*(q - p)), np.hypot(*(r - p)), np.hypot(*(r - q)))
+        cross = (q - p)[0] * (r - p)[1] - (q - p)[1] * (r - p)[0]
+        if abs(cross) <= _FLAT_TOL * longest**2:
+            return triple
+    return None
+
+
+def _all_but_one_flat(points: np.ndarray) -> int | None:
+    """The index of a point without which the others are collinear (2D) or coplanar (3D).
+
+    A rank-one downdate of the scatter matrix, ``C_i = C − n/(n−1) (x_i − m)(x_i − m)ᵀ``,
+    gives the scatter of the points other than ``x_i`` for all ``i`` at once; its precision
+    (about ``ε‖C‖`` in the eigenvalues) only suffices to find candidates, which are
+    confirmed by the singular values of the other points themselves.
+    """
+    n, k = points.shape
+    centred = points - points.mean(axis=0)
+    scatter = centred.T @ centred
+    downdated = scatter - (n / (n - 1)) * centred[:, :, None] * centred[:, None, :]
+    eig = np.linalg.eigvalsh(downdated)  # ascending, per point
+    candidates = np.flatnonzero(eig[:, 0] <= 1e-10 * eig[:, -1])
+    for i in candidates:
+        others = np.delete(points, i, axis=0)
+        if _flatness(others - others.mean(axis=0))[k - 1] <= _FLAT_TOL:
+            return int(i)
+    return None
+
+
+def _check_geometry(xn: np.ndarray, fn: np.ndarray, labels: _Labels) -> None:
+    """Collinear and coplanar configurations, in normalised (centred) coordinates.
+
+    The mapping needs 4 points (2D) of which no 3 are collinear, or 6 points (3D) not all
+    coplanar, in the object and, correspondingly, in the image. Checked: 3 of 4 points
+    collinear; all points collinear; all 3D object points coplanar; all points but one
+    collinear (the line and the one point then fix only 7 of the 8 parameters) or, in 3D,
+    coplanar (a plane and one point are a critical configuration of the 11-parameter
+    mapping).
+    """
+    n, d = xn.shape
+    minimum = _MIN_POINTS[d]
+    for what, pts in (("object", xn), ("image", fn)):
+        k = pts.shape[1]  # 2: points in a plane, 3: points in space
+        if k == 2 and n == 4:
+            triple = _collinear_triple(pts)
+            if triple is not None:
+                raise DegenerateError(
+                    f"{what} {labels(triple)} are collinear: the 8-parameter mapping needs "
+                    "4 points of which no 3 lie on one line"
+                )
+        flat = _flatness(pts)
+        if flat[1] <= _FLAT_TOL:
+            raise DegenerateError(
+                f"{what} points are all collinear ({labels(range(n))}): the mapping needs "
+                f"at least {minimum} points spread over a {'plane' if k == 2 else 'volume'}"
+            )
+        if k == 3 and flat[2] <= _FLAT_TOL:
+            raise DegenerateError(
+                f"the 3D object points are all coplanar ({labels(range(n))}): they do not "
+                "determine the 11-parameter mapping; for a plane use the 8-parameter mapping "
+                "(`rectify warp` with 2D points in the plane)"
+            )
+        if n > 4:
+            i = _all_but_one_flat(pts)
+            if i is not None:
+                shape, locus = ("collinear", "line") if k == 2 else ("coplanar", "plane")
+                raise DegenerateError(
+                    f"{what} {labels(np.delete(np.arange(n), i))} are {shape} and only "
+                    f"{labels([i])} lies off their {locus}: the points do not determine "
+                    "the mapping"
+                )
+
+
+# --------------------------------------------------------------------------------------
+# Fitting
+# --------------------------------------------------------------------------------------
+
+
+def _solve_linear(xn: np.ndarray, fn: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, _Cholesky]:
+    """Least squares ``MᵀWM p = MᵀWq`` by Cholesky, with two steps of iterative refinement.
+
+    The refinement (corrected semi-normal equations, Björck 1996) recomputes the residual
+    ``q − Mp`` from ``M`` itself, not from ``MᵀWM``: ``p ← p + (MᵀWM)⁻¹ MᵀW (q − Mp)``.
+    """
+    M, q = _design(xn, fn)
+    sw = w.reshape(-1)
+    MtW = M.T * sw
+    chol = _Cholesky(MtW @ M)
+    p = chol.solve(MtW @ q)
+    for _ in range(3):
+        dp = chol.solve(MtW @ (q - M @ p))
+        p = p + dp
+        if np.linalg.norm(dp) <= 4 * _EPS * np.linalg.norm(p):
+            break
+    return p, chol
+
+
+def _refine(p: np.ndarray, xn: np.ndarray, fn: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Levenberg-Marquardt on the geometric error ``Σ w ‖(f, h)_obs − (f, h)(p)‖²``.
+
+    Each step solves ``(JᵀWJ + λ diag(JᵀWJ)) δ = JᵀW e`` by Cholesky (Marquardt 1963), with
+    ``J`` from :func:`_model_jacobian`; a step that puts a control point on or beyond the
+    horizon is rejected like one that increases the error.
+    """
+    sw = w.reshape(-1)
+
+    def cost(params: np.ndarray) -> float:
+        fh, D = _model(params, xn)
+        if not np.all(D > _HORIZON_TOL):
+            return math.inf
+        return float(sw @ ((fn - fh).reshape(-1) ** 2))
+
+    current = cost(p)
+    lam = 1e-3
+    for _ in range(100):
+        fh, _, J = _model_jacobian(p, xn)
+        e = (fn - fh).reshape(-1)
+        JtW = J.T * sw
+        A = JtW @ J
+        g = JtW @ e
+        improved = False
+        while lam < 1e16:
+            try:
+                step = _Cholesky(A + lam * np.diag(np.diag(A))).solve(g)
+            except _SingularError:
+                lam *= 10.0
+                continue
+            trial = p + step
+            new = cost(trial)
+            if new < current:
+                improved = True
+                lam = max(lam / 10.0, 1e-12)
+                break
+            lam *= 10.0
+        if not improved:
+            break
+        gain = current - new
+        p, current = trial, new
+        if gain <= 1e-14 * current or np.linalg.norm(step) <= 1e-13 * np.linalg.norm(p):
+            break
+    return p
+
+
+def _fit(x: np.ndarray, f: np.ndarray, w: np.ndarray, labels: _Labels, refine: bool) -> _Solution:
+    """Fit to points already checked for shape, finiteness and duplicates."""
+    d = x.shape[1]
+    obj, img = _Frame.of(x), _Frame.of(f)
+    xn, fn = obj.apply(x), img.apply(f)
+    try:
+        p, chol = _solve_linear(xn, fn, w)
+    except _SingularError as exc:
+        raise DegenerateError(
+            f"the normal equations are singular to working precision (Cholesky pivot "
+            f"{exc.index}): {labels(range(len(x)))} do not determine the mapping"
+        ) from None
+    if refine:
+        p = _refine(p, xn, fn, w)
+
+    # D is 1 at the centroid of the object points; all of them must be on its side.
+    _, D = _model(p, xn)
+    on = np.flatnonzero(np.abs(D) <= _HORIZON_TOL)
+    if on.size:
+        raise HorizonError(
+            f"control {labels(on)} {_lie(on)} on the horizon (1 + cᵀx = 0) of the fitted "
+            "mapping: check that the points correspond"
+        )
+    behind = np.flatnonzero(D < 0)
+    if behind.size:
+        front = np.flatnonzero(D > 0)
+        few, many = (behind, front) if behind.size <= front.size else (front, behind)
+        raise HorizonError(
+            f"control {labels(few)} {_lie(few)} on the other side of the horizon (1 + cᵀx = 0) "
+            f"from {labels(many)}: the fitted mapping folds; check the order and "
+            "correspondence of the points"
+        )
+
+    # Back from the normalised frames: G = T_img⁻¹ H' T_obj, then G[2, -1] -> 1.
+    G = img.inverse_matrix() @ _matrix_from_params(p, d) @ obj.matrix()
+    origin = G[2, -1]  # the denominator at the object origin, relative to the centroid's
+    if abs(origin) <= _HORIZON_TOL * max(1.0, float(np.abs(G[2, :-1] @ obj.centroid))):
+        raise DegenerateError(
+            "the origin of the object coordinates lies on the horizon of the mapping, where "
+            "the seed's form 1 + cᵀx cannot be normalised: shift the object coordinates"
+        )
+    matrix = G / origin
+    matrix[2, -1] = 1.0
+    if _equilibrated_singular_ratio(matrix) <= _SINGULAR_TOL:
+        raise DegenerateError(
+            f"the mapping fitted to {labels(range(len(x)))} is singular: it maps the object "
+            "onto a line; check the image points"
+        )
+    return _Solution(matrix, 1 if origin > 0 else -1, p, obj, img, chol)
+
+
+def _covariance_to_seed(sol: _Solution, cov_n: np.ndarray) -> np.ndarray:
+    """Propagate a covariance of the normalised parameters to the seed's parameters.
+
+    ``G(p') = T_img⁻¹ H'(p') T_obj`` is linear in ``p'`` and ``p = params(G) / G[2, -1]``, so
+    ``∂p/∂p'_j = (params(∂G/∂p'_j) − p ∂G[2, -1]/∂p'_j) / G[2, -1]`` and ``C = J C' Jᵀ``.
+    """
+    d = sol.object_frame.centroid.shape[0]
+    u = 3 * d + 2
+    Ti, To = sol.image_frame.inverse_matrix(), sol.object_frame.matrix()
+    G = Ti @ _matrix_from_params(sol.params_n, d) @ To
+    p = _params_from_matrix(G) / G[2, -1]
+    jac = np.empty((u, u))
+    for j in range(u):
+        dG = Ti @ _matrix_from_params(np.eye(u)[j], d, last=0.0) @ To
+        jac[:, j] = (_params_from_matrix(dG) - p * dG[2, -1]) / G[2, -1]
+    return jac @ cov_n @ jac.T
+
+
+def _ransac(x: np.ndarray, f: np.ndarray, w: np.ndarray, threshold: float, seed: int) -> np.ndarray:
+    """Inlier mask of the largest consensus set of minimal-sample fits (Fischler and Bolles).
+
+    Samples of 4 (2D) or 6 (3D) points are drawn until, with probability 0.999, one was free
+    of blunders (at most 2000 draws); ties in the count are broken by the truncated squared
+    error (MSAC).
+    """
+    n, d = x.shape
+    k = _MIN_POINTS[d]
+    rng = np.random.default_rng(seed)
+    labels = _Labels(None)
+    best, best_score = None, (-1, -math.inf)
+    needed, trials = 2000, 0
+    while trials < needed:
+        trials += 1
+        sample = rng.choice(n, size=k, replace=False)
+        try:
+            sol = _fit(x[sample], f[sample], w[sample], labels, refine=False)
+        except RectifyError:
+            continue
+        err2 = ((f - _evaluate(sol.matrix, sol.front_sign, x)) ** 2).sum(axis=1)
+        err2 = np.where(np.isfinite(err2), err2, math.inf)
+        inliers = err2 <= threshold**2
+        score = (int(inliers.sum()), -float(np.minimum(err2, threshold**2).sum()))
+        if score > best_score:
+            best, best_score = inliers, score
+            ratio = score[0] / n
+            if ratio >= 1.0:
+                break
+            needed = min(2000, math.ceil(math.log(1e-3) / math.log1p(-(ratio**k))))
+    if best is None or best.sum() < k:
+        found = 0 if best is None else int(best.sum())
+        raise DegenerateError(
+            f"RANSAC found no consensus: at most {found} of {n} control points agree with a "
+            f"mapping to within {threshold:g} image units (at least {k} are needed)"
+        )
+    return best
+
+
+def _evaluate(matrix: np.ndarray, front_sign: int, points: np.ndarray) -> np.ndarray:
+    """``(f, h)`` of points (..., d); NaN on and beyond the horizon."""
+    d = matrix.shape[1] - 1
+    D = points @ matrix[2, :d] + matrix[2, d]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        fh = (points @ matrix[:2, :d].T + matrix[:2, d]) / D[..., None]
+    fh[~(front_sign * D > 0)] = np.nan
+    return fh
+
+
+# --------------------------------------------------------------------------------------
+# The adjustment report
+# --------------------------------------------------------------------------------------
+
+
+def _readonly(a: np.ndarray | None) -> np.ndarray | None:
+    if a is not None:
+        a = np.array(a, dtype=float)
+        a.setflags(write=False)
+    return a
+
+
+def _jsonable(value: Any) -> Any:
+    """Plain Python data for JSON: arrays to nested lists, NaN and inf to None."""
+    if isinstance(value, dict):
+        return {k: _jsonable(v) for k, v in value.items()}
+    if isinstance(value, np.ndarray):
+        return _jsonable(value.tolist())
+    if isinstance(value, list | tuple):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    return value
+
+
+@dataclass(frozen=True, eq=False)
+class AdjustmentReport:
+    """How well a projective mapping fits its control points (least-squares adjustment).
+
+    All point arrays have one row per control point given to
+    :meth:`ProjectiveMapping.fit`, in that order, rejected ones included. Image quantities
+    are in image units (pixels), ``(col, row)``.
+
+    Attributes
+    ----------
+    names : tuple of str or None
+        Point names as given to ``fit``.
+    object_points, image_points : ndarray, (N, d) and (N, 2)
+        The control points; ``image_points`` are the observations.
+    weights : ndarray, (N, 2)
+        Weights of the image coordinates (inverse variances up to a common factor).
+    fitted : ndarray, (N, 2)
+        The mapping evaluated at the object points.
+    residuals : ndarray, (N, 2)
+        Observed minus fitted, ``v = f_obs − f(x)``.
+    inliers : ndarray of bool, (N,)
+        Points used in the adjustment; the others were rejected by the robust fit.
+    n_params : int
+        Unknowns ``u``: 8 or 11.
+    redundancy : int
+        ``r = 2n − u`` for the ``n`` inliers.
+    rms : float
+        Root mean square residual length over the inliers, ``√(Σ ‖v_i‖² / n)``.
+    sigma0 : float or None
+        Standard deviation of unit weight, ``σ0 = √(vᵀWv / r)``; None when ``r = 0``.
+    covariance : ndarray, (u, u), or None
+        Covariance of the seed's parameters ``p``, ``σ0² N⁻¹`` with the normal matrix
+        ``N = JᵀWJ`` of the geometric model (``J = ∂f/∂p``); None when ``r = 0``.
+    redundancy_numbers : ndarray, (N, 2), or None
+        Diagonal of ``Q_vv W`` with ``Q_vv = W⁻¹ − J N⁻¹ Jᵀ``: the share of each observation in
+        the redundancy (they add up to ``r`` over the inliers). NaN for rejected points.
+    standardized : ndarray, (N, 2), or None
+        ``w = v / (σ0 √q_vv)`` per coordinate; for rejected points ``q_vv = 1/w + (J N⁻¹ Jᵀ)``
+        (the variance of a prediction). With ``σ0`` estimated from the same residuals this
+        is, strictly, Pope's τ; for ``r`` of ten or more it is close to Baarda's w.
+    leave_one_out : ndarray, (N, 2)
+        Each inlier's observed minus its prediction by the mapping fitted to the other
+        inliers (NaN where those do not determine a mapping, or predict a point beyond the
+        horizon); for rejected points, their residual.
+    condition : float
+        1-norm condition number of the seed's normal matrix ``MᵀWM`` as solved: equilibrated,
+        in normalised coordinates.
+    refined : bool
+        Whether the linear solution was refined on the geometric error.
+    robust : str or None
+        The robust method used, ``"snooping"`` or ``"ransac"``.
+    critical : float
+        The critical value for the standardized residuals, :data:`BAARDA_CRITICAL`.
+    """
+
+    names: tuple[str, ...] | None
+    object_points: np.ndarray
+    image_points: np.ndarray
+    weights: np.ndarray
+    fitted: np.ndarray
+    residuals: np.ndarray
+    inliers: np.ndarray
+    n_params: int
+    redundancy: int
+    rms: float
+    sigma0: float | None
+    covariance: np.ndarray | None
+    redundancy_numbers: np.ndarray | None
+    standardized: np.ndarray | None
+    leave_one_out: np.ndarray
+    condition: float
+    refined: bool
+    robust: str | None
+    critical: float = BAARDA_CRITICAL
+
+    def name(self, index: int) -> str:
+        """The name of a point, or its index as text."""
+        return self.names[index] if self.names is not None else str(index)
+
+    @property
+    def rejected(self) -> tuple[int, ...]:
+        """Indices of the points the robust fit rejected."""
+        return tuple(int(i) for i in np.flatnonzero(~self.inliers))
+
+    @property
+    def worst(self) -> int | None:
+        """Index of the inlier with the largest standardized residual (None when ``r = 0``)."""
+        if self.standardized is None:
+            return None
+        score = np.where(self.inliers, np.nanmax(np.abs(self.standardized), axis=1), -1.0)
+        score = np.nan_to_num(score, nan=-1.0)
+        return int(np.argmax(score)) if np.any(score >= 0) else None
+
+    @property
+    def worst_exceeds(self) -> bool:
+        """Whether the worst inlier's standardized residual exceeds :attr:`critical`: a
+        suspected blunder (data snooping)."""
+        i = self.worst
+        return i is not None and float(np.nanmax(np.abs(self.standardized[i]))) > self.critical
+
+    @property
+    def leave_one_out_rms(self) -> float | None:
+        """RMS length of the leave-one-out residuals of the inliers where they exist."""
+        loo = self.leave_one_out[self.inliers]
+        ok = np.all(np.isfinite(loo), axis=1)
+        return float(np.sqrt((loo[ok] ** 2).sum(axis=1).mean())) if ok.any() else None
+
+    def to_dict(self) -> dict[str, Any]:
+        """The report as plain Python data for JSON (NaN and missing values are None)."""
+        points = []
+        for i in range(len(self.image_points)):
+            points.append(
+                {
+                    "index": i,
+                    "name": self.names[i] if self.names is not None else None,
+                    "object": self.object_points[i],
+                    "image": self.image_points[i],
+                    "weight": self.weights[i],
+                    "fitted": self.fitted[i],
+                    "residual": self.residuals[i],
+                    "standardized": None if self.standardized is None else self.standardized[i],
+                    "redundancy_number": None
+                    if self.redundancy_numbers is None
+                    else self.redundancy_numbers[i],
+                    "leave_one_out": self.leave_one_out[i],
+                    "rejected": not bool(self.inliers[i]),
+                }
+            )
+        worst = self.worst
+        data = {
+            "n_points": int(self.inliers.sum()),
+            "n_params": self.n_params,
+            "redundancy": self.redundancy,
+            "rms": self.rms,
+            "sigma0": self.sigma0,
+            "leave_one_out_rms": self.leave_one_out_rms,
+            "condition": self.condition,
+            "refined": self.refined,
+            "robust": self.robust,
+            "rejected": [self.name(i) for i in self.rejected],
+            "worst": None
+            if worst is None
+            else {
+                "index": worst,
+                "name": self.name(worst),
+                "standardized": float(np.nanmax(np.abs(self.standardized[worst]))),
+                "critical": self.critical,
+                "exceeds": self.worst_exceeds,
+            },
+            "covariance": self.covariance,
+            "points": points,
+        }
+        return _jsonable(data)
+
+
+def _report(
+    sol: _Solution,
+    x: np.ndarray,
+    f: np.ndarray,
+    w: np.ndarray,
+    inliers: np.ndarray,
+    names: tuple[str, ...] | None,
+    refine: bool,
+    robust: str | None,
+    leave_one_out: bool = True,
+) -> AdjustmentReport:
+    """Residuals, σ0, covariance, standardized and leave-one-out residuals of a fit."""
+    n_all, d = x.shape
+    u = 3 * d + 2
+    fitted = _evaluate(sol.matrix, sol.front_sign, x)
+    v = f - fitted
+    n = int(inliers.sum())
+    r = 2 * n - u
+    vin = v[inliers]
+    rms = float(np.sqrt((vin**2).sum(axis=1).mean()))
+
+    # The geometric model's Jacobian in image units: f = m_img + f'/s_img.
+    xn = sol.object_frame.apply(x)
+    _, _, Jn = _model_jacobian(sol.params_n, xn)
+    J = Jn / sol.image_frame.scale
+    win = np.repeat(inliers, 2)
+    sw = w.reshape(-1)
+    N = (J[win].T * sw[win]) @ J[win]
+    try:
+        Ninv = _Cholesky(N).inverse()
+    except _SingularError:
+        Ninv = None
+
+    sigma0 = covariance = redundancy_numbers = standardized = None
+    if r > 0 and Ninv is not None:
+        sigma0 = float(math.sqrt(float(sw[win] @ (vin.reshape(-1) ** 2)) / r))
+        covariance = _covariance_to_seed(sol, sigma0**2 * Ninv)
+        leverage = np.einsum("ij,jk,ik->i", J, Ninv, J)  # diag(J N⁻¹ Jᵀ)
+        sign = np.where(win, -1.0, 1.0)
+        qvv = 1.0 / sw + sign * leverage
+        redundancy_numbers = np.where(win, qvv * sw, np.nan).reshape(n_all, 2)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            std = v.reshape(-1) / (sigma0 * np.sqrt(np.where(qvv > 0, qvv, np.nan)))
+        standardized = std.reshape(n_all, 2)
+
+    loo = v.copy()
+    idx = np.flatnonzero(inliers)
+    if not leave_one_out:
+        loo[idx] = np.nan
+    elif n - 1 >= _MIN_POINTS[d]:
+        for i in idx:
+            keep = idx[idx != i]
+            try:
+                other = _fit(x[keep], f[keep], w[keep], _Labels(None), refine)
+            except RectifyError:
+                loo[i] = np.nan
+                continue
+            loo[i] = f[i] - _evaluate(other.matrix, other.front_sign, x[i])
+    else:
+        loo[idx] = np.nan
+
+    return AdjustmentReport(
+        names=names,
+        object_points=_readonly(x),
+        image_points=_readonly(f),
+        weights=_readonly(w),
+        fitted=_readonly(fitted),
+        residuals=_readonly(v),
+        inliers=_readonly_bool(inliers),
+        n_params=u,
+        redundancy=r,
+        rms=rms,
+        sigma0=sigma0,
+        covariance=_readonly(covariance),
+        redundancy_numbers=_readonly(redundancy_numbers),
+        standardized=_readonly(standardized),
+        leave_one_out=_readonly(loo),
+        condition=sol.normal.condition(),
+        refined=refine,
+        robust=robust,
+    )
+
+
+def _readonly_bool(a: np.ndarray) -> np.ndarray:
+    a = np.array(a, dtype=bool)
+    a.setflags(write=False)
+    return a
+
+
+# --------------------------------------------------------------------------------------
+# The mapping
+# --------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class ProjectiveMapping:
+    """The seed's projective mapping from object to image (section *Projective Mapping*).
+
+    ``D = 1 + cᵀx``, ``f = (a0 + aᵀx) / D``, ``h = (b0 + bᵀx) / D``, for 2D object points
+    (8 parameters, plane to plane) or 3D object points (11 parameters, space to image).
+    A value object: equal when the matrices and front signs are equal.
+
+    Parameters
+    ----------
+    matrix : array_like, (3, 3) or (3, 4)
+        ``[[aᵀ, a0], [bᵀ, b0], [cᵀ, 1]]``; ``[f, h, 1]ᵀ ∝ matrix @ [xᵀ, 1]ᵀ`` and
+        ``matrix[2, -1] == 1``.
+    front_sign : {1, -1}
+        Sign of ``1 + cᵀx`` on the side of the horizon where the mapping is valid.
+    report : AdjustmentReport or None
+        The adjustment of a fitted mapping; None for one built from a matrix.
+
+    Examples
+    --------
+    >>> m = ProjectiveMapping.fit([[0, 0], [10, 0], [10, 5], [0, 5]],
+    ...                           [[100, 900], [1900, 950], [1800, 80], [150, 60]])
+    >>> m([[0, 0]]).round(6)
+    array([[100., 900.]])
+    """
+
+    matrix: np.ndarray
+    front_sign: int = 1
+    report: AdjustmentReport | None = field(default=None, repr=False)
+
+    def __post_init__(self) -> None:
+        H = np.array(self.matrix, dtype=float)
+        if H.shape not in ((3, 3), (3, 4)):
+            raise InputError(f"expected a (3, 3) or (3, 4) matrix, got shape {H.shape}")
+        if not np.all(np.isfinite(H)):
+            raise InputError("the mapping matrix has non-finite elements")
+        if H[2, -1] != 1.0:
+            raise InputError(
+                f"matrix[2, -1] must be 1 (use ProjectiveMapping.from_matrix), got {H[2, -1]!r}"
+            )
+        if self.front_sign not in (1, -1):
+            raise InputError(f"front_sign must be 1 or -1, got {self.front_sign!r}")
+        H.setflags(write=False)
+        object.__setattr__(self, "matrix", H)
+        object.__setattr__(self, "front_sign", int(self.front_sign))
+
+    # -- construction ------------------------------------------------------------------
+
+    @classmethod
+    def fit(
+        cls,
+        object_points: Any,
+        image_points: Any,
+        weights: Any = None,
+        *,
+        refine: bool = False,
+        robust: str | None = None,
+        names: Sequence[str] | None = None,
+        threshold: float = 3.0,
+        seed: int = 0,
+    ) -> ProjectiveMapping:
+        """Fit the mapping to control points by least squares (seed, *Projective Mapping*).
+
+        Both point sets are normalised (Hartley 1997), the seed's normal equations
+        ``MᵀWM p = MᵀWq`` are solved by Cholesky and two triangular solves with iterative
+        refinement, and the solution is transformed back to the seed's form.
+
+        Parameters
+        ----------
+        object_points : array_like, (N, 2) or (N, 3)
+            Object coordinates; (N, 2) gives the 8-parameter mapping (N >= 4), (N, 3) the
+            11-parameter mapping (N >= 6).
+        image_points : array_like, (N, 2)
+            Observed image coordinates ``(col, row)``.
+        weights : array_like, (N,) or (N, 2), optional
+            Positive weights of the points (or of each image coordinate), inversely
+            proportional to their variances. Default: all 1.
+        refine : bool
+            Refine the linear solution by Levenberg-Marquardt on the geometric error
+            ``Σ w ‖f_obs − f(x)‖²`` in the image.
+        robust : {None, "snooping", "ransac"}
+            Reject blunders: ``"snooping"`` removes, one at a time, the point whose
+            standardized residual is largest while it exceeds :data:`BAARDA_CRITICAL`
+            (Baarda 1968), keeping at least one point more than the minimum; ``"ransac"``
+            keeps the largest set of points within ``threshold`` of a mapping through a
+            minimal sample (Fischler and Bolles 1981), then refits on it until the set is
+            stable. Rejected points are in ``report.rejected``.
+        names : sequence of str, optional
+            Point names, used in error messages and the report.
+        threshold : float
+            RANSAC's inlier distance in image units.
+        seed : int
+            Seed of RANSAC's random sampling.
+
+        Returns
+        -------
+        ProjectiveMapping
+            With its :class:`AdjustmentReport` in ``report``.
+
+        Raises
+        ------
+        InputError
+            Wrong shapes, non-finite values, duplicate points, bad weights or names.
+        DegenerateError
+            Too few points, collinear points (3 of 4, or all), coplanar 3D points, a normal
+            matrix singular to working precision, a singular fitted mapping.
+        HorizonError
+            Control points on both sides of the horizon of the fitted mapping.
+        """
+        x = _as_points(object_points, "object", (2, 3))
+        f = _as_points(image_points, "image", (2,))
+        n, d = x.shape
+        if len(f) != n:
+            raise InputError(f"got {n} object points but {len(f)} image points")
+        if names is not None:
+            names = tuple(str(s) for s in names)
+            if len(names) != n:
+                raise InputError(f"got {len(names)} names for {n} points")
+        labels = _Labels(names)
+        w = _weights(weights, n, labels)
+        _check_finite(x, "object", labels)
+        _check_finite(f, "image", labels)
+        minimum = _MIN_POINTS[d]
+        if n < minimum:
+            raise DegenerateError(
+                f"the {3 * d + 2}-parameter mapping needs at least {minimum} control points "
+                f"with {d}D object coordinates, got {n}"
+            )
+        _check_duplicates(x, "object", labels)
+        _check_duplicates(f, "image", labels)
+        if robust not in (None, "snooping", "ransac"):
+            raise InputError(f"robust must be None, 'snooping' or 'ransac', got {robust!r}")
+        if not (math.isfinite(threshold) and threshold > 0):
+            raise InputError(f"threshold must be positive, got {threshold!r}")
+        _check_geometry(_Frame.of(x).apply(x), _Frame.of(f).apply(f), labels)
+
+        inliers = np.ones(n, dtype=bool)
+        if robust == "ransac":
+            inliers = _ransac(x, f, w, threshold, seed)
+            for _ in range(10):
+                idx = np.flatnonzero(inliers)
+                sol = _fit(x[idx], f[idx], w[idx], _Labels(names, idx), refine)
+                err2 = ((f - _evaluate(sol.matrix, sol.front_sign, x)) ** 2).sum(axis=1)
+                new = np.nan_to_num(err2, nan=math.inf) <= threshold**2
+                if np.array_equal(new, inliers) or new.sum() < minimum:
+                    break
+                inliers = new
+            else:
+                idx = np.flatnonzero(inliers)
+                sol = _fit(x[idx], f[idx], w[idx], _Labels(names, idx), refine)
+        else:
+            sol = _fit(x, f, w, labels, refine)
+        if robust == "snooping":
+            while inliers.sum() - 1 > minimum:
+                rep = _report(sol, x, f, w, inliers, names, refine, robust, leave_one_out=False)
+                if rep.worst is None or not rep.worst_exceeds:
+                    break
+                trial = inliers.copy()
+                trial[rep.worst] = False
+                idx = np.flatnonzero(trial)
+                try:
+                    sol = _fit(x[idx], f[idx], w[idx], _Labels(names, idx), refine)
+                except RectifyError:
+                    break
+                inliers = trial
+        report = _report(sol, x, f, w, inliers, names, refine, robust)
+        return cls(sol.matrix, sol.front_sign, report)
+
+    @classmethod
+    def from_matrix(cls, matrix: Any) -> ProjectiveMapping:
+        """The mapping of a homogeneous (3, 3) or (3, 4) matrix, scaled to ``matrix[2, -1] = 1``.
+
+        The front is the side where the given matrix's third row is positive (in front of
+        the camera for ``P = K[R|t]`` with ``det(KR) > 0``), so ``front_sign`` is the sign of
+        the given ``matrix[2, -1]``.
+
+        Raises
+        ------
+        InputError
+            Not a finite (3, 3) or (3, 4) matrix.
+        DegenerateError
+            ``matrix[2, -1]`` is 0 (the object origin is on the horizon, the seed's form does
+            not exist), or the matrix is singular (rank below 3).
+        """
+        H = np.array(matrix, dtype=float)
+        if H.shape not in ((3, 3), (3, 4)) or not np.all(np.isfinite(H)):
+            raise InputError(f"expected a finite (3, 3) or (3, 4) matrix, got shape {H.shape}")
+        last = H[2, -1]
+        with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+            scaled = H / last
+        if last == 0 or not np.all(np.isfinite(scaled)):
+            raise DegenerateError(
+                "matrix[2, -1] is 0: the object origin lies on the horizon and the seed's "
+                "form 1 + cᵀx does not exist; shift the object coordinates"
+            )
+        if _equilibrated_singular_ratio(scaled) <= _SINGULAR_TOL:
+            raise DegenerateError(f"the {H.shape[0]}x{H.shape[1]} matrix is singular (rank < 3)")
+        scaled[2, -1] = 1.0
+        return cls(scaled, 1 if last > 0 else -1)
+
+    @classmethod
+    def from_params(cls, params: Any) -> ProjectiveMapping:
+        """The mapping of the seed's 8 or 11 parameters ``(aᵀ, bᵀ, cᵀ, a0, b0)``."""
+        p = np.array(params, dtype=float).reshape(-1)
+        if p.size not in (8, 11):
+            raise InputError(f"expected 8 or 11 parameters, got {p.size}")
+        return cls.from_matrix(_matrix_from_params(p, (p.size - 2) // 3))
+
+    # -- properties ----------------------------------------------------------------------
+
+    @property
+    def ndim(self) -> int:
+        """Dimension of the object points: 2 or 3."""
+        return self.matrix.shape[1] - 1
+
+    @property
+    def params(self) -> np.ndarray:
+        """The seed's parameters ``p = (aᵀ, bᵀ, cᵀ, a0, b0)``: 8 or 11 values."""
+        p = _params_from_matrix(self.matrix)
+        p.setflags(write=False)
+        return p
+
+    def _fitted(self) -> AdjustmentReport:
+        if self.report is None:
+            raise AttributeError("this mapping was not fitted to control points: no report")
+        return self.report
+
+    @property
+    def residuals(self) -> np.ndarray:
+        """Observed minus fitted image points, (N, 2) (see :class:`AdjustmentReport`)."""
+        return self._fitted().residuals
+
+    @property
+    def rms(self) -> float:
+        """RMS residual length over the inliers, in image units."""
+        return self._fitted().rms
+
+    @property
+    def sigma0(self) -> float | None:
+        """Standard deviation of unit weight ``√(vᵀWv / r)``; None when ``r = 0``."""
+        return self._fitted().sigma0
+
+    @property
+    def redundancy(self) -> int:
+        """``r = 2N − u``: observations minus unknowns."""
+        return self._fitted().redundancy
+
+    # -- evaluation ----------------------------------------------------------------------
+
+    def _query(self, points: Any, d: int, what: str) -> np.ndarray:
+        arr = np.asarray(points, dtype=float)
+        if arr.ndim == 0 or arr.shape[-1] != d:
+            raise InputError(f"expected (..., {d}) {what} points, got shape {arr.shape}")
+        return arr
+
+    def __call__(self, object_points: Any) -> np.ndarray:
+        """Image points ``(col, row)`` of object points of shape (..., d).
+
+        ``f = (a0 + aᵀx) / D``, ``h = (b0 + bᵀx) / D`` with ``D = 1 + cᵀx``; NaN for points
+        on or beyond the horizon (see :meth:`beyond_horizon`).
+        """
+        x = self._query(object_points, self.ndim, "object")
+        return _evaluate(self.matrix, self.front_sign, x)
+
+    def beyond_horizon(self, object_points: Any) -> np.ndarray:
+        """Which object points (..., d) lie on or beyond the horizon: ``front_sign·D <= 0``."""
+        x = self._query(object_points, self.ndim, "object")
+        d = self.ndim
+        D = x @ self.matrix[2, :d] + 1.0
+        return self.front_sign * D <= 0
+
+    def inverse(self, image_points: Any) -> np.ndarray:
+        """Object points of image points (..., 2), for the 8-parameter mapping.
+
+        ``[xᵀ, 1]ᵀ / D = matrix⁻¹ [f, h, 1]ᵀ``: the third component is ``1/D``, so image
+        points whose object point would be on or beyond the horizon give NaN.
+
+        Raises
+        ------
+        DegenerateError
+            For the 11-parameter mapping, which has no inverse.
+        """
+        if self.ndim == 3:
+            raise DegenerateError(
+                "the 11-parameter mapping has no inverse: an image point fixes a ray in "
+                "space, not a point (intersect the ray with a surface, as `rectify ortho` does)"
+            )
+        fh = self._query(image_points, 2, "image")
+        inv = np.linalg.inv(self.matrix)
+        xw = fh @ inv[:, :2].T + inv[:, 2]
+        w = xw[..., 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            x = xw[..., :2] / w[..., None]
+        x[~(self.front_sign * w > 0)] = np.nan
+        return x
+
+    # -- value object ----------------------------------------------------------------------
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, ProjectiveMapping):
+            return NotImplemented
+        return self.front_sign == other.front_sign and np.array_equal(self.matrix, other.matrix)
+
+    def __hash__(self) -> int:
+        return hash((self.matrix.shape, self.matrix.tobytes(), self.front_sign))
+
+    def __repr__(self) -> str:
+        fitted = "" if self.report is None else f", rms={self.report.rms:.4g}"
+        return (
+            f"ProjectiveMapping({3 * self.ndim + 2} parameters, "
+            f"matrix={self.matrix.tolist()!r}, front_sign={self.front_sign}{fitted})"
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        """Parameters, matrix and report as plain Python data for JSON."""
+        return {
+            "n_params": 3 * self.ndim + 2,
+            "params": self.params.tolist(),
+            "matrix": self.matrix.tolist(),
+            "front_sign": self.front_sign,
+            "report": None if self.report is None else self.report.to_dict(),
+        }
+
+
+def _weights(weights: Any, n: int, labels: _Labels) -> np.ndarray:
+    """Weights as (n, 2): one per image coordinate."""
+    if weights is None:
+        return np.ones((n, 2))
+    try:
+        w = np.array(weights, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"weights must be numbers: {exc}") from None
+    if w.shape == (n,):
+        w = np.repeat(w[:, None], 2, axis=1)
+    if w.shape != (n, 2):
+        raise InputError(f"expected ({n},) or ({n}, 2) weights, got shape {w.shape}")
+    bad = np.flatnonzero(~np.all(np.isfinite(w) & (w > 0), axis=1))
+    if bad.size:
+        raise InputError(f"weights of {labels(bad)} are not positive and finite")
+    return w
