@@ -381,15 +381,17 @@ def warp_array(
                 )
             crop = work[y0:y1, x0:x1]
             M = translation(-x0, -y0) @ H_tile
+            # OpenCV writes straight into the output's tile (a strided view, no copy)
             res = cv2.warpPerspective(
-                crop, M, (c1 - c0, r1 - r0), flags=flags,
+                crop, M, (c1 - c0, r1 - r0), dst=block, flags=flags,
                 borderMode=cv2.BORDER_CONSTANT, borderValue=border,
             )
+            if res is not block:  # OpenCV reallocated: copy the tile in
+                block[...] = res.reshape(block.shape)
             if not inside.all():
                 jj, ii = np.meshgrid(np.arange(c1 - c0), np.arange(r1 - r0))
                 beyond = (H_tile[2, 0] * jj + H_tile[2, 1] * ii + H_tile[2, 2]) * valid_sign <= 0
-                res[beyond] = _fill(border, out_channels, src.dtype)
-            block[...] = res.reshape(block.shape)
+                block[beyond] = _fill(border, out_channels, src.dtype)
     if has_alpha:
         out = unpremultiply(out, dtype=src.dtype)
     return out
