@@ -21,18 +21,20 @@ Conventions
 Reduced reading
 ---------------
 ``read_image(path, reduce=s)`` returns an image ``s`` times smaller on each axis. Reduced
-pixel ``k`` averages full-resolution pixels ``s·k … s·k + s - 1``, so its centre lies at
+pixel ``k`` stands for the full-resolution pixels ``s·k … s·k + s - 1`` (their box average,
+or for JPEG the decoder's scaled inverse DCT of the same block), so its centre lies at
 full-resolution coordinate ``s·k + (s - 1)/2``; in the stored pixel frame a full-resolution
 coordinate ``c`` maps to the reduced coordinate::
 
     c_reduced = (c + 0.5) / s - 0.5
 
-An axis of ``n`` pixels becomes ``ceil(n / s)`` pixels; the last one covers the remaining
-``n - s·(ceil(n / s) - 1)`` pixels with the edge pixels repeated (exactly as libjpeg's
-scaled decoder does). When the EXIF orientation reverses an axis whose length is not a
-multiple of ``s``, the formula holds in the displayed frame up to a shift of
-``ceil(n / s) - n / s`` reduced pixels; :attr:`Image.reduced_from_full` is the exact
-``(3, 3)`` matrix in the displayed frame, to compose into a warp's source mapping.
+An axis of ``n`` pixels becomes ``ceil(n / s)`` pixels, counted from the stored origin; the
+last one covers the remaining ``n - s·(ceil(n / s) - 1)`` pixels, padded by repeating the
+edge pixels (the box average does so explicitly; libjpeg's encoder pads its blocks the
+same way). When the EXIF orientation reverses an axis whose length is not a multiple of
+``s``, the formula holds in the displayed frame up to a shift of ``ceil(n / s) - n / s``
+reduced pixels; :attr:`Image.reduced_from_full` is the exact ``(3, 3)`` matrix in the
+displayed frame, to compose into a warp's source mapping.
 
 8-bit JPEG files are reduced by the decoder itself (OpenCV's ``IMREAD_REDUCED_*`` modes:
 libjpeg's scaled inverse DCT), which is faster and needs far less memory than a full decode;
