@@ -58,7 +58,8 @@ _KERNEL_RADIUS = {"nearest": 1, "linear": 2, "cubic": 3, "lanczos": 5}
 
 #: Output size refused without an explicit larger ``max_pixels`` (about 1.5 GB as RGB).
 DEFAULT_MAX_PIXELS = 500_000_000
-DEFAULT_TILE = 4096
+DEFAULT_TILE = 8192
+_SHRT_MAX = 32767
 
 
 @dataclass(frozen=True)
@@ -350,48 +351,51 @@ def warp_array(
     margin = _KERNEL_RADIUS[interp]
     src_h, src_w = work.shape[:2]
 
-    for r0 in range(0, out_h, tile):
-        r1 = min(out_h, r0 + tile)
-        for c0 in range(0, out_w, tile):
-            c1 = min(out_w, c0 + tile)
-            block = out[r0:r1, c0:c1]
-            H_tile = H @ translation(c0, r0)
-            corners = np.array([[0, 0], [c1 - c0 - 1, 0], [0, r1 - r0 - 1],
-                                [c1 - c0 - 1, r1 - r0 - 1]], dtype=np.float64)
-            pts, w = _apply(H_tile, corners)
-            inside = w * valid_sign > 0
-            if not inside.any():
-                block[...] = _fill(border, out_channels, src.dtype)
-                continue
-            if inside.all():
-                # the tile's image is a convex quadrilateral: its box bounds the footprint
-                lo = np.floor(pts.min(axis=0)) - margin
-                hi = np.ceil(pts.max(axis=0)) + margin
-                x0, y0 = int(max(0, lo[0])), int(max(0, lo[1]))
-                x1, y1 = int(min(src_w, hi[0] + 1)), int(min(src_h, hi[1] + 1))
-            else:
-                x0, y0, x1, y1 = 0, 0, src_w, src_h
-            if x1 <= x0 or y1 <= y0:
-                block[...] = _fill(border, out_channels, src.dtype)
-                continue
-            if max(x1 - x0, y1 - y0) > 32000:
-                raise OutputError(
-                    f"an output tile would sample {x1 - x0} x {y1 - y0} source pixels; the "
-                    "output is far coarser than the source: reduce the source first"
-                )
-            crop = work[y0:y1, x0:x1]
-            M = translation(-x0, -y0) @ H_tile
-            # OpenCV writes straight into the output's tile (a strided view, no copy)
-            res = cv2.warpPerspective(
-                crop, M, (c1 - c0, r1 - r0), dst=block, flags=flags,
-                borderMode=cv2.BORDER_CONSTANT, borderValue=border,
-            )
-            if res is not block:  # OpenCV reallocated: copy the tile in
-                block[...] = res.reshape(block.shape)
-            if not inside.all():
-                jj, ii = np.meshgrid(np.arange(c1 - c0), np.arange(r1 - r0))
-                beyond = (H_tile[2, 0] * jj + H_tile[2, 1] * ii + H_tile[2, 2]) * valid_sign <= 0
-                block[beyond] = _fill(border, out_channels, src.dtype)
+    # tiles still to do, as (r0, r1, c0, c1); one whose source footprint would exceed
+    # OpenCV's 16-bit limit is split in four (only near a horizon or far downsampling)
+    todo = [(r0, min(out_h, r0 + tile), c0, min(out_w, c0 + tile))
+            for r0 in range(0, out_h, tile) for c0 in range(0, out_w, tile)]
+    todo.reverse()
+    while todo:
+        r0, r1, c0, c1 = todo.pop()
+        block = out[r0:r1, c0:c1]
+        H_tile = H @ translation(c0, r0)
+        corners = np.array([[0, 0], [c1 - c0 - 1, 0], [0, r1 - r0 - 1],
+                            [c1 - c0 - 1, r1 - r0 - 1]], dtype=np.float64)
+        pts, w = _apply(H_tile, corners)
+        inside = w * valid_sign > 0
+        if not inside.any():
+            block[...] = _fill(border, out_channels, src.dtype)
+            continue
+        if inside.all():
+            # the tile's image is a convex quadrilateral: its box bounds the footprint
+            lo = np.floor(pts.min(axis=0)) - margin
+            hi = np.ceil(pts.max(axis=0)) + margin
+            x0, y0 = int(max(0, lo[0])), int(max(0, lo[1]))
+            x1, y1 = int(min(src_w, hi[0] + 1)), int(min(src_h, hi[1] + 1))
+        else:
+            x0, y0, x1, y1 = 0, 0, src_w, src_h
+        if x1 <= x0 or y1 <= y0:
+            block[...] = _fill(border, out_channels, src.dtype)
+            continue
+        if max(x1 - x0, y1 - y0) >= _SHRT_MAX and max(r1 - r0, c1 - c0) > 1:
+            rm, cm = (r0 + r1 + 1) // 2, (c0 + c1 + 1) // 2
+            todo.extend(t for t in ((r0, rm, c0, cm), (r0, rm, cm, c1), (rm, r1, c0, cm),
+                                    (rm, r1, cm, c1)) if t[0] < t[1] and t[2] < t[3])
+            continue
+        crop = work[y0:y1, x0:x1]
+        M = translation(-x0, -y0) @ H_tile
+        # OpenCV writes straight into the output's tile (a strided view, no copy)
+        res = cv2.warpPerspective(
+            crop, M, (c1 - c0, r1 - r0), dst=block, flags=flags,
+            borderMode=cv2.BORDER_CONSTANT, borderValue=border,
+        )
+        if res is not block:  # OpenCV reallocated: copy the tile in
+            block[...] = res.reshape(block.shape)
+        if not inside.all():
+            jj, ii = np.meshgrid(np.arange(c1 - c0), np.arange(r1 - r0))
+            beyond = (H_tile[2, 0] * jj + H_tile[2, 1] * ii + H_tile[2, 2]) * valid_sign <= 0
+            block[beyond] = _fill(border, out_channels, src.dtype)
     if has_alpha:
         out = unpremultiply(out, dtype=src.dtype)
     return out

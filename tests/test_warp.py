@@ -185,3 +185,12 @@ def test_local_scale_and_reduction_factor():
     # a perspective grid is reduced only by what its finest part allows
     Hp = np.array([[6.0, 0, 0], [0, 6.0, 0], [0.05, 0, 1.0]])
     assert reduction_factor(Hp, (100, 100)) == 1
+
+
+def test_source_footprint_beyond_shrt_max_is_split():
+    """A 40000 px wide source sampled every 40th column by nearest neighbour: the tile's
+    footprint exceeds OpenCV's 16-bit limit, so the tile is split until each part fits."""
+    src = texture(16, 40000, channels=1)
+    H = np.array([[40.0, 0, 0.0], [0, 1.0, 0], [0, 0, 1.0]])
+    out = warp_array(src, H, (16, 1000), interp="nearest")
+    np.testing.assert_array_equal(out, src[:, ::40])
