@@ -13,6 +13,7 @@ Run: ``python benchmarks/bench_warp.py [--repeat 5] [--skimage]``.
 from __future__ import annotations
 
 import argparse
+import compileall
 import os
 import statistics
 import subprocess
@@ -32,7 +33,7 @@ EXTENT = (0.0, 0.0, 12.0, 8.0)
 RES = 0.002  # 6000 x 4000 output pixels
 
 
-def make_inputs(folder: Path) -> tuple[Path, Path]:
+def make_inputs(folder: Path) -> None:
     rng = np.random.default_rng(0)
     small = (rng.random((H // 16, W // 16, 3)) * 255).astype(np.uint8)
     img = cv2.resize(small, (W, H), interpolation=cv2.INTER_CUBIC)
@@ -46,7 +47,6 @@ def make_inputs(folder: Path) -> tuple[Path, Path]:
     pts = folder / "pts.csv"
     pts.write_text("col,row,x,y\n" + "".join(
         f"{c!r},{r!r},{x!r},{y!r}\n" for (c, r), (x, y) in zip(im.tolist(), obj.tolist())))
-    return src, pts
 
 
 def bare_script(src: Path, out: Path) -> str:
@@ -108,12 +108,30 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--skimage", action="store_true", help="also time scikit-image's warp")
+    ap.add_argument("--make", type=Path, help=argparse.SUPPRESS)
+    ap.add_argument("--diff", type=Path, nargs=2, help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.make:  # runs in a child, so that this process stays small
+        make_inputs(args.make)
+        return
+    if args.diff:
+        diff = np.abs(cv2.imread(str(args.diff[0])).astype(np.int16)
+                      - cv2.imread(str(args.diff[1])).astype(np.int16))
+        print(f"{'outputs differ by':>28}: max {diff.max()}, mean {diff.mean():.4f} levels")
+        return
     exe = sys.executable
     rectify = [exe, "-m", "rectify"]
+    # byte-compile the package as an installed one would be (this matters where
+    # PYTHONDONTWRITEBYTECODE is set: every start would compile the sources again)
+    import rectify as package
+
+    compileall.compile_dir(Path(package.__file__).parent, quiet=1)
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
-        src, pts = make_inputs(folder)
+        # images are made and compared in children: a child starts with this process's
+        # pages, which would otherwise count in its peak memory
+        subprocess.run([exe, __file__, "--make", str(folder)], check=True)
+        src, pts = folder / "src.jpg", folder / "pts.csv"
         out_bare, out_ours = folder / "bare.jpg", folder / "ours.jpg"
         ours = rectify + ["warp", str(src), str(pts), "-o", str(out_ours), "--overwrite",
                           "--extent", ",".join(map(str, EXTENT)), "--resolution", str(RES),
@@ -123,10 +141,7 @@ def main() -> None:
         print(f"OpenCV {cv2.__version__}, numpy {np.__version__}, {os.cpu_count()} cores")
         compare("bare OpenCV", [exe, "-c", bare_script(src, out_bare)], "rectify warp", ours,
                 args.repeat)
-        diff = np.abs(cv2.imread(str(out_bare)).astype(np.int16)
-                      - cv2.imread(str(out_ours)).astype(np.int16))
-        print(f"{'outputs differ by':>28}: max {diff.max()}, mean {diff.mean():.4f} levels")
-        del diff  # keep this process small: a child starts as a copy of it
+        subprocess.run([exe, __file__, "--diff", str(out_bare), str(out_ours)], check=True)
         print()
         compare("import cv2, numpy, typer", [exe, "-c", "import cv2, numpy, typer"],
                 "rectify --help", rectify + ["--help"], max(args.repeat, 10))
