@@ -41,7 +41,9 @@ __all__ = [
     "default_resolution",
     "image_extent",
     "plan_grid",
+    "check_output",
     "warp_file",
+    "write_output",
     "rectify_file",
 ]
 
@@ -250,7 +252,11 @@ def plan_grid(
 # --------------------------------------------------------------------------- warping
 
 
-def _check_output(image_path: Path, out: Path, options: WarpOptions) -> None:
+def check_output(image_path: str | os.PathLike, out: str | os.PathLike,
+                 options: WarpOptions) -> None:
+    """Refuse an output before any work: the input itself, an existing file without
+    ``overwrite`` (also the world file), a missing folder, alpha in a format without it."""
+    image_path, out = Path(image_path), Path(out)
     if out.resolve() == image_path.resolve():
         raise OutputError(f"{out}: the output may not be the input image")
     check_writable(out, options.overwrite)
@@ -293,7 +299,7 @@ def warp_file(
     """
     image_path, out = Path(image_path), Path(out)
     grid.check_size(options.max_pixels)
-    _check_output(image_path, out, options)
+    check_output(image_path, out, options)
     image_from_grid = np.asarray(object_to_image, dtype=np.float64) @ grid.object_from_grid
     factor = 1
     if options.antialias and options.interp != "nearest":
@@ -306,14 +312,25 @@ def warp_file(
         background=parse_background(options.background), valid_sign=valid_sign,
         tile=options.tile,
     )
-    raster.write_image(out, pixels, overwrite=options.overwrite, quality=options.quality)
     result = WarpResult(out, grid, img.scale, tuple(img.pixels.shape), img.orientation)
-    if options.world_file:
-        result.world_file = raster.write_world_file(out, grid.world_file,
-                                                    overwrite=options.overwrite)
-        if crs:
-            result.prj = raster.write_prj(out, crs, overwrite=options.overwrite)
+    result.world_file, result.prj = write_output(out, pixels, grid, options, crs=crs)
     return result
+
+
+def write_output(out: str | os.PathLike, pixels: np.ndarray, grid: OutputGrid,
+                 options: WarpOptions, *, crs: str | None = None
+                 ) -> tuple[Path | None, Path | None]:
+    """Write a warped image atomically, with its world file and ``.prj`` if asked for.
+
+    Returns the paths of the world file and the ``.prj`` (None where not written).
+    """
+    raster.write_image(out, pixels, overwrite=options.overwrite, quality=options.quality)
+    world = prj = None
+    if options.world_file:
+        world = raster.write_world_file(out, grid.world_file, overwrite=options.overwrite)
+        if crs:
+            prj = raster.write_prj(out, crs, overwrite=options.overwrite)
+    return world, prj
 
 
 def rectify_file(
