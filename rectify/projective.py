@@ -41,7 +41,7 @@ solved by a Cholesky factorisation ``MᵀWM = LLᵀ`` and two triangular solves.
 are normalised first (Hartley 1997: centroid to the origin, mean distance from it √2 in the
 plane, √3 in space) so that ``MᵀWM`` is well conditioned also for map coordinates of UTM
 magnitude; the solution is transformed back. Residuals of ``Mp = q`` recomputed from ``M``
-correct the solution (corrected semi-normal equations, Björck 1996, sect. 6.6), which gives
+correct the solution (corrected semi-normal equations, Björck 1996), which gives
 the accuracy of an orthogonal factorisation without its cost. Optionally the linear solution
 is refined by Levenberg-Marquardt on the geometric error in the image, and blunders are
 rejected by iterative data snooping (Baarda 1968) or RANSAC (Fischler and Bolles 1981).
@@ -339,9 +339,8 @@ def _check_finite(arr: np.ndarray, what: str, labels: _Labels) -> None:
 
 
 def _check_duplicates(arr: np.ndarray, what: str, labels: _Labels) -> None:
-    _, first, inverse, counts = np.unique(
-        arr, axis=0, return_index=True, return_inverse=True, return_counts=True
-    )
+    # + 0.0 turns -0.0 into 0.0, which np.unique would otherwise tell apart
+    _, inverse, counts = np.unique(arr + 0.0, axis=0, return_inverse=True, return_counts=True)
     if np.any(counts > 1):
         group = int(np.flatnonzero(counts > 1)[0])
         members = np.flatnonzero(inverse.reshape(-1) == group)
@@ -437,7 +436,7 @@ def _check_geometry(xn: np.ndarray, fn: np.ndarray, labels: _Labels) -> None:
 
 
 def _solve_linear(xn: np.ndarray, fn: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, _Cholesky]:
-    """Least squares ``MᵀWM p = MᵀWq`` by Cholesky, with two steps of iterative refinement.
+    """Least squares ``MᵀWM p = MᵀWq`` by Cholesky, with up to three steps of refinement.
 
     The refinement (corrected semi-normal equations, Björck 1996) recomputes the residual
     ``q − Mp`` from ``M`` itself, not from ``MᵀWM``: ``p ← p + (MᵀWM)⁻¹ MᵀW (q − Mp)``.
@@ -534,15 +533,17 @@ def _fit(x: np.ndarray, f: np.ndarray, w: np.ndarray, labels: _Labels, refine: b
             "correspondence of the points"
         )
 
-    # Back from the normalised frames: G = T_img⁻¹ H' T_obj, then G[2, -1] -> 1.
-    G = img.inverse_matrix() @ _matrix_from_params(p, d) @ obj.matrix()
-    origin = G[2, -1]  # the denominator at the object origin, relative to the centroid's
-    if abs(origin) <= _HORIZON_TOL * max(1.0, float(np.abs(G[2, :-1] @ obj.centroid))):
+    # Back from the normalised frames: image_from_object = T_img⁻¹ H' T_obj, scaled so that
+    # its last element is 1.
+    image_from_object = img.inverse_matrix() @ _matrix_from_params(p, d) @ obj.matrix()
+    origin = image_from_object[2, -1]  # D at the object origin, relative to the centroid's
+    tilt = float(np.abs(image_from_object[2, :-1] @ obj.centroid))
+    if abs(origin) <= _HORIZON_TOL * max(1.0, tilt):
         raise DegenerateError(
             "the origin of the object coordinates lies on the horizon of the mapping, where "
             "the seed's form 1 + cᵀx cannot be normalised: shift the object coordinates"
         )
-    matrix = G / origin
+    matrix = image_from_object / origin
     matrix[2, -1] = 1.0
     if _equilibrated_singular_ratio(matrix) <= _SINGULAR_TOL:
         raise DegenerateError(
@@ -600,11 +601,11 @@ def _ransac(x: np.ndarray, f: np.ndarray, w: np.ndarray, threshold: float, seed:
             if ratio >= 1.0:
                 break
             needed = min(2000, math.ceil(math.log(1e-3) / math.log1p(-(ratio**k))))
-    if best is None or best.sum() < k:
+    if best is None or best.sum() <= min(k, n - 1):
         found = 0 if best is None else int(best.sum())
         raise DegenerateError(
             f"RANSAC found no consensus: at most {found} of {n} control points agree with a "
-            f"mapping to within {threshold:g} image units (at least {k} are needed)"
+            f"mapping to within {threshold:g} image units (a sample of {k} always does)"
         )
     return best
 
@@ -683,9 +684,12 @@ class AdjustmentReport:
         Diagonal of ``Q_vv W`` with ``Q_vv = W⁻¹ − J N⁻¹ Jᵀ``: the share of each observation in
         the redundancy (they add up to ``r`` over the inliers). NaN for rejected points.
     standardized : ndarray, (N, 2), or None
-        ``w = v / (σ0 √q_vv)`` per coordinate; for rejected points ``q_vv = 1/w + (J N⁻¹ Jᵀ)``
-        (the variance of a prediction). With ``σ0`` estimated from the same residuals this
-        is, strictly, Pope's τ; for ``r`` of ten or more it is close to Baarda's w.
+        Studentized residuals per coordinate, ``w_k = v_k / (σ0_(k) √q_kk)``, with
+        ``σ0_(k)² = (vᵀWv − v_k²/q_kk) / (r − 1)`` the variance of unit weight without
+        observation ``k``, so that a blunder does not mask itself by inflating ``σ0``
+        (externally studentized; Student's t with ``r − 1`` degrees of freedom, close to
+        Baarda's normal w for ``r`` of ten or more). For rejected points ``σ0`` and
+        ``q_vv = 1/w + (J N⁻¹ Jᵀ)_kk``, the variance of a prediction. NaN when ``r = 1``.
     leave_one_out : ndarray, (N, 2)
         Each inlier's observed minus its prediction by the mapping fitted to the other
         inliers (NaN where those do not determine a mapping, or predict a point beyond the
@@ -836,15 +840,19 @@ def _report(
 
     sigma0 = covariance = redundancy_numbers = standardized = None
     if r > 0 and Ninv is not None:
-        sigma0 = float(math.sqrt(float(sw[win] @ (vin.reshape(-1) ** 2)) / r))
+        ssr = float(sw[win] @ (vin.reshape(-1) ** 2))
+        sigma0 = math.sqrt(ssr / r)
         covariance = _covariance_to_seed(sol, sigma0**2 * Ninv)
         leverage = np.einsum("ij,jk,ik->i", J, Ninv, J)  # diag(J N⁻¹ Jᵀ)
-        sign = np.where(win, -1.0, 1.0)
-        qvv = 1.0 / sw + sign * leverage
+        qvv = 1.0 / sw + np.where(win, -leverage, leverage)
         redundancy_numbers = np.where(win, qvv * sw, np.nan).reshape(n_all, 2)
+        vv = v.reshape(-1)
         with np.errstate(divide="ignore", invalid="ignore"):
-            std = v.reshape(-1) / (sigma0 * np.sqrt(np.where(qvv > 0, qvv, np.nan)))
-        standardized = std.reshape(n_all, 2)
+            qvv = np.where(qvv > 0, qvv, np.nan)
+            # σ0² without observation k: (vᵀWv − v_k² / q_kk) / (r − 1)
+            deleted = (ssr - vv**2 / qvv) / (r - 1) if r > 1 else np.full_like(vv, np.nan)
+            variance = np.where(win, np.where(deleted > 0, deleted, np.nan), sigma0**2)
+            standardized = (vv / np.sqrt(variance * qvv)).reshape(n_all, 2)
 
     loo = v.copy()
     idx = np.flatnonzero(inliers)
@@ -1160,7 +1168,10 @@ class ProjectiveMapping:
         return _evaluate(self.matrix, self.front_sign, x)
 
     def beyond_horizon(self, object_points: Any) -> np.ndarray:
-        """Which object points (..., d) lie on or beyond the horizon: ``front_sign·D <= 0``."""
+        """Which object points (..., d) lie on or beyond the horizon: ``front_sign·D <= 0``.
+
+        ``D = 1 + cᵀx``; points with NaN coordinates give False.
+        """
         x = self._query(object_points, self.ndim, "object")
         d = self.ndim
         D = x @ self.matrix[2, :d] + 1.0
