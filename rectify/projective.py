@@ -41,8 +41,8 @@ solved by a Cholesky factorisation ``MᵀWM = LLᵀ`` and two triangular solves.
 are normalised first (Hartley 1997: centroid to the origin, mean distance from it √2 in the
 plane, √3 in space) so that ``MᵀWM`` is well conditioned also for map coordinates of UTM
 magnitude; the solution is transformed back. Residuals of ``Mp = q`` recomputed from ``M``
-correct the solution (corrected semi-normal equations, Björck 1996), which gives
-the accuracy of an orthogonal factorisation without its cost. Optionally the linear solution
+correct the solution (corrected semi-normal equations, Björck 1996), which recovers most
+of the accuracy that forming ``MᵀWM`` loses. Optionally the linear solution
 is refined by Levenberg-Marquardt on the geometric error in the image, and blunders are
 rejected by iterative data snooping (Baarda 1968) or RANSAC (Fischler and Bolles 1981).
 
@@ -118,7 +118,7 @@ class _SingularError(Exception):
 
 
 class _Cholesky:
-    """Cholesky factorisation ``A = S L Lᵀ S`` of a symmetric positive definite matrix.
+    """Cholesky factorisation ``S A S = L Lᵀ`` of a symmetric positive definite matrix.
 
     ``S = diag(A)^(-1/2)`` equilibrates ``A`` to unit diagonal (Jacobi scaling), so that the
     pivots are relative: the pivot of column ``k`` is the part of that column not explained
