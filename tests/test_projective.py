@@ -120,7 +120,9 @@ def camera(centre, target, angles=(0.0, 0.0, 0.0)) -> np.ndarray:
 def project(P: np.ndarray, X: np.ndarray) -> np.ndarray:
     h = np.c_[X, np.ones(len(X))] @ P.T
     assert np.all(h[:, 2] > 0), "test scene: points behind the camera"
-    return h[:, :2] / h[:, 2:]
+    f = h[:, :2] / h[:, 2:]
+    assert np.all((f >= -0.5) & (f <= [5999.5, 3999.5])), "test scene: points outside the image"
+    return f
 
 
 def homography(H: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -185,8 +187,11 @@ def test_opencv_get_perspective_transform_is_far_off_on_awkward_quads(
     its 8x8 system in float32 before solving it in float64, so coordinates of 8000 px
     (float32 spacing 0.0005) or of UTM magnitude (spacing 0.5 m at 5e6) lose digits before
     the solve, and a nearly degenerate quad amplifies the loss: on these quads OpenCV is
-    far from the exact answer, here up to hundreds of pixels. The fitted mapping is not
-    (at most 1e-6 px). The measured errors are printed and recorded as test properties.
+    itself far from the exact answer. Measured with OpenCV 5.1 (largest corner error, in
+    the target's units): 242 px with the near-line quad as the source of an 8000 px
+    output, 2.07 px from UTM coordinates, 0.22 m onto them, about 2e-4 px elsewhere. The
+    fitted mapping stays within 1e-6. Each run prints and records the errors it measures
+    (test properties ``opencv_corner_error`` and ``corner_error``).
     """
     exact = exact_params(object_points, image_points)
     at_corners = exact_map(exact, object_points)
@@ -196,9 +201,9 @@ def test_opencv_get_perspective_transform_is_far_off_on_awkward_quads(
     opencv = cv2.perspectiveTransform(np.array(object_points, np.float64)[None], H)[0]
     opencv_error = max_error(opencv, at_corners)
     ours = max_error(ProjectiveMapping.fit(object_points, image_points)(object_points), at_corners)
-    record_property("opencv_corner_error_px", opencv_error)
-    record_property("corner_error_px", ours)
-    print(f"corner error vs exact: opencv {opencv_error:.3g} px, ours {ours:.3g} px")
+    record_property("opencv_corner_error", opencv_error)
+    record_property("corner_error", ours)
+    print(f"corner error vs exact: opencv {opencv_error:.3g}, ours {ours:.3g}")
     assert ours <= 1e-6
     assert ours <= opencv_error
 
@@ -279,7 +284,7 @@ def test_eleven_parameters_reproduce_a_camera(offset):
 
 def test_eleven_parameters_with_the_object_origin_behind_the_camera():
     """The origin beyond the horizon: ``front_sign`` is -1 and the control points map."""
-    P = camera(centre=[0.0, -100.0, 10.0], target=[0.0, -200.0, 10.0])
+    P = camera(centre=[0.0, -100.0, 0.0], target=[0.0, -200.0, 0.0])
     X = np.array([0.0, -140.0, 0.0]) + np.random.default_rng(3).uniform(-10, 10, (10, 3))
     m = ProjectiveMapping.fit(X, project(P, X))
     assert P[2, 3] < 0 and m.front_sign == -1
