@@ -219,22 +219,28 @@ def reduction_factor(image_from_grid: np.ndarray, shape: tuple[int, int], max_fa
                      valid_sign: float = 1.0) -> int:
     """Power-of-two source reduction that avoids aliasing without blurring any output part.
 
-    The smallest local scale (source pixels per output pixel) over a 9x9 lattice of
-    output points is ``s_min``; the factor is the largest power of two with
-    ``factor <= s_min / 1.5``, so reduction starts once the output is about 2x coarser
-    than the source everywhere, as for an area average, and never reduces a region that
-    is sampled finer. Points beyond the horizon are ignored.
+    At a 9x9 lattice of output points the Jacobian ``J = (A - p cᵀ) / w`` of the mapping
+    (``H = [[A, b], [cᵀ, d]]``, ``p`` the image point, ``w`` its weight) gives the source
+    pixels per output pixel along the output's finest-sampled direction: the smaller
+    singular value of ``J``. With ``s_min`` its minimum over the lattice, the factor is
+    the largest power of two ``<= s_min`` (at most ``max_factor``): reduction starts once
+    the output is 2x coarser than the source in every direction everywhere, and no
+    region is sampled more coarsely than the output needs. Where the scale varies across
+    the output (a steep perspective) the finer parts set the factor, so the coarser ones
+    may still alias; points beyond the horizon are ignored.
     """
     h, w = shape
     jj, ii = np.meshgrid(np.linspace(0, w - 1, 9), np.linspace(0, h - 1, 9))
     pts = np.column_stack([jj.ravel(), ii.ravel()])
-    weight = pts @ image_from_grid[2, :2] + image_from_grid[2, 2]
-    pts = pts[weight * valid_sign > 0]
-    if len(pts) == 0:
+    img, weight = _apply(image_from_grid, pts)
+    ok = weight * valid_sign > 0
+    if not ok.any():
         return 1
-    s_min = float(np.min(local_scale(image_from_grid, pts)))
+    A, c = image_from_grid[:2, :2], image_from_grid[2, :2]
+    J = (A[None] - img[ok][:, :, None] * c[None, None, :]) / weight[ok][:, None, None]
+    s_min = float(np.min(np.linalg.svd(J, compute_uv=False)[:, -1]))
     factor = 1
-    while factor * 2 <= min(max_factor, s_min / 1.5):
+    while factor * 2 <= min(max_factor, s_min * (1 + 1e-9)):
         factor *= 2
     return factor
 

@@ -179,12 +179,37 @@ def test_wide_output_beyond_shrt_max():
 def test_local_scale_and_reduction_factor():
     H = np.diag([4.0, 4.0, 1.0])
     np.testing.assert_allclose(local_scale(H, np.array([[0.0, 0], [10, 5]])), [4.0, 4.0])
-    assert reduction_factor(H, (100, 100)) == 2
+    assert reduction_factor(H, (100, 100)) == 4
     assert reduction_factor(np.diag([12.5, 12.5, 1.0]), (100, 100)) == 8
-    assert reduction_factor(np.diag([2.0, 2.0, 1.0]), (100, 100)) == 1
+    assert reduction_factor(np.diag([2.0, 2.0, 1.0]), (100, 100)) == 2
+    assert reduction_factor(np.diag([1.9, 1.9, 1.0]), (100, 100)) == 1
+    # anisotropic: 8x coarser along x but only 3x along y → reduce by 2
+    assert reduction_factor(np.diag([8.0, 3.0, 1.0]), (100, 100)) == 2
     # a perspective grid is reduced only by what its finest part allows
-    Hp = np.array([[6.0, 0, 0], [0, 6.0, 0], [0.05, 0, 1.0]])
+    Hp = np.array([[6.0, 0, 0], [0, 6.0, 0], [0.05, 0, 1.0]])  # 6x at j=0, ~1x at j=99
     assert reduction_factor(Hp, (100, 100)) == 1
+
+
+def test_antialiasing_on_a_coarse_output(tmp_path):
+    """White noise rectified 4x coarser: the pre-reduction averages 4 x 4 source pixels
+    (standard deviation / 4); without it bilinear sampling averages at most 2 x 2 (/ 2)."""
+    from rectify.pipeline import WarpOptions, warp_file
+    from rectify.warp import OutputGrid
+
+    img = np.random.default_rng(7).integers(0, 256, (1000, 2000), dtype=np.uint8)
+    sigma = img.std()
+    src = tmp_path / "noise.png"
+    cv2.imwrite(str(src), img)
+    grid = OutputGrid.from_resolution((0, 0, 2000, 1000), 4.0)
+    # object (x, y) = (col + 0.5, 1000 - row - 0.5): pixel edges at integers
+    H = np.array([[1.0, 0, -0.5], [0, -1.0, 999.5], [0, 0, 1.0]])
+    smooth = warp_file(src, H, grid, tmp_path / "a.png")
+    assert smooth.reduction == 4
+    warp_file(src, H, grid, tmp_path / "b.png", WarpOptions(antialias=False))
+    a = cv2.imread(str(tmp_path / "a.png"), cv2.IMREAD_UNCHANGED).astype(float)
+    b = cv2.imread(str(tmp_path / "b.png"), cv2.IMREAD_UNCHANGED).astype(float)
+    assert a[2:-2, 2:-2].std() < 0.3 * sigma
+    assert b[2:-2, 2:-2].std() > 0.45 * sigma
 
 
 def test_source_footprint_beyond_shrt_max_is_split():
