@@ -1,0 +1,1077 @@
+"""Folder jobs: every image of a folder tree, in parallel processes or on a Dask cluster.
+
+A batch applies the single-image functions to every image of a folder, one image per
+job: :func:`rectify.pipeline.rectify_file` (control points) or
+:func:`rectify.verticals.correct_file` (converging verticals). Nothing here warps,
+fits or decodes on its own, so a batch output is byte for byte the output of the
+single-image command with the same options.
+
+Conventions
+-----------
+Those of :mod:`rectify.pipeline` and :mod:`rectify.points`: image coordinates
+``(col, row)``, x right, y down, pixel centres at integers; object x right/east, y
+up/north; an output extent bounds pixel edges; angles are radians (``BatchSpec.verticals``
+is a tilt in radians or ``"auto"``). Control points refer to the image as a viewer shows
+it (EXIF orientation applied) unless ``WarpOptions.ignore_exif``.
+
+Folders
+-------
+- Discovery (:func:`discover`) walks ``input_dir`` recursively in sorted order, keeps the
+  files whose extension is one of :data:`IMAGE_SUFFIXES` (case-insensitive) and skips
+  hidden files and folders (names starting with ``.``). A glob pattern narrows the set:
+  without ``/`` it matches the file name, with ``/`` the path relative to ``input_dir``
+  (``*`` matches across folders); matching is case-insensitive.
+- Output paths mirror the input sub-paths: ``input_dir/a/b.jpg`` becomes
+  ``output_dir/a/b.jpg``, or ``output_dir/a/b.png`` with ``format="png"``.
+  ``output_dir`` may not be ``input_dir``, inside it, or contain it.
+- Nothing is overwritten without ``WarpOptions.overwrite``; every file is written
+  atomically (a temporary file beside the target, renamed), so an interrupted or failed
+  job leaves no partial file.
+
+Job model
+---------
+:func:`plan_batch` turns the folder into one :class:`Job` per image: source and output
+path, control-point file (``BatchSpec.points`` for all, else the sidecar ``NAME.csv``,
+``NAME.json`` or ``NAME.points`` beside ``NAME.ext``; none in verticals mode) and the
+:class:`BatchSpec`. An image without a usable sidecar, or whose output path another image
+already takes, is failed at planning. :func:`run_job` runs one job wherever it is sent and
+returns its summary entry; it never raises for a bad image: an unreadable file, a bad
+sidecar or a degenerate point set fail that image alone.
+
+:func:`run_batch` executes the jobs in a local process pool (``spawn`` start method: no
+fork of a process that holds OpenCV threads; each worker runs OpenCV single-threaded so
+that N workers use N cores) or as tasks on a running ``dask.distributed`` scheduler.
+At most :data:`IN_FLIGHT_PER_WORKER` jobs per worker (per worker thread on Dask) are
+submitted at a time, so memory stays bounded on a folder of any size. A local worker
+process that dies (a crash in a codec, the out-of-memory killer) takes the images it
+held with it; those are retried one at a time in a fresh pool, and the one whose worker
+dies again fails alone.
+
+Summary and resume
+------------------
+``output_dir/rectify-batch.json`` (:data:`SUMMARY_NAME`, written atomically during the
+run and at its end) lists every image with its ``status`` (``done``, ``skipped``,
+``failed``, or after Ctrl-C ``interrupted``/``pending``), output, RMS of the control-point
+fit (image pixels), error message, seconds and fingerprint.
+
+The fingerprint is the SHA-256 of the input image's bytes, the control-point file's bytes,
+the normalised options (:meth:`BatchSpec.normalized`) and the output's relative path.
+Content rather than ``(size, mtime_ns)``: an edit that keeps the size and the time stamp
+(``exiftool -P`` changing the orientation), copies and restores that change time stamps
+but not content, and the coarse or skewed clocks of network file systems shared by a Dask
+cluster would all defeat a time stamp. Hashing reads each input once more; it runs in the
+workers, in parallel, before the decode that reads the same bytes again from the cache.
+With ``resume=True`` an image whose previous record is ``done`` or ``skipped``, whose
+recorded files exist and whose fingerprint is unchanged is skipped and nothing of it is
+rewritten; every other image runs again (and replaces an existing output only with
+``overwrite``).
+
+Interruption
+------------
+Local workers ignore SIGINT, so a Ctrl-C reaches the coordinating process only: it
+submits nothing more, cancels the jobs not yet started (``pending``), lets the running
+ones finish (their records are exact), writes the summary and raises
+:class:`BatchInterrupted`. A second Ctrl-C abandons the running jobs: local workers are
+sent SIGTERM, which unwinds the atomic writes (no temporary file is left) before they
+exit; Dask tasks are cancelled. Those images are ``interrupted``; one whose output was
+renamed into place in that instant keeps it and needs ``overwrite`` to be redone.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import contextlib
+import dataclasses
+import fnmatch
+import hashlib
+import json
+import math
+import multiprocessing
+import os
+import signal
+import time
+import uuid
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+from datetime import datetime, timezone
+from pathlib import Path
+
+from rectify import __version__
+from rectify import points as points_io
+from rectify.errors import InputError, OutputError, RectifyError
+from rectify.files import write_text
+from rectify.pipeline import WarpOptions, fit_points, rectify_file
+from rectify.warp import parse_background
+
+__all__ = [
+    "IMAGE_SUFFIXES",
+    "FORMATS",
+    "SUMMARY_NAME",
+    "STATUSES",
+    "IN_FLIGHT_PER_WORKER",
+    "BatchSpec",
+    "Job",
+    "BatchPlan",
+    "BatchProgress",
+    "BatchResult",
+    "BatchInterrupted",
+    "discover",
+    "plan_batch",
+    "fingerprint",
+    "run_job",
+    "run_batch",
+    "default_workers",
+]
+
+#: Extensions of the files a batch treats as images (compared in lower case).
+IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".tif", ".tiff", ".webp")
+#: Output formats selectable with ``BatchSpec.format``, and the extension each writes.
+FORMATS = {"png": ".png", "jpg": ".jpg", "tif": ".tif"}
+#: File name of the summary in the output folder.
+SUMMARY_NAME = "rectify-batch.json"
+#: Every status an image can have in the summary.
+STATUSES = ("done", "skipped", "failed", "interrupted", "pending")
+#: Jobs submitted at a time per local worker process (per worker thread on Dask).
+IN_FLIGHT_PER_WORKER = 2
+
+_SUMMARY_VERSION = 1
+_FINGERPRINT_TAG = b"rectify-batch-fingerprint-1\0"
+_QUALITY_SUFFIXES = (".jpg", ".jpeg", ".webp")
+_SUMMARY_INTERVAL = 1.0  # seconds between summary writes during a run
+_DASK_WORKER_TIMEOUT = 30.0  # seconds to wait for a first worker on the scheduler
+
+
+# --------------------------------------------------------------------------- the spec
+
+
+@dataclass(frozen=True)
+class BatchSpec:
+    """What to do with every image of a batch.
+
+    Parameters
+    ----------
+    points : path, optional
+        One control-point file for every image (a fixed camera, a copy stand). When
+        None and ``verticals`` is None, each image ``NAME.ext`` uses the sidecar
+        ``NAME.csv``, ``NAME.json`` or ``NAME.points`` beside it.
+    verticals : "auto" or float, optional
+        Correct converging verticals instead of using control points: ``"auto"``
+        estimates the tilt from the image, a float is the camera's tilt in radians.
+    extent, resolution, size, refine, robust
+        As for :func:`rectify.pipeline.rectify_file` (control-point modes only).
+    focal_px : float, optional
+        Focal length in pixels for verticals mode, where the EXIF data has none.
+    options : WarpOptions
+        Interpolation, background, world file, quality, pixel limit, EXIF, overwrite.
+        ``quality`` applies to JPEG and WebP outputs and is dropped for the others.
+    format : {"png", "jpg", "tif"}, optional
+        Output format for every image; default the input's own extension.
+
+    Raises
+    ------
+    InputError
+        ``points`` and ``verticals`` both given; a tilt that is not finite; an unknown
+        format; both ``resolution`` and ``size``; control-point options in verticals mode.
+    """
+
+    points: Path | None = None
+    verticals: str | float | None = None
+    extent: str | tuple[float, float, float, float] = "points"
+    resolution: float | None = None
+    size: tuple[int, int | None] | None = None
+    refine: bool = False
+    robust: str | None = None
+    focal_px: float | None = None
+    options: WarpOptions = WarpOptions()
+    format: str | None = None
+
+    def __post_init__(self):
+        if self.points is not None:
+            object.__setattr__(self, "points", Path(self.points))
+        if self.points is not None and self.verticals is not None:
+            raise InputError("give control points or verticals, not both")
+        if isinstance(self.verticals, str):
+            if self.verticals != "auto":
+                raise InputError(f"verticals: expected 'auto' or a tilt in radians, "
+                                 f"got {self.verticals!r}")
+        elif self.verticals is not None:
+            tilt = float(self.verticals)
+            if not math.isfinite(tilt):
+                raise InputError(f"verticals: expected a finite tilt, got {self.verticals!r}")
+            object.__setattr__(self, "verticals", tilt)
+        if self.format is not None and self.format not in FORMATS:
+            raise InputError(f"format: expected one of {', '.join(FORMATS)}, "
+                             f"got {self.format!r}")
+        if self.resolution is not None and self.size is not None:
+            raise InputError("give either a resolution or a size, not both")
+        if self.verticals is not None:
+            given = [name for name, value, default in (
+                ("extent", self.extent, "points"), ("resolution", self.resolution, None),
+                ("size", self.size, None), ("refine", self.refine, False),
+                ("robust", self.robust, None)) if value != default]
+            if given:
+                raise InputError(f"{', '.join(given)}: control-point options do not apply "
+                                 "to verticals mode")
+        elif self.focal_px is not None:
+            raise InputError("focal length: applies to verticals mode only")
+
+    @property
+    def mode(self) -> str:
+        """``"points"`` (one set for all), ``"sidecar"`` or ``"verticals"``."""
+        if self.verticals is not None:
+            return "verticals"
+        return "points" if self.points is not None else "sidecar"
+
+    def normalized(self) -> dict:
+        """The options that decide an output's content, as plain JSON data.
+
+        Paths are left out (their files' bytes enter the fingerprint instead), and so is
+        ``overwrite``, which decides whether an output may be replaced, not what it holds.
+        """
+        warp = dataclasses.asdict(self.options)
+        del warp["overwrite"]
+        background = parse_background(self.options.background)
+        warp["background"] = list(background) if isinstance(background, tuple) else background
+        extent = self.extent if isinstance(self.extent, str) else [float(v) for v in self.extent]
+        return {
+            "mode": self.mode,
+            "verticals": self.verticals,
+            "extent": extent,
+            "resolution": self.resolution,
+            "size": None if self.size is None else list(self.size),
+            "refine": self.refine,
+            "robust": self.robust,
+            "focal_px": self.focal_px,
+            "format": self.format,
+            "warp": warp,
+        }
+
+    def digest(self) -> str:
+        """SHA-256 (hex) of :meth:`normalized` as canonical JSON."""
+        text = json.dumps(self.normalized(), sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(text.encode()).hexdigest()
+
+    def options_for(self, output: Path) -> WarpOptions:
+        """The warp options of one output: ``quality`` only for JPEG and WebP files."""
+        if self.options.quality is not None and output.suffix.lower() not in _QUALITY_SUFFIXES:
+            return dataclasses.replace(self.options, quality=None)
+        return self.options
+
+
+# --------------------------------------------------------------------------- discovery
+
+
+def discover(input_dir: str | os.PathLike, *, glob: str | None = None) -> list[Path]:
+    """The images of a folder tree, as paths relative to it, in sorted order.
+
+    Parameters
+    ----------
+    input_dir : path
+        The folder to walk, recursively.
+    glob : str, optional
+        Keep only images matching this pattern (case-insensitive): without ``/`` it
+        matches the file name, with ``/`` the relative path in POSIX form, where ``*``
+        also matches ``/``.
+
+    Returns
+    -------
+    list of pathlib.Path
+        Relative paths of files with an extension in :data:`IMAGE_SUFFIXES`, hidden files
+        and everything under hidden folders left out, sorted by path components
+        (``a/z.jpg`` before ``a.jpg``, as ``("a", "z.jpg") < ("a.jpg",)``).
+
+    Raises
+    ------
+    InputError
+        ``input_dir`` is not a folder.
+    OSError
+        A sub-folder cannot be listed.
+    """
+    root = Path(input_dir)
+    if not root.is_dir():
+        raise InputError(f"{root}: expected a folder of images")
+    pattern = None if glob is None else glob.lower()
+
+    def fail(error: OSError) -> None:
+        raise error
+
+    found = []
+    for folder, subfolders, names in os.walk(root, onerror=fail):
+        subfolders[:] = sorted(d for d in subfolders if not d.startswith("."))
+        for name in names:
+            if name.startswith(".") or Path(name).suffix.lower() not in IMAGE_SUFFIXES:
+                continue
+            rel = Path(folder, name).relative_to(root)
+            if pattern is not None:
+                subject = rel.as_posix() if "/" in pattern else name
+                if not fnmatch.fnmatchcase(subject.lower(), pattern):
+                    continue
+            found.append(rel)
+    return sorted(found, key=lambda p: p.parts)
+
+
+def _sidecars(folder: Path, cache: dict[Path, dict[str, list[Path]]]) -> dict[str, list[Path]]:
+    """Control-point files of one folder by stem (visible files, any case of extension)."""
+    if folder not in cache:
+        by_stem: dict[str, list[Path]] = {}
+        with os.scandir(folder) as entries:
+            for e in entries:
+                p = Path(e.path)
+                if (not e.name.startswith(".") and p.suffix.lower() in points_io.SUFFIXES
+                        and e.is_file()):
+                    by_stem.setdefault(p.stem, []).append(p)
+        cache[folder] = {stem: sorted(paths) for stem, paths in by_stem.items()}
+    return cache[folder]
+
+
+# --------------------------------------------------------------------------- planning
+
+
+@dataclass(frozen=True)
+class Job:
+    """One image of a batch, complete enough to run on any worker that sees the files.
+
+    Attributes
+    ----------
+    input, output : pathlib.Path
+        Absolute paths of the source image and of the output file.
+    relative, output_relative : str
+        The same paths relative to the input and output folders (POSIX form), as in
+        the summary.
+    points : pathlib.Path or None
+        Control-point file (None in verticals mode).
+    points_label : str or None
+        ``points`` as the summary names it: relative to the input folder when inside it.
+    spec : BatchSpec
+        What to do.
+    spec_digest : str
+        :meth:`BatchSpec.digest`, computed once for the batch.
+    previous : str or None
+        Fingerprint of a finished record of the same output in the previous summary
+        (resume only): the job is skipped when it is unchanged and ``previous_files``
+        exist.
+    previous_files : tuple of pathlib.Path
+        Absolute paths of the files that record lists (output, world file, ``.prj``).
+    """
+
+    input: Path
+    output: Path
+    relative: str
+    output_relative: str
+    points: Path | None
+    points_label: str | None
+    spec: BatchSpec
+    spec_digest: str
+    previous: str | None = None
+    previous_files: tuple[Path, ...] = ()
+
+
+@dataclass
+class BatchPlan:
+    """The jobs of a batch and the records that exist before it runs.
+
+    Attributes
+    ----------
+    input_dir, output_dir : pathlib.Path
+        Absolute folders.
+    spec : BatchSpec
+        What to do with every image.
+    jobs : list of Job
+        The images to run, in discovery order.
+    entries : list of dict
+        One summary entry per discovered image, in discovery order, as it stands before
+        the run: the previous record of a finished image (resume), ``pending`` for other
+        jobs, ``failed`` for an image refused at planning.
+    kept : list of dict
+        Records of the previous summary (resume) for images of the input folder that
+        are not in this run (another glob), kept as they were so that a later run can
+        still resume them.
+    previous : dict
+        Records of the previous summary by input path (resume), to carry the RMS and
+        size of skipped images.
+    """
+
+    input_dir: Path
+    output_dir: Path
+    spec: BatchSpec
+    jobs: list[Job]
+    entries: list[dict]
+    kept: list[dict]
+    previous: dict[str, dict]
+
+    @property
+    def summary_path(self) -> Path:
+        """``output_dir / SUMMARY_NAME``."""
+        return self.output_dir / SUMMARY_NAME
+
+
+def _new_entry(relative: str, output_relative: str | None, points: str | None) -> dict:
+    return {"input": relative, "output": output_relative, "points": points,
+            "status": "pending", "rms": None, "size": None, "resolution": None,
+            "error": None, "seconds": None, "fingerprint": None}
+
+
+def _is_within(inner: Path, outer: Path) -> bool:
+    return inner == outer or outer in inner.parents
+
+
+def _label(path: Path, root: Path) -> str:
+    return path.relative_to(root).as_posix() if _is_within(path, root) else str(path)
+
+
+def plan_batch(input_dir: str | os.PathLike, output_dir: str | os.PathLike,
+               spec: BatchSpec = BatchSpec(), *, glob: str | None = None,
+               resume: bool = False) -> BatchPlan:
+    """Discover the images and prepare one job per image; write nothing.
+
+    Parameters
+    ----------
+    input_dir : path
+        Folder of images, walked recursively (see :func:`discover`).
+    output_dir : path
+        Folder for the outputs (created by :func:`run_batch`); not inside
+        ``input_dir``, and not containing it.
+    spec : BatchSpec
+        What to do with every image.
+    glob : str, optional
+        Narrow the images, as in :func:`discover`.
+    resume : bool
+        Read the previous summary in ``output_dir`` so that finished, unchanged images
+        are skipped.
+
+    Returns
+    -------
+    BatchPlan
+
+    Raises
+    ------
+    InputError
+        No images found; the control-point file is missing; a previous summary that
+        cannot be read (resume).
+    OutputError
+        ``output_dir`` is ``input_dir``, inside it or contains it, or is a file; a
+        previous summary exists and neither ``resume`` nor ``overwrite`` is set.
+    """
+    input_dir = Path(input_dir).resolve()
+    output_dir = Path(output_dir).resolve()
+    if not input_dir.is_dir():
+        raise InputError(f"{input_dir}: expected a folder of images")
+    if _is_within(output_dir, input_dir):
+        raise OutputError(f"{output_dir}: the output folder may not be inside the input "
+                          f"folder {input_dir} (its outputs would be inputs of the next run)")
+    if _is_within(input_dir, output_dir):
+        raise OutputError(f"{output_dir}: the output folder may not contain the input "
+                          f"folder {input_dir}")
+    if output_dir.exists() and not output_dir.is_dir():
+        raise OutputError(f"{output_dir}: is a file, expected a folder")
+    points = None
+    if spec.points is not None:
+        points = spec.points.resolve()
+        if not points.is_file():
+            raise InputError(f"{spec.points}: no such control-point file")
+
+    summary = output_dir / SUMMARY_NAME
+    previous: dict[str, dict] = {}
+    if summary.exists():
+        if resume:
+            previous = _read_summary(summary)
+        elif not spec.options.overwrite:
+            raise OutputError(f"{summary}: a previous batch wrote here: use --resume to "
+                              "continue it or --overwrite to redo it")
+
+    images = discover(input_dir, glob=glob)
+    if not images:
+        what = f" matching {glob!r}" if glob is not None else ""
+        raise InputError(f"{input_dir}: no images{what} "
+                         f"({', '.join(IMAGE_SUFFIXES)}, hidden files skipped)")
+
+    digest = spec.digest()
+    cache: dict[Path, dict[str, list[Path]]] = {}
+    taken: dict[str, str] = {}
+    jobs, entries = [], []
+    for rel_path in images:
+        rel = rel_path.as_posix()
+        source = input_dir / rel_path
+        suffix = FORMATS[spec.format] if spec.format is not None else rel_path.suffix
+        out_rel = rel_path.with_suffix(suffix).as_posix()
+        job_points, problem = points, None
+        if spec.mode == "sidecar":
+            found = _sidecars(source.parent, cache).get(source.stem, [])
+            if not found:
+                problem = (f"no control points: expected {source.stem}.csv, "
+                           f"{source.stem}.json or {source.stem}.points beside it "
+                           "(or give one file for all)")
+            elif len(found) > 1:
+                problem = ("several control-point files: "
+                           f"{', '.join(p.name for p in found)}; keep one")
+            else:
+                job_points = found[0]
+        label = None if job_points is None else _label(job_points, input_dir)
+        entry = _new_entry(rel, out_rel, label)
+        key = out_rel.lower()
+        if problem is None and key in taken:
+            problem = f"output {out_rel} is also the output of {taken[key]}"
+        if problem is not None:
+            entry.update(status="failed", error=problem)
+        else:
+            taken[key] = rel
+            record = previous.get(rel, {})
+            finished = (record.get("status") in ("done", "skipped")
+                        and record.get("output") == out_rel and record.get("fingerprint"))
+            files = tuple(output_dir / f for f in record.get("files", [out_rel]))
+            if finished:
+                entry = dict(record)
+            jobs.append(Job(
+                input=source, output=output_dir / out_rel, relative=rel,
+                output_relative=out_rel, points=job_points, points_label=label, spec=spec,
+                spec_digest=digest, previous=record["fingerprint"] if finished else None,
+                previous_files=files if finished else (),
+            ))
+        entries.append(entry)
+    seen = {e["input"] for e in entries}
+    kept = [r for key, r in sorted(previous.items())
+            if key not in seen and (input_dir / key).is_file()]
+    return BatchPlan(input_dir, output_dir, spec, jobs, entries, kept, previous)
+
+
+def _read_summary(path: Path) -> dict[str, dict]:
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+        records = doc["images"]
+        if not isinstance(records, list):
+            raise TypeError("images is not a list")
+        return {str(r["input"]): r for r in records}
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise InputError(f"{path}: cannot resume from this summary ({exc}); remove it or "
+                         "use --overwrite") from None
+
+
+# --------------------------------------------------------------------------- one job
+
+
+def _file_sha256(path: Path) -> bytes:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        while chunk := f.read(1 << 20):
+            h.update(chunk)
+    return h.digest()
+
+
+def fingerprint(image: str | os.PathLike, points: str | os.PathLike | None, spec_digest: str,
+                output_relative: str) -> str:
+    """SHA-256 (hex) identifying what an output is made from.
+
+    Parameters
+    ----------
+    image : path
+        The input image; its bytes are hashed.
+    points : path or None
+        The control-point file; its bytes are hashed.
+    spec_digest : str
+        :meth:`BatchSpec.digest` of the options.
+    output_relative : str
+        The output's path relative to the output folder.
+
+    Returns
+    -------
+    str
+        64 hexadecimal digits.
+    """
+    h = hashlib.sha256(_FINGERPRINT_TAG)
+    h.update(_file_sha256(Path(image)))
+    h.update(_file_sha256(Path(points)) if points is not None else bytes(32))
+    h.update(spec_digest.encode() + b"\0" + output_relative.encode())
+    return h.hexdigest()
+
+
+def _error_text(exc: BaseException) -> str:
+    """One line naming what went wrong; library errors keep their own message."""
+    if isinstance(exc, OSError) and not isinstance(exc, RectifyError) and exc.filename:
+        return f"{exc.filename}: {exc.strerror or exc}"
+    text = str(exc).splitlines()[0] if str(exc) else ""
+    if isinstance(exc, RectifyError):
+        return text or type(exc).__name__
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+
+
+def _jsonable(value):
+    """Plain JSON data from a result dict (numpy scalars and arrays, paths, tuples)."""
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if hasattr(value, "tolist"):
+        return _jsonable(value.tolist())
+    if isinstance(value, os.PathLike):
+        return os.fspath(value)
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def run_job(job: Job) -> dict:
+    """Run one image of a batch and return its summary entry; never raises for bad input.
+
+    Computes the fingerprint; skips the image when ``job.previous`` equals it and the
+    recorded files exist; otherwise creates the output's folder and calls
+    :func:`rectify.pipeline.rectify_file` (control points) or
+    :func:`rectify.verticals.correct_file` (verticals). Any ``Exception`` makes the entry
+    ``failed`` with a one-line message; ``KeyboardInterrupt`` and ``SystemExit`` pass
+    through, after the atomic writes have removed their temporary files.
+
+    Parameters
+    ----------
+    job : Job
+
+    Returns
+    -------
+    dict
+        The summary entry: ``input``, ``output``, ``points``, ``status`` (``done``,
+        ``skipped`` or ``failed``), ``rms`` (control-point fit, image pixels), ``size``
+        (``[width, height]``), ``resolution`` (object units per pixel), ``error``,
+        ``seconds``, ``fingerprint``, and ``files`` (the files written, relative to the
+        output folder) or ``verticals`` (the verticals result) where they apply.
+    """
+    t0 = time.perf_counter()
+    entry = _new_entry(job.relative, job.output_relative, job.points_label)
+    try:
+        entry["fingerprint"] = fingerprint(job.input, job.points, job.spec_digest,
+                                           job.output_relative)
+        if (job.previous is not None and entry["fingerprint"] == job.previous
+                and job.previous_files and all(p.is_file() for p in job.previous_files)):
+            entry["status"] = "skipped"
+        else:
+            job.output.parent.mkdir(parents=True, exist_ok=True)
+            entry.update(_rectify(job))
+            entry["status"] = "done"
+    except Exception as exc:  # one image fails alone, whatever went wrong with it
+        entry.update(status="failed", error=_error_text(exc))
+    entry["seconds"] = round(time.perf_counter() - t0, 4)
+    return entry
+
+
+def _rectify(job: Job) -> dict:
+    """The single-image library call of a job; the fields it adds to the entry."""
+    spec = job.spec
+    options = spec.options_for(job.output)
+    if spec.mode == "verticals":
+        from rectify.verticals import correct_file
+
+        if spec.verticals == "auto":
+            result = correct_file(job.input, job.output, auto=True, focal_px=spec.focal_px,
+                                  options=options)
+        else:
+            result = correct_file(job.input, job.output, tilt=spec.verticals,
+                                  focal_px=spec.focal_px, options=options)
+        fields = {"verticals": _jsonable(result.to_dict())}
+        warp = result.warp
+    else:
+        warp = rectify_file(job.input, job.points, job.output, extent=spec.extent,
+                            resolution=spec.resolution, size=spec.size, options=options,
+                            refine=spec.refine, robust=spec.robust)
+        mapping = fit_points(points_io.read(job.points), refine=spec.refine,
+                             robust=spec.robust)
+        fields = {"rms": _jsonable(float(mapping.rms))}
+    if warp is not None:
+        folder = Path(job.output_relative).parent
+        written = [job.output_relative]
+        for extra in (warp.world_file, warp.prj):
+            if extra is not None:
+                written.append((folder / Path(extra).name).as_posix())
+        fields.update(size=[warp.grid.width, warp.grid.height],
+                      resolution=warp.grid.res, files=written)
+    return fields
+
+
+# --------------------------------------------------------------------------- executors
+
+
+class _Abandoned(SystemExit):
+    """Raised in a local worker by SIGTERM: unwinds atomic writes, then the worker exits."""
+
+
+def _init_worker() -> None:
+    """Local worker start-up: OpenCV single-threaded, Ctrl-C left to the coordinator."""
+    import cv2
+
+    cv2.setNumThreads(1)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _on_sigterm)
+
+
+def _on_sigterm(signum, frame):
+    raise _Abandoned(128 + signum)
+
+
+def _local_job(job: Job) -> dict:
+    try:
+        return run_job(job)
+    except _Abandoned as exc:
+        os._exit(exc.code)
+
+
+def _dask_job(job: Job) -> dict:
+    import cv2
+
+    cv2.setNumThreads(1)
+    return run_job(job)
+
+
+def default_workers() -> int:
+    """The number of cores this process may run on."""
+    if hasattr(os, "process_cpu_count"):
+        return os.process_cpu_count() or 1
+    if hasattr(os, "sched_getaffinity"):
+        return len(os.sched_getaffinity(0)) or 1
+    return os.cpu_count() or 1
+
+
+class _LocalRunner:
+    """A ``spawn`` process pool; restarted after a worker dies."""
+
+    retries_crashes = True
+
+    def __init__(self, workers: int):
+        self.workers = workers
+        self.capacity = IN_FLIGHT_PER_WORKER * workers
+        self.description = f"{workers} local worker{'s' if workers != 1 else ''}"
+        self._context = multiprocessing.get_context("spawn")
+        self._executor = self._new()
+        self.broken = False
+
+    def _new(self) -> cf.ProcessPoolExecutor:
+        return cf.ProcessPoolExecutor(self.workers, mp_context=self._context,
+                                      initializer=_init_worker)
+
+    def submit(self, job: Job) -> cf.Future:
+        if self.broken:
+            self._executor.shutdown(wait=False, cancel_futures=True)
+            self._executor = self._new()
+            self.broken = False
+        try:
+            return self._executor.submit(_local_job, job)
+        except cf.BrokenExecutor:
+            self.broken = True
+            return self.submit(job)
+
+    def cancel_waiting(self, futures) -> None:
+        for f in futures:
+            f.cancel()  # only succeeds for jobs no worker has taken
+
+    def abandon(self) -> None:
+        processes = list(getattr(self._executor, "_processes", {}).values())
+        for p in processes:
+            with contextlib.suppress(OSError, ValueError):
+                p.terminate()
+        for p in processes:
+            p.join(5.0)
+            if p.is_alive():
+                p.kill()
+        self._executor.shutdown(wait=False, cancel_futures=True)
+
+    def close(self) -> None:
+        self._executor.shutdown(wait=True, cancel_futures=True)
+
+
+class _DaskRunner:
+    """Tasks on a running ``dask.distributed`` scheduler."""
+
+    retries_crashes = False  # the scheduler retries tasks of lost workers itself
+    broken = False
+
+    def __init__(self, address: str):
+        try:
+            from distributed import Client
+        except ImportError:
+            raise InputError("--scheduler needs dask.distributed: "
+                             "pip install 'rectify[dask]'") from None
+        try:
+            self._client = Client(address, timeout="10s", set_as_default=False)
+        except Exception as exc:  # the client raises OSError, TimeoutError or ValueError
+            raise InputError(f"cannot connect to the Dask scheduler at {address}: "
+                             f"{_error_text(exc)}") from None
+        try:
+            self._client.wait_for_workers(1, timeout=_DASK_WORKER_TIMEOUT)
+        except Exception:
+            self._client.close()
+            raise InputError(f"no Dask worker joined the scheduler at {address} within "
+                             f"{_DASK_WORKER_TIMEOUT:g} s: start some with "
+                             f"`dask worker {address}`") from None
+        threads = sum(self._client.nthreads().values())
+        self.capacity = IN_FLIGHT_PER_WORKER * max(1, threads)
+        self.description = f"Dask scheduler {address} ({threads} worker threads)"
+        self._executor = self._client.get_executor(pure=False)
+
+    def submit(self, job: Job) -> cf.Future:
+        key = f"rectify-batch-{job.relative}-{uuid.uuid4().hex[:12]}"
+        return self._executor.submit(_dask_job, job, key=key)
+
+    def cancel_waiting(self, futures) -> None:
+        # a cancelled Dask task may still be running on its worker: let all finish
+        return
+
+    def abandon(self) -> None:
+        self._executor.shutdown(wait=False)
+
+    def close(self) -> None:
+        self._client.close()
+
+
+# --------------------------------------------------------------------------- running
+
+
+@dataclass(frozen=True)
+class BatchProgress:
+    """One step of a batch, for a progress display.
+
+    Attributes
+    ----------
+    total : int
+        Images of the run.
+    finished : int
+        Images done, skipped or failed so far.
+    failed : int
+        Images failed so far.
+    entry : dict or None
+        The summary entry of the image that just finished; None for the first event
+        and for ``stopping``.
+    stopping : int or None
+        After Ctrl-C: the number of running images the batch waits for.
+    """
+
+    total: int
+    finished: int
+    failed: int
+    entry: dict | None = None
+    stopping: int | None = None
+
+
+@dataclass
+class BatchResult:
+    """What a batch did.
+
+    Attributes
+    ----------
+    summary : pathlib.Path
+        The summary file.
+    entries : list of dict
+        One entry per image of the run, in discovery order (see :func:`run_job`).
+    interrupted : bool
+        The run was stopped by Ctrl-C.
+    seconds : float
+        Wall time of the run.
+    executor : str
+        Where the jobs ran.
+    """
+
+    summary: Path
+    entries: list[dict]
+    interrupted: bool
+    seconds: float
+    executor: str
+
+    @property
+    def counts(self) -> dict[str, int]:
+        """Images per status, every status of :data:`STATUSES` present."""
+        counts = dict.fromkeys(STATUSES, 0)
+        for e in self.entries:
+            counts[e["status"]] += 1
+        return counts
+
+    @property
+    def failed(self) -> list[dict]:
+        """The entries of failed images."""
+        return [e for e in self.entries if e["status"] == "failed"]
+
+    def to_dict(self) -> dict:
+        """``summary``, ``interrupted``, ``seconds``, ``executor``, ``counts``, ``images``."""
+        return {"summary": str(self.summary), "interrupted": self.interrupted,
+                "seconds": self.seconds, "executor": self.executor,
+                "counts": self.counts, "images": self.entries}
+
+
+class BatchInterrupted(KeyboardInterrupt):
+    """Ctrl-C stopped a batch; the summary is written and ``result`` describes it."""
+
+    def __init__(self, result: BatchResult):
+        super().__init__("interrupted")
+        self.result = result
+
+
+class _Summary:
+    """The summary file, rewritten atomically at most every ``_SUMMARY_INTERVAL`` s."""
+
+    def __init__(self, plan: BatchPlan, executor: str):
+        self.plan = plan
+        self.executor = executor
+        self.started = datetime.now(timezone.utc)
+        self.t0 = time.perf_counter()
+        self.last = -math.inf
+
+    def write(self, entries: list[dict], *, final: bool, interrupted: bool = False) -> None:
+        now = time.perf_counter()
+        if not final and now - self.last < _SUMMARY_INTERVAL:
+            return
+        self.last = now
+        counts = dict.fromkeys(STATUSES, 0)
+        for e in entries:
+            counts[e["status"]] += 1
+        images = sorted([*entries, *self.plan.kept], key=lambda e: e["input"].split("/"))
+        doc = {
+            "rectify_batch": _SUMMARY_VERSION,
+            "rectify": __version__,
+            "input_dir": str(self.plan.input_dir),
+            "output_dir": str(self.plan.output_dir),
+            "executor": self.executor,
+            "started": self.started.isoformat(timespec="seconds"),
+            "updated": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+            "seconds": round(now - self.t0, 3),
+            "complete": final and not interrupted,
+            "interrupted": interrupted,
+            "options": self.plan.spec.normalized(),
+            "points": None if self.plan.spec.points is None else str(self.plan.spec.points),
+            "counts": counts,
+        }
+        # one line per image keeps a summary of thousands of images readable
+        head = json.dumps(doc, indent=1)[:-2]
+        lines = ",\n".join("  " + json.dumps(e) for e in images)
+        text = f'{head},\n "images": [\n{lines}\n ]\n}}\n' if images else \
+            f'{head},\n "images": []\n}}\n'
+        write_text(self.plan.summary_path, text, overwrite=True)
+
+
+def run_batch(plan: BatchPlan, *, workers: int | None = None, scheduler: str | None = None,
+              progress: Callable[[BatchProgress], None] | None = None) -> BatchResult:
+    """Run the jobs of a plan, locally or on a Dask cluster, and write the summary.
+
+    Parameters
+    ----------
+    plan : BatchPlan
+        From :func:`plan_batch`.
+    workers : int, optional
+        Local worker processes (default :func:`default_workers`, at most one per job).
+    scheduler : str, optional
+        Address of a running ``dask.distributed`` scheduler (``tcp://HOST:PORT``): the
+        jobs become tasks there instead of local processes. The workers must import
+        ``rectify`` and see the input and output folders at the same paths.
+    progress : callable, optional
+        Called with a :class:`BatchProgress` at the start, after every image, and when
+        a Ctrl-C starts the stop.
+
+    Returns
+    -------
+    BatchResult
+
+    Raises
+    ------
+    BatchInterrupted
+        Ctrl-C; the summary is written first (see the module notes).
+    InputError
+        ``workers`` < 1; the scheduler cannot be reached or has no workers; dask is not
+        installed.
+    """
+    if workers is not None and workers < 1:
+        raise InputError(f"workers: expected at least 1, got {workers}")
+    entries = [dict(e) for e in plan.entries]
+    index = {e["input"]: i for i, e in enumerate(entries)}
+    total = len(entries)
+    tally = {"finished": 0, "failed": 0}
+
+    def report(entry=None, stopping=None) -> None:
+        if progress is not None:
+            progress(BatchProgress(total, tally["finished"], tally["failed"], entry, stopping))
+
+    plan.output_dir.mkdir(parents=True, exist_ok=True)
+    if scheduler is not None:
+        runner = _DaskRunner(scheduler)
+    else:
+        runner = _LocalRunner(max(1, min(workers or default_workers(), len(plan.jobs))))
+    summary = _Summary(plan, runner.description)
+
+    def record(job: Job, entry: dict) -> None:
+        if entry["status"] == "skipped":
+            old = plan.previous.get(job.relative, {})
+            for key in ("rms", "size", "resolution", "files", "verticals"):
+                if key in old:
+                    entry[key] = old[key]
+        entries[index[job.relative]] = entry
+        if entry["status"] in ("done", "skipped", "failed"):
+            tally["finished"] += 1
+            tally["failed"] += entry["status"] == "failed"
+            report(entry)
+
+    def collect(done, in_flight: dict, suspects: deque, alone: set) -> None:
+        for future in done:
+            job = in_flight.pop(future)
+            if future.cancelled():
+                continue  # stays pending
+            exc = future.exception()
+            if exc is None:
+                record(job, future.result())
+                continue
+            entry = _new_entry(job.relative, job.output_relative, job.points_label)
+            if isinstance(exc, cf.BrokenExecutor) and runner.retries_crashes:
+                runner.broken = True
+                if job.relative not in alone:
+                    suspects.append(job)
+                    continue
+                exc_text = ("the worker process died while rectifying this image (a crash "
+                            "in a codec, or out of memory)")
+            else:
+                exc_text = f"the worker could not run this image: {_error_text(exc)}"
+            entry.update(status="failed", error=exc_text)
+            record(job, entry)
+
+    queue = deque(plan.jobs)
+    suspects: deque[Job] = deque()
+    alone: set[str] = set()
+    in_flight: dict[cf.Future, Job] = {}
+    interrupted = False
+    t0 = time.perf_counter()
+    report()
+    for entry in entries:
+        if entry["status"] == "failed":  # refused at planning
+            tally["finished"] += 1
+            tally["failed"] += 1
+            report(entry)
+    summary.write(entries, final=False)
+    try:
+        try:
+            while queue or suspects or in_flight:
+                if suspects:
+                    if not in_flight:  # a job whose worker died runs alone
+                        job = suspects.popleft()
+                        alone.add(job.relative)
+                        in_flight[runner.submit(job)] = job
+                else:
+                    while queue and len(in_flight) < runner.capacity:
+                        job = queue.popleft()
+                        in_flight[runner.submit(job)] = job
+                done, _ = cf.wait(in_flight, return_when=cf.FIRST_COMPLETED)
+                collect(done, in_flight, suspects, alone)
+                summary.write(entries, final=False)
+        except KeyboardInterrupt:
+            interrupted = True
+            runner.cancel_waiting(list(in_flight))
+            report(stopping=sum(not f.cancelled() for f in in_flight))
+            try:
+                while in_flight:
+                    done, _ = cf.wait(in_flight, return_when=cf.FIRST_COMPLETED)
+                    collect(done, in_flight, deque(), alone | {j.relative for j in
+                                                               in_flight.values()})
+            except KeyboardInterrupt:
+                runner.abandon()
+                for job in in_flight.values():
+                    entries[index[job.relative]]["status"] = "interrupted"
+                in_flight.clear()
+    finally:
+        try:
+            runner.close()
+        finally:
+            summary.write(entries, final=True, interrupted=interrupted)
+    result = BatchResult(plan.summary_path, entries, interrupted,
+                         round(time.perf_counter() - t0, 3), runner.description)
+    if interrupted:
+        raise BatchInterrupted(result)
+    return result

@@ -1,0 +1,266 @@
+"""``rectify batch``: every image of a folder tree, in parallel or on a Dask cluster."""
+
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from rectify.cli import options as opt
+from rectify.cli.app import app
+
+_MAX_FAILURES_SHOWN = 10
+
+
+@app.command("batch")
+def batch_cli(
+    input_dir: Annotated[Path, typer.Argument(
+        help="Folder of images (.jpg .jpeg .png .tif .tiff .webp), walked recursively; "
+        "hidden files and folders are skipped.", show_default=False)],
+    output: Annotated[Path, typer.Option(
+        "--output", "-o", help="Output folder; mirrors the input's sub-folders. Not inside "
+        "INPUT_DIR.", show_default=False)],
+    points: Annotated[Path | None, typer.Option(
+        "--points", help="One control-point file (.csv, .json, .points) for every image. "
+        "Default: the sidecar NAME.csv, NAME.json or NAME.points beside each NAME.jpg.",
+        show_default=False)] = None,
+    verticals: Annotated[str | None, typer.Option(
+        "--verticals", help="Correct converging verticals instead: 'auto' (tilt estimated "
+        "from each image) or the camera tilt in degrees.", show_default=False)] = None,
+    focal_px: Annotated[float | None, typer.Option(
+        "--focal-px", help="Focal length in pixels for --verticals where EXIF has none.",
+        show_default=False)] = None,
+    glob: Annotated[str | None, typer.Option(
+        "--glob", help="Only images matching PATTERN (case-insensitive): the file name, or "
+        "with '/' the path relative to INPUT_DIR ('*' matches across folders).",
+        show_default=False)] = None,
+    format_: Annotated[str | None, typer.Option(
+        "--format", help="Output format png, jpg or tif. Default: that of each input.",
+        show_default=False)] = None,
+    resolution: Annotated[float | None, typer.Option(
+        "--resolution", "-r", help="Object units per output pixel. Default: the source's "
+        "sampling at the control points.", show_default=False)] = None,
+    size: Annotated[str | None, typer.Option(
+        "--size", help="Output width W, or WxH, in pixels.", show_default=False)] = None,
+    extent: Annotated[str | None, typer.Option(
+        "--extent", help="'points' (default), 'image' or XMIN,YMIN,XMAX,YMAX of the pixel "
+        "edges in object units.", show_default=False)] = None,
+    interp: opt.Interp = "linear",
+    background: opt.Background = None,
+    world_file: opt.WorldFile = False,
+    refine: opt.Refine = False,
+    robust: opt.Robust = None,
+    quality: Annotated[int | None, typer.Option(
+        "--quality", min=1, max=100, help="JPEG/WebP quality (default 95); other formats "
+        "ignore it.", show_default=False)] = None,
+    max_pixels: opt.MaxPixels = 500.0,
+    ignore_exif: opt.IgnoreExif = False,
+    no_antialias: opt.NoAntialias = False,
+    workers: Annotated[int | None, typer.Option(
+        "--workers", "-j", min=1, help="Local worker processes. Default: the number of "
+        "cores.", show_default=False)] = None,
+    scheduler: Annotated[str | None, typer.Option(
+        "--scheduler", help="Run on a dask.distributed scheduler at tcp://HOST:PORT instead "
+        "of local processes.", show_default=False)] = None,
+    resume: Annotated[bool, typer.Option(
+        "--resume", help="Skip images whose output exists and whose input, points and "
+        "options are unchanged since the last run (see rectify-batch.json).")] = False,
+    quiet: Annotated[bool, typer.Option(
+        "--quiet", "-q", help="No progress and no table; failures still set the exit "
+        "code and get one error line.")] = False,
+    overwrite: opt.Overwrite = False,
+) -> None:
+    """Rectify every image of INPUT_DIR into OUTPUT_DIR, in parallel.
+
+    Each image is one job, done by the same functions as `rectify warp` (control points:
+    --points for all, or a sidecar per image) or `rectify verticals` (--verticals), with
+    the same options. One bad image, sidecar or point set fails alone; the others go on.
+    OUTPUT_DIR/rectify-batch.json lists every image with its status (done, skipped,
+    failed; interrupted or pending after Ctrl-C), output, RMS, error, seconds and a
+    fingerprint (SHA-256 of the input, the points file and the options) for --resume.
+    Exit code 1 if any image failed.
+
+    Ctrl-C stops cleanly: running images finish, the rest stay pending, the summary is
+    written; a second Ctrl-C abandons the running ones. No partial file is left.
+
+    **On a Dask cluster** (`pip install 'rectify[dask]'`), start a scheduler and
+    workers, one thread each so that OpenCV gets one core per worker:
+
+        dask scheduler                                   # prints tcp://HOST:8786
+
+        dask worker tcp://HOST:8786 --nworkers 4 --nthreads 1    # on each machine
+
+    then `rectify batch IN -o OUT --scheduler tcp://HOST:8786`. Workers need rectify
+    installed, and INPUT_DIR and OUTPUT_DIR must be on storage every worker sees at the
+    same paths (NFS, SMB, a cluster file system); outputs are byte for byte those of a
+    local run.
+    """
+    from rectify.batch import BatchInterrupted, BatchSpec, plan_batch, run_batch
+    from rectify.pipeline import WarpOptions
+
+    if resolution is not None and size is not None:
+        raise typer.BadParameter("give --resolution or --size, not both", param_hint="--size")
+    if workers is not None and scheduler is not None:
+        raise typer.BadParameter("--workers applies to local runs; a cluster has the "
+                                 "workers started with `dask worker`", param_hint="--workers")
+    if format_ is not None and format_.lower() not in ("png", "jpg", "tif"):
+        raise typer.BadParameter(f"expected png, jpg or tif, got {format_!r}",
+                                 param_hint="--format")
+    tilt = _parse_verticals(verticals)
+    if tilt is not None:
+        used = [name for name, value in (
+            ("--points", points), ("--resolution", resolution), ("--size", size),
+            ("--extent", extent), ("--robust", robust)) if value is not None]
+        used += ["--refine"] if refine else []
+        if used:
+            raise typer.BadParameter(f"{', '.join(used)} do not apply to --verticals",
+                                     param_hint="--verticals")
+    elif focal_px is not None:
+        raise typer.BadParameter("applies to --verticals only", param_hint="--focal-px")
+
+    options = WarpOptions(
+        interp=interp, background=background, max_pixels=int(max_pixels * 1e6),
+        ignore_exif=ignore_exif, quality=quality, overwrite=overwrite, world_file=world_file,
+        antialias=not no_antialias,
+    )
+    spec = BatchSpec(
+        points=points, verticals=tilt, extent=opt.parse_extent(extent),
+        resolution=resolution, size=opt.parse_size(size), refine=refine,
+        robust=opt.check_robust(robust), focal_px=focal_px, options=options,
+        format=None if format_ is None else format_.lower(),
+    )
+    plan = plan_batch(input_dir, output, spec, glob=glob, resume=resume)
+    display = _Display(quiet=quiet, terminal=sys.stderr.isatty())
+    try:
+        with display:
+            result = run_batch(plan, workers=workers, scheduler=scheduler,
+                               progress=display.update)
+    except BatchInterrupted as stop:
+        display.table(stop.result)
+        done = stop.result.counts["done"] + stop.result.counts["skipped"]
+        typer.echo(f"error: interrupted: {done} of {len(stop.result.entries)} images "
+                   f"finished, summary in {stop.result.summary}", err=True)
+        raise typer.Exit(130) from None
+    display.table(result)
+    failed = len(result.failed)
+    if failed:
+        typer.echo(f"error: {failed} of {len(result.entries)} images failed (see "
+                   f"{result.summary})", err=True)
+        raise typer.Exit(1)
+
+
+def _parse_verticals(text: str | None) -> str | float | None:
+    """``auto`` or a tilt in degrees → ``"auto"`` or radians."""
+    if text is None:
+        return None
+    if text.strip().lower() == "auto":
+        return "auto"
+    try:
+        degrees = float(text)
+    except ValueError:
+        degrees = math.nan
+    if not math.isfinite(degrees) or abs(degrees) >= 90:
+        raise typer.BadParameter(f"expected 'auto' or a tilt in degrees between -90 and 90, "
+                                 f"got {text!r}", param_hint="--verticals")
+    return math.radians(degrees)
+
+
+class _Display:
+    """Progress on stderr (a rich bar on a terminal, plain lines otherwise) and the table.
+
+    Parameters
+    ----------
+    quiet : bool
+        Show nothing.
+    terminal : bool
+        stderr is a terminal: a live bar instead of one line per image.
+    """
+
+    def __init__(self, *, quiet: bool, terminal: bool):
+        self.quiet = quiet
+        self.terminal = terminal
+        self._bar = None
+        self._task = None
+
+    def __enter__(self) -> _Display:
+        if not self.quiet and self.terminal:
+            from rich.console import Console
+            from rich.progress import (
+                BarColumn,
+                MofNCompleteColumn,
+                Progress,
+                TextColumn,
+                TimeElapsedColumn,
+                TimeRemainingColumn,
+            )
+
+            self._bar = Progress(
+                TextColumn("rectify batch"), BarColumn(), MofNCompleteColumn(),
+                TextColumn("{task.fields[rate]}"), TimeElapsedColumn(),
+                TextColumn("ETA"), TimeRemainingColumn(),
+                TextColumn("[red]{task.fields[failed]}"),
+                console=Console(stderr=True), transient=False,
+            )
+            self._bar.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._bar is not None:
+            self._bar.stop()
+
+    def update(self, event) -> None:
+        """Show one :class:`rectify.batch.BatchProgress` event."""
+        if self.quiet:
+            return
+        failed = f"{event.failed} failed" if event.failed else ""
+        if self._bar is not None:
+            if self._task is None:
+                self._task = self._bar.add_task("batch", total=event.total, rate="",
+                                                failed=failed)
+            task = self._bar.tasks[self._task]
+            speed = task.finished_speed or task.speed
+            rate = f"{speed:.2f} img/s" if speed else ""
+            self._bar.update(self._task, completed=event.finished, rate=rate, failed=failed)
+            if event.stopping is not None:
+                self._bar.console.print(f"stopping: waiting for {event.stopping} running "
+                                        "images (Ctrl-C again to abandon them)")
+            return
+        if event.stopping is not None:
+            typer.echo(f"stopping: waiting for {event.stopping} running images (Ctrl-C "
+                       "again to abandon them)", err=True)
+        elif event.entry is not None:
+            e = event.entry
+            detail = e["error"] if e["status"] == "failed" else f"{e['seconds']:.2f} s"
+            typer.echo(f"[{event.finished}/{event.total}] {e['status']} {e['input']}: "
+                       f"{detail}", err=True)
+
+    def table(self, result) -> None:
+        """Print the counts per status and the failed images (the first few) on stdout."""
+        if self.quiet:
+            return
+        from rich.console import Console
+        from rich.table import Table
+        from rich.text import Text
+
+        counts = {k: v for k, v in result.counts.items() if v}
+        table = Table(title=f"rectify batch: {len(result.entries)} images in "
+                            f"{result.seconds:.1f} s ({result.executor})",
+                      title_justify="left")
+        table.add_column("status")
+        table.add_column("images", justify="right")
+        for status, n in counts.items():
+            table.add_row(status, str(n))
+        console = Console(soft_wrap=True)
+        console.print(table)
+        failed = result.failed
+        if failed:
+            fails = Table("failed image", "error", title_justify="left")
+            for e in failed[:_MAX_FAILURES_SHOWN]:
+                fails.add_row(Text(e["input"]), Text(e["error"]))
+            if len(failed) > _MAX_FAILURES_SHOWN:
+                fails.add_row(f"… {len(failed) - _MAX_FAILURES_SHOWN} more", "see the summary")
+            console.print(fails)
+        console.print(f"summary: {result.summary}", markup=False, highlight=False)
