@@ -1,9 +1,10 @@
 """Generate the shipped samples: synthetic photographs whose true mapping is known exactly.
 
-Run ``python samples/make_samples.py [--out DIR]`` (default: the folder of this script).
-The output is deterministic: every random choice comes from a ``numpy.random.default_rng``
-with a fixed seed and every file is encoded with fixed settings, so the same numpy and
-OpenCV produce the same bytes on every run.
+Run ``python samples/make_samples.py [--out DIR] [--jobs N]`` (default: the folder of this
+script, one process). The output is deterministic: every random choice comes from a
+``numpy.random.default_rng`` with a fixed seed, each sample has its own generators, and
+every file is encoded with fixed settings, so the same numpy and OpenCV produce the same
+bytes on every run, with any number of jobs.
 
 Files
 -----
@@ -99,10 +100,13 @@ import math
 import re
 import struct
 from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import cv2
 import numpy as np
+from skimage import data
+from skimage.measure import find_contours
 
 from rectify.camera import DIAGONAL_35MM, Camera, PixelFrame
 from rectify.points import ControlPoints, write
@@ -226,6 +230,23 @@ def _blend(region: np.ndarray, cover: np.ndarray, colour: np.ndarray) -> None:
         region[:] = np.rint(region * (1.0 - cover) + colour * cover).astype(np.uint8)
 
 
+def _paint(region: np.ndarray, wy: np.ndarray, wx: np.ndarray, colour: np.ndarray) -> None:
+    """Paint an opaque RGB colour (one, or one per texel) with the separable coverage
+    ``wy ⊗ wx``: fully covered texels take it, the rim is blended."""
+    rows, cols = np.flatnonzero(wy == 1.0), np.flatnonzero(wx == 1.0)
+    per_texel = colour.ndim == 3
+    rgba = np.concatenate([colour, np.full(colour.shape[:-1] + (1,), 255.0, np.float32)], -1)
+    if not (rows.size and cols.size):
+        _blend(region, (wy[:, None] * wx[None, :])[..., None], rgba)
+        return
+    ra, rb, ca, cb = rows[0], rows[-1] + 1, cols[0], cols[-1] + 1
+    region[ra:rb, ca:cb] = np.rint(rgba[ra:rb, ca:cb] if per_texel else rgba).astype(np.uint8)
+    for rs, cs in ((slice(0, ra), slice(None)), (slice(rb, None), slice(None)),
+                   (slice(ra, rb), slice(0, ca)), (slice(ra, rb), slice(cb, None))):
+        part = rgba[rs, cs] if per_texel else rgba
+        _blend(region[rs, cs], (wy[rs, None] * wx[None, cs])[..., None], part)
+
+
 class Canvas:
     """A premultiplied RGBA texture of a plane, drawn in plane coordinates.
 
@@ -270,17 +291,7 @@ class Canvas:
             return
         region = self.rgba[i0 : i0 + wy.size, j0 : j0 + wx.size]
         if rgb_top is None and opacity_top is None and opacity == 1.0:
-            # Fully covered texels take the colour; only the rim is blended.
-            colour = np.array([*rgb, 255.0], np.float32)
-            rows, cols = np.flatnonzero(wy == 1.0), np.flatnonzero(wx == 1.0)
-            if rows.size and cols.size:
-                ra, rb, ca, cb = rows[0], rows[-1] + 1, cols[0], cols[-1] + 1
-                region[ra:rb, ca:cb] = np.rint(colour).astype(np.uint8)
-                for rs, cs in ((slice(0, ra), slice(None)), (slice(rb, None), slice(None)),
-                               (slice(ra, rb), slice(0, ca)), (slice(ra, rb), slice(cb, None))):
-                    _blend(region[rs, cs], (wy[rs, None] * wx[None, cs])[..., None], colour)
-            else:
-                _blend(region, (wy[:, None] * wx[None, :])[..., None], colour)
+            _paint(region, wy, wx, np.array(rgb, np.float32))
             return
         rows = np.arange(i0, i0 + wy.size, dtype=np.float64)
         y = self.extent[3] - (rows + 0.5) * self.res
@@ -314,7 +325,7 @@ class Canvas:
         hcov = (_band_integral(ys + r / 2 + half, course_h, joint)
                 - _band_integral(ys - r / 2 + half, course_h, joint)) / r
         course = np.floor(ys / course_h).astype(np.int64)
-        shift = np.where(course % 2 == 0, 0.0, unit_w / 2)[:, None]
+        shift = np.where(course % 2 == 0, 0.0, unit_w / 2).astype(np.float32)[:, None]
         xx = xs[None, :] + shift
         vcov = (_band_integral(xx + r / 2 + half, unit_w, joint)
                 - _band_integral(xx - r / 2 + half, unit_w, joint)) / r
@@ -324,17 +335,13 @@ class Canvas:
         tones = 1.0 + tone * rng.standard_normal((n_courses, n_blocks))
         t = tones[course[:, None] - course.min(), block - block.min()].astype(np.float32)
         mortar = 1.0 - (1.0 - np.clip(hcov, 0, 1)[:, None]) * (1.0 - np.clip(vcov, 0, 1))
-        mortar = mortar[..., None].astype(np.float32)
+        mortar = mortar.astype(np.float32)
         if course_shade:
             t *= (1.0 - course_shade * (ys / course_h - np.floor(ys / course_h)))[:, None]
-        colour = np.array(rgb, np.float32) * t[..., None]
-        colour = colour * (1.0 - mortar) + np.array(joint_rgb, np.float32) * mortar
-        colour = np.concatenate([colour, np.full(colour.shape[:2] + (1,), 255.0, np.float32)], -1)
-        cover = (wy[:, None] * wx[None, :])[..., None]
-        region = self.rgba[i0 : i0 + wy.size, j0 : j0 + wx.size]
-        region[:] = np.rint(region * (1.0 - cover) + np.clip(colour, 0, 255) * cover).astype(
-            np.uint8
-        )
+        t *= 1.0 - mortar
+        colour = t[..., None] * np.array(rgb, np.float32)
+        colour += mortar[..., None] * np.array(joint_rgb, np.float32)
+        _paint(self.rgba[i0 : i0 + wy.size, j0 : j0 + wx.size], wy, wx, np.clip(colour, 0, 255))
 
     def polygon(self, xy, rgb: Colour) -> None:
         cv2.fillPoly(self.rgba, [self._fixed(xy)], (*rgb, 255), cv2.LINE_AA, 4)
@@ -428,10 +435,11 @@ def render(size: tuple[int, int], background: np.ndarray,
             rows = np.arange(y1 - y0, dtype=np.float64)[:, None]
             warped[(m[0] * cols + m[1] * rows + m[2]) <= 0] = 0
         channels = cv2.split(warped)
-        keep = cv2.subtract(255, channels[3]).astype(np.float32) * np.float32(1 / 255)
+        keep = cv2.subtract(255, channels[3])  # 255 (1 - alpha)
         for i in range(3):
             region = out[i][y0:y1, x0:x1]
-            region[:] = cv2.add(cv2.multiply(region, keep), channels[i], dtype=cv2.CV_32F)
+            kept = cv2.multiply(region, keep, scale=1 / 255, dtype=cv2.CV_32F)
+            region[:] = cv2.add(kept, channels[i], dtype=cv2.CV_32F)
     return cv2.resize(cv2.merge(out), (w, h), interpolation=cv2.INTER_AREA)
 
 
@@ -1041,8 +1049,6 @@ def blob(rng: np.random.Generator, centre, radius: float, n: int = 40) -> np.nda
 
 def map_sheet(rng: np.random.Generator) -> Canvas:
     """The map sheet, drawn in map coordinates (E, N) at 1 m per texel."""
-    from skimage.measure import find_contours
-
     c = Canvas(MAP_SHEET, 1.0)
     E0, N0, E1, N1 = MAP_FACE
     c.rect(*MAP_SHEET, PAPER)
@@ -1248,8 +1254,6 @@ def exact_homography(obj, img) -> np.ndarray:
 
 
 def make_text(out: Path) -> list[Path]:
-    from skimage import data
-
     text = data.text()
     ok, buf = cv2.imencode(".png", text, [cv2.IMWRITE_PNG_COMPRESSION, 9])
     if not ok:
@@ -1287,9 +1291,9 @@ def make_text(out: Path) -> list[Path]:
 
 MAKERS: dict[str, Callable[[Path], list[Path]]] = {
     "facade": make_facade,
+    "facade_up": make_facade_up,
     "map": make_map,
     "text": make_text,
-    "facade_up": make_facade_up,
 }
 
 
@@ -1299,12 +1303,27 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="output folder (default: the folder of this script)")
     parser.add_argument("--only", choices=sorted(MAKERS), action="append",
                         help="generate only these samples (repeatable)")
+    parser.add_argument("--jobs", type=int, default=1,
+                        help="samples generated in parallel processes (default 1); the "
+                             "output does not depend on it")
     args = parser.parse_args(argv)
+    if args.jobs < 1:
+        parser.error("--jobs must be at least 1")
     args.out.mkdir(parents=True, exist_ok=True)
-    for name in args.only or list(MAKERS):
-        for path in MAKERS[name](args.out):
+    names = args.only or list(MAKERS)
+    if args.jobs == 1:
+        results = [MAKERS[name](args.out) for name in names]
+    else:
+        with ProcessPoolExecutor(max_workers=args.jobs) as pool:
+            results = list(pool.map(_make, names, [args.out] * len(names)))
+    for paths in results:
+        for path in paths:
             print(f"{path}  {path.stat().st_size} bytes")
     return 0
+
+
+def _make(name: str, out: Path) -> list[Path]:
+    return MAKERS[name](out)
 
 
 if __name__ == "__main__":
