@@ -24,9 +24,11 @@ Folders
 - Output paths mirror the input sub-paths: ``input_dir/a/b.jpg`` becomes
   ``output_dir/a/b.jpg``, or ``output_dir/a/b.png`` with ``format="png"``.
   ``output_dir`` may not be ``input_dir``, inside it, or contain it.
-- Nothing is overwritten without ``WarpOptions.overwrite``; every file is written
-  atomically (a temporary file beside the target, renamed), so an interrupted or failed
-  job leaves no partial file.
+- No file that existed before the batch is overwritten without
+  ``WarpOptions.overwrite`` (a job may replace what an earlier attempt of itself wrote in
+  the same run: see :attr:`Job.fresh`); every file is written atomically (a temporary
+  file beside the target, renamed), so an interrupted or failed job leaves no partial
+  file.
 
 Job model
 ---------
@@ -97,7 +99,7 @@ from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
 
-from rectify import __version__
+from rectify import __version__, raster
 from rectify import points as points_io
 from rectify.errors import InputError, OutputError, RectifyError
 from rectify.files import write_text
@@ -353,6 +355,10 @@ class Job:
         exist.
     previous_files : tuple of pathlib.Path
         Absolute paths of the files that record lists (output, world file, ``.prj``).
+    fresh : bool
+        None of the files the job may write existed at planning. A fresh job that finds
+        them made them itself in an earlier attempt (a local worker that died after the
+        rename, a Dask task run again after its worker was lost) and replaces them.
     """
 
     input: Path
@@ -365,6 +371,15 @@ class Job:
     spec_digest: str
     previous: str | None = None
     previous_files: tuple[Path, ...] = ()
+    fresh: bool = False
+
+    def warp_options(self) -> WarpOptions:
+        """The warp options of this output (:meth:`BatchSpec.options_for`), with
+        ``overwrite`` for a fresh job."""
+        options = self.spec.options_for(self.output)
+        if self.fresh and not options.overwrite:
+            options = dataclasses.replace(options, overwrite=True)
+        return options
 
 
 @dataclass
@@ -522,11 +537,16 @@ def plan_batch(input_dir: str | os.PathLike, output_dir: str | os.PathLike,
             files = tuple(output_dir / f for f in record.get("files", [out_rel]))
             if finished:
                 entry = dict(record)
+            output = output_dir / out_rel
+            writes = [output]
+            if spec.options.world_file:
+                writes += [raster.world_file_path(output), output.with_suffix(".prj")]
             jobs.append(Job(
-                input=source, output=output_dir / out_rel, relative=rel,
+                input=source, output=output, relative=rel,
                 output_relative=out_rel, points=job_points, points_label=label, spec=spec,
                 spec_digest=digest, previous=record["fingerprint"] if finished else None,
                 previous_files=files if finished else (),
+                fresh=not any(p.exists() for p in writes),
             ))
         entries.append(entry)
     seen = {e["input"] for e in entries}
@@ -631,7 +651,8 @@ def run_job(job: Job) -> dict:
         ``skipped`` or ``failed``), ``rms`` (control-point fit, image pixels), ``size``
         (``[width, height]``), ``resolution`` (object units per pixel), ``error``,
         ``seconds``, ``fingerprint``, and ``files`` (the files written, relative to the
-        output folder) or ``verticals`` (the verticals result) where they apply.
+        output folder) and, in verticals mode, ``verticals`` (the angles used, in
+        degrees, whether estimated, the focal length and its source).
     """
     t0 = time.perf_counter()
     entry = _new_entry(job.relative, job.output_relative, job.points_label)
@@ -654,7 +675,7 @@ def run_job(job: Job) -> dict:
 def _rectify(job: Job) -> dict:
     """The single-image library call of a job; the fields it adds to the entry."""
     spec = job.spec
-    options = spec.options_for(job.output)
+    options = job.warp_options()
     if spec.mode == "verticals":
         from rectify.verticals import correct_file
 
@@ -664,7 +685,12 @@ def _rectify(job: Job) -> dict:
         else:
             result = correct_file(job.input, job.output, tilt=spec.verticals,
                                   focal_px=spec.focal_px, options=options)
-        fields = {"verticals": _jsonable(result.to_dict())}
+        found = result.to_dict()
+        fields = {"verticals": _jsonable({
+            "mode": found["mode"], "tilt_deg": found["tilt"]["deg"],
+            "roll_deg": found["roll"]["deg"], "focal_px": found["focal_px"],
+            "focal_source": found["focal_source"], "segments": found["segments_detected"],
+        })}
         warp = result.warp
     else:
         warp = rectify_file(job.input, job.points, job.output, extent=spec.extent,
@@ -786,8 +812,8 @@ class _DaskRunner:
         except ImportError:
             raise InputError("--scheduler needs dask.distributed: "
                              "pip install 'rectify[dask]'") from None
-        try:
-            self._client = Client(address, timeout="10s", set_as_default=False)
+        try:  # the connect timeout is Dask's distributed.comm.timeouts.connect
+            self._client = Client(address, set_as_default=False)
         except Exception as exc:  # the client raises OSError, TimeoutError or ValueError
             raise InputError(f"cannot connect to the Dask scheduler at {address}: "
                              f"{_error_text(exc)}") from None

@@ -1,0 +1,460 @@
+"""`rectify batch` end to end: real folders, real worker processes, a real Dask cluster.
+
+Every output is compared with the single-image library call on the same image
+(:func:`rectify.pipeline.rectify_file`, :func:`rectify.verticals.correct_file`).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+import psutil
+import pytest
+from conftest import PlaneScene, invoke, smooth_texture, write_csv
+
+import rectify.cli.batch  # noqa: F401  (registers the command)
+from rectify import points as points_io
+from rectify.batch import SUMMARY_NAME, BatchSpec, discover, plan_batch
+from rectify.pipeline import WarpOptions, rectify_file
+
+# A 6 m x 4 m façade (4 cm texels) seen obliquely in a 300 x 200 image.
+H_SMALL = np.array([[95.0 / 3, -8.0 / 3, 50.0], [4.0 / 3, -70.0 / 3, 230.0],
+                    [0.012, -0.018, 1.0]])
+RES = "0.02"  # 2 cm output pixels: about 240 x 160
+CLI = [sys.executable, "-c", "import rectify.cli.batch; from rectify.cli.app import main; main()"]
+
+
+def scene(seed: int) -> PlaneScene:
+    """A different texture and camera position per seed."""
+    H = H_SMALL.copy()
+    H[0, 2] += 3.0 * seed
+    return PlaneScene(H, smooth_texture(100, 150, seed=seed), 0.04, (300, 200))
+
+
+def add_image(root: Path, rel: str, seed: int, sidecar: str | None = ".csv") -> Path:
+    """Write ``root/rel`` and, unless None, its sidecar of that extension."""
+    path = root / rel
+    path.parent.mkdir(parents=True, exist_ok=True)
+    sc = scene(seed)
+    assert cv2.imwrite(str(path), sc.image)
+    obj, im = sc.control_points(6, seed=seed)
+    if sidecar == ".csv":
+        write_csv(path.with_suffix(".csv"), obj, im)
+    elif sidecar is not None:
+        points_io.write(points_io.ControlPoints(image=im, object=obj), path.with_suffix(sidecar))
+    return path
+
+
+def make_tree(root: Path) -> dict[str, Path]:
+    """Sub-folders, three sidecar formats, an upper-case extension, hidden files and
+    folders, a text file, a truncated JPEG and a collinear point set.
+
+    Returns the images that must succeed, by relative path, with their sidecars.
+    """
+    good = {
+        "a.png": add_image(root, "a.png", 1).with_suffix(".csv"),
+        "E.PNG": add_image(root, "E.PNG", 2).with_suffix(".csv"),
+        "sub/b.jpg": add_image(root, "sub/b.jpg", 3, ".json").with_suffix(".json"),
+        "sub/deeper/c.tif": add_image(root, "sub/deeper/c.tif", 4, ".points")
+        .with_suffix(".points"),
+    }
+    add_image(root, ".hidden.png", 5)
+    add_image(root, ".cache/h.png", 6)
+    (root / "notes.txt").write_text("not an image\n")
+    bad = add_image(root, "sub/corrupt.jpg", 7)
+    bad.write_bytes(bad.read_bytes()[: bad.stat().st_size // 2])
+    add_image(root, "flat.png", 8, sidecar=None)
+    (root / "flat.csv").write_text("col,row,x,y\n10,10,0,0\n60,12,1,0\n110,14,2,0\n"
+                                   "160,16,3,0\n210,18,4,0\n")
+    return good
+
+
+def summary_of(out: Path) -> dict:
+    return json.loads((out / SUMMARY_NAME).read_text())
+
+
+def by_input(doc: dict) -> dict[str, dict]:
+    return {e["input"]: e for e in doc["images"]}
+
+
+def files_under(folder: Path) -> set[str]:
+    return {p.relative_to(folder).as_posix() for p in folder.rglob("*") if p.is_file()}
+
+
+def mtimes(folder: Path, names) -> dict[str, int]:
+    return {n: (folder / n).stat().st_mtime_ns for n in names}
+
+
+def assert_same_image(got: Path, want: Path) -> None:
+    a = cv2.imread(str(got), cv2.IMREAD_UNCHANGED)
+    b = cv2.imread(str(want), cv2.IMREAD_UNCHANGED)
+    assert a is not None and b is not None
+    assert a.shape == b.shape and a.dtype == b.dtype
+    np.testing.assert_array_equal(a, b)
+    assert a.std() > 10  # a textured façade, not a blank background
+
+
+# --- discovery and planning (no processes) ---------------------------------------------
+
+
+def test_discover_sorted_recursive_skipping_hidden(tmp_path):
+    make_tree(tmp_path)
+    assert [p.as_posix() for p in discover(tmp_path)] == [
+        "E.PNG", "a.png", "flat.png", "sub/b.jpg", "sub/corrupt.jpg", "sub/deeper/c.tif"]
+    assert [p.as_posix() for p in discover(tmp_path, glob="*.png")] == [
+        "E.PNG", "a.png", "flat.png"]
+    assert [p.as_posix() for p in discover(tmp_path, glob="sub/*")] == [
+        "sub/b.jpg", "sub/corrupt.jpg", "sub/deeper/c.tif"]
+    assert [p.as_posix() for p in discover(tmp_path, glob="c.TIF")] == ["sub/deeper/c.tif"]
+    assert discover(tmp_path, glob="*.webp") == []
+
+
+def test_plan_refuses_sidecar_problems_and_output_collisions(tmp_path):
+    src = tmp_path / "in"
+    add_image(src, "one.png", 1)
+    add_image(src, "two.png", 2, ".json")
+    write_csv(src / "two.csv", *scene(2).control_points(6))  # two.csv and two.json
+    add_image(src, "lone.png", 3, sidecar=None)
+    add_image(src, "one.jpg", 4)  # with --format png: one.png again
+    plan = plan_batch(src, tmp_path / "out", BatchSpec(format="png"))
+    entries = {e["input"]: e for e in plan.entries}
+    assert [j.relative for j in plan.jobs] == ["one.jpg"]
+    assert entries["one.png"]["error"] == "output one.png is also the output of one.jpg"
+    assert entries["two.png"]["error"] == (
+        "several control-point files: two.csv, two.json; keep one")
+    assert entries["lone.png"]["error"].startswith(
+        "no control points: expected lone.csv, lone.json or lone.points beside it")
+    assert all(entries[n]["status"] == "failed" for n in ("one.png", "two.png", "lone.png"))
+    assert not (tmp_path / "out").exists()  # planning writes nothing
+
+
+def test_output_inside_input_refused(tmp_path, runner):
+    src = tmp_path / "in"
+    add_image(src, "inner/a.png", 1)
+    r = invoke(runner, "batch", src, "-o", src / "rectified")
+    assert r.exit_code == 1
+    assert r.stderr.startswith("error: ") and "may not be inside the input folder" in r.stderr
+    r = invoke(runner, "batch", src, "-o", src)
+    assert r.exit_code == 1 and "may not be inside the input folder" in r.stderr
+    r = invoke(runner, "batch", src / "inner", "-o", src)
+    assert r.exit_code == 1 and "may not contain the input folder" in r.stderr
+    assert files_under(src) == {"inner/a.png", "inner/a.csv"}
+
+
+def test_usage_errors(tmp_path, runner):
+    src = tmp_path / "in"
+    add_image(src, "a.png", 1)
+    out = tmp_path / "out"
+    for args, hint in (
+        (["--verticals", "sideways"], "--verticals"),
+        (["--verticals", "12", "--resolution", "0.1"], "--verticals"),
+        (["--focal-px", "500"], "--focal-px"),
+        (["--format", "gif"], "--format"),
+        (["--workers", "2", "--scheduler", "tcp://127.0.0.1:1"], "--workers"),
+    ):
+        r = invoke(runner, "batch", src, "-o", out, *args)
+        assert r.exit_code == 2, args
+        assert hint in r.stderr
+    assert not out.exists()
+
+
+# --- local runs -------------------------------------------------------------------------
+
+
+def test_sidecars_failures_isolated_and_outputs_match_rectify_file(tmp_path, runner):
+    src, out, ref = tmp_path / "in", tmp_path / "out", tmp_path / "ref"
+    good = make_tree(src)
+    r = invoke(runner, "batch", src, "-o", out, "--resolution", RES, "--workers", "2")
+    assert r.exit_code == 1
+    assert "error: 2 of 6 images failed" in r.stderr
+    assert set(good) <= files_under(out)
+    assert files_under(out) == set(good) | {SUMMARY_NAME}  # no hidden, temp or failed files
+    for rel, sidecar in good.items():
+        (ref / rel).parent.mkdir(parents=True, exist_ok=True)
+        rectify_file(src / rel, sidecar, ref / rel, resolution=float(RES))
+        assert_same_image(out / rel, ref / rel)
+        assert (out / rel).read_bytes() == (ref / rel).read_bytes()
+
+    doc = summary_of(out)
+    entries = by_input(doc)
+    assert list(entries) == ["E.PNG", "a.png", "flat.png", "sub/b.jpg", "sub/corrupt.jpg",
+                             "sub/deeper/c.tif"]
+    assert doc["counts"] == {"done": 4, "skipped": 0, "failed": 2, "interrupted": 0,
+                             "pending": 0}
+    assert doc["complete"] is True and doc["interrupted"] is False
+    for rel in good:
+        e = entries[rel]
+        assert e["status"] == "done" and e["output"] == rel and e["error"] is None
+        assert e["rms"] < 1e-6  # exact synthetic points
+        assert len(e["fingerprint"]) == 64 and e["seconds"] > 0
+    assert entries["sub/b.jpg"]["points"] == "sub/b.json"
+    assert entries["sub/deeper/c.tif"]["points"] == "sub/deeper/c.points"
+    flat, corrupt = entries["flat.png"], entries["sub/corrupt.jpg"]
+    assert flat["status"] == "failed" and "collinear" in flat["error"]
+    assert corrupt["status"] == "failed"
+    assert corrupt["error"].startswith(f"cannot decode {src / 'sub/corrupt.jpg'}")
+    for name in ("flat.png", "sub/corrupt.jpg"):
+        assert name in r.stdout  # the table names the failures
+    # plain progress lines (stderr is no terminal here), one per image
+    lines = [ln for ln in r.stderr.splitlines() if ln.startswith("[")]
+    assert len(lines) == 6 and lines[-1].startswith("[6/6] ")
+    assert any(ln.endswith("a.png: " + f"{entries['a.png']['seconds']:.2f} s")
+               for ln in lines)
+
+
+def test_resume_touches_nothing_finished(tmp_path, runner):
+    src, out = tmp_path / "in", tmp_path / "out"
+    good = make_tree(src)
+    args = ["batch", src, "-o", out, "--resolution", RES, "--workers", "1"]
+    assert invoke(runner, *args).exit_code == 1
+    before = mtimes(out, good)
+    first = by_input(summary_of(out))
+
+    # without --resume or --overwrite, the previous batch is not replaced
+    r = invoke(runner, *args)
+    assert r.exit_code == 1 and "a previous batch wrote here" in r.stderr
+    assert mtimes(out, good) == before
+
+    # one new image, the degenerate sidecar fixed, the corrupt image removed
+    add_image(src, "sub/new.png", 9)
+    write_csv(src / "flat.csv", *scene(8).control_points(6, seed=8))
+    (src / "sub/corrupt.jpg").unlink()
+    r = invoke(runner, *args, "--resume")
+    assert r.exit_code == 0, r.stderr
+    assert mtimes(out, good) == before
+    entries = by_input(summary_of(out))
+    assert {k: e["status"] for k, e in entries.items()} == {
+        "E.PNG": "skipped", "a.png": "skipped", "flat.png": "done", "sub/b.jpg": "skipped",
+        "sub/deeper/c.tif": "skipped", "sub/new.png": "done"}
+    for rel in good:  # a skipped image keeps its record
+        for key in ("fingerprint", "rms", "size", "output"):
+            assert entries[rel][key] == first[rel][key]
+
+    # a changed input is redone: refused without --overwrite, replaced with it
+    add_image(src, "sub/b.jpg", 10, sidecar=None)
+    r = invoke(runner, *args, "--resume")
+    assert r.exit_code == 1
+    assert "exists already" in by_input(summary_of(out))["sub/b.jpg"]["error"]
+    r = invoke(runner, *args, "--resume", "--overwrite")
+    assert r.exit_code == 0, r.stderr
+    after = mtimes(out, good)
+    assert after.pop("sub/b.jpg") != before.pop("sub/b.jpg")
+    assert after == before
+    entries = by_input(summary_of(out))
+    assert entries["sub/b.jpg"]["status"] == "done"
+    assert entries["sub/b.jpg"]["fingerprint"] != first["sub/b.jpg"]["fingerprint"]
+    assert sum(e["status"] == "skipped" for e in entries.values()) == 5
+
+
+def test_one_points_file_glob_format_world_file(tmp_path, runner):
+    src, out, ref = tmp_path / "in", tmp_path / "out", tmp_path / "ref"
+    sc = scene(0)
+    pts = write_csv(tmp_path / "camera.csv", *sc.control_points(6))
+    for seed, rel in enumerate(("s1/p1.png", "s1/p2.png", "s2/p3.png", "s2/skip.jpg")):
+        (src / rel).parent.mkdir(parents=True, exist_ok=True)
+        texture = smooth_texture(100, 150, seed=seed)  # one camera, different façades
+        cv2.imwrite(str(src / rel), PlaneScene(H_SMALL, texture, 0.04, (300, 200)).image)
+    r = invoke(runner, "batch", src, "-o", out, "--points", pts, "--glob", "*.png",
+               "--format", "tif", "--size", "200", "--world-file", "--quality", "80", "-q")
+    assert r.exit_code == 0, r.stderr
+    assert r.stdout == "" and r.stderr == ""
+    assert files_under(out) == {"s1/p1.tif", "s1/p1.tfw", "s1/p2.tif", "s1/p2.tfw",
+                                "s2/p3.tif", "s2/p3.tfw", SUMMARY_NAME}
+    ref.mkdir()
+    for rel in ("s1/p1", "s1/p2", "s2/p3"):
+        want = ref / (Path(rel).name + ".tif")
+        rectify_file(src / f"{rel}.png", pts, want, size=(200, None),
+                     options=WarpOptions(world_file=True))
+        assert (out / f"{rel}.tif").read_bytes() == want.read_bytes()
+        assert (out / f"{rel}.tfw").read_text() == want.with_suffix(".tfw").read_text()
+    doc = summary_of(out)
+    e = by_input(doc)["s1/p1.png"]
+    assert e["output"] == "s1/p1.tif" and e["files"] == ["s1/p1.tif", "s1/p1.tfw"]
+    assert e["size"][0] == 200 and e["points"] == str(pts)
+    assert doc["options"]["mode"] == "points"
+    assert "s2/skip.jpg" not in by_input(doc)
+
+
+def test_verticals_mode(tmp_path, runner):
+    from rectify.verticals import correct_file
+
+    src, out, ref = tmp_path / "in", tmp_path / "out", tmp_path / "ref"
+    # a façade of windows photographed looking up: its verticals converge upwards
+    w, h = 300, 400
+    facade = np.full((h, w, 3), 215, np.uint8)
+    for x in range(30, w - 30, 60):
+        for y in range(30, h - 40, 70):
+            cv2.rectangle(facade, (x, y), (x + 35, y + 45), (60, 50, 40), -1)
+    keystone = cv2.getPerspectiveTransform(
+        np.float32([[0, 0], [w, 0], [w, h], [0, h]]),
+        np.float32([[40, 0], [w - 40, 0], [w, h], [0, h]]))
+    photo = cv2.warpPerspective(facade, keystone, (w, h), borderValue=(215, 215, 215))
+    (src / "sub").mkdir(parents=True)
+    cv2.imwrite(str(src / "k1.png"), photo)
+    cv2.imwrite(str(src / "sub/k2.jpg"), photo[:, ::-1])
+    cv2.imwrite(str(src / "plain.png"), np.full((200, 300, 3), 128, np.uint8))
+
+    r = invoke(runner, "batch", src, "-o", out, "--verticals", "auto", "--focal-px", "350")
+    assert r.exit_code == 1
+    entries = by_input(summary_of(out))
+    assert entries["plain.png"]["status"] == "failed"
+    assert "near-vertical line segments" in entries["plain.png"]["error"]
+    ref.mkdir()
+    for rel in ("k1.png", "sub/k2.jpg"):
+        want = ref / Path(rel).name
+        found = correct_file(src / rel, want, auto=True, focal_px=350.0)
+        assert (out / rel).read_bytes() == want.read_bytes()
+        v = entries[rel]["verticals"]
+        assert v["mode"] == "auto" and v["tilt_deg"] == pytest.approx(found.tilt_deg)
+        assert v["tilt_deg"] > 5  # looking up
+        assert entries[rel]["size"] == [found.grid.width, found.grid.height]
+
+    out2 = tmp_path / "out2"
+    r = invoke(runner, "batch", src, "-o", out2, "--verticals", "12", "--focal-px", "350",
+               "--format", "png")
+    assert r.exit_code == 0, r.stderr
+    for rel in ("k1.png", "sub/k2.png", "plain.png"):
+        want = ref / ("manual-" + Path(rel).name)
+        source = src / (rel if rel != "sub/k2.png" else "sub/k2.jpg")
+        correct_file(source, want, tilt=math.radians(12), focal_px=350.0)
+        assert (out2 / rel).read_bytes() == want.read_bytes()
+    entries = by_input(summary_of(out2))
+    assert entries["k1.png"]["verticals"]["tilt_deg"] == pytest.approx(12.0)
+    assert entries["k1.png"]["verticals"]["mode"] == "manual"
+
+
+# --- Dask -------------------------------------------------------------------------------
+
+
+def test_dask_cluster_matches_local_run(tmp_path, runner):
+    from distributed import LocalCluster
+
+    src = tmp_path / "in"
+    good = make_tree(src)
+    local, remote = tmp_path / "local", tmp_path / "dask"
+    args = ["--resolution", RES, "--format", "png", "--interp", "cubic"]
+    r = invoke(runner, "batch", src, "-o", local, *args, "--workers", "2")
+    assert r.exit_code == 1
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                      dashboard_address=None) as cluster:
+        address = cluster.scheduler_address
+        r = invoke(runner, "batch", src, "-o", remote, *args, "--scheduler", address)
+        assert r.exit_code == 1
+        assert "error: 2 of 6 images failed" in r.stderr
+        outputs = {Path(rel).with_suffix(".png").as_posix() for rel in good}
+        assert files_under(remote) == files_under(local) == outputs | {SUMMARY_NAME}
+        for rel in outputs:
+            assert (remote / rel).read_bytes() == (local / rel).read_bytes()
+        a, b = by_input(summary_of(local)), by_input(summary_of(remote))
+        keys = ("output", "points", "status", "error", "fingerprint", "rms", "size")
+        assert {k: [e[f] for f in keys] for k, e in a.items()} == \
+            {k: [e[f] for f in keys] for k, e in b.items()}
+        assert summary_of(remote)["executor"].startswith(f"Dask scheduler {address}")
+
+        before = mtimes(remote, outputs)
+        r = invoke(runner, "batch", src, "-o", remote, *args, "--scheduler", address,
+                   "--resume")
+        assert r.exit_code == 1
+        assert mtimes(remote, outputs) == before
+        statuses = {k: e["status"] for k, e in by_input(summary_of(remote)).items()}
+        assert sorted(statuses.values()) == ["failed"] * 2 + ["skipped"] * 4
+
+
+def test_unreachable_scheduler(tmp_path, runner):
+    import dask
+
+    src = tmp_path / "in"
+    add_image(src, "a.png", 1)
+    with dask.config.set({"distributed.comm.timeouts.connect": "1s"}):
+        r = invoke(runner, "batch", src, "-o", tmp_path / "out", "--scheduler",
+                   "tcp://127.0.0.1:9")
+    assert r.exit_code == 1
+    assert r.stderr.startswith("error: cannot connect to the Dask scheduler at tcp://127.0.0.1:9")
+
+
+# --- interruption and crashed workers (subprocesses) -------------------------------------
+
+
+def slow_folder(root: Path, n: int) -> Path:
+    """``n`` images for jobs of about 0.1 s each (--size 2000); returns the points file."""
+    sc = scene(0)
+    pts = write_csv(root / "camera.csv", *sc.control_points(6))
+    (root / "in").mkdir()
+    for i in range(n):
+        cv2.imwrite(str(root / "in" / f"img{i:02d}.png"), sc.image)
+    return pts
+
+
+def wait_for_first_output(out: Path, proc: subprocess.Popen) -> None:
+    deadline = time.monotonic() + 60
+    while not any(out.glob("img*.png")):
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() < deadline
+        time.sleep(0.005)
+
+
+def test_ctrl_c_stops_cleanly_and_resume_finishes(tmp_path):
+    pts = slow_folder(tmp_path, 16)
+    src, out = tmp_path / "in", tmp_path / "out"
+    cmd = [*CLI, "batch", str(src), "-o", str(out), "--points", str(pts), "--size", "2000",
+           "--workers", "1"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    wait_for_first_output(out, proc)
+    os.killpg(proc.pid, signal.SIGINT)  # as a terminal's Ctrl-C: the whole process group
+    stdout, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 130, stderr
+    assert "Traceback" not in stderr
+    assert "error: interrupted" in stderr
+    doc = summary_of(out)
+    assert doc["interrupted"] is True and doc["complete"] is False
+    statuses = {e["input"]: e["status"] for e in doc["images"]}
+    done = sorted(k for k, s in statuses.items() if s == "done")
+    assert 1 <= len(done) < 16
+    assert all(s in ("done", "pending") for s in statuses.values())
+    assert files_under(out) == set(done) | {SUMMARY_NAME}  # no partial or temporary file
+    want = tmp_path / "want.png"
+    rectify_file(src / done[0], pts, want, size=(2000, None))
+    assert (out / done[0]).read_bytes() == want.read_bytes()
+
+    before = mtimes(out, done)
+    r = subprocess.run([*cmd, "--resume", "--quiet"], capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert mtimes(out, done) == before
+    statuses = {e["input"]: e["status"] for e in summary_of(out)["images"]}
+    assert sorted(k for k, s in statuses.items() if s == "skipped") == done
+    assert sum(s == "done" for s in statuses.values()) == 16 - len(done)
+
+
+def test_killed_worker_fails_no_image(tmp_path):
+    """A worker killed mid-run (as by the out-of-memory killer) breaks the pool; its
+    images are retried in a fresh one and every image comes out right."""
+    pts = slow_folder(tmp_path, 16)
+    src, out = tmp_path / "in", tmp_path / "out"
+    cmd = [*CLI, "batch", str(src), "-o", str(out), "--points", str(pts), "--size", "2000",
+           "--workers", "2"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    wait_for_first_output(out, proc)
+    workers = [p for p in psutil.Process(proc.pid).children()
+               if "spawn_main" in " ".join(p.cmdline())]
+    assert workers
+    workers[0].kill()
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 0, stderr
+    doc = summary_of(out)
+    assert doc["counts"]["done"] == 16
+    want = tmp_path / "want.png"
+    rectify_file(src / "img00.png", pts, want, size=(2000, None))
+    reference = want.read_bytes()
+    assert files_under(out) == {f"img{i:02d}.png" for i in range(16)} | {SUMMARY_NAME}
+    assert all((out / f"img{i:02d}.png").read_bytes() == reference for i in range(16))
