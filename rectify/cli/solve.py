@@ -74,7 +74,9 @@ def _print_table(rep: dict) -> None:
     console.print(table)
     console.print(
         f"points {rep['n_points']}, unknowns {rep['n_params']}, redundancy {rep['redundancy']}"
-        f"; RMS {_fmt(rep['rms'], '.4g')} px, σ0 {_fmt(rep['sigma0'], '.4g')}, "
+    )
+    console.print(
+        f"RMS {_fmt(rep['rms'], '.4g')} px, σ0 {_fmt(rep['sigma0'], '.4g')}, "
         f"leave-one-out RMS {_fmt(rep['leave_one_out_rms'], '.4g')} px"
     )
     if rep["qgis_rows"]:
