@@ -739,7 +739,9 @@ class AdjustmentReport:
         """Index of the inlier with the largest standardized residual (None when ``r = 0``)."""
         if self.standardized is None:
             return None
-        score = np.where(self.inliers, np.nanmax(np.abs(self.standardized), axis=1), -1.0)
+        # the larger |w| of the two coordinates; NaN (no estimate) counts as -1
+        score = np.fmax.reduce(np.abs(self.standardized), axis=1, initial=-1.0)
+        score = np.where(self.inliers, score, -1.0)
         score = np.nan_to_num(score, nan=-1.0)
         return int(np.argmax(score)) if np.any(score >= 0) else None
 

@@ -363,3 +363,50 @@ def test_console_script_no_traceback(tmp_path, good):
     assert p.stderr.startswith("error: ") and len(p.stderr.strip().splitlines()) == 1
     p = subprocess.run(cmd[:3] + ["--debug"] + cmd[3:], capture_output=True, text=True)
     assert p.returncode == 1 and "Traceback" in p.stderr
+
+
+def test_extent_image_is_the_source_footprint(tmp_path, runner, facade_scene):
+    """``--extent image``: the box of the image border (pixel edges) mapped back to the
+    object plane through the true homography."""
+    img = tmp_path / "f.png"
+    cv2.imwrite(str(img), facade_scene.image)
+    obj, im = facade_scene.control_points(6)
+    pts = write_csv(tmp_path / "f.csv", obj, im)
+    report = tmp_path / "r.json"
+    r = invoke(runner, "warp", img, pts, "-o", tmp_path / "o.png", "--extent", "image",
+               "--resolution", "0.02", "--report", report)
+    assert r.exit_code == 0, r.stderr
+    h, w = facade_scene.image.shape[:2]
+    t = np.linspace(0, 1, 200)
+    border = np.concatenate([
+        np.column_stack([-0.5 + t * w, np.full_like(t, -0.5)]),
+        np.column_stack([-0.5 + t * w, np.full_like(t, h - 0.5)]),
+        np.column_stack([np.full_like(t, -0.5), -0.5 + t * h]),
+        np.column_stack([np.full_like(t, w - 0.5), -0.5 + t * h]),
+    ])
+    back = np.column_stack([border, np.ones(len(border))]) @ np.linalg.inv(facade_scene.H).T
+    back = back[:, :2] / back[:, 2:]
+    x0, y0, x1, y1 = json.loads(report.read_text())["grid"]["extent"]
+    assert x0 == pytest.approx(back[:, 0].min(), abs=0.01)
+    assert y1 == pytest.approx(back[:, 1].max(), abs=0.01)
+    assert x1 == pytest.approx(back[:, 0].max(), abs=0.03)  # grown to whole pixels
+    assert y0 == pytest.approx(back[:, 1].min(), abs=0.03)
+
+
+def test_extent_image_clipped_at_the_horizon(tmp_path, runner):
+    """A photograph showing the horizon: the footprint is unbounded and is clipped to four
+    times the control points' box each way."""
+    tex = smooth_texture(200, 200, seed=9)
+    H = np.array([[50.0, 0, 300.0], [0, 10.0, 300.0], [0, 0.1, 1.0]])  # horizon: row 100
+    scene = PlaneScene(H, tex, 0.05, (600, 400))
+    obj, im = scene.control_points(6)
+    img = tmp_path / "ground.png"
+    cv2.imwrite(str(img), scene.image)
+    pts = write_csv(tmp_path / "g.csv", obj, im)
+    report = tmp_path / "r.json"
+    r = invoke(runner, "warp", img, pts, "-o", tmp_path / "o.png", "--extent", "image",
+               "--resolution", "0.2", "--report", report)
+    assert r.exit_code == 0, r.stderr
+    lo, hi = obj.min(axis=0), obj.max(axis=0)
+    top = json.loads(report.read_text())["grid"]["extent"][3]
+    assert top == pytest.approx(hi[1] + 4 * (hi[1] - lo[1]))
