@@ -164,8 +164,9 @@ def test_exif_orientation_6(tmp_path, runner, facade_scene):
     assert psnr(ga[5:-5, 5:-5], gb[5:-5, 5:-5]) > 30
     c = tmp_path / "c.png"
     r = invoke(runner, "warp", rotated, pts, "-o", c, "--resolution", "0.02", "--ignore-exif")
-    if r.exit_code == 0:  # the stored frame does not show the façade where the points say
-        assert psnr(ga[5:-5, 5:-5], cv2.imread(str(c))[5:-5, 5:-5]) < 20
+    assert r.exit_code == 0, r.stderr
+    # in the stored pixel order the façade is not where the points say
+    assert psnr(ga[5:-5, 5:-5], cv2.imread(str(c))[5:-5, 5:-5]) < 20
 
 
 def test_very_wide_output(tmp_path, runner, facade_scene):
