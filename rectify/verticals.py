@@ -147,6 +147,9 @@ DETECT_SIZE = 2048
 #: kernel reaches the background (OpenCV's cubic and Lanczos-4 kernels span 4 and 8 taps).
 _CROP_INSET = {"nearest": 0.0, "linear": 0.0, "cubic": 2.0, "lanczos": 4.0}
 
+#: Segments refined at a time (bounds the memory of the intensity profiles).
+_REFINE_CHUNK = 256
+
 
 # --------------------------------------------------------------------------- validation
 
@@ -490,12 +493,12 @@ def detect_segments(pixels: np.ndarray, *, detect_size: int = DETECT_SIZE,
     length = np.hypot(seg[:, 2] - seg[:, 0], seg[:, 3] - seg[:, 1])
     seg = seg[length >= min_length * math.hypot(w, h)]
     if refine and len(seg):
-        seg = _refine(grey, seg, 1.5 * factor + 1.0, 32)
+        seg = _refine(grey, seg, 1.5 * factor + 1.0, 64)
     return seg
 
 
 def refine_segments(pixels: np.ndarray, segments, *, search: float = 2.5,
-                    samples: int = 32) -> np.ndarray:
+                    samples: int = 64) -> np.ndarray:
     """Move segments onto the edges of a (full-resolution) image, to sub-pixel accuracy.
 
     Along the middle 80 % of each segment, ``samples`` intensity profiles are taken
@@ -530,10 +533,17 @@ def refine_segments(pixels: np.ndarray, segments, *, search: float = 2.5,
 
 def _refine(grey: np.ndarray, seg: np.ndarray, search: float, samples: int) -> np.ndarray:
     """:func:`refine_segments` on a grey float32 image in 0..255."""
-    if len(seg) == 0:
-        return seg.copy()
     samples = max(4, samples)
     img = cv2.GaussianBlur(grey, (0, 0), 1.0)
+    out = seg.copy()
+    for start in range(0, len(seg), _REFINE_CHUNK):
+        part = slice(start, start + _REFINE_CHUNK)
+        out[part] = _refine_chunk(img, seg[part], search, samples)
+    return out
+
+
+def _refine_chunk(img: np.ndarray, seg: np.ndarray, search: float, samples: int
+                  ) -> np.ndarray:
     p1, p2 = seg[:, :2], seg[:, 2:]
     d = p2 - p1
     length = np.hypot(d[:, 0], d[:, 1])
@@ -723,8 +733,8 @@ def _vanishing_point(seg: np.ndarray, frame: PixelFrame, candidates: np.ndarray,
     norm = np.linalg.norm(hyp, axis=1)
     keep = (i != j) & (norm > 1e-9)
     if not keep.any():
-        raise DegenerateError(f"the {what} line segments all lie on one line; their "
-                              "vanishing point is undetermined")
+        raise DegenerateError(f"the {len(idx)} {what} line segments lie on one line; "
+                              "their vanishing point is undetermined")
     hyp = hyp[keep] / norm[keep, None]
     best_score, best = -1.0, None
     for chunk in range(0, len(hyp), 256):
@@ -748,7 +758,7 @@ def _vanishing_point(seg: np.ndarray, frame: PixelFrame, candidates: np.ndarray,
         w = c_len[inl] / np.maximum(sin2, 1e-6)
         scatter = (normals[inl] * w[:, None]).T @ normals[inl]
         evals, evecs = np.linalg.eigh(scatter)
-        if evals[1] <= 1e-8 * evals[2]:
+        if evals[1] <= 1e-5 * evals[2]:
             raise DegenerateError(
                 f"the {inl.sum()} {what} line segments supporting the vanishing point lie on "
                 "nearly one line; their vanishing point is undetermined"
