@@ -1,0 +1,165 @@
+"""`rectify verticals` end to end, through the typer app in-process."""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+
+import cv2
+import numpy as np
+import pytest
+from conftest import invoke
+from test_verticals import F, files, p90, read, render, vertical_deviations, write
+
+import rectify.cli.verticals  # noqa: F401  (registers the command on the app)
+from rectify import verticals as vt
+from rectify.pipeline import WarpOptions
+
+
+def plain(text: str) -> str:
+    """Usage-error text without the panel rich draws around it, on one line."""
+    return " ".join(text.translate({ord(c): " " for c in "│╭╮╰╯─"}).split())
+
+
+@pytest.fixture
+def facade(tmp_path):
+    return write(tmp_path / "facade.png", render(800, 600, F, 20, 3))
+
+
+def test_manual_command_equals_the_library(tmp_path, runner, facade):
+    out = tmp_path / "out.png"
+    r = invoke(runner, "verticals", facade, "-o", out, "--tilt", "20", "--roll", "3",
+               "--focal-px", F, "--background", "transparent")
+    assert r.exit_code == 0, r.stderr
+    assert "tilt 20.000° (given), roll 3.000° (given); focal length 700.0 px (focal_px)" \
+        in r.stderr
+    assert "pan" not in r.stderr
+    lib = vt.correct_file(facade, tmp_path / "lib.png", tilt=math.radians(20),
+                          roll=math.radians(3), focal_px=F,
+                          options=WarpOptions(background="transparent"))
+    got = read(out)
+    np.testing.assert_array_equal(got, read(lib.warp.output))
+    assert f"wrote {out} ({lib.grid.width} x {lib.grid.height} px)" in r.stderr
+    assert p90(vertical_deviations(got, got[..., 3])) <= 0.25
+
+
+def test_auto_command_reports_the_estimate(tmp_path, runner, facade):
+    out, rep = tmp_path / "auto.jpg", tmp_path / "auto.json"
+    r = invoke(runner, "verticals", facade, "-o", out, "--auto", "--focal-px", F,
+               "--report", rep, "--quality", "90")
+    assert r.exit_code == 0, r.stderr
+    doc = json.loads(rep.read_text())
+    assert doc["mode"] == "auto"
+    assert doc["tilt"]["deg"] == pytest.approx(20.0, abs=0.5)
+    assert doc["roll"]["deg"] == pytest.approx(3.0, abs=0.5)
+    assert doc["tilt"]["rad"] == pytest.approx(math.radians(doc["tilt"]["deg"]))
+    vp = doc["vertical_vanishing_point"]
+    assert vp["supporting"] >= 20 and vp["spread_deg"] < 0.5
+    assert f"tilt {doc['tilt']['deg']:.3f}° (estimated)" in r.stderr
+    assert (f"vertical lines: {vp['supporting']} of {vp['candidates']} near-vertical "
+            f"segments support the vanishing point, spread {vp['spread_deg']:.3f}°") in r.stderr
+    assert doc["output"]["output"] == str(out)
+    assert cv2.imread(str(out)).shape[:2] == (doc["grid"]["height"], doc["grid"]["width"])
+
+
+def test_auto_with_pan(tmp_path, runner):
+    img = write(tmp_path / "turned.png", render(800, 600, F, 18, -2, gamma_deg=-12))
+    r = invoke(runner, "verticals", img, "--dry-run", "--auto", "--pan", "auto",
+               "--focal-px", F)
+    assert r.exit_code == 0, r.stderr
+    found = re.search(r"pan (-?\d+\.\d+)° \(estimated\)", r.stderr)
+    assert found, r.stderr
+    assert float(found.group(1)) == pytest.approx(12.0, abs=0.5)  # ε = -γ
+    assert "horizontal lines:" in r.stderr
+    assert files(tmp_path) == ["turned.png"]
+
+
+def test_dry_run_writes_nothing(tmp_path, runner, facade):
+    r = invoke(runner, "verticals", facade, "-o", tmp_path / "out.png", "--auto",
+               "--focal-px", F, "--dry-run", "--crop")
+    assert r.exit_code == 0, r.stderr
+    assert "dry run: the output would be" in r.stderr
+    assert files(tmp_path) == ["facade.png"]
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (("--tilt", "20", "--auto"), "give --tilt or --auto, not both"),
+        (("--auto", "--roll", "2"), "--auto estimates the roll"),
+        (("--focal-px", "700"), "give the camera's tilt (--tilt DEG) or --auto"),
+        (("--tilt", "20", "--focal-mm", "24"), "--focal-mm and --sensor-width-mm go together"),
+        (("--tilt", "20", "--sensor-width-mm", "36"),
+         "--focal-mm and --sensor-width-mm go together"),
+        (("--tilt", "20", "--focal-px", "700", "--focal-mm", "24", "--sensor-width-mm", "36"),
+         "give --focal-px or --focal-mm with --sensor-width-mm, not both"),
+        (("--tilt", "20", "--pan", "left"), "expected an angle in degrees or 'auto', got 'left'"),
+        (("--tilt", "20", "--strength", "1.5"), "1.5 is not in the range 0.0<=x<=1.0"),
+        (("--tilt", "twenty"), "'twenty' is not a valid float"),
+    ],
+)
+def test_usage_errors_exit_2(tmp_path, runner, facade, args, message):
+    r = invoke(runner, "verticals", facade, "-o", tmp_path / "out.png", *args)
+    assert r.exit_code == 2
+    assert message in plain(r.stderr)
+    assert files(tmp_path) == ["facade.png"]
+
+
+def test_output_required_without_dry_run(tmp_path, runner, facade):
+    r = invoke(runner, "verticals", facade, "--tilt", "20", "--focal-px", F)
+    assert r.exit_code == 2
+    assert "an output image is required (or --dry-run)" in plain(r.stderr)
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (("--tilt", "20"), "error: {img}: no focal length: give it in pixels (--focal-px F), "
+         "or in mm with the sensor width (--focal-mm F --sensor-width-mm W), or use an image "
+         "whose EXIF has FocalLength with FocalPlaneXResolution, or FocalLengthIn35mmFilm"),
+        (("--tilt", "90", "--focal-px", "700"),
+         "error: tilt: expected an angle with |tilt| < 90°, got 90°"),
+        (("--tilt", "60", "--focal-px", "300"),
+         "error: the correction's horizon crosses the image 173 px from its centre, so the "
+         "corrected image would fold"),
+        (("--tilt", "20", "--focal-px", "700", "--aspect", "0"),
+         "error: aspect: expected a positive number, got 0"),
+    ],
+)
+def test_errors_exit_1_with_one_line(tmp_path, runner, facade, args, message):
+    r = invoke(runner, "verticals", facade, "-o", tmp_path / "out.png", *args)
+    assert r.exit_code == 1
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(message.format(img=facade))
+    assert files(tmp_path) == ["facade.png"]
+
+
+def test_too_few_lines_exit_1(tmp_path, runner):
+    blank = write(tmp_path / "blank.png", np.full((600, 800, 3), 128, np.uint8))
+    r = invoke(runner, "verticals", blank, "-o", tmp_path / "out.png", "--auto",
+               "--focal-px", F, "--report", tmp_path / "r.json")
+    assert r.exit_code == 1
+    assert r.stderr.startswith("error: found 0 near-vertical line segments, expected at least 8")
+    assert files(tmp_path) == ["blank.png"]
+
+
+def test_never_overwrites_without_flag(tmp_path, runner, facade):
+    out = write(tmp_path / "out.png", np.zeros((4, 4), np.uint8))
+    args = ("verticals", facade, "-o", out, "--tilt", "20", "--focal-px", F)
+    r = invoke(runner, *args)
+    assert r.exit_code == 1 and "exists already (use --overwrite" in r.stderr
+    assert read(out).shape == (4, 4)
+    r = invoke(runner, *args, "--overwrite")
+    assert r.exit_code == 0, r.stderr
+    assert read(out).shape[:2] != (4, 4)
+
+
+def test_help_documents_the_options(runner):
+    r = invoke(runner, "verticals", "--help")
+    assert r.exit_code == 0
+    for option in ("--tilt", "--roll", "--pan", "--auto", "--focal-px", "--focal-mm",
+                   "--sensor-width-mm", "--strength", "--aspect", "--crop", "--dry-run",
+                   "--report", "--interp", "--background", "--quality", "--max-pixels",
+                   "--ignore-exif", "--overwrite", "--no-antialias"):
+        assert option in r.stdout
