@@ -71,7 +71,8 @@ corner of the source, and when ``E <= 0`` at a corner of the output grid.
 Scale: the tilted viewplane keeps the seed's scale of one at the viewpoint (the image
 centre maps to ``(0, 0)``, objects near the tilted plane through it keep their size). The
 source near its centre is stretched by ``1/cos ε`` horizontally and ``aspect / cos δ``
-vertically.
+vertically, and for ε ≠ 0 sheared by ``-tan ε tan δ`` (the Jacobian of the seed's forward
+formulas at ``r = t = 0``). The output grid has one pixel per unit of the corrected plane.
 
 **strength** ``s`` in [0, 1] scales the two angles of the tilted viewplane, ``δ = -s·α``
 and ``ε = s·pan``; the roll is always removed in full. Since ``X(δ) X(α) = X((1 - s) α)``,
@@ -624,8 +625,8 @@ class VanishingPoint:
         Unit vector in the camera frame ``(u, v, w)`` of the lines' common direction,
         with ``w >= 0`` for a vertical and ``u >= 0`` for a horizontal vanishing point.
     point : (3,) ndarray
-        The same as homogeneous image coordinates ``(col, row, 1)·λ``, unit norm;
-        ``point[2] == 0`` for a vanishing point at infinity.
+        The same as homogeneous image coordinates ``(col, row, 1)·λ``, unit norm,
+        ``point[2] >= 0``; ``point[2] == 0`` for a vanishing point at infinity.
     candidates : (N,) bool ndarray
         The segments considered (within the angle limit).
     inliers : (N,) bool ndarray
@@ -960,8 +961,21 @@ def pan_from_vanishing_point(vp, frame: PixelFrame, tilt: float, roll: float
 class Estimate:
     """Angles found in an image by :func:`estimate_angles`, radians.
 
-    ``vertical`` is None when the tilt and roll were given; ``pan``, ``horizontal`` and
-    ``horizontal_elevation`` are None unless the pan was estimated.
+    Attributes
+    ----------
+    tilt, roll : float
+        α and β (given ones when only the pan was estimated).
+    vertical : VanishingPoint or None
+        The vertical vanishing point; None when the tilt and roll were given.
+    detected : int
+        Segments :func:`detect_segments` found.
+    pan : float or None
+        ε = -γ (:func:`pan_from_vanishing_point`); None unless estimated.
+    horizontal : VanishingPoint or None
+        The horizontal vanishing point; None unless the pan was estimated.
+    horizontal_elevation : float or None
+        Angle of the horizontals' direction out of the horizontal plane (0 when the two
+        vanishing points agree); None unless the pan was estimated.
     """
 
     tilt: float

@@ -10,6 +10,7 @@ from __future__ import annotations
 import functools
 import json
 import math
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -617,3 +618,28 @@ def test_dtype_and_alpha_are_kept(tmp_path):
     out = read(res.warp.output)
     assert out.dtype == np.uint16 and out.shape == (res.grid.height, res.grid.width, 4)
     assert out[..., 3].max() == 65535 and out[..., 3].min() == 0
+
+
+# --------------------------------------------------------------------------- the sample
+
+SAMPLES = Path(__file__).resolve().parent.parent / "samples"
+
+
+def test_sample_facade_looking_up(tmp_path):
+    """``samples/facade_up.jpg`` (focal length from its EXIF) against its truth."""
+    truth = json.loads((SAMPLES / "facade_up_truth.json").read_text(encoding="utf-8"))
+    cam = truth["camera"]
+    image = SAMPLES / "facade_up.jpg"
+    assert p90(vertical_deviations(read(image))) > 3.0
+    opts = WarpOptions(background="transparent")
+    manual = vt.correct_file(image, tmp_path / "manual.png", tilt=cam["alpha_rad"],
+                             roll=cam["beta_rad"], options=opts)
+    assert manual.focal_source == "exif FocalLength"
+    assert manual.focal_px == pytest.approx(cam["focal_px"])
+    out = read(manual.warp.output)
+    assert p90(vertical_deviations(out, out[..., 3])) <= 0.25
+    auto = vt.correct_file(image, tmp_path / "auto.png", auto=True, options=opts)
+    assert auto.tilt_deg == pytest.approx(cam["alpha_deg"], abs=0.5)
+    assert auto.roll_deg == pytest.approx(cam["beta_deg"], abs=0.5)
+    out = read(auto.warp.output)
+    assert p90(vertical_deviations(out, out[..., 3])) <= 0.5
