@@ -47,7 +47,8 @@ At most :data:`IN_FLIGHT_PER_WORKER` jobs per worker (per worker thread on Dask)
 submitted at a time, so memory stays bounded on a folder of any size. A local worker
 process that dies (a crash in a codec, the out-of-memory killer) takes the images it
 held with it; those are retried one at a time in a fresh pool, and the one whose worker
-dies again fails alone.
+dies again fails alone. A job removes the temporary files that a writer killed outright
+(SIGKILL) left beside its outputs before it writes them.
 
 Summary and resume
 ------------------
@@ -85,6 +86,7 @@ import concurrent.futures as cf
 import contextlib
 import dataclasses
 import fnmatch
+import glob as glob_module
 import hashlib
 import json
 import math
@@ -373,6 +375,14 @@ class Job:
     previous_files: tuple[Path, ...] = ()
     fresh: bool = False
 
+    @property
+    def writes(self) -> tuple[Path, ...]:
+        """Every file the job may write: the output, and its world file and ``.prj``."""
+        if not self.spec.options.world_file:
+            return (self.output,)
+        return (self.output, raster.world_file_path(self.output),
+                self.output.with_suffix(".prj"))
+
     def warp_options(self) -> WarpOptions:
         """The warp options of this output (:meth:`BatchSpec.options_for`), with
         ``overwrite`` for a fresh job."""
@@ -537,17 +547,14 @@ def plan_batch(input_dir: str | os.PathLike, output_dir: str | os.PathLike,
             files = tuple(output_dir / f for f in record.get("files", [out_rel]))
             if finished:
                 entry = dict(record)
-            output = output_dir / out_rel
-            writes = [output]
-            if spec.options.world_file:
-                writes += [raster.world_file_path(output), output.with_suffix(".prj")]
-            jobs.append(Job(
-                input=source, output=output, relative=rel,
+            job = Job(
+                input=source, output=output_dir / out_rel, relative=rel,
                 output_relative=out_rel, points=job_points, points_label=label, spec=spec,
                 spec_digest=digest, previous=record["fingerprint"] if finished else None,
                 previous_files=files if finished else (),
-                fresh=not any(p.exists() for p in writes),
-            ))
+            )
+            jobs.append(dataclasses.replace(job,
+                                            fresh=not any(p.exists() for p in job.writes)))
         entries.append(entry)
     seen = {e["input"] for e in entries}
     kept = [r for key, r in sorted(previous.items())
@@ -634,7 +641,8 @@ def run_job(job: Job) -> dict:
     """Run one image of a batch and return its summary entry; never raises for bad input.
 
     Computes the fingerprint; skips the image when ``job.previous`` equals it and the
-    recorded files exist; otherwise creates the output's folder and calls
+    recorded files exist; otherwise creates the output's folder, removes temporary files
+    a killed earlier attempt left beside the outputs, and calls
     :func:`rectify.pipeline.rectify_file` (control points) or
     :func:`rectify.verticals.correct_file` (verticals). Any ``Exception`` makes the entry
     ``failed`` with a one-line message; ``KeyboardInterrupt`` and ``SystemExit`` pass
@@ -664,12 +672,24 @@ def run_job(job: Job) -> dict:
             entry["status"] = "skipped"
         else:
             job.output.parent.mkdir(parents=True, exist_ok=True)
+            _remove_leftovers(job)
             entry.update(_rectify(job))
             entry["status"] = "done"
     except Exception as exc:  # one image fails alone, whatever went wrong with it
         entry.update(status="failed", error=_error_text(exc))
     entry["seconds"] = round(time.perf_counter() - t0, 4)
     return entry
+
+
+def _remove_leftovers(job: Job) -> None:
+    """Remove temporary files left beside the job's outputs by a process killed while
+    writing them (SIGKILL, power loss), named as :func:`rectify.files.atomic_output`
+    names them: ``.STEM.`` + 8 random characters + ``SUFFIX``."""
+    for path in job.writes:
+        pattern = f".{glob_module.escape(path.stem)}.{'?' * 8}{glob_module.escape(path.suffix)}"
+        for leftover in path.parent.glob(pattern):
+            with contextlib.suppress(OSError):
+                leftover.unlink()
 
 
 def _rectify(job: Job) -> dict:
@@ -753,16 +773,32 @@ def default_workers() -> int:
     return os.cpu_count() or 1
 
 
-class _LocalRunner:
-    """A ``spawn`` process pool; restarted after a worker dies."""
+def _pool_context() -> multiprocessing.context.BaseContext:
+    """``forkserver`` with this module preloaded where the platform has it, else ``spawn``.
 
-    retries_crashes = True
+    The fork server imports numpy, OpenCV and rectify once and forks every worker from
+    that state, so N workers cost one import instead of N. It runs no OpenCV operation,
+    so OpenCV's worker threads do not exist when it forks (the idle BLAS thread pools
+    that numpy and OpenCV start on import re-initialise through ``pthread_atfork``).
+    The preload only applies if this process has not started its fork server yet.
+    """
+    if "forkserver" not in multiprocessing.get_all_start_methods():
+        return multiprocessing.get_context("spawn")
+    context = multiprocessing.get_context("forkserver")
+    context.set_forkserver_preload([__name__])
+    return context
+
+
+class _LocalRunner:
+    """A ``forkserver`` (else ``spawn``) process pool; restarted after a worker dies."""
+
+    local = True  # worker deaths are retried here; the worker processes are ours
 
     def __init__(self, workers: int):
         self.workers = workers
         self.capacity = IN_FLIGHT_PER_WORKER * workers
         self.description = f"{workers} local worker{'s' if workers != 1 else ''}"
-        self._context = multiprocessing.get_context("spawn")
+        self._context = _pool_context()
         self._executor = self._new()
         self.broken = False
 
@@ -803,7 +839,7 @@ class _LocalRunner:
 class _DaskRunner:
     """Tasks on a running ``dask.distributed`` scheduler."""
 
-    retries_crashes = False  # the scheduler retries tasks of lost workers itself
+    local = False  # the scheduler retries the tasks of lost workers itself
     broken = False
 
     def __init__(self, address: str):
@@ -1037,7 +1073,7 @@ def run_batch(plan: BatchPlan, *, workers: int | None = None, scheduler: str | N
                 record(job, future.result())
                 continue
             entry = _new_entry(job.relative, job.output_relative, job.points_label)
-            if isinstance(exc, cf.BrokenExecutor) and runner.retries_crashes:
+            if isinstance(exc, cf.BrokenExecutor) and runner.local:
                 runner.broken = True
                 if job.relative not in alone:
                     suspects.append(job)
@@ -1090,6 +1126,8 @@ def run_batch(plan: BatchPlan, *, workers: int | None = None, scheduler: str | N
                 runner.abandon()
                 for job in in_flight.values():
                     entries[index[job.relative]]["status"] = "interrupted"
+                    if runner.local:  # the workers are gone: nobody writes these now
+                        _remove_leftovers(job)
                 in_flight.clear()
     finally:
         try:

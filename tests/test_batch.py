@@ -445,9 +445,12 @@ def test_killed_worker_fails_no_image(tmp_path):
            "--workers", "2"]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     wait_for_first_output(out, proc)
-    workers = [p for p in psutil.Process(proc.pid).children()
-               if "spawn_main" in " ".join(p.cmdline())]
-    assert workers
+    # forked by the fork server (a child of the batch), or spawned by the batch itself
+    kids = psutil.Process(proc.pid).children(recursive=True)
+    servers = {p.pid for p in kids
+               if p.ppid() == proc.pid and "forkserver" in " ".join(p.cmdline())}
+    workers = [p for p in kids if p.ppid() in servers or "spawn_main" in " ".join(p.cmdline())]
+    assert len(workers) == 2
     workers[0].kill()
     stdout, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 0, stderr
