@@ -40,11 +40,13 @@ already takes, is failed at planning. :func:`run_job` runs one job wherever it i
 returns its summary entry; it never raises for a bad image: an unreadable file, a bad
 sidecar or a degenerate point set fail that image alone.
 
-:func:`run_batch` executes the jobs in a local process pool (``spawn`` start method: no
-fork of a process that holds OpenCV threads; each worker runs OpenCV single-threaded so
-that N workers use N cores) or as tasks on a running ``dask.distributed`` scheduler.
-At most :data:`IN_FLIGHT_PER_WORKER` jobs per worker (per worker thread on Dask) are
-submitted at a time, so memory stays bounded on a folder of any size. A local worker
+:func:`run_batch` executes the jobs in a local process pool (workers forked from a fork
+server that has imported rectify but run no OpenCV operation, or spawned where there is
+no fork server; never a fork of a process whose OpenCV threads have started; each worker
+runs OpenCV single-threaded so that N workers use N cores) or as tasks on a running
+``dask.distributed`` scheduler. At most :data:`IN_FLIGHT_PER_WORKER` jobs per worker
+(per worker thread on Dask, counted again as workers join) are submitted at a time, so
+memory stays bounded on a folder of any size. A local worker
 process that dies (a crash in a codec, the out-of-memory killer) takes the images it
 held with it; those are retried one at a time in a fresh pool, and the one whose worker
 dies again fails alone. A job removes the temporary files that a writer killed outright
@@ -144,6 +146,7 @@ _FINGERPRINT_TAG = b"rectify-batch-fingerprint-1\0"
 _QUALITY_SUFFIXES = (".jpg", ".jpeg", ".webp")
 _SUMMARY_INTERVAL = 1.0  # seconds between summary writes during a run
 _DASK_WORKER_TIMEOUT = 30.0  # seconds to wait for a first worker on the scheduler
+_DASK_RECOUNT = 5.0  # seconds between counts of the scheduler's worker threads
 
 
 # --------------------------------------------------------------------------- the spec
@@ -822,6 +825,10 @@ class _LocalRunner:
             f.cancel()  # only succeeds for jobs no worker has taken
 
     def abandon(self) -> None:
+        if hasattr(self._executor, "terminate_workers"):  # Python >= 3.14
+            self._executor.terminate_workers()
+            return
+        # before 3.14 the executor offers no way to signal its workers but its table
         processes = list(getattr(self._executor, "_processes", {}).values())
         for p in processes:
             with contextlib.suppress(OSError, ValueError):
@@ -860,10 +867,20 @@ class _DaskRunner:
             raise InputError(f"no Dask worker joined the scheduler at {address} within "
                              f"{_DASK_WORKER_TIMEOUT:g} s: start some with "
                              f"`dask worker {address}`") from None
-        threads = sum(self._client.nthreads().values())
-        self.capacity = IN_FLIGHT_PER_WORKER * max(1, threads)
-        self.description = f"Dask scheduler {address} ({threads} worker threads)"
+        self._threads = sum(self._client.nthreads().values())
+        self._counted = time.monotonic()
+        self.description = f"Dask scheduler {address} ({self._threads} worker threads)"
         self._executor = self._client.get_executor(pure=False)
+
+    @property
+    def capacity(self) -> int:
+        """Jobs to keep submitted: per worker thread, counted again every few seconds
+        so that workers joining during the run (an adaptive cluster) get work."""
+        now = time.monotonic()
+        if now - self._counted > _DASK_RECOUNT:
+            self._threads = sum(self._client.nthreads().values())
+            self._counted = now
+        return IN_FLIGHT_PER_WORKER * max(1, self._threads)
 
     def submit(self, job: Job) -> cf.Future:
         key = f"rectify-batch-{job.relative}-{uuid.uuid4().hex[:12]}"

@@ -332,6 +332,37 @@ def test_verticals_mode(tmp_path, runner):
     assert entries["k1.png"]["verticals"]["mode"] == "manual"
 
 
+def test_progress_bar_on_a_terminal(tmp_path):
+    import pty
+
+    src = tmp_path / "in"
+    for i in range(3):
+        add_image(src, f"t{i}.png", i)
+    add_image(src, "lone.png", 3, sidecar=None)
+    leader, follower = pty.openpty()
+    proc = subprocess.Popen([*CLI, "batch", str(src), "-o", str(tmp_path / "out"),
+                             "--resolution", RES, "--workers", "1"],
+                            stdout=subprocess.PIPE, stderr=follower, text=True)
+    os.close(follower)
+    stdout, _ = proc.communicate(timeout=60)
+    screen = b""
+    while True:
+        try:
+            chunk = os.read(leader, 65536)
+        except OSError:  # the terminal is closed once the process has gone
+            break
+        if not chunk:
+            break
+        screen += chunk
+    os.close(leader)
+    text = screen.decode("utf-8", "replace")
+    assert proc.returncode == 1
+    assert "4/4" in text and "1 failed" in text  # count and failures on the bar
+    assert "[1/4]" not in text  # a bar, not the plain lines
+    assert "error: 1 of 4 images failed" in text
+    assert "lone.png" in stdout
+
+
 # --- Dask -------------------------------------------------------------------------------
 
 
