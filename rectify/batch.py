@@ -167,8 +167,14 @@ class BatchSpec:
         estimates the tilt from the image, a float is the camera's tilt in radians.
     extent, resolution, size, refine, robust
         As for :func:`rectify.pipeline.rectify_file` (control-point modes only).
-    focal_px : float, optional
-        Focal length in pixels for verticals mode, where the EXIF data has none.
+    focal_px, focal_mm, sensor_width_mm : float, optional
+        Focal length for verticals mode where the EXIF data has none: in pixels, or in
+        mm with the sensor width in mm (see :func:`rectify.verticals.focal_length`).
+    strength, aspect : float
+        Verticals mode: the fraction of the tilt corrected (0..1) and the scale of the
+        output's vertical axis (> 0), as for :func:`rectify.verticals.correct_file`.
+    crop : bool
+        Verticals mode: keep the largest axis-aligned rectangle of valid pixels.
     options : WarpOptions
         Interpolation, background, world file, quality, pixel limit, EXIF, overwrite.
         ``quality`` applies to JPEG and WebP outputs and is dropped for the others.
@@ -179,7 +185,8 @@ class BatchSpec:
     ------
     InputError
         ``points`` and ``verticals`` both given; a tilt that is not finite; an unknown
-        format; both ``resolution`` and ``size``; control-point options in verticals mode.
+        format; both ``resolution`` and ``size``; control-point options in verticals mode
+        or verticals options without it; a strength outside 0..1 or an aspect <= 0.
     """
 
     points: Path | None = None
@@ -190,6 +197,11 @@ class BatchSpec:
     refine: bool = False
     robust: str | None = None
     focal_px: float | None = None
+    focal_mm: float | None = None
+    sensor_width_mm: float | None = None
+    strength: float = 1.0
+    aspect: float = 1.0
+    crop: bool = False
     options: WarpOptions = WarpOptions()
     format: str | None = None
 
@@ -220,8 +232,19 @@ class BatchSpec:
             if given:
                 raise InputError(f"{', '.join(given)}: control-point options do not apply "
                                  "to verticals mode")
-        elif self.focal_px is not None:
-            raise InputError("focal length: applies to verticals mode only")
+        else:
+            given = [name for name, value, default in (
+                ("focal_px", self.focal_px, None), ("focal_mm", self.focal_mm, None),
+                ("sensor_width_mm", self.sensor_width_mm, None),
+                ("strength", self.strength, 1.0), ("aspect", self.aspect, 1.0),
+                ("crop", self.crop, False)) if value != default]
+            if given:
+                raise InputError(f"{', '.join(given)}: verticals options do not apply "
+                                 "to control points")
+        if not (math.isfinite(self.strength) and 0.0 <= self.strength <= 1.0):
+            raise InputError(f"strength: expected a value in 0..1, got {self.strength!r}")
+        if not (math.isfinite(self.aspect) and self.aspect > 0.0):
+            raise InputError(f"aspect: expected a positive number, got {self.aspect!r}")
 
     @property
     def mode(self) -> str:
@@ -250,6 +273,11 @@ class BatchSpec:
             "refine": self.refine,
             "robust": self.robust,
             "focal_px": self.focal_px,
+            "focal_mm": self.focal_mm,
+            "sensor_width_mm": self.sensor_width_mm,
+            "strength": self.strength,
+            "aspect": self.aspect,
+            "crop": self.crop,
             "format": self.format,
             "warp": warp,
         }
@@ -702,12 +730,11 @@ def _rectify(job: Job) -> dict:
     if spec.mode == "verticals":
         from rectify.verticals import correct_file
 
-        if spec.verticals == "auto":
-            result = correct_file(job.input, job.output, auto=True, focal_px=spec.focal_px,
-                                  options=options)
-        else:
-            result = correct_file(job.input, job.output, tilt=spec.verticals,
-                                  focal_px=spec.focal_px, options=options)
+        angles = {"auto": True} if spec.verticals == "auto" else {"tilt": spec.verticals}
+        result = correct_file(job.input, job.output, **angles, focal_px=spec.focal_px,
+                              focal_mm=spec.focal_mm, sensor_width_mm=spec.sensor_width_mm,
+                              strength=spec.strength, aspect=spec.aspect, crop=spec.crop,
+                              options=options)
         found = result.to_dict()
         fields = {"verticals": _jsonable({
             "mode": found["mode"], "tilt_deg": found["tilt"]["deg"],

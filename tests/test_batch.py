@@ -158,6 +158,8 @@ def test_usage_errors(tmp_path, runner):
         (["--verticals", "sideways"], "--verticals"),
         (["--verticals", "12", "--resolution", "0.1"], "--verticals"),
         (["--focal-px", "500"], "--focal-px"),
+        (["--crop"], "--crop"),
+        (["--verticals", "auto", "--focal-mm", "28"], "--focal-mm"),
         (["--format", "gif"], "--format"),
         (["--workers", "2", "--scheduler", "tcp://127.0.0.1:1"], "--workers"),
     ):
@@ -319,13 +321,14 @@ def test_verticals_mode(tmp_path, runner):
         assert entries[rel]["size"] == [found.grid.width, found.grid.height]
 
     out2 = tmp_path / "out2"
-    r = invoke(runner, "batch", src, "-o", out2, "--verticals", "12", "--focal-px", "350",
-               "--format", "png")
+    r = invoke(runner, "batch", src, "-o", out2, "--verticals", "12", "--focal-mm", "28",
+               "--sensor-width-mm", "24", "--strength", "0.8", "--crop", "--format", "png")
     assert r.exit_code == 0, r.stderr
     for rel in ("k1.png", "sub/k2.png", "plain.png"):
         want = ref / ("manual-" + Path(rel).name)
         source = src / (rel if rel != "sub/k2.png" else "sub/k2.jpg")
-        correct_file(source, want, tilt=math.radians(12), focal_px=350.0)
+        correct_file(source, want, tilt=math.radians(12), focal_mm=28.0, sensor_width_mm=24.0,
+                     strength=0.8, crop=True)
         assert (out2 / rel).read_bytes() == want.read_bytes()
     entries = by_input(summary_of(out2))
     assert entries["k1.png"]["verticals"]["tilt_deg"] == pytest.approx(12.0)

@@ -31,8 +31,21 @@ def batch_cli(
         "--verticals", help="Correct converging verticals instead: 'auto' (tilt estimated "
         "from each image) or the camera tilt in degrees.", show_default=False)] = None,
     focal_px: Annotated[float | None, typer.Option(
-        "--focal-px", help="Focal length in pixels for --verticals where EXIF has none.",
+        "--focal-px", help="--verticals: focal length in pixels where EXIF has none.",
         show_default=False)] = None,
+    focal_mm: Annotated[float | None, typer.Option(
+        "--focal-mm", help="--verticals: focal length in mm (with --sensor-width-mm).",
+        show_default=False)] = None,
+    sensor_width_mm: Annotated[float | None, typer.Option(
+        "--sensor-width-mm", help="--verticals: sensor width in mm along the image's width.",
+        show_default=False)] = None,
+    strength: Annotated[float, typer.Option(
+        "--strength", min=0.0, max=1.0, help="--verticals: fraction of the tilt corrected.")
+    ] = 1.0,
+    aspect: Annotated[float, typer.Option(
+        "--aspect", help="--verticals: scale of the output's vertical axis.")] = 1.0,
+    crop: Annotated[bool, typer.Option(
+        "--crop", help="--verticals: keep the largest rectangle of valid pixels.")] = False,
     glob: Annotated[str | None, typer.Option(
         "--glob", help="Only images matching PATTERN (case-insensitive): the file name, or "
         "with '/' the path relative to INPUT_DIR ('*' matches across folders).",
@@ -118,8 +131,20 @@ def batch_cli(
         if used:
             raise typer.BadParameter(f"{', '.join(used)} do not apply to --verticals",
                                      param_hint="--verticals")
-    elif focal_px is not None:
-        raise typer.BadParameter("applies to --verticals only", param_hint="--focal-px")
+    else:
+        used = [name for name, value, default in (
+            ("--focal-px", focal_px, None), ("--focal-mm", focal_mm, None),
+            ("--sensor-width-mm", sensor_width_mm, None), ("--strength", strength, 1.0),
+            ("--aspect", aspect, 1.0), ("--crop", crop, False)) if value != default]
+        if used:
+            raise typer.BadParameter(f"{', '.join(used)} apply to --verticals only",
+                                     param_hint=used[0])
+    if (focal_mm is None) != (sensor_width_mm is None):
+        raise typer.BadParameter("--focal-mm and --sensor-width-mm go together",
+                                 param_hint="--focal-mm")
+    if not aspect > 0:
+        raise typer.BadParameter(f"expected a positive number, got {aspect:g}",
+                                 param_hint="--aspect")
 
     options = WarpOptions(
         interp=interp, background=background, max_pixels=int(max_pixels * 1e6),
@@ -129,7 +154,9 @@ def batch_cli(
     spec = BatchSpec(
         points=points, verticals=tilt, extent=opt.parse_extent(extent),
         resolution=resolution, size=opt.parse_size(size), refine=refine,
-        robust=opt.check_robust(robust), focal_px=focal_px, options=options,
+        robust=opt.check_robust(robust), focal_px=focal_px, focal_mm=focal_mm,
+        sensor_width_mm=sensor_width_mm, strength=strength, aspect=aspect, crop=crop,
+        options=options,
         format=None if format_ is None else format_.lower(),
     )
     plan = plan_batch(input_dir, output, spec, glob=glob, resume=resume)
