@@ -5,8 +5,11 @@ onto a 3000 x 2000 grid (bilinear) and written as JPEG (quality 95): decode, war
 encode. Each batch runs in its own child process, the worker counts alternating,
 ``--repeat`` times each after one warm-up batch (which also brings the inputs into the
 page cache). Reported: the median wall time of each worker count, throughput in images
-per second, their ratio, and the peak resident memory over all batches of the
-coordinating process (its ``ru_maxrss``) and of the largest worker process (its
+per second, their ratio (of the medians, of the best runs, and per alternating pair);
+the same without the pool's start-up (the time until the first worker began its first
+image: the fork server importing numpy and OpenCV), which does not grow with the folder;
+and the peak resident memory over all batches of the coordinating process (its
+``ru_maxrss``) and of the largest worker process (its
 ``VmHWM`` in ``/proc``, read after every image: the high-water mark only grows, so the
 reading after the last image is the worker's peak). Linux: ``/proc`` and psutil
 (installed with dask.distributed).
@@ -93,8 +96,11 @@ def run_batch_child(src: Path, points: Path, out: Path, workers: int) -> None:
 
     me = psutil.Process()
     peaks: dict[int, float] = {}
+    first: list[float] = []  # when the first image finished, less its own job time
 
     def watch(event) -> None:
+        if event.entry is not None and not first:
+            first.append(time.perf_counter() - event.entry["seconds"])
         for p in worker_processes(me):
             mib = high_water_mib(p.pid)
             if mib is not None:
@@ -108,6 +114,7 @@ def run_batch_child(src: Path, points: Path, out: Path, workers: int) -> None:
         raise SystemExit(f"batch failed: {result.failed[0]['error']}")
     print(json.dumps({
         "wall": wall,
+        "startup": first[0] - t0,
         "workers": len(peaks),
         "coordinator_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
         "worker_mib": max(peaks.values()),
@@ -172,8 +179,15 @@ def main() -> None:
                   f"{max(r['coordinator_mib'] for r in runs[w]):.0f} MiB, largest worker "
                   f"{max(r['worker_mib'] for r in runs[w]):.0f} MiB")
         ratios = [a["wall"] / b["wall"] for a, b in zip(runs[1], runs[2])]
-        print(f"throughput 2 workers / 1 worker: {median[1] / median[2]:.2f}x (median), "
+        best = {w: min(r["wall"] for r in runs[w]) for w in WORKER_COUNTS}
+        print(f"throughput 2 workers / 1 worker: {median[1] / median[2]:.2f}x (medians), "
+              f"{best[1] / best[2]:.2f}x (best runs, the least disturbed by other load), "
               f"per pair {', '.join(f'{r:.2f}' for r in ratios)}; goal >= 1.7x")
+        steady = {w: statistics.median(r["wall"] - r["startup"] for r in runs[w])
+                  for w in WORKER_COUNTS}
+        startup = statistics.median(r["startup"] for w in WORKER_COUNTS for r in runs[w])
+        print(f"without the pool start-up (median {startup:.2f} s): 1 worker {steady[1]:.2f} s, "
+              f"2 workers {steady[2]:.2f} s, {steady[1] / steady[2]:.2f}x")
         print(f"load average {os.getloadavg()[0]:.2f} at the end")
 
 
