@@ -195,6 +195,11 @@ def _parse_verticals(text: str | None) -> str | float | None:
     return math.radians(degrees)
 
 
+def _stopping(n: int) -> str:
+    return (f"stopping: finishing {n} image{'s' if n != 1 else ''} already handed to the "
+            "workers (Ctrl-C again to abandon them)")
+
+
 class _Display:
     """Progress on stderr (a rich bar on a terminal, plain lines otherwise) and the table.
 
@@ -252,12 +257,10 @@ class _Display:
             rate = f"{speed:.2f} img/s" if speed else ""
             self._bar.update(self._task, completed=event.finished, rate=rate, failed=failed)
             if event.stopping is not None:
-                self._bar.console.print(f"stopping: waiting for {event.stopping} running "
-                                        "images (Ctrl-C again to abandon them)")
+                self._bar.console.print(_stopping(event.stopping), markup=False)
             return
         if event.stopping is not None:
-            typer.echo(f"stopping: waiting for {event.stopping} running images (Ctrl-C "
-                       "again to abandon them)", err=True)
+            typer.echo(_stopping(event.stopping), err=True)
         elif event.entry is not None:
             e = event.entry
             detail = e["error"] if e["status"] == "failed" else f"{e['seconds']:.2f} s"
