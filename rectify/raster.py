@@ -59,6 +59,7 @@ import io
 import math
 import os
 import struct
+import tempfile
 import threading
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
@@ -724,29 +725,60 @@ _REDUCED_GREY = {2: cv2.IMREAD_REDUCED_GRAYSCALE_2, 4: cv2.IMREAD_REDUCED_GRAYSC
 _quiet_lock = threading.Lock()
 _quiet_depth = 0
 _quiet_saved_level = 0
+_quiet_saved_fd = -1
+_quiet_capture = None
+_quiet_messages: list[str] = []
 
 
 @contextlib.contextmanager
-def _quiet_opencv() -> Iterator[None]:
-    """Silence OpenCV's log (codec warnings and errors) while a codec runs.
+def _quiet_opencv() -> Iterator[list[str]]:
+    """Silence OpenCV's log and capture what its codec libraries print, while a codec runs.
 
-    Failures become rectify errors with their own message; the command line promises a
-    single ``error:`` line. Nested and concurrent uses restore the level once, at the end.
+    OpenCV's own log is switched off; libjpeg and libpng write their warnings straight to
+    file descriptor 2, so that descriptor is pointed at a temporary file and what it
+    received is yielded as a list of lines once the block ends (the list fills at exit).
+    Failures and corrupt data become rectify errors with their own message: the command
+    line promises a single ``error:`` line. Nested and concurrent uses share one capture,
+    set up by the first and read when the last ends (which then sees every message), so
+    with several threads decoding at once a message may be reported to another of them.
     """
-    global _quiet_depth, _quiet_saved_level
+    global _quiet_depth, _quiet_saved_level, _quiet_saved_fd, _quiet_capture
     logging = cv2.utils.logging
     with _quiet_lock:
         if _quiet_depth == 0:
             _quiet_saved_level = logging.getLogLevel()
             logging.setLogLevel(logging.LOG_LEVEL_SILENT)
+            _quiet_messages.clear()
+            try:
+                _quiet_capture = tempfile.TemporaryFile()
+                _quiet_saved_fd = os.dup(2)
+                os.dup2(_quiet_capture.fileno(), 2)
+            except OSError:  # no descriptor 2 to redirect: nothing to capture
+                _quiet_saved_fd = -1
         _quiet_depth += 1
+    mine: list[str] = []
     try:
-        yield
+        yield mine
     finally:
         with _quiet_lock:
             _quiet_depth -= 1
             if _quiet_depth == 0:
                 logging.setLogLevel(_quiet_saved_level)
+                if _quiet_saved_fd >= 0:
+                    os.dup2(_quiet_saved_fd, 2)
+                    os.close(_quiet_saved_fd)
+                    _quiet_saved_fd = -1
+                if _quiet_capture is not None:
+                    _quiet_capture.seek(0)
+                    text = _quiet_capture.read().decode("utf-8", "replace")
+                    _quiet_capture.close()
+                    _quiet_capture = None
+                    _quiet_messages.extend(line for line in text.splitlines() if line.strip())
+            mine.extend(_quiet_messages)
+
+
+#: What libjpeg prints for data it had to guess (the image would contain grey filler).
+_CORRUPT = ("Corrupt JPEG data", "Premature end of JPEG file", "libpng error")
 
 
 def _cannot_decode(path: Path, why: str = "unsupported format or corrupt file") -> InputError:
@@ -764,15 +796,19 @@ def _decode(path: Path, flags: int, probe: _Probe) -> np.ndarray:
             fmt = {3: "H", 4: "I"}.get(entry.type)
             if fmt is not None and entry.count == 1:
                 struct.pack_into(bo + fmt, data, entry.field_offset, 1)
-            with _quiet_opencv():
+            with _quiet_opencv() as messages:
                 pixels = cv2.imdecode(np.frombuffer(data, np.uint8), flags)
         else:
-            with _quiet_opencv():
+            with _quiet_opencv() as messages:
                 pixels = cv2.imread(os.fspath(path), flags)
     except cv2.error:
         pixels = None
     except OSError as e:
         raise InputError(f"{path}: cannot read ({e.strerror})") from None
+    corrupt = [m for m in messages if m.startswith(_CORRUPT)]
+    if corrupt:
+        # as GDAL does by default: data the decoder had to invent is no image to survey on
+        raise _cannot_decode(path, corrupt[0].strip().rstrip("."))
     if pixels is None or pixels.size == 0:
         raise _cannot_decode(path)
     return pixels

@@ -411,3 +411,22 @@ def test_extent_image_clipped_at_the_horizon(tmp_path, runner):
     lo, hi = obj.min(axis=0), obj.max(axis=0)
     top = json.loads(report.read_text())["grid"]["extent"][3]
     assert top == pytest.approx(hi[1] + 4 * (hi[1] - lo[1]))
+
+
+def test_corrupt_jpeg_data_is_one_error_line(tmp_path, good):
+    """libjpeg prints its warnings itself (to file descriptor 2) and decodes grey filler;
+    the command refuses the image with one line, as GDAL does."""
+    _, pts, _, _ = good
+    noise = np.random.default_rng(0).integers(0, 256, (200, 300, 3), dtype=np.uint8)
+    ok, buf = cv2.imencode(".jpg", noise)
+    data = bytearray(buf.tobytes())
+    data[len(data) // 2: len(data) // 2 + 50] = b"\x00" * 50
+    bad = tmp_path / "damaged.jpg"
+    bad.write_bytes(bytes(data))
+    out = tmp_path / "o.png"
+    p = subprocess.run([sys.executable, "-m", "rectify", "warp", str(bad), str(pts), "-o",
+                        str(out)], capture_output=True, text=True)
+    assert p.returncode == 1
+    assert p.stderr.splitlines() == [p.stderr.strip()]
+    assert p.stderr.startswith("error: cannot decode") and "Corrupt JPEG data" in p.stderr
+    assert not out.exists()
