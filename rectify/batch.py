@@ -88,7 +88,6 @@ import concurrent.futures as cf
 import contextlib
 import dataclasses
 import fnmatch
-import glob as glob_module
 import hashlib
 import json
 import math
@@ -106,8 +105,8 @@ from pathlib import Path
 from rectify import __version__, raster
 from rectify import points as points_io
 from rectify.errors import InputError, OutputError, RectifyError
-from rectify.files import write_text
-from rectify.pipeline import WarpOptions, fit_points, rectify_file
+from rectify.files import remove_leftovers, write_text
+from rectify.pipeline import WarpOptions, rectify_file
 from rectify.warp import parse_background
 
 __all__ = [
@@ -713,14 +712,10 @@ def run_job(job: Job) -> dict:
 
 
 def _remove_leftovers(job: Job) -> None:
-    """Remove temporary files left beside the job's outputs by a process killed while
-    writing them (SIGKILL, power loss), named as :func:`rectify.files.atomic_output`
-    names them: ``.STEM.`` + 8 random characters + ``SUFFIX``."""
+    """Remove the temporary files that a process killed while writing this job's outputs
+    (SIGKILL, power loss) left beside them."""
     for path in job.writes:
-        pattern = f".{glob_module.escape(path.stem)}.{'?' * 8}{glob_module.escape(path.suffix)}"
-        for leftover in path.parent.glob(pattern):
-            with contextlib.suppress(OSError):
-                leftover.unlink()
+        remove_leftovers(path)
 
 
 def _rectify(job: Job) -> dict:
@@ -746,9 +741,7 @@ def _rectify(job: Job) -> dict:
         warp = rectify_file(job.input, job.points, job.output, extent=spec.extent,
                             resolution=spec.resolution, size=spec.size, options=options,
                             refine=spec.refine, robust=spec.robust)
-        mapping = fit_points(points_io.read(job.points), refine=spec.refine,
-                             robust=spec.robust)
-        fields = {"rms": _jsonable(float(mapping.rms))}
+        fields = {"rms": _jsonable(warp.extra["rms"])}
     if warp is not None:
         folder = Path(job.output_relative).parent
         written = [job.output_relative]

@@ -7,6 +7,7 @@ existing file is replaced only when ``overwrite=True``.
 from __future__ import annotations
 
 import contextlib
+import glob
 import os
 import tempfile
 from collections.abc import Iterator
@@ -36,7 +37,7 @@ def atomic_output(path: str | os.PathLike, overwrite: bool = False) -> Iterator[
     ``KeyboardInterrupt``, the temporary file is removed and the target is untouched.
     """
     path = check_writable(path, overwrite)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
+    fd, tmp = tempfile.mkstemp(prefix=_prefix(path), suffix=path.suffix, dir=path.parent)
     os.close(fd)
     tmp_path = Path(tmp)
     try:
@@ -48,6 +49,27 @@ def atomic_output(path: str | os.PathLike, overwrite: bool = False) -> Iterator[
         with contextlib.suppress(OSError):
             tmp_path.unlink()
         raise
+
+
+def _prefix(path: Path) -> str:
+    return f".{path.stem}."
+
+
+def remove_leftovers(path: str | os.PathLike) -> int:
+    """Remove temporary files of :func:`atomic_output` for ``path`` that a process killed
+    while writing (SIGKILL, power loss) left behind; returns how many.
+
+    They are named ``.STEM.`` + 8 random characters + ``SUFFIX`` beside ``path``; no other
+    writer should be writing ``path`` at the same time.
+    """
+    path = Path(path)
+    pattern = f"{glob.escape(_prefix(path))}{'?' * 8}{glob.escape(path.suffix)}"
+    removed = 0
+    for leftover in path.parent.glob(pattern):
+        with contextlib.suppress(OSError):
+            leftover.unlink()
+            removed += 1
+    return removed
 
 
 def write_text(path: str | os.PathLike, text: str, overwrite: bool = False) -> Path:

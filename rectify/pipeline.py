@@ -368,6 +368,7 @@ def rectify_file(
     result = warp_file(image_path, mapping.matrix, grid, out, options, valid_sign=sign,
                        crs=pts.crs)
     result.extra["points"] = str(points_path)
+    result.extra["rms"] = float(mapping.rms)
     if pts.qgis_rows is not None:
         result.extra["qgis_rows"] = pts.qgis_rows
     if report is not None:
