@@ -145,7 +145,8 @@ _SHRT_MAX = 32767
 and its fixed-point maps hold 16-bit integer coordinates."""
 
 _REMAP_MARGIN = 5
-"""Source pixels kept around a tile's footprint: the largest kernel radius (Lanczos-4)."""
+"""Source pixels kept around a tile's footprint, and how far beyond the image edge a point
+is still sampled: more than the largest kernel radius (Lanczos-4)."""
 
 _HORIZON_SAMPLES = 8_000_000
 """Most samples of the polar grid of the occlusion sweep (:class:`_Horizon`), 64 MB."""
@@ -817,7 +818,8 @@ def check_plane_view(mapping: ProjectiveMapping, plane: Plane, at: Sequence[floa
     X = plane.to_object([[u, v]])
     if mapping.beyond_horizon(X)[0]:
         raise DegenerateError(
-            f"plane {plane.name}: the point (u, v) = ({u:g}, {v:g}) is behind the camera"
+            f"plane {plane.name}: the point (u, v) = ({u:g}, {v:g}) is behind the camera, "
+            "outside what the camera saw"
         )
     g = _LineOfSight.of(mapping).toward(X)[0]
     sine = abs(float(plane.normal @ g)) / float(np.linalg.norm(g))
@@ -1051,12 +1053,9 @@ def rectify_plane(
     if isinstance(plane, str):
         plane = Plane.parse(plane, used)
     image_size = raster.image_size(image_path, ignore_exif=options.ignore_exif)
-    if isinstance(extent, str) and extent in ("points", "image"):
-        near = _near_plane(plane, used)
-        ref = plane.to_plane(used[near] if near.sum() >= 3 else used).mean(axis=0)
-    else:
-        e = [float(v) for v in extent]
-        ref = np.array([(e[0] + e[2]) / 2, (e[1] + e[3]) / 2])
+    # the plane is looked at where the control points show it: on it, or projected onto it
+    near = _near_plane(plane, used)
+    ref = plane.to_plane(used[near] if near.sum() >= 3 else used).mean(axis=0)
     angle = check_plane_view(mapping, plane, ref)
     grid, info = plan_plane_grid(mapping, plane, used, extent=extent, resolution=resolution,
                                  size=size, image_size=image_size)
@@ -1440,8 +1439,8 @@ def orthorectify_array(
     tile: the maps are built for one output tile at a time, the source is cropped to the
     tile's footprint (tiles whose footprint reaches ``SHRT_MAX`` are split, as in
     :func:`rectify.warp.warp_array`), and the float maps are converted to OpenCV's
-    fixed-point form (``cv2.convertMaps`` to ``CV_16SC2``, 1/32 pixel, the precision
-    ``remap`` itself interpolates with), which ``remap`` reads about 3.5 times faster. Peak
+    fixed-point form (``cv2.convertMaps`` to ``CV_16SC2``: coordinates rounded to 1/32
+    pixel, OpenCV's ``INTER_BITS``), which ``remap`` reads faster than float maps. Peak
     memory is source + output + one tile's maps (+ the occlusion sweep's polar grid, at
     most 64 MB).
 
@@ -1519,26 +1518,28 @@ def orthorectify_array(
                   & (row >= -0.5) & (row <= full_h - 0.5))
         sc = S[0, 0] * col + S[0, 1] * row + S[0, 2]
         sr = S[1, 0] * col + S[1, 1] * row + S[1, 2]
-        if inside.any():
-            x0 = max(0, int(np.floor(sc[inside].min())) - _REMAP_MARGIN)
-            y0 = max(0, int(np.floor(sr[inside].min())) - _REMAP_MARGIN)
-            x1 = min(src_w, int(np.ceil(sc[inside].max())) + _REMAP_MARGIN + 1)
-            y1 = min(src_h, int(np.ceil(sr[inside].max())) + _REMAP_MARGIN + 1)
+        # points whose interpolation kernel still touches the source: sampled, so that the
+        # image edge blends into the background as in warp_array
+        reach = (front & (sc > -_REMAP_MARGIN) & (sc < src_w - 1 + _REMAP_MARGIN)
+                 & (sr > -_REMAP_MARGIN) & (sr < src_h - 1 + _REMAP_MARGIN))
+        if reach.any():
+            x0 = max(0, int(np.floor(sc[reach].min())) - _REMAP_MARGIN)
+            y0 = max(0, int(np.floor(sr[reach].min())) - _REMAP_MARGIN)
+            x1 = min(src_w, int(np.ceil(sc[reach].max())) + _REMAP_MARGIN + 1)
+            y1 = min(src_h, int(np.ceil(sr[reach].max())) + _REMAP_MARGIN + 1)
             if max(x1 - x0, y1 - y0) >= _SHRT_MAX and max(r1 - r0, c1 - c0) > 1:
                 rm, cm = (r0 + r1 + 1) // 2, (c0 + c1 + 1) // 2
                 todo.extend(t for t in ((r0, rm, c0, cm), (r0, rm, cm, c1), (rm, r1, c0, cm),
                                         (rm, r1, cm, c1)) if t[0] < t[1] and t[2] < t[3])
                 continue
+        sample = reach.copy()
+        if horizon is not None and reach.any():
+            hid = horizon.hidden(np.column_stack([x[reach], y[reach], z[reach]]))
+            sample[reach] = ~hid
+            stats.hidden += int((inside & ~sample).sum())
         stats.no_terrain += int((~terrain).sum())
         stats.outside += int((terrain & ~inside).sum())
-        if horizon is not None and inside.any():
-            hid = horizon.hidden(np.column_stack([x[inside], y[inside], z[inside]]))
-            stats.hidden += int(hid.sum())
-            sample = inside.copy()
-            sample[inside] = ~hid
-        else:
-            sample = inside
-        stats.seen += int(sample.sum())
+        stats.seen += int((inside & sample).sum())
         if not sample.any():
             block[...] = fill
             continue

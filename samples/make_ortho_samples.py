@@ -24,8 +24,8 @@ exact homography ``P B`` (``B`` the plane's parametrisation), 2x supersampled, a
 façades and the ground are composited by their depth along each pixel's ray.
 
 The hill is a 100 x 100 DEM with 2 m posts (posts at 1, 3, …, 199 m east and north), a
-60 m Gaussian hill on gently sloping ground, photographed from the south at about 30°
-below the horizon, so that the hill hides part of its north slope. The image is ray cast
+60 m Gaussian hill on gently sloping ground, photographed from 130 m above the ground
+south of it, looking 37° down, so that the hill hides the ground behind it. The image is ray cast
 against the DEM's bilinear surface and sampled from the orthophoto texture at each hit.
 """
 
@@ -318,7 +318,8 @@ def ray_cast(cam: Pinhole, terrain: Terrain, col: np.ndarray, row: np.ndarray) -
     """First intersections (N, 3) of the pixels' rays with the terrain; NaN for a miss.
 
     Each ray is marched from where it descends below the highest post, within the posts'
-    box, by steps that cannot cross the surface: with ``f = z_ray − Z`` the height above
+    box (a ray that enters the box below the surface hits its side: a miss), by steps that
+    cannot cross the surface: with ``f = z_ray − Z`` the height above
     the terrain, ``|g_z|`` the ray's rise and ``L`` the steepest slope of the bilinear
     surface per horizontal metre, the horizontal step ``f / (|g_z| + L)`` (at least a
     quarter of the post spacing) ends above the surface or just past it; the crossing is
@@ -350,6 +351,10 @@ def ray_cast(cam: Pinhole, terrain: Terrain, col: np.ndarray, row: np.ndarray) -
     lo = np.full(len(d), np.nan)
     hi = np.full(len(d), np.nan)
     rise = np.abs(g[:, 2])
+    # a ray entering the posts' box below the surface meets the box's side, not the terrain
+    X = C + t[:, None] * g[idx]
+    above = ~(X[:, 2] < terrain.height(X[:, 0], X[:, 1]))
+    idx, t = idx[above], t[above]
     while idx.size:
         X = C + t[:, None] * g[idx]
         f = X[:, 2] - terrain.height(X[:, 0], X[:, 1])
@@ -410,7 +415,7 @@ def hill_scene(size: tuple[int, int] = (400, 300), dem_shape: tuple[int, int] = 
     texture = ground_texture(tgrid, rng)
     cx, cy = extent_m[2] / 2, extent_m[3] / 2
     w, h = size
-    cam = look_at((cx, cy - 190.0, 125.0), (cx, cy + 5.0, 15.0), 0.85 * w, size)
+    cam = look_at((cx, cy - 140.0, 130.0), (cx, cy + 15.0, 15.0), 0.9 * w, size)
 
     k = supersample
     fine = cam.scaled(k)
