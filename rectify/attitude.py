@@ -85,6 +85,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from rectify import rotation
+from rectify.checks import non_negative, number, positive
 from rectify.errors import DegenerateError, InputError
 
 __all__ = [
@@ -317,17 +318,6 @@ def _triple(value, name: str, *, positive: bool = False, nonnegative: bool = Fal
     return arr
 
 
-def _scalar(value, name: str, *, positive: bool = False) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise InputError(f"{name}: expected a number, got {value!r}") from None
-    if not math.isfinite(v) or (positive and v <= 0) or (not positive and v < 0):
-        kind = "positive" if positive else "non-negative"
-        raise InputError(f"{name}: expected a finite {kind} number, got {value!r}")
-    return v
-
-
 class Simulator:
     """The seed's rigid-body attitude simulation (``Integ``), integrated in sequence A or B.
 
@@ -407,7 +397,7 @@ class Simulator:
         angles_a: Sequence[float] = (0.0, 0.0, 0.0),
         rates: Sequence[float] = (0.0, 0.0, 0.0),
     ) -> None:
-        self._dt = _scalar(dt, "dt", positive=True)
+        self._dt = positive(dt, "dt")
         J = _triple(inertia, "inertia", positive=True)
         for i in range(3):
             if J[i] > J[(i + 1) % 3] + J[(i + 2) % 3]:
@@ -423,7 +413,7 @@ class Simulator:
         self._controller = controller
         self._damping = _triple(damping, "damping", nonnegative=True)
         self._gains = _triple(gains, "gains", nonnegative=True)
-        self._yaw_rate = _scalar(yaw_rate, "yaw_rate")
+        self._yaw_rate = non_negative(yaw_rate, "yaw_rate")
         self._w = _triple(rates, "rates").copy()
         a = _angles3(angles_a, "angles_a")
         self._a = a
@@ -522,13 +512,7 @@ class Simulator:
             )
         for name, value in (("roll", roll), ("pitch", pitch), ("yaw", yaw)):
             if value is not None:
-                try:
-                    v = float(value)
-                except (TypeError, ValueError):
-                    raise InputError(f"command {name}: expected a number, got {value!r}") from None
-                if not math.isfinite(v):
-                    raise InputError(f"command {name}: expected a finite angle, got {value!r}")
-                setattr(self, f"_{name}_c", v)
+                setattr(self, f"_{name}_c", number(value, f"command {name}"))
 
     # ------------------------------------------------------------------ integration
 

@@ -50,6 +50,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from rectify import rotation
+from rectify.checks import number, positive
 from rectify.errors import DegenerateError, InputError
 
 __all__ = [
@@ -66,23 +67,6 @@ DIAGONAL_35MM = 43.27
 
 
 # --------------------------------------------------------------------------- validation
-
-
-def _scalar(value, name: str) -> float:
-    try:
-        out = float(value)
-    except (TypeError, ValueError):
-        raise InputError(f"{name}: expected a number, got {value!r}") from None
-    if not math.isfinite(out):
-        raise InputError(f"{name}: expected a finite number, got {out}")
-    return out
-
-
-def _positive(value, name: str) -> float:
-    out = _scalar(value, name)
-    if out <= 0.0:
-        raise InputError(f"{name}: expected a positive number, got {out}")
-    return out
 
 
 def _vector(value, size: int, name: str) -> np.ndarray:
@@ -121,7 +105,7 @@ def _size(value, name: str) -> int:
 
 def _angle(value, name: str) -> float:
     """An angle of a tilted viewplane: finite and strictly inside (-90°, 90°)."""
-    out = _scalar(value, name)
+    out = number(value, name)
     if not abs(out) < math.pi / 2:
         raise InputError(
             f"{name}: expected an angle with |{name}| < 90° (π/2), got {math.degrees(out):.6g}°"
@@ -172,8 +156,8 @@ class Camera:
         pos = _vector(self.position, 3, "position")
         object.__setattr__(self, "position", tuple(float(v) for v in pos))
         for name in ("alpha", "beta", "gamma"):
-            object.__setattr__(self, name, _scalar(getattr(self, name), name))
-        object.__setattr__(self, "d", _positive(self.d, "d"))
+            object.__setattr__(self, name, number(getattr(self, name), name))
+        object.__setattr__(self, "d", positive(self.d, "d"))
 
     @classmethod
     def look_at(cls, position, viewpoint, roll: float = 0.0) -> Camera:
@@ -221,7 +205,7 @@ class Camera:
         horizontal = float(np.hypot(diff[0], diff[1]))
         gamma = float(np.arctan2(diff[0], -diff[1])) if horizontal > 0.0 else 0.0
         alpha = float(np.arctan2(-diff[2], horizontal))
-        return cls(tuple(a), alpha, _scalar(roll, "roll"), gamma, d)
+        return cls(tuple(a), alpha, number(roll, "roll"), gamma, d)
 
     @property
     def matrix(self) -> np.ndarray:
@@ -324,7 +308,7 @@ def implicit_matrix(rt, d: float) -> np.ndarray:
         Wrong shape, non-finite values or ``d <= 0``.
     """
     pts, single = _points(rt, 2, "rt", allow_nan=False)
-    d = _positive(d, "d")
+    d = positive(d, "d")
     A = np.zeros((len(pts), 2, 3))
     A[:, 0, 0] = -1.0
     A[:, 0, 1] = pts[:, 0] / d
@@ -349,7 +333,7 @@ def unroll_matrix(beta: float) -> np.ndarray:
     rolled camera (the seed: the third rotation Y43 of T41 "can be replaced later by β in
     C41").
     """
-    beta = _scalar(beta, "beta")
+    beta = number(beta, "beta")
     c, s = math.cos(beta), math.sin(beta)
     return np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])
 
@@ -435,7 +419,7 @@ class TiltedViewplane:
     def __post_init__(self) -> None:
         object.__setattr__(self, "delta", _angle(self.delta, "delta"))
         object.__setattr__(self, "epsilon", _angle(self.epsilon, "epsilon"))
-        object.__setattr__(self, "d", _positive(self.d, "d"))
+        object.__setattr__(self, "d", positive(self.d, "d"))
 
     @property
     def matrix(self) -> np.ndarray:
@@ -570,7 +554,7 @@ class PixelFrame:
     def __post_init__(self) -> None:
         for name in ("width", "height"):
             object.__setattr__(self, name, _size(getattr(self, name), name))
-        object.__setattr__(self, "focal_px", _positive(self.focal_px, "focal_px"))
+        object.__setattr__(self, "focal_px", positive(self.focal_px, "focal_px"))
         if self.principal_point is None:
             pp = ((self.width - 1) / 2.0, (self.height - 1) / 2.0)
         else:
@@ -588,8 +572,8 @@ class PixelFrame:
     ) -> PixelFrame:
         """Frame from a focal length and the sensor width along the image width, both in mm:
         ``focal_px = focal_mm · width / sensor_width_mm``."""
-        focal_mm = _positive(focal_mm, "focal_mm")
-        sensor = _positive(sensor_width_mm, "sensor_width_mm")
+        focal_mm = positive(focal_mm, "focal_mm")
+        sensor = positive(sensor_width_mm, "sensor_width_mm")
         width = _size(width, "width")
         return cls(width, height, focal_mm * width / sensor, principal_point)
 
@@ -602,7 +586,7 @@ class PixelFrame:
         The equivalence refers to the diagonal, 43.27 mm for the 36 mm x 24 mm frame
         (:data:`DIAGONAL_35MM`): ``focal_px = focal_35mm · √(width² + height²) / 43.27``.
         """
-        focal_35mm = _positive(focal_35mm, "focal_35mm")
+        focal_35mm = positive(focal_35mm, "focal_35mm")
         width, height = _size(width, "width"), _size(height, "height")
         diagonal_px = math.hypot(width, height)
         return cls(width, height, focal_35mm * diagonal_px / DIAGONAL_35MM, principal_point)

@@ -117,6 +117,7 @@ import numpy as np
 
 from rectify import raster, rotation
 from rectify.camera import PixelFrame, TiltedViewplane, unroll_matrix
+from rectify.checks import number, positive
 from rectify.errors import DegenerateError, HorizonError, InputError, OutputError
 from rectify.files import check_writable, write_text
 from rectify.pipeline import WarpOptions, WarpResult, check_output, warp_file
@@ -155,18 +156,8 @@ _REFINE_CHUNK = 256
 # --------------------------------------------------------------------------- validation
 
 
-def _finite(value, name: str) -> float:
-    try:
-        out = float(value)
-    except (TypeError, ValueError):
-        raise InputError(f"{name}: expected a number, got {value!r}") from None
-    if not math.isfinite(out):
-        raise InputError(f"{name}: expected a finite number, got {out}")
-    return out
-
-
 def _below_90(value, name: str) -> float:
-    out = _finite(value, name)
+    out = number(value, name)
     if not abs(out) < math.pi / 2:
         raise InputError(f"{name}: expected an angle with |{name}| < 90°, got "
                          f"{math.degrees(out):.6g}°")
@@ -174,17 +165,14 @@ def _below_90(value, name: str) -> float:
 
 
 def _check_strength(strength) -> float:
-    s = _finite(strength, "strength")
+    s = number(strength, "strength")
     if not 0.0 <= s <= 1.0:
         raise InputError(f"strength: expected a value in 0..1, got {s:g}")
     return s
 
 
 def _check_aspect(aspect) -> float:
-    a = _finite(aspect, "aspect")
-    if not a > 0.0:
-        raise InputError(f"aspect: expected a positive number, got {a:g}")
-    return a
+    return positive(aspect, "aspect")
 
 
 def _check_segments(segments) -> np.ndarray:
@@ -241,7 +229,7 @@ def correction_homography(frame: PixelFrame, tilt: float, roll: float = 0.0, pan
         Non-finite values, |tilt| or |pan| >= π/2, strength outside [0, 1], aspect <= 0.
     """
     tilt = _below_90(tilt, "tilt")
-    roll = _finite(roll, "roll")
+    roll = number(roll, "roll")
     pan = _below_90(pan, "pan")
     s = _check_strength(strength)
     a = _check_aspect(aspect)
@@ -862,7 +850,7 @@ def horizontal_vanishing_point(segments, frame: PixelFrame, *, roll: float = 0.0
     """
     seg = _check_segments(segments)
     vec = seg[:, 2:] - seg[:, :2]
-    c, s = math.cos(_finite(roll, "roll")), math.sin(roll)
+    c, s = math.cos(number(roll, "roll")), math.sin(roll)
     dr, dt = vec[:, 0], -vec[:, 1]
     r0, t0 = c * dr + s * dt, -s * dr + c * dt
     candidates = np.arctan2(np.abs(t0), np.abs(r0)) < max_angle
@@ -949,7 +937,7 @@ def pan_from_vanishing_point(vp, frame: PixelFrame, tilt: float, roll: float
         ``(pan, elevation)``, radians.
     """
     v = _direction(vp, frame)
-    h = rotation.x(_finite(tilt, "tilt")).T @ rotation.y(_finite(roll, "roll")).T @ v
+    h = rotation.x(number(tilt, "tilt")).T @ rotation.y(number(roll, "roll")).T @ v
     if h[0] < 0:
         h = -h
     if math.hypot(h[0], h[1]) < 1e-9:
@@ -1028,7 +1016,7 @@ def estimate_angles(pixels: np.ndarray, frame: PixelFrame, *, pan: bool = False,
     seg = detect_segments(pixels, detect_size=detect_size)
     vertical = None
     if known:
-        tilt, roll = _below_90(tilt, "tilt"), _finite(roll, "roll")
+        tilt, roll = _below_90(tilt, "tilt"), number(roll, "roll")
     else:
         vertical = vertical_vanishing_point(seg, frame, seed=seed)
         tilt, roll = angles_from_vanishing_point(vertical, frame)
@@ -1256,7 +1244,7 @@ def correct_file(image_path, out, *, tilt=None, roll=0.0, pan=None, auto=False,
     image_path = Path(image_path)
     if auto and tilt is not None:
         raise InputError("give the tilt or ask for its estimate (auto), not both")
-    if auto and _finite(roll, "roll") != 0.0:
+    if auto and number(roll, "roll") != 0.0:
         raise InputError("the roll is estimated with the tilt (auto); give no roll")
     if not auto and tilt is None:
         raise InputError("expected the camera's tilt (--tilt DEG) or its estimate (--auto)")
@@ -1265,7 +1253,7 @@ def correct_file(image_path, out, *, tilt=None, roll=0.0, pan=None, auto=False,
         raise InputError(f"pan: expected an angle or 'auto', got {pan!r}")
     pan_value = 0.0 if pan is None or auto_pan else _below_90(pan, "pan")
     tilt_value = None if tilt is None else _below_90(tilt, "tilt")
-    roll_value = _finite(roll, "roll")
+    roll_value = number(roll, "roll")
     strength = _check_strength(strength)
     aspect = _check_aspect(aspect)
     if not dry_run:

@@ -288,8 +288,8 @@ def test_consistency_check_picks_the_nearest_angle_triple():
 @pytest.mark.parametrize(
     ("kwargs", "message"),
     [
-        ({"dt": 0.0}, "dt: expected a finite positive number"),
-        ({"dt": float("nan")}, "dt: expected a finite positive number"),
+        ({"dt": 0.0}, "dt: expected a positive number, got 0$"),
+        ({"dt": float("nan")}, "dt: expected a finite number, got nan$"),
         ({"dt": "fast"}, "dt: expected a number"),
         ({"inertia": (1.0, 1.0)}, "inertia: expected 3 values"),
         ({"inertia": (1.0, -1.0, 1.0)}, "inertia: expected positive values"),
@@ -297,7 +297,7 @@ def test_consistency_check_picks_the_nearest_angle_triple():
         ({"controller": "yaw"}, "controller: expected None, 'roll-pitch' or 'pitch-yaw'"),
         ({"damping": (1.0, -1.0, 1.0)}, "damping: expected non-negative values"),
         ({"gains": (1.0, np.inf, 1.0)}, "gains: expected finite values"),
-        ({"yaw_rate": -1.0}, "yaw_rate: expected a finite non-negative number"),
+        ({"yaw_rate": -1.0}, "yaw_rate: expected a non-negative number, got -1$"),
         ({"angles_a": (0.0, 0.0)}, "angles_a: expected 3 angles"),
         ({"rates": (0.0, np.nan, 0.0)}, "rates: expected finite values"),
     ],
@@ -323,7 +323,7 @@ def test_bad_torques_and_commands_raise_input_error():
         Simulator(controller="pitch-yaw").command(roll=0.1)
     with pytest.raises(InputError, match="does not hold a heading"):
         Simulator(controller="roll-pitch").command(yaw=0.1)
-    with pytest.raises(InputError, match="command pitch: expected a finite angle"):
+    with pytest.raises(InputError, match="command pitch: expected a finite number, got inf"):
         Simulator(controller="roll-pitch").command(pitch=float("inf"))
     assert sim.time == 0.0 and sim.rates == (0.0, 0.0, 0.0)
 
