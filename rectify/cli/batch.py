@@ -112,7 +112,6 @@ def batch_cli(
     local run.
     """
     from rectify.batch import BatchInterrupted, BatchSpec, plan_batch, run_batch
-    from rectify.pipeline import WarpOptions
 
     if resolution is not None and size is not None:
         raise typer.BadParameter("give --resolution or --size, not both", param_hint="--size")
@@ -146,11 +145,9 @@ def batch_cli(
         raise typer.BadParameter(f"expected a positive number, got {aspect:g}",
                                  param_hint="--aspect")
 
-    options = WarpOptions(
-        interp=interp, background=background, max_pixels=int(max_pixels * 1e6),
-        ignore_exif=ignore_exif, quality=quality, overwrite=overwrite, world_file=world_file,
-        antialias=not no_antialias,
-    )
+    options = opt.warp_options(
+        interp=interp, background=background, max_pixels=max_pixels, ignore_exif=ignore_exif,
+        quality=quality, overwrite=overwrite, no_antialias=no_antialias, world_file=world_file)
     spec = BatchSpec(
         points=points, verticals=tilt, extent=opt.parse_extent(extent),
         resolution=resolution, size=opt.parse_size(size), refine=refine,

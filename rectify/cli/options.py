@@ -108,3 +108,16 @@ def check_robust(robust: str | None) -> str | None:
         raise typer.BadParameter(f"expected 'snooping' or 'ransac', got {robust!r}",
                                  param_hint="--robust")
     return robust
+
+
+def warp_options(*, interp: str, background: str | None, max_pixels: float,
+                 ignore_exif: bool, quality: int | None, overwrite: bool, no_antialias: bool,
+                 world_file: bool = False):
+    """The library's WarpOptions from the shared options (``--max-pixels`` in megapixels)."""
+    from rectify.pipeline import WarpOptions
+
+    return WarpOptions(
+        interp=interp, background=background, max_pixels=int(max_pixels * 1e6),
+        ignore_exif=ignore_exif, quality=quality, overwrite=overwrite, world_file=world_file,
+        antialias=not no_antialias,
+    )

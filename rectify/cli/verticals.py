@@ -109,15 +109,12 @@ def verticals_cli(
     FocalLengthIn35mmFilm). The output is in the corrected viewplane's pixels, the image
     centre keeping its scale; the angles found are printed on stderr.
     """
-    from rectify.pipeline import WarpOptions
     from rectify.verticals import correct_file
 
     _check_usage(output, tilt, roll, auto, focal_px, focal_mm, sensor_width_mm, dry_run)
-    options = WarpOptions(
-        interp=interp, background=background, max_pixels=int(max_pixels * 1e6),
-        ignore_exif=ignore_exif, quality=quality, overwrite=overwrite,
-        antialias=not no_antialias,
-    )
+    options = opt.warp_options(
+        interp=interp, background=background, max_pixels=max_pixels, ignore_exif=ignore_exif,
+        quality=quality, overwrite=overwrite, no_antialias=no_antialias)
     result = correct_file(
         image, output, tilt=None if tilt is None else math.radians(tilt),
         roll=0.0 if roll is None else math.radians(roll), pan=_parse_pan(pan), auto=auto,

@@ -49,15 +49,13 @@ def warp_cli(
     unless --ignore-exif. Pixel centres are at integer (col, row); the output extent
     bounds pixel edges; world files carry the centre of the upper-left pixel.
     """
-    from rectify.pipeline import WarpOptions, rectify_file
+    from rectify.pipeline import rectify_file
 
     if resolution is not None and size is not None:
         raise typer.BadParameter("give --resolution or --size, not both", param_hint="--size")
-    options = WarpOptions(
-        interp=interp, background=background, max_pixels=int(max_pixels * 1e6),
-        ignore_exif=ignore_exif, quality=quality, overwrite=overwrite, world_file=world_file,
-        antialias=not no_antialias,
-    )
+    options = opt.warp_options(
+        interp=interp, background=background, max_pixels=max_pixels, ignore_exif=ignore_exif,
+        quality=quality, overwrite=overwrite, no_antialias=no_antialias, world_file=world_file)
     result = rectify_file(
         image, points, output, extent=opt.parse_extent(extent), resolution=resolution,
         size=opt.parse_size(size), options=options, refine=refine,
