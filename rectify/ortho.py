@@ -43,7 +43,8 @@ What is here
   project's one tiled warp, :func:`rectify.pipeline.warp_file`.
 - :class:`Dem`, :func:`orthorectify_array`, :func:`orthorectify` (``rectify ortho --dem``):
   per-pixel image coordinates through the 11 parameters, ``cv2.remap`` on fixed-point maps
-  in tiles, terrain occlusion by a visibility test along the line of sight.
+  in tiles, terrain occlusion by the angle-based radial sweep: a visibility test along
+  each line of sight, shared by all points on its ground track.
 - :func:`recover_camera` and :class:`CameraEstimate`: position, the seed's camera angles,
   focal length, principal point and skew from the 11 parameters.
 - :func:`camera_mapping`, :func:`isometric`, :func:`oblique`, :func:`cabinet`,
@@ -58,8 +59,8 @@ References
   section 6.2.4 (decomposition of the camera matrix), doi:10.1017/CBO9780511811685.
 - A. F. Habib, E.-M. Kim, C.-J. Kim (2007), New methodologies for true orthophoto
   generation. Photogrammetric Engineering & Remote Sensing 73(1), 25-36,
-  doi:10.14358/PERS.73.1.25 (occlusion detection in orthophotos: z-buffer, height-based
-  ray tracing).
+  doi:10.14358/PERS.73.1.25 (occlusion detection in true orthophotos: z-buffer,
+  height-based ray tracing, the angle-based radial sweep).
 """
 
 from __future__ import annotations
@@ -137,8 +138,9 @@ NEAR_PLANE = 0.02
 a plane count as lying on it, for the default extent of a plane rectification."""
 
 DEFAULT_ORTHO_TILE = 512
-"""Output tile edge of the orthophoto remap, in pixels: the per-tile maps and visibility
-arrays take about 100 bytes per pixel, 26 MB for a 512 x 512 tile."""
+"""Output tile edge of the orthophoto remap, in pixels: a tile's coordinates and maps take
+about 120 bytes per output pixel, 200 with the visibility test (30 and 50 MB for a
+512 x 512 tile)."""
 
 _SHRT_MAX = 32767
 """OpenCV's ``remap`` asserts image and map sizes below ``SHRT_MAX`` (opencv/opencv#26860)
@@ -310,9 +312,9 @@ class CameraEstimate:
 
     @property
     def projection(self) -> np.ndarray:
-        """``K R_cv [I | −a]`` (3, 4), scaled so that its element (2, 3) is 1."""
-        P = self.intrinsic @ self.rotation_cv @ np.hstack([np.eye(3), -self.position[:, None]])
-        return P / P[2, 3]
+        """``K R_cv [I | −a]`` (3, 4): its third row gives the depth ``r3ᵀ(x − a)``;
+        ``ProjectiveMapping.from_matrix`` turns it into the seed's form."""
+        return self.intrinsic @ self.rotation_cv @ np.hstack([np.eye(3), -self.position[:, None]])
 
     def camera(self) -> Camera:
         """The seed's :class:`~rectify.camera.Camera` at ``position`` with these angles and
@@ -1222,7 +1224,7 @@ class Dem:
         if not (B == 0 and D == 0 and A > 0 and math.isclose(A, -E, rel_tol=1e-9)):
             raise InputError(
                 f"{self._label}: the DEM grid is rotated or its posts are not square "
-                f"(A, D, B, E = {A:g}, {D:g}, {B:g}, {E:g}); give --extent and --resolution"
+                f"(A, D, B, E = {A:g}, {D:g}, {B:g}, {E:g}): give a resolution or size"
             )
         h, w = self.shape
         return OutputGrid(C - A / 2, F - E / 2, A, w, h)
@@ -1308,8 +1310,9 @@ class _Horizon:
     (an affine mapping) is replaced by one 1000 DEM extents away along its direction.
 
     Why not the alternatives: marching along each pixel's line of sight costs
-    ``(z_max − z) / (Δ tan e)`` DEM samples per pixel (hundreds at elevation angles e of
-    30° and more, measured 500 s for 16 MP), where the sweep costs a few per DEM post. A
+    ``(z_max − z) / (Δ tan e)`` DEM samples per pixel at an elevation angle e of the line
+    of sight (hundreds for a relief of a hundred posts), where the sweep costs a few per
+    DEM post and one lookup per pixel. A
     z-buffer of the DEM projected into the image needs the terrain rasterised at the
     image's resolution (posts splatted as points leave holes where the DEM is coarser
     than the image) and a depth bias; the sweep needs neither.
@@ -1445,7 +1448,9 @@ def orthorectify_array(
     most 64 MB).
 
     Output pixels without terrain, behind the camera, outside the image or hidden by the
-    terrain (``visibility``; the radial sweep of :class:`_Horizon`) are background.
+    terrain (``visibility``; the radial sweep of :class:`_Horizon`) are background; along
+    the image's edge the output blends into the background, as in
+    :func:`rectify.warp.warp_array`.
 
     Parameters
     ----------

@@ -25,8 +25,9 @@ façades and the ground are composited by their depth along each pixel's ray.
 
 The hill is a 100 x 100 DEM with 2 m posts (posts at 1, 3, …, 199 m east and north), a
 60 m Gaussian hill on gently sloping ground, photographed from 130 m above the ground
-south of it, looking 37° down, so that the hill hides the ground behind it. The image is ray cast
-against the DEM's bilinear surface and sampled from the orthophoto texture at each hit.
+south of it, looking 37° down, so that the hill hides the ground behind it. The image is
+ray cast against the DEM's bilinear surface and sampled from the orthophoto texture at
+each hit.
 """
 
 from __future__ import annotations

@@ -350,7 +350,7 @@ def test_dem_grid_puts_pixel_centres_on_posts(tmp_path):
     assert (grid.width, grid.height, grid.res) == (5, 4, 2.0)
     assert grid.extent == (10.0, 24.0, 20.0, 32.0)
     assert grid.world_file == dem.world
-    with pytest.raises(InputError, match="rotated or its posts are not square"):
+    with pytest.raises(InputError, match="rotated or its posts are not square.*resolution"):
         ortho.Dem(np.zeros((4, 5)), (2.0, 0.5, 0.0, -2.0, 11.0, 31.0)).grid()
 
 
