@@ -79,7 +79,6 @@ def ortho_cli(
     """
     from rectify.errors import InputError
     from rectify.ortho import orthorectify, parse_plane_spec, rectify_plane
-    from rectify.pipeline import WarpOptions
 
     if (plane is None) == (dem is None):
         raise typer.BadParameter("give exactly one of --plane and --dem", param_hint="--plane")
@@ -90,10 +89,9 @@ def ortho_cli(
             parse_plane_spec(plane)
         except InputError as exc:
             raise typer.BadParameter(str(exc), param_hint="--plane") from None
-    options = WarpOptions(
-        interp=interp, background=background, max_pixels=int(max_pixels * 1e6),
-        ignore_exif=ignore_exif, quality=quality, overwrite=overwrite, world_file=world_file,
-        antialias=not no_antialias,
+    options = opt.warp_options(
+        interp=interp, background=background, max_pixels=max_pixels, ignore_exif=ignore_exif,
+        quality=quality, overwrite=overwrite, no_antialias=no_antialias, world_file=world_file,
     )
     common = dict(extent=_parse_extent(extent, dem is not None), resolution=resolution,
                   size=opt.parse_size(size), options=options, refine=refine,
