@@ -93,14 +93,13 @@ from rectify.pipeline import (
     write_output,
 )
 from rectify.projective import ProjectiveMapping
-from rectify.raster import premultiply, unpremultiply
+from rectify.raster import unpremultiply
 from rectify.warp import (
     INTERPOLATIONS,
     OutputGrid,
-    _border_value,
-    _fill,
     local_scale,
     parse_background,
+    prepare_source,
     translation,
 )
 
@@ -1390,33 +1389,6 @@ class _Horizon:
             return has & (k_p > low + self.tol / r)
 
 
-def _prepare_source(src: np.ndarray, background):
-    """The array to sample, its border value and its fill value, as in
-    :func:`rectify.warp.warp_array`: ``"transparent"`` adds a full alpha channel (zero
-    outside), a source with alpha is sampled premultiplied."""
-    if src.dtype not in (np.uint8, np.uint16, np.float32):
-        raise InputError(f"image dtype {src.dtype} is not supported (uint8, uint16, float32)")
-    if not (src.ndim == 2 or (src.ndim == 3 and src.shape[2] in (1, 3, 4))):
-        raise InputError(f"expected an (H, W) or (H, W, 1|3|4) image, got shape {src.shape}")
-    if src.ndim == 3 and src.shape[2] == 1:
-        src = src[..., 0]
-    channels = 1 if src.ndim == 2 else src.shape[2]
-    add_alpha = background == "transparent" and channels in (1, 3)
-    has_alpha = channels == 4
-    work = src
-    if add_alpha:
-        if channels == 1:
-            work = cv2.cvtColor(src, cv2.COLOR_GRAY2BGR)
-        full = np.iinfo(src.dtype).max if np.issubdtype(src.dtype, np.integer) else 1.0
-        work = np.dstack([work, np.full(src.shape[:2], full, dtype=src.dtype)])
-    elif has_alpha:
-        work = premultiply(src)
-    out_channels = 1 if work.ndim == 2 else work.shape[2]
-    border = _border_value(background if not (add_alpha or has_alpha) else None,
-                           out_channels, src.dtype)
-    return work, border, _fill(border, out_channels, src.dtype), has_alpha
-
-
 def orthorectify_array(
     src: np.ndarray,
     mapping: ProjectiveMapping,
@@ -1491,7 +1463,7 @@ def orthorectify_array(
     tile = int(tile)
     if not 1 <= tile < _SHRT_MAX:
         raise InputError(f"tile: expected 1 to {_SHRT_MAX - 1} pixels, got {tile}")
-    work, border, fill, has_alpha = _prepare_source(src, background)
+    work, border, fill, has_alpha = prepare_source(src, background)
     src_h, src_w = work.shape[:2]
     full_w, full_h = image_size if image_size is not None else (src_w, src_h)
     horizon = _Horizon(dem, _LineOfSight.of(mapping)) if visibility else None

@@ -45,6 +45,7 @@ __all__ = [
     "local_scale",
     "reduction_factor",
     "translation",
+    "prepare_source",
 ]
 
 INTERPOLATIONS = {
@@ -330,29 +331,11 @@ def warp_array(
         raise InputError(f"expected a finite (3, 3) homography, got {H.tolist()}")
     if abs(np.linalg.det(H)) < 1e-300:
         raise DegenerateError("the output-to-image homography is singular")
-    if src.dtype not in (np.uint8, np.uint16, np.float32):
-        raise InputError(f"image dtype {src.dtype} is not supported (uint8, uint16, float32)")
-    if not (src.ndim == 2 or (src.ndim == 3 and src.shape[2] in (1, 3, 4))):
-        raise InputError(f"expected an (H, W) or (H, W, 1|3|4) image, got shape {src.shape}")
-    if src.ndim == 3 and src.shape[2] == 1:
-        src = src[..., 0]
+    work, border, fill, has_alpha = prepare_source(src, background)
     out_h, out_w = (int(v) for v in shape)
-    channels = 1 if src.ndim == 2 else src.shape[2]
-    add_alpha = background == "transparent" and channels in (1, 3)
-    has_alpha = channels == 4
-    work = src
-    if add_alpha:
-        if channels == 1:
-            work = cv2.cvtColor(src, cv2.COLOR_GRAY2BGR)
-        full = _full_value(src.dtype)
-        work = np.dstack([work, np.full(src.shape[:2], full, dtype=src.dtype)])
-    elif has_alpha:
-        work = premultiply(src)
     out_channels = 1 if work.ndim == 2 else work.shape[2]
     out = np.empty((out_h, out_w) if out_channels == 1 else (out_h, out_w, out_channels),
                    dtype=work.dtype)
-    border = _border_value(background if not (add_alpha or has_alpha) else None,
-                           out_channels, src.dtype)
     flags = INTERPOLATIONS[interp] | cv2.WARP_INVERSE_MAP
     margin = _KERNEL_RADIUS[interp]
     src_h, src_w = work.shape[:2]
@@ -371,7 +354,7 @@ def warp_array(
         pts, w = _apply(H_tile, corners)
         inside = w * valid_sign > 0
         if not inside.any():
-            block[...] = _fill(border, out_channels, src.dtype)
+            block[...] = fill
             continue
         if inside.all():
             # the tile's image is a convex quadrilateral: its box bounds the footprint
@@ -382,7 +365,7 @@ def warp_array(
         else:
             x0, y0, x1, y1 = 0, 0, src_w, src_h
         if x1 <= x0 or y1 <= y0:
-            block[...] = _fill(border, out_channels, src.dtype)
+            block[...] = fill
             continue
         if max(x1 - x0, y1 - y0) >= _SHRT_MAX and max(r1 - r0, c1 - c0) > 1:
             rm, cm = (r0 + r1 + 1) // 2, (c0 + c1 + 1) // 2
@@ -401,10 +384,41 @@ def warp_array(
         if not inside.all():
             jj, ii = np.meshgrid(np.arange(c1 - c0), np.arange(r1 - r0))
             beyond = (H_tile[2, 0] * jj + H_tile[2, 1] * ii + H_tile[2, 2]) * valid_sign <= 0
-            block[beyond] = _fill(border, out_channels, src.dtype)
+            block[beyond] = fill
     if has_alpha:
         out = unpremultiply(out, dtype=src.dtype)
     return out
+
+
+def prepare_source(src: np.ndarray, background):
+    """The array a warp samples, OpenCV's border value, the fill value of pixels outside
+    the source (beyond a horizon, outside a footprint), and whether alpha is
+    premultiplied, for a source image and a :func:`parse_background` value.
+
+    ``"transparent"`` adds a full alpha channel (zero outside the source); a source with
+    alpha is sampled premultiplied (float32; :func:`rectify.raster.unpremultiply` undoes
+    it), so no colour bleeds from transparent pixels.
+    """
+    if src.dtype not in (np.uint8, np.uint16, np.float32):
+        raise InputError(f"image dtype {src.dtype} is not supported (uint8, uint16, float32)")
+    if not (src.ndim == 2 or (src.ndim == 3 and src.shape[2] in (1, 3, 4))):
+        raise InputError(f"expected an (H, W) or (H, W, 1|3|4) image, got shape {src.shape}")
+    if src.ndim == 3 and src.shape[2] == 1:
+        src = src[..., 0]
+    channels = 1 if src.ndim == 2 else src.shape[2]
+    add_alpha = background == "transparent" and channels in (1, 3)
+    has_alpha = channels == 4
+    work = src
+    if add_alpha:
+        if channels == 1:
+            work = cv2.cvtColor(src, cv2.COLOR_GRAY2BGR)
+        work = np.dstack([work, np.full(src.shape[:2], _full_value(src.dtype), dtype=src.dtype)])
+    elif has_alpha:
+        work = premultiply(src)
+    out_channels = 1 if work.ndim == 2 else work.shape[2]
+    border = _border_value(background if not (add_alpha or has_alpha) else None,
+                           out_channels, src.dtype)
+    return work, border, _fill(border, out_channels, src.dtype), has_alpha
 
 
 def _fill(border, channels: int, dtype):

@@ -4,7 +4,7 @@
 registers every command on it.
 """
 
-from rectify.cli import batch, solve, verticals, warp  # noqa: F401  (register the commands)
+from rectify.cli import batch, ortho, solve, verticals, warp  # noqa: F401  (register the commands)
 from rectify.cli.app import app, main
 
 __all__ = ["app", "main"]
