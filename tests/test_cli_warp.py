@@ -430,3 +430,31 @@ def test_corrupt_jpeg_data_is_one_error_line(tmp_path, good):
     assert p.stderr.splitlines() == [p.stderr.strip()]
     assert p.stderr.startswith("error: cannot decode") and "Corrupt JPEG data" in p.stderr
     assert not out.exists()
+
+
+def test_solve_3d_points_recovers_the_camera(tmp_path, runner):
+    """11 parameters from 3D points: `rectify solve` prints the camera (seed angles,
+    position, focal length) recovered from the DLT."""
+    from rectify.camera import Camera, PixelFrame
+
+    cam = Camera.look_at((30.0, -40.0, 8.0), (5.0, 3.0, 4.0), roll=0.02)
+    frame = PixelFrame(3000, 2000, 2400.0)
+    rng = np.random.default_rng(12)
+    obj = rng.uniform([0, 0, 0], [10, 6, 8], (10, 3))
+    rt = cam.project(obj)
+    im = frame.to_pixels(rt * frame.focal_px / cam.d)  # viewplane at distance d → pixels
+    lines = ["name,col,row,x,y,z"] + [
+        f"Q{i},{c!r},{r!r},{x!r},{y!r},{z!r}" for i, ((c, r), (x, y, z))
+        in enumerate(zip(im.tolist(), obj.tolist()))]
+    pts = tmp_path / "p3.csv"
+    pts.write_text("\n".join(lines) + "\n")
+    r = invoke(runner, "solve", pts, "--json")
+    assert r.exit_code == 0, r.stderr
+    got = json.loads(r.stdout)["camera"]
+    np.testing.assert_allclose(got["position"], cam.position, atol=1e-6)
+    assert got["alpha"] == pytest.approx(cam.alpha, abs=1e-9)
+    assert got["beta"] == pytest.approx(cam.beta, abs=1e-9)
+    assert got["gamma"] == pytest.approx(cam.gamma, abs=1e-9)
+    assert got["focal_px"] == pytest.approx(2400.0, rel=1e-9)
+    r = invoke(runner, "solve", pts)
+    assert "camera at (30.0000, -40.0000, 8.0000)" in r.stdout

@@ -38,6 +38,14 @@ def solve_cli(
     pts = points_io.read(points)
     mapping = fit_points(pts, refine=refine, robust=opt.check_robust(robust))
     report = solve_report(pts, mapping)
+    if pts.dim == 3:
+        from rectify.errors import DegenerateError
+        from rectify.ortho import recover_camera
+
+        try:
+            report["camera"] = recover_camera(mapping).to_dict()
+        except DegenerateError as exc:  # an affine or mirrored mapping has no camera
+            report["camera"] = {"error": str(exc)}
     if as_json:
         typer.echo(json.dumps(report, indent=2))
         return
@@ -81,3 +89,15 @@ def _print_table(rep: dict) -> None:
     )
     if rep["qgis_rows"]:
         console.print(f"QGIS file with {rep['qgis_rows']} source rows")
+    cam = rep.get("camera")
+    if cam is not None and "error" in cam:
+        console.print(f"camera: {cam['error']}")
+    elif cam is not None:
+        x, y, z = cam["position"]
+        cx, cy = cam["principal_point"]
+        console.print(
+            f"camera at ({x:.4f}, {y:.4f}, {z:.4f}); elevation α {cam['alpha_deg']:.3f}°, "
+            f"roll β {cam['beta_deg']:.3f}°, azimuth γ {cam['gamma_deg']:.3f}°"
+        )
+        console.print(f"focal length {cam['focal_px']:.2f} px (aspect {cam['aspect']:.5f}), "
+                      f"principal point ({cx:.2f}, {cy:.2f}), skew {cam['skew']:.3g}")
