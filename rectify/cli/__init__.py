@@ -2,9 +2,17 @@
 
 ``rectify.cli.app`` holds the typer app and the error handling; importing this package
 registers every command on it.
+
+Help is plain text unless ``TYPER_USE_RICH=1`` is set: typer's rich help imports rich's
+Markdown and traceback modules, about 130 ms on every ``--help``. Tables and progress
+bars use rich directly.
 """
 
-from rectify.cli import batch, ortho, solve, verticals, warp  # noqa: F401  (register the commands)
-from rectify.cli.app import app, main
+import os
+
+os.environ.setdefault("TYPER_USE_RICH", "0")  # read by typer when it is first imported
+
+from rectify.cli import batch, ortho, solve, verticals, warp  # noqa: E402,F401  (register)
+from rectify.cli.app import app, main  # noqa: E402
 
 __all__ = ["app", "main"]

@@ -3,7 +3,7 @@
 Library errors (:class:`rectify.errors.RectifyError`) and OS errors become one
 ``error: …`` line on stderr and exit code 1; typer's usage errors keep exit code 2; a
 traceback is shown only with ``--debug``. Commands import the library inside their
-functions so that ``rectify --help`` starts fast.
+functions so that ``rectify --help`` starts fast (see :mod:`rectify.cli` for plain help).
 """
 
 from __future__ import annotations
@@ -48,7 +48,6 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
-    rich_markup_mode="markdown",
     context_settings={"help_option_names": ["-h", "--help"]},
 )
 

@@ -88,8 +88,8 @@ def batch_cli(
 ) -> None:
     """Rectify every image of INPUT_DIR into OUTPUT_DIR, in parallel.
 
-    Each image is one job, done by the same functions as `rectify warp` (control points:
-    --points for all, or a sidecar per image) or `rectify verticals` (--verticals), with
+    Each image is one job, done by the same functions as rectify warp (control points:
+    --points for all, or a sidecar per image) or rectify verticals (--verticals), with
     the same options. One bad image, sidecar or point set fails alone; the others go on.
     OUTPUT_DIR/rectify-batch.json lists every image with its status (done, skipped,
     failed; interrupted or pending after Ctrl-C), output, RMS, error, seconds and a
@@ -99,17 +99,17 @@ def batch_cli(
     Ctrl-C stops cleanly: running images finish, the rest stay pending, the summary is
     written; a second Ctrl-C abandons the running ones. No partial file is left.
 
-    **On a Dask cluster** (`pip install 'rectify[dask]'`), start a scheduler and
-    workers, one thread each so that OpenCV gets one core per worker:
+    On a Dask cluster (pip install 'rectify[dask]'), start a scheduler and workers, one
+    thread each so that OpenCV gets one core per worker, then pass the scheduler:
 
-        dask scheduler                                   # prints tcp://HOST:8786
+    \b
+      dask scheduler                                         # prints tcp://HOST:8786
+      dask worker tcp://HOST:8786 --nworkers 4 --nthreads 1  # on each machine
+      rectify batch IN -o OUT --scheduler tcp://HOST:8786
 
-        dask worker tcp://HOST:8786 --nworkers 4 --nthreads 1    # on each machine
-
-    then `rectify batch IN -o OUT --scheduler tcp://HOST:8786`. Workers need rectify
-    installed, and INPUT_DIR and OUTPUT_DIR must be on storage every worker sees at the
-    same paths (NFS, SMB, a cluster file system); outputs are byte for byte those of a
-    local run.
+    Workers need rectify installed, and INPUT_DIR and OUTPUT_DIR must be on storage every
+    worker sees at the same paths (NFS, SMB, a cluster file system); outputs are byte for
+    byte those of a local run.
     """
     from rectify.batch import BatchInterrupted, BatchSpec, plan_batch, run_batch
 
