@@ -65,7 +65,6 @@ References
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import re
@@ -81,22 +80,23 @@ from rectify import points as points_io
 from rectify import raster, rotation
 from rectify.camera import Camera, PixelFrame
 from rectify.errors import DegenerateError, FileFormatError, InputError
-from rectify.files import check_writable, write_text
+from rectify.files import check_writable
 from rectify.pipeline import (
     WarpOptions,
     WarpResult,
     check_output,
     fit_points,
     image_extent,
-    solve_report,
     warp_file,
     write_output,
+    write_report,
 )
 from rectify.projective import ProjectiveMapping
 from rectify.raster import unpremultiply
 from rectify.warp import (
     INTERPOLATIONS,
     OutputGrid,
+    image_border,
     local_scale,
     parse_background,
     prepare_source,
@@ -966,15 +966,8 @@ def _check_plane_seen(H: np.ndarray, sign: int, grid: OutputGrid, image_size, na
             & (row >= -0.5) & (row <= height - 0.5))
     if seen.any():
         return
-    t = np.linspace(0.0, 1.0, 33)
-    xs, ys = -0.5 + t * width, -0.5 + t * height
-    border = np.concatenate([
-        np.column_stack([xs, np.full_like(xs, -0.5)]),
-        np.column_stack([xs, np.full_like(xs, height - 0.5)]),
-        np.column_stack([np.full_like(ys, -0.5), ys]),
-        np.column_stack([np.full_like(ys, width - 0.5), ys]),
-        [[(width - 1) / 2, (height - 1) / 2]],
-    ])
+    border = np.concatenate([image_border(width, height, 33),
+                             [[(width - 1) / 2, (height - 1) / 2]]])
     back = np.column_stack([border, np.ones(len(border))]) @ np.linalg.inv(H).T
     with np.errstate(divide="ignore", invalid="ignore"):
         uv = back[:, :2] / back[:, 2:3]
@@ -1070,8 +1063,7 @@ def rectify_plane(
     if camera is not None:
         result.extra["camera"] = camera.to_dict()
     if report is not None:
-        doc = {"adjustment": solve_report(pts, mapping), **result.to_dict()}
-        write_text(report, json.dumps(doc, indent=2) + "\n", overwrite=options.overwrite)
+        write_report(report, pts, mapping, result, overwrite=options.overwrite)
     return result
 
 
@@ -1716,6 +1708,5 @@ def orthorectify(
     if camera is not None:
         result.extra["camera"] = camera.to_dict()
     if report is not None:
-        doc = {"adjustment": solve_report(pts, mapping), **result.to_dict()}
-        write_text(report, json.dumps(doc, indent=2) + "\n", overwrite=options.overwrite)
+        write_report(report, pts, mapping, result, overwrite=options.overwrite)
     return result

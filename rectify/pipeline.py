@@ -28,6 +28,7 @@ from rectify.warp import (
     DEFAULT_TILE,
     INTERPOLATIONS,
     OutputGrid,
+    image_border,
     parse_background,
     reduction_factor,
     warp_array,
@@ -38,6 +39,7 @@ __all__ = [
     "WarpResult",
     "fit_points",
     "solve_report",
+    "write_report",
     "default_resolution",
     "image_extent",
     "plan_grid",
@@ -161,6 +163,14 @@ def solve_report(pts: points_io.ControlPoints, mapping: ProjectiveMapping) -> di
     }
 
 
+def write_report(path: str | os.PathLike, pts: points_io.ControlPoints,
+                 mapping: ProjectiveMapping, result: WarpResult, *, overwrite: bool = False
+                 ) -> None:
+    """Write ``--report``: the adjustment (:func:`solve_report`) and what the warp did."""
+    doc = {"adjustment": solve_report(pts, mapping), **result.to_dict()}
+    write_text(path, json.dumps(doc, indent=2) + "\n", overwrite=overwrite)
+
+
 def _none_if_nan(v: np.ndarray):
     return None if not np.all(np.isfinite(v)) else [float(a) for a in v]
 
@@ -191,15 +201,7 @@ def image_extent(mapping: ProjectiveMapping, image_size: tuple[int, int], valid_
     to ``limit`` (the control points' box grown 4 times its size each way), because
     towards the horizon the footprint grows without bound.
     """
-    width, height = image_size
-    t = np.linspace(0.0, 1.0, 65)
-    xs, ys = -0.5 + t * width, -0.5 + t * height
-    border = np.concatenate([
-        np.column_stack([xs, np.full_like(xs, -0.5)]),
-        np.column_stack([xs, np.full_like(xs, height - 0.5)]),
-        np.column_stack([np.full_like(ys, -0.5), ys]),
-        np.column_stack([np.full_like(ys, width - 0.5), ys]),
-    ])
+    border = image_border(*image_size, 65)
     Hinv = np.linalg.inv(mapping.matrix)
     h = border @ Hinv[:, :2].T + Hinv[:, 2]
     obj = h[:, :2] / h[:, 2:3]
@@ -372,8 +374,7 @@ def rectify_file(
     if pts.qgis_rows is not None:
         result.extra["qgis_rows"] = pts.qgis_rows
     if report is not None:
-        doc = {"adjustment": solve_report(pts, mapping), **result.to_dict()}
-        write_text(report, json.dumps(doc, indent=2) + "\n", overwrite=options.overwrite)
+        write_report(report, pts, mapping, result, overwrite=options.overwrite)
     if overlay is not None:
         from rectify.overlay import draw_overlay
 

@@ -46,6 +46,7 @@ __all__ = [
     "reduction_factor",
     "translation",
     "prepare_source",
+    "image_border",
 ]
 
 INTERPOLATIONS = {
@@ -188,6 +189,20 @@ def _check_extent(extent) -> tuple[float, float, float, float]:
 
 
 # --------------------------------------------------------------------------- matrices
+
+
+def image_border(width: int, height: int, per_side: int) -> np.ndarray:
+    """(4 · per_side, 2) points ``(col, row)`` along the edges of an image's outer pixel
+    edges (the rectangle from ``(-0.5, -0.5)`` to ``(width - 0.5, height - 0.5)``):
+    top, bottom, left, right, ``per_side`` evenly spaced points each, corners included."""
+    t = np.linspace(0.0, 1.0, per_side)
+    xs, ys = -0.5 + t * width, -0.5 + t * height
+    return np.concatenate([
+        np.column_stack([xs, np.full_like(xs, -0.5)]),
+        np.column_stack([xs, np.full_like(xs, height - 0.5)]),
+        np.column_stack([np.full_like(ys, -0.5), ys]),
+        np.column_stack([np.full_like(ys, width - 0.5), ys]),
+    ])
 
 
 def translation(dx: float, dy: float) -> np.ndarray:
