@@ -58,7 +58,8 @@ After each step the other sequence's angles are computed from the attitude matri
 when the body passes over the vertical (``A41(ψ, θ, φ) = A41(ψ + π, π - θ, φ + π)``).
 The seed instead solves ``tan a = n / d`` by Newton's iteration started at the angle's
 previous value (:func:`rectify.rotation.atan3`). The solutions ``atan2(n, d) + kπ`` are
-spaced by π, and Newton from the previous value converges to the one nearest to it, so
+spaced by π, and Newton from the previous value, one time step away, converges to the
+one nearest to it (from within about 66° of a root it always does), so
 each angle moves on from where it was: no 2π and no π jumps, only the small change of
 one time step. The roots are taken one after the other, and each uses the cosine of the
 one before, which selects matching branches (see :class:`Simulator`).

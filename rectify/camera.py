@@ -50,7 +50,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from rectify import rotation
-from rectify.checks import number, positive
+from rectify.checks import below_right_angle, number, positive
 from rectify.errors import DegenerateError, InputError
 
 __all__ = [
@@ -101,16 +101,6 @@ def _size(value, name: str) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value <= 0:
         raise InputError(f"{name}: expected a positive integer, got {value!r}")
     return int(value)
-
-
-def _angle(value, name: str) -> float:
-    """An angle of a tilted viewplane: finite and strictly inside (-90°, 90°)."""
-    out = number(value, name)
-    if not abs(out) < math.pi / 2:
-        raise InputError(
-            f"{name}: expected an angle with |{name}| < 90° (π/2), got {math.degrees(out):.6g}°"
-        )
-    return out
 
 
 # --------------------------------------------------------------------------- camera
@@ -417,8 +407,8 @@ class TiltedViewplane:
     d: float
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "delta", _angle(self.delta, "delta"))
-        object.__setattr__(self, "epsilon", _angle(self.epsilon, "epsilon"))
+        object.__setattr__(self, "delta", below_right_angle(self.delta, "delta"))
+        object.__setattr__(self, "epsilon", below_right_angle(self.epsilon, "epsilon"))
         object.__setattr__(self, "d", positive(self.d, "d"))
 
     @property

@@ -7,7 +7,7 @@ import math
 
 from rectify.errors import InputError
 
-__all__ = ["number", "positive", "non_negative"]
+__all__ = ["number", "positive", "non_negative", "below_right_angle"]
 
 
 def number(value, name: str) -> float:
@@ -34,4 +34,13 @@ def non_negative(value, name: str) -> float:
     out = number(value, name)
     if out < 0.0:
         raise InputError(f"{name}: expected a non-negative number, got {out:g}")
+    return out
+
+
+def below_right_angle(value, name: str) -> float:
+    """``value`` (radians) as a finite float strictly inside (-π/2, π/2)."""
+    out = number(value, name)
+    if not abs(out) < math.pi / 2:
+        raise InputError(f"{name}: expected an angle with |{name}| < 90°, got "
+                         f"{math.degrees(out):.6g}°")
     return out

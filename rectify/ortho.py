@@ -252,7 +252,9 @@ class CameraEstimate:
         The seed's camera angles of ``C41 = Y(β) X(α) Z(γ)``, radians: elevation α
         (positive looking up), roll β, azimuth γ (counter-clockwise from north seen from
         above). At gimbal lock (looking straight up or down) β is 0 and γ carries the turn,
-        as in :func:`rectify.rotation.angles` and :meth:`rectify.camera.Camera.look_at`.
+        as in :func:`rectify.rotation.angles`; :meth:`rectify.camera.Camera.look_at`
+        chooses the other way (γ = 0, the roll carrying the turn), so a nadir camera made
+        by it comes back with other angles but the same matrix C41.
     fx, fy : float
         Focal lengths in pixels along the image columns and rows, > 0.
     principal_point : (float, float)
@@ -815,7 +817,10 @@ def check_plane_view(mapping: ProjectiveMapping, plane: Plane, at: Sequence[floa
         Seen edge-on, or from behind, or ``at`` beyond the horizon (behind the camera).
     """
     H = plane_homography(mapping, plane)
-    u, v = (float(t) for t in at)
+    at = np.asarray(at, dtype=np.float64)
+    if at.shape != (2,) or not np.all(np.isfinite(at)):
+        raise InputError(f"plane {plane.name}: expected a finite point (u, v), got {at.tolist()}")
+    u, v = float(at[0]), float(at[1])
     X = plane.to_object([[u, v]])
     if mapping.beyond_horizon(X)[0]:
         raise DegenerateError(
@@ -824,7 +829,7 @@ def check_plane_view(mapping: ProjectiveMapping, plane: Plane, at: Sequence[floa
         )
     g = _LineOfSight.of(mapping).toward(X)[0]
     sine = abs(float(plane.normal @ g)) / float(np.linalg.norm(g))
-    if sine < EDGE_ON_SINE:
+    if not sine >= EDGE_ON_SINE:
         raise DegenerateError(
             f"plane {plane.name} is seen edge-on (the line of sight meets it at "
             f"{math.degrees(math.asin(sine)):.2g}°, less than "

@@ -76,6 +76,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from rectify.checks import positive
 from rectify.errors import DegenerateError, HorizonError, InputError, RectifyError
 
 __all__ = ["BAARDA_CRITICAL", "AdjustmentReport", "ProjectiveMapping"]
@@ -939,8 +940,7 @@ class ProjectiveMapping:
         H = np.array(self.matrix, dtype=float)
         if H.shape not in ((3, 3), (3, 4)):
             raise InputError(f"expected a (3, 3) or (3, 4) matrix, got shape {H.shape}")
-        if not np.all(np.isfinite(H)):
-            raise InputError("the mapping matrix has non-finite elements")
+        _check_matrix_finite(H)
         if H[2, -1] != 1.0:
             raise InputError(
                 f"matrix[2, -1] must be 1 (use ProjectiveMapping.from_matrix), got {H[2, -1]!r}"
@@ -1037,8 +1037,9 @@ class ProjectiveMapping:
         _check_duplicates(f, "image", labels)
         if robust not in (None, "snooping", "ransac"):
             raise InputError(f"robust must be None, 'snooping' or 'ransac', got {robust!r}")
-        if not (math.isfinite(threshold) and threshold > 0):
-            raise InputError(f"threshold must be positive, got {threshold!r}")
+        threshold = positive(threshold, "threshold")
+        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
+            raise InputError(f"seed: expected an integer, got {seed!r}")
         _check_geometry(_Frame.of(x).apply(x), _Frame.of(f).apply(f), labels)
 
         inliers = np.ones(n, dtype=bool)
@@ -1090,8 +1091,9 @@ class ProjectiveMapping:
             not exist), or the matrix is singular (rank below 3).
         """
         H = np.array(matrix, dtype=float)
-        if H.shape not in ((3, 3), (3, 4)) or not np.all(np.isfinite(H)):
-            raise InputError(f"expected a finite (3, 3) or (3, 4) matrix, got shape {H.shape}")
+        if H.shape not in ((3, 3), (3, 4)):
+            raise InputError(f"expected a (3, 3) or (3, 4) matrix, got shape {H.shape}")
+        _check_matrix_finite(H)
         last = H[2, -1]
         with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
             scaled = H / last
@@ -1230,6 +1232,13 @@ class ProjectiveMapping:
             "front_sign": self.front_sign,
             "report": None if self.report is None else self.report.to_dict(),
         }
+
+
+def _check_matrix_finite(H: np.ndarray) -> None:
+    bad = np.argwhere(~np.isfinite(H))
+    if bad.size:
+        i, j = (int(v) for v in bad[0])
+        raise InputError(f"expected a finite mapping matrix, element [{i}, {j}] is {H[i, j]}")
 
 
 def _weights(weights: Any, n: int, labels: _Labels) -> np.ndarray:

@@ -268,6 +268,10 @@ def angles(sequence: str, R) -> tuple[float, ...]:
     """
     axes = _parse(sequence, max_len=3)
     R = _check_rotation(R)
+    # the nearest orthonormal matrix (polar factor): a matrix accepted with a small
+    # orthonormality error is still a rotation of any three-axis form
+    U, _, Vt = np.linalg.svd(R)
+    R = U @ Vt
     M = R.T  # active form: M = Rot_1(a1) @ Rot_2(a2) @ Rot_3(a3)
     if len(axes) == 1:
         result: tuple[float, ...] = (_active_angle(M, axes[0]),)
@@ -329,8 +333,12 @@ def linearized(sequence: str, angles: Sequence[float]) -> np.ndarray:
     order.
     """
     axes = _parse(sequence)
-    if len(angles) != len(axes):
-        raise InputError(f"sequence {sequence!r} needs {len(axes)} angles, got {len(angles)}")
+    try:
+        n_angles = len(angles)
+    except TypeError:
+        raise InputError(f"expected {len(axes)} angles for {sequence!r}, got {angles!r}") from None
+    if n_angles != len(axes):
+        raise InputError(f"sequence {sequence!r} needs {len(axes)} angles, got {n_angles}")
     w = np.zeros(3)
     for axis, angle in zip(axes, angles):
         w[axis] += float(_finite(angle, "angle"))
@@ -512,13 +520,13 @@ def atan3(n: float, d: float, previous: float) -> float:
 
         a ← a - (d sin a - n cos a) / (d cos a + n sin a)
 
-    The zeros of ``g`` are ``atan2(n, d) + kπ``; started within a quarter turn of one,
-    Newton converges to it, so the result moves continuously with ``n`` and ``d`` and
-    never jumps by 2π at ±π (it may differ from ``atan2`` by a multiple of π, which is
-    what keeps a converted Euler angle continuous). The seed takes three steps; this
-    iterates to convergence (at most 8 steps, enough from any start within 45°) and falls
-    back to the branch of ``atan2(n, d) + kπ`` nearest ``previous`` if Newton does not
-    settle. With ``n = d = 0`` there is no information and ``previous`` is returned.
+    The zeros of ``g`` are ``atan2(n, d) + kπ``; started within about 66° of one, Newton
+    converges to it, so the result moves continuously with ``n`` and ``d`` and never
+    jumps by 2π at ±π (it may differ from ``atan2`` by a multiple of π, which is what
+    keeps a converted Euler angle continuous). The seed takes three steps; this iterates
+    to convergence (at most 8 steps) and, where Newton does not settle on the branch of
+    ``atan2(n, d) + kπ`` nearest ``previous`` (a start further away), takes that branch.
+    With ``n = d = 0`` there is no information and ``previous`` is returned.
     """
     n, d, a = float(n), float(d), float(previous)
     if not (np.isfinite(n) and np.isfinite(d) and np.isfinite(a)):

@@ -117,11 +117,11 @@ import numpy as np
 
 from rectify import raster, rotation
 from rectify.camera import PixelFrame, TiltedViewplane, unroll_matrix
-from rectify.checks import number, positive
+from rectify.checks import below_right_angle, number, positive
 from rectify.errors import DegenerateError, HorizonError, InputError, OutputError
 from rectify.files import check_writable, write_text
 from rectify.pipeline import WarpOptions, WarpResult, check_output, warp_file
-from rectify.warp import OutputGrid
+from rectify.warp import OutputGrid, apply_homography
 
 __all__ = [
     "VanishingPoint",
@@ -149,19 +149,14 @@ DETECT_SIZE = 2048
 #: kernel reaches the background (OpenCV's cubic and Lanczos-4 kernels span 4 and 8 taps).
 _CROP_INSET = {"nearest": 0.0, "linear": 0.0, "cubic": 2.0, "lanczos": 4.0}
 
+#: LSD's own resampling scale (its default; the LSD paper's choice against staircase edges).
+_LSD_SCALE = 0.8
+
 #: Segments refined at a time (bounds the memory of the intensity profiles).
 _REFINE_CHUNK = 256
 
 
 # --------------------------------------------------------------------------- validation
-
-
-def _below_90(value, name: str) -> float:
-    out = number(value, name)
-    if not abs(out) < math.pi / 2:
-        raise InputError(f"{name}: expected an angle with |{name}| < 90°, got "
-                         f"{math.degrees(out):.6g}°")
-    return out
 
 
 def _check_strength(strength) -> float:
@@ -180,8 +175,14 @@ def _check_segments(segments) -> np.ndarray:
     if seg.ndim != 2 or seg.shape[1] != 4:
         raise InputError(f"segments: expected an (N, 4) array of col1, row1, col2, row2, got "
                          f"shape {seg.shape}")
-    if not np.all(np.isfinite(seg)):
-        raise InputError("segments: expected finite coordinates")
+    bad = np.flatnonzero(~np.all(np.isfinite(seg), axis=1))
+    if bad.size:
+        raise InputError(f"segments: expected finite coordinates, segment {bad[0]} is "
+                         f"{seg[bad[0]].tolist()}")
+    short = np.flatnonzero(np.hypot(seg[:, 2] - seg[:, 0], seg[:, 3] - seg[:, 1]) < 1e-9)
+    if short.size:
+        raise InputError(f"segments: segment {short[0]} has no length: "
+                         f"{seg[short[0]].tolist()}")
     return seg
 
 
@@ -228,19 +229,14 @@ def correction_homography(frame: PixelFrame, tilt: float, roll: float = 0.0, pan
     InputError
         Non-finite values, |tilt| or |pan| >= π/2, strength outside [0, 1], aspect <= 0.
     """
-    tilt = _below_90(tilt, "tilt")
+    tilt = below_right_angle(tilt, "tilt")
     roll = number(roll, "roll")
-    pan = _below_90(pan, "pan")
+    pan = below_right_angle(pan, "pan")
     s = _check_strength(strength)
     a = _check_aspect(aspect)
     tilted = TiltedViewplane(-s * tilt, s * pan, frame.d)
     scale = np.diag([1.0, 1.0 / a, 1.0])
     return frame.inverse_matrix @ unroll_matrix(roll).T @ tilted.inverse_matrix @ scale
-
-
-def _apply(H: np.ndarray, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    h = np.column_stack([pts, np.ones(len(pts))]) @ H.T
-    return h[:, :2] / h[:, 2:3], h[:, 2]
 
 
 def _corners(width: float, height: float, inset: float, edges: bool) -> np.ndarray:
@@ -355,7 +351,7 @@ def corrected_grid(image_from_corrected: np.ndarray, frame: PixelFrame, *, crop:
     corrected_from_image = np.linalg.inv(H)
     w_img, h_img = frame.width, frame.height
     edges = _corners(w_img, h_img, 0.0, edges=True)
-    quad, weight = _apply(corrected_from_image, edges)
+    quad, weight = apply_homography(corrected_from_image, edges)
     # forward weight: H @ [quad, 1] = [corner, 1] / weight, so E(quad) = 1 / weight
     if np.any(weight <= 0.0):
         line = corrected_from_image[2]
@@ -370,7 +366,8 @@ def corrected_grid(image_from_corrected: np.ndarray, frame: PixelFrame, *, crop:
         inset = _CROP_INSET.get(interp, 0.0)
         if 2 * inset >= min(w_img, h_img) - 1:
             raise DegenerateError(f"the image ({w_img} x {h_img} px) is too small to crop")
-        valid, _ = _apply(corrected_from_image, _corners(w_img, h_img, inset, edges=False))
+        inner = _corners(w_img, h_img, inset, edges=False)
+        valid, _ = apply_homography(corrected_from_image, inner)
         x0, y0, x1, y1 = largest_rectangle(valid)
         nx, ny = math.floor(x1 - x0 + 1e-9) + 1, math.floor(y1 - y0 + 1e-9) + 1
         first_x = x0 + 0.5 * ((x1 - x0) - (nx - 1))
@@ -381,7 +378,7 @@ def corrected_grid(image_from_corrected: np.ndarray, frame: PixelFrame, *, crop:
         grid = OutputGrid.from_resolution((lo[0], lo[1], hi[0], hi[1]), 1.0)
     xmin, ymin, xmax, ymax = grid.extent
     box = np.array([[xmin, ymin], [xmax, ymin], [xmax, ymax], [xmin, ymax]])
-    _, e = _apply(H, box)
+    _, e = apply_homography(H, box)
     if np.any(e <= 0.0):
         raise HorizonError(
             "the correction's horizon falls inside the output, which would show what lies "
@@ -474,11 +471,15 @@ def detect_segments(pixels: np.ndarray, *, detect_size: int = DETECT_SIZE,
     while max(w, h) > detect_size * factor:
         factor *= 2
     small = _reduce(grey, factor)
-    lsd = cv2.createLineSegmentDetector(cv2.LSD_REFINE_STD)
+    lsd = cv2.createLineSegmentDetector(cv2.LSD_REFINE_STD, _LSD_SCALE)
     found = lsd.detect(np.clip(np.rint(small), 0, 255).astype(np.uint8))[0]
     if found is None:
         return np.zeros((0, 4))
-    seg = found.reshape(-1, 4).astype(np.float64) * factor + (factor - 1) / 2.0
+    # LSD smooths and resamples by its scale s and divides its coordinates by s, which
+    # with pixel centres at integers is off by 0.5 - 0.5 / s: add that back, then undo
+    # the reduction by ``factor`` the same way (c = (c_small + 0.5) factor - 0.5)
+    seg = found.reshape(-1, 4).astype(np.float64) + (0.5 / _LSD_SCALE - 0.5)
+    seg = seg * factor + (factor - 1) / 2.0
     length = np.hypot(seg[:, 2] - seg[:, 0], seg[:, 3] - seg[:, 1])
     seg = seg[length >= min_length * math.hypot(w, h)]
     if refine and len(seg):
@@ -1016,7 +1017,7 @@ def estimate_angles(pixels: np.ndarray, frame: PixelFrame, *, pan: bool = False,
     seg = detect_segments(pixels, detect_size=detect_size)
     vertical = None
     if known:
-        tilt, roll = _below_90(tilt, "tilt"), number(roll, "roll")
+        tilt, roll = below_right_angle(tilt, "tilt"), number(roll, "roll")
     else:
         vertical = vertical_vanishing_point(seg, frame, seed=seed)
         tilt, roll = angles_from_vanishing_point(vertical, frame)
@@ -1251,8 +1252,8 @@ def correct_file(image_path, out, *, tilt=None, roll=0.0, pan=None, auto=False,
     auto_pan = isinstance(pan, str)
     if auto_pan and pan != "auto":
         raise InputError(f"pan: expected an angle or 'auto', got {pan!r}")
-    pan_value = 0.0 if pan is None or auto_pan else _below_90(pan, "pan")
-    tilt_value = None if tilt is None else _below_90(tilt, "tilt")
+    pan_value = 0.0 if pan is None or auto_pan else below_right_angle(pan, "pan")
+    tilt_value = None if tilt is None else below_right_angle(tilt, "tilt")
     roll_value = number(roll, "roll")
     strength = _check_strength(strength)
     aspect = _check_aspect(aspect)

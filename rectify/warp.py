@@ -47,6 +47,7 @@ __all__ = [
     "translation",
     "prepare_source",
     "image_border",
+    "apply_homography",
 ]
 
 INTERPOLATIONS = {
@@ -210,7 +211,7 @@ def translation(dx: float, dy: float) -> np.ndarray:
     return np.array([[1.0, 0.0, dx], [0.0, 1.0, dy], [0.0, 0.0, 1.0]])
 
 
-def _apply(H: np.ndarray, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def apply_homography(H: np.ndarray, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Apply a 3x3 homography to (N, 2) points; returns the points and their weights ``w``."""
     h = pts @ H[:, :2].T + H[:, 2]
     w = h[:, 2]
@@ -248,7 +249,7 @@ def reduction_factor(image_from_grid: np.ndarray, shape: tuple[int, int], max_fa
     h, w = shape
     jj, ii = np.meshgrid(np.linspace(0, w - 1, 9), np.linspace(0, h - 1, 9))
     pts = np.column_stack([jj.ravel(), ii.ravel()])
-    img, weight = _apply(image_from_grid, pts)
+    img, weight = apply_homography(image_from_grid, pts)
     ok = weight * valid_sign > 0
     if not ok.any():
         return 1
@@ -366,7 +367,7 @@ def warp_array(
         H_tile = H @ translation(c0, r0)
         corners = np.array([[0, 0], [c1 - c0 - 1, 0], [0, r1 - r0 - 1],
                             [c1 - c0 - 1, r1 - r0 - 1]], dtype=np.float64)
-        pts, w = _apply(H_tile, corners)
+        pts, w = apply_homography(H_tile, corners)
         inside = w * valid_sign > 0
         if not inside.any():
             block[...] = fill

@@ -117,6 +117,8 @@ def test_plane_view_front_behind_edge_on(building):
     height = ortho.recover_camera(mapping).position[2]
     with pytest.raises(DegenerateError, match="edge-on"):
         ortho.check_plane_view(mapping, ortho.Plane.axis("z", height), (6.0, -5.0))
+    with pytest.raises(InputError, match=r"expected a finite point \(u, v\), got \[nan, 1.0\]"):
+        ortho.check_plane_view(mapping, ortho.Plane.parse("y=0"), (np.nan, 1.0))
 
 
 @pytest.mark.parametrize("name", ["south", "east"])

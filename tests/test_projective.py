@@ -584,7 +584,8 @@ BAD_INPUT = {
         SQUARE, PHOTO, {"robust": "lmeds"}, InputError, r"robust must be None, 'snooping'",
     ),
     "threshold": (
-        SQUARE, PHOTO, {"robust": "ransac", "threshold": 0}, InputError, r"threshold must be",
+        SQUARE, PHOTO, {"robust": "ransac", "threshold": 0}, InputError,
+        r"threshold: expected a positive number, got 0$",
     ),
 }  # fmt: skip
 
@@ -878,3 +879,12 @@ def test_import_does_not_load_scipy_or_scikit_image():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
+
+
+def test_non_finite_matrix_element_is_named():
+    H = np.eye(3)
+    H[1, 2] = np.nan
+    with pytest.raises(InputError, match=r"element \[1, 2\] is nan"):
+        ProjectiveMapping.from_matrix(H)
+    with pytest.raises(InputError, match=r"element \[1, 2\] is nan"):
+        ProjectiveMapping(H)

@@ -226,7 +226,7 @@ def test_two_axis_form_is_checked():
     st.floats(-3.14, 3.14), st.floats(-1.5, 1.5), st.floats(-3.14, 3.14),
     st.sampled_from(["zyx", "zxy", "xyz", "yzx"]),
 )
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=200, deadline=None, derandomize=True)
 def test_property_angles_inverse_of_matrix(a, b, c, seq):
     back = rotation.angles(seq, rotation.matrix(seq, (a, b, c)))
     np.testing.assert_allclose(back, (a, b, c), atol=1e-8)
@@ -392,3 +392,13 @@ def test_bad_input(call, match):
 def test_errors_are_value_errors():
     with pytest.raises(ValueError):
         rotation.matrix("q", (0,))
+
+
+def test_angles_of_a_nearly_orthonormal_matrix():
+    """A matrix accepted with a small orthonormality error is read as the nearest
+    rotation, in any three-axis form."""
+    R = rotation.matrix("zxy", (0.3, 0.2, 0.4))
+    P = R.copy()
+    P[0, 0] += 5e-7
+    np.testing.assert_allclose(rotation.angles("zxy", P), (0.3, 0.2, 0.4), atol=1e-6)
+    np.testing.assert_allclose(rotation.matrix("xyz", rotation.angles("xyz", P)), R, atol=1e-6)

@@ -643,3 +643,20 @@ def test_sample_facade_looking_up(tmp_path):
     assert auto.roll_deg == pytest.approx(cam["beta_deg"], abs=0.5)
     out = read(auto.warp.output)
     assert p90(vertical_deviations(out, out[..., 3])) <= 0.5
+
+
+def test_segments_without_length_are_refused():
+    frame = PixelFrame(400, 300, 500.0)
+    segs = np.array([[10.0, 10, 12, 200], [100.0, 100, 100, 100]])
+    with pytest.raises(InputError, match=r"segment 1 has no length: \[100.0, 100.0, 100.0"):
+        vt.vertical_vanishing_point(segs, frame)
+
+
+def test_detected_segments_are_in_pixel_centre_coordinates():
+    """A step edge between columns 199 and 200 lies at col 199.5, at every reduction."""
+    img = np.zeros((400, 400), np.uint8)
+    img[:, 200:] = 200
+    for detect_size in (400, 200, 100):
+        seg = vt.detect_segments(img, detect_size=detect_size, refine=False, min_length=0.1)
+        longest = seg[np.argmax(np.hypot(seg[:, 2] - seg[:, 0], seg[:, 3] - seg[:, 1]))]
+        assert abs(longest[0] - 199.5) < 0.04 and abs(longest[2] - 199.5) < 0.04
