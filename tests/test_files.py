@@ -1,9 +1,18 @@
 """Atomic output files: nothing partial, nothing overwritten, leftovers recognised."""
 
+import os
+import stat
+
 import pytest
 
 from rectify.errors import OutputError
-from rectify.files import atomic_output, remove_leftovers, write_text
+from rectify.files import (
+    atomic_output,
+    check_distinct,
+    remove_leftovers,
+    temporary_name,
+    write_text,
+)
 
 
 def test_atomic_output_leaves_nothing_on_failure(tmp_path):
@@ -35,10 +44,37 @@ def test_missing_folder_and_folder_target(tmp_path):
 
 def test_remove_leftovers_matches_only_its_own_temporaries(tmp_path):
     target = tmp_path / "map.tif"
-    mine = [tmp_path / ".map.abcd1234.tif", tmp_path / ".map.zz__yy00.tif"]
-    others = [tmp_path / ".map.abc.tif", tmp_path / ".map.abcd1234.png",
-              tmp_path / ".mapx.abcd1234.tif", tmp_path / "map.tif"]
+    mine = [temporary_name(target) for _ in range(2)]
+    others = [tmp_path / ".map.abcd1234.tif",  # a user's hidden file of the old shape
+              tmp_path / ".rectify-tmp.map.ABCD1234.tif",  # not the temporary alphabet
+              tmp_path / ".rectify-tmp.map.abc.tif",
+              tmp_path / ".rectify-tmp.map.abcd1234.png",
+              tmp_path / ".rectify-tmp.mapx.abcd1234.tif", tmp_path / "map.tif"]
     for p in mine + others:
         p.write_bytes(b"x")
     assert remove_leftovers(target) == 2
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(p.name for p in others)
+
+
+def test_new_files_follow_the_umask_and_replaced_files_keep_their_mode(tmp_path):
+    old = os.umask(0o022)
+    try:
+        new = write_text(tmp_path / "new.txt", "x")
+        assert stat.S_IMODE(new.stat().st_mode) == 0o644
+        kept = tmp_path / "kept.txt"
+        kept.write_text("old")
+        os.chmod(kept, 0o664)
+        write_text(kept, "new", overwrite=True)
+        assert stat.S_IMODE(kept.stat().st_mode) == 0o664
+    finally:
+        os.umask(old)
+
+
+def test_outputs_distinct_from_inputs_and_each_other(tmp_path):
+    img = tmp_path / "a.jpg"
+    img.write_bytes(b"x")
+    check_distinct([img, None], [tmp_path / "o.png", None, tmp_path / "o.json"])
+    with pytest.raises(OutputError, match=r"a\.jpg: is an input of this command"):
+        check_distinct([img], [tmp_path / "sub" / ".." / "a.jpg"])
+    with pytest.raises(OutputError, match=r"o\.png: is given for two outputs"):
+        check_distinct([img], [tmp_path / "o.png", tmp_path / "o.png"])
