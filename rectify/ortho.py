@@ -80,7 +80,6 @@ from rectify import points as points_io
 from rectify import raster, rotation
 from rectify.camera import Camera, PixelFrame
 from rectify.errors import DegenerateError, FileFormatError, InputError
-from rectify.files import check_writable
 from rectify.pipeline import (
     WarpOptions,
     WarpResult,
@@ -1044,9 +1043,7 @@ def rectify_plane(
         The output (or report, world file) exists without ``overwrite``.
     """
     image_path = Path(image_path)
-    check_output(image_path, out, options)
-    if report is not None:
-        check_writable(report, options.overwrite)
+    check_output(image_path, out, options, inputs=(points_path,), extras=(report,))
     pts, mapping = _read_3d_points(points_path, refine, robust)
     used = pts.used().object
     if isinstance(plane, str):
@@ -1681,9 +1678,9 @@ def orthorectify(
         Existing output without ``overwrite``; an output larger than the limit.
     """
     image_path = Path(image_path)
-    check_output(image_path, out, options)
-    if report is not None:
-        check_writable(report, options.overwrite)
+    check_output(image_path, out, options, inputs=(points_path, dem_path,
+                                                   raster.world_file_path(dem_path)),
+                 extras=(report,))
     dem = Dem.read(dem_path, nodata=nodata)
     pts, mapping = _read_3d_points(points_path, refine, robust)
     image_size = raster.image_size(image_path, ignore_exif=options.ignore_exif)

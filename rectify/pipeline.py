@@ -21,7 +21,7 @@ import numpy as np
 from rectify import points as points_io
 from rectify import raster
 from rectify.errors import DegenerateError, InputError, OutputError
-from rectify.files import check_writable, write_text
+from rectify.files import check_distinct, check_writable, write_text
 from rectify.projective import ProjectiveMapping
 from rectify.warp import (
     DEFAULT_MAX_PIXELS,
@@ -254,22 +254,34 @@ def plan_grid(
 # --------------------------------------------------------------------------- warping
 
 
-def check_output(image_path: str | os.PathLike, out: str | os.PathLike,
-                 options: WarpOptions) -> None:
-    """Refuse an output before any work: the input itself, an existing file without
-    ``overwrite`` (also the world file), a missing folder, alpha in a format without it."""
-    image_path, out = Path(image_path), Path(out)
-    if out.resolve() == image_path.resolve():
-        raise OutputError(f"{out}: the output may not be the input image")
-    check_writable(out, options.overwrite)
+def check_output(image_path: str | os.PathLike, out: str | os.PathLike | None,
+                 options: WarpOptions, *, inputs=(), extras=(), crs: str | None = None
+                 ) -> None:
+    """Refuse the outputs of a command before any work.
+
+    The output image ``out`` (None for a dry run), its world file and ``.prj`` (with
+    ``options.world_file``; the ``.prj`` when there is a ``crs``) and the ``extras``
+    (report, overlay; None entries ignored) must differ from the image, the other
+    ``inputs`` and each other, and may exist only with ``overwrite``; the folders must be
+    writable; ``--background transparent`` needs a format with alpha.
+    """
+    image_path = Path(image_path)
+    outputs = [] if out is None else [Path(out)]
+    if out is not None and options.world_file:
+        outputs.append(raster.world_file_path(out))
+        if crs:
+            outputs.append(Path(out).with_suffix(".prj"))
+    outputs += [Path(p) for p in extras if p is not None]
+    check_distinct([image_path, *inputs], outputs)
+    for path in outputs:
+        check_writable(path, options.overwrite)
     background = parse_background(options.background)
-    if background == "transparent" and out.suffix.lower() not in _ALPHA_FORMATS:
+    if (out is not None and background == "transparent"
+            and Path(out).suffix.lower() not in _ALPHA_FORMATS):
         raise OutputError(
             f"{out}: --background transparent needs a format with alpha "
-            f"({', '.join(_ALPHA_FORMATS)}), not {out.suffix or 'no extension'}"
+            f"({', '.join(_ALPHA_FORMATS)}), not {Path(out).suffix or 'no extension'}"
         )
-    if options.world_file:
-        check_writable(raster.world_file_path(out), options.overwrite)
 
 
 def warp_file(
@@ -301,7 +313,7 @@ def warp_file(
     """
     image_path, out = Path(image_path), Path(out)
     grid.check_size(options.max_pixels)
-    check_output(image_path, out, options)
+    check_output(image_path, out, options, crs=crs)
     image_from_grid = np.asarray(object_to_image, dtype=np.float64) @ grid.object_from_grid
     factor = 1
     if options.antialias and options.interp != "nearest":
@@ -357,9 +369,8 @@ def rectify_file(
             f"{points_path}: the control points have 3D object coordinates; use "
             "`rectify ortho` to rectify onto a plane or a terrain"
         )
-    for extra in (report, overlay):
-        if extra is not None:
-            check_writable(extra, options.overwrite)
+    check_output(image_path, out, options, inputs=(points_path,), extras=(report, overlay),
+                 crs=pts.crs)
     mapping = fit_points(pts, refine=refine, robust=robust)
     sign = float(mapping.front_sign)
     image_size = None

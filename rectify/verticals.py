@@ -119,7 +119,7 @@ from rectify import raster, rotation
 from rectify.camera import PixelFrame, TiltedViewplane, unroll_matrix
 from rectify.checks import below_right_angle, number, positive
 from rectify.errors import DegenerateError, HorizonError, InputError, OutputError
-from rectify.files import check_writable, write_text
+from rectify.files import write_text
 from rectify.pipeline import WarpOptions, WarpResult, check_output, warp_file
 from rectify.warp import OutputGrid, apply_homography
 
@@ -1257,12 +1257,9 @@ def correct_file(image_path, out, *, tilt=None, roll=0.0, pan=None, auto=False,
     roll_value = number(roll, "roll")
     strength = _check_strength(strength)
     aspect = _check_aspect(aspect)
-    if not dry_run:
-        if out is None:
-            raise InputError("expected an output image (or a dry run)")
-        check_output(image_path, out, options)
-    if report is not None:
-        check_writable(report, options.overwrite)
+    if not dry_run and out is None:
+        raise InputError("expected an output image (or a dry run)")
+    check_output(image_path, None if dry_run else out, options, extras=(report,))
 
     width, height = raster.image_size(image_path, ignore_exif=options.ignore_exif)
     f_px, f_source = focal_length(image_path, width, height, focal_px=focal_px,

@@ -458,3 +458,37 @@ def test_solve_3d_points_recovers_the_camera(tmp_path, runner):
     assert got["focal_px"] == pytest.approx(2400.0, rel=1e-9)
     r = invoke(runner, "solve", pts)
     assert "camera at (30.0000, -40.0000, 8.0000)" in r.stdout
+
+
+@pytest.mark.parametrize("which", ["report-is-image", "overlay-is-points", "report-is-output",
+                                   "overlay-is-report"])
+def test_outputs_may_not_be_inputs_or_each_other(tmp_path, runner, good, which):
+    img, pts, _, _ = good
+    out = tmp_path / "o.png"
+    extra = {
+        "report-is-image": ["--report", img],
+        "overlay-is-points": ["--overlay", pts],
+        "report-is-output": ["--report", out],
+        "overlay-is-report": ["--report", tmp_path / "r.json", "--overlay", tmp_path / "r.json"],
+    }[which]
+    before = {p: p.read_bytes() for p in (img, pts)}
+    match = "is an input of this command" if "is-image" in which or "points" in which \
+        else "is given for two outputs"
+    _bad(runner, tmp_path, ["warp", img, pts, "-o", out, "--overwrite", *extra], match)
+    assert {p: p.read_bytes() for p in (img, pts)} == before
+
+
+def test_existing_prj_stops_before_anything_is_written(tmp_path, runner):
+    """A .prj that may not be replaced is found before the image and world file are
+    written: all or nothing."""
+    tex = smooth_texture(60, 80, seed=2)
+    H = np.array([[2.0, 0, 10.0], [0, -2.0, 150.0], [0, 0, 1.0]])
+    scene = PlaneScene(H, tex, 1.0, (200, 180))
+    obj, im = scene.control_points(5)
+    cp = points_io.ControlPoints(image=im, object=obj, crs='LOCAL_CS["site"]')
+    points_io.write(cp, tmp_path / "m.points")
+    img = tmp_path / "m.png"
+    cv2.imwrite(str(img), scene.image)
+    (tmp_path / "o.prj").write_text("old\n")
+    _bad(runner, tmp_path, ["warp", img, tmp_path / "m.points", "-o", tmp_path / "o.png",
+                            "--world-file"], "o.prj: exists already")
