@@ -252,10 +252,9 @@ def _bad(runner, tmp_path, args, match, code=1):
     r = invoke(runner, *args)
     assert r.exit_code == code, (r.exit_code, r.stdout, r.stderr)
     lines = r.stderr.strip().splitlines()
-    if code == 1:
-        assert len(lines) == 1 and lines[0].startswith("error: "), r.stderr
-        assert match in lines[0], lines[0]
-        assert "Traceback" not in r.stderr
+    assert len(lines) == 1 and lines[0].startswith("error: "), r.stderr
+    assert match in lines[0], lines[0]
+    assert "Traceback" not in r.stderr
     assert set(tmp_path.iterdir()) == before, "an output file appeared"
 
 
@@ -350,9 +349,12 @@ def test_3d_points_point_to_ortho(tmp_path, runner, good):
 def test_usage_error_exit_2(tmp_path, runner, good):
     img, pts, _, _ = good
     _bad(runner, tmp_path, ["warp", img, pts, "-o", tmp_path / "o.png", "--size", "abc"],
-         "", code=2)
+         "Invalid value for --size: expected W or WxH", code=2)
     _bad(runner, tmp_path, ["warp", img, pts, "-o", tmp_path / "o.png", "--size", "10",
-                            "--resolution", "1"], "", code=2)
+                            "--resolution", "1"], "not both", code=2)
+    _bad(runner, tmp_path, ["warp", img, pts, "-o", tmp_path / "o.png", "--max-pixels", "nan"],
+         "--max-pixels: expected a positive number of megapixels, got nan", code=2)
+    _bad(runner, tmp_path, ["warp", img, pts], "Missing option '--output'", code=2)
 
 
 def test_console_script_no_traceback(tmp_path, good):
@@ -492,3 +494,27 @@ def test_existing_prj_stops_before_anything_is_written(tmp_path, runner):
     (tmp_path / "o.prj").write_text("old\n")
     _bad(runner, tmp_path, ["warp", img, tmp_path / "m.points", "-o", tmp_path / "o.png",
                             "--world-file"], "o.prj: exists already")
+
+
+def test_unexpected_exception_is_one_line(tmp_path, runner, good, monkeypatch):
+    """A defect inside the library still gives one line (and the traceback with --debug)."""
+    import rectify.pipeline
+
+    def broken(*args, **kwargs):
+        raise ZeroDivisionError("division by zero")
+
+    img, pts, _, _ = good
+    monkeypatch.setattr(rectify.pipeline, "rectify_file", broken)
+    _bad(runner, tmp_path, ["warp", img, pts, "-o", tmp_path / "o.png"],
+         "internal error: ZeroDivisionError: division by zero (run with --debug")
+
+
+def test_numpy_warnings_do_not_break_the_one_line(tmp_path):
+    pts = tmp_path / "huge.csv"
+    pts.write_text("col,row,x,y\n" + "".join(
+        f"{c},{r},{x}e300,{y}e300\n" for c, r, x, y in
+        [(0, 0, 1, 1), (100, 0, 9, 1.5), (100, 100, 8, 7), (0, 100, 1.2, 9), (50, 50, 5, 5)]))
+    p = subprocess.run([sys.executable, "-m", "rectify", "solve", str(pts)], capture_output=True,
+                       text=True)
+    assert p.returncode == 1
+    assert p.stderr.startswith("error: ") and len(p.stderr.strip().splitlines()) == 1, p.stderr

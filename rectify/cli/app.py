@@ -1,15 +1,26 @@
 """The typer app and its error handling.
 
-Library errors (:class:`rectify.errors.RectifyError`) and OS errors become one
-``error: …`` line on stderr and exit code 1; typer's usage errors keep exit code 2; a
-traceback is shown only with ``--debug``. Commands import the library inside their
-functions so that ``rectify --help`` starts fast (see :mod:`rectify.cli` for plain help).
+Every error is one line on stderr starting ``error:``: library errors
+(:class:`rectify.errors.RectifyError`) and OS errors exit with code 1, usage errors
+(bad options, typer's checks) with code 2, Ctrl-C with 130, and anything unexpected is
+reported as an internal error (exit 1). Warnings of numpy and OpenCV are not printed. A
+traceback and warnings are shown only with ``--debug``. Commands import the library
+inside their functions so that ``rectify --help`` starts fast (see :mod:`rectify.cli`
+for plain help).
 """
 
 from __future__ import annotations
 
+import sys
+import warnings
+
 import typer
 from typer.core import TyperGroup
+
+try:  # typer 0.28 vendors click
+    from typer._click.exceptions import ClickException, NoArgsIsHelpError, UsageError
+except ImportError:  # pragma: no cover - older typer uses click itself
+    from click.exceptions import ClickException, NoArgsIsHelpError, UsageError
 
 from rectify import __version__
 from rectify.errors import RectifyError
@@ -18,21 +29,65 @@ _state = {"debug": False}
 
 
 class _Group(TyperGroup):
-    """Turns library and OS errors into one ``error:`` line and exit code 1."""
+    """Turns every error into one ``error:`` line and its exit code."""
 
-    def invoke(self, ctx):
+    def main(self, *args, standalone_mode: bool = True, **kwargs):
         try:
-            return super().invoke(ctx)
-        except (RectifyError, OSError) as exc:
-            if _state["debug"]:
+            rv = super().main(*args, standalone_mode=False, **kwargs)
+        except NoArgsIsHelpError as exc:  # `rectify` alone: the help, as click shows it
+            if not standalone_mode:
                 raise
-            typer.echo(f"error: {error_message(exc)}", err=True)
-            ctx.exit(1)
-        except KeyboardInterrupt:
-            if _state["debug"]:
+            typer.echo(exc.format_message(), err=True)
+            sys.exit(exc.exit_code)
+        except ClickException as exc:  # usage errors: exit code 2
+            if not standalone_mode:
+                raise
+            hint = ""
+            if isinstance(exc, UsageError) and exc.ctx is not None:
+                hint = f" (see '{exc.ctx.command_path} --help')"
+            typer.echo(f"error: {exc.format_message()}{hint}", err=True)
+            sys.exit(exc.exit_code)
+        except typer.Abort:
+            if not standalone_mode:
                 raise
             typer.echo("error: interrupted", err=True)
-            ctx.exit(130)
+            sys.exit(130)
+        if standalone_mode:
+            sys.exit(rv if isinstance(rv, int) else 0)
+        return rv
+
+    def invoke(self, ctx):
+        debug = "--debug" in sys.argv[1:] or _state["debug"]
+        with warnings.catch_warnings():
+            if not debug:
+                warnings.simplefilter("ignore")
+            try:
+                return super().invoke(ctx)
+            except (ClickException, typer.Exit, typer.Abort):
+                raise
+            except (RectifyError, OSError) as exc:
+                if _state["debug"]:
+                    raise
+                typer.echo(f"error: {error_message(exc)}", err=True)
+                ctx.exit(1)
+            except KeyboardInterrupt:
+                if _state["debug"]:
+                    raise
+                typer.echo("error: interrupted", err=True)
+                ctx.exit(130)
+            except MemoryError:
+                if _state["debug"]:
+                    raise
+                typer.echo("error: not enough memory for this job (try a coarser --resolution "
+                           "or a smaller --extent)", err=True)
+                ctx.exit(1)
+            except Exception as exc:  # a defect of rectify: still one line, no traceback
+                if _state["debug"]:
+                    raise
+                typer.echo(f"error: internal error: {type(exc).__name__}: "
+                           f"{error_message(exc)} (run with --debug for the traceback)",
+                           err=True)
+                ctx.exit(1)
 
 
 def error_message(exc: BaseException) -> str:

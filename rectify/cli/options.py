@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Annotated
 
@@ -116,6 +117,9 @@ def warp_options(*, interp: str, background: str | None, max_pixels: float,
     """The library's WarpOptions from the shared options (``--max-pixels`` in megapixels)."""
     from rectify.pipeline import WarpOptions
 
+    if not (math.isfinite(max_pixels) and max_pixels > 0):
+        raise typer.BadParameter(f"expected a positive number of megapixels, got {max_pixels}",
+                                 param_hint="--max-pixels")
     return WarpOptions(
         interp=interp, background=background, max_pixels=int(max_pixels * 1e6),
         ignore_exif=ignore_exif, quality=quality, overwrite=overwrite, world_file=world_file,
