@@ -383,6 +383,8 @@ def _read_json(path: Path, text: str) -> ControlPoints:
         raise FileFormatError(
             f"{path}, line {e.lineno}, column {e.colno}: invalid JSON: {e.msg}"
         ) from None
+    except RecursionError:
+        raise FileFormatError(f"{path}: invalid JSON: nested too deeply") from None
     if not isinstance(doc, dict) or "points" not in doc:
         raise FileFormatError(
             f'{path}: expected a JSON object with a "points" list, got {_json_kind(doc)}'

@@ -647,3 +647,10 @@ def test_points_round_trip_property(tmp_path_factory, pts):
     path = tmp_path_factory.getbasetemp() / "prop.points"
     back = read(write(pts, path, overwrite=True))
     assert back == dataclasses.replace(pts, source=path, qgis_rows="negative")
+
+
+def test_json_nested_too_deeply(tmp_path):
+    path = tmp_path / "deep.json"
+    path.write_text("[" * 100000 + "]" * 100000)
+    with pytest.raises(FileFormatError, match=r"deep\.json: invalid JSON: nested too deeply"):
+        read(path)
