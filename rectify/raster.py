@@ -18,6 +18,14 @@ Conventions
   resolution ``res`` whose pixel edges span ``(xmin, ymin, xmax, ymax)``:
   ``A = res, D = B = 0, E = -res, C = xmin + res/2, F = ymax - res/2``.
 
+Files and codecs
+----------------
+OpenCV is never given a file name: files are read into memory and decoded with
+``cv2.imdecode``, and images are encoded with ``cv2.imencode`` and written by Python
+(through :func:`rectify.files.atomic_output`), so any name the operating system accepts
+works, including names that are not valid UTF-8 (on which OpenCV 5.1's ``imread`` and
+``imwrite`` crash the process).
+
 Reduced reading
 ---------------
 ``read_image(path, reduce=s)`` returns an image ``s`` times smaller on each axis. Reduced
@@ -57,6 +65,8 @@ import contextlib
 import dataclasses
 import io
 import math
+import numbers
+import operator
 import os
 import struct
 import tempfile
@@ -68,7 +78,7 @@ import cv2
 import numpy as np
 
 from rectify.errors import DegenerateError, FileFormatError, InputError, OutputError
-from rectify.files import atomic_output, write_text
+from rectify.files import atomic_output, check_writable, write_text
 
 __all__ = [
     "Exif",
@@ -77,7 +87,9 @@ __all__ = [
     "read_image",
     "image_size",
     "write_image",
+    "check_writable_format",
     "writable_extensions",
+    "full_scale",
     "orientation_matrix",
     "apply_orientation",
     "premultiply",
@@ -96,6 +108,33 @@ _FULL_SCALE = {np.dtype(np.uint8): 255.0, np.dtype(np.uint16): 65535.0, np.dtype
 _DTYPE_NAMES = "uint8, uint16 or float32"
 _DIAGONAL_35MM = math.hypot(36.0, 24.0)
 _MM_PER_UNIT = {2: 25.4, 3: 10.0, 4: 1.0, 5: 0.001}  # EXIF resolution units: in, cm, mm, µm
+
+
+def full_scale(dtype: np.dtype | type | str) -> float:
+    """The full-scale value of a pixel type: white, and opaque alpha.
+
+    Parameters
+    ----------
+    dtype : numpy dtype, type or name
+        ``uint8``, ``uint16`` or ``float32``, the pixel types rectify reads and writes.
+
+    Returns
+    -------
+    float
+        255.0, 65535.0 or 1.0 respectively.
+
+    Raises
+    ------
+    InputError
+        Any other pixel type, or something that is no dtype.
+    """
+    try:
+        dtype = np.dtype(dtype)
+    except TypeError:
+        raise InputError(f"expected a pixel type {_DTYPE_NAMES}, got {dtype!r}") from None
+    if dtype not in _FULL_SCALE:
+        raise InputError(f"expected a pixel type {_DTYPE_NAMES}, got {dtype}")
+    return _FULL_SCALE[dtype]
 
 
 # --------------------------------------------------------------------------------------
@@ -722,63 +761,139 @@ _REDUCED_GREY = {2: cv2.IMREAD_REDUCED_GRAYSCALE_2, 4: cv2.IMREAD_REDUCED_GRAYSC
                  8: cv2.IMREAD_REDUCED_GRAYSCALE_8}
 
 
-_quiet_lock = threading.Lock()
-_quiet_depth = 0
-_quiet_saved_level = 0
-_quiet_saved_fd = -1
-_quiet_capture = None
-_quiet_messages: list[str] = []
+#: The first words of what the codec libraries print on file descriptor 2: libjpeg's
+#: warnings (the ``JWRN_*`` messages of its ``jerror.h``) and libpng's warnings and errors.
+_CODEC_MESSAGES = (
+    "Corrupt JPEG data", "Premature end of JPEG file", "Unknown Adobe color transform",
+    "Inconsistent progression sequence", "Warning: unknown JFIF revision",
+    "Invalid SOS parameters", "Application transferred too many scanlines", "libpng ",
+)
+
+#: What libjpeg and libpng print for data they had to guess (the image would contain grey
+#: filler) or could not decode.
+_CORRUPT = ("Corrupt JPEG data", "Premature end of JPEG file", "libpng error")
+
+
+@dataclasses.dataclass
+class _Capture:
+    """Descriptor 2 pointed at an unnamed temporary file; OpenCV's log level before."""
+
+    log_level: int
+    file: io.BufferedRandom | None = None  # None: descriptor 2 was left alone
+    saved_fd: int = -1  # a duplicate of the real descriptor 2
+
+
+_capture_lock = threading.Lock()
+_capture: _Capture | None = None
+_capture_users = 0
+
+
+def _start_capture() -> _Capture:
+    logging = cv2.utils.logging
+    capture = _Capture(logging.getLogLevel())
+    logging.setLogLevel(logging.LOG_LEVEL_SILENT)
+    file = saved = None
+    try:
+        file = tempfile.TemporaryFile()
+        saved = os.dup(2)
+        os.dup2(file.fileno(), 2)
+    except OSError:  # no descriptor 2 to redirect, or no temporary file: nothing captured
+        if saved is not None:
+            os.close(saved)
+        if file is not None:
+            file.close()
+        return capture
+    capture.file, capture.saved_fd = file, saved
+    return capture
+
+
+def _end_capture(capture: _Capture) -> bytes:
+    """Point descriptor 2 back where it was; what it received meanwhile."""
+    cv2.utils.logging.setLogLevel(capture.log_level)
+    if capture.file is None:
+        return b""
+    try:
+        os.dup2(capture.saved_fd, 2)
+    finally:
+        os.close(capture.saved_fd)
+        try:
+            data = _read_from(capture.file, 0)
+        finally:
+            capture.file.close()
+    return data
+
+
+def _read_from(file: io.BufferedRandom, offset: int) -> bytes:
+    """What the capture file holds from ``offset`` on, leaving the shared position alone."""
+    size = os.fstat(file.fileno()).st_size
+    return os.pread(file.fileno(), max(0, size - offset), offset) if size > offset else b""
+
+
+def _split_codec_lines(data: bytes) -> tuple[list[str], bytes]:
+    """The codec messages among captured lines, and the other lines as they were."""
+    codec: list[str] = []
+    other: list[bytes] = []
+    for line in data.splitlines(keepends=True):
+        text = line.decode("utf-8", "replace").strip()
+        if text.startswith(_CODEC_MESSAGES):
+            codec.append(text)
+        else:
+            other.append(line)
+    return codec, b"".join(other)
+
+
+def _write_fd2(data: bytes) -> None:
+    with contextlib.suppress(OSError):
+        view = memoryview(data)
+        while view:
+            view = view[os.write(2, view):]
 
 
 @contextlib.contextmanager
 def _quiet_opencv() -> Iterator[list[str]]:
     """Silence OpenCV's log and capture what its codec libraries print, while a codec runs.
 
-    OpenCV's own log is switched off; libjpeg and libpng write their warnings straight to
-    file descriptor 2, so that descriptor is pointed at a temporary file and what it
-    received is yielded as a list of lines once the block ends (the list fills at exit).
-    Failures and corrupt data become rectify errors with their own message: the command
-    line promises a single ``error:`` line. Nested and concurrent uses share one capture,
-    set up by the first and read when the last ends (which then sees every message), so
-    with several threads decoding at once a message may be reported to another of them.
+    Meant to enclose a single ``cv2.imdecode`` or ``cv2.imencode`` call and nothing else.
+    OpenCV's own log is switched off; libjpeg and libpng print their warnings straight to
+    file descriptor 2 (no OpenCV function reports them: ``cv2.imdecodeWithMetadata`` returns
+    metadata only, and OpenCV's log never sees them), so that descriptor is pointed at an
+    unnamed temporary file and the codec messages it received while the block ran are
+    yielded as a list of lines, filled when the block ends. Failures and corrupt data become
+    rectify errors with their own message: the command line promises a single ``error:``
+    line.
+
+    Descriptor 2 is pointed back when the block ends, however it ends, and any other line
+    that reached it meanwhile (another thread's output, say) is written to it then rather
+    than lost; only a crash inside the codec call itself loses what its crash handler
+    prints to descriptor 2 (the exit status still tells). Nested and concurrent uses share
+    one capture, set up by the first and undone by the last; each receives the codec
+    messages printed while its own block ran, so with several threads decoding at once a
+    message may be reported to another of them as well, but never missed.
     """
-    global _quiet_depth, _quiet_saved_level, _quiet_saved_fd, _quiet_capture
-    logging = cv2.utils.logging
-    with _quiet_lock:
-        if _quiet_depth == 0:
-            _quiet_saved_level = logging.getLogLevel()
-            logging.setLogLevel(logging.LOG_LEVEL_SILENT)
-            _quiet_messages.clear()
-            try:
-                _quiet_capture = tempfile.TemporaryFile()
-                _quiet_saved_fd = os.dup(2)
-                os.dup2(_quiet_capture.fileno(), 2)
-            except OSError:  # no descriptor 2 to redirect: nothing to capture
-                _quiet_saved_fd = -1
-        _quiet_depth += 1
+    global _capture, _capture_users
+    with _capture_lock:
+        if _capture is None:
+            _capture = _start_capture()
+        capture = _capture
+        _capture_users += 1
+        start = 0 if capture.file is None else os.fstat(capture.file.fileno()).st_size
     mine: list[str] = []
     try:
         yield mine
     finally:
-        with _quiet_lock:
-            _quiet_depth -= 1
-            if _quiet_depth == 0:
-                logging.setLogLevel(_quiet_saved_level)
-                if _quiet_saved_fd >= 0:
-                    os.dup2(_quiet_saved_fd, 2)
-                    os.close(_quiet_saved_fd)
-                    _quiet_saved_fd = -1
-                if _quiet_capture is not None:
-                    _quiet_capture.seek(0)
-                    text = _quiet_capture.read().decode("utf-8", "replace")
-                    _quiet_capture.close()
-                    _quiet_capture = None
-                    _quiet_messages.extend(line for line in text.splitlines() if line.strip())
-            mine.extend(_quiet_messages)
-
-
-#: What libjpeg prints for data it had to guess (the image would contain grey filler).
-_CORRUPT = ("Corrupt JPEG data", "Premature end of JPEG file", "libpng error")
+        with _capture_lock:
+            _capture_users -= 1
+            if _capture_users == 0:
+                _capture = None
+                data = _end_capture(capture)
+                codec, _ = _split_codec_lines(data[start:])
+                _, other = _split_codec_lines(data)
+                _write_fd2(other)
+            elif capture.file is not None:
+                codec, _ = _split_codec_lines(_read_from(capture.file, start))
+            else:
+                codec = []
+            mine.extend(codec)
 
 
 def _cannot_decode(path: Path, why: str = "unsupported format or corrupt file") -> InputError:
@@ -788,27 +903,24 @@ def _cannot_decode(path: Path, why: str = "unsupported format or corrupt file") 
 def _decode(path: Path, flags: int, probe: _Probe) -> np.ndarray:
     """Decode in the stored pixel order (never letting OpenCV apply an orientation)."""
     try:
-        if probe.kind == "tiff" and probe.tiff_orientation is not None:
-            # OpenCV's TIFF decoder applies the orientation tag itself, whatever the flags
-            # (and cv2.imread fails on 5 to 8): decode a copy whose tag reads 1.
-            bo, entry = probe.tiff_orientation
-            data = bytearray(path.read_bytes())
-            fmt = {3: "H", 4: "I"}.get(entry.type)
-            if fmt is not None and entry.count == 1:
-                struct.pack_into(bo + fmt, data, entry.field_offset, 1)
-            with _quiet_opencv() as messages:
-                pixels = cv2.imdecode(np.frombuffer(data, np.uint8), flags)
-        else:
-            with _quiet_opencv() as messages:
-                pixels = cv2.imread(os.fspath(path), flags)
-    except cv2.error:
-        pixels = None
+        data = np.fromfile(path, np.uint8)
     except OSError as e:
-        raise InputError(f"{path}: cannot read ({e.strerror})") from None
+        raise InputError(f"{path}: cannot read ({e.strerror or e})") from None
+    if probe.kind == "tiff" and probe.tiff_orientation is not None:
+        # OpenCV's TIFF decoder applies the orientation tag itself, whatever the flags
+        # (and fails on 5 to 8): decode a copy whose tag reads 1.
+        bo, entry = probe.tiff_orientation
+        fmt = {3: "H", 4: "I"}.get(entry.type)
+        if fmt is not None and entry.count == 1 and entry.field_offset + 4 <= data.size:
+            struct.pack_into(bo + fmt, data, entry.field_offset, 1)
+    pixels = None
+    with _quiet_opencv() as messages:
+        with contextlib.suppress(cv2.error):
+            pixels = cv2.imdecode(data, flags)
     corrupt = [m for m in messages if m.startswith(_CORRUPT)]
     if corrupt:
         # as GDAL does by default: data the decoder had to invent is no image to survey on
-        raise _cannot_decode(path, corrupt[0].strip().rstrip("."))
+        raise _cannot_decode(path, corrupt[0].rstrip("."))
     if pixels is None or pixels.size == 0:
         raise _cannot_decode(path)
     return pixels
@@ -949,6 +1061,17 @@ def image_size(path: str | os.PathLike, *, ignore_exif: bool = False) -> tuple[i
 
 _JPEG = (".jpg", ".jpeg")
 _BASE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".tif", ".tiff")
+_FORMAT_NAMES = {".png": "PNG", ".jpg": "JPEG", ".jpeg": "JPEG", ".tif": "TIFF",
+                 ".tiff": "TIFF", ".webp": "WebP"}
+
+#: The longest side each format holds as OpenCV's codecs write it: libjpeg's
+#: ``JPEG_MAX_DIMENSION``, libwebp's ``WEBP_MAX_DIMENSION`` and libpng's default user
+#: limits ``PNG_USER_WIDTH_MAX`` and ``PNG_USER_HEIGHT_MAX`` (which libpng applies when
+#: writing too).
+_MAX_SIDE = {".jpg": 65500, ".jpeg": 65500, ".webp": 16383, ".png": 1_000_000}
+
+#: OpenCV writes classic TIFF (32-bit file offsets) and float32 pixels uncompressed.
+_TIFF_MAX_BYTES = 1 << 32
 
 
 def writable_extensions() -> tuple[str, ...]:
@@ -958,79 +1081,66 @@ def writable_extensions() -> tuple[str, ...]:
     return _BASE_EXTENSIONS
 
 
-def _describe(pixels: np.ndarray) -> str:
-    channels = 1 if pixels.ndim == 2 else pixels.shape[2]
-    kind = {1: "grey", 3: "BGR", 4: "BGRA"}.get(channels, f"{channels}-channel")
-    return f"{kind} {pixels.dtype}"
+def _describe(dtype: np.dtype | None, channels: int | None) -> str:
+    kind = None if channels is None else {1: "grey", 3: "BGR", 4: "BGRA"}[channels]
+    return " ".join(str(v) for v in (kind, dtype) if v is not None)
 
 
-def _write_params(path: Path, pixels: np.ndarray, quality: int | None) -> list[int]:
-    """Check that the format can hold the pixels unchanged; the cv2.imwrite parameters."""
-    ext = path.suffix.lower()
-    accepted = writable_extensions()
-    if ext not in accepted:
-        raise OutputError(f"{path}: cannot write {ext or 'a file without extension'}: "
-                          f"expected one of {', '.join(accepted)}")
-    if pixels.dtype not in _FULL_SCALE:
-        raise OutputError(f"{path}: cannot write {pixels.dtype} pixels: expected "
-                          f"{_DTYPE_NAMES}")
-    if not (pixels.ndim == 2 or (pixels.ndim == 3 and pixels.shape[2] in (3, 4))):
-        raise OutputError(f"{path}: cannot write an array of shape {pixels.shape}: expected "
-                          "(H, W), (H, W, 3) or (H, W, 4)")
-    if pixels.shape[0] == 0 or pixels.shape[1] == 0:
-        raise OutputError(f"{path}: cannot write an empty image of shape {pixels.shape}")
-    has_alpha = pixels.ndim == 3 and pixels.shape[2] == 4
-    what = _describe(pixels)
-    if ext in _JPEG or ext == ".webp":
-        name = "JPEG" if ext in _JPEG else "WebP"
-        if pixels.dtype != np.uint8:
-            other = ".tif" if pixels.dtype.kind == "f" else ".png or .tif"
-            raise OutputError(f"{path}: {name} holds 8-bit pixels only, got {what}: use {other}")
-        if quality is not None and not (isinstance(quality, int) and 1 <= quality <= 100):
-            raise OutputError(f"{path}: quality must be an integer 1 to 100, got {quality!r}")
-    elif quality is not None:
-        raise OutputError(f"{path}: quality applies to .jpg, .jpeg and .webp only, "
-                          f"not {ext}")
-    if ext in _JPEG:
-        if has_alpha:
-            raise OutputError(f"{path}: JPEG has no alpha channel, got {what}: use .png or "
-                              ".tif, or drop the alpha")
-        return [cv2.IMWRITE_JPEG_QUALITY, 95 if quality is None else quality]
-    if ext == ".webp":
-        if pixels.ndim == 2:
-            raise OutputError(f"{path}: WebP stores no grey images, got {what}: use .png")
-        return [cv2.IMWRITE_WEBP_QUALITY, 101 if quality is None else quality]
-    if ext == ".png" and pixels.dtype == np.float32:
-        raise OutputError(f"{path}: PNG holds no float pixels, got {what}: use .tif")
-    return []
+def _index(value, what: str) -> int:
+    try:
+        if isinstance(value, bool):
+            raise TypeError
+        return operator.index(value)
+    except TypeError:
+        raise InputError(f"{what}: expected an integer, got {value!r}") from None
 
 
-def write_image(path: str | os.PathLike, pixels: np.ndarray, *, overwrite: bool = False,
-                quality: int | None = None) -> Path:
-    """Write pixels to an image file through ``cv2.imwrite``, atomically.
+def _larger_formats(side: int) -> str:
+    return ".png or .tif" if side <= _MAX_SIDE[".png"] else ".tif"
 
-    The file is written to a temporary file beside ``path`` and renamed onto it on success,
-    so a failure or Ctrl-C leaves neither a partial file nor the temporary one.
 
-    ===============  ==================================  ===================================
-    extension        pixels                              quality
-    ===============  ==================================  ===================================
-    .png             uint8, uint16; grey, BGR, BGRA      —
-    .tif, .tiff      uint8, uint16, float32; all         —
-    .jpg, .jpeg      uint8; grey, BGR                    1–100, default 95
-    .webp            uint8; BGR, BGRA (if OpenCV has it) 1–100 lossy, default lossless
-    ===============  ==================================  ===================================
+def check_writable_format(
+    path: str | os.PathLike,
+    *,
+    shape: tuple[int, int] | None = None,
+    dtype: np.dtype | type | str | None = None,
+    channels: int | None = None,
+    quality: int | None = None,
+) -> Path:
+    """Refuse an image the format chosen by ``path``'s extension cannot hold unchanged.
+
+    All the rules of :func:`write_image` (which calls this function), so that an output can
+    be refused before any decoding or warping: each rule is checked as far as the values
+    given allow, and a value left out (``None``) is assumed acceptable. The file system is
+    not looked at (see :func:`rectify.files.check_writable` for that).
+
+    ===========  ==============================  =======  ==================
+    extension    pixel types; channels           quality  longest side, px
+    ===========  ==============================  =======  ==================
+    .png         uint8, uint16; 1, 3, 4          —        1 000 000
+    .tif, .tiff  uint8, uint16, float32; all     —        —
+    .jpg, .jpeg  uint8; 1, 3                     1–100    65 500
+    .webp        uint8; 3, 4 (if OpenCV has it)  1–100    16 383
+    ===========  ==============================  =======  ==================
+
+    The side limits are those of libpng (its default user limit, applied when writing too),
+    libjpeg and libwebp. OpenCV writes classic TIFF, whose 32-bit offsets cannot reach past
+    4 GiB, and float32 TIFF uncompressed: float32 pixel data of 4 GiB or more is refused
+    (LZW-compressed uint8 and uint16 TIFF files have no size known in advance). Extensions
+    are compared case-insensitively. Channels are 1 (grey), 3 (BGR) and 4 (BGRA).
 
     Parameters
     ----------
     path : str or path-like
-        Target file; the format follows the extension (case-insensitive).
-    pixels : numpy.ndarray
-        ``(H, W)`` grey, ``(H, W, 3)`` BGR or ``(H, W, 4)`` BGRA, in OpenCV channel order.
-    overwrite : bool
-        Replace an existing file.
+        The output file; only its extension is used.
+    shape : tuple of int, optional
+        ``(height, width)`` of the image in pixels (numpy order, ``pixels.shape[:2]``).
+    dtype : numpy dtype, type or name, optional
+        The pixel type: ``uint8``, ``uint16`` or ``float32``.
+    channels : int, optional
+        1 (grey), 3 (BGR) or 4 (BGRA).
     quality : int, optional
-        JPEG or WebP quality; refused for other formats.
+        JPEG or WebP quality, 1 to 100; refused for other formats.
 
     Returns
     -------
@@ -1040,21 +1150,155 @@ def write_image(path: str | os.PathLike, pixels: np.ndarray, *, overwrite: bool 
     Raises
     ------
     OutputError
-        The file exists and ``overwrite`` is false; an unknown extension; pixels the
-        format cannot hold unchanged (alpha or non-8-bit in JPEG, float in PNG); OpenCV
-        fails to write.
+        No extension or one not in :func:`writable_extensions` (the message lists them;
+        ``.gif`` says why), a pixel type other than uint8, uint16 or float32, a channel
+        count other than 1, 3 or 4, an empty image, a quality for PNG or TIFF or one
+        outside 1 to 100, a pixel type or channel count the format cannot hold (JPEG:
+        alpha, 16-bit or float; WebP: grey, 16-bit or float; PNG: float), a side longer
+        than the format holds, float32 TIFF pixel data of 4 GiB or more.
+    InputError
+        ``shape`` is not two non-negative integers, or ``channels`` no integer.
+    """
+    path = Path(path)
+    ext = path.suffix.lower()
+    accepted = writable_extensions()
+    if ext not in accepted:
+        expected = f"expected one of {', '.join(accepted)}"
+        if ext == ".gif":
+            raise OutputError(f"{path}: cannot write .gif: GIF holds at most 256 colours, so "
+                              f"it would not keep the pixels: use .png ({expected})")
+        raise OutputError(f"{path}: cannot write {ext or 'a file without extension'}: "
+                          f"{expected}")
+    name = _FORMAT_NAMES[ext]
+
+    if dtype is not None:
+        try:
+            dtype = np.dtype(dtype)
+        except TypeError:
+            raise OutputError(f"{path}: cannot write pixels of type {dtype!r}: expected "
+                              f"{_DTYPE_NAMES}") from None
+        if dtype not in _FULL_SCALE:
+            raise OutputError(f"{path}: cannot write {dtype} pixels: expected {_DTYPE_NAMES}")
+    if channels is not None:
+        channels = _index(channels, "channels")
+        if channels not in (1, 3, 4):
+            raise OutputError(f"{path}: cannot write {channels}-channel pixels: expected 1 "
+                              "(grey), 3 (BGR) or 4 (BGRA)")
+    if shape is not None:
+        if not isinstance(shape, Sequence) or len(shape) != 2:
+            raise InputError(f"shape: expected (height, width), got {shape!r}")
+        height, width = (_index(v, "shape") for v in shape)
+        if height < 0 or width < 0:
+            raise InputError(f"shape: expected (height, width) >= 0, got {shape!r}")
+        if height == 0 or width == 0:
+            raise OutputError(f"{path}: cannot write an empty image of shape "
+                              f"{(height, width)}")
+    what = _describe(dtype, channels)
+
+    if ext in _JPEG or ext == ".webp":
+        if dtype is not None and dtype != np.uint8:
+            other = ".tif" if dtype.kind == "f" else ".png or .tif"
+            raise OutputError(f"{path}: {name} holds 8-bit pixels only, got {what}: use {other}")
+        if quality is not None and (isinstance(quality, bool)
+                                    or not isinstance(quality, numbers.Integral)
+                                    or not 1 <= quality <= 100):
+            raise OutputError(f"{path}: quality must be an integer 1 to 100, got {quality!r}")
+    elif quality is not None:
+        raise OutputError(f"{path}: quality applies to .jpg, .jpeg and .webp only, not {ext}")
+    if ext in _JPEG and channels == 4:
+        raise OutputError(f"{path}: JPEG has no alpha channel, got {what}: use .png or "
+                          ".tif, or drop the alpha")
+    if ext == ".webp" and channels == 1:
+        raise OutputError(f"{path}: WebP stores no grey images, got {what}: use .png")
+    if ext == ".png" and dtype == np.float32:
+        raise OutputError(f"{path}: PNG holds no float pixels, got {what}: use .tif")
+
+    if shape is not None:
+        side = max(height, width)
+        if ext in _MAX_SIDE and side > _MAX_SIDE[ext]:
+            raise OutputError(f"{path}: {name} holds at most {_MAX_SIDE[ext]} pixels on a "
+                              f"side, got {width} x {height} pixels: use "
+                              f"{_larger_formats(side)}")
+        if ext in (".tif", ".tiff") and dtype == np.float32:
+            size = height * width * (channels or 1) * dtype.itemsize
+            if size >= _TIFF_MAX_BYTES:
+                raise OutputError(f"{path}: float32 TIFF holds less than 4 GiB of pixels "
+                                  f"(OpenCV writes them uncompressed), got {width} x "
+                                  f"{height} {what} pixels, {size / 2**30:.1f} GiB: write "
+                                  "a smaller image")
+    return path
+
+
+def _encoder_params(ext: str, quality: int | None) -> list[int]:
+    """The ``cv2.imencode`` parameters, for an extension and quality already checked."""
+    if ext in _JPEG:
+        return [cv2.IMWRITE_JPEG_QUALITY, 95 if quality is None else int(quality)]
+    if ext == ".webp":
+        return [cv2.IMWRITE_WEBP_QUALITY, 101 if quality is None else int(quality)]
+    return []
+
+
+def write_image(path: str | os.PathLike, pixels: np.ndarray, *, overwrite: bool = False,
+                quality: int | None = None) -> Path:
+    """Write pixels to an image file, atomically.
+
+    The pixels are encoded in memory with ``cv2.imencode``, then written to a temporary
+    file beside ``path`` that is renamed onto it on success, so a failure or Ctrl-C leaves
+    neither a partial file nor the temporary one. The formats and what they hold are
+    tabulated in :func:`check_writable_format`, which this function applies first.
+
+    Parameters
+    ----------
+    path : str or path-like
+        Target file; the format follows the extension (case-insensitive).
+    pixels : numpy.ndarray
+        ``(H, W)`` grey, ``(H, W, 3)`` BGR or ``(H, W, 4)`` BGRA, in OpenCV channel order;
+        ``uint8``, ``uint16`` or ``float32``.
+    overwrite : bool
+        Replace an existing file.
+    quality : int, optional
+        JPEG or WebP quality, 1 to 100: JPEG 95 and lossless WebP when not given; refused
+        for other formats.
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+
+    Raises
+    ------
+    OutputError
+        The file exists and ``overwrite`` is false, or its folder does not; pixels the
+        format cannot hold unchanged (the rules of :func:`check_writable_format`); an
+        array of another shape; OpenCV fails to encode; the file cannot be written.
     """
     path = Path(path)
     pixels = np.asarray(pixels)
-    params = _write_params(path, pixels, quality)
-    with atomic_output(path, overwrite) as tmp, _quiet_opencv():
+    if not (pixels.ndim == 2 or (pixels.ndim == 3 and pixels.shape[2] in (3, 4))):
+        raise OutputError(f"{path}: cannot write an array of shape {pixels.shape}: expected "
+                          "(H, W), (H, W, 3) or (H, W, 4)")
+    channels = 1 if pixels.ndim == 2 else pixels.shape[2]
+    check_writable_format(path, shape=pixels.shape[:2], dtype=pixels.dtype, channels=channels,
+                          quality=quality)
+    check_writable(path, overwrite)
+    ext = path.suffix.lower()
+    params = _encoder_params(ext, quality)
+    failure = ""
+    encoded = None
+    with _quiet_opencv():
         try:
-            ok = cv2.imwrite(os.fspath(tmp), pixels, params)
+            ok, encoded = cv2.imencode(ext, pixels, params)
         except cv2.error as e:
-            message = str(e).strip().splitlines()[-1] if str(e).strip() else "OpenCV error"
-            raise OutputError(f"{path}: OpenCV could not write the image: {message}") from None
-        if not ok:
-            raise OutputError(f"{path}: OpenCV could not write the image")
+            ok = False
+            failure = str(e).strip().splitlines()[-1] if str(e).strip() else "OpenCV error"
+    if not ok or encoded is None:
+        raise OutputError(f"{path}: OpenCV could not write the image"
+                          + (f": {failure}" if failure else ""))
+    with atomic_output(path, overwrite) as tmp:
+        try:
+            tmp.write_bytes(encoded)
+        except OSError as e:
+            raise OutputError(f"{path}: cannot write ({e.strerror or e})") from None
     return path
 
 
@@ -1092,7 +1336,7 @@ def premultiply(pixels: np.ndarray) -> np.ndarray:
     if pixels.dtype not in _FULL_SCALE:
         raise InputError(f"premultiply: expected {_DTYPE_NAMES} pixels, got {pixels.dtype}")
     out = pixels.astype(np.float32)
-    out[..., :3] *= out[..., 3:4] * np.float32(1.0 / _FULL_SCALE[pixels.dtype])
+    out[..., :3] *= out[..., 3:4] * np.float32(1.0 / full_scale(pixels.dtype))
     return out
 
 
@@ -1124,7 +1368,7 @@ def unpremultiply(pixels: np.ndarray, *, dtype: np.dtype | type) -> np.ndarray:
     dtype = np.dtype(dtype)
     if dtype not in _FULL_SCALE:
         raise InputError(f"unpremultiply: expected dtype {_DTYPE_NAMES}, got {dtype}")
-    full = _FULL_SCALE[dtype]
+    full = full_scale(dtype)
     work = pixels.astype(np.float32, copy=True)
     alpha = np.clip(work[..., 3:4], 0.0, full, out=work[..., 3:4])
     colour = work[..., :3]

@@ -1,8 +1,15 @@
 """Tests of rectify.raster: real files through OpenCV, EXIF against Pillow, geometry of
 reduced decoding, world files, premultiplied alpha and the error messages."""
 
+import errno
+import json
 import math
+import os
+import pathlib
 import struct
+import subprocess
+import sys
+import textwrap
 
 import cv2
 import numpy as np
@@ -567,7 +574,11 @@ WRITE_ERRORS = [
     ("a.png", np.zeros((4, 4), np.uint8), {"quality": 90}, "quality applies to .jpg"),
     ("a.jpg", np.zeros((4, 4), np.uint8), {"quality": 101}, "quality must be an integer 1 to"),
     ("a.webp", np.zeros((4, 4), np.uint8), {}, "WebP stores no grey images"),
-    ("wide.jpg", np.zeros((1, 70000), np.uint8), {}, "OpenCV could not write"),
+    ("wide.jpg", np.zeros((1, 70000), np.uint8), {},
+     r"JPEG holds at most 65500 pixels on a side, got 70000 x 1 pixels: use \.png or \.tif"),
+    ("a.gif", np.zeros((4, 4, 3), np.uint8), {}, r"cannot write \.gif: GIF holds at most 256"),
+    ("a.tif", np.zeros((4, 4), np.uint8), {"quality": 90}, "quality applies to .jpg"),
+    ("a.jpg", np.zeros((4, 4), np.uint8), {"quality": True}, "quality must be an integer"),
 ]
 
 
@@ -579,20 +590,265 @@ def test_write_errors_leave_no_file(tmp_path, name, pixels, kwargs, message):
 
 
 def test_interrupted_write_leaves_no_file(tmp_path, monkeypatch):
-    def interrupted(path, pixels, params):
-        with open(path, "wb") as f:
-            f.write(b"partial")
+    def interrupted(self, data):
+        with open(self, "wb") as f:
+            f.write(bytes(data)[:10])
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(cv2, "imwrite", interrupted)
+    monkeypatch.setattr(pathlib.Path, "write_bytes", interrupted)
     with pytest.raises(KeyboardInterrupt):
         raster.write_image(tmp_path / "a.png", np.zeros((4, 4), np.uint8))
+    folder_is(tmp_path, [])
+
+
+def test_interrupted_encoding_leaves_no_file_and_restores_descriptor_2(tmp_path, monkeypatch):
+    before = os.fstat(2)
+
+    def interrupted(ext, pixels, params):
+        assert os.fstat(2).st_ino != before.st_ino  # codec output is being captured
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cv2, "imencode", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        raster.write_image(tmp_path / "a.png", np.zeros((4, 4), np.uint8))
+    after = os.fstat(2)
+    assert (after.st_dev, after.st_ino) == (before.st_dev, before.st_ino)
+    folder_is(tmp_path, [])
+
+
+def test_a_failing_file_write_is_an_output_error(tmp_path, monkeypatch):
+    def full(self, data):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    monkeypatch.setattr(pathlib.Path, "write_bytes", full)
+    with pytest.raises(OutputError, match=r"a\.tif: cannot write \(No space left on device\)"):
+        raster.write_image(tmp_path / "a.tif", np.zeros((4, 4), np.uint8))
     folder_is(tmp_path, [])
 
 
 def test_writable_extensions():
     assert set(raster.writable_extensions()) >= {".png", ".jpg", ".jpeg", ".tif", ".tiff"}
     assert (".webp" in raster.writable_extensions()) == cv2.haveImageWriter("x.webp")
+
+
+# --- format checks without pixels ---------------------------------------------------------
+
+FORMAT_REFUSALS = [
+    ("a", {}, r"cannot write a file without extension: expected one of \.png, \.jpg, "),
+    ("a.bmp", {}, r"cannot write \.bmp: expected one of \.png, \.jpg, \.jpeg, \.tif, \.tiff"),
+    ("a.GIF", {}, r"cannot write \.gif: GIF holds at most 256 colours.*use \.png"),
+    ("a.png", {"quality": 80}, r"quality applies to \.jpg, \.jpeg and \.webp only, not \.png"),
+    ("a.tiff", {"quality": 80}, r"quality applies to .* not \.tiff"),
+    ("a.jpg", {"quality": 0}, "quality must be an integer 1 to 100, got 0"),
+    ("a.webp", {"quality": 2.5}, "quality must be an integer 1 to 100, got 2.5"),
+    ("a.webp", {"channels": 1}, "WebP stores no grey images, got grey: use .png"),
+    ("a.webp", {"dtype": np.uint16}, "WebP holds 8-bit pixels only, got uint16"),
+    ("a.jpg", {"channels": 4}, r"JPEG has no alpha channel, got BGRA: use \.png or \.tif"),
+    ("a.JPEG", {"dtype": "uint16", "channels": 3},
+     r"JPEG holds 8-bit pixels only, got BGR uint16: use \.png or \.tif"),
+    ("a.jpg", {"dtype": np.float32}, r"JPEG holds 8-bit pixels only, got float32: use \.tif$"),
+    ("a.png", {"dtype": np.float32, "channels": 4}, r"PNG holds no float pixels, got BGRA "
+                                                     r"float32: use \.tif"),
+    ("a.tif", {"dtype": np.float64}, "cannot write float64 pixels: expected uint8, uint16 or"),
+    ("a.tif", {"dtype": "no such type"}, "cannot write pixels of type 'no such type'"),
+    ("a.tif", {"channels": 2}, r"cannot write 2-channel pixels: expected 1 \(grey\), 3"),
+    ("a.png", {"shape": (0, 10)}, r"cannot write an empty image of shape \(0, 10\)"),
+    ("a.jpg", {"shape": (10, 70000)}, r"JPEG holds at most 65500 pixels on a side, got 70000 x "
+                                      r"10 pixels: use \.png or \.tif"),
+    ("a.jpeg", {"shape": (65501, 1)}, "JPEG holds at most 65500 pixels on a side"),
+    ("a.webp", {"shape": (16384, 100)}, r"WebP holds at most 16383 pixels on a side, got 100 x "
+                                        "16384"),
+    ("a.png", {"shape": (1, 1_000_001)}, r"PNG holds at most 1000000 pixels .*: use \.tif$"),
+    ("a.jpg", {"shape": (1, 2_000_000)}, r"JPEG holds at most 65500 .*: use \.tif$"),
+    ("a.tif", {"shape": (32768, 32768), "dtype": np.float32},
+     r"float32 TIFF holds less than 4 GiB of pixels .* got 32768 x 32768 float32 pixels, 4\.0 "),
+    ("a.tif", {"shape": (16384, 16384), "dtype": np.float32, "channels": 4},
+     r"got 16384 x 16384 BGRA float32 pixels, 4\.0 GiB"),
+]
+
+
+@pytest.mark.parametrize(("name", "given", "message"), FORMAT_REFUSALS)
+def test_check_writable_format_refuses_without_pixels(tmp_path, name, given, message):
+    with pytest.raises(OutputError, match=message):
+        raster.check_writable_format(tmp_path / name, **given)
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize(
+    ("name", "given"),
+    [
+        ("a.jpg", {}),
+        ("a.JPG", {"shape": (65500, 65500), "dtype": np.uint8, "channels": 3, "quality": 1}),
+        ("a.jpeg", {"channels": 1, "quality": np.int64(100)}),
+        ("a.webp", {"shape": (16383, 16383), "channels": 4, "quality": 50}),
+        ("a.png", {"shape": (1_000_000, 1_000_000), "dtype": np.uint16, "channels": 4}),
+        ("a.tif", {"shape": (32767, 32768), "dtype": np.float32, "channels": 1}),
+        ("a.tiff", {"shape": (100_000, 100_000), "dtype": np.uint16, "channels": 4}),
+        ("a.png", {"dtype": "uint8"}),
+    ],
+)
+def test_check_writable_format_accepts_what_the_format_holds(tmp_path, name, given):
+    assert raster.check_writable_format(tmp_path / name, **given) == tmp_path / name
+
+
+def test_check_writable_format_refuses_malformed_arguments():
+    with pytest.raises(InputError, match=r"shape: expected \(height, width\), got \(1, 2, 3\)"):
+        raster.check_writable_format("a.png", shape=(1, 2, 3))
+    with pytest.raises(InputError, match="shape: expected an integer, got 2.5"):
+        raster.check_writable_format("a.png", shape=(2.5, 3))
+    with pytest.raises(InputError, match=r"shape: expected \(height, width\) >= 0"):
+        raster.check_writable_format("a.png", shape=(-1, 3))
+    with pytest.raises(InputError, match="channels: expected an integer, got '3'"):
+        raster.check_writable_format("a.png", channels="3")
+
+
+SIDE_LIMITS = [(".jpg", 65500, ()), (".png", 1_000_000, ()), (".webp", 16383, (3,))]
+
+
+@pytest.mark.parametrize(("ext", "limit", "extra"), SIDE_LIMITS)
+def test_side_limits_are_those_of_the_encoders(tmp_path, ext, limit, extra):
+    at_limit = np.zeros((1, limit, *extra), np.uint8)
+    beyond = np.zeros((1, limit + 1, *extra), np.uint8)
+    assert cv2.imencode(ext, at_limit)[0]
+    try:
+        encoded = cv2.imencode(ext, beyond)[0]
+    except cv2.error:
+        encoded = False
+    assert not encoded
+    path = raster.write_image(tmp_path / f"at_limit{ext}", at_limit)
+    assert raster.image_size(path) == (limit, 1)
+    assert raster.check_writable_format(f"tall{ext}", shape=(limit, 1)).name == f"tall{ext}"
+    with pytest.raises(OutputError, match=f"at most {limit} pixels on a side"):
+        raster.check_writable_format(f"tall{ext}", shape=(limit + 1, 1))
+
+
+def test_write_image_refuses_by_check_writable_format_before_encoding(tmp_path, monkeypatch):
+    calls = []
+    check = raster.check_writable_format
+
+    def spy(path, **given):
+        calls.append(given)
+        return check(path, **given)
+
+    def no_encoding(*args):
+        raise AssertionError("encoded an image the format cannot hold")
+
+    monkeypatch.setattr(raster, "check_writable_format", spy)
+    raster.write_image(tmp_path / "a.jpg", np.zeros((3, 5, 3), np.uint8), quality=70)
+    assert calls == [{"shape": (3, 5), "dtype": np.dtype(np.uint8), "channels": 3,
+                      "quality": 70}]
+    monkeypatch.setattr(cv2, "imencode", no_encoding)
+    with pytest.raises(OutputError, match="JPEG holds at most 65500 pixels on a side"):
+        raster.write_image(tmp_path / "wide.jpg", np.zeros((1, 65501), np.uint8))
+    with pytest.raises(OutputError, match="exists already"):
+        raster.write_image(tmp_path / "a.jpg", np.zeros((3, 5, 3), np.uint8))
+    folder_is(tmp_path, ["a.jpg"])
+
+
+def test_full_scale():
+    assert raster.full_scale(np.uint8) == 255.0
+    assert raster.full_scale(np.dtype(np.uint16)) == 65535.0
+    assert raster.full_scale("float32") == 1.0
+    for dtype in (np.int16, np.float64, bool):
+        with pytest.raises(InputError, match=f"expected a pixel type uint8, uint16 or float32, "
+                                             f"got {np.dtype(dtype)}"):
+            raster.full_scale(dtype)
+    with pytest.raises(InputError, match="got 'pixels'"):
+        raster.full_scale("pixels")
+    opaque = np.full((1, 1, 4), 65535, np.uint16)
+    assert raster.premultiply(opaque)[0, 0, 0] == raster.full_scale(np.uint16)
+
+
+# --- file names and codec output ----------------------------------------------------------
+
+NON_UTF8_SCRIPT = textwrap.dedent("""
+    import json, os, sys
+    from pathlib import Path
+    import numpy as np
+    from rectify import raster
+
+    folder = Path(sys.argv[1])
+    name = "caf" + os.fsdecode(b"\\xff")
+    grey = (np.arange(24 * 40, dtype=np.uint16).reshape(24, 40) % 251).astype(np.uint8)
+    png = raster.write_image(folder / (name + ".png"), grey)
+    jpg = raster.write_image(folder / (name + ".jpg"), np.dstack([grey] * 3), quality=100)
+    full = raster.read_image(png)
+    reduced = raster.read_image(jpg, reduce=2)
+    print(json.dumps({
+        "png_equal": bool((full.pixels == grey).all()),
+        "jpg_reduced_shape": list(reduced.pixels.shape),
+        "jpg_size": list(raster.image_size(jpg)),
+    }))
+""")
+
+
+def test_names_that_are_not_utf8_are_read_and_written(tmp_path):
+    # in a child process: OpenCV crashes the process when it is handed such a name
+    p = subprocess.run([sys.executable, "-c", NON_UTF8_SCRIPT, str(tmp_path)],
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, (p.returncode, p.stderr)
+    assert p.stderr == ""
+    assert json.loads(p.stdout) == {"png_equal": True, "jpg_reduced_shape": [12, 20, 3],
+                                    "jpg_size": [40, 24]}
+    stem = os.fsencode(tmp_path) + b"/caf\xff"
+    assert sorted(os.listdir(os.fsencode(tmp_path))) == [b"caf\xff.jpg", b"caf\xff.png"]
+    assert os.path.getsize(stem + b".png") > 0
+
+
+def corrupt_jpeg(path):
+    noise = rng(7).integers(0, 256, (200, 300, 3), dtype=np.uint8)
+    data = bytearray(cv2.imencode(".jpg", noise)[1].tobytes())
+    data[len(data) // 2 : len(data) // 2 + 50] = b"\x00" * 50
+    path.write_bytes(bytes(data))
+    return path
+
+
+def test_corrupt_jpeg_data_is_refused_also_inside_another_capture(tmp_path, capfd):
+    bad = corrupt_jpeg(tmp_path / "bad.jpg")
+    capfd.readouterr()
+    with pytest.raises(InputError, match=r"cannot decode .*bad\.jpg as an image \(Corrupt JPEG"):
+        raster.read_image(bad)
+    with raster._quiet_opencv():  # as while another thread decodes
+        with pytest.raises(InputError, match=r"bad\.jpg as an image \(Corrupt JPEG data"):
+            raster.read_image(bad, reduce=2)
+    assert capfd.readouterr() == ("", "")
+
+
+def test_other_output_on_descriptor_2_during_a_codec_call_is_passed_on(tmp_path, monkeypatch,
+                                                                       capfd):
+    path = raster.write_image(tmp_path / "a.png", np.zeros((4, 4), np.uint8))
+    decode = cv2.imdecode
+
+    def noisy(data, flags):
+        os.write(2, b"libpng warning: iCCP: known incorrect sRGB profile\n")
+        os.write(2, b"a line from elsewhere\n\n")
+        return decode(data, flags)
+
+    monkeypatch.setattr(cv2, "imdecode", noisy)
+    capfd.readouterr()
+    assert raster.read_image(path).pixels.shape == (4, 4)
+    assert capfd.readouterr() == ("", "a line from elsewhere\n\n")
+
+
+def test_descriptor_2_is_the_real_one_outside_the_codec_calls(tmp_path, monkeypatch):
+    real = os.fstat(2)
+    seen = []
+    write_bytes = pathlib.Path.write_bytes
+    fromfile = np.fromfile
+
+    def watched_write(self, data):
+        seen.append(("write", os.fstat(2).st_ino))
+        return write_bytes(self, data)
+
+    def watched_read(path, dtype):
+        seen.append(("read", os.fstat(2).st_ino))
+        return fromfile(path, dtype)
+
+    monkeypatch.setattr(pathlib.Path, "write_bytes", watched_write)
+    monkeypatch.setattr(np, "fromfile", watched_read)
+    path = raster.write_image(tmp_path / "a.jpg", np.zeros((8, 8), np.uint8))
+    raster.read_image(path)
+    assert seen == [("write", real.st_ino), ("read", real.st_ino)]
 
 
 # --- world files --------------------------------------------------------------------------
