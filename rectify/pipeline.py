@@ -255,15 +255,17 @@ def plan_grid(
 
 
 def check_output(image_path: str | os.PathLike, out: str | os.PathLike | None,
-                 options: WarpOptions, *, inputs=(), extras=(), crs: str | None = None
-                 ) -> None:
+                 options: WarpOptions, *, inputs=(), extras=(), images=(),
+                 crs: str | None = None, shape: tuple[int, int] | None = None) -> None:
     """Refuse the outputs of a command before any work.
 
     The output image ``out`` (None for a dry run), its world file and ``.prj`` (with
     ``options.world_file``; the ``.prj`` when there is a ``crs``) and the ``extras``
     (report, overlay; None entries ignored) must differ from the image, the other
     ``inputs`` and each other, and may exist only with ``overwrite``; the folders must be
-    writable; ``--background transparent`` needs a format with alpha.
+    writable; ``--background transparent`` needs a format with alpha. The image formats
+    of ``out`` (with ``options.quality`` and, when known, its ``shape`` (height, width))
+    and of the other images written (``images``, e.g. an overlay) must hold them.
     """
     image_path = Path(image_path)
     outputs = [] if out is None else [Path(out)]
@@ -275,6 +277,11 @@ def check_output(image_path: str | os.PathLike, out: str | os.PathLike | None,
     check_distinct([image_path, *inputs], outputs)
     for path in outputs:
         check_writable(path, options.overwrite)
+    if out is not None:
+        raster.check_writable_format(out, shape=shape, quality=options.quality)
+    for path in images:
+        if path is not None:
+            raster.check_writable_format(path)
     background = parse_background(options.background)
     if (out is not None and background == "transparent"
             and Path(out).suffix.lower() not in _ALPHA_FORMATS):
@@ -313,17 +320,22 @@ def warp_file(
     """
     image_path, out = Path(image_path), Path(out)
     grid.check_size(options.max_pixels)
-    check_output(image_path, out, options, crs=crs)
+    check_output(image_path, out, options, crs=crs, shape=(grid.height, grid.width))
     image_from_grid = np.asarray(object_to_image, dtype=np.float64) @ grid.object_from_grid
     factor = 1
     if options.antialias and options.interp != "nearest":
         factor = reduction_factor(image_from_grid, (grid.height, grid.width),
                                   valid_sign=valid_sign)
     img = raster.read_image(image_path, ignore_exif=options.ignore_exif, reduce=factor)
+    background = parse_background(options.background)
+    # the warp adds alpha (grey becomes BGRA) for a transparent background
+    channels = 4 if background == "transparent" else img.channels
+    raster.check_writable_format(out, shape=(grid.height, grid.width), dtype=img.pixels.dtype,
+                                 channels=channels, quality=options.quality)
     matrix = img.reduced_from_full @ image_from_grid
     pixels = warp_array(
         img.pixels, matrix, (grid.height, grid.width), interp=options.interp,
-        background=parse_background(options.background), valid_sign=valid_sign,
+        background=background, valid_sign=valid_sign,
         tile=options.tile,
     )
     result = WarpResult(out, grid, img.scale, tuple(img.pixels.shape), img.orientation)
@@ -370,7 +382,7 @@ def rectify_file(
             "`rectify ortho` to rectify onto a plane or a terrain"
         )
     check_output(image_path, out, options, inputs=(points_path,), extras=(report, overlay),
-                 crs=pts.crs)
+                 images=(overlay,), crs=pts.crs)
     mapping = fit_points(pts, refine=refine, robust=robust)
     sign = float(mapping.front_sign)
     image_size = None

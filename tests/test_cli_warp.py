@@ -518,3 +518,28 @@ def test_numpy_warnings_do_not_break_the_one_line(tmp_path):
                        text=True)
     assert p.returncode == 1
     assert p.stderr.startswith("error: ") and len(p.stderr.strip().splitlines()) == 1, p.stderr
+
+
+@pytest.mark.parametrize("args, match", [
+    (["-o", "{t}/o.gif"], "cannot write .gif"),
+    (["-o", "{t}/o"], "o: "),
+    (["-o", "{t}/o.png", "--quality", "50"], "quality"),
+    (["-o", "{t}/o.png", "--overlay", "{t}/ov.bmp"], "ov.bmp: cannot write .bmp"),
+    (["-o", "{t}/o.jpg", "--size", "70000", "--max-pixels", "5000"],
+     "JPEG holds at most 65500 pixels on a side"),
+])
+def test_output_formats_are_refused_before_any_work(tmp_path, runner, good, args, match):
+    img, pts, _, _ = good
+    _bad(runner, tmp_path, ["warp", img, pts, *[a.format(t=tmp_path) for a in args]], match)
+
+
+def test_float_image_to_png_is_refused_before_the_warp(tmp_path, runner, facade_scene):
+    img = tmp_path / "f.tif"
+    cv2.imwrite(str(img), facade_scene.image[..., 0].astype(np.float32) / 255)
+    obj, im = facade_scene.control_points(6)
+    pts = write_csv(tmp_path / "f.csv", obj, im)
+    _bad(runner, tmp_path, ["warp", img, pts, "-o", tmp_path / "o.png", "--resolution",
+                            "0.05"], "float")
+    out = tmp_path / "o.tif"
+    assert invoke(runner, "warp", img, pts, "-o", out, "--resolution", "0.05").exit_code == 0
+    assert cv2.imread(str(out), cv2.IMREAD_UNCHANGED).dtype == np.float32
