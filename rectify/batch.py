@@ -44,7 +44,9 @@ sidecar or a degenerate point set fail that image alone.
 server that has imported rectify but run no OpenCV operation, or spawned where there is
 no fork server; never a fork of a process whose OpenCV threads have started; each worker
 runs OpenCV single-threaded so that N workers use N cores) or as tasks on a running
-``dask.distributed`` scheduler. At most :data:`IN_FLIGHT_PER_WORKER` jobs per worker
+``dask.distributed`` scheduler, which must answer within 10 s (or Dask's
+``distributed.comm.timeouts.connect`` when that is shorter) and have a worker within 30 s;
+the output folder is created only then. At most :data:`IN_FLIGHT_PER_WORKER` jobs per worker
 (per worker thread on Dask, counted again as workers join) are submitted at a time, so
 memory stays bounded on a folder of any size. A local worker
 process that dies (a crash in a codec, the out-of-memory killer) takes the images it
@@ -55,9 +57,15 @@ dies again fails alone. A job removes the temporary files that a writer killed o
 Summary and resume
 ------------------
 ``output_dir/rectify-batch.json`` (:data:`SUMMARY_NAME`, written atomically during the
-run and at its end) lists every image with its ``status`` (``done``, ``skipped``,
-``failed``, or after Ctrl-C ``interrupted``/``pending``), output, RMS of the control-point
-fit (image pixels), error message, seconds and fingerprint.
+run and at its end) describes the output folder: it lists every image with its ``status``
+(``done``, ``skipped``, ``failed``, or after Ctrl-C ``interrupted``/``pending``), output,
+RMS of the control-point fit (image pixels), error message, seconds and fingerprint. After
+a run narrowed by a glob, the images of the input folder that the run left out keep the
+records an earlier run wrote, so that a later ``resume`` still skips them; ``counts`` (images
+per status) always describes the ``images`` listed, while :attr:`BatchResult.counts`
+describes the images of the run. ``complete`` is true once no image of the run is
+``pending`` or ``interrupted``, ``interrupted`` once a Ctrl-C stopped the run (both can be
+true when the Ctrl-C came after the last image). The file is JSON with one image per line.
 
 The fingerprint is the SHA-256 of the input image's bytes, the control-point file's bytes,
 the normalised options (:meth:`BatchSpec.normalized`) and the output's relative path.
@@ -73,9 +81,11 @@ rewritten; every other image runs again (and replaces an existing output only wi
 
 Interruption
 ------------
-Local workers ignore SIGINT, so a Ctrl-C reaches the coordinating process only: it
-submits nothing more, cancels the jobs not yet started (``pending``), lets the running
-ones finish (their records are exact), writes the summary and raises
+Local workers ignore SIGINT, so a Ctrl-C reaches the coordinating process only. Run from
+the main thread with Python's default SIGINT handler, the coordinator takes a Ctrl-C only
+while it waits for jobs, never between a finished job and its record. It then submits
+nothing more, cancels the jobs not yet started (``pending``), lets the running ones
+finish (their records are exact), writes the summary and raises
 :class:`BatchInterrupted`. A second Ctrl-C abandons the running jobs: local workers are
 sent SIGTERM, which unwinds the atomic writes (no temporary file is left) before they
 exit; Dask tasks are cancelled. Those images are ``interrupted``; one whose output was
@@ -94,6 +104,7 @@ import math
 import multiprocessing
 import os
 import signal
+import threading
 import time
 import uuid
 from collections import deque
@@ -104,6 +115,7 @@ from pathlib import Path
 
 from rectify import __version__, raster
 from rectify import points as points_io
+from rectify.checks import below_right_angle, number, positive
 from rectify.errors import InputError, OutputError, RectifyError
 from rectify.files import remove_leftovers, write_text
 from rectify.pipeline import WarpOptions, rectify_file
@@ -121,12 +133,14 @@ __all__ = [
     "BatchProgress",
     "BatchResult",
     "BatchInterrupted",
+    "OptionError",
     "discover",
     "plan_batch",
     "fingerprint",
     "run_job",
     "run_batch",
     "default_workers",
+    "error_text",
 ]
 
 #: Extensions of the files a batch treats as images (compared in lower case).
@@ -144,11 +158,47 @@ _SUMMARY_VERSION = 1
 _FINGERPRINT_TAG = b"rectify-batch-fingerprint-1\0"
 _QUALITY_SUFFIXES = (".jpg", ".jpeg", ".webp")
 _SUMMARY_INTERVAL = 1.0  # seconds between summary writes during a run
+_DASK_CONNECT_TIMEOUT = 10.0  # seconds to wait for the scheduler (or Dask's, if shorter)
 _DASK_WORKER_TIMEOUT = 30.0  # seconds to wait for a first worker on the scheduler
 _DASK_RECOUNT = 5.0  # seconds between counts of the scheduler's worker threads
 
 
 # --------------------------------------------------------------------------- the spec
+
+
+class OptionError(InputError):
+    """Options of a batch that are refused: a bad value, or options that conflict.
+
+    Parameters
+    ----------
+    names : sequence of str
+        The parameters involved: fields of :class:`BatchSpec` (``world_file`` for
+        ``options.world_file``) or the ``workers`` and ``scheduler`` of :func:`run_batch`.
+    reason : str
+        What is wrong with them, without their names.
+
+    Attributes
+    ----------
+    names : tuple of str
+    reason : str
+    """
+
+    def __init__(self, names, reason: str):
+        self.names = tuple(names)
+        self.reason = reason
+        super().__init__(f"{', '.join(self.names)}: {reason}")
+
+    def __reduce__(self):
+        return type(self), (self.names, self.reason)
+
+
+def _checked(check: Callable, value, name: str) -> float:
+    """``check(value, name)`` of :mod:`rectify.checks`, its error as an :class:`OptionError`."""
+    try:
+        return check(value, name)
+    except InputError as exc:
+        raise OptionError((name,), str(exc).removeprefix(f"{name}: ")) from None
+
 
 
 @dataclass(frozen=True)
@@ -163,7 +213,8 @@ class BatchSpec:
         ``NAME.csv``, ``NAME.json`` or ``NAME.points`` beside it.
     verticals : "auto" or float, optional
         Correct converging verticals instead of using control points: ``"auto"``
-        estimates the tilt from the image, a float is the camera's tilt in radians.
+        estimates the tilt from the image, a float is the camera's tilt in radians
+        (``|tilt| < π/2``).
     extent, resolution, size, refine, robust
         As for :func:`rectify.pipeline.rectify_file` (control-point modes only).
     focal_px, focal_mm, sensor_width_mm : float, optional
@@ -176,16 +227,21 @@ class BatchSpec:
         Verticals mode: keep the largest axis-aligned rectangle of valid pixels.
     options : WarpOptions
         Interpolation, background, world file, quality, pixel limit, EXIF, overwrite.
-        ``quality`` applies to JPEG and WebP outputs and is dropped for the others.
+        ``quality`` applies to JPEG and WebP outputs and is dropped for the others; a
+        world file needs control points.
     format : {"png", "jpg", "tif"}, optional
-        Output format for every image; default the input's own extension.
+        Output format for every image (any case; stored in lower case); default the
+        input's own extension.
 
     Raises
     ------
-    InputError
-        ``points`` and ``verticals`` both given; a tilt that is not finite; an unknown
-        format; both ``resolution`` and ``size``; control-point options in verticals mode
-        or verticals options without it; a strength outside 0..1 or an aspect <= 0.
+    OptionError
+        ``points`` and ``verticals`` both given; a tilt that is not finite or not below
+        90° in magnitude; an unknown format; both ``resolution`` and ``size``, or a
+        resolution <= 0; control-point options or a world file in verticals mode (its
+        output is not georeferenced), or verticals options without it; a focal length in
+        pixels and in mm, one in mm without the sensor width (or the reverse), or one <= 0;
+        a strength outside 0..1 or an aspect <= 0.
     """
 
     points: Path | None = None
@@ -205,32 +261,32 @@ class BatchSpec:
     format: str | None = None
 
     def __post_init__(self):
+        def put(name: str, value) -> None:
+            object.__setattr__(self, name, value)
+
         if self.points is not None:
-            object.__setattr__(self, "points", Path(self.points))
+            put("points", Path(self.points))
         if self.points is not None and self.verticals is not None:
-            raise InputError("give control points or verticals, not both")
+            raise OptionError(("points", "verticals"),
+                              "give control points or verticals, not both")
         if isinstance(self.verticals, str):
             if self.verticals != "auto":
-                raise InputError(f"verticals: expected 'auto' or a tilt in radians, "
-                                 f"got {self.verticals!r}")
+                raise OptionError(("verticals",), "expected 'auto' or a tilt in radians, "
+                                  f"got {self.verticals!r}")
         elif self.verticals is not None:
-            tilt = float(self.verticals)
-            if not math.isfinite(tilt):
-                raise InputError(f"verticals: expected a finite tilt, got {self.verticals!r}")
-            object.__setattr__(self, "verticals", tilt)
-        if self.format is not None and self.format not in FORMATS:
-            raise InputError(f"format: expected one of {', '.join(FORMATS)}, "
-                             f"got {self.format!r}")
+            put("verticals", _checked(below_right_angle, self.verticals, "verticals"))
+        if self.format is not None:
+            if str(self.format).lower() not in FORMATS:
+                raise OptionError(("format",), f"expected one of {', '.join(FORMATS)}, "
+                                  f"got {self.format!r}")
+            put("format", str(self.format).lower())
         if self.resolution is not None and self.size is not None:
-            raise InputError("give either a resolution or a size, not both")
+            raise OptionError(("resolution", "size"),
+                              "give either a resolution or a size, not both")
+        if self.resolution is not None:
+            put("resolution", _checked(positive, self.resolution, "resolution"))
         if self.verticals is not None:
-            given = [name for name, value, default in (
-                ("extent", self.extent, "points"), ("resolution", self.resolution, None),
-                ("size", self.size, None), ("refine", self.refine, False),
-                ("robust", self.robust, None)) if value != default]
-            if given:
-                raise InputError(f"{', '.join(given)}: control-point options do not apply "
-                                 "to verticals mode")
+            self._check_verticals_mode()
         else:
             given = [name for name, value, default in (
                 ("focal_px", self.focal_px, None), ("focal_mm", self.focal_mm, None),
@@ -238,12 +294,37 @@ class BatchSpec:
                 ("strength", self.strength, 1.0), ("aspect", self.aspect, 1.0),
                 ("crop", self.crop, False)) if value != default]
             if given:
-                raise InputError(f"{', '.join(given)}: verticals options do not apply "
-                                 "to control points")
-        if not (math.isfinite(self.strength) and 0.0 <= self.strength <= 1.0):
-            raise InputError(f"strength: expected a value in 0..1, got {self.strength!r}")
-        if not (math.isfinite(self.aspect) and self.aspect > 0.0):
-            raise InputError(f"aspect: expected a positive number, got {self.aspect!r}")
+                raise OptionError(given, "verticals options do not apply to control points")
+        strength = _checked(number, self.strength, "strength")
+        if not 0.0 <= strength <= 1.0:
+            raise OptionError(("strength",), f"expected a value in 0..1, got {strength:g}")
+        put("strength", strength)
+        put("aspect", _checked(positive, self.aspect, "aspect"))
+
+    def _check_verticals_mode(self) -> None:
+        """The checks of verticals mode: no control-point options, no world file, one
+        complete focal length; the focal lengths given become floats."""
+        given = [name for name, value, default in (
+            ("extent", self.extent, "points"), ("resolution", self.resolution, None),
+            ("size", self.size, None), ("refine", self.refine, False),
+            ("robust", self.robust, None)) if value != default]
+        if given:
+            raise OptionError(given, "control-point options do not apply to verticals mode")
+        if self.options.world_file:
+            raise OptionError(("world_file",), "verticals mode writes no world file: its "
+                              "outputs are not georeferenced")
+        focal = {name: getattr(self, name) for name in ("focal_px", "focal_mm",
+                                                        "sensor_width_mm")}
+        given = [name for name, value in focal.items() if value is not None]
+        if self.focal_px is not None and len(given) > 1:
+            raise OptionError(given, "give the focal length in pixels, or in mm with the "
+                              "sensor width, not both")
+        if (self.focal_mm is None) != (self.sensor_width_mm is None):
+            raise OptionError(("focal_mm", "sensor_width_mm"), "a focal length in mm needs "
+                              "the sensor width in mm along the image's width, and the "
+                              "reverse")
+        for name in given:
+            object.__setattr__(self, name, _checked(positive, focal[name], name))
 
     @property
     def mode(self) -> str:
@@ -642,13 +723,29 @@ def fingerprint(image: str | os.PathLike, points: str | os.PathLike | None, spec
     return h.hexdigest()
 
 
-def _error_text(exc: BaseException) -> str:
-    """One line naming what went wrong; library errors keep their own message."""
-    if isinstance(exc, OSError) and not isinstance(exc, RectifyError) and exc.filename:
-        return f"{exc.filename}: {exc.strerror or exc}"
+def error_text(exc: BaseException) -> str:
+    """One line naming what went wrong, as the summary and the command line show it.
+
+    Parameters
+    ----------
+    exc : BaseException
+
+    Returns
+    -------
+    str
+        A :class:`~rectify.errors.RectifyError`: the first line of its message (its class
+        name if it has none). An ``OSError`` naming a file: ``FILE: STRERROR``, or
+        ``FILE -> FILE2: STRERROR`` for a rename. Anything else: ``TYPE: first line``,
+        or ``TYPE`` alone.
+    """
     text = str(exc).splitlines()[0] if str(exc) else ""
     if isinstance(exc, RectifyError):
         return text or type(exc).__name__
+    if isinstance(exc, OSError) and exc.filename is not None:
+        where = os.fsdecode(exc.filename)
+        if exc.filename2 is not None:
+            where += f" -> {os.fsdecode(exc.filename2)}"
+        return f"{where}: {exc.strerror or text or type(exc).__name__}"
     return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
 
 
@@ -706,7 +803,7 @@ def run_job(job: Job) -> dict:
             entry.update(_rectify(job))
             entry["status"] = "done"
     except Exception as exc:  # one image fails alone, whatever went wrong with it
-        entry.update(status="failed", error=_error_text(exc))
+        entry.update(status="failed", error=error_text(exc))
     entry["seconds"] = round(time.perf_counter() - t0, 4)
     return entry
 
@@ -863,6 +960,18 @@ class _LocalRunner:
         self._executor.shutdown(wait=True, cancel_futures=True)
 
 
+def _connect_timeout() -> float:
+    """Seconds to wait for a Dask scheduler to answer: 10 s, or Dask's
+    ``distributed.comm.timeouts.connect`` when that is shorter."""
+    import dask
+    from dask.utils import parse_timedelta
+
+    configured = dask.config.get("distributed.comm.timeouts.connect", None)
+    if configured is None:
+        return _DASK_CONNECT_TIMEOUT
+    return min(_DASK_CONNECT_TIMEOUT, parse_timedelta(configured, default="s"))
+
+
 class _DaskRunner:
     """Tasks on a running ``dask.distributed`` scheduler."""
 
@@ -875,11 +984,11 @@ class _DaskRunner:
         except ImportError:
             raise InputError("--scheduler needs dask.distributed: "
                              "pip install 'rectify[dask]'") from None
-        try:  # the connect timeout is Dask's distributed.comm.timeouts.connect
-            self._client = Client(address, set_as_default=False)
+        try:
+            self._client = Client(address, set_as_default=False, timeout=_connect_timeout())
         except Exception as exc:  # the client raises OSError, TimeoutError or ValueError
             raise InputError(f"cannot connect to the Dask scheduler at {address}: "
-                             f"{_error_text(exc)}") from None
+                             f"{error_text(exc)}") from None
         try:
             self._client.wait_for_workers(1, timeout=_DASK_WORKER_TIMEOUT)
         except Exception:
@@ -972,11 +1081,8 @@ class BatchResult:
 
     @property
     def counts(self) -> dict[str, int]:
-        """Images per status, every status of :data:`STATUSES` present."""
-        counts = dict.fromkeys(STATUSES, 0)
-        for e in self.entries:
-            counts[e["status"]] += 1
-        return counts
+        """Images of the run per status, every status of :data:`STATUSES` present."""
+        return _count(self.entries)
 
     @property
     def failed(self) -> list[dict]:
@@ -998,6 +1104,42 @@ class BatchInterrupted(KeyboardInterrupt):
         self.result = result
 
 
+def _count(entries: list[dict]) -> dict[str, int]:
+    """Entries per status, every status of :data:`STATUSES` present, in that order."""
+    counts = dict.fromkeys(STATUSES, 0)
+    for e in entries:
+        counts[e["status"]] += 1
+    return counts
+
+
+def _json(value, *, indent: int | None = None) -> str:
+    """``value`` as strict JSON text: non-finite floats become null (see :func:`_jsonable`)."""
+    return json.dumps(_jsonable(value), indent=indent, allow_nan=False)
+
+
+def _summary_text(head: dict, images: list[dict]) -> str:
+    """The summary file's text: one member of ``head`` per line, then ``images``.
+
+    Each image is one line, which keeps a summary of thousands of images readable. Every
+    value is serialised whole by :func:`json.dumps`, and the pieces are only joined with
+    braces, brackets, commas and white space (the indentation of a nested value is
+    widened by rewriting its newlines, which ``json.dumps`` never leaves inside a
+    string), so the text parses as ``{**head, "images": images}`` whatever the values.
+    """
+    if "images" in head:
+        raise ValueError("head: 'images' is written from the image list")
+    members = []
+    for key, value in head.items():
+        text = _json(value, indent=1).replace("\n", "\n ")
+        members.append(f" {json.dumps(str(key))}: {text}")
+    if images:
+        rows = ",\n".join(f"  {_json(e)}" for e in images)
+        members.append(f' "images": [\n{rows}\n ]')
+    else:
+        members.append(' "images": []')
+    return "{\n" + ",\n".join(members) + "\n}\n"
+
+
 class _Summary:
     """The summary file, rewritten atomically at most every ``_SUMMARY_INTERVAL`` s."""
 
@@ -1009,15 +1151,18 @@ class _Summary:
         self.last = -math.inf
 
     def write(self, entries: list[dict], *, final: bool, interrupted: bool = False) -> None:
+        """Write the summary of the run's ``entries`` and the records kept from before.
+
+        ``final`` writes now (else at most every ``_SUMMARY_INTERVAL`` s) and lets
+        ``complete`` be true: when no entry is ``pending`` or ``interrupted``.
+        """
         now = time.perf_counter()
         if not final and now - self.last < _SUMMARY_INTERVAL:
             return
         self.last = now
-        counts = dict.fromkeys(STATUSES, 0)
-        for e in entries:
-            counts[e["status"]] += 1
         images = sorted([*entries, *self.plan.kept], key=lambda e: e["input"].split("/"))
-        doc = {
+        unfinished = any(e["status"] in ("pending", "interrupted") for e in entries)
+        head = {
             "rectify_batch": _SUMMARY_VERSION,
             "rectify": __version__,
             "input_dir": str(self.plan.input_dir),
@@ -1026,18 +1171,64 @@ class _Summary:
             "started": self.started.isoformat(timespec="seconds"),
             "updated": datetime.now(timezone.utc).isoformat(timespec="seconds"),
             "seconds": round(now - self.t0, 3),
-            "complete": final and not interrupted,
+            "complete": final and not unfinished,
             "interrupted": interrupted,
             "options": self.plan.spec.normalized(),
             "points": None if self.plan.spec.points is None else str(self.plan.spec.points),
-            "counts": counts,
+            "counts": _count(images),
         }
-        # one line per image keeps a summary of thousands of images readable
-        head = json.dumps(doc, indent=1)[:-2]
-        lines = ",\n".join("  " + json.dumps(e) for e in images)
-        text = f'{head},\n "images": [\n{lines}\n ]\n}}\n' if images else \
-            f'{head},\n "images": []\n}}\n'
-        write_text(self.plan.summary_path, text, overwrite=True)
+        write_text(self.plan.summary_path, _summary_text(head, images), overwrite=True)
+
+
+class _CtrlC:
+    """Ctrl-C held back while the coordinator updates its records, raised where it waits.
+
+    A ``KeyboardInterrupt`` between a finished job and its record (or between a submit
+    and the bookkeeping of its future) would lose the record of an output already
+    written. In the main thread, while SIGINT has Python's default handler, each Ctrl-C
+    is therefore counted and raised as ``KeyboardInterrupt`` only inside :meth:`wait` or
+    :meth:`deliver` (called before more jobs are submitted), one per Ctrl-C; a Ctrl-C
+    during the final clean-up and summary is not raised at all. Elsewhere SIGINT is left
+    as it is.
+    """
+
+    def __init__(self):
+        self.requested = 0
+        self.delivered = 0
+        self._waiting = False
+        self._previous = None
+
+    def __enter__(self) -> _CtrlC:
+        if (threading.current_thread() is threading.main_thread()
+                and signal.getsignal(signal.SIGINT) is signal.default_int_handler):
+            self._previous = signal.signal(signal.SIGINT, self._on_sigint)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
+            self._previous = None
+
+    def _on_sigint(self, signum, frame) -> None:
+        self.requested += 1
+        if self._waiting:
+            self.deliver()
+
+    def deliver(self) -> None:
+        """Raise ``KeyboardInterrupt`` for a Ctrl-C counted but not yet raised."""
+        if self.delivered < self.requested:
+            self.delivered += 1
+            raise KeyboardInterrupt
+
+    def wait(self, futures) -> set:
+        """The futures done once the first of ``futures`` is; Ctrl-C raises here."""
+        self._waiting = True  # before the check: a Ctrl-C in between raises itself
+        try:
+            self.deliver()
+            done, _ = cf.wait(futures, return_when=cf.FIRST_COMPLETED)
+            return done
+        finally:
+            self._waiting = False
 
 
 def run_batch(plan: BatchPlan, *, workers: int | None = None, scheduler: str | None = None,
@@ -1066,12 +1257,20 @@ def run_batch(plan: BatchPlan, *, workers: int | None = None, scheduler: str | N
     ------
     BatchInterrupted
         Ctrl-C; the summary is written first (see the module notes).
+    OptionError
+        ``workers`` < 1, or both ``workers`` and ``scheduler``.
     InputError
-        ``workers`` < 1; the scheduler cannot be reached or has no workers; dask is not
-        installed.
+        The scheduler does not answer within 10 s (or Dask's
+        ``distributed.comm.timeouts.connect`` when shorter), or has no worker within 30 s;
+        dask is not installed. Nothing is written then: the output folder is created once
+        the workers are ready.
     """
+    if workers is not None and scheduler is not None:
+        raise OptionError(("workers", "scheduler"), "the workers of a Dask cluster are "
+                          "those started with `dask worker`; give a number of workers for "
+                          "local runs only")
     if workers is not None and workers < 1:
-        raise InputError(f"workers: expected at least 1, got {workers}")
+        raise OptionError(("workers",), f"expected at least 1, got {workers}")
     entries = [dict(e) for e in plan.entries]
     index = {e["input"]: i for i, e in enumerate(entries)}
     total = len(entries)
@@ -1081,11 +1280,15 @@ def run_batch(plan: BatchPlan, *, workers: int | None = None, scheduler: str | N
         if progress is not None:
             progress(BatchProgress(total, tally["finished"], tally["failed"], entry, stopping))
 
-    plan.output_dir.mkdir(parents=True, exist_ok=True)
     if scheduler is not None:
         runner = _DaskRunner(scheduler)
     else:
         runner = _LocalRunner(max(1, min(workers or default_workers(), len(plan.jobs))))
+    try:
+        plan.output_dir.mkdir(parents=True, exist_ok=True)
+    except BaseException:
+        runner.close()
+        raise
     summary = _Summary(plan, runner.description)
 
     def record(job: Job, entry: dict) -> None:
@@ -1118,7 +1321,7 @@ def run_batch(plan: BatchPlan, *, workers: int | None = None, scheduler: str | N
                 exc_text = ("the worker process died while rectifying this image (a crash "
                             "in a codec, or out of memory)")
             else:
-                exc_text = f"the worker could not run this image: {_error_text(exc)}"
+                exc_text = f"the worker could not run this image: {error_text(exc)}"
             entry.update(status="failed", error=exc_text)
             record(job, entry)
 
@@ -1128,51 +1331,55 @@ def run_batch(plan: BatchPlan, *, workers: int | None = None, scheduler: str | N
     in_flight: dict[cf.Future, Job] = {}
     interrupted = False
     t0 = time.perf_counter()
-    report()
-    for entry in entries:
-        if entry["status"] == "failed":  # refused at planning
-            tally["finished"] += 1
-            tally["failed"] += 1
-            report(entry)
-    summary.write(entries, final=False)
-    try:
+    with _CtrlC() as ctrl_c:
         try:
-            while queue or suspects or in_flight:
-                if suspects:
-                    if not in_flight:  # a job whose worker died runs alone
-                        job = suspects.popleft()
-                        alone.add(job.relative)
-                        in_flight[runner.submit(job)] = job
-                else:
-                    while queue and len(in_flight) < runner.capacity:
-                        job = queue.popleft()
-                        in_flight[runner.submit(job)] = job
-                done, _ = cf.wait(in_flight, return_when=cf.FIRST_COMPLETED)
-                collect(done, in_flight, suspects, alone)
-                summary.write(entries, final=False)
-        except KeyboardInterrupt:
-            interrupted = True
-            runner.cancel_waiting(list(in_flight))
-            report(stopping=sum(not f.cancelled() for f in in_flight))
             try:
-                while in_flight:
-                    done, _ = cf.wait(in_flight, return_when=cf.FIRST_COMPLETED)
-                    collect(done, in_flight, deque(), alone | {j.relative for j in
-                                                               in_flight.values()})
+                report()
+                for entry in entries:
+                    if entry["status"] == "failed":  # refused at planning
+                        tally["finished"] += 1
+                        tally["failed"] += 1
+                        report(entry)
+                summary.write(entries, final=False)
+                while queue or suspects or in_flight:
+                    ctrl_c.deliver()  # a Ctrl-C held back: before anything more is sent
+                    if suspects:
+                        if not in_flight:  # a job whose worker died runs alone
+                            job = suspects.popleft()
+                            alone.add(job.relative)
+                            in_flight[runner.submit(job)] = job
+                    else:
+                        while queue and len(in_flight) < runner.capacity:
+                            job = queue.popleft()
+                            in_flight[runner.submit(job)] = job
+                    done = ctrl_c.wait(in_flight)
+                    collect(done, in_flight, suspects, alone)
+                    summary.write(entries, final=False)
+                ctrl_c.deliver()  # one that came after the last image: nothing is pending
             except KeyboardInterrupt:
-                runner.abandon()
-                for job in in_flight.values():
-                    entries[index[job.relative]]["status"] = "interrupted"
-                    if runner.local:  # the workers are gone: nobody writes these now
-                        _remove_leftovers(job)
-                in_flight.clear()
-    finally:
-        try:
-            runner.close()
+                interrupted = True
+                runner.cancel_waiting(list(in_flight))
+                report(stopping=sum(not f.cancelled() for f in in_flight))
+                try:
+                    while in_flight:
+                        done = ctrl_c.wait(in_flight)
+                        collect(done, in_flight, deque(),
+                                alone | {j.relative for j in in_flight.values()})
+                except KeyboardInterrupt:
+                    runner.abandon()
+                    for job in in_flight.values():
+                        entries[index[job.relative]]["status"] = "interrupted"
+                        if runner.local:  # the workers are gone: nobody writes these now
+                            _remove_leftovers(job)
+                    in_flight.clear()
         finally:
-            summary.write(entries, final=True, interrupted=interrupted)
+            try:
+                runner.close()
+            finally:
+                summary.write(entries, final=True, interrupted=interrupted)
     result = BatchResult(plan.summary_path, entries, interrupted,
                          round(time.perf_counter() - t0, 3), runner.description)
     if interrupted:
         raise BatchInterrupted(result)
     return result
+

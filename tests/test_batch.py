@@ -22,8 +22,19 @@ import pytest
 from conftest import PlaneScene, invoke, smooth_texture, write_csv
 
 import rectify.cli.batch  # noqa: F401  (registers the command)
+from rectify import batch
 from rectify import points as points_io
-from rectify.batch import SUMMARY_NAME, BatchSpec, discover, plan_batch
+from rectify.batch import (
+    SUMMARY_NAME,
+    BatchInterrupted,
+    BatchSpec,
+    OptionError,
+    discover,
+    error_text,
+    plan_batch,
+    run_batch,
+)
+from rectify.errors import DegenerateError, InputError
 from rectify.pipeline import WarpOptions, rectify_file
 
 # A 6 m x 4 m façade (4 cm texels) seen obliquely in a 300 x 200 image.
@@ -79,7 +90,13 @@ def make_tree(root: Path) -> dict[str, Path]:
 
 
 def summary_of(out: Path) -> dict:
-    return json.loads((out / SUMMARY_NAME).read_text())
+    """The summary, parsed as strict JSON, checked for one line per image."""
+    with open(out / SUMMARY_NAME, encoding="utf-8") as f:
+        doc = json.load(f, parse_constant=lambda name: pytest.fail(f"{name} in the summary"))
+    lines = (out / SUMMARY_NAME).read_text().splitlines()
+    assert sum(ln.startswith('  {"input": ') for ln in lines) == len(doc["images"])
+    assert sum(doc["counts"].values()) == len(doc["images"])
+    return doc
 
 
 def by_input(doc: dict) -> dict[str, dict]:
@@ -156,17 +173,77 @@ def test_usage_errors(tmp_path, runner):
     out = tmp_path / "out"
     for args, hint in (
         (["--verticals", "sideways"], "--verticals"),
-        (["--verticals", "12", "--resolution", "0.1"], "--verticals"),
+        (["--verticals", "95"], "--verticals"),
+        (["--verticals", "12", "--resolution", "0.1"], "--resolution"),
+        (["--verticals", "auto", "--world-file"], "--world-file"),
+        (["--verticals", "auto", "--strength", "1.5"], "--strength"),
+        (["--verticals", "auto", "--aspect", "0"], "--aspect"),
         (["--focal-px", "500"], "--focal-px"),
         (["--crop"], "--crop"),
         (["--verticals", "auto", "--focal-mm", "28"], "--focal-mm"),
         (["--format", "gif"], "--format"),
+        (["--resolution", "0.1", "--size", "100"], "--size"),
+        (["--workers", "0"], "--workers"),
         (["--workers", "2", "--scheduler", "tcp://127.0.0.1:1"], "--workers"),
     ):
         r = invoke(runner, "batch", src, "-o", out, *args)
         assert r.exit_code == 2, args
         assert hint in r.stderr
+        assert "Traceback" not in r.stderr
+    r = invoke(runner, "batch", src, "-o", out, "--verticals", "auto", "--world-file")
+    assert "verticals mode writes no world file" in r.stderr
     assert not out.exists()
+
+
+def test_spec_checks_once_in_the_library(tmp_path):
+    """The checks the command line relies on are the library's, naming the fields."""
+    for kwargs, names in (
+        ({"points": "p.csv", "verticals": "auto"}, ("points", "verticals")),
+        ({"verticals": "up"}, ("verticals",)),
+        ({"verticals": math.radians(90)}, ("verticals",)),
+        ({"verticals": math.nan}, ("verticals",)),
+        ({"format": "gif"}, ("format",)),
+        ({"resolution": 0.1, "size": (100, None)}, ("resolution", "size")),
+        ({"resolution": -1.0}, ("resolution",)),
+        ({"verticals": "auto", "refine": True, "size": (9, None)}, ("size", "refine")),
+        ({"verticals": "auto", "options": WarpOptions(world_file=True)}, ("world_file",)),
+        ({"verticals": "auto", "focal_px": 500.0, "focal_mm": 28.0},
+         ("focal_px", "focal_mm")),
+        ({"verticals": "auto", "sensor_width_mm": 24.0}, ("focal_mm", "sensor_width_mm")),
+        ({"verticals": "auto", "focal_px": 0.0}, ("focal_px",)),
+        ({"crop": True, "aspect": 2.0}, ("aspect", "crop")),
+        ({"verticals": "auto", "strength": 1.01}, ("strength",)),
+        ({"verticals": "auto", "aspect": -1.0}, ("aspect",)),
+    ):
+        with pytest.raises(OptionError) as info:
+            BatchSpec(**kwargs)
+        assert info.value.names == names, kwargs
+        assert str(info.value) == f"{', '.join(names)}: {info.value.reason}"
+        assert isinstance(info.value, InputError)
+    spec = BatchSpec(verticals=0.2, focal_mm=28, sensor_width_mm=24, format="PNG")
+    assert spec.format == "png" and spec.focal_mm == 28.0 and type(spec.focal_mm) is float
+    assert BatchSpec(points="p.csv", options=WarpOptions(world_file=True)).mode == "points"
+    add_image(tmp_path / "in", "a.png", 1)
+    plan = plan_batch(tmp_path / "in", tmp_path / "out")
+    for kwargs, names in (({"workers": 2, "scheduler": "tcp://127.0.0.1:1"},
+                           ("workers", "scheduler")), ({"workers": 0}, ("workers",))):
+        with pytest.raises(OptionError) as info:
+            run_batch(plan, **kwargs)
+        assert info.value.names == names
+    assert not (tmp_path / "out").exists()
+
+
+def test_error_text():
+    missing = FileNotFoundError(2, "No such file or directory", "/x/a.png")
+    assert error_text(missing) == "/x/a.png: No such file or directory"
+    rename = PermissionError(13, "Permission denied", "/x/.t", None, "/x/a.png")
+    assert error_text(rename) == "/x/.t -> /x/a.png: Permission denied"
+    assert error_text(ConnectionRefusedError(111, "Connection refused")) == (
+        "ConnectionRefusedError: [Errno 111] Connection refused")
+    assert error_text(DegenerateError("collinear points\nmore detail")) == "collinear points"
+    assert error_text(DegenerateError()) == "DegenerateError"
+    assert error_text(ValueError("bad\nworse")) == "ValueError: bad"
+    assert error_text(MemoryError()) == "MemoryError"
 
 
 # --- local runs -------------------------------------------------------------------------
@@ -286,6 +363,155 @@ def test_one_points_file_glob_format_world_file(tmp_path, runner):
     assert "s2/skip.jpg" not in by_input(doc)
 
 
+def test_narrowed_rerun_lists_and_counts_every_image(tmp_path, runner):
+    """After a --glob rerun the summary still describes the whole output folder: the
+    images left out keep their records, and the counts cover every image listed."""
+    src, out = tmp_path / "in", tmp_path / "out"
+    pts = write_csv(tmp_path / "camera.csv", *scene(0).control_points(6))
+    for i, rel in enumerate(("s1/p1.png", "s1/p2.png", "s2/p3.png", "s2/p4.png", "s2/p5.png")):
+        (src / rel).parent.mkdir(parents=True, exist_ok=True)
+        cv2.imwrite(str(src / rel), scene(i).image)
+    args = ["batch", src, "-o", out, "--points", pts, "--size", "100"]
+    r = invoke(runner, *args, "--glob", "s1/*")
+    assert r.exit_code == 0, r.stderr
+    first = by_input(summary_of(out))
+    assert list(first) == ["s1/p1.png", "s1/p2.png"]
+
+    (src / "s2/p5.png").write_bytes(b"not a PNG")
+    r = invoke(runner, *args, "--glob", "s2/*", "--resume")
+    assert r.exit_code == 1
+    assert "rectify batch: 3 images" in r.stdout  # the table describes the run
+    doc = summary_of(out)
+    entries = by_input(doc)
+    assert list(entries) == ["s1/p1.png", "s1/p2.png", "s2/p3.png", "s2/p4.png", "s2/p5.png"]
+    assert entries["s1/p1.png"] == first["s1/p1.png"]
+    assert doc["counts"] == {"done": 4, "skipped": 0, "failed": 1, "interrupted": 0,
+                             "pending": 0}
+
+    r = invoke(runner, *args, "--resume")
+    assert r.exit_code == 1
+    doc = summary_of(out)
+    assert doc["counts"] == {"done": 0, "skipped": 4, "failed": 1, "interrupted": 0,
+                             "pending": 0}
+
+
+def test_ctrl_c_after_the_last_image_is_complete(tmp_path):
+    """A Ctrl-C that arrives once every image is finished leaves nothing pending: the
+    summary says complete (and interrupted)."""
+    src, out = tmp_path / "in", tmp_path / "out"
+    for i in range(2):
+        add_image(src, f"a{i}.png", i)
+    add_image(src, "lone.png", 2, sidecar=None)
+    plan = plan_batch(src, out, BatchSpec(size=(100, None)))
+
+    def ctrl_c_at_the_end(event):
+        if event.entry is not None and event.finished == event.total:
+            signal.raise_signal(signal.SIGINT)  # as a Ctrl-C in this very instant
+
+    with pytest.raises(BatchInterrupted) as info:
+        run_batch(plan, workers=1, progress=ctrl_c_at_the_end)
+    result = info.value.result
+    assert result.interrupted
+    assert result.counts == {"done": 2, "skipped": 0, "failed": 1, "interrupted": 0,
+                             "pending": 0}
+    doc = summary_of(out)
+    assert doc["complete"] is True and doc["interrupted"] is True
+    assert doc["counts"] == result.counts
+    assert files_under(out) == {"a0.png", "a1.png", SUMMARY_NAME}
+
+
+def test_ctrl_c_while_recording_loses_no_record(tmp_path):
+    """A Ctrl-C while the coordinator records a finished image is held back until it
+    waits again: every output on disk has its ``done`` record, the rest is pending."""
+    src, out = tmp_path / "in", tmp_path / "out"
+    for i in range(6):
+        add_image(src, f"a{i}.png", i)
+    plan = plan_batch(src, out, BatchSpec(size=(100, None)))
+    returned = []
+
+    def ctrl_c_while_recording(event):
+        if event.entry is not None and not returned:
+            signal.raise_signal(signal.SIGINT)
+            returned.append(event.entry["input"])  # reached: the Ctrl-C was held back
+
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    with pytest.raises(BatchInterrupted) as info:
+        run_batch(plan, workers=1, progress=ctrl_c_while_recording)
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
+    assert len(returned) == 1
+    statuses = {e["input"]: e["status"] for e in summary_of(out)["images"]}
+    done = {k for k, v in statuses.items() if v == "done"}
+    assert returned[0] in done and 1 <= len(done) <= 2  # at most the ones in flight
+    assert set(statuses.values()) == {"done", "pending"}
+    assert files_under(out) == done | {SUMMARY_NAME}
+    assert info.value.result.counts["pending"] == 6 - len(done)
+
+
+def test_summary_text_is_json_whatever_the_values():
+    head = {"rectify_batch": 1, "input_dir": '/in/"quoted"\n]}', "complete": False,
+            "options": {"mode": "points", "warp": {"background": [1, 2, 3], "x": None}},
+            "counts": {"done": 1}}
+    awkward = {"input": 'a "b"\n],\n {c}.png', "status": "failed", "rms": math.nan,
+               "size": np.array([3, 4]), "resolution": np.float64(0.25),
+               "error": "line one\r\n ]\n}", "seconds": 0.5, "fingerprint": None,
+               "note": "façade ✓ \u2028 \\"}
+    plain = {"input": "b.png", "status": "done", "rms": 0.1}
+    for images in ([], [plain], [awkward], [plain, awkward, plain] * 4):
+        text = batch._summary_text(head, images)
+        doc = json.loads(text, parse_constant=lambda name: pytest.fail(name))
+        assert {k: v for k, v in doc.items() if k != "images"} == head
+        assert len(doc["images"]) == len(images)
+        lines = text.splitlines()
+        assert lines[0] == "{" and lines[-1] == "}" and text.endswith("}\n")
+        rows = [ln for ln in lines if ln.startswith('  {"input": ')]
+        assert len(rows) == len(images)  # one line per image
+        assert [json.loads(row.rstrip(",")) for row in rows] == doc["images"]
+        for got, want in zip(doc["images"], images):
+            assert got["input"] == want["input"]
+        if awkward in images:
+            got = doc["images"][images.index(awkward)]
+            assert got["rms"] is None and got["size"] == [3, 4] and got["resolution"] == 0.25
+            assert got["error"] == awkward["error"] and got["note"] == awkward["note"]
+    assert '"images": []' in batch._summary_text(head, [])
+    with pytest.raises(ValueError):
+        batch._summary_text({"images": []}, [plain])
+
+
+def test_one_image_summary_parses(tmp_path, runner):
+    src, out = tmp_path / "in", tmp_path / "out"
+    add_image(src, "only.png", 1)
+    r = invoke(runner, "batch", src, "-o", out, "--size", "80", "-q")
+    assert r.exit_code == 0, r.stderr
+    doc = summary_of(out)
+    assert [e["input"] for e in doc["images"]] == ["only.png"]
+    assert doc["complete"] is True and doc["counts"]["done"] == 1
+
+
+def test_leftover_of_a_killed_writer_is_removed(tmp_path, runner):
+    """A writer SIGKILLed inside ``atomic_output`` leaves its temporary file; the job that
+    writes that output next removes it, and leaves the user's other files alone."""
+    src, out = tmp_path / "in", tmp_path / "out"
+    add_image(src, "sub/a.png", 1)
+    (out / "sub").mkdir(parents=True)
+    (out / "sub/.a.BACKUP01.png").write_bytes(b"a user's hidden file")
+    writer = subprocess.Popen(
+        [sys.executable, "-c",
+         "import sys, time\nfrom rectify.files import atomic_output\n"
+         "with atomic_output(sys.argv[1]) as tmp:\n"
+         "    tmp.write_bytes(b'partial')\n    print(tmp, flush=True)\n    time.sleep(60)",
+         str(out / "sub/a.png")], stdout=subprocess.PIPE, text=True)
+    leftover = Path(writer.stdout.readline().strip())
+    writer.kill()
+    writer.wait(10)
+    writer.stdout.close()
+    assert leftover.parent == out / "sub" and leftover.read_bytes() == b"partial"
+    r = invoke(runner, "batch", src, "-o", out, "--size", "80", "-q", "--workers", "1")
+    assert r.exit_code == 0, r.stderr
+    assert not leftover.exists()
+    assert files_under(out) == {"sub/a.png", "sub/.a.BACKUP01.png", SUMMARY_NAME}
+    assert by_input(summary_of(out))["sub/a.png"]["status"] == "done"
+
+
 def test_verticals_mode(tmp_path, runner):
     from rectify.verticals import correct_file
 
@@ -403,16 +629,31 @@ def test_dask_cluster_matches_local_run(tmp_path, runner):
         assert sorted(statuses.values()) == ["failed"] * 2 + ["skipped"] * 4
 
 
-def test_unreachable_scheduler(tmp_path, runner):
+def test_unreachable_scheduler_creates_nothing(tmp_path, runner):
     import dask
 
     src = tmp_path / "in"
     add_image(src, "a.png", 1)
+    t0 = time.monotonic()
     with dask.config.set({"distributed.comm.timeouts.connect": "1s"}):
-        r = invoke(runner, "batch", src, "-o", tmp_path / "out", "--scheduler",
+        r = invoke(runner, "batch", src, "-o", tmp_path / "out" / "deeper", "--scheduler",
                    "tcp://127.0.0.1:9")
+    assert time.monotonic() - t0 < 8
     assert r.exit_code == 1
     assert r.stderr.startswith("error: cannot connect to the Dask scheduler at tcp://127.0.0.1:9")
+    assert "after 1 s" in r.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_scheduler_connect_timeout():
+    """10 s unless Dask's connect timeout is shorter (Dask's own default is 30 s)."""
+    import dask
+
+    assert batch._connect_timeout() == 10.0
+    with dask.config.set({"distributed.comm.timeouts.connect": "2s"}):
+        assert batch._connect_timeout() == 2.0
+    with dask.config.set({"distributed.comm.timeouts.connect": "1 minute"}):
+        assert batch._connect_timeout() == 10.0
 
 
 # --- interruption and crashed workers (subprocesses) -------------------------------------

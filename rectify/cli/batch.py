@@ -40,10 +40,9 @@ def batch_cli(
         "--sensor-width-mm", help="--verticals: sensor width in mm along the image's width.",
         show_default=False)] = None,
     strength: Annotated[float, typer.Option(
-        "--strength", min=0.0, max=1.0, help="--verticals: fraction of the tilt corrected.")
-    ] = 1.0,
+        "--strength", help="--verticals: fraction of the tilt corrected, 0..1.")] = 1.0,
     aspect: Annotated[float, typer.Option(
-        "--aspect", help="--verticals: scale of the output's vertical axis.")] = 1.0,
+        "--aspect", help="--verticals: scale of the output's vertical axis (> 0).")] = 1.0,
     crop: Annotated[bool, typer.Option(
         "--crop", help="--verticals: keep the largest rectangle of valid pixels.")] = False,
     glob: Annotated[str | None, typer.Option(
@@ -73,11 +72,12 @@ def batch_cli(
     ignore_exif: opt.IgnoreExif = False,
     no_antialias: opt.NoAntialias = False,
     workers: Annotated[int | None, typer.Option(
-        "--workers", "-j", min=1, help="Local worker processes. Default: the number of "
-        "cores.", show_default=False)] = None,
+        "--workers", "-j", help="Local worker processes. Default: the number of cores.",
+        show_default=False)] = None,
     scheduler: Annotated[str | None, typer.Option(
         "--scheduler", help="Run on a dask.distributed scheduler at tcp://HOST:PORT instead "
-        "of local processes.", show_default=False)] = None,
+        "of local processes. It must answer within 10 s and have a worker within 30 s.",
+        show_default=False)] = None,
     resume: Annotated[bool, typer.Option(
         "--resume", help="Skip images whose output exists and whose input, points and "
         "options are unchanged since the last run (see rectify-batch.json).")] = False,
@@ -93,8 +93,9 @@ def batch_cli(
     the same options. One bad image, sidecar or point set fails alone; the others go on.
     OUTPUT_DIR/rectify-batch.json lists every image with its status (done, skipped,
     failed; interrupted or pending after Ctrl-C), output, RMS, error, seconds and a
-    fingerprint (SHA-256 of the input, the points file and the options) for --resume.
-    Exit code 1 if any image failed.
+    fingerprint (SHA-256 of the input, the points file and the options) for --resume;
+    images that a narrower --glob left out keep the records of earlier runs, and its
+    counts cover every image it lists. Exit code 1 if any image failed.
 
     Ctrl-C stops cleanly: running images finish, the rest stay pending, the summary is
     written; a second Ctrl-C abandons the running ones. No partial file is left.
@@ -111,57 +112,27 @@ def batch_cli(
     worker sees at the same paths (NFS, SMB, a cluster file system); outputs are byte for
     byte those of a local run.
     """
-    from rectify.batch import BatchInterrupted, BatchSpec, plan_batch, run_batch
-
-    if resolution is not None and size is not None:
-        raise typer.BadParameter("give --resolution or --size, not both", param_hint="--size")
-    if workers is not None and scheduler is not None:
-        raise typer.BadParameter("--workers applies to local runs; a cluster has the "
-                                 "workers started with `dask worker`", param_hint="--workers")
-    if format_ is not None and format_.lower() not in ("png", "jpg", "tif"):
-        raise typer.BadParameter(f"expected png, jpg or tif, got {format_!r}",
-                                 param_hint="--format")
-    tilt = _parse_verticals(verticals)
-    if tilt is not None:
-        used = [name for name, value in (
-            ("--points", points), ("--resolution", resolution), ("--size", size),
-            ("--extent", extent), ("--robust", robust)) if value is not None]
-        used += ["--refine"] if refine else []
-        if used:
-            raise typer.BadParameter(f"{', '.join(used)} do not apply to --verticals",
-                                     param_hint="--verticals")
-    else:
-        used = [name for name, value, default in (
-            ("--focal-px", focal_px, None), ("--focal-mm", focal_mm, None),
-            ("--sensor-width-mm", sensor_width_mm, None), ("--strength", strength, 1.0),
-            ("--aspect", aspect, 1.0), ("--crop", crop, False)) if value != default]
-        if used:
-            raise typer.BadParameter(f"{', '.join(used)} apply to --verticals only",
-                                     param_hint=used[0])
-    if (focal_mm is None) != (sensor_width_mm is None):
-        raise typer.BadParameter("--focal-mm and --sensor-width-mm go together",
-                                 param_hint="--focal-mm")
-    if not aspect > 0:
-        raise typer.BadParameter(f"expected a positive number, got {aspect:g}",
-                                 param_hint="--aspect")
+    from rectify.batch import BatchInterrupted, BatchSpec, OptionError, plan_batch, run_batch
 
     options = opt.warp_options(
         interp=interp, background=background, max_pixels=max_pixels, ignore_exif=ignore_exif,
         quality=quality, overwrite=overwrite, no_antialias=no_antialias, world_file=world_file)
-    spec = BatchSpec(
-        points=points, verticals=tilt, extent=opt.parse_extent(extent),
-        resolution=resolution, size=opt.parse_size(size), refine=refine,
-        robust=opt.check_robust(robust), focal_px=focal_px, focal_mm=focal_mm,
-        sensor_width_mm=sensor_width_mm, strength=strength, aspect=aspect, crop=crop,
-        options=options,
-        format=None if format_ is None else format_.lower(),
-    )
-    plan = plan_batch(input_dir, output, spec, glob=glob, resume=resume)
     display = _Display(quiet=quiet, terminal=sys.stderr.isatty())
     try:
+        spec = BatchSpec(
+            points=points, verticals=_parse_verticals(verticals),
+            extent=opt.parse_extent(extent), resolution=resolution, size=opt.parse_size(size),
+            refine=refine, robust=opt.check_robust(robust), focal_px=focal_px,
+            focal_mm=focal_mm, sensor_width_mm=sensor_width_mm, strength=strength,
+            aspect=aspect, crop=crop, options=options, format=format_)
+        plan = plan_batch(input_dir, output, spec, glob=glob, resume=resume)
         with display:
             result = run_batch(plan, workers=workers, scheduler=scheduler,
                                progress=display.update)
+    except OptionError as exc:  # refused or conflicting options: a usage error
+        raise typer.BadParameter(
+            exc.reason, param_hint=["--" + name.replace("_", "-") for name in exc.names]
+        ) from None
     except BatchInterrupted as stop:
         display.table(stop.result)
         done = stop.result.counts["done"] + stop.result.counts["skipped"]
@@ -177,19 +148,17 @@ def batch_cli(
 
 
 def _parse_verticals(text: str | None) -> str | float | None:
-    """``auto`` or a tilt in degrees → ``"auto"`` or radians."""
+    """``auto`` or a tilt in degrees → ``"auto"`` or radians (the range is the library's
+    to check)."""
     if text is None:
         return None
     if text.strip().lower() == "auto":
         return "auto"
     try:
-        degrees = float(text)
+        return math.radians(float(text))
     except ValueError:
-        degrees = math.nan
-    if not math.isfinite(degrees) or abs(degrees) >= 90:
-        raise typer.BadParameter(f"expected 'auto' or a tilt in degrees between -90 and 90, "
-                                 f"got {text!r}", param_hint="--verticals")
-    return math.radians(degrees)
+        raise typer.BadParameter(f"expected 'auto' or a tilt in degrees, got {text!r}",
+                                 param_hint="--verticals") from None
 
 
 def _stopping(n: int) -> str:
@@ -215,7 +184,16 @@ class _Display:
         self._task = None
 
     def __enter__(self) -> _Display:
-        if not self.quiet and self.terminal:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._bar is not None:
+            self._bar.stop()
+
+    def _start_bar(self) -> None:
+        """The live bar, started by the first event: nothing shows before the workers
+        are ready (a scheduler that does not answer, refused options)."""
+        if self._bar is None:
             from rich.console import Console
             from rich.progress import (
                 BarColumn,
@@ -234,18 +212,14 @@ class _Display:
                 console=Console(stderr=True), transient=False,
             )
             self._bar.start()
-        return self
-
-    def __exit__(self, *exc) -> None:
-        if self._bar is not None:
-            self._bar.stop()
 
     def update(self, event) -> None:
         """Show one :class:`rectify.batch.BatchProgress` event."""
         if self.quiet:
             return
         failed = f"{event.failed} failed" if event.failed else ""
-        if self._bar is not None:
+        if self.terminal:
+            self._start_bar()
             if self._task is None:
                 self._task = self._bar.add_task("batch", total=event.total, rate="",
                                                 failed=failed)
