@@ -116,7 +116,7 @@ from pathlib import Path
 from rectify import __version__, raster
 from rectify import points as points_io
 from rectify.checks import below_right_angle, number, positive
-from rectify.errors import InputError, OutputError, RectifyError
+from rectify.errors import InputError, OutputError, error_text
 from rectify.files import remove_leftovers, write_text
 from rectify.pipeline import WarpOptions, rectify_file
 from rectify.warp import parse_background
@@ -140,7 +140,6 @@ __all__ = [
     "run_job",
     "run_batch",
     "default_workers",
-    "error_text",
 ]
 
 #: Extensions of the files a batch treats as images (compared in lower case).
@@ -721,32 +720,6 @@ def fingerprint(image: str | os.PathLike, points: str | os.PathLike | None, spec
     h.update(_file_sha256(Path(points)) if points is not None else bytes(32))
     h.update(spec_digest.encode() + b"\0" + output_relative.encode())
     return h.hexdigest()
-
-
-def error_text(exc: BaseException) -> str:
-    """One line naming what went wrong, as the summary and the command line show it.
-
-    Parameters
-    ----------
-    exc : BaseException
-
-    Returns
-    -------
-    str
-        A :class:`~rectify.errors.RectifyError`: the first line of its message (its class
-        name if it has none). An ``OSError`` naming a file: ``FILE: STRERROR``, or
-        ``FILE -> FILE2: STRERROR`` for a rename. Anything else: ``TYPE: first line``,
-        or ``TYPE`` alone.
-    """
-    text = str(exc).splitlines()[0] if str(exc) else ""
-    if isinstance(exc, RectifyError):
-        return text or type(exc).__name__
-    if isinstance(exc, OSError) and exc.filename is not None:
-        where = os.fsdecode(exc.filename)
-        if exc.filename2 is not None:
-            where += f" -> {os.fsdecode(exc.filename2)}"
-        return f"{where}: {exc.strerror or text or type(exc).__name__}"
-    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
 
 
 def _jsonable(value):

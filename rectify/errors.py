@@ -10,6 +10,8 @@ involved.
 
 from __future__ import annotations
 
+import os
+
 
 class RectifyError(ValueError):
     """Base class of all errors raised by rectify."""
@@ -37,3 +39,29 @@ class FileFormatError(InputError):
 
 class OutputError(RectifyError):
     """An output cannot be written: exists without overwrite, too large, unsupported format."""
+
+
+def error_text(exc: BaseException) -> str:
+    """One line naming what went wrong, as the summary and the command line show it.
+
+    Parameters
+    ----------
+    exc : BaseException
+
+    Returns
+    -------
+    str
+        A :class:`RectifyError`: the first line of its message (its class
+        name if it has none). An ``OSError`` naming a file: ``FILE: STRERROR``, or
+        ``FILE -> FILE2: STRERROR`` for a rename. Anything else: ``TYPE: first line``,
+        or ``TYPE`` alone.
+    """
+    text = str(exc).splitlines()[0] if str(exc) else ""
+    if isinstance(exc, RectifyError):
+        return text or type(exc).__name__
+    if isinstance(exc, OSError) and exc.filename is not None:
+        where = os.fsdecode(exc.filename)
+        if exc.filename2 is not None:
+            where += f" -> {os.fsdecode(exc.filename2)}"
+        return f"{where}: {exc.strerror or text or type(exc).__name__}"
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__

@@ -23,7 +23,7 @@ except ImportError:  # pragma: no cover - older typer uses click itself
     from click.exceptions import ClickException, NoArgsIsHelpError, UsageError
 
 from rectify import __version__
-from rectify.errors import RectifyError
+from rectify.errors import RectifyError, error_text
 
 _state = {"debug": False}
 
@@ -68,7 +68,7 @@ class _Group(TyperGroup):
             except (RectifyError, OSError) as exc:
                 if _state["debug"]:
                     raise
-                typer.echo(f"error: {error_message(exc)}", err=True)
+                typer.echo(f"error: {error_text(exc)}", err=True)
                 ctx.exit(1)
             except KeyboardInterrupt:
                 if _state["debug"]:
@@ -84,17 +84,9 @@ class _Group(TyperGroup):
             except Exception as exc:  # a defect of rectify: still one line, no traceback
                 if _state["debug"]:
                     raise
-                typer.echo(f"error: internal error: {type(exc).__name__}: "
-                           f"{error_message(exc)} (run with --debug for the traceback)",
-                           err=True)
+                typer.echo(f"error: internal error: {error_text(exc)} (run with --debug for "
+                           "the traceback)", err=True)
                 ctx.exit(1)
-
-
-def error_message(exc: BaseException) -> str:
-    """The one-line text of an error, naming the file for OS errors."""
-    if isinstance(exc, OSError) and not isinstance(exc, RectifyError) and exc.filename:
-        return f"{exc.filename}: {exc.strerror or exc}"
-    return str(exc).splitlines()[0] if str(exc) else type(exc).__name__
 
 
 app = typer.Typer(
