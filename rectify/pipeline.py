@@ -333,10 +333,15 @@ def warp_file(
     raster.check_writable_format(out, shape=(grid.height, grid.width), dtype=img.pixels.dtype,
                                  channels=channels, quality=options.quality)
     matrix = img.reduced_from_full @ image_from_grid
+    # a reduced decode rounds its size up: the source ends at the full image's edge
+    full_w, full_h = img.full_size
+    edges = np.array([[-0.5, -0.5, 1.0], [full_w - 0.5, full_h - 0.5, 1.0]])
+    edges = edges @ img.reduced_from_full.T
+    lo, hi = edges[:, :2].min(axis=0), edges[:, :2].max(axis=0)
     pixels = warp_array(
         img.pixels, matrix, (grid.height, grid.width), interp=options.interp,
         background=background, valid_sign=valid_sign,
-        tile=options.tile,
+        tile=options.tile, source_bounds=(lo[0], lo[1], hi[0], hi[1]),
     )
     result = WarpResult(out, grid, img.scale, tuple(img.pixels.shape), img.orientation)
     result.world_file, result.prj = write_output(out, pixels, grid, options, crs=crs)

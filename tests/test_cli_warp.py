@@ -543,3 +543,21 @@ def test_float_image_to_png_is_refused_before_the_warp(tmp_path, runner, facade_
     out = tmp_path / "o.tif"
     assert invoke(runner, "warp", img, pts, "-o", out, "--resolution", "0.05").exit_code == 0
     assert cv2.imread(str(out), cv2.IMREAD_UNCHANGED).dtype == np.float32
+
+
+def test_reduced_decode_ends_at_the_full_image_edge(tmp_path):
+    """A 101 px wide image decoded reduced by 4 is 26 px wide; its last reduced pixel
+    reaches 3 full pixels beyond the image. Output pixels centred there are background."""
+    from rectify.pipeline import warp_file
+    from rectify.warp import OutputGrid
+
+    src = tmp_path / "w.png"
+    cv2.imwrite(str(src), np.full((101, 101), 200, np.uint8))
+    grid = OutputGrid.from_resolution((0, 0, 27, 27), 1.0)  # 27 x 27 output pixels
+    # output pixel (j, i) centre → full pixel (4 j + 1.5, 4 i + 1.5): 4x coarser
+    H = np.array([[4.0, 0, -0.5], [0, -4.0, 4 * 27 - 0.5], [0, 0, 1.0]])
+    result = warp_file(src, H, grid, tmp_path / "o.png")
+    assert result.reduction == 4
+    out = cv2.imread(str(tmp_path / "o.png"), cv2.IMREAD_UNCHANGED)
+    assert (out[:25, :25] == 200).all()
+    assert (out[:, 25:] == 0).all() and (out[25:, :] == 0).all()  # full col/row 101.5 on
