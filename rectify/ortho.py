@@ -1414,9 +1414,10 @@ def orthorectify_array(
     most 64 MB).
 
     Output pixels without terrain, behind the camera, outside the image or hidden by the
-    terrain (``visibility``; the radial sweep of :class:`_Horizon`) are background; along
-    the image's edge the output blends into the background, as in
-    :func:`rectify.warp.warp_array`.
+    terrain (``visibility``; the radial sweep of :class:`_Horizon`) are background; the
+    image's edge is hard, as in :func:`rectify.warp.warp_array`: a pixel shows the source
+    when its point falls inside the image's pixel edges, the edge pixels replicated for
+    the interpolation kernel.
 
     Parameters
     ----------
@@ -1489,10 +1490,9 @@ def orthorectify_array(
                   & (row >= -0.5) & (row <= full_h - 0.5))
         sc = S[0, 0] * col + S[0, 1] * row + S[0, 2]
         sr = S[1, 0] * col + S[1, 1] * row + S[1, 2]
-        # points whose interpolation kernel still touches the source: sampled, so that the
-        # image edge blends into the background as in warp_array
-        reach = (front & (sc > -_REMAP_MARGIN) & (sc < src_w - 1 + _REMAP_MARGIN)
-                 & (sr > -_REMAP_MARGIN) & (sr < src_h - 1 + _REMAP_MARGIN))
+        # only points inside the image's pixel edges are sampled (a hard edge, as in
+        # warp_array); the source's edge pixels are replicated for the kernel
+        reach = inside
         if reach.any():
             x0 = max(0, int(np.floor(sc[reach].min())) - _REMAP_MARGIN)
             y0 = max(0, int(np.floor(sr[reach].min())) - _REMAP_MARGIN)
@@ -1519,7 +1519,7 @@ def orthorectify_array(
         map1, map2 = cv2.convertMaps(mapx, mapy, cv2.CV_16SC2,
                                      nninterpolation=interp == "nearest")
         res = cv2.remap(work[y0:y1, x0:x1], map1, map2, flags, dst=block,
-                        borderMode=cv2.BORDER_CONSTANT, borderValue=border)
+                        borderMode=cv2.BORDER_REPLICATE)
         if res is not block:  # OpenCV reallocated: copy the tile in
             block[...] = res.reshape(block.shape)
         block[~sample] = fill

@@ -394,8 +394,9 @@ def test_orthophoto_matches_truth_and_beats_a_flat_plane(hill):
     assert ours > psnr(flat[..., :3][both], hill.texture[both]) + 6
     assert stats.pixels == grid.pixels
     assert stats.seen + stats.hidden + stats.outside + stats.no_terrain == grid.pixels
-    # pixels on the image edge blend into the background, as in a warp
-    assert stats.seen <= int((out[..., 3] > 0).sum()) < 1.02 * stats.seen
+    # a hard image edge, as in a warp: exactly the pixels seen are opaque
+    assert int((out[..., 3] > 0).sum()) == stats.seen
+    assert set(np.unique(out[..., 3]).tolist()) <= {0, 255}
 
 
 def _truth_visibility(hill, grid):
@@ -498,7 +499,14 @@ def test_remap_samples_at_fixed_point_coordinates(hill):
     maps = [np.round(32 * np.nan_to_num(v, nan=-1e4).reshape(x.shape)) / 32
             for v in ((a0 + X @ (a1, a2, a3)) / D, (b0 + X @ (b1, b2, b3)) / D)]
     ref = cv2.remap(hill.image, maps[0].astype(np.float32), maps[1].astype(np.float32),
-                    cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+                    cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    # a hard image edge: background where the point falls outside the pixel edges
+    h, w = hill.image.shape[:2]
+    col, row = ((a0 + X @ (a1, a2, a3)) / D).reshape(x.shape), ((b0 + X @ (b1, b2, b3)) / D
+                                                                 ).reshape(x.shape)
+    outside = ~((D.reshape(x.shape) > 0) & (col >= -0.5) & (col <= w - 0.5) & (row >= -0.5)
+                & (row <= h - 0.5))
+    ref[outside] = 0
     diff = np.abs(out.astype(int) - ref.astype(int))
     assert (diff <= 1).mean() > 0.999 and diff.mean() < 0.05
 
