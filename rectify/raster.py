@@ -1242,10 +1242,12 @@ def write_image(path: str | os.PathLike, pixels: np.ndarray, *, overwrite: bool 
                 quality: int | None = None) -> Path:
     """Write pixels to an image file, atomically.
 
-    The pixels are encoded in memory with ``cv2.imencode``, then written to a temporary
-    file beside ``path`` that is renamed onto it on success, so a failure or Ctrl-C leaves
-    neither a partial file nor the temporary one. The formats and what they hold are
-    tabulated in :func:`check_writable_format`, which this function applies first.
+    OpenCV writes a temporary file beside ``path`` that is renamed onto it on success, so
+    a failure or Ctrl-C leaves neither a partial file nor the temporary one. Where the
+    path is not UTF-8 (OpenCV's file functions crash on such names) the pixels are
+    encoded in memory with ``cv2.imencode`` and the bytes written here. The formats and
+    what they hold are tabulated in :func:`check_writable_format`, which this function
+    applies first.
 
     Parameters
     ----------
@@ -1283,23 +1285,36 @@ def write_image(path: str | os.PathLike, pixels: np.ndarray, *, overwrite: bool 
     check_writable(path, overwrite)
     ext = path.suffix.lower()
     params = _encoder_params(ext, quality)
-    failure = ""
-    encoded = None
-    with _quiet_opencv():
-        try:
-            ok, encoded = cv2.imencode(ext, pixels, params)
-        except cv2.error as e:
-            ok = False
-            failure = str(e).strip().splitlines()[-1] if str(e).strip() else "OpenCV error"
-    if not ok or encoded is None:
-        raise OutputError(f"{path}: OpenCV could not write the image"
-                          + (f": {failure}" if failure else ""))
     with atomic_output(path, overwrite) as tmp:
-        try:
-            tmp.write_bytes(encoded)
-        except OSError as e:
-            raise OutputError(f"{path}: cannot write ({e.strerror or e})") from None
+        failure, encoded = "", None
+        with _quiet_opencv():
+            try:
+                if _utf8(tmp):  # OpenCV writes the file itself, encoding as it goes
+                    ok = cv2.imwrite(os.fspath(tmp), pixels, params)
+                else:  # OpenCV crashes on other paths: encode in memory, write below
+                    ok, encoded = cv2.imencode(ext, pixels, params)
+            except cv2.error as e:
+                ok = False
+                failure = str(e).strip().splitlines()[-1] if str(e).strip() else "OpenCV error"
+        if not ok:
+            raise OutputError(f"{path}: OpenCV could not write the image"
+                              + (f": {failure}" if failure else ""))
+        if encoded is not None:
+            try:
+                tmp.write_bytes(encoded)
+            except OSError as e:
+                raise OutputError(f"{path}: cannot write ({e.strerror or e})") from None
     return path
+
+
+def _utf8(path: Path) -> bool:
+    """Whether OpenCV can be given ``path``: its file name functions crash (segfault) on
+    names that are not UTF-8 (which Python carries as surrogate escapes)."""
+    try:
+        os.fspath(path).encode("utf-8")
+    except UnicodeEncodeError:
+        return False
+    return True
 
 
 # --------------------------------------------------------------------------------------

@@ -596,21 +596,23 @@ def test_interrupted_write_leaves_no_file(tmp_path, monkeypatch):
         raise KeyboardInterrupt
 
     monkeypatch.setattr(pathlib.Path, "write_bytes", interrupted)
-    with pytest.raises(KeyboardInterrupt):
-        raster.write_image(tmp_path / "a.png", np.zeros((4, 4), np.uint8))
+    with pytest.raises(KeyboardInterrupt):  # a name written by rectify itself
+        raster.write_image(tmp_path / os.fsdecode(b"\xffa.png"), np.zeros((4, 4), np.uint8))
     folder_is(tmp_path, [])
 
 
 def test_interrupted_encoding_leaves_no_file_and_restores_descriptor_2(tmp_path, monkeypatch):
     before = os.fstat(2)
 
-    def interrupted(ext, pixels, params):
+    def interrupted(target, pixels, params):
         assert os.fstat(2).st_ino != before.st_ino  # codec output is being captured
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(cv2, "imencode", interrupted)
-    with pytest.raises(KeyboardInterrupt):
-        raster.write_image(tmp_path / "a.png", np.zeros((4, 4), np.uint8))
+    monkeypatch.setattr(cv2, "imwrite", interrupted)  # UTF-8 paths: OpenCV writes
+    monkeypatch.setattr(cv2, "imencode", interrupted)  # other paths: encoded in memory
+    for name in ("a.png", os.fsdecode(b"\xffa.png")):
+        with pytest.raises(KeyboardInterrupt):
+            raster.write_image(tmp_path / name, np.zeros((4, 4), np.uint8))
     after = os.fstat(2)
     assert (after.st_dev, after.st_ino) == (before.st_dev, before.st_ino)
     folder_is(tmp_path, [])
@@ -621,8 +623,15 @@ def test_a_failing_file_write_is_an_output_error(tmp_path, monkeypatch):
         raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
 
     monkeypatch.setattr(pathlib.Path, "write_bytes", full)
+    # a name that is not UTF-8 is encoded in memory and written by rectify
+    name = os.fsdecode(b"\xffa.tif")
     with pytest.raises(OutputError, match=r"a\.tif: cannot write \(No space left on device\)"):
-        raster.write_image(tmp_path / "a.tif", np.zeros((4, 4), np.uint8))
+        raster.write_image(tmp_path / name, np.zeros((4, 4), np.uint8))
+    folder_is(tmp_path, [])
+    # a UTF-8 name is written by OpenCV, whose failure is reported as such
+    monkeypatch.setattr(cv2, "imwrite", lambda *args: False)
+    with pytest.raises(OutputError, match=r"b\.tif: OpenCV could not write the image"):
+        raster.write_image(tmp_path / "b.tif", np.zeros((4, 4), np.uint8))
     folder_is(tmp_path, [])
 
 
@@ -846,7 +855,7 @@ def test_descriptor_2_is_the_real_one_outside_the_codec_calls(tmp_path, monkeypa
 
     monkeypatch.setattr(pathlib.Path, "write_bytes", watched_write)
     monkeypatch.setattr(np, "fromfile", watched_read)
-    path = raster.write_image(tmp_path / "a.jpg", np.zeros((8, 8), np.uint8))
+    path = raster.write_image(tmp_path / os.fsdecode(b"\xffa.jpg"), np.zeros((8, 8), np.uint8))
     raster.read_image(path)
     assert seen == [("write", real.st_ino), ("read", real.st_ino)]
 
