@@ -1061,6 +1061,12 @@ def rectify_plane(
                        crs=pts.crs if plane.is_map else None)
     result.extra.update({"points": str(points_path), "plane": plane.to_dict(),
                          "view_angle_deg": math.degrees(angle), **info})
+    return _finish(result, pts, mapping, report, options)
+
+
+def _finish(result: WarpResult, pts, mapping: ProjectiveMapping, report, options: WarpOptions
+            ) -> WarpResult:
+    """Add the recovered camera to the result and write the report, if asked for."""
     camera = _camera_or_none(mapping)
     if camera is not None:
         result.extra["camera"] = camera.to_dict()
@@ -1706,9 +1712,4 @@ def orthorectify(
     result.world_file, result.prj = write_output(out, pixels, grid, options, crs=pts.crs)
     result.extra.update({"points": str(points_path), "dem": dem.to_dict(),
                          "pixels": stats.to_dict(), "visibility": visibility})
-    camera = _camera_or_none(mapping)
-    if camera is not None:
-        result.extra["camera"] = camera.to_dict()
-    if report is not None:
-        write_report(report, pts, mapping, result, overwrite=options.overwrite)
-    return result
+    return _finish(result, pts, mapping, report, options)

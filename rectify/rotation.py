@@ -168,6 +168,20 @@ def _parse(sequence: str, max_len: int | None = None) -> list[int]:
     return axes
 
 
+def _parse_with_angles(sequence: str, angles) -> list[int]:
+    """The axes of ``sequence``, checking that ``angles`` has one angle per axis."""
+    axes = _parse(sequence)
+    try:
+        n_angles = len(angles)
+    except TypeError:
+        raise InputError(f"expected {len(axes)} angles for {sequence!r}, got {angles!r}") from None
+    if n_angles != len(axes):
+        raise InputError(
+            f"sequence {sequence!r} needs {len(axes)} angles, got {n_angles}: {angles!r}"
+        )
+    return axes
+
+
 def matrix(sequence: str, angles: Sequence[float]) -> np.ndarray:
     """Rotation matrix of an axis sequence, axes and angles in the order applied.
 
@@ -182,15 +196,7 @@ def matrix(sequence: str, angles: Sequence[float]) -> np.ndarray:
     angles : sequence of float or arrays
         One angle (radians) per axis, in the same order.
     """
-    axes = _parse(sequence)
-    try:
-        n_angles = len(angles)
-    except TypeError:
-        raise InputError(f"expected {len(axes)} angles for {sequence!r}, got {angles!r}") from None
-    if n_angles != len(axes):
-        raise InputError(
-            f"sequence {sequence!r} needs {len(axes)} angles, got {n_angles}: {angles!r}"
-        )
+    axes = _parse_with_angles(sequence, angles)
     result = None
     for axis, angle in zip(axes, angles):
         e = _elementary(axis, _finite(angle, f"angle for {sequence!r}"))
@@ -332,13 +338,7 @@ def linearized(sequence: str, angles: Sequence[float]) -> np.ndarray:
     differs from :func:`matrix` by second-order terms and is orthonormal only to first
     order.
     """
-    axes = _parse(sequence)
-    try:
-        n_angles = len(angles)
-    except TypeError:
-        raise InputError(f"expected {len(axes)} angles for {sequence!r}, got {angles!r}") from None
-    if n_angles != len(axes):
-        raise InputError(f"sequence {sequence!r} needs {len(axes)} angles, got {n_angles}")
+    axes = _parse_with_angles(sequence, angles)
     w = np.zeros(3)
     for axis, angle in zip(axes, angles):
         w[axis] += float(_finite(angle, "angle"))
