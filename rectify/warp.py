@@ -86,6 +86,8 @@ _KERNEL_RADIUS = {"nearest": 1, "linear": 2, "cubic": 3, "lanczos": 5}
 DEFAULT_MAX_PIXELS = 500_000_000
 DEFAULT_TILE = 8192
 _SHRT_MAX = 32767
+#: Grids beyond this many pixels are refused before their size is even counted exactly.
+_ABSURD_PIXELS = 1e15
 
 
 @dataclass(frozen=True)
@@ -140,8 +142,14 @@ class OutputGrid:
         res = float(res)
         if not (math.isfinite(res) and res > 0):
             raise InputError(f"resolution: expected a positive number, got {res}")
-        width = max(1, math.ceil((xmax - xmin) / res - 1e-6))
-        height = max(1, math.ceil((ymax - ymin) / res - 1e-6))
+        cols, rows = (xmax - xmin) / res, (ymax - ymin) / res
+        if not (math.isfinite(cols) and math.isfinite(rows)) or cols * rows > _ABSURD_PIXELS:
+            raise OutputError(
+                f"the output would be {cols:.3g} x {rows:.3g} pixels; choose a coarser "
+                "--resolution or a smaller --extent"
+            )
+        width = max(1, math.ceil(cols - 1e-6))
+        height = max(1, math.ceil(rows - 1e-6))
         return cls(xmin, ymax, res, width, height)
 
     @classmethod

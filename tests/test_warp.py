@@ -457,3 +457,10 @@ def test_peak_memory_is_the_output_and_a_few_tiles(kind):
     assert out.dtype == np.uint8 and out.shape == (1500, 1600, 4)
     few_tiles = 6 * tile * tile * 4 * 4  # six float32 BGRA tiles
     assert out.nbytes < peak < out.nbytes + few_tiles
+
+
+def test_absurd_grid_sizes_are_refused_with_a_message():
+    with pytest.raises(OutputError, match=r"the output would be 1e\+300 x 1e\+300 pixels"):
+        OutputGrid.from_resolution((0, 0, 1, 1), 1e-300)
+    with pytest.raises(OutputError, match="inf x inf pixels"):
+        OutputGrid.from_resolution((-1e300, -1e300, 1e300, 1e300), 1e-10)
