@@ -56,7 +56,7 @@ import cv2
 import numpy as np
 
 from rectify.errors import DegenerateError, InputError, OutputError
-from rectify.raster import premultiply, unpremultiply
+from rectify.raster import full_scale, premultiply, unpremultiply
 
 __all__ = [
     "OutputGrid",
@@ -330,7 +330,7 @@ def _border_value(background, channels: int, dtype) -> tuple:
     if background is None or background == "transparent":
         return (0, 0, 0, 0)
     rgb = background * 3 if len(background) == 1 else background
-    full = _full_value(dtype)
+    full = full_scale(dtype)
     limit = full if np.issubdtype(dtype, np.integer) else math.inf
     for v in rgb:
         if not 0 <= v <= limit:
@@ -338,10 +338,6 @@ def _border_value(background, channels: int, dtype) -> tuple:
     if channels == 1:
         return (0.299 * rgb[0] + 0.587 * rgb[1] + 0.114 * rgb[2], 0, 0, 0)
     return (rgb[2], rgb[1], rgb[0], full)
-
-
-def _full_value(dtype) -> float:
-    return float(np.iinfo(dtype).max) if np.issubdtype(dtype, np.integer) else 1.0
 
 
 # --------------------------------------------------------------------------- sources
@@ -384,7 +380,7 @@ def _source_plan(src: np.ndarray, background):
 def _prepare(pixels: np.ndarray, mode: str) -> np.ndarray:
     """The array sampled for ``pixels`` (the whole source or a crop of it)."""
     if mode == _ADD_ALPHA:
-        alpha = np.full(pixels.shape[:2], _full_value(pixels.dtype), dtype=pixels.dtype)
+        alpha = np.full(pixels.shape[:2], full_scale(pixels.dtype), dtype=pixels.dtype)
         colour = [pixels] * 3 if pixels.ndim == 2 else [pixels]
         return np.dstack([*colour, alpha])
     if mode == _PREMULTIPLIED:
