@@ -90,6 +90,10 @@ def high_water_mib(pid: int) -> float | None:
 def run_batch_child(src: Path, points: Path, out: Path, workers: int) -> None:
     """Run one batch in this (child) process as ``rectify batch`` does; print the wall
     time and the peak memory of this process and of its largest worker as JSON."""
+    from rectify.workers import start_fork_server
+
+    started = time.perf_counter()
+    start_fork_server()  # as `rectify batch` does, before it imports the library
     import psutil
 
     from rectify.batch import BatchSpec, plan_batch, run_batch
@@ -115,6 +119,7 @@ def run_batch_child(src: Path, points: Path, out: Path, workers: int) -> None:
     print(json.dumps({
         "wall": wall,
         "startup": first[0] - t0,
+        "imports": t0 - started,
         "workers": len(peaks),
         "coordinator_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
         "worker_mib": max(peaks.values()),
@@ -122,6 +127,7 @@ def run_batch_child(src: Path, points: Path, out: Path, workers: int) -> None:
 
 
 def timed(folder: Path, points: Path, workers: int) -> dict:
+    """One library batch in a child process (:func:`run_batch_child`)."""
     out = folder / f"out-{workers}"
     shutil.rmtree(out, ignore_errors=True)
     r = subprocess.run([sys.executable, __file__, "--child", str(folder / "in"), str(points),
@@ -131,6 +137,33 @@ def timed(folder: Path, points: Path, workers: int) -> dict:
     result = json.loads(r.stdout.strip().splitlines()[-1])
     result["outputs"] = n_out
     return result
+
+
+def rectify_command() -> list[str]:
+    """The installed ``rectify`` console script beside this interpreter (else
+    ``python -m rectify``), without a shell or version-manager shim in front."""
+    script = Path(sys.executable).with_name("rectify")
+    return [str(script)] if script.is_file() else [sys.executable, "-m", "rectify"]
+
+
+def timed_command(folder: Path, points: Path, workers: int) -> dict:
+    """One ``rectify batch`` command, timed from its start to its exit."""
+    out = folder / f"cmd-{workers}"
+    shutil.rmtree(out, ignore_errors=True)
+    x0, y0, x1, y1 = EXTENT
+    args = [*rectify_command(), "batch", str(folder / "in"), "-o", str(out), "--points",
+            str(points), "--extent", f"{x0},{y0},{x1},{y1}", "-r", str(RES), "-j",
+            str(workers), "--quiet"]
+    t0 = time.perf_counter()
+    subprocess.run(args, check=True)
+    wall = time.perf_counter() - t0
+    n_out = len(list(out.glob("*.jpg")))
+    shutil.rmtree(out)
+    return {"wall": wall, "outputs": n_out, "workers": workers}
+
+
+def walls(runs: list[dict]) -> str:
+    return ", ".join(f"{r['wall']:.2f}" for r in runs)
 
 
 def main() -> None:
@@ -161,33 +194,48 @@ def main() -> None:
               f"{args.repeat} batches per worker count after a warm-up, median wall time")
         print(f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f} at start")
         timed(folder, points, 2)  # warm-up: page cache, byte code
-        runs: dict[int, list[dict]] = {w: [] for w in WORKER_COUNTS}
+        kinds = {"run": timed, "command": timed_command}
+        runs: dict[tuple[str, int], list[dict]] = {
+            (k, w): [] for k in kinds for w in WORKER_COUNTS}
         for _ in range(args.repeat):
-            for w in WORKER_COUNTS:
-                r = timed(folder, points, w)
-                if r["outputs"] != args.images or r["workers"] != w:
-                    raise SystemExit(f"{r['workers']} workers (of {w}) wrote "
-                                     f"{r['outputs']} of {args.images} images")
-                runs[w].append(r)
-        median = {}
+            for kind, run in kinds.items():
+                for w in WORKER_COUNTS:
+                    r = run(folder, points, w)
+                    if r["outputs"] != args.images or r["workers"] != w:
+                        raise SystemExit(f"{r['workers']} workers (of {w}) wrote "
+                                         f"{r['outputs']} of {args.images} images")
+                    runs[kind, w].append(r)
+        median = {key: statistics.median(r["wall"] for r in rs) for key, rs in runs.items()}
+        print("batch run (run_batch, from the call to its return: planning, pool start-up, "
+              "images, shutdown):")
         for w in WORKER_COUNTS:
-            walls = [r["wall"] for r in runs[w]]
-            median[w] = statistics.median(walls)
-            print(f"{w} worker{'s' if w > 1 else ' '}: median {median[w]:6.2f} s "
-                  f"(runs {', '.join(f'{t:.2f}' for t in walls)}), "
-                  f"{args.images / median[w]:5.2f} images/s; peak RSS: coordinator "
-                  f"{max(r['coordinator_mib'] for r in runs[w]):.0f} MiB, largest worker "
-                  f"{max(r['worker_mib'] for r in runs[w]):.0f} MiB")
-        ratios = [a["wall"] / b["wall"] for a, b in zip(runs[1], runs[2])]
-        best = {w: min(r["wall"] for r in runs[w]) for w in WORKER_COUNTS}
-        print(f"throughput 2 workers / 1 worker: {median[1] / median[2]:.2f}x (medians), "
-              f"{best[1] / best[2]:.2f}x (best runs, the least disturbed by other load), "
-              f"per pair {', '.join(f'{r:.2f}' for r in ratios)}; goal >= 1.7x")
-        steady = {w: statistics.median(r["wall"] - r["startup"] for r in runs[w])
-                  for w in WORKER_COUNTS}
-        startup = statistics.median(r["startup"] for w in WORKER_COUNTS for r in runs[w])
-        print(f"without the pool start-up (median {startup:.2f} s): 1 worker {steady[1]:.2f} s, "
-              f"2 workers {steady[2]:.2f} s, {steady[1] / steady[2]:.2f}x")
+            rs = runs["run", w]
+            print(f"  {w} worker{'s' if w > 1 else ' '}: median {median['run', w]:6.2f} s "
+                  f"(runs {walls(rs)}), "
+                  f"{args.images / median['run', w]:5.2f} images/s; peak RSS: coordinator "
+                  f"{max(r['coordinator_mib'] for r in rs):.0f} MiB, largest worker "
+                  f"{max(r['worker_mib'] for r in rs):.0f} MiB")
+        one, two = runs["run", 1], runs["run", 2]
+        ratios = [a["wall"] / b["wall"] for a, b in zip(one, two)]
+        best = [min(r["wall"] for r in rs) for rs in (one, two)]
+        print(f"  throughput 2 workers / 1 worker: {median['run', 1] / median['run', 2]:.2f}x "
+              f"(medians), {best[0] / best[1]:.2f}x (best runs, the least disturbed by other "
+              f"load), per pair {', '.join(f'{r:.2f}' for r in ratios)}; goal >= 1.7x")
+        startup = statistics.median(r["startup"] for r in one + two)
+        imports = statistics.median(r["imports"] for r in one + two)
+        steady = [statistics.median(r["wall"] - r["startup"] for r in rs) for rs in (one, two)]
+        print(f"  before the call: the coordinator's imports, {imports:.2f} s (median), while "
+              f"the fork server starts; after it, {startup:.2f} s until the first image "
+              f"starts; without those: 1 worker {steady[0]:.2f} s, 2 workers {steady[1]:.2f} s, "
+              f"{steady[0] / steady[1]:.2f}x")
+        print(f"whole command ({' '.join(Path(a).name for a in rectify_command())} batch … "
+              "--quiet, from its start to its exit: interpreter, imports, batch run, exit):")
+        for w in WORKER_COUNTS:
+            rs = runs["command", w]
+            print(f"  {w} worker{'s' if w > 1 else ' '}: median {median['command', w]:6.2f} s "
+                  f"(runs {walls(rs)})")
+        print(f"  2 workers / 1 worker: {median['command', 1] / median['command', 2]:.2f}x "
+              "(medians)")
         print(f"load average {os.getloadavg()[0]:.2f} at the end")
 
 

@@ -41,8 +41,7 @@ returns its summary entry; it never raises for a bad image: an unreadable file, 
 sidecar or a degenerate point set fail that image alone.
 
 :func:`run_batch` executes the jobs in a local process pool (workers forked from a fork
-server that has imported rectify but run no OpenCV operation, or spawned where there is
-no fork server; never a fork of a process whose OpenCV threads have started; each worker
+server, or spawned where there is none: see :mod:`rectify.workers`; each worker
 runs OpenCV single-threaded so that N workers use N cores) or as tasks on a running
 ``dask.distributed`` scheduler, which must answer within 10 s (or Dask's
 ``distributed.comm.timeouts.connect`` when that is shorter) and have a worker within 30 s;
@@ -101,7 +100,6 @@ import fnmatch
 import hashlib
 import json
 import math
-import multiprocessing
 import os
 import signal
 import threading
@@ -120,6 +118,7 @@ from rectify.errors import InputError, OutputError, error_text
 from rectify.files import remove_leftovers, write_text
 from rectify.pipeline import WarpOptions, rectify_file
 from rectify.warp import parse_background
+from rectify.workers import pool_context
 
 __all__ = [
     "IMAGE_SUFFIXES",
@@ -866,22 +865,6 @@ def default_workers() -> int:
     return os.cpu_count() or 1
 
 
-def _pool_context() -> multiprocessing.context.BaseContext:
-    """``forkserver`` with this module preloaded where the platform has it, else ``spawn``.
-
-    The fork server imports numpy, OpenCV and rectify once and forks every worker from
-    that state, so N workers cost one import instead of N. It runs no OpenCV operation,
-    so OpenCV's worker threads do not exist when it forks (the idle BLAS thread pools
-    that numpy and OpenCV start on import re-initialise through ``pthread_atfork``).
-    The preload only applies if this process has not started its fork server yet.
-    """
-    if "forkserver" not in multiprocessing.get_all_start_methods():
-        return multiprocessing.get_context("spawn")
-    context = multiprocessing.get_context("forkserver")
-    context.set_forkserver_preload([__name__])
-    return context
-
-
 class _LocalRunner:
     """A ``forkserver`` (else ``spawn``) process pool; restarted after a worker dies."""
 
@@ -891,7 +874,7 @@ class _LocalRunner:
         self.workers = workers
         self.capacity = IN_FLIGHT_PER_WORKER * workers
         self.description = f"{workers} local worker{'s' if workers != 1 else ''}"
-        self._context = _pool_context()
+        self._context = pool_context()
         self._executor = self._new()
         self.broken = False
 

@@ -112,6 +112,11 @@ def batch_cli(
     worker sees at the same paths (NFS, SMB, a cluster file system); outputs are byte for
     byte those of a local run.
     """
+    if scheduler is None:
+        # the fork server imports the library on another core while this process does
+        from rectify.workers import start_fork_server
+
+        start_fork_server()
     from rectify.batch import BatchInterrupted, BatchSpec, OptionError, plan_batch, run_batch
 
     options = opt.warp_options(

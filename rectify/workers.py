@@ -1,0 +1,58 @@
+"""Local batch worker processes: how they start, and starting early.
+
+Workers are forked from a fork server (``multiprocessing``'s ``forkserver``) that has
+imported :mod:`rectify.batch` (and with it numpy, OpenCV and rectify) but run no OpenCV
+operation, so that N workers cost one import instead of N, and no worker is a fork of a
+process whose OpenCV threads may have started: a fork taken after OpenCV has run a
+parallel operation deadlocks in the child. The idle BLAS thread pools that numpy and
+OpenCV start on import re-initialise through ``pthread_atfork``. Where the platform has
+no fork server (Windows), workers are spawned.
+
+Importing the fork server's modules takes about 0.15 s. :func:`start_fork_server` starts
+it at once, so that this import runs on another core while the caller does its own
+start-up (``rectify batch`` calls it before it imports the library); the workers are
+forked from it when the pool is created. The fork server of a process is started once and
+keeps the modules it was started with.
+
+This module imports only the standard library.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import multiprocessing.context
+
+__all__ = ["PRELOAD", "pool_context", "start_fork_server"]
+
+#: The module the fork server imports before it forks workers.
+PRELOAD = "rectify.batch"
+
+
+def pool_context() -> multiprocessing.context.BaseContext:
+    """``forkserver`` with :data:`PRELOAD` preloaded where the platform has it, else
+    ``spawn``. The preload applies only if this process has not started its fork server
+    yet."""
+    if "forkserver" not in multiprocessing.get_all_start_methods():
+        return multiprocessing.get_context("spawn")
+    context = multiprocessing.get_context("forkserver")
+    context.set_forkserver_preload([PRELOAD])
+    return context
+
+
+def start_fork_server() -> bool:
+    """Start this process's fork server now, if the platform has one and it is not running.
+
+    Returns at once: the fork server imports :data:`PRELOAD` in the background, and the
+    first worker forked from it waits until it has.
+
+    Returns
+    -------
+    bool
+        True if workers will be forked from a fork server, False if they will be spawned.
+    """
+    if pool_context().get_start_method() != "forkserver":
+        return False
+    from multiprocessing import forkserver
+
+    forkserver.ensure_running()  # the module's own entry point, as Process.start uses it
+    return True

@@ -1,0 +1,73 @@
+"""The fork server of local batch workers: started before the library is imported."""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import subprocess
+import sys
+
+import pytest
+
+# Run in a fresh interpreter: a process has one fork server, started once.
+FIND_SERVERS = r"""
+import time
+import psutil
+
+def fork_servers():
+    # the children running the fork server, once they have exec'd (within 10 s)
+    deadline = time.monotonic() + 10
+    while True:
+        found = [p for p in psutil.Process().children()
+                 if "multiprocessing.forkserver" in " ".join(p.cmdline())]
+        if found or time.monotonic() > deadline:
+            return found
+        time.sleep(0.01)
+"""
+
+SCRIPT = FIND_SERVERS + r"""
+import concurrent.futures as cf, json, os, sys
+from rectify.workers import pool_context, start_fork_server
+
+started = start_fork_server()
+light = not any(m in sys.modules for m in ("numpy", "cv2", "rectify.batch"))
+servers = fork_servers()
+with cf.ProcessPoolExecutor(1, mp_context=pool_context()) as pool:
+    parent = pool.submit(os.getppid).result()
+    # imported by the fork server before the fork, not by this job
+    preloaded = pool.submit(eval, "[m in __import__('sys').modules "
+                                  "for m in ('numpy', 'cv2', 'rectify.batch')]").result()
+print(json.dumps({"started": started, "light": light, "parent": parent,
+                  "servers": [[p.pid, " ".join(p.cmdline())] for p in servers],
+                  "preloaded": preloaded}))
+"""
+
+
+needs_fork_server = pytest.mark.skipif(
+    "forkserver" not in multiprocessing.get_all_start_methods(),
+    reason="the platform has no fork server; workers are spawned")
+
+
+@needs_fork_server
+def test_fork_server_starts_before_the_library_and_preloads_it():
+    r = subprocess.run([sys.executable, "-c", SCRIPT], capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert out["started"] is True
+    assert out["light"], "start_fork_server imported numpy, OpenCV or rectify.batch"
+    [(pid, cmdline)] = out["servers"]  # started at once, before any worker was asked for
+    assert "rectify.batch" in cmdline
+    assert out["parent"] == pid  # the worker is forked by that server
+    assert out["preloaded"] == [True, True, True]
+
+
+@needs_fork_server
+def test_start_fork_server_again_keeps_the_running_one():
+    script = FIND_SERVERS + ("from rectify.workers import start_fork_server\n"
+                             "start_fork_server(); fork_servers(); start_fork_server()\n"
+                             "print(len(fork_servers()))")
+    r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                       timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "1"
