@@ -2,19 +2,30 @@
 
 The job: 12 JPEGs of 3000 x 2000 (6 MP), one control-point set for all, each rectified
 onto a 3000 x 2000 grid (bilinear) and written as JPEG (quality 95): decode, warp,
-encode. Each batch runs in its own child process, the worker counts alternating,
-``--repeat`` times each after one warm-up batch (which also brings the inputs into the
-page cache). Reported: the median wall time of each worker count, throughput in images
-per second, their ratio (of the medians, of the best runs, and per alternating pair);
-the same without the pool's start-up (the time until the first worker began its first
-image: the fork server importing numpy and OpenCV), which does not grow with the folder;
-and the peak resident memory over all batches of the coordinating process (its
-``ru_maxrss``) and of the largest worker process (its
-``VmHWM`` in ``/proc``, read after every image: the high-water mark only grows, so the
-reading after the last image is the worker's peak). Linux: ``/proc`` and psutil
-(installed with dask.distributed).
+encode. Three ways of running it, each in its own child process, 1 and 2 workers
+alternating, ``--repeat`` times each after one warm-up batch (which also brings the
+inputs into the page cache):
 
-Run: ``python benchmarks/bench_batch.py [--repeat 3] [--images 12]``.
+- ``bare``: the reference. Plain OpenCV (``imread``, ``warpPerspective``, ``imwrite``)
+  in 1 or 2 processes forked after the imports, each taking every n-th image: the
+  parallel speed-up this machine gives the job with no start-up, no scheduling and no
+  bookkeeping at all.
+- ``run``: :func:`rectify.batch.run_batch` as ``rectify batch`` calls it (the fork server
+  started before the imports), timed from the call to its return: planning, the rest of
+  the pool's start-up, every image, the summary and the shutdown.
+- ``command``: the whole ``rectify batch … --quiet`` command, from its start to its exit
+  (the interpreter, its imports, the run and the exit), which no worker count changes.
+
+Reported for each: the median wall time of each worker count, throughput in images per
+second, and the ratio 2 workers / 1 worker (of the medians, of the best runs, and per
+alternating pair). For ``run`` also: the time from the call until the first image
+started (what remained of the pool's start-up), the ratio without it, and the peak
+resident memory over all batches of the coordinating process (its ``ru_maxrss``) and of
+the largest worker (its ``VmHWM`` in ``/proc``, read after every image: the high-water mark
+only grows, so the reading after the last image is the worker's peak). Linux: ``fork``,
+``/proc`` and psutil (installed with dask.distributed).
+
+Run: ``python benchmarks/bench_batch.py [--repeat 5] [--images 12]``.
 """
 
 from __future__ import annotations
@@ -87,6 +98,38 @@ def high_water_mib(pid: int) -> float | None:
     return None
 
 
+def bare_child(src: Path, out: Path, workers: int) -> None:
+    """The job in plain OpenCV: ``workers`` processes forked after the imports, each
+    rectifying every ``workers``-th image; print the wall time as JSON."""
+    import cv2
+    import numpy as np
+
+    cv2.setNumThreads(1)  # before the fork; no OpenCV operation has run in this process
+    files = sorted(src.glob("*.jpg"))
+    x0, y0, x1, y1 = EXTENT
+    # output pixel centre (i, j) → object (x0 + (i + ½) res, y1 − (j + ½) res) → image
+    grid = np.array([[RES, 0.0, x0 + RES / 2], [0.0, -RES, y1 - RES / 2], [0.0, 0.0, 1.0]])
+    pixel_to_source = np.array(IMAGE_FROM_OBJECT) @ grid
+    size = (round((x1 - x0) / RES), round((y1 - y0) / RES))
+    out.mkdir()
+    t0 = time.perf_counter()
+    children = []
+    for k in range(workers):
+        pid = os.fork()
+        if pid == 0:
+            for f in files[k::workers]:
+                image = cv2.imread(str(f), cv2.IMREAD_COLOR)
+                warped = cv2.warpPerspective(image, pixel_to_source, size,
+                                             flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
+                cv2.imwrite(str(out / f.name), warped, [cv2.IMWRITE_JPEG_QUALITY, 95])
+            os._exit(0)
+        children.append(pid)
+    failed = [pid for pid in children if os.waitpid(pid, 0)[1] != 0]
+    if failed:
+        raise SystemExit(f"{len(failed)} bare processes failed")
+    print(json.dumps({"wall": time.perf_counter() - t0, "workers": workers}))
+
+
 def run_batch_child(src: Path, points: Path, out: Path, workers: int) -> None:
     """Run one batch in this (child) process as ``rectify batch`` does; print the wall
     time and the peak memory of this process and of its largest worker as JSON."""
@@ -126,17 +169,29 @@ def run_batch_child(src: Path, points: Path, out: Path, workers: int) -> None:
     }))
 
 
-def timed(folder: Path, points: Path, workers: int) -> dict:
-    """One library batch in a child process (:func:`run_batch_child`)."""
-    out = folder / f"out-{workers}"
+def timed_child(mode: str, folder: Path, points: Path, workers: int) -> dict:
+    """One batch in a child process: ``mode`` is ``--child`` (:func:`run_batch_child`) or
+    ``--bare`` (:func:`bare_child`)."""
+    out = folder / f"{mode.strip('-')}-{workers}"
     shutil.rmtree(out, ignore_errors=True)
-    r = subprocess.run([sys.executable, __file__, "--child", str(folder / "in"), str(points),
-                        str(out), str(workers)], check=True, capture_output=True, text=True)
+    args = [str(folder / "in"), str(out), str(workers)]
+    if mode == "--child":
+        args.insert(1, str(points))
+    r = subprocess.run([sys.executable, __file__, mode, *args], check=True,
+                       capture_output=True, text=True)
     n_out = len(list(out.glob("*.jpg")))
     shutil.rmtree(out)
     result = json.loads(r.stdout.strip().splitlines()[-1])
     result["outputs"] = n_out
     return result
+
+
+def timed(folder: Path, points: Path, workers: int) -> dict:
+    return timed_child("--child", folder, points, workers)
+
+
+def timed_bare(folder: Path, points: Path, workers: int) -> dict:
+    return timed_child("--bare", folder, points, workers)
 
 
 def rectify_command() -> list[str]:
@@ -166,12 +221,22 @@ def walls(runs: list[dict]) -> str:
     return ", ".join(f"{r['wall']:.2f}" for r in runs)
 
 
+def ratios(one: list[dict], two: list[dict]) -> str:
+    """2 workers / 1 worker: of the medians, of the best runs, per alternating pair."""
+    med = statistics.median(r["wall"] for r in one) / statistics.median(r["wall"] for r in two)
+    best = min(r["wall"] for r in one) / min(r["wall"] for r in two)
+    pairs = ", ".join(f"{a['wall'] / b['wall']:.2f}" for a, b in zip(one, two))
+    return (f"{med:.2f}x (medians), {best:.2f}x (best runs, the least disturbed by other "
+            f"load), per pair {pairs}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--images", type=int, default=12)
     ap.add_argument("--make", type=Path, help=argparse.SUPPRESS)
     ap.add_argument("--child", nargs=4, help=argparse.SUPPRESS)
+    ap.add_argument("--bare", nargs=3, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.make:
         make_inputs(args.make, args.images)
@@ -179,6 +244,10 @@ def main() -> None:
     if args.child:
         src, points, out, workers = args.child
         run_batch_child(Path(src), Path(points), Path(out), int(workers))
+        return
+    if args.bare:
+        src, out, workers = args.bare
+        bare_child(Path(src), Path(out), int(workers))
         return
     import rectify as package
 
@@ -191,10 +260,10 @@ def main() -> None:
                         str(args.images)], check=True)
         points = folder / "camera.csv"
         print(f"job: {args.images} JPEGs {W}x{H} → warp (linear) onto {W}x{H} → JPEG q95; "
-              f"{args.repeat} batches per worker count after a warm-up, median wall time")
+              f"{args.repeat} batches per worker count and way after a warm-up")
         print(f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f} at start")
         timed(folder, points, 2)  # warm-up: page cache, byte code
-        kinds = {"run": timed, "command": timed_command}
+        kinds = {"bare": timed_bare, "run": timed, "command": timed_command}
         runs: dict[tuple[str, int], list[dict]] = {
             (k, w): [] for k in kinds for w in WORKER_COUNTS}
         for _ in range(args.repeat):
@@ -202,40 +271,44 @@ def main() -> None:
                 for w in WORKER_COUNTS:
                     r = run(folder, points, w)
                     if r["outputs"] != args.images or r["workers"] != w:
-                        raise SystemExit(f"{r['workers']} workers (of {w}) wrote "
+                        raise SystemExit(f"{kind}: {r['workers']} workers (of {w}) wrote "
                                          f"{r['outputs']} of {args.images} images")
                     runs[kind, w].append(r)
         median = {key: statistics.median(r["wall"] for r in rs) for key, rs in runs.items()}
-        print("batch run (run_batch, from the call to its return: planning, pool start-up, "
-              "images, shutdown):")
-        for w in WORKER_COUNTS:
-            rs = runs["run", w]
-            print(f"  {w} worker{'s' if w > 1 else ' '}: median {median['run', w]:6.2f} s "
-                  f"(runs {walls(rs)}), "
-                  f"{args.images / median['run', w]:5.2f} images/s; peak RSS: coordinator "
-                  f"{max(r['coordinator_mib'] for r in rs):.0f} MiB, largest worker "
-                  f"{max(r['worker_mib'] for r in rs):.0f} MiB")
-        one, two = runs["run", 1], runs["run", 2]
-        ratios = [a["wall"] / b["wall"] for a, b in zip(one, two)]
-        best = [min(r["wall"] for r in rs) for rs in (one, two)]
-        print(f"  throughput 2 workers / 1 worker: {median['run', 1] / median['run', 2]:.2f}x "
-              f"(medians), {best[0] / best[1]:.2f}x (best runs, the least disturbed by other "
-              f"load), per pair {', '.join(f'{r:.2f}' for r in ratios)}; goal >= 1.7x")
-        startup = statistics.median(r["startup"] for r in one + two)
-        imports = statistics.median(r["imports"] for r in one + two)
-        steady = [statistics.median(r["wall"] - r["startup"] for r in rs) for rs in (one, two)]
-        print(f"  before the call: the coordinator's imports, {imports:.2f} s (median), while "
-              f"the fork server starts; after it, {startup:.2f} s until the first image "
-              f"starts; without those: 1 worker {steady[0]:.2f} s, 2 workers {steady[1]:.2f} s, "
-              f"{steady[0] / steady[1]:.2f}x")
-        print(f"whole command ({' '.join(Path(a).name for a in rectify_command())} batch … "
-              "--quiet, from its start to its exit: interpreter, imports, batch run, exit):")
-        for w in WORKER_COUNTS:
-            rs = runs["command", w]
-            print(f"  {w} worker{'s' if w > 1 else ' '}: median {median['command', w]:6.2f} s "
-                  f"(runs {walls(rs)})")
-        print(f"  2 workers / 1 worker: {median['command', 1] / median['command', 2]:.2f}x "
-              "(medians)")
+        titles = {
+            "bare": "bare OpenCV (imread, warpPerspective, imwrite in processes forked after "
+                    "the imports; no start-up):",
+            "run": "batch run (run_batch, from the call to its return: planning, pool "
+                   "start-up, images, summary, shutdown):",
+            "command": f"whole command ({' '.join(Path(a).name for a in rectify_command())} "
+                       "batch … --quiet, from its start to its exit):",
+        }
+        for kind in kinds:
+            print(titles[kind])
+            for w in WORKER_COUNTS:
+                rs = runs[kind, w]
+                memory = ""
+                if kind == "run":
+                    memory = (f"; peak RSS: coordinator "
+                              f"{max(r['coordinator_mib'] for r in rs):.0f} MiB, largest "
+                              f"worker {max(r['worker_mib'] for r in rs):.0f} MiB")
+                print(f"  {w} worker{'s' if w > 1 else ' '}: median {median[kind, w]:5.2f} s "
+                      f"(runs {walls(rs)}), {args.images / median[kind, w]:5.2f} images/s"
+                      f"{memory}")
+            goal = "; goal >= 1.7x" if kind == "run" else ""
+            print(f"  2 workers / 1 worker: {ratios(runs[kind, 1], runs[kind, 2])}{goal}")
+            if kind == "run":
+                one, two = runs["run", 1], runs["run", 2]
+                startup = statistics.median(r["startup"] for r in one + two)
+                imports = statistics.median(r["imports"] for r in one + two)
+                steady = [statistics.median(r["wall"] - r["startup"] for r in rs)
+                          for rs in (one, two)]
+                print(f"  before the call, the coordinator's imports took {imports:.2f} s "
+                      f"while the fork server started; after it, {startup:.2f} s until the "
+                      f"first image started (medians); without those: {steady[0] / steady[1]:.2f}x")
+                print("  run / bare: " + ", ".join(
+                    f"{w} worker{'s' if w > 1 else ''} {median['run', w] / median['bare', w]:.2f}x"
+                    for w in WORKER_COUNTS))
         print(f"load average {os.getloadavg()[0]:.2f} at the end")
 
 
