@@ -118,7 +118,7 @@ from rectify.errors import InputError, OutputError, error_text
 from rectify.files import remove_leftovers, write_text
 from rectify.pipeline import WarpOptions, rectify_file
 from rectify.warp import parse_background
-from rectify.workers import pool_context
+from rectify.workers import pool_context, start_fork_server
 
 __all__ = [
     "IMAGE_SUFFIXES",
@@ -875,6 +875,7 @@ class _LocalRunner:
         self.capacity = IN_FLIGHT_PER_WORKER * workers
         self.description = f"{workers} local worker{'s' if workers != 1 else ''}"
         self._context = pool_context()
+        start_fork_server()  # if the caller has not: with SIGINT ignored from the start
         self._executor = self._new()
         self.broken = False
 

@@ -12,7 +12,9 @@ Importing the fork server's modules takes about 0.15 s. :func:`start_fork_server
 it at once, so that this import runs on another core while the caller does its own
 start-up (``rectify batch`` calls it before it imports the library); the workers are
 forked from it when the pool is created. The fork server of a process is started once and
-keeps the modules it was started with.
+keeps the modules it was started with. It ignores SIGINT from its start, so that a Ctrl-C
+reaches the coordinating process alone (which ends the batch cleanly) and never prints a
+traceback from the fork server's imports.
 
 This module imports only the standard library.
 """
@@ -21,6 +23,8 @@ from __future__ import annotations
 
 import multiprocessing
 import multiprocessing.context
+import signal
+import threading
 
 __all__ = ["PRELOAD", "pool_context", "start_fork_server"]
 
@@ -54,5 +58,18 @@ def start_fork_server() -> bool:
         return False
     from multiprocessing import forkserver
 
-    forkserver.ensure_running()  # the module's own entry point, as Process.start uses it
+    # The fork server ignores SIGINT only once its imports are done; before that a Ctrl-C
+    # (sent to the whole process group) would print its traceback. Ignored signals stay
+    # ignored across exec, and Python keeps them so, so it starts with SIGINT ignored; the
+    # coordinator alone takes the Ctrl-C. Signal handlers can only be set in the main thread.
+    # (None: a handler set outside Python, which could not be put back.)
+    main = threading.current_thread() is threading.main_thread()
+    previous = signal.getsignal(signal.SIGINT) if main else None
+    if previous is not None:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        forkserver.ensure_running()  # the module's own entry point, as Process.start uses it
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGINT, previous)
     return True

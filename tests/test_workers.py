@@ -71,3 +71,27 @@ def test_start_fork_server_again_keeps_the_running_one():
                        timeout=60)
     assert r.returncode == 0, r.stderr
     assert r.stdout.strip() == "1"
+
+
+@needs_fork_server
+def test_ctrl_c_while_the_fork_server_imports_reaches_only_the_coordinator():
+    """A Ctrl-C goes to the whole process group. One that comes while the fork server
+    is still importing must neither kill it nor print its traceback."""
+    script = FIND_SERVERS + r"""
+import concurrent.futures as cf, os, signal, time
+from rectify.workers import pool_context, start_fork_server
+
+caught = []
+signal.signal(signal.SIGINT, lambda *_: caught.append(time.monotonic()))
+start_fork_server()
+[server] = fork_servers()  # it has exec'd: its interpreter starts or imports now
+os.killpg(0, signal.SIGINT)
+with cf.ProcessPoolExecutor(1, mp_context=pool_context()) as pool:
+    assert pool.submit(os.getppid).result() == server.pid
+print("caught", len(caught))
+"""
+    r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                       timeout=120, start_new_session=True)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split() == ["caught", "1"]  # the caller's own handler still ran
+    assert "Traceback" not in r.stderr and "KeyboardInterrupt" not in r.stderr, r.stderr
