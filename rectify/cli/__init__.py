@@ -9,10 +9,15 @@ bars use rich directly.
 """
 
 import os
+import sys
 
 os.environ.setdefault("TYPER_USE_RICH", "0")  # read by typer when it is first imported
 
-from rectify.cli import batch, ortho, solve, verticals, warp  # noqa: E402,F401  (register)
-from rectify.cli.app import app, main  # noqa: E402
+try:
+    from rectify.cli import batch, ortho, solve, verticals, warp  # noqa: F401  (register)
+    from rectify.cli.app import app, main
+except KeyboardInterrupt:  # Ctrl-C while the command starts: one line, as at any later time
+    sys.stderr.write("error: interrupted\n")
+    raise SystemExit(130) from None
 
 __all__ = ["app", "main"]
