@@ -875,17 +875,18 @@ class _LocalRunner:
         self.capacity = IN_FLIGHT_PER_WORKER * workers
         self.description = f"{workers} local worker{'s' if workers != 1 else ''}"
         self._context = pool_context()
-        start_fork_server()  # if the caller has not: with SIGINT ignored from the start
-        self._executor = self._new()
+        self._executor: cf.ProcessPoolExecutor | None = None  # made by the first submit
         self.broken = False
 
     def _new(self) -> cf.ProcessPoolExecutor:
+        start_fork_server()  # if nobody has, or it died: SIGINT ignored from its start
         return cf.ProcessPoolExecutor(self.workers, mp_context=self._context,
                                       initializer=_init_worker)
 
     def submit(self, job: Job) -> cf.Future:
-        if self.broken:
-            self._executor.shutdown(wait=False, cancel_futures=True)
+        if self._executor is None or self.broken:
+            if self._executor is not None:
+                self._executor.shutdown(wait=False, cancel_futures=True)
             self._executor = self._new()
             self.broken = False
         try:
@@ -899,6 +900,8 @@ class _LocalRunner:
             f.cancel()  # only succeeds for jobs no worker has taken
 
     def abandon(self) -> None:
+        if self._executor is None:
+            return
         if hasattr(self._executor, "terminate_workers"):  # Python >= 3.14
             self._executor.terminate_workers()
             return
@@ -914,7 +917,8 @@ class _LocalRunner:
         self._executor.shutdown(wait=False, cancel_futures=True)
 
     def close(self) -> None:
-        self._executor.shutdown(wait=True, cancel_futures=True)
+        if self._executor is not None:
+            self._executor.shutdown(wait=True, cancel_futures=True)
 
 
 def _connect_timeout() -> float:

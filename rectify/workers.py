@@ -4,17 +4,24 @@ Workers are forked from a fork server (``multiprocessing``'s ``forkserver``) tha
 imported :mod:`rectify.batch` (and with it numpy, OpenCV and rectify) but run no OpenCV
 operation, so that N workers cost one import instead of N, and no worker is a fork of a
 process whose OpenCV threads may have started: a fork taken after OpenCV has run a
-parallel operation deadlocks in the child. The idle BLAS thread pools that numpy and
+parallel operation can deadlock in the child. The idle BLAS thread pools that numpy and
 OpenCV start on import re-initialise through ``pthread_atfork``. Where the platform has
 no fork server (Windows), workers are spawned.
 
 Importing the fork server's modules takes about 0.15 s. :func:`start_fork_server` starts
 it at once, so that this import runs on another core while the caller does its own
-start-up (``rectify batch`` calls it before it imports the library); the workers are
-forked from it when the pool is created. The fork server of a process is started once and
-keeps the modules it was started with. It ignores SIGINT from its start, so that a Ctrl-C
-reaches the coordinating process alone (which ends the batch cleanly) and never prints a
-traceback from the fork server's imports.
+start-up (``rectify batch`` calls it before it imports the library; :func:`rectify.batch.run_batch`
+calls it too, if nobody has); the workers are forked from it when the pool is created. A
+process has one fork server, started once; it keeps the modules it was started with.
+
+Ctrl-C: started by :func:`start_fork_server` from the main thread, the fork server
+ignores SIGINT from its start (the caller ignores it for the millisecond the start takes),
+so that a Ctrl-C, which the terminal sends to the whole process group, reaches the
+coordinating process alone, which ends the batch cleanly, and never prints a traceback
+from the fork server's imports. Every worker forked from it starts with SIGINT ignored,
+also those of other ``forkserver`` pools of the same process (the start method
+``ProcessPoolExecutor`` uses by default from Python 3.14 on Linux): a Ctrl-C interrupts
+their caller, not the tasks running in them.
 
 This module imports only the standard library.
 """
@@ -52,17 +59,25 @@ def start_fork_server() -> bool:
     Returns
     -------
     bool
-        True if workers will be forked from a fork server, False if they will be spawned.
+        True if this process's workers will be forked from its fork server; False where
+        they are spawned (no fork server on the platform) and in a process that
+        multiprocessing started, which starts nothing here.
     """
     if pool_context().get_start_method() != "forkserver":
         return False
+    if (multiprocessing.parent_process() is not None
+            or getattr(multiprocessing.current_process(), "_inheriting", False)):
+        # a process that multiprocessing started: it may not start processes while it
+        # starts itself (a worker re-importing the caller's main module), and a pool of
+        # its own would fork from a fork server of its own anyway. ``_inheriting`` is
+        # the flag multiprocessing itself checks there; parent_process() is set later.
+        return False
     from multiprocessing import forkserver
 
-    # The fork server ignores SIGINT only once its imports are done; before that a Ctrl-C
-    # (sent to the whole process group) would print its traceback. Ignored signals stay
-    # ignored across exec, and Python keeps them so, so it starts with SIGINT ignored; the
-    # coordinator alone takes the Ctrl-C. Signal handlers can only be set in the main thread.
-    # (None: a handler set outside Python, which could not be put back.)
+    # The fork server ignores SIGINT on its own only once its imports are done; a Ctrl-C
+    # before that would print its traceback. A signal ignored stays ignored across exec,
+    # and Python then leaves it so. Handlers can only be set in the main thread, and None
+    # (a handler set outside Python) could not be put back.
     main = threading.current_thread() is threading.main_thread()
     previous = signal.getsignal(signal.SIGINT) if main else None
     if previous is not None:

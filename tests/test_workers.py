@@ -7,6 +7,8 @@ import multiprocessing
 import subprocess
 import sys
 
+import cv2
+import numpy as np
 import pytest
 
 # Run in a fresh interpreter: a process has one fork server, started once.
@@ -65,12 +67,49 @@ def test_fork_server_starts_before_the_library_and_preloads_it():
 @needs_fork_server
 def test_start_fork_server_again_keeps_the_running_one():
     script = FIND_SERVERS + ("from rectify.workers import start_fork_server\n"
-                             "start_fork_server(); fork_servers(); start_fork_server()\n"
-                             "print(len(fork_servers()))")
+                             "start_fork_server(); [a] = fork_servers()\n"
+                             "start_fork_server(); [b] = fork_servers()\n"
+                             "print(a.pid == b.pid)")
     r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
                        timeout=60)
     assert r.returncode == 0, r.stderr
-    assert r.stdout.strip() == "1"
+    assert r.stdout.strip() == "True"
+
+
+@needs_fork_server
+def test_unguarded_start_in_a_script_is_harmless_to_its_workers(tmp_path):
+    """Workers re-import the caller's main script; a start_fork_server() there, outside
+    ``if __name__ == "__main__":``, must not try to start processes in them."""
+    script = tmp_path / "job.py"
+    script.write_text(
+        "import concurrent.futures as cf, os\n"
+        "from rectify.workers import pool_context, start_fork_server\n"
+        "start_fork_server()\n"
+        "if __name__ == '__main__':\n"
+        "    with cf.ProcessPoolExecutor(2, mp_context=pool_context()) as pool:\n"
+        "        print(len({pool.submit(os.getppid).result() for _ in range(4)}))\n")
+    r = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "1"  # every worker forked by the one fork server
+
+
+def test_a_batch_without_jobs_starts_no_process(tmp_path):
+    """Every image failed at planning (sidecar mode, no sidecar): no pool is started."""
+    (tmp_path / "in").mkdir()
+    cv2.imwrite(str(tmp_path / "in" / "a.png"), np.zeros((8, 8), np.uint8))
+    script = (
+        "import psutil\n"
+        "from rectify.batch import BatchSpec, plan_batch, run_batch\n"
+        "if __name__ == '__main__':\n"
+        f"    plan = plan_batch({str(tmp_path / 'in')!r}, {str(tmp_path / 'out')!r}, "
+        "BatchSpec())\n"
+        "    result = run_batch(plan, workers=2)\n"
+        "    print(len(plan.jobs), result.counts['failed'], len(psutil.Process().children()))\n")
+    r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                       timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split() == ["0", "1", "0"]
 
 
 @needs_fork_server
