@@ -14,7 +14,8 @@ inputs into the page cache):
   started before the imports), timed from the call to its return: planning, the rest of
   the pool's start-up, every image, the summary and the shutdown.
 - ``command``: the whole ``rectify batch … --quiet`` command, from its start to its exit
-  (the interpreter, its imports, the run and the exit), which no worker count changes.
+  (the interpreter, its imports, the run and the exit); the interpreter's start and the
+  imports take the same time whatever the worker count.
 
 Reported for each: the median wall time of each worker count, throughput in images per
 second, and the ratio 2 workers / 1 worker (of the medians, of the best runs, and per
@@ -133,13 +134,14 @@ def bare_child(src: Path, out: Path, workers: int) -> None:
 def run_batch_child(src: Path, points: Path, out: Path, workers: int) -> None:
     """Run one batch in this (child) process as ``rectify batch`` does; print the wall
     time and the peak memory of this process and of its largest worker as JSON."""
+    started = time.perf_counter()
     from rectify.workers import start_fork_server
 
-    started = time.perf_counter()
     start_fork_server()  # as `rectify batch` does, before it imports the library
-    import psutil
-
     from rectify.batch import BatchSpec, plan_batch, run_batch
+
+    imported = time.perf_counter()
+    import psutil
 
     me = psutil.Process()
     peaks: dict[int, float] = {}
@@ -162,7 +164,7 @@ def run_batch_child(src: Path, points: Path, out: Path, workers: int) -> None:
     print(json.dumps({
         "wall": wall,
         "startup": first[0] - t0,
-        "imports": t0 - started,
+        "imports": imported - started,
         "workers": len(peaks),
         "coordinator_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
         "worker_mib": max(peaks.values()),
@@ -303,9 +305,10 @@ def main() -> None:
                 imports = statistics.median(r["imports"] for r in one + two)
                 steady = [statistics.median(r["wall"] - r["startup"] for r in rs)
                           for rs in (one, two)]
-                print(f"  before the call, the coordinator's imports took {imports:.2f} s "
-                      f"while the fork server started; after it, {startup:.2f} s until the "
-                      f"first image started (medians); without those: {steady[0] / steady[1]:.2f}x")
+                print(f"  before the call, the coordinator's import of rectify took "
+                      f"{imports:.2f} s while the fork server started; after it, "
+                      f"{startup:.2f} s until the first image started (medians); without "
+                      f"those: {steady[0] / steady[1]:.2f}x")
                 print("  run / bare: " + ", ".join(
                     f"{w} worker{'s' if w > 1 else ''} {median['run', w] / median['bare', w]:.2f}x"
                     for w in WORKER_COUNTS))
