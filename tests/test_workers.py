@@ -50,11 +50,17 @@ needs_fork_server = pytest.mark.skipif(
     reason="the platform has no fork server; workers are spawned")
 
 
+def python(*args: str, **kwargs) -> subprocess.CompletedProcess:
+    """Run this interpreter with ``args``; it must succeed."""
+    r = subprocess.run([sys.executable, *args], capture_output=True, text=True, timeout=120,
+                       **kwargs)
+    assert r.returncode == 0, r.stderr
+    return r
+
+
 @needs_fork_server
 def test_fork_server_starts_before_the_library_and_preloads_it():
-    r = subprocess.run([sys.executable, "-c", SCRIPT], capture_output=True, text=True,
-                       timeout=120)
-    assert r.returncode == 0, r.stderr
+    r = python("-c", SCRIPT)
     out = json.loads(r.stdout)
     assert out["started"] is True
     assert out["light"], "start_fork_server imported numpy, OpenCV or rectify.batch"
@@ -70,9 +76,7 @@ def test_start_fork_server_again_keeps_the_running_one():
                              "start_fork_server(); [a] = fork_servers()\n"
                              "start_fork_server(); [b] = fork_servers()\n"
                              "print(a.pid == b.pid)")
-    r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
-                       timeout=60)
-    assert r.returncode == 0, r.stderr
+    r = python("-c", script)
     assert r.stdout.strip() == "True"
 
 
@@ -88,9 +92,7 @@ def test_unguarded_start_in_a_script_is_harmless_to_its_workers(tmp_path):
         "if __name__ == '__main__':\n"
         "    with cf.ProcessPoolExecutor(2, mp_context=pool_context()) as pool:\n"
         "        print(len({pool.submit(os.getppid).result() for _ in range(4)}))\n")
-    r = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
-                       timeout=120)
-    assert r.returncode == 0, r.stderr
+    r = python(str(script))
     assert r.stdout.strip() == "1"  # every worker forked by the one fork server
 
 
@@ -106,9 +108,7 @@ def test_a_batch_without_jobs_starts_no_process(tmp_path):
         "BatchSpec())\n"
         "    result = run_batch(plan, workers=2)\n"
         "    print(len(plan.jobs), result.counts['failed'], len(psutil.Process().children()))\n")
-    r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
-                       timeout=60)
-    assert r.returncode == 0, r.stderr
+    r = python("-c", script)
     assert r.stdout.split() == ["0", "1", "0"]
 
 
@@ -129,8 +129,6 @@ with cf.ProcessPoolExecutor(1, mp_context=pool_context()) as pool:
     assert pool.submit(os.getppid).result() == server.pid
 print("caught", len(caught))
 """
-    r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
-                       timeout=120, start_new_session=True)
-    assert r.returncode == 0, r.stderr
+    r = python("-c", script, start_new_session=True)
     assert r.stdout.split() == ["caught", "1"]  # the caller's own handler still ran
     assert "Traceback" not in r.stderr and "KeyboardInterrupt" not in r.stderr, r.stderr
