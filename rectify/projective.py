@@ -79,11 +79,15 @@ import numpy as np
 from rectify.checks import positive
 from rectify.errors import DegenerateError, HorizonError, InputError, RectifyError
 
-__all__ = ["BAARDA_CRITICAL", "AdjustmentReport", "ProjectiveMapping"]
+__all__ = ["BAARDA_CRITICAL", "SNOOPING_ALPHA", "AdjustmentReport", "ProjectiveMapping"]
 
 BAARDA_CRITICAL = 3.29
 """Critical value of a standardized residual in data snooping (Baarda 1968): the two-sided
-normal quantile for a significance level of 0.001."""
+normal quantile for a significance level of 0.001, the limit of a report's
+:attr:`AdjustmentReport.critical` for a large redundancy."""
+
+SNOOPING_ALPHA = 0.001
+"""Two-sided significance level of the test on each standardized residual."""
 
 _EPS = float(np.finfo(float).eps)
 
@@ -648,6 +652,41 @@ def _jsonable(value: Any) -> Any:
     return value
 
 
+def _student_inside(t: float, df: int) -> float:
+    """``P(|T| < t)`` for Student's t with ``df`` degrees of freedom (an integer ≥ 1):
+    the finite series of Abramowitz and Stegun 26.7.3 (odd ``df``) and 26.7.4 (even)."""
+    theta = math.atan(t / math.sqrt(df))
+    s, c2 = math.sin(theta), math.cos(theta) ** 2
+    if df % 2:  # (2/π)(θ + sin θ (cos θ + 2/3 cos³θ + … + 2·4…(df−3)/(1·3…(df−2)) cos^(df−2) θ))
+        term = math.cos(theta)
+        total = term if df > 1 else 0.0
+        for k in range(1, (df - 1) // 2):
+            term *= 2 * k / (2 * k + 1) * c2
+            total += term
+        return 2 / math.pi * (theta + s * total)
+    term = total = 1.0  # sin θ (1 + 1/2 cos²θ + … + 1·3…(df−3)/(2·4…(df−2)) cos^(df−2) θ)
+    for k in range(1, df // 2):
+        term *= (2 * k - 1) / (2 * k) * c2
+        total += term
+    return s * total
+
+
+def _critical(df: int) -> float:
+    """Two-sided critical value of Student's t with ``df`` degrees of freedom at
+    :data:`SNOOPING_ALPHA`, by bisection; BAARDA_CRITICAL where there is no such test
+    (``df < 1``)."""
+    if df < 1:
+        return BAARDA_CRITICAL
+    inside = 1.0 - SNOOPING_ALPHA
+    lo, hi = 0.0, BAARDA_CRITICAL
+    while _student_inside(hi, df) < inside:
+        lo, hi = hi, 2.0 * hi
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if _student_inside(mid, df) < inside else (lo, mid)
+    return hi
+
+
 @dataclass(frozen=True, eq=False)
 class AdjustmentReport:
     """How well a projective mapping fits its control points (least-squares adjustment).
@@ -677,7 +716,10 @@ class AdjustmentReport:
     rms : float
         Root mean square residual length over the inliers, ``√(Σ ‖v_i‖² / n)``.
     sigma0 : float or None
-        Standard deviation of unit weight, ``σ0 = √(vᵀWv / r)``; None when ``r = 0``.
+        Standard deviation of unit weight, ``σ0 = √(vᵀWv / r)``; None when ``r = 0``. It
+        and the statistics below are those of the geometric least-squares adjustment: for
+        a mapping that was not refined (the linear solution), ``v`` there is the residual
+        after one Gauss–Newton step from it, ``v − J N⁻¹ JᵀWv``, not :attr:`residuals`.
     covariance : ndarray, (u, u), or None
         Covariance of the seed's parameters ``p``, ``σ0² N⁻¹`` with the normal matrix
         ``N = JᵀWJ`` of the geometric model (``J = ∂f/∂p``); None when ``r = 0``.
@@ -685,12 +727,14 @@ class AdjustmentReport:
         Diagonal of ``Q_vv W`` with ``Q_vv = W⁻¹ − J N⁻¹ Jᵀ``: the share of each observation in
         the redundancy (they add up to ``r`` over the inliers). NaN for rejected points.
     standardized : ndarray, (N, 2), or None
-        Studentized residuals per coordinate, ``w_k = v_k / (σ0_(k) √q_kk)``, with
-        ``σ0_(k)² = (vᵀWv − v_k²/q_kk) / (r − 1)`` the variance of unit weight without
-        observation ``k``, so that a blunder does not mask itself by inflating ``σ0``
-        (externally studentized; Student's t with ``r − 1`` degrees of freedom, close to
-        Baarda's normal w for ``r`` of ten or more). For rejected points ``σ0`` and
-        ``q_vv = 1/w + (J N⁻¹ Jᵀ)_kk``, the variance of a prediction. NaN when ``r = 1``.
+        Studentized residuals per coordinate, ``w_k = v_k / (σ0_(i) √q_kk)``, where
+        ``σ0_(i)² = (vᵀWv − v_iᵀ Q_ii⁻¹ v_i) / (r − 2)`` is the variance of unit weight
+        without point ``i`` (both of its coordinates, ``Q_ii`` their 2 x 2 block of
+        ``Q_vv``): a blunder of an image point is in both coordinates and would otherwise
+        mask itself by inflating ``σ0`` (externally studentized; Student's t with
+        ``r − 2`` degrees of freedom, tested against :attr:`critical`). For rejected
+        points ``σ0`` and ``q_vv = 1/w + (J N⁻¹ Jᵀ)_kk``, the variance of a prediction.
+        NaN when ``r ≤ 2``.
     leave_one_out : ndarray, (N, 2)
         Each inlier's observed minus its prediction by the mapping fitted to the other
         inliers (NaN where those do not determine a mapping, or predict a point beyond the
@@ -703,7 +747,10 @@ class AdjustmentReport:
     robust : str or None
         The robust method used, ``"snooping"`` or ``"ransac"``.
     critical : float
-        The critical value for the standardized residuals, :data:`BAARDA_CRITICAL`.
+        The critical value for the standardized residuals: Student's t quantile with
+        ``r − 2`` degrees of freedom at :data:`SNOOPING_ALPHA` (two-sided), so that the
+        test keeps its level with few points (5.96 for ``r = 8``, 3.79 for ``r = 24``,
+        tending to Baarda's normal :data:`BAARDA_CRITICAL` = 3.29 for large ``r``).
     """
 
     names: tuple[str, ...] | None
@@ -843,19 +890,38 @@ def _report(
 
     sigma0 = covariance = redundancy_numbers = standardized = None
     if r > 0 and Ninv is not None:
-        ssr = float(sw[win] @ (vin.reshape(-1) ** 2))
+        # The statistics are those of the geometric least-squares adjustment. Residuals of
+        # the linear solution are not its residuals (not W-orthogonal to J), and with them
+        # vᵀWv − v_k²/q_kk below goes negative exactly for the largest ones; so they are
+        # first carried one Gauss–Newton step to the least-squares residuals of the model
+        # linearized at the fitted parameters, v − J N⁻¹ JᵀWv (a step of zero, to
+        # rounding, for a refined fit). Rejected points are predicted after the same step.
+        vv = v.reshape(-1)
+        vv = vv - J @ (Ninv @ (J[win].T @ (sw[win] * vv[win])))
+        ssr = float(sw[win] @ vv[win] ** 2)
         sigma0 = math.sqrt(ssr / r)
         covariance = _covariance_to_seed(sol, sigma0**2 * Ninv)
         leverage = np.einsum("ij,jk,ik->i", J, Ninv, J)  # diag(J N⁻¹ Jᵀ)
         qvv = 1.0 / sw + np.where(win, -leverage, leverage)
         redundancy_numbers = np.where(win, qvv * sw, np.nan).reshape(n_all, 2)
-        vv = v.reshape(-1)
+        # σ0² without point i, both of its coordinates, since a blunder of an image point
+        # is in both: (vᵀWv − v_iᵀ Q_ii⁻¹ v_i) / (r − 2), Q_ii its 2 x 2 block of Q_vv
+        Ji = J.reshape(n_all, 2, -1)
+        Qii = -np.einsum("iak,kl,ibl->iab", Ji, Ninv, Ji)
+        Qii[:, [0, 1], [0, 1]] += 1.0 / w
+        vi = vv.reshape(n_all, 2)
         with np.errstate(divide="ignore", invalid="ignore"):
             qvv = np.where(qvv > 0, qvv, np.nan)
-            # σ0² without observation k: (vᵀWv − v_k² / q_kk) / (r − 1)
-            deleted = (ssr - vv**2 / qvv) / (r - 1) if r > 1 else np.full_like(vv, np.nan)
-            variance = np.where(win, np.where(deleted > 0, deleted, np.nan), sigma0**2)
-            standardized = (vv / np.sqrt(variance * qvv)).reshape(n_all, 2)
+            if r > 2:
+                det = Qii[:, 0, 0] * Qii[:, 1, 1] - Qii[:, 0, 1] * Qii[:, 1, 0]
+                share = (Qii[:, 1, 1] * vi[:, 0] ** 2 - 2 * Qii[:, 0, 1] * vi[:, 0] * vi[:, 1]
+                         + Qii[:, 0, 0] * vi[:, 1] ** 2) / det
+                deleted = (ssr - share) / (r - 2)
+                deleted = np.where((det > 0) & (deleted > 0), deleted, np.nan)
+            else:
+                deleted = np.full(n_all, np.nan)
+            variance = np.where(inliers, deleted, sigma0**2)
+            standardized = vi / np.sqrt(variance[:, None] * qvv.reshape(n_all, 2))
 
     loo = v.copy()
     idx = np.flatnonzero(inliers)
@@ -892,6 +958,7 @@ def _report(
         condition=sol.normal.condition(),
         refined=refine,
         robust=robust,
+        critical=_critical(r - 2),
     )
 
 
@@ -987,8 +1054,9 @@ class ProjectiveMapping:
             ``Σ w ‖f_obs − f(x)‖²`` in the image.
         robust : {None, "snooping", "ransac"}
             Reject blunders: ``"snooping"`` removes, one at a time, the point whose
-            standardized residual is largest while it exceeds :data:`BAARDA_CRITICAL`
-            (Baarda 1968), keeping at least one point more than the minimum; ``"ransac"``
+            standardized residual is largest while it exceeds the report's
+            :attr:`~AdjustmentReport.critical` (Baarda 1968, with Student's t), keeping
+            at least one point more than the minimum; ``"ransac"``
             keeps the largest set of points within ``threshold`` of a mapping through a
             minimal sample (Fischler and Bolles 1981), then refits on it until the set is
             stable. Rejected points are in ``report.rejected``.

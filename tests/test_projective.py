@@ -24,9 +24,11 @@ from skimage.transform import ProjectiveTransform
 from rectify.errors import DegenerateError, HorizonError, InputError
 from rectify.projective import (
     BAARDA_CRITICAL,
+    SNOOPING_ALPHA,
     AdjustmentReport,
     ProjectiveMapping,
     _Cholesky,
+    _critical,
     _fit,
     _Labels,
     _SingularError,
@@ -716,8 +718,8 @@ def _noisy_scene(n: int, sigma: float, seed: int):
 
 def test_report_statistics_follow_their_formulas():
     """Residuals observed − fitted; RMS; r = 2N − u; σ0² = vᵀWv / r; covariance, redundancy
-    numbers and (externally) studentized residuals from the geometric model, recomputed
-    here in the seed's own parameters from the equations."""
+    numbers and (externally) studentized residuals from the geometric model, without each
+    point in turn, recomputed here in the seed's own parameters from the equations."""
     x, f, _ = _noisy_scene(15, 0.4, seed=1)
     w = np.random.default_rng(2).uniform(0.5, 2.0, 15)
     m = ProjectiveMapping.fit(x, f, weights=w, refine=True)
@@ -741,13 +743,17 @@ def test_report_statistics_follow_their_formulas():
     J /= np.repeat(D, 2)[:, None]
     Ninv = np.linalg.inv(J.T @ (W[:, None] * J))
     np.testing.assert_allclose(rep.covariance, sigma0**2 * Ninv, rtol=1e-6, atol=1e-18)
-    Qvv = np.diag(1 / W - J @ Ninv @ J.T)
+    Q = np.diag(1 / W) - J @ Ninv @ J.T
+    Qvv = np.diag(Q)
     np.testing.assert_allclose(rep.redundancy_numbers.reshape(-1), Qvv * W, rtol=1e-6)
     vv = v.reshape(-1)
-    sigma_without = np.sqrt((W @ vv**2 - vv**2 / Qvv) / 21)
+    # without point i, both coordinates: Ω − v_iᵀ Q_ii⁻¹ v_i over r − 2
+    share = [v[i] @ np.linalg.solve(Q[2 * i:2 * i + 2, 2 * i:2 * i + 2], v[i]) for i in range(15)]
+    sigma_without = np.repeat(np.sqrt((W @ vv**2 - np.array(share)) / 20), 2)
     np.testing.assert_allclose(
         rep.standardized.reshape(-1), vv / (sigma_without * np.sqrt(Qvv)), rtol=1e-6
     )
+    assert rep.critical == pytest.approx(stats_t_critical(20), rel=1e-9)
     assert rep.redundancy_numbers.sum() == pytest.approx(22)
 
 
@@ -888,3 +894,93 @@ def test_non_finite_matrix_element_is_named():
         ProjectiveMapping.from_matrix(H)
     with pytest.raises(InputError, match=r"element \[1, 2\] is nan"):
         ProjectiveMapping(H)
+
+
+# --------------------------------------------------------------------------------------
+# Blunder detection with few points: the sample façade's eight control points (r = 8)
+# --------------------------------------------------------------------------------------
+
+
+def _facade_points():
+    from pathlib import Path
+
+    from rectify import points as points_io
+
+    pts = points_io.read(Path(__file__).parents[1] / "samples" / "facade.csv")
+    assert pts.enabled.all()
+    return np.array(pts.object), np.array(pts.image), list(pts.names)
+
+
+def stats_t_critical(df: int) -> float:
+    from scipy import stats
+
+    return float(stats.t.ppf(1 - SNOOPING_ALPHA / 2, df))
+
+
+def test_critical_value_is_students_t():
+    for df in [*range(1, 60), 100, 397]:
+        assert _critical(df) == pytest.approx(stats_t_critical(df), rel=1e-10), df
+    assert _critical(0) == BAARDA_CRITICAL
+    assert abs(_critical(100000) - BAARDA_CRITICAL) < 0.001
+
+
+@pytest.mark.parametrize("refine", [False, True])
+def test_a_single_blunder_is_flagged_and_rejected_first(refine):
+    """Each of the eight points in turn moved 5 px (along col, then row): without
+    refinement too, its standardized residual is finite and the largest, exceeds the
+    critical value, and snooping rejects it first; the clean set (noise σ = 0.3 px, G1-BL
+    off by 2.4 σ) rejects none, as it did against Baarda's 3.29 (G1-BL: 4.75)."""
+    x, f0, names = _facade_points()
+    clean = ProjectiveMapping.fit(x, f0, names=names, refine=refine, robust="snooping")
+    assert clean.report.rejected == () and not clean.report.worst_exceeds
+    for k in range(len(names)):
+        for shift in ([5.0, 0.0], [0.0, 5.0]):
+            f = f0.copy()
+            f[k] += shift
+            rep = ProjectiveMapping.fit(x, f, names=names, refine=refine).report
+            assert np.all(np.isfinite(rep.standardized)), (names[k], shift)
+            assert rep.worst == k and rep.worst_exceeds, (names[k], shift)
+            snooped = ProjectiveMapping.fit(x, f, names=names, refine=refine,
+                                            robust="snooping").report
+            assert k in snooped.rejected, (names[k], shift, snooped.rejected)  # worst first
+
+
+@pytest.mark.parametrize("refine", [False, True])
+def test_snooping_finds_single_blunders_and_keeps_the_good_points(refine):
+    """Twelve points spread over the object (a jittered 4 x 3 grid), noise σ = 0.3 px, 20
+    seeds: one point in turn off by 4 px (13 σ) in a random direction. Testing each point
+    without both of its coordinates against Student's t misses 2 of the 240 blunders and
+    rejects 9 good points besides (the earlier test, one coordinate left out against
+    Baarda's 3.29, missed 4 and rejected 62; one coordinate left out against t missed 32);
+    of the 20 clean sets, one loses a point (6 did)."""
+    H = np.array([[150.0, 12.0, 400.0], [-8.0, -140.0, 2600.0], [0.004, -0.002, 1.0]])
+    grid = np.array([(i, j) for i in (0.0, 5.0, 10.0, 15.0) for j in (0.0, 6.0, 12.0)])
+    missed = wrong = clean = 0
+    for seed in range(20):
+        rng = np.random.default_rng(200 + seed)
+        x = grid + rng.uniform(-1, 1, grid.shape)
+        f0 = homography(H, x) + rng.normal(0, 0.3, x.shape)
+        angles = rng.uniform(0, 2 * np.pi, len(x))
+        clean += len(ProjectiveMapping.fit(x, f0, refine=refine, robust="snooping")
+                     .report.rejected)
+        for k in range(len(x)):
+            f = f0.copy()
+            f[k] += 4.0 * np.array([np.cos(angles[k]), np.sin(angles[k])])
+            rejected = ProjectiveMapping.fit(x, f, refine=refine, robust="snooping").report.rejected
+            missed += k not in rejected
+            wrong += len(set(rejected) - {k})
+    assert missed <= 5 and wrong <= 18 and clean <= 2, (missed, wrong, clean)
+
+
+def test_statistics_of_the_linear_fit_are_those_of_the_geometric_adjustment():
+    """Unrefined, σ0 and the standardized residuals are those of the least-squares fit
+    (reached by refinement) to first order, while the residuals stay the mapping's own."""
+    x, f, names = _facade_points()
+    f = f.copy()
+    f[2] += [0.0, 6.0]
+    linear = ProjectiveMapping.fit(x, f, names=names)
+    refined = ProjectiveMapping.fit(x, f, names=names, refine=True)
+    np.testing.assert_allclose(linear.report.residuals, f - linear(x), atol=1e-9)
+    assert linear.sigma0 == pytest.approx(refined.sigma0, rel=1e-3)
+    np.testing.assert_allclose(linear.report.standardized, refined.report.standardized,
+                               rtol=0.02, atol=0.02)
