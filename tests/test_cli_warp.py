@@ -239,9 +239,22 @@ def test_solve_json_and_table(tmp_path, runner, facade_scene):
     r = invoke(runner, "solve", pts)
     assert r.exit_code == 0
     assert "P6" in r.stdout and "blunder?" in r.stdout and "redundancy 18" in r.stdout
+    assert "critical |std| 4.01" in r.stdout  # Student's t, 16 degrees of freedom, α 0.001
     r = invoke(runner, "solve", pts, "--json", "--robust", "snooping")
     doc = json.loads(r.stdout)
     assert doc["rejected"] == ["P6"]
+
+
+def test_solve_shows_names_and_file_names_as_written(tmp_path, runner, facade_scene):
+    """Point and file names are the user's text: brackets are not rich markup."""
+    obj, im = facade_scene.control_points(6)
+    names = ["[/b]", "[red]B", "C", "D", "E", "F"]
+    pts = tmp_path / "[bold]pts.csv"
+    pts.write_text("name,col,row,x,y\n" + "".join(
+        f"{n},{c},{r},{x},{y}\n" for n, (c, r), (x, y) in zip(names, im.tolist(), obj.tolist())))
+    r = invoke(runner, "solve", pts)
+    assert r.exit_code == 0, r.stderr
+    assert "[/b]" in r.stdout and "[red]B" in r.stdout and "[bold]pts.csv" in r.stdout
 
 
 # --- bad input: one error line, exit 1, no output file ---------------------------------

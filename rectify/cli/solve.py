@@ -29,8 +29,9 @@ def solve_cli(
 
     Per point: residual observed − fitted in image pixels, standardized residual,
     leave-one-out error (the point predicted from all the others), and a flag on a
-    suspected blunder (standardized residual above 3.29). Disabled points are shown as
-    independent check points.
+    suspected blunder (standardized residual above the critical value: Student's t at a
+    significance of 0.001, 5.96 with 8 points on a plane, tending to 3.29 with many).
+    Disabled points are shown as independent check points.
     """
     from rectify import points as points_io
     from rectify.pipeline import fit_points, solve_report
@@ -55,9 +56,12 @@ def solve_cli(
 def _print_table(rep: dict) -> None:
     from rich.console import Console
     from rich.table import Table
+    from rich.text import Text
 
     worst = rep["worst"]["name"] if rep["worst"] and rep["worst"]["exceeds"] else None
-    table = Table(title=f"{rep['model']} mapping, {rep['points_file']}", title_justify="left")
+    # names and file names are the user's text, not rich markup
+    table = Table(title=Text(f"{rep['model']} mapping, {rep['points_file']}"),
+                  title_justify="left")
     for col, just in (("point", "left"), ("use", "center"), ("v col", "right"),
                       ("v row", "right"), ("|v| px", "right"), ("std", "right"),
                       ("LOO px", "right"), ("", "left")):
@@ -75,13 +79,15 @@ def _print_table(rep: dict) -> None:
             use, flag = "no", "rejected"
         else:
             use, flag = "yes", "blunder?" if p["name"] == worst else ""
-        table.add_row(p["name"], use, _fmt(None if v is None else v[0]),
+        table.add_row(Text(p["name"]), use, _fmt(None if v is None else v[0]),
                       _fmt(None if v is None else v[1]), _fmt(length), _fmt(std_max, ".2f"),
                       _fmt(loo_len), flag)
     console = Console()
     console.print(table)
+    critical = f", critical |std| {rep['worst']['critical']:.2f}" if rep["worst"] else ""
     console.print(
         f"points {rep['n_points']}, unknowns {rep['n_params']}, redundancy {rep['redundancy']}"
+        f"{critical}"
     )
     console.print(
         f"RMS {_fmt(rep['rms'], '.4g')} px, σ0 {_fmt(rep['sigma0'], '.4g')}, "
