@@ -46,6 +46,7 @@ __all__ = [
     "check_output",
     "warp_file",
     "write_output",
+    "georeference_files",
     "rectify_file",
 ]
 
@@ -262,21 +263,26 @@ def check_output(image_path: str | os.PathLike, out: str | os.PathLike | None,
     The output image ``out`` (None for a dry run), its world file and ``.prj`` (with
     ``options.world_file``; the ``.prj`` when there is a ``crs``) and the ``extras``
     (report, overlay; None entries ignored) must differ from the image, the other
-    ``inputs`` and each other, and may exist only with ``overwrite``; the folders must be
+    ``inputs`` and each other, and may exist only with ``overwrite``; so may the world
+    file and ``.prj`` beside ``out`` that this run does not write (they would georeference
+    the new image with an earlier one's values: :func:`write_output` removes them); the
+    folders must be
     writable; ``--background transparent`` needs a format with alpha. The image formats
     of ``out`` (with ``options.quality`` and, when known, its ``shape`` (height, width))
     and of the other images written (``images``, e.g. an overlay) must hold them.
     """
     image_path = Path(image_path)
-    outputs = [] if out is None else [Path(out)]
-    if out is not None and options.world_file:
-        outputs.append(raster.world_file_path(out))
-        if crs:
-            outputs.append(Path(out).with_suffix(".prj"))
+    outputs, stale = [], []
+    if out is not None:
+        written, stale = georeference_files(out, options, crs)
+        outputs = [Path(out), *written]
     outputs += [Path(p) for p in extras if p is not None]
-    check_distinct([image_path, *inputs], outputs)
+    check_distinct([image_path, *inputs], outputs + stale)
     for path in outputs:
         check_writable(path, options.overwrite)
+    for path in stale:
+        if path.exists() and not options.overwrite:
+            raise _stale(path, out)
     if out is not None:
         raster.check_writable_format(out, shape=shape, quality=options.quality)
     for path in images:
@@ -353,6 +359,10 @@ def write_output(out: str | os.PathLike, pixels: np.ndarray, grid: OutputGrid,
                  ) -> tuple[Path | None, Path | None]:
     """Write a warped image atomically, with its world file and ``.prj`` if asked for.
 
+    A world file or ``.prj`` beside ``out`` that this run does not write describes an
+    earlier image there; with ``overwrite`` it is removed once the new image is in place
+    (:func:`check_output` refuses it without).
+
     Returns the paths of the world file and the ``.prj`` (None where not written).
     """
     raster.write_image(out, pixels, overwrite=options.overwrite, quality=options.quality)
@@ -361,7 +371,28 @@ def write_output(out: str | os.PathLike, pixels: np.ndarray, grid: OutputGrid,
         world = raster.write_world_file(out, grid.world_file, overwrite=options.overwrite)
         if crs:
             prj = raster.write_prj(out, crs, overwrite=options.overwrite)
+    _, stale = georeference_files(out, options, crs)
+    for path in stale:
+        if options.overwrite:
+            path.unlink(missing_ok=True)
+        elif path.exists():
+            raise _stale(path, out)
     return world, prj
+
+
+def _stale(path: Path, out) -> OutputError:
+    return OutputError(f"{path}: exists already and would georeference the new {out} "
+                       "wrongly (use --overwrite to have it removed, or remove it)")
+
+
+def georeference_files(out: str | os.PathLike, options: WarpOptions, crs: str | None = None
+                       ) -> tuple[list[Path], list[Path]]:
+    """The world file and ``.prj`` beside an output image: ``(written, not_written)``,
+    those this run writes (the world file with ``options.world_file``, the ``.prj`` with
+    it and a ``crs``) and those it does not (stale if they exist)."""
+    world, prj = raster.world_file_path(out), Path(out).with_suffix(".prj")
+    written = [world, *([prj] if crs else [])] if options.world_file else []
+    return written, [p for p in (world, prj) if p not in written]
 
 
 def rectify_file(

@@ -509,6 +509,50 @@ def test_existing_prj_stops_before_anything_is_written(tmp_path, runner):
                             "--world-file"], "o.prj: exists already")
 
 
+def _georeferenced_scene(tmp_path, crs):
+    tex = smooth_texture(60, 80, seed=2)
+    H = np.array([[2.0, 0, 10.0], [0, -2.0, 150.0], [0, 0, 1.0]])
+    scene = PlaneScene(H, tex, 1.0, (200, 180))
+    obj, im = scene.control_points(5)
+    pts = tmp_path / ("m.points" if crs else "m.csv")
+    points_io.write(points_io.ControlPoints(image=im, object=obj, crs=crs), pts)
+    img = tmp_path / "m.png"
+    cv2.imwrite(str(img), scene.image)
+    return img, pts
+
+
+def test_overwrite_removes_the_world_file_and_prj_it_does_not_write(tmp_path, runner):
+    """Replacing a georeferenced output at another resolution without --world-file, or
+    with points that have no CRS, must not leave the old world file or .prj beside it:
+    a GIS would place the new image with the old values."""
+    img, pts = _georeferenced_scene(tmp_path, 'LOCAL_CS["site"]')
+    out = tmp_path / "o.png"
+    r = invoke(runner, "warp", img, pts, "-o", out, "-r", "1", "--world-file")
+    assert r.exit_code == 0, r.stderr
+    assert (tmp_path / "o.pgw").is_file() and (tmp_path / "o.prj").is_file()
+    r = invoke(runner, "warp", img, pts, "-o", out, "-r", "0.5", "--overwrite")
+    assert r.exit_code == 0, r.stderr
+    assert not (tmp_path / "o.pgw").exists() and not (tmp_path / "o.prj").exists()
+
+    invoke(runner, "warp", img, pts, "-o", out, "-r", "1", "--world-file", "--overwrite")
+    (tmp_path / "plain").mkdir()
+    plain_img, plain_pts = _georeferenced_scene(tmp_path / "plain", None)
+    r = invoke(runner, "warp", plain_img, plain_pts, "-o", out, "-r", "0.5", "--world-file",
+               "--overwrite")
+    assert r.exit_code == 0, r.stderr
+    assert float((tmp_path / "o.pgw").read_text().split()[0]) == 0.5
+    assert not (tmp_path / "o.prj").exists()  # the new points have no CRS
+
+
+def test_a_stale_world_file_is_refused_without_overwrite(tmp_path, runner):
+    """The output is gone but its world file is not: the new image would inherit it."""
+    img, pts = _georeferenced_scene(tmp_path, None)
+    (tmp_path / "o.pgw").write_text("9\n0\n0\n-9\n0\n0\n")
+    _bad(runner, tmp_path, ["warp", img, pts, "-o", tmp_path / "o.png"],
+         "o.pgw: exists already and would georeference the new")
+    assert (tmp_path / "o.pgw").read_text().startswith("9")
+
+
 def test_unexpected_exception_is_one_line(tmp_path, runner, good, monkeypatch):
     """A defect inside the library still gives one line (and the traceback with --debug)."""
     import rectify.pipeline
