@@ -23,10 +23,11 @@ File formats, chosen by the extension (case-insensitive):
 ``.csv``
     A header row naming the columns, case-insensitive, surrounding whitespace ignored:
     ``col``, ``row`` (image), ``x``, ``y`` and optionally ``z`` (object), ``name`` and
-    ``enabled`` (``1``/``0``, ``true``/``false``, ``yes``/``no``). Other columns are
-    ignored. ``#`` outside double quotes starts a comment, on a line of its own or after
-    the values. An optional first line ``#CRS: <text>`` carries the coordinate reference
-    system, as in ``.points`` files (to other CSV readers it is a comment).
+    ``enabled`` (or QGIS's spelling ``enable``; ``1``/``0``, ``true``/``false``,
+    ``yes``/``no``). Other columns are ignored. ``#`` outside double quotes starts a
+    comment, on a line of its own or after the values. An optional first line
+    ``#CRS: <text>`` carries the coordinate reference system, as in ``.points`` files
+    (to other CSV readers it is a comment).
 ``.json``
     ``{"crs": "...", "points": [{"name": "P1", "image": [col, row],
     "object": [x, y(, z)], "enabled": true}, ...]}``; ``crs``, ``name`` and ``enabled``
@@ -317,7 +318,8 @@ def read(path: str | os.PathLike) -> ControlPoints:
 
 def _read_csv(path: Path, text: str) -> ControlPoints:
     table = _Table.parse(path, text)
-    rows = table.records(required=("col", "row", "x", "y"), optional=("z", "name", "enabled"))
+    rows = table.records(required=("col", "row", "x", "y"), optional=("z", "name", "enabled"),
+                         aliases={"enable": "enabled"})  # QGIS's spelling
     xyz = ("x", "y", "z") if rows[0].has("z") else ("x", "y")
     names: list[str] = []
     first_line: dict[str, int] = {}

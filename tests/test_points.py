@@ -358,6 +358,16 @@ def test_csv_columns_in_any_order_without_optional_ones(tmp_path):
     assert pts.names == ("P1",) and pts.enabled.tolist() == [True]
 
 
+def test_csv_takes_qgis_spelling_enable(tmp_path):
+    """A CSV exported with QGIS's column name ``enable`` keeps its disabled points."""
+    p = tmp_path / "p.csv"
+    p.write_text("col,row,x,y,enable\n0,0,0,0,1\n10,0,1,0,0\n10,10,1,1,1\n0,10,0,1,yes\n")
+    assert read(p).enabled.tolist() == [True, False, True, True]
+    p.write_text("col,row,x,y,enable,Enabled\n0,0,0,0,1,1\n")
+    with pytest.raises(FileFormatError, match="appears twice"):
+        read(p)
+
+
 def test_csv_byte_order_mark(tmp_path):
     path = tmp_path / "excel.csv"
     path.write_bytes(b"\xef\xbb\xbfcol,row,x,y\r\n1,2,3,4\r\n")
