@@ -159,7 +159,10 @@ def solve_report(pts: points_io.ControlPoints, mapping: ProjectiveMapping) -> di
         "front_sign": mapping.front_sign,
         **{k: rep[k] for k in ("n_points", "n_params", "redundancy", "rms", "sigma0",
                                "leave_one_out_rms", "condition", "refined", "robust",
-                               "rejected", "worst", "covariance")},
+                               "rejected", "covariance")},
+        # the fit numbers the enabled points only; here ``index`` is the file's, as in points
+        "worst": None if rep["worst"] is None else {
+            **rep["worst"], "index": pts.names.index(rep["worst"]["name"])},
         "points": points,
     }
 

@@ -236,6 +236,11 @@ def test_solve_json_and_table(tmp_path, runner, facade_scene):
     assert doc["redundancy"] == 2 * 13 - 8
     assert doc["worst"]["name"] == "P6"
     assert [p["enabled"] for p in doc["points"]][-1] is False
+    assert doc["worst"]["index"] == 5
+    # with a disabled point before the worst, the index is still the file's
+    pts = write_csv(tmp_path / "g.csv", obj, im, enabled=[0] + [1] * 13)
+    doc = json.loads(invoke(runner, "solve", pts, "--json").stdout)
+    assert doc["worst"]["name"] == "P6" and doc["worst"]["index"] == 5
     r = invoke(runner, "solve", pts)
     assert r.exit_code == 0
     assert "P6" in r.stdout and "blunder?" in r.stdout and "redundancy 18" in r.stdout
