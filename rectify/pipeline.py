@@ -205,20 +205,61 @@ def image_extent(mapping: ProjectiveMapping, image_size: tuple[int, int], valid_
     to ``limit`` (the control points' box grown 4 times its size each way), because
     towards the horizon the footprint grows without bound.
     """
-    border = image_border(*image_size, 65)
-    Hinv = np.linalg.inv(mapping.matrix)
-    h = border @ Hinv[:, :2].T + Hinv[:, 2]
-    obj = h[:, :2] / h[:, 2:3]
-    w = obj @ mapping.matrix[2, :2] + mapping.matrix[2, 2]
-    ok = (w * valid_sign > 0) & np.all(np.isfinite(obj), axis=1)
-    if not ok.any():
+    obj, _ = _border_on_object(mapping, image_size, valid_sign)
+    if not len(obj):
         raise DegenerateError("the whole image lies beyond the mapping's horizon")
-    lo, hi = obj[ok].min(axis=0), obj[ok].max(axis=0)
+    lo, hi = obj.min(axis=0), obj.max(axis=0)
     xmin, ymin = max(lo[0], limit[0]), max(lo[1], limit[1])
     xmax, ymax = min(hi[0], limit[2]), min(hi[1], limit[3])
     if not (xmax > xmin and ymax > ymin):
         raise DegenerateError("the image footprint does not overlap the control points")
     return (xmin, ymin, xmax, ymax)
+
+
+def footprint_meets(mapping: ProjectiveMapping, image_size: tuple[int, int],
+                    extent: tuple[float, float, float, float], samples: int = 65) -> bool:
+    """Whether the image's footprint reaches the object ``extent``: a point of the
+    extent's border or interior (a ``samples`` x ``samples`` lattice) maps into the image
+    in front of the camera, or a point of the image border maps into the extent."""
+    xmin, ymin, xmax, ymax = extent
+    gx, gy = np.meshgrid(np.linspace(xmin, xmax, samples), np.linspace(ymin, ymax, samples))
+    im = mapping(np.column_stack([gx.ravel(), gy.ravel()]))  # NaN beyond the horizon
+    w, h = image_size
+    inside = ((im[:, 0] >= -0.5) & (im[:, 0] <= w - 0.5)
+              & (im[:, 1] >= -0.5) & (im[:, 1] <= h - 0.5))
+    if inside.any():
+        return True
+    obj, _ = _border_on_object(mapping, image_size)
+    return bool(np.any((obj[:, 0] >= xmin) & (obj[:, 0] <= xmax)
+                       & (obj[:, 1] >= ymin) & (obj[:, 1] <= ymax)))
+
+
+def _border_on_object(mapping: ProjectiveMapping, image_size: tuple[int, int],
+                      valid_sign: float | None = None) -> tuple[np.ndarray, bool]:
+    """The image border (pixel edges, 64 points a side) on the object plane: the points on
+    the valid side of the horizon (``valid_sign``, default the mapping's front), and
+    whether that is all of them."""
+    sign = mapping.front_sign if valid_sign is None else valid_sign
+    border = image_border(*image_size, 65)
+    Hinv = np.linalg.inv(mapping.matrix)
+    h = border @ Hinv[:, :2].T + Hinv[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        obj = h[:, :2] / h[:, 2:3]
+    w = obj @ mapping.matrix[2, :2] + mapping.matrix[2, 2]
+    ok = (w * sign > 0) & np.all(np.isfinite(obj), axis=1)
+    return obj[ok], bool(ok.all())
+
+
+def _footprint_text(mapping: ProjectiveMapping, image_size: tuple[int, int]) -> str:
+    obj, whole = _border_on_object(mapping, image_size)
+    if not len(obj):
+        return " (the whole image lies beyond the horizon)"
+    lo, hi = obj.min(axis=0), obj.max(axis=0)
+    span = float(np.max(hi - lo))
+    digits = max(0, 3 - math.floor(math.log10(span))) if span > 0 else 3
+    bounds = (f"x {lo[0]:.{digits}f} to {hi[0]:.{digits}f}, "
+              f"y {lo[1]:.{digits}f} to {hi[1]:.{digits}f}")
+    return f" ({bounds})" if whole else f" ({bounds}, and beyond towards the horizon)"
 
 
 def plan_grid(
@@ -231,7 +272,8 @@ def plan_grid(
     image_size: tuple[int, int] | None = None,
 ) -> OutputGrid:
     """Output grid from ``--extent`` (``"points"``, ``"image"`` or 4 numbers) and
-    ``--resolution`` or ``--size``; with neither, :func:`default_resolution`."""
+    ``--resolution`` or ``--size``; with neither, :func:`default_resolution`. With the
+    ``image_size``, 4 numbers that the image's footprint does not reach are refused."""
     used = pts.used()
     obj = used.object[:, :2]
     lo, hi = obj.min(axis=0), obj.max(axis=0)
@@ -248,6 +290,11 @@ def plan_grid(
         ext = image_extent(mapping, image_size, float(mapping.front_sign), limit)
     else:
         ext = tuple(float(v) for v in extent)
+        if image_size is not None and not footprint_meets(mapping, image_size, ext):
+            raise InputError(
+                f"--extent {','.join(f'{v:g}' for v in ext)} lies outside the image's "
+                f"footprint on the object plane{_footprint_text(mapping, image_size)}: the "
+                "output would be background only")
     if size is not None:
         return OutputGrid.from_size(ext, size[0], size[1])
     if resolution is None:
@@ -425,7 +472,7 @@ def rectify_file(
     mapping = fit_points(pts, refine=refine, robust=robust)
     sign = float(mapping.front_sign)
     image_size = None
-    if isinstance(extent, str) and extent == "image":
+    if not (isinstance(extent, str) and extent == "points"):  # "image", or 4 numbers
         image_size = raster.image_size(image_path, ignore_exif=options.ignore_exif)
     grid = plan_grid(mapping, pts, extent=extent, resolution=resolution, size=size,
                      image_size=image_size)

@@ -558,6 +558,33 @@ def test_a_stale_world_file_is_refused_without_overwrite(tmp_path, runner):
     assert (tmp_path / "o.pgw").read_text().startswith("9")
 
 
+def test_an_extent_the_image_does_not_reach_is_refused(tmp_path, runner):
+    """An --extent beside the footprint (a slip in the numbers or the units) would give a
+    background-only image: refused with the footprint's bounds, nothing written; one
+    that overlaps the footprint by a corner is warped."""
+    img, pts = _georeferenced_scene(tmp_path, None)  # footprint x -5..95, y -15..75
+    _bad(runner, tmp_path, ["warp", img, pts, "-o", tmp_path / "o.png", "--extent",
+                            "500,500,600,560"],
+         "--extent 500,500,600,560 lies outside the image's footprint on the object plane")
+    r = invoke(runner, "warp", img, pts, "-o", tmp_path / "o.png", "--extent",
+               "-40,-30,1,1", "-r", "1")
+    assert r.exit_code == 0, r.stderr
+
+
+def test_footprint_meets_finds_a_corner_overlap_either_way():
+    from rectify.pipeline import footprint_meets
+    from rectify.projective import ProjectiveMapping
+
+    # col = 2x, row = 100 − 2y: a 200 x 100 px image covers x −0.25..99.75, y 0.25..50.25
+    m = ProjectiveMapping.from_matrix([[2.0, 0, 0], [0, -2.0, 100.0], [0, 0, 1.0]])
+    size = (200, 100)
+    assert footprint_meets(m, size, (10, 10, 20, 20))  # inside
+    assert footprint_meets(m, size, (-50, -50, 200, 200))  # around it
+    assert footprint_meets(m, size, (99, 49, 300, 300))  # the extent's corner is inside
+    assert not footprint_meets(m, size, (101, 0, 120, 50))
+    assert not footprint_meets(m, size, (0, 51, 50, 60))
+
+
 def test_unexpected_exception_is_one_line(tmp_path, runner, good, monkeypatch):
     """A defect inside the library still gives one line (and the traceback with --debug)."""
     import rectify.pipeline
