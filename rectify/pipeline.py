@@ -316,10 +316,10 @@ def check_output(image_path: str | os.PathLike, out: str | os.PathLike | None,
     ``inputs`` and each other, and may exist only with ``overwrite``; so may the world
     file and ``.prj`` beside ``out`` that this run does not write (they would georeference
     the new image with an earlier one's values: :func:`write_output` removes them); the
-    folders must be
-    writable; ``--background transparent`` needs a format with alpha. The image formats
-    of ``out`` (with ``options.quality`` and, when known, its ``shape`` (height, width))
-    and of the other images written (``images``, e.g. an overlay) must hold them.
+    folders must be writable; ``--background transparent`` needs a format with alpha. The
+    image formats of ``out`` (with ``options.quality`` and, when known, its ``shape``
+    (height, width)) and of the other images written (``images``, e.g. an overlay) must
+    hold them.
     """
     image_path = Path(image_path)
     outputs, stale = [], []
