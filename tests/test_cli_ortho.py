@@ -259,6 +259,39 @@ def test_usage_errors(tmp_path, runner, building, args):
     assert not out.exists()
 
 
+def usage_error(result, out, option, *words):
+    """Exit 2, one ``error:`` line naming ``option`` and ``words``, and no output file."""
+    lines = result.stderr.strip().splitlines()
+    assert result.exit_code == 2, result.stderr
+    assert len(lines) == 1 and lines[0].startswith("error: "), result.stderr
+    assert f"Invalid value for {option}:" in lines[0], lines[0]
+    for w in words:
+        assert w in lines[0], lines[0]
+    assert not Path(out).exists()
+
+
+@pytest.mark.parametrize(("args", "option", "words"), [
+    (("--resolution", "0"), "--resolution", ("expected a positive number, got 0",)),
+    (("--resolution", "-1"), "--resolution", ("got -1",)),
+    (("--resolution", "nan"), "--resolution", ("got nan",)),
+    (("--extent", "3,2,1,4"), "--extent", ("XMIN < XMAX",)),
+    (("--interp", "bicubic"), "--interp", ("'bicubic'",)),
+    (("--background", "red"), "--background", ("'red'",)),
+    (("--max-pixels", "0"), "--max-pixels", ()),
+])
+@pytest.mark.parametrize("surface", ["plane", "dem"])
+def test_out_of_range_values_are_usage_errors(tmp_path, runner, building, hill, args, option,
+                                              words, surface):
+    if surface == "plane":
+        _, img, pts = building
+        where = ("--plane", "y=0")
+    else:
+        _, img, pts, dem = hill
+        where = ("--dem", dem)
+    out = tmp_path / "o.png"
+    usage_error(ortho(runner, img, pts, "-o", out, *where, *args), out, option, *words)
+
+
 def test_help_explains_when_to_use_ortho(runner):
     r = invoke(runner, "ortho", "--help")
     assert r.exit_code == 0

@@ -106,6 +106,50 @@ def test_usage_errors_exit_2(tmp_path, runner, facade, args, message):
     assert files(tmp_path) == ["facade.png"]
 
 
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (("--aspect", "0"), "Invalid value for --aspect: expected a positive number, got 0"),
+        (("--aspect", "-1"), "Invalid value for --aspect: expected a positive number, got -1"),
+        (("--aspect", "nan"), "Invalid value for --aspect: expected a positive number, got nan"),
+        (("--tilt", "95"), "Invalid value for --tilt: expected an angle in degrees with "
+         "|angle| < 90, got 95"),
+        (("--tilt", "90"), "Invalid value for --tilt: expected an angle in degrees with "
+         "|angle| < 90, got 90"),
+        (("--tilt", "-90"), "Invalid value for --tilt"),
+        (("--tilt", "nan"), "Invalid value for --tilt"),
+        (("--pan", "90"), "Invalid value for --pan: expected an angle in degrees with "
+         "|angle| < 90, got 90"),
+        (("--pan", "-120"), "Invalid value for --pan"),
+        (("--pan", "inf"), "Invalid value for --pan"),
+        (("--roll", "nan"), "Invalid value for --roll: expected a finite number, got nan"),
+        (("--focal-px", "-5"), "Invalid value for --focal-px: expected a positive number, "
+         "got -5"),
+        (("--focal-px", "0"), "Invalid value for --focal-px"),
+        (("--focal-mm", "0", "--sensor-width-mm", "36"), "Invalid value for --focal-mm"),
+        (("--focal-mm", "24", "--sensor-width-mm", "-36"), "Invalid value for --sensor-width-mm"),
+        (("--strength", "-1"), "-1.0 is not in the range 0.0<=x<=1.0"),
+        (("--strength", "nan"), "Invalid value for --strength: expected a value in 0..1, got nan"),
+        (("--max-pixels", "0"), "Invalid value for --max-pixels"),
+        (("--interp", "bicubic"), "Invalid value for --interp"),
+        (("--background", "red"), "Invalid value for --background"),
+    ],
+)
+def test_out_of_range_values_are_usage_errors(tmp_path, runner, facade, args, message):
+    """Values the library would refuse are usage errors naming the option, on one line."""
+    given = dict(zip(args[::2], args[1::2]))
+    base = ["--tilt", "20"] if "--tilt" not in given else []
+    if not {"--focal-px", "--focal-mm"} & given.keys():
+        base += ["--focal-px", F]
+    r = invoke(runner, "verticals", facade, "-o", tmp_path / "out.png", *base, *args)
+    assert r.exit_code == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), r.stderr
+    assert message in lines[0]
+    assert "Traceback" not in r.stderr
+    assert files(tmp_path) == ["facade.png"]
+
+
 def test_output_required_without_dry_run(tmp_path, runner, facade):
     r = invoke(runner, "verticals", facade, "--tilt", "20", "--focal-px", F)
     assert r.exit_code == 2
@@ -118,13 +162,9 @@ def test_output_required_without_dry_run(tmp_path, runner, facade):
         (("--tilt", "20"), "error: {img}: no focal length: give it in pixels (--focal-px F), "
          "or in mm with the sensor width (--focal-mm F --sensor-width-mm W), or use an image "
          "whose EXIF has FocalLength with FocalPlaneXResolution, or FocalLengthIn35mmFilm"),
-        (("--tilt", "90", "--focal-px", "700"),
-         "error: tilt: expected an angle with |tilt| < 90°, got 90°"),
         (("--tilt", "60", "--focal-px", "300"),
          "error: the correction's horizon crosses the image 173 px from its centre, so the "
          "corrected image would fold"),
-        (("--tilt", "20", "--focal-px", "700", "--aspect", "0"),
-         "error: aspect: expected a positive number, got 0"),
     ],
 )
 def test_errors_exit_1_with_one_line(tmp_path, runner, facade, args, message):

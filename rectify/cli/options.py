@@ -69,12 +69,21 @@ def parse_numbers(text: str, count: int, what: str) -> tuple[float, ...]:
 
 
 def parse_extent(text: str | None):
-    """``points``, ``image`` or ``XMIN,YMIN,XMAX,YMAX``."""
+    """``points``, ``image`` or ``XMIN,YMIN,XMAX,YMAX`` (finite, ``XMIN < XMAX``,
+    ``YMIN < YMAX``)."""
     if text is None or text.strip().lower() == "points":
         return "points"
     if text.strip().lower() == "image":
         return "image"
-    return parse_numbers(text, 4, "--extent")
+    values = parse_numbers(text, 4, "--extent")
+    xmin, ymin, xmax, ymax = values
+    if not all(math.isfinite(v) for v in values):
+        raise typer.BadParameter(f"expected 4 finite numbers, got {text!r}",
+                                 param_hint="--extent")
+    if not (xmin < xmax and ymin < ymax):
+        raise typer.BadParameter(f"expected XMIN < XMAX and YMIN < YMAX, got {text!r}",
+                                 param_hint="--extent")
+    return values
 
 
 def parse_size(text: str | None) -> tuple[int, int | None] | None:
@@ -111,17 +120,87 @@ def check_robust(robust: str | None) -> str | None:
     return robust
 
 
-def warp_options(*, interp: str, background: str | None, max_pixels: float,
-                 ignore_exif: bool, quality: int | None, overwrite: bool, no_antialias: bool,
-                 world_file: bool = False):
-    """The library's WarpOptions from the shared options (``--max-pixels`` in megapixels)."""
-    from rectify.pipeline import WarpOptions
+def check_positive(value: float | None, option: str) -> float | None:
+    """``value`` if it is None or a finite number > 0, else a usage error naming ``option``."""
+    if value is not None and not (math.isfinite(value) and value > 0):
+        raise typer.BadParameter(f"expected a positive number, got {value:g}",
+                                 param_hint=option)
+    return value
 
+
+def check_finite(value: float | None, option: str) -> float | None:
+    """``value`` if it is None or finite, else a usage error naming ``option``."""
+    if value is not None and not math.isfinite(value):
+        raise typer.BadParameter(f"expected a finite number, got {value:g}", param_hint=option)
+    return value
+
+
+def check_angle(degrees: float | None, option: str) -> float | None:
+    """``degrees`` if it is None or strictly between -90 and 90, else a usage error."""
+    if degrees is not None and not abs(degrees) < 90.0:
+        raise typer.BadParameter(f"expected an angle in degrees with |angle| < 90, got "
+                                 f"{degrees:g}", param_hint=option)
+    return degrees
+
+
+def check_fraction(value: float, option: str) -> float:
+    """``value`` if it is in 0..1 (typer's ``min``/``max`` let NaN through)."""
+    if not 0.0 <= value <= 1.0:
+        raise typer.BadParameter(f"expected a value in 0..1, got {value:g}", param_hint=option)
+    return value
+
+
+def check_interp(interp: str) -> str:
+    """One of the library's interpolations, else a usage error naming ``--interp``."""
+    from rectify.warp import INTERPOLATIONS
+
+    if interp not in INTERPOLATIONS:
+        raise typer.BadParameter(f"expected one of {', '.join(INTERPOLATIONS)}, got {interp!r}",
+                                 param_hint="--interp")
+    return interp
+
+
+def check_background(background: str | None) -> str | None:
+    """``transparent``, a grey value or R,G,B, none negative, else a usage error naming
+    ``--background`` (whether the values fit the image's dtype is the library's check)."""
+    from rectify.errors import InputError
+    from rectify.warp import parse_background
+
+    try:
+        value = parse_background(background)
+    except InputError as exc:
+        raise typer.BadParameter(str(exc).removeprefix("background: "),
+                                 param_hint="--background") from None
+    if isinstance(value, tuple) and min(value) < 0:
+        raise typer.BadParameter(f"expected values of 0 or more, got {background!r}",
+                                 param_hint="--background")
+    return background
+
+
+def check_max_pixels(max_pixels: float) -> int:
+    """``--max-pixels`` in megapixels as a number of pixels, at least one."""
     if not (math.isfinite(max_pixels) and max_pixels > 0):
         raise typer.BadParameter(f"expected a positive number of megapixels, got {max_pixels}",
                                  param_hint="--max-pixels")
+    pixels = int(max_pixels * 1e6)
+    if pixels < 1:
+        raise typer.BadParameter(f"expected at least one pixel (1e-06 megapixels), got "
+                                 f"{max_pixels:g}", param_hint="--max-pixels")
+    return pixels
+
+
+def warp_options(*, interp: str, background: str | None, max_pixels: float,
+                 ignore_exif: bool, quality: int | None, overwrite: bool, no_antialias: bool,
+                 world_file: bool = False):
+    """The library's WarpOptions from the shared options (``--max-pixels`` in megapixels);
+    a bad ``--interp``, ``--background`` or ``--max-pixels`` is a usage error."""
+    from rectify.pipeline import WarpOptions
+
+    interp = check_interp(interp)
+    background = check_background(background)
+    max_pixels = check_max_pixels(max_pixels)
     return WarpOptions(
-        interp=interp, background=background, max_pixels=int(max_pixels * 1e6),
+        interp=interp, background=background, max_pixels=max_pixels,
         ignore_exif=ignore_exif, quality=quality, overwrite=overwrite, world_file=world_file,
         antialias=not no_antialias,
     )

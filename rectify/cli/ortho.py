@@ -89,13 +89,14 @@ def ortho_cli(
             parse_plane_spec(plane)
         except InputError as exc:
             raise typer.BadParameter(str(exc), param_hint="--plane") from None
-    options = opt.warp_options(
+    opt.check_positive(resolution, "--resolution")
+    common = dict(extent=_parse_extent(extent, dem is not None), resolution=resolution,
+                  size=opt.parse_size(size), refine=refine, robust=opt.check_robust(robust),
+                  report=report)
+    common["options"] = opt.warp_options(
         interp=interp, background=background, max_pixels=max_pixels, ignore_exif=ignore_exif,
         quality=quality, overwrite=overwrite, no_antialias=no_antialias, world_file=world_file,
     )
-    common = dict(extent=_parse_extent(extent, dem is not None), resolution=resolution,
-                  size=opt.parse_size(size), options=options, refine=refine,
-                  robust=opt.check_robust(robust), report=report)
     if plane is not None:
         result = rectify_plane(image, points, output, plane=plane, **common)
     else:

@@ -23,7 +23,19 @@ def _parse_pan(text: str | None):
     except ValueError:
         raise typer.BadParameter(f"expected an angle in degrees or 'auto', got {text!r}",
                                  param_hint="--pan") from None
-    return math.radians(value)
+    return math.radians(opt.check_angle(value, "--pan"))
+
+
+def _check_values(tilt, roll, focal_px, focal_mm, sensor_width_mm, strength,
+                  aspect) -> None:
+    """Out-of-range numbers are usage errors, as the library would refuse them."""
+    opt.check_angle(tilt, "--tilt")
+    opt.check_finite(roll, "--roll")
+    opt.check_positive(focal_px, "--focal-px")
+    opt.check_positive(focal_mm, "--focal-mm")
+    opt.check_positive(sensor_width_mm, "--sensor-width-mm")
+    opt.check_fraction(strength, "--strength")
+    opt.check_positive(aspect, "--aspect")
 
 
 def _check_usage(output, tilt, roll, auto, focal_px, focal_mm, sensor_width_mm,
@@ -112,12 +124,14 @@ def verticals_cli(
     from rectify.verticals import correct_file
 
     _check_usage(output, tilt, roll, auto, focal_px, focal_mm, sensor_width_mm, dry_run)
+    _check_values(tilt, roll, focal_px, focal_mm, sensor_width_mm, strength, aspect)
+    pan_value = _parse_pan(pan)
     options = opt.warp_options(
         interp=interp, background=background, max_pixels=max_pixels, ignore_exif=ignore_exif,
         quality=quality, overwrite=overwrite, no_antialias=no_antialias)
     result = correct_file(
         image, output, tilt=None if tilt is None else math.radians(tilt),
-        roll=0.0 if roll is None else math.radians(roll), pan=_parse_pan(pan), auto=auto,
+        roll=0.0 if roll is None else math.radians(roll), pan=pan_value, auto=auto,
         focal_px=focal_px, focal_mm=focal_mm, sensor_width_mm=sensor_width_mm,
         strength=strength, aspect=aspect, crop=crop, options=options, report=report,
         dry_run=dry_run,

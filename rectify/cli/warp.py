@@ -53,14 +53,15 @@ def warp_cli(
 
     if resolution is not None and size is not None:
         raise typer.BadParameter("give --resolution or --size, not both", param_hint="--size")
+    opt.check_positive(resolution, "--resolution")
+    extent_value, size_value = opt.parse_extent(extent), opt.parse_size(size)
+    robust = opt.check_robust(robust)
     options = opt.warp_options(
         interp=interp, background=background, max_pixels=max_pixels, ignore_exif=ignore_exif,
         quality=quality, overwrite=overwrite, no_antialias=no_antialias, world_file=world_file)
     result = rectify_file(
-        image, points, output, extent=opt.parse_extent(extent), resolution=resolution,
-        size=opt.parse_size(size), options=options, refine=refine,
-        robust=opt.check_robust(robust),
-        report=report, overlay=overlay,
+        image, points, output, extent=extent_value, resolution=resolution, size=size_value,
+        options=options, refine=refine, robust=robust, report=report, overlay=overlay,
     )
     g = result.grid
     typer.echo(f"wrote {result.output} ({g.width} x {g.height} px, {g.res:.6g} units/px)",

@@ -1,0 +1,128 @@
+"""The shared option checks of the command line: malformed or out-of-range values are
+usage errors (exit 2, one ``error:`` line naming the option, no file written) before any
+work, for every command that takes them."""
+
+from __future__ import annotations
+
+import cv2
+import pytest
+import typer
+from conftest import invoke, write_csv
+
+import rectify.cli.ortho  # noqa: F401  (registers the commands)
+import rectify.cli.verticals  # noqa: F401
+import rectify.cli.warp  # noqa: F401
+from rectify.cli import options as opt
+
+
+@pytest.fixture
+def good(tmp_path, facade_scene):
+    img = tmp_path / "f.png"
+    cv2.imwrite(str(img), facade_scene.image)
+    obj, im = facade_scene.control_points(6)
+    pts = write_csv(tmp_path / "f.csv", obj, im)
+    return img, pts
+
+
+def usage_error(runner, tmp_path, args, option):
+    before = set(tmp_path.iterdir())
+    r = invoke(runner, *args)
+    assert r.exit_code == 2, (args, r.exit_code, r.stderr)
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), r.stderr
+    assert option in lines[0], lines[0]
+    assert "Traceback" not in r.stderr
+    assert set(tmp_path.iterdir()) == before, "an output file appeared"
+    return lines[0]
+
+
+# the values refused, whatever the command that takes the option
+SHARED = [
+    (["--interp", "bicubic"], "--interp"),
+    (["--background", "red"], "--background"),
+    (["--background", "1,2"], "--background"),
+    (["--background", "-1"], "--background"),
+    (["--background", "nan"], "--background"),
+    (["--max-pixels", "0"], "--max-pixels"),
+    (["--max-pixels", "-3"], "--max-pixels"),
+    (["--max-pixels", "1e-9"], "--max-pixels"),
+    (["--quality", "0"], "--quality"),
+    (["--quality", "101"], "--quality"),
+]
+GRID = [
+    (["--extent", "3,2,1,4"], "--extent"),
+    (["--extent", "0,4,3,2"], "--extent"),
+    (["--extent", "0,0,0,4"], "--extent"),
+    (["--extent", "0,0,nan,4"], "--extent"),
+    (["--extent", "0,0,inf,4"], "--extent"),
+    (["--resolution", "0"], "--resolution"),
+    (["--resolution", "-1"], "--resolution"),
+    (["--resolution", "nan"], "--resolution"),
+    (["--resolution", "inf"], "--resolution"),
+    (["--size", "0"], "--size"),
+    (["--size", "10x-1"], "--size"),
+    (["--robust", "foo"], "--robust"),
+]
+
+
+@pytest.mark.parametrize(("args", "option"), SHARED + GRID)
+def test_warp_refuses_bad_option_values(tmp_path, runner, good, args, option):
+    img, pts = good
+    usage_error(runner, tmp_path, ["warp", img, pts, "-o", tmp_path / "o.jpg", *args], option)
+
+
+def test_warp_usage_error_texts(tmp_path, runner, good):
+    img, pts = good
+    base = ["warp", img, pts, "-o", tmp_path / "o.png"]
+    assert usage_error(runner, tmp_path, [*base, "--interp", "bicubic"], "--interp") \
+        .startswith("error: Invalid value for --interp: expected one of nearest, linear, "
+                    "cubic, lanczos, got 'bicubic'")
+    assert "expected XMIN < XMAX and YMIN < YMAX, got '3,2,1,4'" in usage_error(
+        runner, tmp_path, [*base, "--extent", "3,2,1,4"], "--extent")
+    assert "expected a positive number, got 0" in usage_error(
+        runner, tmp_path, [*base, "--resolution", "0"], "--resolution")
+    assert "expected 'transparent', a value V or a colour R,G,B, got 'red'" in usage_error(
+        runner, tmp_path, [*base, "--background", "red"], "--background")
+
+
+@pytest.mark.parametrize(("args", "option"), SHARED + GRID)
+def test_ortho_refuses_bad_option_values(tmp_path, runner, good, args, option):
+    img, pts = good  # 2D points: the options are refused before the points are read
+    usage_error(runner, tmp_path, ["ortho", img, pts, "-o", tmp_path / "o.jpg", "--plane",
+                                   "y=0", *args], option)
+
+
+@pytest.mark.parametrize(("args", "option"), SHARED)
+def test_verticals_refuses_bad_shared_option_values(tmp_path, runner, good, args, option):
+    img, _ = good
+    usage_error(runner, tmp_path, ["verticals", img, "-o", tmp_path / "o.jpg", "--tilt", "10",
+                                   "--focal-px", "700", *args], option)
+
+
+def test_good_values_pass_the_checks():
+    assert opt.parse_extent("0,-1,2.5,3") == (0.0, -1.0, 2.5, 3.0)
+    assert opt.parse_extent(None) == "points" and opt.parse_extent(" Image ") == "image"
+    assert opt.check_positive(None, "--x") is None and opt.check_positive(1e-9, "--x") == 1e-9
+    assert opt.check_angle(-89.9, "--tilt") == -89.9
+    assert opt.check_fraction(0.0, "--strength") == 0.0
+    assert opt.check_interp("lanczos") == "lanczos"
+    for bg in (None, "transparent", "0", "255,0,10", "65535"):
+        assert opt.check_background(bg) == bg
+    assert opt.check_max_pixels(0.1) == 100_000 and opt.check_max_pixels(1e-6) == 1
+    options = opt.warp_options(interp="cubic", background="1,2,3", max_pixels=2.5,
+                               ignore_exif=False, quality=None, overwrite=False,
+                               no_antialias=False)
+    assert (options.interp, options.background, options.max_pixels) == \
+        ("cubic", "1,2,3", 2_500_000)
+
+
+@pytest.mark.parametrize(("check", "value"), [
+    (opt.check_positive, 0.0), (opt.check_positive, float("nan")),
+    (opt.check_finite, float("inf")), (opt.check_angle, 90.0), (opt.check_angle, -95.0),
+    (opt.check_angle, float("nan")), (opt.check_fraction, float("nan")),
+    (opt.check_fraction, -0.1),
+])
+def test_checks_raise_usage_errors_naming_the_option(check, value):
+    with pytest.raises(typer.BadParameter) as info:
+        check(value, "--opt")
+    assert info.value.param_hint == "--opt"
