@@ -292,6 +292,17 @@ def test_out_of_range_values_are_usage_errors(tmp_path, runner, building, hill, 
     usage_error(ortho(runner, img, pts, "-o", out, *where, *args), out, option, *words)
 
 
+@pytest.mark.parametrize(("args", "option"), [
+    (("--nodata", "5"), "--nodata"), (("--no-visibility",), "--no-visibility"),
+    (("--nodata", "-9999", "--no-visibility"), "--nodata"),
+])
+def test_dem_options_without_dem_are_usage_errors(tmp_path, runner, building, args, option):
+    _, img, pts = building
+    out = tmp_path / "o.png"
+    usage_error(ortho(runner, img, pts, "-o", out, "--plane", "y=0", *args), out, option,
+                "applies only with --dem")
+
+
 def test_help_explains_when_to_use_ortho(runner):
     r = invoke(runner, "ortho", "--help")
     assert r.exit_code == 0

@@ -50,7 +50,7 @@ def ortho_cli(
         "plane), 'image' (the image's footprint), 'dem' (DEM default: the DEM's grid).",
         show_default=False)] = None,
     nodata: Annotated[float | None, typer.Option(
-        "--nodata", help="DEM value meaning no data (NaN always does).",
+        "--nodata", help="With --dem, the DEM value meaning no data (NaN always does).",
         show_default=False)] = None,
     no_visibility: Annotated[bool, typer.Option(
         "--no-visibility", help="With --dem, keep output pixels the terrain hides from the "
@@ -89,6 +89,9 @@ def ortho_cli(
             parse_plane_spec(plane)
         except InputError as exc:
             raise typer.BadParameter(str(exc), param_hint="--plane") from None
+        for name, given in (("--nodata", nodata is not None), ("--no-visibility", no_visibility)):
+            if given:
+                raise typer.BadParameter("applies only with --dem", param_hint=name)
     opt.check_positive(resolution, "--resolution")
     common = dict(extent=_parse_extent(extent, dem is not None), resolution=resolution,
                   size=opt.parse_size(size), refine=refine, robust=opt.check_robust(robust),
