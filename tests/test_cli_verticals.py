@@ -14,6 +14,7 @@ from test_verticals import F, files, p90, read, render, vertical_deviations, wri
 
 import rectify.cli.verticals  # noqa: F401  (registers the command on the app)
 from rectify import verticals as vt
+from rectify.camera import PixelFrame
 from rectify.pipeline import WarpOptions
 
 
@@ -203,3 +204,29 @@ def test_help_documents_the_options(runner):
                    "--report", "--interp", "--background", "--quality", "--max-pixels",
                    "--ignore-exif", "--overwrite", "--no-antialias"):
         assert option in r.stdout
+
+
+def test_help_states_the_scale_at_the_centre(runner):
+    """The centre keeps its horizontal scale only; the vertical one is 1/cos(tilt), which
+    --aspect cos(tilt) undoes (the module notes of rectify.verticals)."""
+    text = " ".join(invoke(runner, "verticals", "--help").stdout.split())
+    assert "keeping its scale" not in text
+    assert "the horizontal scale is kept" in text
+    assert "1/cos(tilt)" in text and "--aspect cos(tilt) restores it" in text
+    tilt = math.radians(20)
+    frame = PixelFrame(800, 600, F)
+    H = np.linalg.inv(vt.correction_homography(frame, tilt))
+    c, e = np.array([*frame.principal_point, 1.0]), 1e-4
+
+    def to_plane(p):
+        q = H @ p
+        return q[:2] / q[2]
+
+    dx = (to_plane(c + [e, 0, 0]) - to_plane(c)) / e
+    dy = (to_plane(c + [0, e, 0]) - to_plane(c)) / e
+    assert dx == pytest.approx([1.0, 0.0], abs=1e-6)
+    assert dy == pytest.approx([0.0, -1 / math.cos(tilt)], abs=1e-6)
+    assert 1 / math.cos(tilt) == pytest.approx(1.064, abs=5e-4)  # the 6.4 % of the help
+    H = np.linalg.inv(vt.correction_homography(frame, tilt, aspect=math.cos(tilt)))
+    dy = (to_plane(c + [0, e, 0]) - to_plane(c)) / e
+    assert dy == pytest.approx([0.0, -1.0], abs=1e-6)

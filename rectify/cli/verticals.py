@@ -96,8 +96,9 @@ def verticals_cli(
         "--strength", min=0.0, max=1.0, help="Fraction of the tilt (and pan) correction, "
         "0..1; the roll is always removed in full.")] = 1.0,
     aspect: Annotated[float, typer.Option(
-        "--aspect", help="Scale of the output's vertical axis; "
-        "below 1 compensates the apparent stretch of tall façades.")] = 1.0,
+        "--aspect", help="Scale of the output's vertical axis (> 0); below 1 compensates "
+        "the apparent stretch of tall façades, and cos(tilt) restores the vertical scale at "
+        "the image centre.")] = 1.0,
     crop: Annotated[bool, typer.Option(
         "--crop", help="Keep the largest axis-aligned rectangle of valid pixels.")] = False,
     dry_run: Annotated[bool, typer.Option(
@@ -118,8 +119,10 @@ def verticals_cli(
     Give the camera's --tilt (and --roll, --pan), or --auto to find them from the
     image's lines. The focal length comes from --focal-px, from --focal-mm with
     --sensor-width-mm, or from the EXIF (FocalLength with FocalPlaneXResolution, or
-    FocalLengthIn35mmFilm). The output is in the corrected viewplane's pixels, the image
-    centre keeping its scale; the angles found are printed on stderr.
+    FocalLengthIn35mmFilm). The output is in the corrected viewplane's pixels: at the
+    image centre the horizontal scale is kept (without --pan) and the vertical scale
+    grows by 1/cos(tilt) at full --strength (6.4 % at 20°); --aspect cos(tilt)
+    restores it. The angles found are printed on stderr.
     """
     from rectify.verticals import correct_file
 
