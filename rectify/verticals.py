@@ -170,6 +170,13 @@ def _check_aspect(aspect) -> float:
     return positive(aspect, "aspect")
 
 
+def _megapixels(pixels: int) -> str:
+    """A pixel count in megapixels for messages: three significant digits, whole numbers
+    from 100 MP (``0.1``, ``2.5``, ``12.3``, ``500``)."""
+    mp = pixels / 1e6
+    return f"{mp:.0f}" if mp >= 100 else f"{mp:.3g}"
+
+
 def _check_segments(segments) -> np.ndarray:
     seg = np.asarray(segments, dtype=np.float64)
     if seg.ndim != 2 or seg.shape[1] != 4:
@@ -1286,8 +1293,8 @@ def correct_file(image_path, out, *, tilt=None, roll=0.0, pan=None, auto=False,
     if grid.pixels > options.max_pixels:
         raise OutputError(
             f"the corrected image would be {grid.width} x {grid.height} px "
-            f"({grid.pixels / 1e6:.1f} MP), more than the limit of "
-            f"{options.max_pixels / 1e6:.0f} MP: the image reaches close to the correction's "
+            f"({_megapixels(grid.pixels)} MP), more than the limit of "
+            f"{_megapixels(options.max_pixels)} MP: the image reaches close to the correction's "
             "horizon; reduce the strength, crop, or raise --max-pixels"
         )
     result = VerticalsResult(

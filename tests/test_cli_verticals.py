@@ -230,3 +230,16 @@ def test_help_states_the_scale_at_the_centre(runner):
     H = np.linalg.inv(vt.correction_homography(frame, tilt, aspect=math.cos(tilt)))
     dy = (to_plane(c + [0, e, 0]) - to_plane(c)) / e
     assert dy == pytest.approx([0.0, -1.0], abs=1e-6)
+
+
+@pytest.mark.parametrize(("limit", "shown"), [("0.1", "0.1"), ("0.25", "0.25"),
+                                              ("0.123456", "0.123")])
+def test_pixel_limit_shown_with_its_digits(tmp_path, runner, facade, limit, shown):
+    r = invoke(runner, "verticals", facade, "-o", tmp_path / "out.png", "--tilt", "20",
+               "--focal-px", F, "--max-pixels", limit)
+    assert r.exit_code == 1
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1, r.stderr
+    assert re.search(r"would be \d+ x \d+ px \(0\.\d+ MP\), more than the limit of "
+                     + re.escape(shown) + " MP:", lines[0]), lines[0]
+    assert files(tmp_path) == ["facade.png"]
