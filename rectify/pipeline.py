@@ -5,7 +5,11 @@ This is the one warp path of the project: ``rectify warp``, ``verticals``, ``ort
 plane) coordinates to image ``(col, row)`` and an :class:`~rectify.warp.OutputGrid`.
 
 Conventions are those of :mod:`rectify.warp`: image ``(col, row)`` with pixel centres at
-integers and y down; object x right/east, y up/north; grids bound pixel edges.
+integers and y down; object x right/east, y up/north; grids bound pixel edges. Control
+points refer to the image as a viewer shows it (EXIF orientation applied) unless
+``WarpOptions.ignore_exif``, except those of a QGIS ``.points`` file: QGIS reads images
+through GDAL, which does not apply the EXIF orientation, so their pixel coordinates are
+those of the stored image.
 """
 
 from __future__ import annotations
@@ -13,7 +17,7 @@ from __future__ import annotations
 import json
 import math
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -459,7 +463,11 @@ def rectify_file(
     report: str | os.PathLike | None = None,
     overlay: str | os.PathLike | None = None,
 ) -> WarpResult:
-    """Rectify an image onto the object plane of its 2D control points (``rectify warp``)."""
+    """Rectify an image onto the object plane of its 2D control points (``rectify warp``).
+
+    The points of a QGIS ``.points`` file are taken in the stored pixel order (see the
+    module notes): ``options.ignore_exif`` is set for them.
+    """
     image_path = Path(image_path)
     pts = points_io.read(points_path)
     if pts.dim != 2:
@@ -467,6 +475,8 @@ def rectify_file(
             f"{points_path}: the control points have 3D object coordinates; use "
             "`rectify ortho` to rectify onto a plane or a terrain"
         )
+    if pts.qgis_rows is not None:
+        options = replace(options, ignore_exif=True)
     check_output(image_path, out, options, inputs=(points_path,), extras=(report, overlay),
                  images=(overlay,), crs=pts.crs)
     mapping = fit_points(pts, refine=refine, robust=robust)

@@ -169,6 +169,36 @@ def test_exif_orientation_6(tmp_path, runner, facade_scene):
     assert psnr(ga[5:-5, 5:-5], cv2.imread(str(c))[5:-5, 5:-5]) < 20
 
 
+def test_qgis_points_refer_to_the_stored_pixels(tmp_path, runner, facade_scene):
+    """QGIS reads images through GDAL, which does not apply the EXIF orientation: the
+    pixel coordinates of a .points file are those of the stored image, whatever the tag."""
+    from PIL import Image
+
+    upright = facade_scene.image
+    stored = np.ascontiguousarray(np.rot90(upright, k=1))  # shown after a 90° cw turn
+    pil = Image.fromarray(cv2.cvtColor(stored, cv2.COLOR_BGR2RGB))
+    exif = Image.Exif()
+    exif[0x0112] = 6
+    tagged, plain = tmp_path / "tagged.jpg", tmp_path / "plain.jpg"
+    pil.save(tagged, quality=98, exif=exif)
+    pil.save(plain, quality=98)
+    obj, im = facade_scene.control_points(6)
+    w = upright.shape[1]
+    stored_im = np.column_stack([im[:, 1], w - 1 - im[:, 0]])  # (col, row) in `stored`
+    pts = tmp_path / "f.points"
+    points_io.write(points_io.ControlPoints(image=stored_im, object=obj), pts)
+    a, b = tmp_path / "a.png", tmp_path / "b.png"
+    assert invoke(runner, "warp", plain, pts, "-o", a, "--resolution", "0.02").exit_code == 0
+    assert invoke(runner, "warp", tagged, pts, "-o", b, "--resolution", "0.02").exit_code == 0
+    assert np.array_equal(cv2.imread(str(a)), cv2.imread(str(b)))
+    truth = tmp_path / "truth.png"
+    cv2.imwrite(str(truth), upright)
+    csv = write_csv(tmp_path / "f.csv", obj, im)
+    c = tmp_path / "c.png"
+    assert invoke(runner, "warp", truth, csv, "-o", c, "--resolution", "0.02").exit_code == 0
+    assert psnr(cv2.imread(str(b))[5:-5, 5:-5], cv2.imread(str(c))[5:-5, 5:-5]) > 30
+
+
 def test_very_wide_output(tmp_path, runner, facade_scene):
     img = tmp_path / "f.png"
     cv2.imwrite(str(img), facade_scene.image)
