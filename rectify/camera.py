@@ -62,8 +62,10 @@ __all__ = [
     "DIAGONAL_35MM",
 ]
 
-DIAGONAL_35MM = 43.27
-"""Diagonal of the 36 mm x 24 mm frame in mm, to which 35 mm-equivalent focal lengths refer."""
+DIAGONAL_35MM = math.hypot(36.0, 24.0)
+"""Diagonal of the 36 mm x 24 mm frame in mm (43.2666…), to which 35 mm-equivalent focal
+lengths refer; the one value of rectify (:meth:`rectify.raster.Exif.focal_length_px`
+uses it too)."""
 
 
 # --------------------------------------------------------------------------- validation
@@ -573,8 +575,9 @@ class PixelFrame:
     ) -> PixelFrame:
         """Frame from a 35 mm-equivalent focal length (EXIF ``FocalLengthIn35mmFilm``).
 
-        The equivalence refers to the diagonal, 43.27 mm for the 36 mm x 24 mm frame
-        (:data:`DIAGONAL_35MM`): ``focal_px = focal_35mm · √(width² + height²) / 43.27``.
+        The equivalence refers to the diagonal, √(36² + 24²) = 43.27 mm for the
+        36 mm x 24 mm frame (:data:`DIAGONAL_35MM`):
+        ``focal_px = focal_35mm · √(width² + height²) / DIAGONAL_35MM``.
         """
         focal_35mm = positive(focal_35mm, "focal_35mm")
         width, height = _size(width, "width"), _size(height, "height")

@@ -77,6 +77,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from rectify.camera import DIAGONAL_35MM
 from rectify.errors import DegenerateError, FileFormatError, InputError, OutputError
 from rectify.files import atomic_output, check_writable, write_text
 
@@ -106,7 +107,6 @@ REDUCTIONS = (1, 2, 4, 8)
 
 _FULL_SCALE = {np.dtype(np.uint8): 255.0, np.dtype(np.uint16): 65535.0, np.dtype(np.float32): 1.0}
 _DTYPE_NAMES = "uint8, uint16 or float32"
-_DIAGONAL_35MM = math.hypot(36.0, 24.0)
 _MM_PER_UNIT = {2: 25.4, 3: 10.0, 4: 1.0, 5: 0.001}  # EXIF resolution units: in, cm, mm, µm
 
 
@@ -187,8 +187,9 @@ class Exif:
            ``max(width, height) / max(pixel_x_dimension, pixel_y_dimension)`` when the
            recorded dimensions are present (so a reduced or resized copy gets its own
            value; the long side makes this independent of the orientation);
-        2. ``focal_length_35mm / 43.27 × hypot(width, height)``: the 35 mm equivalent refers
-           to the 43.27 mm diagonal of a 36 × 24 mm frame.
+        2. ``focal_length_35mm / DIAGONAL_35MM × hypot(width, height)``: the 35 mm
+           equivalent refers to the diagonal of a 36 × 24 mm frame,
+           :data:`rectify.camera.DIAGONAL_35MM` = hypot(36, 24) = 43.27 mm.
 
         Parameters
         ----------
@@ -213,7 +214,7 @@ class Exif:
                 f_px *= max(width, height) / recorded
             return f_px
         if self.focal_length_35mm:
-            return self.focal_length_35mm / _DIAGONAL_35MM * math.hypot(width, height)
+            return self.focal_length_35mm / DIAGONAL_35MM * math.hypot(width, height)
         return None
 
 

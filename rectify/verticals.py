@@ -1048,6 +1048,7 @@ def focal_length(image_path: str | os.PathLike, width: int, height: int, *,
     In this order: ``focal_px``; ``focal_mm · width / sensor_width_mm``
     (:meth:`PixelFrame.from_focal_mm`); the EXIF FocalLength with FocalPlaneXResolution,
     else FocalLengthIn35mmFilm over the 43.27 mm diagonal
+    (:data:`rectify.camera.DIAGONAL_35MM`)
     (:meth:`rectify.raster.Exif.focal_length_px`).
 
     Returns

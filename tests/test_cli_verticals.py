@@ -10,9 +10,19 @@ import cv2
 import numpy as np
 import pytest
 from conftest import invoke
-from test_verticals import F, files, p90, read, render, vertical_deviations, write
+from test_verticals import (
+    F,
+    files,
+    p90,
+    pillow_jpeg,
+    read,
+    render,
+    vertical_deviations,
+    write,
+)
 
 import rectify.cli.verticals  # noqa: F401  (registers the command on the app)
+from rectify import camera, raster
 from rectify import verticals as vt
 from rectify.camera import PixelFrame
 from rectify.pipeline import WarpOptions
@@ -243,3 +253,24 @@ def test_pixel_limit_shown_with_its_digits(tmp_path, runner, facade, limit, show
     assert re.search(r"would be \d+ x \d+ px \(0\.\d+ MP\), more than the limit of "
                      + re.escape(shown) + " MP:", lines[0]), lines[0]
     assert files(tmp_path) == ["facade.png"]
+
+
+def test_35mm_equivalent_focal_length_is_the_same_on_both_paths(tmp_path, runner):
+    """The EXIF path (rectify.raster) and PixelFrame.from_focal_35mm use one diagonal,
+    hypot(36, 24) = 43.2666 mm: 28 mm on a 1600 x 1200 image is 1294.30 px both ways
+    (not 1294.20 px with 43.27 mm on one of them)."""
+    assert camera.DIAGONAL_35MM == math.hypot(36.0, 24.0)
+    exif = raster.Exif(focal_length_35mm=28.0)
+    expected = 28.0 * 2000.0 / math.hypot(36.0, 24.0)
+    assert expected == pytest.approx(1294.30, abs=0.005)
+    assert exif.focal_length_px(1600, 1200) == pytest.approx(expected, rel=1e-12)
+    assert PixelFrame.from_focal_35mm(1600, 1200, 28.0).focal_px == \
+        pytest.approx(expected, rel=1e-12)
+    img = pillow_jpeg(tmp_path / "f35.jpg", render(800, 600, F, 20, 3), f35=30)
+    rep = tmp_path / "r.json"
+    r = invoke(runner, "verticals", img, "--tilt", "20", "--dry-run", "--report", rep)
+    assert r.exit_code == 0, r.stderr
+    doc = json.loads(rep.read_text())
+    assert doc["focal_source"] == "exif FocalLengthIn35mmFilm"
+    assert doc["focal_px"] == pytest.approx(
+        PixelFrame.from_focal_35mm(800, 600, 30.0).focal_px, rel=1e-12)
