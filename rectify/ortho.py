@@ -1238,21 +1238,29 @@ class Dem:
     def sample(self, x: Any, y: Any) -> np.ndarray:
         """Bilinear elevations at object points ``(x, y)`` (any shape); NaN without terrain.
 
-        Points within 1e-9 of a post beyond the last row or column count as on it, so the
-        DEM's own grid samples its posts exactly.
+        A post coordinate within 1e-9 of a whole number counts as on it (also beyond the
+        last row or column), so the DEM's own grid samples its posts exactly. Only the
+        neighbours with a weight above zero contribute: a point on a post, or on the line
+        between two posts, is defined when those posts are, whatever their other
+        neighbours; a point with a no-data post among its weighted neighbours is NaN.
         """
         col, row = self.post_from_object(np.asarray(x, dtype=np.float64),
                                          np.asarray(y, dtype=np.float64))
         h, w = self.shape
         eps = 1e-9
         ok = (col >= -eps) & (col <= w - 1 + eps) & (row >= -eps) & (row <= h - 1 + eps)
+        col = np.where(np.abs(col - np.round(col)) <= eps, np.round(col), col)
+        row = np.where(np.abs(row - np.round(row)) <= eps, np.round(row), row)
         j = np.clip(np.floor(col), 0, w - 2).astype(np.intp)
         i = np.clip(np.floor(row), 0, h - 2).astype(np.intp)
         a = np.clip(col - j, 0.0, 1.0)
         b = np.clip(row - i, 0.0, 1.0)
         Z = self.elevation
-        z = ((1 - a) * (1 - b) * Z[i, j] + a * (1 - b) * Z[i, j + 1]
-             + (1 - a) * b * Z[i + 1, j] + a * b * Z[i + 1, j + 1])
+        z = np.zeros(np.broadcast(a, b).shape)
+        for weight, zi in (((1 - a) * (1 - b), Z[i, j]), (a * (1 - b), Z[i, j + 1]),
+                           ((1 - a) * b, Z[i + 1, j]), (a * b, Z[i + 1, j + 1])):
+            # 0 · NaN is NaN: a no-data neighbour with no weight must not void the point
+            z = z + np.where(weight > 0, weight * zi, 0.0)
         return np.where(ok, z, np.nan)
 
     def to_dict(self) -> dict[str, Any]:

@@ -346,6 +346,56 @@ def test_dem_sample_is_bilinear():
     assert np.isfinite(holed.sample(xs[4] + 1, ys[4] - 1))
 
 
+def test_dem_sample_on_posts_ignores_no_data_neighbours_of_weight_zero():
+    """0 · NaN is NaN: a post beside a no-data post (to its right, below, diagonal) keeps
+    its own value, and so does the line between two valid posts; off-post points whose
+    cell touches the hole are NaN."""
+    Z = np.arange(30, dtype=np.float32).reshape(5, 6) * 1.5 + 10
+    Z[2, 3] = np.nan
+    world = (2.0, 0.0, 0.0, -3.0, 100.0, 500.0)  # posts at x = 100 + 2j, y = 500 - 3i
+    dem = ortho.Dem(Z, world)
+    cols, rows = np.meshgrid(np.arange(6.0), np.arange(5.0))
+    x, y = dem.object_from_post(cols, rows)
+    got = dem.sample(x, y)
+    np.testing.assert_array_equal(np.isnan(got), np.isnan(Z))
+    np.testing.assert_allclose(got[~np.isnan(Z)], Z[~np.isnan(Z)], rtol=1e-12)
+    # the posts left of and above the hole: their cells' far corners are the hole
+    assert dem.sample(*dem.object_from_post(2.0, 2.0)) == pytest.approx(Z[2, 2])
+    assert dem.sample(*dem.object_from_post(3.0, 1.0)) == pytest.approx(Z[1, 3])
+    assert dem.sample(*dem.object_from_post(2.0, 1.0)) == pytest.approx(Z[1, 2])
+    # on a line between two posts: NaN towards the hole, linear between two valid posts
+    assert np.isnan(dem.sample(*dem.object_from_post(2.5, 2.0)))
+    assert dem.sample(*dem.object_from_post(3.5, 1.0)) == pytest.approx((Z[1, 3] + Z[1, 4]) / 2)
+    assert dem.sample(*dem.object_from_post(2.0, 1.5)) == pytest.approx((Z[1, 2] + Z[2, 2]) / 2)
+    assert dem.sample(*dem.object_from_post(4.0, 2.5)) == pytest.approx((Z[2, 4] + Z[3, 4]) / 2)
+    # off-post points in the four cells around the hole are NaN; the others are not
+    for dc in (-0.5, 0.5):
+        for dr in (-0.5, 0.5):
+            assert np.isnan(dem.sample(*dem.object_from_post(3 + dc, 2 + dr)))
+            assert np.isnan(dem.sample(*dem.object_from_post(3 + 0.9 * dc, 2 + 0.1 * dr)))
+    assert np.isfinite(dem.sample(*dem.object_from_post(1.5, 0.5)))
+    # a coordinate a rounding error off a post counts as on it
+    assert dem.sample(*dem.object_from_post(2.0 + 1e-12, 2.0 - 1e-12)) == pytest.approx(Z[2, 2])
+
+
+def test_dem_hole_voids_only_its_own_posts_in_an_orthophoto(tmp_path, hill):
+    """A 5 x 5 no-data hole in the DEM's own grid leaves 25 output pixels without terrain,
+    not 36 (the posts to its right and below were voided by 0 · NaN)."""
+    mapping = ProjectiveMapping.fit(hill.object_points, hill.image_points)
+    full = _hill_dem(hill)
+    Z = full.elevation.copy()
+    Z[40:45, 50:55] = -9999
+    path = tmp_path / "dem.tif"
+    cv2.imwrite(str(path), Z)
+    raster.write_world_file(path, full.world)
+    dem = ortho.Dem.read(path, nodata=-9999)
+    assert int(np.isnan(dem.elevation).sum()) == 25
+    _, base = ortho.orthorectify_array(hill.image, mapping, full, full.grid())
+    out, stats = ortho.orthorectify_array(hill.image, mapping, dem, dem.grid())
+    assert stats.no_terrain - base.no_terrain == 25
+    assert (out[40:45, 50:55] == 0).all()
+
+
 def test_dem_grid_puts_pixel_centres_on_posts(tmp_path):
     dem = ortho.Dem(np.zeros((4, 5), np.float32), (2.0, 0.0, 0.0, -2.0, 11.0, 31.0))
     grid = dem.grid()
