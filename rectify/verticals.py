@@ -121,7 +121,7 @@ from rectify.checks import below_right_angle, number, positive
 from rectify.errors import DegenerateError, HorizonError, InputError, OutputError
 from rectify.files import write_text
 from rectify.pipeline import WarpOptions, WarpResult, check_output, warp_file
-from rectify.warp import OutputGrid, apply_homography
+from rectify.warp import OutputGrid, apply_homography, megapixels
 
 __all__ = [
     "VanishingPoint",
@@ -168,13 +168,6 @@ def _check_strength(strength) -> float:
 
 def _check_aspect(aspect) -> float:
     return positive(aspect, "aspect")
-
-
-def _megapixels(pixels: int) -> str:
-    """A pixel count in megapixels for messages: three significant digits, whole numbers
-    from 100 MP (``0.1``, ``2.5``, ``12.3``, ``500``)."""
-    mp = pixels / 1e6
-    return f"{mp:.0f}" if mp >= 100 else f"{mp:.3g}"
 
 
 def _check_segments(segments) -> np.ndarray:
@@ -1294,8 +1287,8 @@ def correct_file(image_path, out, *, tilt=None, roll=0.0, pan=None, auto=False,
     if grid.pixels > options.max_pixels:
         raise OutputError(
             f"the corrected image would be {grid.width} x {grid.height} px "
-            f"({_megapixels(grid.pixels)} MP), more than the limit of "
-            f"{_megapixels(options.max_pixels)} MP: the image reaches close to the correction's "
+            f"({megapixels(grid.pixels)} MP), more than the limit of "
+            f"{megapixels(options.max_pixels)} MP: the image reaches close to the correction's "
             "horizon; reduce the strength, crop, or raise --max-pixels"
         )
     result = VerticalsResult(

@@ -70,6 +70,7 @@ __all__ = [
     "prepare_source",
     "image_border",
     "apply_homography",
+    "megapixels",
 ]
 
 INTERPOLATIONS = {
@@ -88,6 +89,13 @@ DEFAULT_TILE = 8192
 _SHRT_MAX = 32767
 #: Grids beyond this many pixels are refused before their size is even counted exactly.
 _ABSURD_PIXELS = 1e15
+
+
+def megapixels(pixels: int) -> str:
+    """A pixel count in megapixels for messages: three significant digits, whole numbers
+    from 100 MP (``0.1``, ``2.5``, ``12.3``, ``500``)."""
+    mp = pixels / 1e6
+    return f"{mp:.0f}" if mp >= 100 else f"{mp:.3g}"
 
 
 @dataclass(frozen=True)
@@ -190,7 +198,8 @@ class OutputGrid:
         if self.pixels > max_pixels:
             raise OutputError(
                 f"the output would be {self.width} x {self.height} pixels "
-                f"({self.pixels / 1e6:.1f} MP), more than the limit of {max_pixels / 1e6:.0f} MP"
+                f"({megapixels(self.pixels)} MP), more than the limit of "
+                f"{megapixels(max_pixels)} MP"
                 "; choose a coarser --resolution, a smaller --size or --extent, or raise "
                 "--max-pixels"
             )

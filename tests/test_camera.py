@@ -491,10 +491,10 @@ def test_pixel_frame_from_focal_lengths():
     assert frame.focal_px == pytest.approx(50.0 * 6000 / 36.0)
     assert (frame.width, frame.height) == (6000, 4000)
     ff = PixelFrame.from_focal_35mm(6000, 4000, 50.0)
-    assert ff.focal_px == pytest.approx(50.0 * math.hypot(6000, 4000) / 43.27)
-    assert camera.DIAGONAL_35MM == 43.27
-    # a full-frame sensor: both ways agree up to the rounding of 43.27 mm
-    assert ff.focal_px == pytest.approx(frame.focal_px, rel=2e-4)
+    assert ff.focal_px == pytest.approx(50.0 * math.hypot(6000, 4000) / math.hypot(36, 24))
+    assert camera.DIAGONAL_35MM == math.hypot(36, 24)
+    # a full-frame sensor of 3:2: both ways agree
+    assert ff.focal_px == pytest.approx(frame.focal_px, rel=1e-12)
     # a 4:3 sensor with crop factor 2 (17.3 mm x 13 mm): 25 mm is 50 mm equivalent
     crop = PixelFrame.from_focal_mm(4000, 3000, 25.0, 17.3)
     equiv = PixelFrame.from_focal_35mm(4000, 3000, 25.0 * 43.27 / math.hypot(17.3, 13.0))

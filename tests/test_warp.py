@@ -71,8 +71,11 @@ def test_grid_errors():
         OutputGrid.from_resolution((1, 0, 0, 1), 0.1)
     with pytest.raises(InputError, match="positive"):
         OutputGrid.from_resolution((0, 0, 1, 1), -1)
-    with pytest.raises(OutputError, match=r"50000 x 40000 pixels \(2000.0 MP\).*--max-pixels"):
+    with pytest.raises(OutputError, match=r"50000 x 40000 pixels \(2000 MP\), more than "
+                       r"the limit of 500 MP.*--max-pixels"):
         OutputGrid.from_resolution((0, 0, 50000, 40000), 1.0).check_size()
+    with pytest.raises(OutputError, match=r"\(0.36 MP\), more than the limit of 0.1 MP"):
+        OutputGrid.from_resolution((0, 0, 600, 600), 1.0).check_size(100_000)
 
 
 # --- warp against OpenCV and scikit-image --------------------------------------------
