@@ -39,7 +39,8 @@ IgnoreExif = Annotated[
     bool,
     typer.Option("--ignore-exif", help="Use the stored pixel order. By default the EXIF "
                  "orientation is applied: control points refer to the image as a viewer "
-                 "shows it."),
+                 "shows it; those of QGIS .points files always refer to the stored pixels "
+                 "(QGIS reads images through GDAL, which ignores the orientation)."),
 ]
 Quality = Annotated[
     int | None, typer.Option("--quality", min=1, max=100, help="JPEG quality (default 95).",
