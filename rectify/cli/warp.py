@@ -46,7 +46,8 @@ def warp_cli(
     """Rectify IMAGE onto the plane of its control points (façade metres, map units).
 
     Control points refer to the image as a viewer shows it (EXIF orientation applied)
-    unless --ignore-exif. Pixel centres are at integer (col, row); the output extent
+    unless --ignore-exif; those of QGIS .points files to the stored pixels, as QGIS
+    reads them. Pixel centres are at integer (col, row); the output extent
     bounds pixel edges; world files carry the centre of the upper-left pixel.
     """
     from rectify.pipeline import rectify_file
