@@ -21,9 +21,14 @@ Folders
   hidden files and folders (names starting with ``.``). A glob pattern narrows the set:
   without ``/`` it matches the file name, with ``/`` the path relative to ``input_dir``
   (``*`` matches across folders); matching is case-insensitive.
+- Symbolic links to files are images like the others. Links to folders are followed,
+  after the folders reached without a link, and a folder whose real path was walked
+  already (a second link to it, a loop) is skipped: each folder is walked once, at its
+  real place when it is inside ``input_dir``, else under the first link to it.
 - Output paths mirror the input sub-paths: ``input_dir/a/b.jpg`` becomes
   ``output_dir/a/b.jpg``, or ``output_dir/a/b.png`` with ``format="png"``.
-  ``output_dir`` may not be ``input_dir``, inside it, or contain it.
+  ``output_dir`` may not be ``input_dir``, inside it, or contain it, also not through a
+  followed link (to the output folder, into it or to a folder that holds it).
 - No file that existed before the batch is overwritten without
   ``WarpOptions.overwrite`` (a job may replace what an earlier attempt of itself wrote in
   the same run: see :attr:`Job.fresh`); every file is written atomically (a temporary
@@ -381,7 +386,9 @@ def discover(input_dir: str | os.PathLike, *, glob: str | None = None) -> list[P
     Parameters
     ----------
     input_dir : path
-        The folder to walk, recursively.
+        The folder to walk, recursively. Symbolic links to folders are followed once
+        the folders reached without links are walked; a folder whose real path was
+        walked already (a second link to it, a loop) is skipped.
     glob : str, optional
         Keep only images matching this pattern (case-insensitive): without ``/`` it
         matches the file name, with ``/`` the relative path in POSIX form, where ``*``
@@ -404,23 +411,59 @@ def discover(input_dir: str | os.PathLike, *, glob: str | None = None) -> list[P
     root = Path(input_dir)
     if not root.is_dir():
         raise InputError(f"{root}: expected a folder of images")
+    return _walk(root, glob)
+
+
+def _walk(root: Path, glob: str | None, output_dir: Path | None = None) -> list[Path]:
+    """:func:`discover`; with ``output_dir`` (resolved), an :class:`OutputError` for a
+    followed link whose folder holds ``output_dir`` or lies inside it."""
     pattern = None if glob is None else glob.lower()
 
     def fail(error: OSError) -> None:
         raise error
 
+    visited = {os.path.realpath(root)}
+    links: deque[str] = deque()  # linked folders, followed after the real ones
     found = []
-    for folder, subfolders, names in os.walk(root, onerror=fail):
-        subfolders[:] = sorted(d for d in subfolders if not d.startswith("."))
-        for name in names:
-            if name.startswith(".") or Path(name).suffix.lower() not in IMAGE_SUFFIXES:
-                continue
-            rel = Path(folder, name).relative_to(root)
-            if pattern is not None:
-                subject = rel.as_posix() if "/" in pattern else name
-                if not fnmatch.fnmatchcase(subject.lower(), pattern):
+
+    def walk(top: str) -> None:
+        for folder, subfolders, names in os.walk(top, onerror=fail):
+            keep = []
+            for d in sorted(subfolders):
+                if d.startswith("."):
                     continue
-            found.append(rel)
+                path = os.path.join(folder, d)
+                if os.path.islink(path):
+                    links.append(path)
+                    continue
+                real = os.path.realpath(path)
+                if real not in visited:  # else walked already (from inside a link)
+                    visited.add(real)
+                    keep.append(d)
+            subfolders[:] = keep
+            for name in names:
+                if name.startswith(".") or Path(name).suffix.lower() not in IMAGE_SUFFIXES:
+                    continue
+                rel = Path(folder, name).relative_to(root)
+                if pattern is not None:
+                    subject = rel.as_posix() if "/" in pattern else name
+                    if not fnmatch.fnmatchcase(subject.lower(), pattern):
+                        continue
+                found.append(rel)
+
+    walk(os.fspath(root))
+    while links:
+        link = links.popleft()
+        real = os.path.realpath(link)
+        if real in visited or not os.path.isdir(link):
+            continue  # walked already (a loop, a second way there) or dangling
+        if output_dir is not None and (_is_within(output_dir, Path(real))
+                                       or _is_within(Path(real), output_dir)):
+            raise OutputError(f"{output_dir}: the output folder may not be inside the "
+                              f"input folder {root}, also not through the link {link} "
+                              f"(to {real}): its outputs would be inputs of the next run")
+        visited.add(real)
+        walk(link)
     return sorted(found, key=lambda p: p.parts)
 
 
@@ -614,7 +657,7 @@ def plan_batch(input_dir: str | os.PathLike, output_dir: str | os.PathLike,
             raise OutputError(f"{summary}: a previous batch wrote here: use --resume to "
                               "continue it or --overwrite to redo it")
 
-    images = discover(input_dir, glob=glob)
+    images = _walk(input_dir, glob, output_dir)
     if not images:
         what = f" matching {glob!r}" if glob is not None else ""
         raise InputError(f"{input_dir}: no images{what} "

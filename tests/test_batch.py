@@ -736,3 +736,35 @@ def test_killed_worker_fails_no_image(tmp_path):
     reference = want.read_bytes()
     assert files_under(out) == {f"img{i:02d}.png" for i in range(16)} | {SUMMARY_NAME}
     assert all((out / f"img{i:02d}.png").read_bytes() == reference for i in range(16))
+
+
+# --- names and folders --------------------------------------------------------------------
+
+
+def test_symlinked_folders_are_followed_once(tmp_path, runner):
+    src, other, out = tmp_path / "in", tmp_path / "other", tmp_path / "out"
+    add_image(src, "a.png", 1)
+    add_image(src, "sub/b.png", 2)
+    add_image(other, "c.png", 3)
+    add_image(other, "deeper/d.png", 4)
+    (src / "sub/up").symlink_to("..")  # a loop
+    (src / "alias").symlink_to("sub")  # a second way to a folder walked anyway
+    (src / "ext").symlink_to(other)  # a folder outside
+    (other / "back").symlink_to(src)  # a loop through the link
+    (src / "dangling").symlink_to(tmp_path / "nowhere")
+    assert [p.as_posix() for p in discover(src)] == [
+        "a.png", "ext/c.png", "ext/deeper/d.png", "sub/b.png"]
+    r = invoke(runner, "batch", src, "-o", out, "--size", "100", "-q")
+    assert r.exit_code == 0, r.stderr
+    assert files_under(out) == {"a.png", "ext/c.png", "ext/deeper/d.png", "sub/b.png",
+                                SUMMARY_NAME}
+
+    # a link to the output folder, or to a folder that holds it: refused
+    for name, target in (("to_out", out), ("to_tmp", tmp_path)):
+        link = other / name
+        link.symlink_to(target)
+        r = invoke(runner, "batch", src, "-o", out, "--size", "100", "-q", "--resume")
+        assert r.exit_code == 1, name
+        assert r.stderr.startswith("error: ") and "may not be inside the input folder" in \
+            r.stderr and name in r.stderr
+        link.unlink()

@@ -18,11 +18,12 @@ _MAX_FAILURES_SHOWN = 10
 @app.command("batch")
 def batch_cli(
     input_dir: Annotated[Path, typer.Argument(
-        help="Folder of images (.jpg .jpeg .png .tif .tiff .webp), walked recursively; "
-        "hidden files and folders are skipped.", show_default=False)],
+        help="Folder of images (.jpg .jpeg .png .tif .tiff .webp), walked recursively, "
+        "following symbolic links to folders (each folder once); hidden files and folders "
+        "are skipped.", show_default=False)],
     output: Annotated[Path, typer.Option(
         "--output", "-o", help="Output folder; mirrors the input's sub-folders. Not inside "
-        "INPUT_DIR.", show_default=False)],
+        "INPUT_DIR, also not through a link.", show_default=False)],
     points: Annotated[Path | None, typer.Option(
         "--points", help="One control-point file (.csv, .json, .points) for every image. "
         "Default: the sidecar NAME.csv, NAME.json or NAME.points beside each NAME.jpg.",
