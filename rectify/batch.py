@@ -41,9 +41,13 @@ Job model
 path, control-point file (``BatchSpec.points`` for all, else the sidecar ``NAME.csv``,
 ``NAME.json`` or ``NAME.points`` beside ``NAME.ext``; none in verticals mode) and the
 :class:`BatchSpec`. An image without a usable sidecar, or whose output path another image
-already takes, is failed at planning. :func:`run_job` runs one job wherever it is sent and
-returns its summary entry; it never raises for a bad image: an unreadable file, a bad
-sidecar or a degenerate point set fail that image alone.
+already takes, is failed at planning. Output paths are compared exactly, or ignoring
+case where the output folder's file system does (``a.jpg`` and ``A.jpg`` are one file
+there): that is probed, only when two outputs differ in case alone, with a temporary
+file made and removed at once in ``output_dir`` or its nearest existing ancestor.
+:func:`run_job` runs one job wherever it is sent and returns its summary entry; it never
+raises for a bad image: an unreadable file, a bad sidecar or a degenerate point set fail
+that image alone.
 
 :func:`run_batch` executes the jobs in a local process pool (workers forked from a fork
 server, or spawned where there is none: see :mod:`rectify.workers`; each worker
@@ -107,6 +111,7 @@ import json
 import math
 import os
 import signal
+import tempfile
 import threading
 import time
 import uuid
@@ -600,7 +605,8 @@ def _label(path: Path, root: Path) -> str:
 def plan_batch(input_dir: str | os.PathLike, output_dir: str | os.PathLike,
                spec: BatchSpec = BatchSpec(), *, glob: str | None = None,
                resume: bool = False) -> BatchPlan:
-    """Discover the images and prepare one job per image; write nothing.
+    """Discover the images and prepare one job per image; write nothing (but a probe of
+    whether the output folder ignores case, removed at once: see the module notes).
 
     Parameters
     ----------
@@ -664,14 +670,17 @@ def plan_batch(input_dir: str | os.PathLike, output_dir: str | os.PathLike,
                          f"({', '.join(IMAGE_SUFFIXES)}, hidden files skipped)")
 
     digest = spec.digest()
+    outputs = [rel_path.with_suffix(FORMATS[spec.format] if spec.format is not None
+                                    else rel_path.suffix).as_posix() for rel_path in images]
+    # names that differ in case alone are one file where the file system ignores case
+    fold = (len({o.lower() for o in outputs}) < len(set(outputs))
+            and _ignores_case(output_dir))
     cache: dict[Path, dict[str, list[Path]]] = {}
     taken: dict[str, str] = {}
     jobs, entries = [], []
-    for rel_path in images:
+    for rel_path, out_rel in zip(images, outputs):
         rel = rel_path.as_posix()
         source = input_dir / rel_path
-        suffix = FORMATS[spec.format] if spec.format is not None else rel_path.suffix
-        out_rel = rel_path.with_suffix(suffix).as_posix()
         job_points, problem = points, None
         if spec.mode == "sidecar":
             found = _sidecars(source.parent, cache).get(source.stem, [])
@@ -686,7 +695,7 @@ def plan_batch(input_dir: str | os.PathLike, output_dir: str | os.PathLike,
                 job_points = found[0]
         label = None if job_points is None else _label(job_points, input_dir)
         entry = _new_entry(rel, out_rel, label)
-        key = out_rel.lower()
+        key = out_rel.lower() if fold else out_rel
         if problem is None and key in taken:
             problem = f"output {out_rel} is also the output of {taken[key]}"
         if problem is not None:
@@ -712,6 +721,32 @@ def plan_batch(input_dir: str | os.PathLike, output_dir: str | os.PathLike,
     kept = [r for key, r in sorted(previous.items())
             if key not in seen and (input_dir / key).is_file()]
     return BatchPlan(input_dir, output_dir, spec, jobs, entries, kept, previous)
+
+
+def _ignores_case(folder: Path) -> bool:
+    """Whether the file system of ``folder``, or of its nearest existing ancestor, ignores
+    the case of names: a temporary file made there (and removed) is found under its
+    upper-case name. True when that cannot be tried (no writable folder): refusing two
+    outputs as one is safe, writing both to one file is not."""
+    probe_in = folder
+    while not probe_in.exists():
+        if probe_in.parent == probe_in:
+            return True
+        probe_in = probe_in.parent
+    try:
+        fd, name = tempfile.mkstemp(prefix=".rectify-case-probe-", dir=probe_in)
+    except OSError:
+        return True
+    os.close(fd)
+    try:
+        head, tail = os.path.split(name)
+        try:
+            return os.path.samefile(name, os.path.join(head, tail.upper()))
+        except OSError:  # no such file: the upper-case name is another
+            return False
+    finally:
+        with contextlib.suppress(OSError):
+            os.unlink(name)
 
 
 def _read_summary(path: Path) -> dict[str, dict]:

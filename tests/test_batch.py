@@ -768,3 +768,17 @@ def test_symlinked_folders_are_followed_once(tmp_path, runner):
         assert r.stderr.startswith("error: ") and "may not be inside the input folder" in \
             r.stderr and name in r.stderr
         link.unlink()
+
+
+def test_names_differing_in_case_only_on_a_case_sensitive_file_system(tmp_path, runner):
+    src, out = tmp_path / "in", tmp_path / "out"
+    add_image(src, "a.png", 1)
+    add_image(src, "A.png", 2)
+    if len(list(src.iterdir())) < 4:
+        pytest.skip("this file system ignores case")
+    r = invoke(runner, "batch", src, "-o", out, "--size", "100", "-q")
+    assert r.exit_code == 0, r.stderr
+    assert files_under(out) == {"a.png", "A.png", SUMMARY_NAME}
+    assert batch._ignores_case(out) is False
+    assert batch._ignores_case(out / "not" / "yet") is False
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["in", "out"]  # no probe left
