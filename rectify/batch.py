@@ -73,10 +73,15 @@ records an earlier run wrote, so that a later ``resume`` still skips them; ``cou
 per status) always describes the ``images`` listed, while :attr:`BatchResult.counts`
 describes the images of the run. ``complete`` is true once no image of the run is
 ``pending`` or ``interrupted``, ``interrupted`` once a Ctrl-C stopped the run (both can be
-true when the Ctrl-C came after the last image). The file is JSON with one image per line.
+true when the Ctrl-C came after the last image). The file is JSON with one image per line,
+in ASCII: a file name that is not valid UTF-8 (``caf\\xe9.jpg`` in Latin-1) is listed as
+Python carries it (:func:`os.fsdecode`), each byte that is not UTF-8 a lone surrogate
+written as an escape (``"caf\\udce9.jpg"``), which Python's :mod:`json` reads back
+exactly (readers in other languages may replace it with U+FFFD).
 
 The fingerprint is the SHA-256 of the input image's bytes, the control-point file's bytes,
-the normalised options (:meth:`BatchSpec.normalized`) and the output's relative path.
+the normalised options (:meth:`BatchSpec.normalized`) and the output's relative path (in
+UTF-8, a name's bytes that are not UTF-8 as they are).
 Content rather than ``(size, mtime_ns)``: an edit that keeps the size and the time stamp
 (``exiftool -P`` changing the orientation), copies and restores that change time stamps
 but not content, and the coarse or skewed clocks of network file systems shared by a Dask
@@ -795,8 +800,18 @@ def fingerprint(image: str | os.PathLike, points: str | os.PathLike | None, spec
     h = hashlib.sha256(_FINGERPRINT_TAG)
     h.update(_file_sha256(Path(image)))
     h.update(_file_sha256(Path(points)) if points is not None else bytes(32))
-    h.update(spec_digest.encode() + b"\0" + output_relative.encode())
+    h.update(spec_digest.encode() + b"\0" + _name_bytes(output_relative))
     return h.hexdigest()
+
+
+def _name_bytes(name: str) -> bytes:
+    """A path's name as UTF-8, the bytes of a name that is not UTF-8 as they are in it
+    (Python carries them as the surrogate escapes of :func:`os.fsdecode`); the same on
+    every machine, unlike :func:`os.fsencode`, whose encoding is the platform's."""
+    try:
+        return name.encode("utf-8", "surrogateescape")
+    except UnicodeEncodeError:  # a lone surrogate of a Windows name
+        return name.encode("utf-8", "surrogatepass")
 
 
 def _jsonable(value):
@@ -1051,7 +1066,9 @@ class _DaskRunner:
         return IN_FLIGHT_PER_WORKER * max(1, self._threads)
 
     def submit(self, job: Job) -> cf.Future:
-        key = f"rectify-batch-{job.relative}-{uuid.uuid4().hex[:12]}"
+        # a key is sent as UTF-8: a name that is not UTF-8 has its bytes escaped in it
+        name = _name_bytes(job.relative).decode("utf-8", "backslashreplace")
+        key = f"rectify-batch-{name}-{uuid.uuid4().hex[:12]}"
         return self._executor.submit(_dask_job, job, key=key)
 
     def cancel_waiting(self, futures) -> None:
@@ -1152,8 +1169,11 @@ def _count(entries: list[dict]) -> dict[str, int]:
 
 
 def _json(value, *, indent: int | None = None) -> str:
-    """``value`` as strict JSON text: non-finite floats become null (see :func:`_jsonable`)."""
-    return json.dumps(_jsonable(value), indent=indent, allow_nan=False)
+    """``value`` as strict JSON text in ASCII: non-finite floats become null (see
+    :func:`_jsonable`), and every other character an escape, also the lone surrogates
+    that stand for the bytes of a name that is not UTF-8 (``\\udce9``), which a UTF-8
+    file could not hold."""
+    return json.dumps(_jsonable(value), indent=indent, allow_nan=False, ensure_ascii=True)
 
 
 def _summary_text(head: dict, images: list[dict]) -> str:
@@ -1170,7 +1190,7 @@ def _summary_text(head: dict, images: list[dict]) -> str:
     members = []
     for key, value in head.items():
         text = _json(value, indent=1).replace("\n", "\n ")
-        members.append(f" {json.dumps(str(key))}: {text}")
+        members.append(f" {json.dumps(str(key), ensure_ascii=True)}: {text}")
     if images:
         rows = ",\n".join(f"  {_json(e)}" for e in images)
         members.append(f' "images": [\n{rows}\n ]')

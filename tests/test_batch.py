@@ -782,3 +782,48 @@ def test_names_differing_in_case_only_on_a_case_sensitive_file_system(tmp_path, 
     assert batch._ignores_case(out) is False
     assert batch._ignores_case(out / "not" / "yet") is False
     assert sorted(p.name for p in tmp_path.iterdir()) == ["in", "out"]  # no probe left
+
+NOT_UTF8 = os.fsdecode(b"caf\xe9")  # a Latin-1 name: not UTF-8
+
+
+def add_image_renamed(root: Path, rel: str, seed: int, sidecar: bool = True) -> None:
+    """:func:`add_image` under an ASCII name, renamed to ``rel`` (OpenCV crashes on names
+    that are not UTF-8)."""
+    add_image(root, "tmp.png", seed, ".csv" if sidecar else None)
+    (root / rel).parent.mkdir(parents=True, exist_ok=True)
+    os.rename(root / "tmp.png", root / rel)
+    if sidecar:
+        os.rename(root / "tmp.csv", (root / rel).with_suffix(".csv"))
+
+
+def test_names_that_are_not_utf8(tmp_path):
+    src, out = tmp_path / "in", tmp_path / "out"
+    src.mkdir()
+    try:
+        (src / f"{NOT_UTF8}.txt").write_text("probe")
+        (src / f"{NOT_UTF8}.txt").unlink()
+    except (OSError, UnicodeError):
+        pytest.skip("this file system does not take names that are not UTF-8")
+    add_image_renamed(src, f"{NOT_UTF8}.png", 1)
+    add_image_renamed(src, f"sub/{NOT_UTF8}.png", 2)
+    add_image_renamed(src, f"lone-{NOT_UTF8}.png", 3, sidecar=False)
+    cmd = [*CLI, "batch", str(src), "-o", str(out), "--size", "100", "--workers", "1"]
+    r = subprocess.run(cmd, capture_output=True, text=True, errors="replace", timeout=120)
+    assert r.returncode == 1, r.stderr
+    assert "Traceback" not in r.stderr and "internal error" not in r.stderr
+    assert "error: 1 of 3 images failed" in r.stderr
+    assert "lone-caf\\xe9.png" in r.stdout  # the table names it, its byte escaped
+    entries = by_input(summary_of(out))
+    for rel in (f"{NOT_UTF8}.png", f"sub/{NOT_UTF8}.png"):
+        assert entries[rel]["status"] == "done", entries[rel]
+        assert entries[rel]["output"] == rel and entries[rel]["files"] == [rel]
+        assert (out / rel).is_file()
+    assert (out / SUMMARY_NAME).read_bytes().isascii()
+    assert os.path.isfile(os.fsencode(out) + b"/caf\xe9.png")
+
+    r = subprocess.run([*cmd, "--resume", "-q"], capture_output=True, text=True,
+                       errors="replace", timeout=120)
+    assert r.returncode == 1, r.stderr
+    entries = by_input(summary_of(out))
+    assert entries[f"{NOT_UTF8}.png"]["status"] == "skipped"
+    assert entries[f"sub/{NOT_UTF8}.png"]["status"] == "skipped"

@@ -143,13 +143,13 @@ def batch_cli(
         display.table(stop.result)
         done = stop.result.counts["done"] + stop.result.counts["skipped"]
         typer.echo(f"error: interrupted: {done} of {len(stop.result.entries)} images "
-                   f"finished, summary in {stop.result.summary}", err=True)
+                   f"finished, summary in {_shown(stop.result.summary)}", err=True)
         raise typer.Exit(130) from None
     display.table(result)
     failed = len(result.failed)
     if failed:
         typer.echo(f"error: {failed} of {len(result.entries)} images failed (see "
-                   f"{result.summary})", err=True)
+                   f"{_shown(result.summary)})", err=True)
         raise typer.Exit(1)
 
 
@@ -165,6 +165,16 @@ def _parse_verticals(text: str | None) -> str | float | None:
     except ValueError:
         raise typer.BadParameter(f"expected 'auto' or a tilt in degrees, got {text!r}",
                                  param_hint="--verticals") from None
+
+
+def _shown(text) -> str:
+    """``text`` (or a path) as printed: the bytes of a file name that is not UTF-8, which
+    Python carries as surrogate escapes that no stream can encode, as ``\\xNN``."""
+    text = str(text)
+    try:
+        return text.encode("utf-8", "surrogateescape").decode("utf-8", "backslashreplace")
+    except UnicodeEncodeError:  # a lone surrogate of a Windows name
+        return text.encode("utf-8", "backslashreplace").decode("utf-8")
 
 
 def _stopping(n: int) -> str:
@@ -241,8 +251,8 @@ class _Display:
         elif event.entry is not None:
             e = event.entry
             detail = e["error"] if e["status"] == "failed" else f"{e['seconds']:.2f} s"
-            typer.echo(f"[{event.finished}/{event.total}] {e['status']} {e['input']}: "
-                       f"{detail}", err=True)
+            typer.echo(f"[{event.finished}/{event.total}] {e['status']} "
+                       f"{_shown(e['input'])}: {_shown(detail)}", err=True)
 
     def table(self, result) -> None:
         """Print the counts per status and the failed images (the first few) on stdout."""
@@ -266,8 +276,8 @@ class _Display:
         if failed:
             fails = Table("failed image", "error", title_justify="left")
             for e in failed[:_MAX_FAILURES_SHOWN]:
-                fails.add_row(Text(e["input"]), Text(e["error"]))
+                fails.add_row(Text(_shown(e["input"])), Text(_shown(e["error"])))
             if len(failed) > _MAX_FAILURES_SHOWN:
                 fails.add_row(f"… {len(failed) - _MAX_FAILURES_SHOWN} more", "see the summary")
             console.print(fails)
-        console.print(f"summary: {result.summary}", markup=False, highlight=False)
+        console.print(f"summary: {_shown(result.summary)}", markup=False, highlight=False)
