@@ -96,13 +96,15 @@ Interruption
 ------------
 Local workers ignore SIGINT, so a Ctrl-C reaches the coordinating process only. Run from
 the main thread with Python's default SIGINT handler, the coordinator takes a Ctrl-C only
-while it waits for jobs, never between a finished job and its record. It then submits
-nothing more, cancels the jobs not yet started (``pending``), lets the running ones
-finish (their records are exact), writes the summary and raises
-:class:`BatchInterrupted`. A second Ctrl-C abandons the running jobs: local workers are
-sent SIGTERM, which unwinds the atomic writes (no temporary file is left) before they
-exit; Dask tasks are cancelled. Those images are ``interrupted``; one whose output was
-renamed into place in that instant keeps it and needs ``overwrite`` to be redone.
+while it waits for jobs (looking for one every 0.1 s there), never between a finished job
+and its record nor inside the locks of :mod:`concurrent.futures`. It then submits nothing
+more, cancels the jobs not yet started (``pending``; a local pool is shut down, which
+drops them), lets the running ones finish (their records are exact), writes the summary
+and raises :class:`BatchInterrupted`. A second Ctrl-C abandons the running jobs: once the
+pool has dropped the cancelled jobs, local workers are sent SIGTERM, which unwinds the
+atomic writes (no temporary file is left) before they exit; Dask tasks are cancelled.
+Those images are ``interrupted``; one whose output was renamed into place in that instant
+keeps it and needs ``overwrite`` to be redone.
 """
 
 from __future__ import annotations
@@ -171,6 +173,8 @@ _SUMMARY_VERSION = 1
 _FINGERPRINT_TAG = b"rectify-batch-fingerprint-1\0"
 _QUALITY_SUFFIXES = (".jpg", ".jpeg", ".webp")
 _SUMMARY_INTERVAL = 1.0  # seconds between summary writes during a run
+_CTRL_C_POLL = 0.1  # seconds between looks for a Ctrl-C while the coordinator waits
+_CANCEL_WAIT = 1.0  # seconds to wait for a pool to drop its cancelled jobs
 _DASK_CONNECT_TIMEOUT = 10.0  # seconds to wait for the scheduler (or Dask's, if shorter)
 _DASK_WORKER_TIMEOUT = 30.0  # seconds to wait for a first worker on the scheduler
 _DASK_RECOUNT = 5.0  # seconds between counts of the scheduler's worker threads
@@ -969,6 +973,8 @@ class _LocalRunner:
         self.description = f"{workers} local worker{'s' if workers != 1 else ''}"
         self._context = pool_context()
         self._executor: cf.ProcessPoolExecutor | None = None  # made by the first submit
+        self._stopping: tuple | None = None  # see _shut_down()
+        self._managers: list = []  # of pools shut down without waiting: joined by close()
         self.broken = False
 
     def _new(self) -> cf.ProcessPoolExecutor:
@@ -979,8 +985,11 @@ class _LocalRunner:
     def submit(self, job: Job) -> cf.Future:
         if self._executor is None or self.broken:
             if self._executor is not None:
+                self._managers.append(getattr(self._executor, "_executor_manager_thread",
+                                              None))
                 self._executor.shutdown(wait=False, cancel_futures=True)
             self._executor = self._new()
+            self._stopping = None
             self.broken = False
         try:
             return self._executor.submit(_local_job, job)
@@ -991,15 +1000,38 @@ class _LocalRunner:
     def cancel_waiting(self, futures) -> None:
         for f in futures:
             f.cancel()  # only succeeds for jobs no worker has taken
+        self._shut_down()
+
+    def _shut_down(self) -> None:
+        """Shut the pool down without waiting: its manager thread drops the jobs not
+        started (cancelled) from its table at once and lets the running ones finish.
+        Its process table and manager thread, which ``shutdown()`` forgets, are kept
+        for :meth:`abandon`."""
+        executor = self._executor
+        if executor is None or self._stopping is not None:
+            return
+        self._stopping = (getattr(executor, "_processes", None),
+                          getattr(executor, "_executor_manager_thread", None))
+        self._managers.append(self._stopping[1])
+        executor.shutdown(wait=False, cancel_futures=True)
 
     def abandon(self) -> None:
-        if self._executor is None:
+        executor = self._executor
+        if executor is None:
             return
-        if hasattr(self._executor, "terminate_workers"):  # Python >= 3.14
-            self._executor.terminate_workers()
-            return
-        # before 3.14 the executor offers no way to signal its workers but its table
-        processes = list(getattr(self._executor, "_processes", {}).values())
+        self._shut_down()
+        processes, manager = self._stopping
+        # The manager thread marks the jobs it holds failed once a worker is gone; a
+        # cancelled one still in its table makes it raise InvalidStateError (printed as
+        # "Exception in thread", Python < 3.12). It drops them on the shutdown's wake-up
+        # (clearing the flag): wait for that before stopping the workers.
+        deadline = time.monotonic() + _CANCEL_WAIT
+        while (getattr(executor, "_cancel_pending_futures", False) and manager is not None
+               and manager.is_alive() and time.monotonic() < deadline):
+            time.sleep(0.001)
+        # the executor offers no way to signal its workers after a shutdown (not even
+        # terminate_workers() of Python 3.14) but the table of its manager thread
+        processes = list(processes.copy().values()) if processes else []
         for p in processes:
             with contextlib.suppress(OSError, ValueError):
                 p.terminate()
@@ -1007,11 +1039,16 @@ class _LocalRunner:
             p.join(5.0)
             if p.is_alive():
                 p.kill()
-        self._executor.shutdown(wait=False, cancel_futures=True)
 
     def close(self) -> None:
         if self._executor is not None:
             self._executor.shutdown(wait=True, cancel_futures=True)
+        # Pools shut down earlier forgot their manager threads; one still running at
+        # exit races the interpreter's own clean-up of it (a traceback at exit).
+        for manager in self._managers:
+            if manager is not None:
+                manager.join()
+        self._managers.clear()
 
 
 def _connect_timeout() -> float:
@@ -1244,17 +1281,18 @@ class _CtrlC:
 
     A ``KeyboardInterrupt`` between a finished job and its record (or between a submit
     and the bookkeeping of its future) would lose the record of an output already
-    written. In the main thread, while SIGINT has Python's default handler, each Ctrl-C
-    is therefore counted and raised as ``KeyboardInterrupt`` only inside :meth:`wait` or
-    :meth:`deliver` (called before more jobs are submitted), one per Ctrl-C; a Ctrl-C
-    during the final clean-up and summary is not raised at all. Elsewhere SIGINT is left
-    as it is.
+    written, and one raised inside :func:`concurrent.futures.wait` can leave a future's
+    lock held, which hangs the pool's manager thread and with it the batch. In the main
+    thread, while SIGINT has Python's default handler, each Ctrl-C is therefore only
+    counted by the handler, and raised as ``KeyboardInterrupt`` by :meth:`wait` (which
+    looks every ``_CTRL_C_POLL`` s) or :meth:`deliver` (called before more jobs are
+    submitted), one per Ctrl-C; a Ctrl-C during the final clean-up and summary is not
+    raised at all. Elsewhere SIGINT is left as it is.
     """
 
     def __init__(self):
         self.requested = 0
         self.delivered = 0
-        self._waiting = False
         self._previous = None
 
     def __enter__(self) -> _CtrlC:
@@ -1270,8 +1308,6 @@ class _CtrlC:
 
     def _on_sigint(self, signum, frame) -> None:
         self.requested += 1
-        if self._waiting:
-            self.deliver()
 
     def deliver(self) -> None:
         """Raise ``KeyboardInterrupt`` for a Ctrl-C counted but not yet raised."""
@@ -1280,14 +1316,12 @@ class _CtrlC:
             raise KeyboardInterrupt
 
     def wait(self, futures) -> set:
-        """The futures done once the first of ``futures`` is; Ctrl-C raises here."""
-        self._waiting = True  # before the check: a Ctrl-C in between raises itself
-        try:
+        """The futures done once the first of ``futures`` is; a Ctrl-C raises here."""
+        while True:
             self.deliver()
-            done, _ = cf.wait(futures, return_when=cf.FIRST_COMPLETED)
-            return done
-        finally:
-            self._waiting = False
+            done, _ = cf.wait(futures, timeout=_CTRL_C_POLL, return_when=cf.FIRST_COMPLETED)
+            if done:
+                return done
 
 
 def run_batch(plan: BatchPlan, *, workers: int | None = None, scheduler: str | None = None,
@@ -1418,7 +1452,10 @@ def run_batch(plan: BatchPlan, *, workers: int | None = None, scheduler: str | N
             except KeyboardInterrupt:
                 interrupted = True
                 runner.cancel_waiting(list(in_flight))
-                report(stopping=sum(not f.cancelled() for f in in_flight))
+                for future in [f for f in in_flight if f.cancelled()]:
+                    del in_flight[future]  # stays pending (a pool shut down with
+                    # cancel_futures never notifies a waiter of a cancelled future)
+                report(stopping=len(in_flight))
                 try:
                     while in_flight:
                         done = ctrl_c.wait(in_flight)
