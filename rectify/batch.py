@@ -29,11 +29,14 @@ Folders
   ``output_dir/a/b.jpg``, or ``output_dir/a/b.png`` with ``format="png"``.
   ``output_dir`` may not be ``input_dir``, inside it, or contain it, also not through a
   followed link (to the output folder, into it or to a folder that holds it).
-- No file that existed before the batch is overwritten without
-  ``WarpOptions.overwrite`` (a job may replace what an earlier attempt of itself wrote in
-  the same run: see :attr:`Job.fresh`); every file is written atomically (a temporary
-  file beside the target, renamed), so an interrupted or failed job leaves no partial
-  file.
+- No file that existed before the batch is overwritten or removed without
+  ``WarpOptions.overwrite``, but files that this output folder's batch wrote for the same
+  image and that a rerun may replace (see "Summary and resume" and :attr:`Job.fresh`).
+  A job's files (:attr:`Job.writes`) are its output and the world file and ``.prj``
+  beside it: those it writes, and those it removes because they would georeference the
+  new output wrongly (:func:`rectify.pipeline.georeference_files`). Every file is written
+  atomically (a temporary file beside the target, renamed), so an interrupted or failed
+  job leaves no partial file.
 
 Job model
 ---------
@@ -60,7 +63,12 @@ memory stays bounded on a folder of any size. A local worker
 process that dies (a crash in a codec, the out-of-memory killer) takes the images it
 held with it; those are retried one at a time in a fresh pool, and the one whose worker
 dies again fails alone. A job removes the temporary files that a writer killed outright
-(SIGKILL) left beside its outputs before it writes them.
+(SIGKILL) left beside its outputs before it writes them, and a batch those beside its
+summary. A coordinating process killed outright leaves no local worker behind: each one
+watches a pipe that only the coordinator holds open and, once that ends, stops as SIGTERM
+stops it (its atomic writes unwound), so that none goes on writing outputs that no
+summary records, or waits forever with the fork server. Tasks already running on Dask
+workers finish there.
 
 Summary and resume
 ------------------
@@ -89,8 +97,18 @@ cluster would all defeat a time stamp. Hashing reads each input once more; it ru
 workers, in parallel, before the decode that reads the same bytes again from the cache.
 With ``resume=True`` an image whose previous record is ``done`` or ``skipped``, whose
 recorded files exist and whose fingerprint is unchanged is skipped and nothing of it is
-rewritten; every other image runs again (and replaces an existing output only with
-``overwrite``).
+rewritten; every other image runs again, and replaces an existing file only with
+``overwrite`` or when this output folder's batch wrote it for the image and a rerun may
+replace it: a world file or ``.prj`` that the finished record lists (in ``files``) beside
+an output since removed, or any file of the image when its record is ``pending`` or
+``interrupted`` and ``"owned": true``. The records of a run's jobs are ``pending`` until
+they finish (a resume's finished images keep their earlier record instead), and owned
+when each file at the image's output paths that existed when the run planned it is one
+this folder's batch wrote for the image; a run killed outright (its summary is written at
+most once a second) or stopped by a second Ctrl-C may have written such an image after
+its last summary, and a resume redoes it: it has no fingerprint to be skipped by. A file
+that was there before, written by something else, is still replaced only with
+``overwrite``.
 
 Interruption
 ------------
@@ -103,8 +121,9 @@ drops them), lets the running ones finish (their records are exact), writes the 
 and raises :class:`BatchInterrupted`. A second Ctrl-C abandons the running jobs: once the
 pool has dropped the cancelled jobs, local workers are sent SIGTERM, which unwinds the
 atomic writes (no temporary file is left) before they exit; Dask tasks are cancelled.
-Those images are ``interrupted``; one whose output was renamed into place in that instant
-keeps it and needs ``overwrite`` to be redone.
+Those images are ``interrupted``, with no fingerprint and ``owned`` as their pending
+record was: one whose output was renamed into place in that instant keeps it, and a
+resume redoes it (see "Summary and resume").
 """
 
 from __future__ import annotations
@@ -133,7 +152,7 @@ from rectify import points as points_io
 from rectify.checks import below_right_angle, number, positive
 from rectify.errors import InputError, OutputError, error_text
 from rectify.files import remove_leftovers, write_text
-from rectify.pipeline import WarpOptions, rectify_file
+from rectify.pipeline import WarpOptions, georeference_files, rectify_file
 from rectify.warp import parse_background
 from rectify.workers import pool_context, start_fork_server
 
@@ -518,15 +537,25 @@ class Job:
     spec_digest : str
         :meth:`BatchSpec.digest`, computed once for the batch.
     previous : str or None
-        Fingerprint of a finished record of the same output in the previous summary
-        (resume only): the job is skipped when it is unchanged and ``previous_files``
-        exist.
+        Fingerprint of a finished record (``done`` or ``skipped``) of the same output in
+        the previous summary (resume only): the job is skipped when it is unchanged and
+        ``previous_files`` exist.
     previous_files : tuple of pathlib.Path
         Absolute paths of the files that record lists (output, world file, ``.prj``).
     fresh : bool
-        None of the files the job may write existed at planning. A fresh job that finds
-        them made them itself in an earlier attempt (a local worker that died after the
-        rename, a Dask task run again after its worker was lost) and replaces them.
+        The job may replace its files (:attr:`writes`) without ``overwrite``: each of
+        them that existed at planning is one this output folder's batch wrote for the
+        image and that a rerun may replace: a world file or ``.prj`` that the finished
+        record lists beside an output since removed, or any of them when the record is
+        ``pending`` or ``interrupted`` and ``owned`` (see the module notes). A fresh job
+        that finds files made after planning made them itself in an earlier attempt (a
+        local worker that died after the rename, a Dask task run again after its worker
+        was lost) and replaces them.
+    owned : bool
+        Each of the job's files that existed at planning is one this output folder's
+        batch wrote for the image (also a finished output, which only ``overwrite``
+        replaces); written as ``"owned": true`` into the job's ``pending`` and
+        ``interrupted`` records, so that a resume may redo it.
     """
 
     input: Path
@@ -540,14 +569,16 @@ class Job:
     previous: str | None = None
     previous_files: tuple[Path, ...] = ()
     fresh: bool = False
+    owned: bool = False
 
     @property
     def writes(self) -> tuple[Path, ...]:
-        """Every file the job may write: the output, and its world file and ``.prj``."""
-        if not self.spec.options.world_file:
-            return (self.output,)
-        return (self.output, raster.world_file_path(self.output),
-                self.output.with_suffix(".prj"))
+        """Every file the job may write or remove: the output, and the world file and
+        ``.prj`` beside it, those it writes (``WarpOptions.world_file``) and those it
+        removes as they would georeference the new output wrongly
+        (:func:`rectify.pipeline.georeference_files`)."""
+        written, removed = georeference_files(self.output, self.spec.options)
+        return (self.output, *written, *removed)
 
     def warp_options(self) -> WarpOptions:
         """The warp options of this output (:meth:`BatchSpec.options_for`), with
@@ -712,9 +743,9 @@ def plan_batch(input_dir: str | os.PathLike, output_dir: str | os.PathLike,
         else:
             taken[key] = rel
             record = previous.get(rel, {})
-            finished = (record.get("status") in ("done", "skipped")
-                        and record.get("output") == out_rel and record.get("fingerprint"))
-            files = tuple(output_dir / f for f in record.get("files", [out_rel]))
+            same = record.get("output") == out_rel
+            finished = same and _finished(record)
+            files = tuple(output_dir / f for f in record.get("files") or [out_rel])
             if finished:
                 entry = dict(record)
             job = Job(
@@ -723,8 +754,21 @@ def plan_batch(input_dir: str | os.PathLike, output_dir: str | os.PathLike,
                 spec_digest=digest, previous=record["fingerprint"] if finished else None,
                 previous_files=files if finished else (),
             )
-            jobs.append(dataclasses.replace(job,
-                                            fresh=not any(p.exists() for p in job.writes)))
+            # the files at the job's paths that this folder's batch wrote for the image,
+            # and those of them a rerun may replace without overwrite
+            if finished:
+                own, replaceable = set(files), set(files) - {job.output}
+            elif (same and record.get("status") in ("pending", "interrupted")
+                  and record.get("owned") is True):
+                own = replaceable = set(job.writes)
+            else:
+                own = replaceable = set()
+            there = [p for p in job.writes if p.exists()]
+            job = dataclasses.replace(job, fresh=all(p in replaceable for p in there),
+                                      owned=all(p in own for p in there))
+            if job.owned and entry["status"] == "pending":
+                entry["owned"] = True
+            jobs.append(job)
         entries.append(entry)
     seen = {e["input"] for e in entries}
     kept = [r for key, r in sorted(previous.items())
@@ -756,6 +800,11 @@ def _ignores_case(folder: Path) -> bool:
     finally:
         with contextlib.suppress(OSError):
             os.unlink(name)
+
+
+def _finished(record: dict) -> bool:
+    """A record of a finished output: ``done`` or ``skipped``, with a fingerprint."""
+    return record.get("status") in ("done", "skipped") and bool(record.get("fingerprint"))
 
 
 def _read_summary(path: Path) -> dict[str, dict]:
@@ -879,8 +928,12 @@ def run_job(job: Job) -> dict:
 
 def _remove_leftovers(job: Job) -> None:
     """Remove the temporary files that a process killed while writing this job's outputs
-    (SIGKILL, power loss) left beside them."""
-    for path in job.writes:
+    (SIGKILL, power loss) left beside them: the output, and with a world file the world
+    file and ``.prj`` (the files a job removes are not written)."""
+    paths = [job.output]
+    if job.spec.options.world_file:
+        paths += [raster.world_file_path(job.output), job.output.with_suffix(".prj")]
+    for path in paths:
         remove_leftovers(path)
 
 
@@ -926,13 +979,32 @@ class _Abandoned(SystemExit):
     """Raised in a local worker by SIGTERM: unwinds atomic writes, then the worker exits."""
 
 
-def _init_worker() -> None:
-    """Local worker start-up: OpenCV single-threaded, Ctrl-C left to the coordinator."""
+def _init_worker(alive=None) -> None:
+    """Local worker start-up: OpenCV single-threaded, Ctrl-C left to the coordinator, and
+    a thread that stops the worker once the coordinator is gone (``alive``: the reading
+    end of a pipe that only the coordinator holds open for writing)."""
     import cv2
 
     cv2.setNumThreads(1)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, _on_sigterm)
+    if alive is not None:
+        threading.Thread(target=_watch_coordinator, args=(alive,), daemon=True,
+                         name="rectify-batch-coordinator").start()
+
+
+def _watch_coordinator(alive) -> None:
+    """Wait for the end of the coordinator's pipe, then stop this worker as SIGTERM does.
+
+    A coordinator killed outright (SIGKILL, the out-of-memory killer) leaves its workers
+    running: they would finish the jobs queued for them, outputs that no summary
+    records, and then wait for more forever, with the fork server and the resource
+    tracker. Nothing is ever sent on the pipe; it ends when the coordinator has gone.
+    """
+    with contextlib.suppress(EOFError, OSError):
+        while True:
+            alive.recv_bytes()
+    os.kill(os.getpid(), signal.SIGTERM)
 
 
 def _on_sigterm(signum, frame):
@@ -975,12 +1047,15 @@ class _LocalRunner:
         self._executor: cf.ProcessPoolExecutor | None = None  # made by the first submit
         self._stopping: tuple | None = None  # see _shut_down()
         self._managers: list = []  # of pools shut down without waiting: joined by close()
+        self._alive = None  # (reader, writer): the workers' sign of this process's life
         self.broken = False
 
     def _new(self) -> cf.ProcessPoolExecutor:
         start_fork_server()  # if nobody has, or it died: SIGINT ignored from its start
+        if self._alive is None:  # only this process writes to it: see _watch_coordinator
+            self._alive = self._context.Pipe(duplex=False)
         return cf.ProcessPoolExecutor(self.workers, mp_context=self._context,
-                                      initializer=_init_worker)
+                                      initializer=_init_worker, initargs=(self._alive[0],))
 
     def submit(self, job: Job) -> cf.Future:
         if self._executor is None or self.broken:
@@ -1049,6 +1124,10 @@ class _LocalRunner:
             if manager is not None:
                 manager.join()
         self._managers.clear()
+        if self._alive is not None:  # the workers have exited
+            for end in self._alive:
+                end.close()
+            self._alive = None
 
 
 def _connect_timeout() -> float:
@@ -1379,6 +1458,7 @@ def run_batch(plan: BatchPlan, *, workers: int | None = None, scheduler: str | N
         runner = _LocalRunner(max(1, min(workers or default_workers(), len(plan.jobs))))
     try:
         plan.output_dir.mkdir(parents=True, exist_ok=True)
+        remove_leftovers(plan.summary_path)  # of a batch killed while writing it
     except BaseException:
         runner.close()
         raise
@@ -1464,7 +1544,14 @@ def run_batch(plan: BatchPlan, *, workers: int | None = None, scheduler: str | N
                 except KeyboardInterrupt:
                     runner.abandon()
                     for job in in_flight.values():
-                        entries[index[job.relative]]["status"] = "interrupted"
+                        # no fingerprint: what the job left (an output renamed into
+                        # place in that instant, say) is not known; a resume redoes it
+                        entry = _new_entry(job.relative, job.output_relative,
+                                           job.points_label)
+                        entry["status"] = "interrupted"
+                        if job.owned:
+                            entry["owned"] = True
+                        entries[index[job.relative]] = entry
                         if runner.local:  # the workers are gone: nobody writes these now
                             _remove_leftovers(job)
                     in_flight.clear()

@@ -6,6 +6,7 @@ Every output is compared with the single-image library call on the same image
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -864,3 +865,114 @@ def test_quick_second_ctrl_c_prints_no_traceback(tmp_path):
         done = {k for k, e in by_input(doc).items() if e["status"] == "done"}
         assert files_under(out) - done <= {SUMMARY_NAME} | {
             k for k, e in by_input(doc).items() if e["status"] == "interrupted"}
+
+
+# --- resume after crashes and narrowed or forced reruns ------------------------------------
+
+
+def test_resume_redoes_a_deleted_output_beside_its_own_world_file(tmp_path, runner):
+    src, out = tmp_path / "in", tmp_path / "out"
+    pts = write_csv(tmp_path / "camera.csv", *scene(0).control_points(6))
+    src.mkdir()
+    for i in range(2):
+        cv2.imwrite(str(src / f"m{i}.jpg"), scene(i).image)
+    args = ["batch", src, "-o", out, "--points", pts, "--size", "100", "--world-file", "-q"]
+    assert invoke(runner, *args).exit_code == 0
+    assert files_under(out) == {"m0.jpg", "m0.jgw", "m1.jpg", "m1.jgw", SUMMARY_NAME}
+    want = (out / "m0.jpg").read_bytes()
+    before = mtimes(out, ["m1.jpg", "m1.jgw"])
+    (out / "m0.jpg").unlink()
+    r = invoke(runner, *args, "--resume")
+    assert r.exit_code == 0, r.stderr
+    entries = by_input(summary_of(out))
+    assert entries["m0.jpg"]["status"] == "done" and entries["m1.jpg"]["status"] == "skipped"
+    assert (out / "m0.jpg").read_bytes() == want
+    assert files_under(out) == {"m0.jpg", "m0.jgw", "m1.jpg", "m1.jgw", SUMMARY_NAME}
+    assert mtimes(out, ["m1.jpg", "m1.jgw"]) == before
+
+
+def test_a_stale_world_file_of_another_is_not_removed_without_overwrite(tmp_path, runner):
+    """A world file or .prj beside an output that the batch does not write would
+    georeference it wrongly: refused without --overwrite (the job is not "fresh" then),
+    removed with it."""
+    src, out = tmp_path / "in", tmp_path / "out"
+    add_image(src, "a.png", 1)
+    add_image(src, "b.png", 2)
+    out.mkdir()
+    (out / "a.pgw").write_text("someone else's world file\n")
+    (out / "b.prj").write_text("someone else's CRS\n")
+    args = ["batch", src, "-o", out, "--size", "100", "-q", "--workers", "1"]
+    r = invoke(runner, *args)
+    assert r.exit_code == 1
+    entries = by_input(summary_of(out))
+    for rel, stale in (("a.png", "a.pgw"), ("b.png", "b.prj")):
+        assert entries[rel]["status"] == "failed"
+        assert "would georeference" in entries[rel]["error"] and stale in entries[rel]["error"]
+    assert files_under(out) == {"a.pgw", "b.prj", SUMMARY_NAME}
+    assert (out / "a.pgw").read_text() == "someone else's world file\n"
+
+    r = invoke(runner, *args, "--resume", "--overwrite")
+    assert r.exit_code == 0, r.stderr
+    assert files_under(out) == {"a.png", "b.png", SUMMARY_NAME}
+
+
+def crashed_batch(tmp_path: Path, existing: set[str]):
+    """A batch of 16 images whose coordinating process is SIGKILLed once its first
+    output is there (other than the ``existing`` files); returns the command, the points
+    file and the processes it had started (workers, fork server, resource tracker)."""
+    pts = slow_folder(tmp_path, 16)
+    src, out = tmp_path / "in", tmp_path / "out"
+    cmd = [*CLI, "batch", str(src), "-o", str(out), "--points", str(pts), "--size", "2000",
+           "--workers", "2"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 60
+    while not {p.name for p in out.glob("img*.png")} - existing:
+        assert proc.poll() is None and time.monotonic() < deadline
+        time.sleep(0.005)
+    helpers = psutil.Process(proc.pid).children(recursive=True)
+    proc.kill()
+    proc.wait(10)
+    return cmd, pts, helpers
+
+
+def test_resume_after_the_coordinator_was_killed(tmp_path):
+    """Killed outright, the coordinator leaves outputs whose records still say pending.
+    Its workers stop (nobody would record what they write), and --resume redoes those
+    images, replacing what they wrote, without --overwrite; a file that was there before
+    the crashed run is still never replaced."""
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "img15.png").write_bytes(b"someone else's file")
+    cmd, pts, helpers = crashed_batch(tmp_path, {"img15.png"})
+    try:
+        deadline = time.monotonic() + 10
+        while any(p.is_running() and p.status() != psutil.STATUS_ZOMBIE for p in helpers):
+            assert time.monotonic() < deadline, "processes outlived the killed batch"
+            time.sleep(0.05)
+    finally:
+        for p in helpers:
+            with contextlib.suppress(psutil.Error):
+                p.kill()
+    doc = summary_of(out)
+    written = {n for n in files_under(out) if n.startswith("img")} - {"img15.png"}
+    statuses = by_input(doc)
+    assert written and all(statuses[n]["status"] == "pending" for n in written)
+    assert statuses["img15.png"]["status"] == "pending"
+    assert "owned" not in statuses["img15.png"]
+    assert all(statuses[n].get("owned") is True for n in written)
+
+    r = subprocess.run([*cmd, "--resume", "--quiet"], capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 1, r.stderr
+    assert "error: 1 of 16 images failed" in r.stderr
+    entries = by_input(summary_of(out))
+    assert entries["img15.png"]["status"] == "failed"
+    assert "exists already" in entries["img15.png"]["error"]
+    assert (out / "img15.png").read_bytes() == b"someone else's file"
+    assert {k for k, e in entries.items() if e["status"] == "done"} == {
+        f"img{i:02d}.png" for i in range(15)}
+    want = tmp_path / "want.png"
+    rectify_file(tmp_path / "in" / "img00.png", pts, want, size=(2000, None))
+    assert files_under(out) == {f"img{i:02d}.png" for i in range(16)} | {SUMMARY_NAME}
+    for i in range(15):
+        assert (out / f"img{i:02d}.png").read_bytes() == want.read_bytes()

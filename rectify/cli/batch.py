@@ -81,7 +81,10 @@ def batch_cli(
         show_default=False)] = None,
     resume: Annotated[bool, typer.Option(
         "--resume", help="Skip images whose output exists and whose input, points and "
-        "options are unchanged since the last run (see rectify-batch.json).")] = False,
+        "options are unchanged since the last run (see rectify-batch.json); redo the "
+        "others, replacing without --overwrite only what this folder's batch wrote for "
+        "images it left unfinished (pending, interrupted; also after it was killed).")
+    ] = False,
     quiet: Annotated[bool, typer.Option(
         "--quiet", "-q", help="No progress and no table; failures still set the exit "
         "code and get one error line.")] = False,
@@ -99,7 +102,8 @@ def batch_cli(
     counts cover every image it lists. Exit code 1 if any image failed.
 
     Ctrl-C stops cleanly: running images finish, the rest stay pending, the summary is
-    written; a second Ctrl-C abandons the running ones. No partial file is left.
+    written; a second Ctrl-C abandons the running ones. No partial file is left, and
+    --resume redoes the pending and interrupted images, as after a crash.
 
     On a Dask cluster (pip install 'rectify[dask]'), start a scheduler and workers, one
     thread each so that OpenCV gets one core per worker, then pass the scheduler:
