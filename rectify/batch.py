@@ -72,43 +72,50 @@ workers finish there.
 
 Summary and resume
 ------------------
-``output_dir/rectify-batch.json`` (:data:`SUMMARY_NAME`, written atomically during the
-run and at its end) describes the output folder: it lists every image with its ``status``
+``output_dir/rectify-batch.json`` (:data:`SUMMARY_NAME`, written atomically during the run
+and at its end) describes the output folder: it lists every image with its ``status``
 (``done``, ``skipped``, ``failed``, or after Ctrl-C ``interrupted``/``pending``), output,
-RMS of the control-point fit (image pixels), error message, seconds and fingerprint. After
-a run narrowed by a glob, the images of the input folder that the run left out keep the
-records an earlier run wrote, so that a later ``resume`` still skips them; ``counts`` (images
-per status) always describes the ``images`` listed, while :attr:`BatchResult.counts`
-describes the images of the run. ``complete`` is true once no image of the run is
-``pending`` or ``interrupted``, ``interrupted`` once a Ctrl-C stopped the run (both can be
-true when the Ctrl-C came after the last image). The file is JSON with one image per line,
-in ASCII: a file name that is not valid UTF-8 (``caf\\xe9.jpg`` in Latin-1) is listed as
-Python carries it (:func:`os.fsdecode`), each byte that is not UTF-8 a lone surrogate
-written as an escape (``"caf\\udce9.jpg"``), which Python's :mod:`json` reads back
-exactly (readers in other languages may replace it with U+FFFD).
+RMS of the control-point fit (image pixels), error message, seconds and fingerprint. The
+previous summary is read with ``resume`` and with ``overwrite`` (one that cannot be read
+is then replaced). After a run narrowed by a glob, the images of the input folder that the
+run left out keep the records an earlier run wrote, so that a later ``resume`` still skips
+them. A failed attempt does not discard the record of an output that it left in place: an
+image that fails while the finished output of its previous record is there, untouched (a
+changed input or changed options refused because that output exists, a sidecar gone or
+doubled), keeps that output's ``fingerprint``, ``files``, RMS, size and resolution in its
+``failed`` record, so that a later resume with the original input, points and options
+skips it. ``counts`` (images per status) always describes the ``images`` listed, while
+:attr:`BatchResult.counts` describes the images of the run. ``complete`` is true once no
+image of the run is ``pending`` or ``interrupted``, ``interrupted`` once a Ctrl-C stopped
+the run (both can be true when the Ctrl-C came after the last image). The file is JSON
+with one image per line, in ASCII: a file name that is not valid UTF-8 (``caf\\xe9.jpg``
+in Latin-1) is listed as Python carries it (:func:`os.fsdecode`), each byte that is not
+UTF-8 a lone surrogate written as an escape (``"caf\\udce9.jpg"``), which Python's
+:mod:`json` reads back exactly (readers in other languages may replace it with U+FFFD).
 
 The fingerprint is the SHA-256 of the input image's bytes, the control-point file's bytes,
 the normalised options (:meth:`BatchSpec.normalized`) and the output's relative path (in
-UTF-8, a name's bytes that are not UTF-8 as they are).
-Content rather than ``(size, mtime_ns)``: an edit that keeps the size and the time stamp
-(``exiftool -P`` changing the orientation), copies and restores that change time stamps
-but not content, and the coarse or skewed clocks of network file systems shared by a Dask
-cluster would all defeat a time stamp. Hashing reads each input once more; it runs in the
-workers, in parallel, before the decode that reads the same bytes again from the cache.
-With ``resume=True`` an image whose previous record is ``done`` or ``skipped``, whose
-recorded files exist and whose fingerprint is unchanged is skipped and nothing of it is
-rewritten; every other image runs again, and replaces an existing file only with
-``overwrite`` or when this output folder's batch wrote it for the image and a rerun may
-replace it: a world file or ``.prj`` that the finished record lists (in ``files``) beside
-an output since removed, or any file of the image when its record is ``pending`` or
-``interrupted`` and ``"owned": true``. The records of a run's jobs are ``pending`` until
-they finish (a resume's finished images keep their earlier record instead), and owned
-when each file at the image's output paths that existed when the run planned it is one
-this folder's batch wrote for the image; a run killed outright (its summary is written at
-most once a second) or stopped by a second Ctrl-C may have written such an image after
-its last summary, and a resume redoes it: it has no fingerprint to be skipped by. A file
-that was there before, written by something else, is still replaced only with
-``overwrite``.
+UTF-8, a name's bytes that are not UTF-8 as they are). Content rather than ``(size,
+mtime_ns)``: an edit that keeps the size and the time stamp (``exiftool -P`` changing the
+orientation), copies and restores that change time stamps but not content, and the coarse
+or skewed clocks of network file systems shared by a Dask cluster would all defeat a time
+stamp. Hashing reads each input once more; it runs in the workers, in parallel, before the
+decode that reads the same bytes again from the cache.
+
+With ``resume=True`` an image whose previous record is ``done`` or ``skipped`` (or
+``failed`` with the ``files`` of an output left in place), whose recorded files exist and
+whose fingerprint is unchanged is skipped and nothing of it is rewritten; every other
+image runs again, and replaces an existing file only with ``overwrite`` or when this
+output folder's batch wrote it for the image and a rerun may replace it: a world file or
+``.prj`` that the finished record lists (in ``files``) beside an output since removed, or
+any file of the image when its record is ``pending`` or ``interrupted`` and owned
+(``"owned": true``). The records of a run's jobs are ``pending`` until they finish (a
+resume's finished images keep their earlier record instead), and owned when each file at
+the image's output paths that existed when the run planned it is one this folder's batch
+wrote for the image; a run killed outright (its summary is written at most once a second)
+or stopped by a second Ctrl-C may have written such an image after its last summary, and a
+resume redoes it: it has no fingerprint to be skipped by. A file that was there before,
+written by something else, is still replaced only with ``overwrite``.
 
 Interruption
 ------------
@@ -189,6 +196,8 @@ STATUSES = ("done", "skipped", "failed", "interrupted", "pending")
 IN_FLIGHT_PER_WORKER = 2
 
 _SUMMARY_VERSION = 1
+#: What a failed image keeps of the record of an earlier output left in place.
+_KEPT = ("fingerprint", "files", "rms", "size", "resolution", "verticals")
 _FINGERPRINT_TAG = b"rectify-batch-fingerprint-1\0"
 _QUALITY_SUFFIXES = (".jpg", ".jpeg", ".webp")
 _SUMMARY_INTERVAL = 1.0  # seconds between summary writes during a run
@@ -537,11 +546,14 @@ class Job:
     spec_digest : str
         :meth:`BatchSpec.digest`, computed once for the batch.
     previous : str or None
-        Fingerprint of a finished record (``done`` or ``skipped``) of the same output in
-        the previous summary (resume only): the job is skipped when it is unchanged and
-        ``previous_files`` exist.
+        Fingerprint of a finished record of the same output in the previous summary
+        (read with resume or overwrite): ``done`` or ``skipped``, or ``failed`` with the
+        ``files`` of an earlier output it left in place.
     previous_files : tuple of pathlib.Path
         Absolute paths of the files that record lists (output, world file, ``.prj``).
+    resume : bool
+        Skip the job when its fingerprint equals ``previous`` and ``previous_files``
+        exist.
     fresh : bool
         The job may replace its files (:attr:`writes`) without ``overwrite``: each of
         them that existed at planning is one this output folder's batch wrote for the
@@ -568,6 +580,7 @@ class Job:
     spec_digest: str
     previous: str | None = None
     previous_files: tuple[Path, ...] = ()
+    resume: bool = False
     fresh: bool = False
     owned: bool = False
 
@@ -603,15 +616,18 @@ class BatchPlan:
         The images to run, in discovery order.
     entries : list of dict
         One summary entry per discovered image, in discovery order, as it stands before
-        the run: the previous record of a finished image (resume), ``pending`` for other
-        jobs, ``failed`` for an image refused at planning.
+        the run: the previous record of a finished image (resume; also one ``failed``
+        that kept an earlier output's record), ``pending`` for other jobs, ``failed``
+        for an image refused at planning (with the record of its earlier output, if it
+        is in place, when the sidecar is the problem).
     kept : list of dict
-        Records of the previous summary (resume) for images of the input folder that
-        are not in this run (another glob), kept as they were so that a later run can
-        still resume them.
+        Records of the previous summary (resume or overwrite) for images of the input
+        folder that are not in this run (another glob), kept as they were so that a
+        later run can still resume them.
     previous : dict
-        Records of the previous summary by input path (resume), to carry the RMS and
-        size of skipped images.
+        Records of the previous summary by input path (resume or overwrite), to carry
+        the RMS and size of skipped images and of failed ones whose earlier output is
+        in place.
     """
 
     input_dir: Path
@@ -661,7 +677,9 @@ def plan_batch(input_dir: str | os.PathLike, output_dir: str | os.PathLike,
         Narrow the images, as in :func:`discover`.
     resume : bool
         Read the previous summary in ``output_dir`` so that finished, unchanged images
-        are skipped.
+        are skipped. With ``spec.options.overwrite`` it is read too (one that cannot be
+        read is then ignored), for the records of the images that the run leaves out and
+        of the files the batch wrote, but nothing is skipped.
 
     Returns
     -------
@@ -702,6 +720,9 @@ def plan_batch(input_dir: str | os.PathLike, output_dir: str | os.PathLike,
         elif not spec.options.overwrite:
             raise OutputError(f"{summary}: a previous batch wrote here: use --resume to "
                               "continue it or --overwrite to redo it")
+        else:  # for the records to keep; one that cannot be read is replaced
+            with contextlib.suppress(InputError):
+                previous = _read_summary(summary)
 
     images = _walk(input_dir, glob, output_dir)
     if not images:
@@ -735,24 +756,29 @@ def plan_batch(input_dir: str | os.PathLike, output_dir: str | os.PathLike,
                 job_points = found[0]
         label = None if job_points is None else _label(job_points, input_dir)
         entry = _new_entry(rel, out_rel, label)
+        record = previous.get(rel, {})
+        same = record.get("output") == out_rel
+        finished = same and _finished(record)
+        files = tuple(output_dir / f for f in record.get("files") or [out_rel])
         key = out_rel.lower() if fold else out_rel
-        if problem is None and key in taken:
-            problem = f"output {out_rel} is also the output of {taken[key]}"
-        if problem is not None:
+        if problem is not None:  # a sidecar problem: the earlier output stays untouched
             entry.update(status="failed", error=problem)
+            if finished and all(p.is_file() for p in files):
+                for name in _KEPT:
+                    if name in record:
+                        entry[name] = record[name]
+        elif key in taken:
+            entry.update(status="failed",
+                         error=f"output {out_rel} is also the output of {taken[key]}")
         else:
             taken[key] = rel
-            record = previous.get(rel, {})
-            same = record.get("output") == out_rel
-            finished = same and _finished(record)
-            files = tuple(output_dir / f for f in record.get("files") or [out_rel])
-            if finished:
+            if finished and resume:
                 entry = dict(record)
             job = Job(
                 input=source, output=output_dir / out_rel, relative=rel,
                 output_relative=out_rel, points=job_points, points_label=label, spec=spec,
                 spec_digest=digest, previous=record["fingerprint"] if finished else None,
-                previous_files=files if finished else (),
+                previous_files=files if finished else (), resume=resume,
             )
             # the files at the job's paths that this folder's batch wrote for the image,
             # and those of them a rerun may replace without overwrite
@@ -803,8 +829,11 @@ def _ignores_case(folder: Path) -> bool:
 
 
 def _finished(record: dict) -> bool:
-    """A record of a finished output: ``done`` or ``skipped``, with a fingerprint."""
-    return record.get("status") in ("done", "skipped") and bool(record.get("fingerprint"))
+    """A record of a finished output, with its fingerprint: ``done`` or ``skipped``, or
+    ``failed`` with the ``files`` of an earlier output that its attempt left in place."""
+    status = record.get("status")
+    return bool(record.get("fingerprint")) and (
+        status in ("done", "skipped") or (status == "failed" and bool(record.get("files"))))
 
 
 def _read_summary(path: Path) -> dict[str, dict]:
@@ -885,13 +914,16 @@ def _jsonable(value):
 def run_job(job: Job) -> dict:
     """Run one image of a batch and return its summary entry; never raises for bad input.
 
-    Computes the fingerprint; skips the image when ``job.previous`` equals it and the
-    recorded files exist; otherwise creates the output's folder, removes temporary files
-    a killed earlier attempt left beside the outputs, and calls
+    Computes the fingerprint; skips the image (with ``job.resume``) when ``job.previous``
+    equals it and the recorded files exist; otherwise creates the output's folder,
+    removes temporary files a killed earlier attempt left beside the outputs, and calls
     :func:`rectify.pipeline.rectify_file` (control points) or
     :func:`rectify.verticals.correct_file` (verticals). Any ``Exception`` makes the entry
     ``failed`` with a one-line message; ``KeyboardInterrupt`` and ``SystemExit`` pass
-    through, after the atomic writes have removed their temporary files.
+    through, after the atomic writes have removed their temporary files. A failed attempt
+    that leaves the finished output of ``job.previous`` in place, untouched (every one of
+    ``job.previous_files`` the same file, of the same size and time stamp, as before it),
+    keeps that output's ``fingerprint`` and ``files`` in its entry.
 
     Parameters
     ----------
@@ -909,10 +941,11 @@ def run_job(job: Job) -> dict:
     """
     t0 = time.perf_counter()
     entry = _new_entry(job.relative, job.output_relative, job.points_label)
+    before = _states(job.previous_files) if job.previous is not None else None
     try:
         entry["fingerprint"] = fingerprint(job.input, job.points, job.spec_digest,
                                            job.output_relative)
-        if (job.previous is not None and entry["fingerprint"] == job.previous
+        if (job.resume and job.previous is not None and entry["fingerprint"] == job.previous
                 and job.previous_files and all(p.is_file() for p in job.previous_files)):
             entry["status"] = "skipped"
         else:
@@ -922,8 +955,27 @@ def run_job(job: Job) -> dict:
             entry["status"] = "done"
     except Exception as exc:  # one image fails alone, whatever went wrong with it
         entry.update(status="failed", error=error_text(exc))
+        if before and None not in before and _states(job.previous_files) == before:
+            # the earlier output is untouched: a later resume may still skip it
+            root = job.output.parents[len(Path(job.output_relative).parts) - 1]
+            with contextlib.suppress(ValueError):  # a file outside the folder: not kept
+                entry.update(files=[p.relative_to(root).as_posix()
+                                    for p in job.previous_files], fingerprint=job.previous)
     entry["seconds"] = round(time.perf_counter() - t0, 4)
     return entry
+
+
+def _states(paths) -> tuple:
+    """``(device, inode, size, mtime_ns)`` of each file, None for one that is missing."""
+    states = []
+    for path in paths:
+        try:
+            st = path.stat()
+        except OSError:
+            states.append(None)
+        else:
+            states.append((st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns))
+    return tuple(states)
 
 
 def _remove_leftovers(job: Job) -> None:
@@ -1049,9 +1101,13 @@ class _LocalRunner:
         self._managers: list = []  # of pools shut down without waiting: joined by close()
         self._alive = None  # (reader, writer): the workers' sign of this process's life
         self.broken = False
+        # if nobody has: SIGINT ignored from its start. Now, before the batch takes
+        # Ctrl-C: the start ignores SIGINT for an instant, which would lose one.
+        start_fork_server()
 
     def _new(self) -> cf.ProcessPoolExecutor:
-        start_fork_server()  # if nobody has, or it died: SIGINT ignored from its start
+        if self._executor is not None:  # a restart: the fork server may have died too
+            start_fork_server()
         if self._alive is None:  # only this process writes to it: see _watch_coordinator
             self._alive = self._context.Pipe(duplex=False)
         return cf.ProcessPoolExecutor(self.workers, mp_context=self._context,
@@ -1465,8 +1521,8 @@ def run_batch(plan: BatchPlan, *, workers: int | None = None, scheduler: str | N
     summary = _Summary(plan, runner.description)
 
     def record(job: Job, entry: dict) -> None:
-        if entry["status"] == "skipped":
-            old = plan.previous.get(job.relative, {})
+        if entry["status"] == "skipped" or (entry["status"] == "failed" and "files" in entry):
+            old = plan.previous.get(job.relative, {})  # the output's, left in place
             for key in ("rms", "size", "resolution", "files", "verticals"):
                 if key in old:
                     entry[key] = old[key]
@@ -1508,8 +1564,9 @@ def run_batch(plan: BatchPlan, *, workers: int | None = None, scheduler: str | N
         try:
             try:
                 report()
+                planned = {job.relative for job in plan.jobs}
                 for entry in entries:
-                    if entry["status"] == "failed":  # refused at planning
+                    if entry["status"] == "failed" and entry["input"] not in planned:
                         tally["finished"] += 1
                         tally["failed"] += 1
                         report(entry)

@@ -976,3 +976,72 @@ def test_resume_after_the_coordinator_was_killed(tmp_path):
     assert files_under(out) == {f"img{i:02d}.png" for i in range(16)} | {SUMMARY_NAME}
     for i in range(15):
         assert (out / f"img{i:02d}.png").read_bytes() == want.read_bytes()
+
+
+def test_failed_resume_keeps_the_finished_record(tmp_path, runner):
+    """A resume that fails an image without touching its finished output (changed options
+    refused without --overwrite, a sidecar gone) keeps that output's record, so that a
+    later resume with the original options and points still skips it."""
+    src, out = tmp_path / "in", tmp_path / "out"
+    add_image(src, "a.png", 1)
+    add_image(src, "b.png", 2)
+    args = ["batch", src, "-o", out, "--workers", "1", "-q"]
+    assert invoke(runner, *args, "--size", "100").exit_code == 0
+    first = by_input(summary_of(out))
+    before = mtimes(out, ["a.png", "b.png"])
+
+    r = invoke(runner, *args, "--size", "120", "--resume")
+    assert r.exit_code == 1
+    entries = by_input(summary_of(out))
+    for rel in ("a.png", "b.png"):
+        e = entries[rel]
+        assert e["status"] == "failed" and "exists already" in e["error"]
+        for key in ("fingerprint", "files", "rms", "size", "resolution"):
+            assert e[key] == first[rel][key], key
+    assert mtimes(out, ["a.png", "b.png"]) == before
+
+    sidecar = src / "b.csv"
+    saved = sidecar.read_bytes()
+    sidecar.unlink()
+    r = invoke(runner, *args, "--size", "100", "--resume")
+    assert r.exit_code == 1
+    entries = by_input(summary_of(out))
+    assert entries["a.png"]["status"] == "skipped"
+    assert entries["b.png"]["status"] == "failed"
+    assert entries["b.png"]["error"].startswith("no control points")
+    assert entries["b.png"]["fingerprint"] == first["b.png"]["fingerprint"]
+
+    sidecar.write_bytes(saved)
+    r = invoke(runner, *args, "--size", "100", "--resume")
+    assert r.exit_code == 0, r.stderr
+    entries = by_input(summary_of(out))
+    assert {k: e["status"] for k, e in entries.items()} == {"a.png": "skipped",
+                                                           "b.png": "skipped"}
+    for rel in ("a.png", "b.png"):
+        for key in ("fingerprint", "files", "rms", "size", "resolution"):
+            assert entries[rel][key] == first[rel][key], key
+    assert mtimes(out, ["a.png", "b.png"]) == before
+
+
+def test_overwrite_with_a_glob_keeps_the_records_of_the_others(tmp_path, runner):
+    src, out = tmp_path / "in", tmp_path / "out"
+    pts = write_csv(tmp_path / "camera.csv", *scene(0).control_points(6))
+    for i, rel in enumerate(("s1/p1.png", "s2/p2.png", "s2/p3.png")):
+        (src / rel).parent.mkdir(parents=True, exist_ok=True)
+        cv2.imwrite(str(src / rel), scene(i).image)
+    args = ["batch", src, "-o", out, "--points", pts, "--size", "100", "-q"]
+    assert invoke(runner, *args).exit_code == 0
+    first = by_input(summary_of(out))
+    before = mtimes(out, ["s2/p2.png", "s2/p3.png"])
+
+    r = invoke(runner, *args, "--overwrite", "--glob", "s1/*")
+    assert r.exit_code == 0, r.stderr
+    entries = by_input(summary_of(out))
+    assert list(entries) == ["s1/p1.png", "s2/p2.png", "s2/p3.png"]
+    assert entries["s2/p2.png"] == first["s2/p2.png"]
+    assert entries["s1/p1.png"]["status"] == "done"
+
+    r = invoke(runner, *args, "--resume")
+    assert r.exit_code == 0, r.stderr
+    assert {e["status"] for e in summary_of(out)["images"]} == {"skipped"}
+    assert mtimes(out, ["s2/p2.png", "s2/p3.png"]) == before

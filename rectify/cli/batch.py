@@ -98,8 +98,9 @@ def batch_cli(
     OUTPUT_DIR/rectify-batch.json lists every image with its status (done, skipped,
     failed; interrupted or pending after Ctrl-C), output, RMS, error, seconds and a
     fingerprint (SHA-256 of the input, the points file and the options) for --resume;
-    images that a narrower --glob left out keep the records of earlier runs, and its
-    counts cover every image it lists. Exit code 1 if any image failed.
+    images that a narrower --glob left out keep the records of earlier runs (also with
+    --overwrite), so does a failed image whose earlier output is still there untouched,
+    and its counts cover every image it lists. Exit code 1 if any image failed.
 
     Ctrl-C stops cleanly: running images finish, the rest stay pending, the summary is
     written; a second Ctrl-C abandons the running ones. No partial file is left, and
