@@ -759,7 +759,10 @@ def plan_batch(input_dir: str | os.PathLike, output_dir: str | os.PathLike,
         record = previous.get(rel, {})
         same = record.get("output") == out_rel
         finished = same and _finished(record)
-        files = tuple(output_dir / f for f in record.get("files") or [out_rel])
+        listed = record.get("files")
+        if not (isinstance(listed, list) and listed and all(isinstance(f, str) for f in listed)):
+            listed = [out_rel]
+        files = tuple(output_dir / f for f in listed)
         key = out_rel.lower() if fold else out_rel
         if problem is not None:  # a sidecar problem: the earlier output stays untouched
             entry.update(status="failed", error=problem)
@@ -1462,6 +1465,10 @@ class _CtrlC:
 def run_batch(plan: BatchPlan, *, workers: int | None = None, scheduler: str | None = None,
               progress: Callable[[BatchProgress], None] | None = None) -> BatchResult:
     """Run the jobs of a plan, locally or on a Dask cluster, and write the summary.
+
+    The summary is rewritten at most once a second during the run and at its end; local
+    workers stop if this process is killed, and a later resume redoes the images whose
+    records it left ``pending`` (see the module notes, "Summary and resume").
 
     Parameters
     ----------
