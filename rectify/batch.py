@@ -23,8 +23,8 @@ Folders
   (``*`` matches across folders); matching is case-insensitive.
 - Symbolic links to files are images like the others. Links to folders are followed,
   after the folders reached without a link, and a folder whose real path was walked
-  already (a second link to it, a loop) is skipped: each folder is walked once, at its
-  real place when it is inside ``input_dir``, else under the first link to it.
+  already (a second link to it, a loop) is skipped: each folder is walked once, at the
+  path that reaches it without a link if there is one, else under the first link to it.
 - Output paths mirror the input sub-paths: ``input_dir/a/b.jpg`` becomes
   ``output_dir/a/b.jpg``, or ``output_dir/a/b.png`` with ``format="png"``.
   ``output_dir`` may not be ``input_dir``, inside it, or contain it, also not through a
