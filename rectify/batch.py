@@ -1062,13 +1062,23 @@ def _watch_coordinator(alive) -> None:
     os.kill(os.getpid(), signal.SIGTERM)
 
 
+_running = False  # a local worker runs a job (see _on_sigterm)
+
+
 def _on_sigterm(signum, frame):
+    if not _running:  # starting up or between jobs: nothing to unwind, nothing to print
+        os._exit(128 + signum)
     raise _Abandoned(128 + signum)
 
 
 def _local_job(job: Job) -> dict:
+    global _running
     try:
-        return run_job(job)
+        try:
+            _running = True
+            return run_job(job)
+        finally:
+            _running = False
     except _Abandoned as exc:
         os._exit(exc.code)
 
