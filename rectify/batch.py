@@ -1114,13 +1114,10 @@ class _LocalRunner:
         self._managers: list = []  # of pools shut down without waiting: joined by close()
         self._alive = None  # (reader, writer): the workers' sign of this process's life
         self.broken = False
-        # if nobody has: SIGINT ignored from its start. Now, before the batch takes
-        # Ctrl-C: the start ignores SIGINT for an instant, which would lose one.
-        start_fork_server()
 
     def _new(self) -> cf.ProcessPoolExecutor:
         if self._executor is not None:  # a restart: the fork server may have died too
-            start_fork_server()
+            start_fork_server()  # (the first one is started by run_batch)
         if self._alive is None:  # only this process writes to it: see _watch_coordinator
             self._alive = self._context.Pipe(duplex=False)
         return cf.ProcessPoolExecutor(self.workers, mp_context=self._context,
@@ -1529,6 +1526,10 @@ def run_batch(plan: BatchPlan, *, workers: int | None = None, scheduler: str | N
         runner = _DaskRunner(scheduler)
     else:
         runner = _LocalRunner(max(1, min(workers or default_workers(), len(plan.jobs))))
+        if plan.jobs:
+            # if nobody has: SIGINT ignored from its start. Now, before the batch takes
+            # Ctrl-C: the start ignores SIGINT for an instant, which would lose one.
+            start_fork_server()
     try:
         plan.output_dir.mkdir(parents=True, exist_ok=True)
         remove_leftovers(plan.summary_path)  # of a batch killed while writing it

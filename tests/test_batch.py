@@ -740,6 +740,42 @@ def test_killed_worker_fails_no_image(tmp_path):
     assert all((out / f"img{i:02d}.png").read_bytes() == reference for i in range(16))
 
 
+def test_quick_second_ctrl_c_prints_no_traceback(tmp_path):
+    """Two Ctrl-Cs in quick succession, early in the run while jobs wait for the workers
+    to start: the abandon path stops cleanly, with one error line and code 130."""
+    pts = slow_folder(tmp_path, 16)
+    src, out = tmp_path / "in", tmp_path / "out"
+    cmd = [*CLI, "batch", str(src), "-o", str(out), "--points", str(pts), "--size", "2000",
+           "--workers", "2"]
+    for attempt in range(6):
+        shutil.rmtree(out, ignore_errors=True)
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                text=True, start_new_session=True)
+        deadline = time.monotonic() + 30
+        while not (out / SUMMARY_NAME).exists():
+            assert proc.poll() is None, proc.communicate()
+            assert time.monotonic() < deadline
+            time.sleep(0.001)
+        os.killpg(proc.pid, signal.SIGINT)
+        time.sleep(0.01 * (attempt % 3))
+        os.killpg(proc.pid, signal.SIGINT)
+        try:
+            stdout, stderr = proc.communicate(timeout=30)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.communicate()
+            pytest.fail(f"attempt {attempt}: the batch hung after two Ctrl-Cs")
+        assert proc.returncode == 130, (attempt, stderr)
+        assert "Traceback" not in stderr and "Exception in thread" not in stderr, stderr
+        errors = [ln for ln in stderr.splitlines() if ln.startswith("error:")]
+        assert len(errors) == 1 and errors[0].startswith("error: interrupted: "), stderr
+        doc = summary_of(out)
+        assert set(by_input(doc)) == {f"img{i:02d}.png" for i in range(16)}
+        done = {k for k, e in by_input(doc).items() if e["status"] == "done"}
+        assert files_under(out) - done <= {SUMMARY_NAME} | {
+            k for k, e in by_input(doc).items() if e["status"] == "interrupted"}
+
+
 # --- names and folders --------------------------------------------------------------------
 
 
@@ -831,43 +867,7 @@ def test_names_that_are_not_utf8(tmp_path):
     assert entries[f"sub/{NOT_UTF8}.png"]["status"] == "skipped"
 
 
-def test_quick_second_ctrl_c_prints_no_traceback(tmp_path):
-    """Two Ctrl-Cs in quick succession, early in the run while jobs wait for the workers
-    to start: the abandon path stops cleanly, with one error line and code 130."""
-    pts = slow_folder(tmp_path, 16)
-    src, out = tmp_path / "in", tmp_path / "out"
-    cmd = [*CLI, "batch", str(src), "-o", str(out), "--points", str(pts), "--size", "2000",
-           "--workers", "2"]
-    for attempt in range(6):
-        shutil.rmtree(out, ignore_errors=True)
-        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                text=True, start_new_session=True)
-        deadline = time.monotonic() + 30
-        while not (out / SUMMARY_NAME).exists():
-            assert proc.poll() is None, proc.communicate()
-            assert time.monotonic() < deadline
-            time.sleep(0.001)
-        os.killpg(proc.pid, signal.SIGINT)
-        time.sleep(0.01 * (attempt % 3))
-        os.killpg(proc.pid, signal.SIGINT)
-        try:
-            stdout, stderr = proc.communicate(timeout=30)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.communicate()
-            pytest.fail(f"attempt {attempt}: the batch hung after two Ctrl-Cs")
-        assert proc.returncode == 130, (attempt, stderr)
-        assert "Traceback" not in stderr and "Exception in thread" not in stderr, stderr
-        errors = [ln for ln in stderr.splitlines() if ln.startswith("error:")]
-        assert len(errors) == 1 and errors[0].startswith("error: interrupted: "), stderr
-        doc = summary_of(out)
-        assert set(by_input(doc)) == {f"img{i:02d}.png" for i in range(16)}
-        done = {k for k, e in by_input(doc).items() if e["status"] == "done"}
-        assert files_under(out) - done <= {SUMMARY_NAME} | {
-            k for k, e in by_input(doc).items() if e["status"] == "interrupted"}
-
-
-# --- resume after crashes and narrowed or forced reruns ------------------------------------
+# --- resume after crashes, failures and narrowed or forced reruns --------------------
 
 
 def test_resume_redoes_a_deleted_output_beside_its_own_world_file(tmp_path, runner):
