@@ -91,6 +91,17 @@ def facade_scene() -> PlaneScene:
 
 
 @pytest.fixture
+def good(tmp_path, facade_scene):
+    """The façade scene as files: ``(image, points, object points, image points)``, the
+    image a PNG and six control points in a CSV."""
+    img = tmp_path / "f.png"
+    cv2.imwrite(str(img), facade_scene.image)
+    obj, im = facade_scene.control_points(6)
+    pts = write_csv(tmp_path / "f.csv", obj, im)
+    return img, pts, obj, im
+
+
+@pytest.fixture
 def runner() -> CliRunner:
     return CliRunner()
 

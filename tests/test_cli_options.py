@@ -4,24 +4,14 @@ work, for every command that takes them."""
 
 from __future__ import annotations
 
-import cv2
 import pytest
 import typer
-from conftest import invoke, write_csv
+from conftest import invoke
 
 import rectify.cli.ortho  # noqa: F401  (registers the commands)
 import rectify.cli.verticals  # noqa: F401
 import rectify.cli.warp  # noqa: F401
 from rectify.cli import options as opt
-
-
-@pytest.fixture
-def good(tmp_path, facade_scene):
-    img = tmp_path / "f.png"
-    cv2.imwrite(str(img), facade_scene.image)
-    obj, im = facade_scene.control_points(6)
-    pts = write_csv(tmp_path / "f.csv", obj, im)
-    return img, pts
 
 
 def usage_error(runner, tmp_path, args, option):
@@ -67,12 +57,12 @@ GRID = [
 
 @pytest.mark.parametrize(("args", "option"), SHARED + GRID)
 def test_warp_refuses_bad_option_values(tmp_path, runner, good, args, option):
-    img, pts = good
+    img, pts, *_ = good
     usage_error(runner, tmp_path, ["warp", img, pts, "-o", tmp_path / "o.jpg", *args], option)
 
 
 def test_warp_usage_error_texts(tmp_path, runner, good):
-    img, pts = good
+    img, pts, *_ = good
     base = ["warp", img, pts, "-o", tmp_path / "o.png"]
     assert usage_error(runner, tmp_path, [*base, "--interp", "bicubic"], "--interp") \
         .startswith("error: Invalid value for --interp: expected one of nearest, linear, "
@@ -87,14 +77,14 @@ def test_warp_usage_error_texts(tmp_path, runner, good):
 
 @pytest.mark.parametrize(("args", "option"), SHARED + GRID)
 def test_ortho_refuses_bad_option_values(tmp_path, runner, good, args, option):
-    img, pts = good  # 2D points: the options are refused before the points are read
+    img, pts, *_ = good  # 2D points: the options are refused before the points are read
     usage_error(runner, tmp_path, ["ortho", img, pts, "-o", tmp_path / "o.jpg", "--plane",
                                    "y=0", *args], option)
 
 
 @pytest.mark.parametrize(("args", "option"), SHARED)
 def test_verticals_refuses_bad_shared_option_values(tmp_path, runner, good, args, option):
-    img, _ = good
+    img, *_ = good
     usage_error(runner, tmp_path, ["verticals", img, "-o", tmp_path / "o.jpg", "--tilt", "10",
                                    "--focal-px", "700", *args], option)
 

@@ -306,15 +306,6 @@ def _bad(runner, tmp_path, args, match, code=1):
     assert set(tmp_path.iterdir()) == before, "an output file appeared"
 
 
-@pytest.fixture
-def good(tmp_path, facade_scene):
-    img = tmp_path / "f.png"
-    cv2.imwrite(str(img), facade_scene.image)
-    obj, im = facade_scene.control_points(6)
-    pts = write_csv(tmp_path / "f.csv", obj, im)
-    return img, pts, obj, im
-
-
 def test_missing_image(tmp_path, runner, good):
     _, pts, _, _ = good
     _bad(runner, tmp_path, ["warp", tmp_path / "nope.jpg", pts, "-o", tmp_path / "o.png"],
