@@ -330,6 +330,14 @@ def check_output(image_path: str | os.PathLike, out: str | os.PathLike | None,
     if out is not None:
         written, stale = georeference_files(out, options, crs)
         outputs = [Path(out), *written]
+        # the input's own world file and .prj (``scan.jpg`` → ``scan.prj`` for ``-o
+        # scan.png``, ``a.tif`` → ``a.tfw`` for ``-o a.tiff``) are neither replaced nor removed
+        own = {raster.world_file_path(image_path).resolve(),
+               image_path.with_suffix(".prj").resolve()}
+        for path in (*written, *stale):
+            if path.exists() and path.resolve() in own:
+                raise OutputError(f"{path}: belongs to the input {image_path} and would also "
+                                  f"georeference {out}; choose another output name")
     outputs += [Path(p) for p in extras if p is not None]
     check_distinct([image_path, *inputs], outputs + stale)
     for path in outputs:

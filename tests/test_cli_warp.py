@@ -579,6 +579,21 @@ def test_a_stale_world_file_is_refused_without_overwrite(tmp_path, runner):
     assert (tmp_path / "o.pgw").read_text().startswith("9")
 
 
+def test_the_inputs_own_world_file_and_prj_are_left_alone(tmp_path, runner):
+    """``-o m.tiff`` from ``m.tif``: the source's ``m.prj`` and ``m.tfw`` would be the
+    output's too; refused, with or without --overwrite, and both kept."""
+    img, pts = _georeferenced_scene(tmp_path, None)  # m.png
+    source = tmp_path / "m.tif"
+    cv2.imwrite(str(source), cv2.imread(str(img)))
+    (tmp_path / "m.prj").write_text("PROJCS[\"source\"]\n")
+    (tmp_path / "m.tfw").write_text("1\n0\n0\n-1\n0\n0\n")
+    for extra in ([], ["--overwrite"], ["--world-file", "--overwrite"]):
+        _bad(runner, tmp_path, ["warp", source, pts, "-o", tmp_path / "m.tiff", *extra],
+             "belongs to the input")
+    assert (tmp_path / "m.prj").read_text().startswith("PROJCS")
+    assert (tmp_path / "m.tfw").is_file()
+
+
 def test_an_extent_the_image_does_not_reach_is_refused(tmp_path, runner):
     """An --extent beside the footprint (a slip in the numbers or the units) would give a
     background-only image: refused with the footprint's bounds, nothing written; one
