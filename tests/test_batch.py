@@ -935,6 +935,13 @@ def crashed_batch(tmp_path: Path, existing: set[str]):
     return cmd, pts, helpers
 
 
+def _alive(p: psutil.Process) -> bool:
+    try:
+        return p.is_running() and p.status() != psutil.STATUS_ZOMBIE
+    except psutil.NoSuchProcess:
+        return False
+
+
 def test_resume_after_the_coordinator_was_killed(tmp_path):
     """Killed outright, the coordinator leaves outputs whose records still say pending.
     Its workers stop (nobody would record what they write), and --resume redoes those
@@ -946,7 +953,7 @@ def test_resume_after_the_coordinator_was_killed(tmp_path):
     cmd, pts, helpers = crashed_batch(tmp_path, {"img15.png"})
     try:
         deadline = time.monotonic() + 10
-        while any(p.is_running() and p.status() != psutil.STATUS_ZOMBIE for p in helpers):
+        while any(_alive(p) for p in helpers):
             assert time.monotonic() < deadline, "processes outlived the killed batch"
             time.sleep(0.05)
     finally:
@@ -956,10 +963,13 @@ def test_resume_after_the_coordinator_was_killed(tmp_path):
     doc = summary_of(out)
     written = {n for n in files_under(out) if n.startswith("img")} - {"img15.png"}
     statuses = by_input(doc)
-    assert written and all(statuses[n]["status"] == "pending" for n in written)
+    # written after the last summary (pending, owned), or just before the kill (done:
+    # on a slow machine the first output can come a second after the first summary)
+    assert written and all(statuses[n]["status"] == "done" or (
+        statuses[n]["status"] == "pending" and statuses[n].get("owned") is True)
+        for n in written)
     assert statuses["img15.png"]["status"] == "pending"
     assert "owned" not in statuses["img15.png"]
-    assert all(statuses[n].get("owned") is True for n in written)
 
     r = subprocess.run([*cmd, "--resume", "--quiet"], capture_output=True, text=True,
                        timeout=120)
@@ -969,7 +979,7 @@ def test_resume_after_the_coordinator_was_killed(tmp_path):
     assert entries["img15.png"]["status"] == "failed"
     assert "exists already" in entries["img15.png"]["error"]
     assert (out / "img15.png").read_bytes() == b"someone else's file"
-    assert {k for k, e in entries.items() if e["status"] == "done"} == {
+    assert {k for k, e in entries.items() if e["status"] in ("done", "skipped")} == {
         f"img{i:02d}.png" for i in range(15)}
     want = tmp_path / "want.png"
     rectify_file(tmp_path / "in" / "img00.png", pts, want, size=(2000, None))
