@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import math
+import signal
 import sys
+import threading
 from pathlib import Path
 from typing import Annotated
 
@@ -145,6 +147,9 @@ def batch_cli(
             exc.reason, param_hint=["--" + name.replace("_", "-") for name in exc.names]
         ) from None
     except BatchInterrupted as stop:
+        # stopped and summarised: a further Ctrl-C must not cut the report short
+        if threading.current_thread() is threading.main_thread():
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
         display.table(stop.result)
         done = stop.result.counts["done"] + stop.result.counts["skipped"]
         typer.echo(f"error: interrupted: {done} of {len(stop.result.entries)} images "
