@@ -59,11 +59,8 @@ def test_skimage_text_example(tmp_path, runner):
     assert psnr(got, ref) >= 33
 
 
-def test_default_grid_keeps_source_sampling(tmp_path, runner, facade_scene):
-    img = tmp_path / "facade.png"
-    cv2.imwrite(str(img), facade_scene.image)
-    obj, im = facade_scene.control_points(6)
-    pts = write_csv(tmp_path / "f.csv", obj, im)
+def test_default_grid_keeps_source_sampling(tmp_path, runner, good):
+    img, pts, obj, _ = good
     report = tmp_path / "report.json"
     out = tmp_path / "out.png"
     r = invoke(runner, "warp", img, pts, "-o", out, "--report", report)
@@ -141,18 +138,27 @@ def test_sixteen_bit_and_alpha(tmp_path, runner, facade_scene):
     assert got[0, 0, 3] == 0 and got[got.shape[0] // 2, got.shape[1] // 2, 3] == 65535
 
 
+def save_turned_jpeg(path, upright, orientation: int | None = 6):
+    """``upright`` stored turned 90° counter-clockwise as a JPEG, tagged with the EXIF
+    ``orientation`` (6: shown after a 90° clockwise turn, upright again); None: untagged."""
+    from PIL import Image
+
+    stored = np.ascontiguousarray(np.rot90(upright, k=1))
+    pil = Image.fromarray(cv2.cvtColor(stored, cv2.COLOR_BGR2RGB))
+    if orientation is None:
+        pil.save(path, quality=98)
+        return
+    exif = Image.Exif()
+    exif[0x0112] = orientation
+    pil.save(path, quality=98, exif=exif)
+
+
 def test_exif_orientation_6(tmp_path, runner, facade_scene):
     """A JPEG stored rotated with EXIF orientation 6: the control points refer to the
     image as shown, so the result equals that of the upright file."""
-    from PIL import Image
-
     upright = facade_scene.image
-    stored = np.ascontiguousarray(np.rot90(upright, k=1))  # shown after a 90° cw turn
-    pil = Image.fromarray(cv2.cvtColor(stored, cv2.COLOR_BGR2RGB))
-    exif = Image.Exif()
-    exif[0x0112] = 6
     rotated = tmp_path / "rot.jpg"
-    pil.save(rotated, quality=98, exif=exif)
+    save_turned_jpeg(rotated, upright)
     plain = tmp_path / "plain.png"
     cv2.imwrite(str(plain), upright)
     obj, im = facade_scene.control_points(6)
@@ -172,16 +178,10 @@ def test_exif_orientation_6(tmp_path, runner, facade_scene):
 def test_qgis_points_refer_to_the_stored_pixels(tmp_path, runner, facade_scene):
     """QGIS reads images through GDAL, which does not apply the EXIF orientation: the
     pixel coordinates of a .points file are those of the stored image, whatever the tag."""
-    from PIL import Image
-
     upright = facade_scene.image
-    stored = np.ascontiguousarray(np.rot90(upright, k=1))  # shown after a 90° cw turn
-    pil = Image.fromarray(cv2.cvtColor(stored, cv2.COLOR_BGR2RGB))
-    exif = Image.Exif()
-    exif[0x0112] = 6
     tagged, plain = tmp_path / "tagged.jpg", tmp_path / "plain.jpg"
-    pil.save(tagged, quality=98, exif=exif)
-    pil.save(plain, quality=98)
+    save_turned_jpeg(tagged, upright)
+    save_turned_jpeg(plain, upright, None)
     obj, im = facade_scene.control_points(6)
     w = upright.shape[1]
     stored_im = np.column_stack([im[:, 1], w - 1 - im[:, 0]])  # (col, row) in `stored`
@@ -199,11 +199,8 @@ def test_qgis_points_refer_to_the_stored_pixels(tmp_path, runner, facade_scene):
     assert psnr(cv2.imread(str(b))[5:-5, 5:-5], cv2.imread(str(c))[5:-5, 5:-5]) > 30
 
 
-def test_very_wide_output(tmp_path, runner, facade_scene):
-    img = tmp_path / "f.png"
-    cv2.imwrite(str(img), facade_scene.image)
-    obj, im = facade_scene.control_points(6)
-    pts = write_csv(tmp_path / "f.csv", obj, im)
+def test_very_wide_output(tmp_path, runner, good):
+    img, pts, *_ = good
     out = tmp_path / "wide.png"
     r = invoke(runner, "warp", img, pts, "-o", out, "--size", "40000",
                "--extent", "0,1.9,6,2.0")
@@ -407,13 +404,10 @@ def test_console_script_no_traceback(tmp_path, good):
     assert p.returncode == 1 and "Traceback" in p.stderr
 
 
-def test_extent_image_is_the_source_footprint(tmp_path, runner, facade_scene):
+def test_extent_image_is_the_source_footprint(tmp_path, runner, facade_scene, good):
     """``--extent image``: the box of the image border (pixel edges) mapped back to the
     object plane through the true homography."""
-    img = tmp_path / "f.png"
-    cv2.imwrite(str(img), facade_scene.image)
-    obj, im = facade_scene.control_points(6)
-    pts = write_csv(tmp_path / "f.csv", obj, im)
+    img, pts, *_ = good
     report = tmp_path / "r.json"
     r = invoke(runner, "warp", img, pts, "-o", tmp_path / "o.png", "--extent", "image",
                "--resolution", "0.02", "--report", report)
