@@ -16,11 +16,46 @@ import stat
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 
-from rectify.errors import OutputError
+from rectify.errors import InputError, OutputError
 
 _TMP = ".rectify-tmp."
 _ALPHABET = "abcdefghijklmnopqrstuvwxyz0123456789_"
 _random = random.SystemRandom()
+
+
+#: Largest text input (control points, sidecars, world files) read into memory, in bytes.
+MAX_TEXT_BYTES = 64 << 20
+
+
+def check_regular_file(path: str | os.PathLike, what: str, *,
+                       max_bytes: int | None = None) -> int:
+    """Refuse ``path`` unless it is a regular file (after links) of at most ``max_bytes``.
+
+    A FIFO, a device (``/dev/zero``), a socket or a folder would block a read, or never
+    end it; they are refused before anything is read. ``what`` names the file's role in
+    the message ("control-point file", "image"). Returns the size in bytes.
+
+    Raises
+    ------
+    InputError
+        No such file, not a regular file, or larger than ``max_bytes``.
+    """
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        raise InputError(f"{os.fsdecode(path)}: no such {what}") from None
+    except OSError as exc:
+        raise InputError(f"{os.fsdecode(path)}: cannot read the {what}: "
+                         f"{exc.strerror}") from None
+    if not stat.S_ISREG(st.st_mode):
+        kind = ("a folder" if stat.S_ISDIR(st.st_mode) else "a FIFO" if stat.S_ISFIFO(
+            st.st_mode) else "a device" if stat.S_ISCHR(st.st_mode) or stat.S_ISBLK(
+            st.st_mode) else "a socket" if stat.S_ISSOCK(st.st_mode) else "not a file")
+        raise InputError(f"{os.fsdecode(path)}: is {kind}, expected a regular {what}")
+    if max_bytes is not None and st.st_size > max_bytes:
+        raise InputError(f"{os.fsdecode(path)}: {st.st_size / 2**20:.1f} MiB is larger than "
+                         f"a {what} may be ({max_bytes / 2**20:g} MiB)")
+    return st.st_size
 
 
 def check_writable(path: str | os.PathLike, overwrite: bool = False) -> Path:

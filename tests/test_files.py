@@ -78,3 +78,25 @@ def test_outputs_distinct_from_inputs_and_each_other(tmp_path):
         check_distinct([img], [tmp_path / "sub" / ".." / "a.jpg"])
     with pytest.raises(OutputError, match=r"o\.png: is given for two outputs"):
         check_distinct([img], [tmp_path / "o.png", tmp_path / "o.png"])
+
+
+def test_check_regular_file_refuses_what_a_read_could_not_finish(tmp_path):
+    from rectify.errors import InputError
+    from rectify.files import check_regular_file
+
+    ok = tmp_path / "pts.csv"
+    ok.write_text("col,row,x,y\n")
+    assert check_regular_file(ok, "control-point file") == 12
+    with pytest.raises(InputError, match=r"pts\.csv: 0\.0 MiB is larger than a "
+                                         r"control-point file may be"):
+        check_regular_file(ok, "control-point file", max_bytes=10)
+    fifo = tmp_path / "pipe.csv"
+    os.mkfifo(fifo)
+    with pytest.raises(InputError, match=r"pipe\.csv: is a FIFO, expected a regular image"):
+        check_regular_file(fifo, "image")  # returns at once: a read would block
+    with pytest.raises(InputError, match=r"is a device, expected a regular control-point"):
+        check_regular_file("/dev/zero", "control-point file")
+    with pytest.raises(InputError, match=r"is a folder"):
+        check_regular_file(tmp_path, "image")
+    with pytest.raises(InputError, match=r"nope\.csv: no such control-point file"):
+        check_regular_file(tmp_path / "nope.csv", "control-point file")
