@@ -23,6 +23,11 @@ also those of other ``forkserver`` pools of the same process (the start method
 ``ProcessPoolExecutor`` uses by default from Python 3.14 on Linux): a Ctrl-C interrupts
 their caller, not the tasks running in them.
 
+The fork server listens on a Unix socket in multiprocessing's temporary folder, made in
+the system's temporary folder: a ``TMPDIR`` too long for a socket address (108 bytes on
+Linux) would make every pool fail ("AF_UNIX path too long"). That folder is then made in
+the first short writable one of ``/tmp``, ``/var/tmp`` and ``/dev/shm`` instead.
+
 This module imports only the standard library.
 """
 
@@ -30,13 +35,42 @@ from __future__ import annotations
 
 import multiprocessing
 import multiprocessing.context
+import multiprocessing.util
+import os
 import signal
+import tempfile
 import threading
 
 __all__ = ["PRELOAD", "pool_context", "start_fork_server"]
 
 #: The module the fork server imports before it forks workers.
 PRELOAD = "rectify.batch"
+
+#: Bytes of a Unix socket address (``sun_path``), less its final NUL.
+_SOCKET_PATH_MAX = 107
+#: What multiprocessing adds to the system's temporary folder for its socket: the folder
+#: ``/pymp-XXXXXXXX`` and the name ``/listener-XXXXXXXX``, with some margin.
+_SOCKET_NAME_LENGTH = 40
+_SHORT_TEMP_DIRS = ("/tmp", "/var/tmp", "/dev/shm")
+
+
+def _short_socket_folder() -> None:
+    """Make multiprocessing's temporary folder in a short folder where the system's one
+    is too long for the fork server's socket (see the module notes)."""
+    base = tempfile.gettempdir()
+    if len(os.fsencode(base)) + _SOCKET_NAME_LENGTH <= _SOCKET_PATH_MAX:
+        return
+    for folder in _SHORT_TEMP_DIRS:
+        if os.path.isdir(folder) and os.access(folder, os.W_OK | os.X_OK):
+            break
+    else:
+        return  # nowhere shorter: the pool reports the OS's error
+    saved = tempfile.tempdir
+    tempfile.tempdir = folder
+    try:  # made once per process, then reused by every socket of multiprocessing
+        multiprocessing.util.get_temp_dir()
+    finally:
+        tempfile.tempdir = saved
 
 
 def pool_context() -> multiprocessing.context.BaseContext:
@@ -47,6 +81,7 @@ def pool_context() -> multiprocessing.context.BaseContext:
         return multiprocessing.get_context("spawn")
     context = multiprocessing.get_context("forkserver")
     context.set_forkserver_preload([PRELOAD])
+    _short_socket_folder()
     return context
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import multiprocessing
 import subprocess
 import sys
@@ -132,3 +133,18 @@ print("caught", len(caught))
     r = python("-c", script, start_new_session=True)
     assert r.stdout.split() == ["caught", "1"]  # the caller's own handler still ran
     assert "Traceback" not in r.stderr and "KeyboardInterrupt" not in r.stderr, r.stderr
+
+
+@needs_fork_server
+def test_a_temporary_folder_too_long_for_a_socket_still_runs_workers(tmp_path):
+    long_tmp = tmp_path / ("t" * max(1, 150 - len(str(tmp_path))))
+    long_tmp.mkdir()
+    assert len(str(long_tmp)) >= 150  # far past a socket address's 107 bytes
+    script = (
+        "import concurrent.futures as cf, os\n"
+        "from rectify.workers import pool_context\n"
+        "with cf.ProcessPoolExecutor(1, mp_context=pool_context()) as pool:\n"
+        "    print(pool.submit(os.getppid).result() != os.getpid())\n"
+    )
+    r = python("-c", script, env={**os.environ, "TMPDIR": str(long_tmp)})
+    assert r.stdout.strip() == "True"  # forked from the fork server, not this process
