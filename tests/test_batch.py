@@ -563,7 +563,8 @@ def test_verticals_mode(tmp_path, runner):
     assert entries["k1.png"]["verticals"]["mode"] == "manual"
 
 
-def test_progress_bar_on_a_terminal(tmp_path):
+@pytest.mark.parametrize("columns", [40, 120])
+def test_progress_bar_on_a_terminal(tmp_path, columns):
     import pty
 
     src = tmp_path / "in"
@@ -573,7 +574,8 @@ def test_progress_bar_on_a_terminal(tmp_path):
     leader, follower = pty.openpty()
     proc = subprocess.Popen([*CLI, "batch", str(src), "-o", str(tmp_path / "out"),
                              "--resolution", RES, "--workers", "1"],
-                            stdout=subprocess.PIPE, stderr=follower, text=True)
+                            stdout=subprocess.PIPE, stderr=follower, text=True,
+                            env={**os.environ, "COLUMNS": str(columns)})
     os.close(follower)
     stdout, _ = proc.communicate(timeout=60)
     screen = b""
@@ -589,6 +591,7 @@ def test_progress_bar_on_a_terminal(tmp_path):
     text = screen.decode("utf-8", "replace")
     assert proc.returncode == 1
     assert "4/4" in text and "1 failed" in text  # count and failures on the bar
+    assert ("ETA" in text) == (columns >= 100)  # rate and times where they fit
     assert "[1/4]" not in text  # a bar, not the plain lines
     assert "error: 1 of 4 images failed" in text
     assert "lone.png" in stdout

@@ -187,6 +187,10 @@ def _shown(text) -> str:
         return text.encode("utf-8", "backslashreplace").decode("utf-8")
 
 
+#: Terminal columns from which the bar shows its rate, elapsed time and ETA too.
+_WIDE_BAR = 100
+
+
 def _stopping(n: int) -> str:
     return (f"stopping: finishing {n} image{'s' if n != 1 else ''} already handed to the "
             "workers (Ctrl-C again to abandon them)")
@@ -230,13 +234,15 @@ class _Display:
                 TimeRemainingColumn,
             )
 
-            self._bar = Progress(
-                TextColumn("rectify batch"), BarColumn(), MofNCompleteColumn(),
-                TextColumn("{task.fields[rate]}"), TimeElapsedColumn(),
-                TextColumn("ETA"), TimeRemainingColumn(),
-                TextColumn("[red]{task.fields[failed]}"),
-                console=Console(stderr=True), transient=False,
-            )
+            console = Console(stderr=True)
+            count, failed = MofNCompleteColumn(), TextColumn("[red]{task.fields[failed]}")
+            if console.width >= _WIDE_BAR:
+                columns = (TextColumn("rectify batch"), BarColumn(), count,
+                           TextColumn("{task.fields[rate]}"), TimeElapsedColumn(),
+                           TextColumn("ETA"), TimeRemainingColumn(), failed)
+            else:  # a narrow terminal: the count and the failures still fit on one line
+                columns = (BarColumn(bar_width=max(4, console.width - 24)), count, failed)
+            self._bar = Progress(*columns, console=console, transient=False)
             self._bar.start()
 
     def update(self, event) -> None:
