@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
+import os
 import re
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -13,6 +16,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from rectify import files, points
 from rectify.errors import FileFormatError, InputError, OutputError
 from rectify.points import SUFFIXES, ControlPoints, read, write
 
@@ -594,12 +598,142 @@ def test_extension_is_case_insensitive(tmp_path):
 
 
 def test_unreadable_files(tmp_path):
-    with pytest.raises(InputError, match=r"missing\.csv: cannot read control points"):
+    with pytest.raises(InputError, match=r"missing\.csv: no such control-point file$"):
         read(tmp_path / "missing.csv")
     latin1 = tmp_path / "latin1.csv"
-    latin1.write_bytes("name,col,row,x,y\nMünster,1,2,3,4\n".encode("latin-1"))
-    with pytest.raises(FileFormatError, match=r"latin1\.csv: not UTF-8 text"):
+    latin1.write_bytes("name,col,row,x,y\r\nMünster,1,2,3,4\n".encode("latin-1"))
+    with pytest.raises(
+        FileFormatError,
+        match=r"latin1\.csv, line 2: not UTF-8 text \(invalid start byte at byte 19\), "
+        r"expected UTF-8 \(a Latin-1 or Windows-1252 export\? save the file as UTF-8\)$",
+    ):
         read(latin1)
+
+
+@pytest.mark.parametrize(
+    ("data", "message"),
+    [
+        (
+            b"\xef\xbb\xbfname,col,row,x,y\nA\xff,1,2,3,4\n",
+            r", line 2: not UTF-8 text \(invalid start byte at byte 21\)",
+        ),
+        (
+            "col,row,x,y\n1,2,3,4\n".encode("utf-16"),
+            ", line 1: starts with a UTF-16 byte-order mark, expected UTF-8 text",
+        ),
+        (
+            "col,row,x,y\n1,2,3,4\n".encode("utf-16-le"),
+            r", line 1: a NUL byte at byte 1, expected UTF-8 text \(UTF-16 text\?",
+        ),
+        (b"col,row,x,y\r1,2,3,4\r5,6\x00,7,8\r", ", line 3: a NUL byte at byte 23"),
+    ],
+)
+def test_text_that_is_not_utf8_names_the_line(tmp_path, data, message):
+    path = tmp_path / "enc.csv"
+    path.write_bytes(data)
+    with pytest.raises(FileFormatError, match="^" + re.escape(str(path)) + message):
+        read(path)
+
+
+def test_a_second_byte_order_mark_is_dropped(tmp_path):
+    path = tmp_path / "twice.csv"
+    path.write_bytes(b"\xef\xbb\xbf\xef\xbb\xbfcol,row,x,y\n1,2,3,4\n")
+    np.testing.assert_array_equal(read(path).image, [[1.0, 2.0]])
+
+
+def _read_soon(path: Path):
+    """``read(path)``, failing the test if it blocks (on a FIFO) instead of returning."""
+    outcome: dict[str, object] = {}
+
+    def target():
+        try:
+            outcome["points"] = read(path)
+        except BaseException as e:  # handed to the test's thread
+            outcome["error"] = e
+
+    thread = threading.Thread(target=target, daemon=True)
+    thread.start()
+    thread.join(10)
+    if thread.is_alive():
+        with contextlib.suppress(OSError):  # a writer ends the blocked open and read
+            os.close(os.open(path, os.O_WRONLY | os.O_NONBLOCK))
+        thread.join(10)
+        pytest.fail(f"read({path.name}) blocked")
+    if "error" in outcome:
+        raise outcome["error"]
+    return outcome["points"]
+
+
+@pytest.mark.parametrize("suffix", SUFFIXES)
+def test_only_regular_files_are_read(tmp_path, suffix):
+    device = tmp_path / f"zero{suffix}"
+    device.symlink_to("/dev/zero")  # would be read for ever
+    with pytest.raises(
+        InputError, match=re.escape(f"{device}: is a device, expected a regular control-point file")
+    ):
+        read(device)
+    fifo = tmp_path / f"pipe{suffix}"
+    os.mkfifo(fifo)  # would block the read until a writer came
+    with pytest.raises(InputError, match=re.escape(f"{fifo}: is a FIFO, expected a regular")):
+        _read_soon(fifo)
+    folder = tmp_path / f"folder{suffix}"
+    folder.mkdir()
+    with pytest.raises(InputError, match=re.escape(f"{folder}: is a folder, expected a regular")):
+        read(folder)
+
+
+@pytest.mark.parametrize("suffix", SUFFIXES)
+def test_files_over_the_size_limit_are_refused_before_reading(tmp_path, monkeypatch, suffix):
+    path = write(_sample(), tmp_path / f"big{suffix}")
+    monkeypatch.setattr(points, "MAX_TEXT_BYTES", path.stat().st_size - 1)
+    with pytest.raises(
+        InputError, match=re.escape(str(path)) + r": 0\.0 MiB is larger than a control-point "
+        r"file may be \(.* MiB\)$"
+    ):
+        read(path)
+    monkeypatch.setattr(points, "MAX_TEXT_BYTES", path.stat().st_size)
+    assert read(path).n == _sample().n
+
+
+def test_a_file_that_grows_after_the_check_is_read_no_further_than_the_limit(
+    tmp_path, monkeypatch
+):
+    path = write(_sample(), tmp_path / "growing.csv")
+    limit = path.stat().st_size + 5
+    checked = []
+
+    def check_then_grow(p, what, *, max_bytes):
+        size = files.check_regular_file(p, what, max_bytes=max_bytes)
+        checked.append((Path(p), what, max_bytes))
+        with open(p, "a") as f:  # another program appends after the size was checked
+            f.write("0,0,0,0,1\n" * 10)
+        return size
+
+    monkeypatch.setattr(points, "MAX_TEXT_BYTES", limit)
+    monkeypatch.setattr(points, "check_regular_file", check_then_grow)
+    with pytest.raises(
+        InputError, match=re.escape(f"{path}: more than {limit / 2**20:g} MiB, larger than a "
+                                    "control-point file may be")
+    ):
+        read(path)
+    assert checked == [(path, "control-point file", limit)]
+
+
+def test_a_fifo_put_in_place_after_the_check_is_refused_without_blocking(tmp_path, monkeypatch):
+    path = write(_sample(), tmp_path / "swapped.points")
+
+    def check_then_swap(p, what, *, max_bytes):
+        size = files.check_regular_file(p, what, max_bytes=max_bytes)
+        os.unlink(p)
+        os.mkfifo(p)
+        return size
+
+    monkeypatch.setattr(points, "check_regular_file", check_then_swap)
+    with pytest.raises(
+        InputError, match=re.escape(f"{path}: is no longer a regular file, expected a regular "
+                                    "control-point file")
+    ):
+        _read_soon(path)
 
 
 def test_write_does_not_replace_without_overwrite(tmp_path):
