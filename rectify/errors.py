@@ -5,11 +5,13 @@ Every error the library raises on purpose is a :class:`RectifyError`. It derives
 command line turns these (and only these) into one ``error: …`` line and exit code 1.
 
 Messages say what was expected and what was got, and name the file, line, point or value
-involved.
+involved. A file name that is not valid UTF-8 is shown with each such byte as ``\\xNN``
+(:func:`shown`), in messages and on the command line's streams alike.
 """
 
 from __future__ import annotations
 
+import codecs
 import os
 
 
@@ -41,6 +43,36 @@ class OutputError(RectifyError):
     """An output cannot be written: exists without overwrite, too large, unsupported format."""
 
 
+def _escape(char: str) -> str:
+    code = ord(char)
+    if 0xDC80 <= code <= 0xDCFF:  # a byte that is not UTF-8, as os.fsdecode carries it
+        return f"\\x{code - 0xDC00:02x}"
+    return f"\\u{code:04x}"
+
+
+def shown(text) -> str:
+    """``text`` (or a path) as it is printed: the bytes of a name that is not UTF-8, which
+    Python carries as surrogate escapes (``\\udce9``) that no stream can encode, as
+    ``\\xNN`` (``caf\\xe9.jpg``); any other lone surrogate as ``\\uNNNN``."""
+    text = os.fspath(text) if isinstance(text, os.PathLike) else str(text)
+    if not any("\ud800" <= c <= "\udfff" for c in text):
+        return text
+    return "".join(_escape(c) if "\ud800" <= c <= "\udfff" else c for c in text)
+
+
+def _shown_errors(exc: UnicodeError):
+    """Codec error handler ``"rectify.shown"``: what cannot be encoded, as :func:`shown`
+    writes it, e.g. for ``sys.stderr.reconfigure(errors="rectify.shown")``."""
+    if not isinstance(exc, UnicodeEncodeError):
+        raise exc
+    bad = exc.object[exc.start:exc.end]
+    return "".join(_escape(c) if "\ud800" <= c <= "\udfff" else
+                   c.encode("unicode_escape").decode("ascii") for c in bad), exc.end
+
+
+codecs.register_error("rectify.shown", _shown_errors)
+
+
 def error_text(exc: BaseException) -> str:
     """One line naming what went wrong, as the summary and the command line show it.
 
@@ -54,14 +86,14 @@ def error_text(exc: BaseException) -> str:
         A :class:`RectifyError`: the first line of its message (its class
         name if it has none). An ``OSError`` naming a file: ``FILE: STRERROR``, or
         ``FILE -> FILE2: STRERROR`` for a rename. Anything else: ``TYPE: first line``,
-        or ``TYPE`` alone.
+        or ``TYPE`` alone. Names that are not UTF-8 as :func:`shown` writes them.
     """
     text = str(exc).splitlines()[0] if str(exc) else ""
     if isinstance(exc, RectifyError):
-        return text or type(exc).__name__
+        return shown(text or type(exc).__name__)
     if isinstance(exc, OSError) and exc.filename is not None:
         where = os.fsdecode(exc.filename)
         if exc.filename2 is not None:
             where += f" -> {os.fsdecode(exc.filename2)}"
-        return f"{where}: {exc.strerror or text or type(exc).__name__}"
-    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+        return shown(f"{where}: {exc.strerror or text or type(exc).__name__}")
+    return shown(f"{type(exc).__name__}: {text}" if text else type(exc).__name__)

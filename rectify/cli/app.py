@@ -2,11 +2,13 @@
 
 Every error is one line on stderr starting ``error:``: library errors
 (:class:`rectify.errors.RectifyError`) and OS errors exit with code 1, usage errors
-(bad options, typer's checks) with code 2, Ctrl-C with 130, and anything unexpected is
-reported as an internal error (exit 1). Warnings of numpy and OpenCV are not printed. A
-traceback and warnings are shown only with ``--debug``. Commands import the library
-inside their functions so that ``rectify --help`` starts fast (see :mod:`rectify.cli`
-for plain help).
+(bad options, typer's checks) with code 2, Ctrl-C with 130, SIGTERM and SIGHUP with 143
+and 129 (:mod:`rectify.interrupts`: they unwind as Ctrl-C does, so no temporary file is
+left), and anything unexpected is reported as an internal error (exit 1). Warnings of
+numpy and OpenCV are not printed. A traceback and warnings are shown only with
+``--debug``. Names that are not UTF-8 are printed as :func:`rectify.errors.shown` writes
+them, on stdout and stderr alike. Commands import the library inside their functions so
+that ``rectify --help`` starts fast (see :mod:`rectify.cli` for plain help).
 """
 
 from __future__ import annotations
@@ -23,9 +25,25 @@ except ImportError:  # pragma: no cover - older typer uses click itself
     from click.exceptions import ClickException, NoArgsIsHelpError, UsageError
 
 from rectify import __version__
-from rectify.errors import RectifyError, error_text
+from rectify.errors import RectifyError, error_text, shown
+from rectify.interrupts import Terminated, raise_on_termination
 
 _state = {"debug": False}
+
+#: What ``error: not enough memory`` suggests, by command: only that command's options.
+_MEMORY_HINTS = {
+    "warp": " (try a coarser --resolution, a smaller --size or --extent)",
+    "ortho": " (try a coarser --resolution, a smaller --size or --extent)",
+    "verticals": " (try --crop, a smaller --aspect or a lower --max-pixels)",
+    "batch": " (try fewer --workers, or a coarser --resolution)",
+}
+
+
+def _interrupted(exc: BaseException) -> tuple[str, int]:
+    """The ``error:`` line and exit code of a Ctrl-C, SIGTERM or SIGHUP."""
+    if isinstance(exc, Terminated):
+        return f"error: terminated ({exc})", exc.exit_code
+    return "error: interrupted", 130
 
 
 class _Group(TyperGroup):
@@ -45,19 +63,20 @@ class _Group(TyperGroup):
             hint = ""
             if isinstance(exc, UsageError) and exc.ctx is not None:
                 hint = f" (see '{exc.ctx.command_path} --help')"
-            typer.echo(f"error: {exc.format_message()}{hint}", err=True)
+            typer.echo(f"error: {shown(exc.format_message())}{hint}", err=True)
             sys.exit(exc.exit_code)
-        except typer.Abort:
+        except typer.Abort as exc:  # click's form of a KeyboardInterrupt while parsing
             if not standalone_mode:
                 raise
-            typer.echo("error: interrupted", err=True)
-            sys.exit(130)
+            text, code = _interrupted(exc.__cause__ or exc.__context__ or exc)
+            typer.echo(text, err=True)
+            sys.exit(code)
         if standalone_mode:
             sys.exit(rv if isinstance(rv, int) else 0)
         return rv
 
     def invoke(self, ctx):
-        debug = "--debug" in sys.argv[1:] or _state["debug"]
+        debug = bool(ctx.params.get("debug")) or _state["debug"]  # parsed, not sys.argv
         with warnings.catch_warnings():
             if not debug:
                 warnings.simplefilter("ignore")
@@ -70,16 +89,17 @@ class _Group(TyperGroup):
                     raise
                 typer.echo(f"error: {error_text(exc)}", err=True)
                 ctx.exit(1)
-            except KeyboardInterrupt:
+            except KeyboardInterrupt as exc:
                 if _state["debug"]:
                     raise
-                typer.echo("error: interrupted", err=True)
-                ctx.exit(130)
+                text, code = _interrupted(exc)
+                typer.echo(text, err=True)
+                ctx.exit(code)
             except MemoryError:
                 if _state["debug"]:
                     raise
-                typer.echo("error: not enough memory for this job (try a coarser --resolution "
-                           "or a smaller --extent)", err=True)
+                hint = _MEMORY_HINTS.get(ctx.invoked_subcommand or "", "")
+                typer.echo(f"error: not enough memory for this job{hint}", err=True)
                 ctx.exit(1)
             except Exception as exc:  # a defect of rectify: still one line, no traceback
                 if _state["debug"]:
@@ -119,4 +139,8 @@ def _root(
 
 def main(argv: list[str] | None = None) -> None:
     """Entry point of the console script and of ``python -m rectify``."""
+    raise_on_termination()
+    for stream in (sys.stdout, sys.stderr):
+        if hasattr(stream, "reconfigure"):  # a name that is not UTF-8 never fails a print
+            stream.reconfigure(errors="rectify.shown")
     app(args=argv, prog_name="rectify")

@@ -13,6 +13,7 @@ import typer
 
 from rectify.cli import options as opt
 from rectify.cli.app import app
+from rectify.errors import shown as _shown
 
 _MAX_FAILURES_SHOWN = 10
 
@@ -175,16 +176,6 @@ def _parse_verticals(text: str | None) -> str | float | None:
     except ValueError:
         raise typer.BadParameter(f"expected 'auto' or a tilt in degrees, got {text!r}",
                                  param_hint="--verticals") from None
-
-
-def _shown(text) -> str:
-    """``text`` (or a path) as printed: the bytes of a file name that is not UTF-8, which
-    Python carries as surrogate escapes that no stream can encode, as ``\\xNN``."""
-    text = str(text)
-    try:
-        return text.encode("utf-8", "surrogateescape").decode("utf-8", "backslashreplace")
-    except UnicodeEncodeError:  # a lone surrogate of a Windows name
-        return text.encode("utf-8", "backslashreplace").decode("utf-8")
 
 
 #: Terminal columns from which the bar shows its rate, elapsed time and ETA too.
