@@ -18,7 +18,11 @@ Conventions (those of the whole package):
   The convention is decided by the sign of ``sourceY`` over the whole file; a file with
   both signs is refused. Files are written in the QGIS 3 convention.
 
-File formats, chosen by the extension (case-insensitive):
+File formats, chosen by the extension (case-insensitive). Each is UTF-8 text (a
+byte-order mark is allowed) in a regular file (after links) of at most
+:data:`rectify.files.MAX_TEXT_BYTES` (64 MiB); FIFOs, devices and folders are refused
+before anything is read. Numbers in ``.csv`` and ``.points`` files are plain decimals
+(``-12.5``, ``1e-3``); ``nan``, ``inf``, ``1_000`` and non-ASCII digits are refused.
 
 ``.csv``
     A header row naming the columns, case-insensitive, surrounding whitespace ignored:
@@ -28,6 +32,14 @@ File formats, chosen by the extension (case-insensitive):
     comment, on a line of its own or after the values. An optional first line
     ``#CRS: <text>`` carries the coordinate reference system, as in ``.points`` files
     (to other CSV readers it is a comment).
+
+    Columns are separated by ``,``, with ``.`` as the decimal point. As spreadsheets in
+    decimal-comma locales write CSV (and QGIS and GDAL read it), a header that holds
+    ``;`` and no ``,`` (outside double quotes) makes the whole file ``;``-separated;
+    its numbers then take ``,`` or ``.`` as the decimal point (``12,5`` is 12.5), one
+    of the two throughout the file. Thousands separators are never read (``1.234,5``
+    is refused). Tabs, spaces and ``|`` are not separators; a file that uses them, or
+    that has no header, is refused with a message saying so.
 ``.json``
     ``{"crs": "...", "points": [{"name": "P1", "image": [col, row],
     "object": [x, y(, z)], "enabled": true}, ...]}``; ``crs``, ``name`` and ``enabled``
@@ -56,8 +68,8 @@ import decimal
 import json
 import math
 import os
+import re
 import stat
-from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -394,9 +406,8 @@ def _line_at(data: bytes, offset: int) -> int:
 
 
 def _read_csv(path: Path, text: str) -> ControlPoints:
-    table = _Table.parse(path, text)
-    rows = table.records(required=("col", "row", "x", "y"), optional=("z", "name", "enabled"),
-                         aliases={"enable": "enabled"})  # QGIS's spelling
+    table = _Table.parse(path, text, _CSV_COLUMNS)
+    rows = table.rows
     xyz = ("x", "y", "z") if rows[0].has("z") else ("x", "y")
     names: list[str] = []
     first_line: dict[str, int] = {}
@@ -422,12 +433,8 @@ def _read_csv(path: Path, text: str) -> ControlPoints:
 
 
 def _read_points(path: Path, text: str) -> ControlPoints:
-    table = _Table.parse(path, text)
-    rows = table.records(
-        required=("mapx", "mapy", "sourcex", "sourcey"),
-        optional=("enable", "dx", "dy", "residual"),
-        aliases={"pixelx": "sourcex", "pixely": "sourcey", "enabled": "enable"},
-    )
+    table = _Table.parse(path, text, _POINTS_COLUMNS)
+    rows = table.rows
     obj = np.array([[row.number("mapx"), row.number("mapy")] for row in rows])
     source = np.array([[row.number("sourcex"), row.number("sourcey")] for row in rows])
     sign = np.sign(source[:, 1])
@@ -662,84 +669,312 @@ def _crs_line(points: ControlPoints, path: Path) -> list[str]:
 
 
 @dataclass(frozen=True)
-class _Table:
-    """Lines of a comma-separated file: an optional ``#CRS:`` line, a header, rows.
+class _Columns:
+    """The columns of a line-based format: what is read, and what messages expect.
 
-    ``rows`` holds ``(line number, stripped cells)``; line numbers count from 1.
+    ``numbers`` are the columns read as numbers. ``semicolons``: a header with ``;`` and
+    no ``,`` makes the file ``;``-separated, with ``,`` (or ``.``) as the decimal point.
+    """
+
+    required: tuple[str, ...]
+    optional: tuple[str, ...]
+    aliases: dict[str, str]
+    numbers: tuple[str, ...]
+    semicolons: bool
+
+    def key(self, cell: str) -> str | None:
+        """The canonical name of a header cell, or None for a column that is ignored."""
+        key = self.aliases.get(cell.lower(), cell.lower())
+        return key if key in (*self.required, *self.optional) else None
+
+    @property
+    def layout(self) -> str:
+        """``"col,row,x,y[,z][,name][,enabled]"``."""
+        return ",".join(_case(k) for k in self.required) + "".join(
+            f"[,{_case(k)}]" for k in self.optional
+        )
+
+    @property
+    def expected(self) -> str:
+        """The separators and the decimal point the format takes, for messages."""
+        text = f"','-separated columns {self.layout} with '.' as the decimal point"
+        if self.semicolons:
+            return text + ", or ';'-separated ones with ',' as the decimal point"
+        return text + ", as QGIS writes them"
+
+
+_CSV_COLUMNS = _Columns(
+    required=("col", "row", "x", "y"),
+    optional=("z", "name", "enabled"),
+    aliases={"enable": "enabled"},  # QGIS's spelling
+    numbers=("col", "row", "x", "y", "z"),
+    semicolons=True,
+)
+_POINTS_COLUMNS = _Columns(
+    required=("mapx", "mapy", "sourcex", "sourcey"),
+    optional=("enable", "dx", "dy", "residual"),
+    aliases={"pixelx": "sourcex", "pixely": "sourcey", "enabled": "enable"},  # QGIS 2
+    numbers=("mapx", "mapy", "sourcex", "sourcey", "dx", "dy", "residual"),
+    semicolons=False,
+)
+
+# Separators other than the file's own, tried to explain a header or row that does not
+# split as expected; None stands for runs of whitespace.
+_OTHER_SEPARATORS = ((",", "','"), (";", "';'"), ("\t", "tabs"), ("|", "'|'"), (None, "spaces"))
+# A plain decimal number, as Python's float() reads it but without "_" and non-ASCII digits.
+_NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?", re.ASCII)
+_NON_FINITE = re.compile(r"[+-]?(?:nan|inf|infinity)", re.ASCII | re.IGNORECASE)
+# A number with either decimal mark: what a header-less first row is made of.
+_NUMBER_ANY_MARK = re.compile(r"[+-]?(?:\d+[.,]?\d*|[.,]\d+)(?:[eE][+-]?\d+)?", re.ASCII)
+
+
+@dataclass(frozen=True)
+class _Table:
+    """Lines of a comma- (or semicolon-) separated file: an optional ``#CRS:`` line, a
+    header, rows.
+
+    ``rows`` holds the data rows, their cells stripped, line numbers counted from 1;
+    ``index`` maps canonical column names to cell positions; ``separator`` is ``,`` or
+    ``;`` and ``decimal`` the decimal point of the file's numbers.
     """
 
     path: Path
     crs: str | None
     header_line: int
     header: list[str]
-    rows: list[tuple[int, list[str]]]
+    index: dict[str, int]
+    separator: str
+    decimal: str
+    rows: list[_Row]
 
     @classmethod
-    def parse(cls, path: Path, text: str) -> _Table:
+    def parse(cls, path: Path, text: str, columns: _Columns) -> _Table:
+        """Split ``text`` into a checked header and rows of as many cells.
+
+        Raises
+        ------
+        FileFormatError
+            Naming the file and the line: no header, a header that is not one (numbers,
+            another separator, missing or repeated columns), rows of another length,
+            no rows, and in a ``;``-separated file numbers with more than one decimal
+            mark or decimal points of both kinds.
+        """
         lines = text.split("\n")
         crs = None
         if lines[0].strip().lower().startswith(_CRS_PREFIX):
             crs = lines[0].strip()[len(_CRS_PREFIX) :].strip() or None
             lines[0] = ""
-        header_line, header, rows = 0, [], []
+        header_line, header, index, separator = 0, [], {}, ","
+        cells_of: list[tuple[int, str, list[str]]] = []
         for number, line in enumerate(lines, start=1):
             content = _strip_comment(line).strip()
             if not content:
                 continue
-            try:
-                cells = [c.strip() for c in next(csv.reader([content], skipinitialspace=True))]
-            except csv.Error as e:
-                raise FileFormatError(f"{path}, line {number}: {e}") from None
             if not header_line:
-                header_line, header = number, cells
+                unquoted = _unquoted(content)
+                if columns.semicolons and ";" in unquoted and "," not in unquoted:
+                    separator = ";"
+                header_line = number
+                header = _split(path, number, content, separator)
+                index = _header_index(path, number, content, header, separator, columns)
                 continue
+            cells = _split(path, number, content, separator)
             if len(cells) != len(header):
                 raise FileFormatError(
-                    f"{path}, line {number}: expected {len(header)} fields as in the "
-                    f"header on line {header_line}, got {len(cells)}"
+                    _count_problem(path, number, content, cells, header_line, header, index,
+                                   separator, columns)
                 )
-            rows.append((number, cells))
+            cells_of.append((number, content, cells))
         if not header_line:
             raise FileFormatError(f"{path}: empty file, expected a header row naming the columns")
-        if not rows:
+        if not cells_of:
             raise FileFormatError(
                 f"{path}: no control points, only the header on line {header_line}"
             )
-        return cls(path, crs, header_line, header, rows)
+        rows: list[_Row] = []
+        table = cls(path, crs, header_line, header, index, separator, ".", rows)
+        rows.extend(_Row(table, number, cells) for number, _, cells in cells_of)
+        if separator == ";":
+            object.__setattr__(table, "decimal", table._decimal_mark(columns))
+        return table
 
-    def records(
-        self,
-        required: Sequence[str],
-        optional: Sequence[str],
-        aliases: dict[str, str] | None = None,
-    ) -> list[_Row]:
-        """Check the header for the columns and return the rows.
+    def _decimal_mark(self, columns: _Columns) -> str:
+        """The one decimal point, ``,`` or ``.``, of the numbers of a ``;``-separated file."""
+        first: tuple[str, _Row, str] | None = None
+        for row in self.rows:
+            for key in columns.numbers:
+                if not row.has(key):
+                    continue
+                text = row.text(key)
+                marks = [ch for ch in text if ch in ".,"]
+                if len(marks) > 1:
+                    raise FileFormatError(
+                        f"{row.where(key)}: expected a number with at most one decimal mark, "
+                        f"got {text!r} (thousands separators are not read)"
+                    )
+                if not marks:
+                    continue
+                if first is None:
+                    first = (marks[0], row, key)
+                elif marks[0] != first[0]:
+                    mark, row0, key0 = first
+                    raise FileFormatError(
+                        f"{row.where(key)}: {marks[0]!r} as the decimal point in {text!r}, but "
+                        f"line {row0.line}, column {row0.header(key0)!r} has {mark!r} "
+                        f"({row0.text(key0)!r}); expected one decimal point throughout a "
+                        "';'-separated file"
+                    )
+        return first[0] if first else "."
 
-        Column names are matched case-insensitively, after ``aliases`` (lower case) are
-        replaced; columns neither required nor optional are ignored.
-        """
-        aliases = aliases or {}
-        index: dict[str, int] = {}
-        for i, cell in enumerate(self.header):
-            key = aliases.get(cell.lower(), cell.lower())
-            if key not in (*required, *optional):
-                continue
-            if key in index:
-                raise FileFormatError(
-                    f"{self.path}, line {self.header_line}: column {_case(key)!r} appears "
-                    f"twice (as {self.header[index[key]]!r} and {cell!r})"
-                )
-            index[key] = i
-        missing = [key for key in required if key not in index]
-        if missing:
-            found = ", ".join(repr(c) for c in self.header)
+
+def _split(path: Path, number: int, content: str, separator: str) -> list[str]:
+    """The stripped cells of one line."""
+    try:
+        row = next(csv.reader([content], delimiter=separator, skipinitialspace=True))
+    except csv.Error as e:
+        raise FileFormatError(f"{path}, line {number}: {e}") from None
+    return [c.strip() for c in row]
+
+
+def _split_other(content: str, separator: str | None) -> list[str]:
+    """``content`` split at ``separator`` (whitespace for None), ignoring quotes."""
+    return [c.strip() for c in content.split(separator)]
+
+
+def _unquoted(content: str) -> str:
+    """``content`` without the text in double quotes."""
+    return "".join(part for i, part in enumerate(content.split('"')) if i % 2 == 0)
+
+
+def _header_index(
+    path: Path, number: int, content: str, header: list[str], separator: str, columns: _Columns
+) -> dict[str, int]:
+    """Positions of the known columns in the header, or the reason it is not one."""
+    where = f"{path}, line {number}"
+    index: dict[str, int] = {}
+    for i, cell in enumerate(header):
+        key = columns.key(cell)
+        if key is None:
+            continue
+        if key in index:
+            j = index[key]
             raise FileFormatError(
-                f"{self.path}, line {self.header_line}: missing column(s) "
-                f"{', '.join(repr(_case(k)) for k in missing)} (found {found}); "
-                f"expected {', '.join(_case(k) for k in required)} and optionally "
-                f"{', '.join(_case(k) for k in optional)}"
+                f"{where}: column {_case(key)!r} appears twice (as {header[j]!r} in column "
+                f"{j + 1} and {cell!r} in column {i + 1}), expected each column once"
             )
-        return [_Row(self, line, cells, index) for line, cells in self.rows]
+        index[key] = i
+    missing = [key for key in columns.required if key not in index]
+    if not missing:
+        return index
+
+    shown = _shown(content)
+    for other, _ in _OTHER_SEPARATORS:
+        if all(_NUMBER_ANY_MARK.fullmatch(c) for c in _split_other(content, other)):
+            raise FileFormatError(
+                f"{where}: the first row {shown} holds numbers, not column names; expected "
+                f"a header row first, naming the columns {columns.layout}"
+            )
+    found = len(index)
+    for other, label in _OTHER_SEPARATORS:
+        if other == separator:
+            continue
+        cells = _split_other(content, other)
+        keys = {columns.key(c) for c in cells} - {None}
+        if len(cells) > 1 and len(keys & set(columns.required)) > found:
+            if other == ";" and columns.semicolons:
+                raise FileFormatError(
+                    f"{where}: the header {shown} holds both ';' and ',', expected "
+                    f"{columns.expected} (a ';'-separated file has no ',' in its header)"
+                )
+            hint = {
+                ";": " (a spreadsheet's decimal-comma export?)",
+                "\t": " (a spreadsheet's tab-separated export?)",
+            }.get(other, "")
+            raise FileFormatError(
+                f"{where}: the header {shown} is separated by {label}, expected "
+                f"{columns.expected}{hint}"
+            )
+    raise FileFormatError(
+        f"{where}: missing column(s) {', '.join(repr(_case(k)) for k in missing)} (found "
+        f"{', '.join(repr(c) for c in header)}); expected {', '.join(map(_case, columns.required))}"
+        f" and optionally {', '.join(map(_case, columns.optional))}"
+    )
+
+
+def _count_problem(
+    path: Path,
+    number: int,
+    content: str,
+    cells: list[str],
+    header_line: int,
+    header: list[str],
+    index: dict[str, int],
+    separator: str,
+    columns: _Columns,
+) -> str:
+    """Why a row has another number of cells than the header, as well as can be told."""
+    where = f"{path}, line {number}"
+    size = len(header)
+    if separator == ",":
+        if _split_decimal_commas(cells, index, size, columns):
+            other = (
+                "or a ';'-separated file, header included"
+                if columns.semicolons
+                else "as QGIS writes it"
+            )
+            return (
+                f"{where}: {len(cells)} fields where the header on line {header_line} has "
+                f"{size} ({_shown(content)}); numbers with decimal commas? expected '.' as the "
+                f"decimal point ({other})"
+            )
+    for other, label in _OTHER_SEPARATORS:
+        if other == separator or (other is None and len(cells) > 1):
+            continue
+        if other is None or other in content:
+            if len(_split_other(content, other)) == size:
+                return (
+                    f"{where}: separated by {label} unlike the header on line {header_line}, "
+                    f"expected {size} {separator!r}-separated fields as in the header"
+                )
+    return (
+        f"{where}: expected {size} fields as in the header on line {header_line}, "
+        f"got {len(cells)}"
+    )
+
+
+def _split_decimal_commas(
+    cells: list[str], index: dict[str, int], size: int, columns: _Columns
+) -> bool:
+    """Whether ``cells`` read as the header's ``size`` columns when split at decimal commas.
+
+    That is, whether joining some neighbours ``integer`` and ``digits`` back with a comma
+    gives ``size`` cells with a plain number in every number column.
+    """
+    n = len(cells)
+    if not size < n <= 2 * size:
+        return False
+    numeric = {i for key, i in index.items() if key in columns.numbers}
+    plain = [bool(_NUMBER.fullmatch(c)) for c in cells]
+    joinable = [
+        i + 1 < n
+        and bool(re.fullmatch(r"[+-]?\d+", cells[i], re.ASCII))
+        and bool(re.fullmatch(r"\d+(?:[eE][+-]?\d+)?", cells[i + 1], re.ASCII))
+        for i in range(n)
+    ]
+    # fits[i][j]: cells[i:] can fill columns j, j+1, ... of the header exactly.
+    fits = [[False] * (size + 1) for _ in range(n + 2)]
+    fits[n][size] = True
+    for i in range(n - 1, -1, -1):
+        for j in range(size - 1, -1, -1):
+            alone = fits[i + 1][j + 1] and (plain[i] or j not in numeric)
+            joined = j in numeric and joinable[i] and fits[i + 2][j + 1]
+            fits[i][j] = alone or joined
+    return fits[0][0]
+
+
+def _shown(text: str) -> str:
+    """``text`` quoted for a message, shortened to about 60 characters."""
+    return repr(text if len(text) <= 60 else text[:57] + "...")
 
 
 @dataclass(frozen=True)
@@ -749,29 +984,35 @@ class _Row:
     table: _Table
     line: int
     cells: list[str]
-    index: dict[str, int]
 
     def has(self, key: str) -> bool:
-        return key in self.index
+        return key in self.table.index
 
     def header(self, key: str) -> str:
         """The column's name as the file spells it."""
-        return self.table.header[self.index[key]]
+        return self.table.header[self.table.index[key]]
 
     def where(self, key: str) -> str:
         """``"points.csv, line 4, column 'x'"``."""
         return f"{self.table.path}, line {self.line}, column {self.header(key)!r}"
 
     def text(self, key: str) -> str:
-        return self.cells[self.index[key]]
+        return self.cells[self.table.index[key]]
 
     def number(self, key: str) -> float:
         """The cell's finite float value, or a :class:`FileFormatError` naming the cell."""
         text = self.text(key)
-        try:
-            value = float(text)
-        except ValueError:
-            raise FileFormatError(f"{self.where(key)}: expected a number, got {text!r}") from None
+        plain = text.replace(",", ".") if self.table.decimal == "," else text
+        if not _NUMBER.fullmatch(plain):
+            if _NON_FINITE.fullmatch(plain):
+                raise FileFormatError(f"{self.where(key)}: expected a finite number, got {text!r}")
+            if "," in text and self.table.separator == ",":
+                raise FileFormatError(
+                    f"{self.where(key)}: expected a number with '.' as the decimal point, "
+                    f"got {text!r}"
+                )
+            raise FileFormatError(f"{self.where(key)}: expected a number, got {text!r}")
+        value = float(plain)
         if not math.isfinite(value):
             raise FileFormatError(f"{self.where(key)}: expected a finite number, got {text!r}")
         return value

@@ -405,7 +405,7 @@ def test_csv_error_names_file_line_and_column(tmp_path):
             None,
             "expected 5 fields as in the header on line 1, got 4",
         ),
-        ("col,row,x,y\n1,2,3,4,5\n", 2, None, "expected 4 fields"),
+        ("col,row,x,y\n1,2,3,4,x\n", 2, None, "expected 4 fields .* got 5$"),
         (
             "name,col,row,x,y\nA,1,2,3,4\nB,1,2,3,4\n# c\nA,5,6,7,8\n",
             5,
@@ -414,7 +414,13 @@ def test_csv_error_names_file_line_and_column(tmp_path):
         ),
         ("name,col,row,x,y\nP2,1,2,3,4\n,5,6,7,8\n", 3, "name", "duplicate name 'P2'"),
         ("col,row,x,y,enabled\n1,2,3,4,maybe\n", 2, "enabled", "expected 1 or 0 .* got 'maybe'"),
-        ("col,row,x,X,y\n1,2,3,4,5\n", 1, None, "column 'x' appears twice .as 'x' and 'X'."),
+        (
+            "col,row,x,X,y\n1,2,3,4,5\n",
+            1,
+            None,
+            r"column 'x' appears twice \(as 'x' in column 3 and 'X' in column 4\), expected each "
+            "column once$",
+        ),
     ],
 )
 def test_csv_errors(tmp_path, text, line, column, message):
@@ -434,6 +440,182 @@ def test_csv_errors(tmp_path, text, line, column, message):
 def test_csv_empty(tmp_path, text, message):
     path = _file(tmp_path, "empty.csv", text)
     with pytest.raises(FileFormatError, match=re.escape(f"{path}: {message}")):
+        read(path)
+
+
+_CSV_EXPECTED = (
+    "expected ','-separated columns col,row,x,y[,z][,name][,enabled] with '.' as the decimal "
+    "point, or ';'-separated ones with ',' as the decimal point"
+)
+_POINTS_EXPECTED = (
+    "expected ','-separated columns mapX,mapY,sourceX,sourceY[,enable][,dX][,dY][,residual] "
+    "with '.' as the decimal point, as QGIS writes them"
+)
+_NO_HEADER = (
+    "holds numbers, not column names; expected a header row first, naming the columns "
+    "col,row,x,y[,z][,name][,enabled]"
+)
+
+
+def test_csv_semicolons_make_commas_decimal_points(tmp_path):
+    """A spreadsheet's CSV in a decimal-comma locale: ';' between columns, ',' in numbers."""
+    path = _file(
+        tmp_path,
+        "excel.csv",
+        "#CRS: EPSG:25832\n"
+        "Name; Col; Row; X; Y; Z; Enabled\n"
+        '"A; 1, north";12,5;30,25;-1,5;2;1e3;1\n'
+        "B;0;,5;3,;4,0E-3;5;0  # a comment\n",
+    )
+    pts = read(path)
+    assert pts.names == ("A; 1, north", "B") and pts.crs == "EPSG:25832"
+    np.testing.assert_array_equal(pts.image, [[12.5, 30.25], [0.0, 0.5]])
+    np.testing.assert_array_equal(pts.object, [[-1.5, 2.0, 1000.0], [3.0, 0.004, 5.0]])
+    assert pts.enabled.tolist() == [True, False]
+    # with '.' as the decimal point, as some programs write ';'-separated files
+    path = _file(tmp_path, "dots.csv", "col;row;x;y\n12.5;30.25;1.5;2\n")
+    np.testing.assert_array_equal(read(path).image, [[12.5, 30.25]])
+
+
+@pytest.mark.parametrize(
+    ("name", "text", "message"),
+    [
+        (
+            "tabs.csv",
+            "col\trow\tx\ty\n12.5\t30.25\t1.5\t2.0\n",
+            r", line 1: the header 'col\trow\tx\ty' is separated by tabs, "
+            + _CSV_EXPECTED
+            + " (a spreadsheet's tab-separated export?)",
+        ),
+        (
+            "spaces.csv",
+            "# header next\ncol row x y\n12.5 30.25 1.5 2.0\n",
+            ", line 2: the header 'col row x y' is separated by spaces, " + _CSV_EXPECTED,
+        ),
+        (
+            "pipes.csv",
+            "col|row|x|y\n1|2|3|4\n",
+            ", line 1: the header 'col|row|x|y' is separated by '|', " + _CSV_EXPECTED,
+        ),
+        (
+            "both.csv",
+            "col;row;x;y,z\n1;2;3;4,5\n",
+            ", line 1: the header 'col;row;x;y,z' holds both ';' and ',', "
+            + _CSV_EXPECTED
+            + " (a ';'-separated file has no ',' in its header)",
+        ),
+        (
+            "headless.csv",
+            "12.5,30.25,1.5,2.0\n1,2,3,4\n",
+            ", line 1: the first row '12.5,30.25,1.5,2.0' " + _NO_HEADER,
+        ),
+        (
+            "headless_semicolons.csv",
+            "#CRS: EPSG:3857\n12,5;30,25;1,5;2,0\n",
+            ", line 2: the first row '12,5;30,25;1,5;2,0' " + _NO_HEADER,
+        ),
+        ("headless_tabs.csv", "-1\t.5\t1e3\t2\n", r", line 1: the first row '-1\t.5\t1e3\t2' "
+         + _NO_HEADER),
+        (
+            "missing.csv",
+            "Col;Row;East;North\n1;2;3;4\n",
+            ", line 1: missing column(s) 'x', 'y' (found 'Col', 'Row', 'East', 'North'); "
+            "expected col, row, x, y and optionally z, name, enabled",
+        ),
+        (
+            "duplicate.csv",
+            "col;row;x;y;ENABLED;enable\n1;2;3;4;1;1\n",
+            ", line 1: column 'enabled' appears twice (as 'ENABLED' in column 5 and 'enable' in "
+            "column 6), expected each column once",
+        ),
+        (
+            "decimal_commas.csv",
+            "col,row,x,y\n1,2,3,4\n12,5,30,25,1,5,2,0\n",
+            ", line 3: 8 fields where the header on line 1 has 4 ('12,5,30,25,1,5,2,0'); "
+            "numbers with decimal commas? expected '.' as the decimal point (or a "
+            "';'-separated file, header included)",
+        ),
+        (
+            "some_decimal_commas.csv",
+            "name,col,row,x,y\nA,12,30,25,1,5,2\n",
+            ", line 2: 7 fields where the header on line 1 has 5 ('A,12,30,25,1,5,2'); "
+            "numbers with decimal commas? expected '.' as the decimal point (or a "
+            "';'-separated file, header included)",
+        ),
+        (
+            "quoted_decimal_comma.csv",
+            'col,row,x,y\n"12,5",30,1,2\n',
+            ", line 2, column 'col': expected a number with '.' as the decimal point, got '12,5'",
+        ),
+        (
+            "row_semicolons.csv",
+            "col,row,x,y\n12.5;30.25;1.5;2.0\n",
+            ", line 2: separated by ';' unlike the header on line 1, expected 4 ','-separated "
+            "fields as in the header",
+        ),
+        (
+            "row_commas.csv",
+            "col;row;x;y\n1;2;3;4\n12.5,30.25,1.5,2.0\n",
+            ", line 3: separated by ',' unlike the header on line 1, expected 4 ';'-separated "
+            "fields as in the header",
+        ),
+        (
+            "row_spaces.csv",
+            "col,row,x,y\n12.5 30.25  1.5 2.0\n",
+            ", line 2: separated by spaces unlike the header on line 1, expected 4 ','-separated "
+            "fields as in the header",
+        ),
+        (
+            "thousands.csv",
+            "col;row;x;y\n1.234,5;30;1;2\n",
+            ", line 2, column 'col': expected a number with at most one decimal mark, got "
+            "'1.234,5' (thousands separators are not read)",
+        ),
+        (
+            "both_marks.csv",
+            "col;row;x;y\n12,5;30;1;2\n1;2;3.5;4\n",
+            ", line 3, column 'x': '.' as the decimal point in '3.5', but line 2, column 'col' has "
+            "',' ('12,5'); expected one decimal point throughout a ';'-separated file",
+        ),
+        (
+            "semicolon_word.csv",
+            "col;row;x;y\n12,5;abc;1;2\n",
+            ", line 2, column 'row': expected a number, got 'abc'",
+        ),
+        (
+            "semicolon_nan.csv",
+            "col;row;x;y\n12,5;-Inf;1;2\n",
+            ", line 2, column 'row': expected a finite number, got '-Inf'",
+        ),
+        ("underscore.csv", "col,row,x,y\n1_0,2,3,4\n", ", line 2, column 'col': expected a "
+         "number, got '1_0'"),
+        ("digits.csv", "col,row,x,y\n\u0661,2,3,4\n", ", line 2, column 'col': expected a "
+         "number, got '\u0661'"),
+        (
+            "semicolons.points",
+            "mapX;mapY;sourceX;sourceY\n1,5;2;3;-4\n",
+            ", line 1: the header 'mapX;mapY;sourceX;sourceY' is separated by ';', "
+            + _POINTS_EXPECTED
+            + " (a spreadsheet's decimal-comma export?)",
+        ),
+        (
+            "decimal_commas.points",
+            "mapX,mapY,sourceX,sourceY,enable\n1,5,2,3,-4,1\n",
+            ", line 2: 6 fields where the header on line 1 has 5 ('1,5,2,3,-4,1'); "
+            "numbers with decimal commas? expected '.' as the decimal point (as QGIS writes it)",
+        ),
+        (
+            "headless.points",
+            "1.5,2,3,-4\n",
+            ", line 1: the first row '1.5,2,3,-4' holds numbers, not column names; expected a "
+            "header row first, naming the columns "
+            "mapX,mapY,sourceX,sourceY[,enable][,dX][,dY][,residual]",
+        ),
+    ],
+)
+def test_files_in_other_dialects_are_told_apart(tmp_path, name, text, message):
+    path = _file(tmp_path, name, text)
+    with pytest.raises(FileFormatError, match="^" + re.escape(str(path) + message) + "$"):
         read(path)
 
 
