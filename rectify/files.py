@@ -1,27 +1,50 @@
-"""Safe output files: written to a temporary file in the target folder, then renamed.
+"""Safe output files: written to temporary files in the target folder, then renamed.
 
-A failure or Ctrl-C while writing never leaves a partial file at the target path, and an
+A failure or Ctrl-C while writing never leaves a partial file at a target path, and an
 existing file is replaced only when ``overwrite=True``. New files get the usual
-permissions (``0666`` less the umask); a replaced file keeps its own. Temporary files are
-named ``.rectify-tmp.STEM.XXXXXXXX.SUFFIX`` beside the target (``X`` from
-``[a-z0-9_]``), so that :func:`remove_leftovers` recognises exactly those.
+permissions (``0666`` less the umask); a replaced file keeps its own.
+
+Temporary files are named ``.rectify-tmp.STEM.XXXXXXXX.SUFFIX`` beside their target
+(``X`` from ``[a-z0-9_]``), so that :func:`remove_leftovers` recognises exactly those.
+While a temporary file is being written its writer holds an advisory lock on it
+(``flock``, exclusive; where ``fcntl`` is missing there is no lock): a temporary file
+that is not locked was left by a process killed while writing (SIGKILL, power loss),
+and :func:`remove_leftovers` removes it, unless it is newer than the run asking.
+
+An :class:`OutputSet` makes several files (an image, its world file, ``.prj``, report,
+check picture) appear together or not at all: all are written to temporary files first
+and renamed once all are complete.
 """
 
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import random
+import re
 import stat
+import time
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 
 from rectify.errors import InputError, OutputError
 
+try:
+    import fcntl
+except ImportError:  # pragma: no cover - Windows: no advisory locks, the age rule only
+    fcntl = None
+
 _TMP = ".rectify-tmp."
 _ALPHABET = "abcdefghijklmnopqrstuvwxyz0123456789_"
 _random = random.SystemRandom()
+#: The bytes a temporary name adds to its target's: the prefix, a dot and 8 characters.
+TEMPORARY_EXTRA = len(_TMP) + 9
+_LEFTOVER = re.compile(r"\.rectify-tmp\..*\.[a-z0-9_]{8}(\.[^.]*)?", re.DOTALL)
 
+#: When this process started writing, as far as this module knows: the time it was
+#: imported. Temporary files newer than this may be another live run's.
+RUN_START = time.time()
 
 #: Largest text input (control points, sidecars, world files) read into memory, in bytes.
 MAX_TEXT_BYTES = 64 << 20
@@ -58,18 +81,75 @@ def check_regular_file(path: str | os.PathLike, what: str, *,
     return st.st_size
 
 
-def check_writable(path: str | os.PathLike, overwrite: bool = False) -> Path:
-    """Raise :class:`OutputError` unless ``path`` may be written; return it as a Path."""
+def name_max(folder: str | os.PathLike) -> int:
+    """The longest file name, in bytes, that ``folder`` holds (255 where not known)."""
+    try:
+        return int(os.pathconf(folder, "PC_NAME_MAX"))
+    except (OSError, ValueError, AttributeError):
+        return 255
+
+
+def _lstat(path: Path) -> os.stat_result | None:
+    """``os.lstat``, or None for a path that is missing or cannot be looked at."""
+    try:
+        return os.lstat(path)
+    except (OSError, ValueError):
+        return None
+
+
+def write_error(path: str | os.PathLike, exc: OSError) -> OutputError:
+    """The one-line error for an OS error while writing ``path`` (the target's name,
+    never a temporary one): ``PATH: cannot write: REASON``, the folder for a permission
+    error, the name for one too long."""
     path = Path(path)
-    if path.is_dir():
+    if exc.errno in (errno.EACCES, errno.EPERM):
+        return OutputError(f"{path}: cannot write in folder {path.parent} (permission denied)")
+    if exc.errno == errno.ENAMETOOLONG:
+        return OutputError(f"{path}: file name too long")
+    return OutputError(f"{path}: cannot write: {exc.strerror or exc}")
+
+
+def check_writable(path: str | os.PathLike, overwrite: bool = False) -> Path:
+    """Raise :class:`OutputError` unless ``path`` may be written; return it as a Path.
+
+    Checked, in this order: the name's length (with the :data:`TEMPORARY_EXTRA` bytes its
+    temporary name adds, against the folder's ``NAME_MAX``), that the folder exists and
+    may be written, that ``path`` is no folder and exists only with ``overwrite``.
+    """
+    path = Path(path)
+    folder = path.parent
+    folder_st = _folder_stat(path)
+    size = len(os.fsencode(path.name))
+    limit = name_max(folder) - TEMPORARY_EXTRA
+    if size > limit:
+        raise OutputError(f"{path}: file name too long ({size} bytes; at most {limit} in "
+                          f"{folder}, as its temporary file adds {TEMPORARY_EXTRA})")
+    if not stat.S_ISDIR(folder_st.st_mode):
+        raise OutputError(f"{path}: {folder} is not a folder")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise OutputError(f"{path}: cannot write in folder {folder} (permission denied)")
+    try:
+        is_dir = stat.S_ISDIR(os.stat(path).st_mode)
+    except (OSError, ValueError):
+        is_dir = False
+    if is_dir:
         raise OutputError(f"{path}: is a folder, expected a file path")
-    if path.exists() and not overwrite:
+    if _lstat(path) is not None and not overwrite:
         raise OutputError(f"{path}: exists already (use --overwrite to replace it)")
-    if not path.parent.exists():
-        raise OutputError(f"{path}: folder {path.parent} does not exist")
-    if not os.access(path.parent, os.W_OK | os.X_OK):
-        raise OutputError(f"{path}: cannot write in folder {path.parent} (permission denied)")
     return path
+
+
+def _folder_stat(path: Path) -> os.stat_result:
+    folder = path.parent
+    try:
+        return os.stat(folder)
+    except FileNotFoundError:
+        raise OutputError(f"{path}: folder {folder} does not exist") from None
+    except OSError as exc:
+        if exc.errno in (errno.EACCES, errno.EPERM):
+            raise OutputError(f"{path}: cannot write in folder {folder} (permission "
+                              "denied)") from None
+        raise OutputError(f"{path}: folder {folder}: {exc.strerror}") from None
 
 
 def check_distinct(inputs: Iterable, outputs: Iterable) -> None:
@@ -100,63 +180,208 @@ def temporary_name(path: str | os.PathLike) -> Path:
     return path.with_name(f"{_TMP}{path.stem}.{middle}{path.suffix}")
 
 
+def _lock(fd: int) -> None:
+    """Hold an exclusive advisory lock on ``fd`` (a file system without locks: none)."""
+    if fcntl is not None:
+        with contextlib.suppress(OSError):
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+
+
+class OutputSet:
+    """Files that appear together or not at all.
+
+    :meth:`new` creates (and locks) a temporary file for each target, which the caller
+    fills; :meth:`commit` renames them onto their targets in the order they were added
+    (put the main file last: once it is there, so are the others) and then removes the
+    files given to :meth:`remove` (stale sidecars). Any exception before the commit
+    ends, ``KeyboardInterrupt`` included, removes all temporary files; a rename that
+    fails midway undoes the renames already done whose target did not exist before (a
+    replaced file cannot be brought back). As a context manager it commits on success
+    and cleans up on any exception.
+
+    Parameters
+    ----------
+    overwrite : bool
+        Replace existing targets.
+    """
+
+    def __init__(self, overwrite: bool = False):
+        self.overwrite = overwrite
+        self._entries: list[tuple[Path, Path, int]] = []  # target, temporary, descriptor
+        self._remove: list[Path] = []
+
+    def __enter__(self) -> OutputSet:
+        return self
+
+    def __exit__(self, kind, value, traceback) -> None:
+        if kind is None:
+            self.commit()
+        else:
+            self.abort()
+
+    def new(self, path: str | os.PathLike) -> Path:
+        """Create the temporary file for ``path`` (checked by :func:`check_writable`)
+        and return its path; it keeps the target's suffix."""
+        path = check_writable(path, self.overwrite)
+        for _ in range(100):
+            tmp = temporary_name(path)
+            try:
+                fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+            except FileExistsError:
+                continue
+            except OSError as exc:
+                raise write_error(path, exc) from None
+            try:
+                _lock(fd)
+            finally:
+                self._entries.append((path, tmp, fd))
+            return tmp
+        raise OutputError(f"{path}: no free temporary name in {path.parent}")
+
+    def write_bytes(self, path: str | os.PathLike, data: bytes) -> Path:
+        """Add ``path`` with the content ``data``; returns ``path``."""
+        tmp = self.new(path)
+        try:
+            with open(tmp, "wb") as f:
+                f.write(data)
+        except OSError as exc:
+            raise write_error(path, exc) from None
+        return Path(path)
+
+    def write_text(self, path: str | os.PathLike, text: str) -> Path:
+        """Add ``path`` with ``text`` as UTF-8; returns ``path``."""
+        return self.write_bytes(path, text.encode("utf-8"))
+
+    def remove(self, path: str | os.PathLike) -> None:
+        """Remove ``path`` (if it exists) once the files are in place."""
+        self._remove.append(Path(path))
+
+    def commit(self) -> None:
+        """Rename every temporary file onto its target, then remove the stale files."""
+        done: list[tuple[Path, bool]] = []
+        try:
+            for path, _, _ in self._entries:
+                if not self.overwrite and _lstat(path) is not None:
+                    raise OutputError(
+                        f"{path}: appeared while writing (use --overwrite to replace it)")
+            for path, tmp, _ in self._entries:
+                st = _lstat(path)
+                if st is not None and not stat.S_ISLNK(st.st_mode):
+                    os.chmod(tmp, stat.S_IMODE(st.st_mode))
+                try:
+                    os.replace(tmp, path)
+                except OSError as exc:
+                    raise write_error(path, exc) from None
+                done.append((path, st is None))
+        except BaseException:
+            for path, created in done:
+                if created:
+                    with contextlib.suppress(OSError):
+                        path.unlink()
+            self.abort()
+            raise
+        self._close()
+        for path in self._remove:
+            try:
+                path.unlink(missing_ok=True)
+            except OSError as exc:
+                raise OutputError(f"{path}: cannot remove it: {exc.strerror}") from None
+
+    def abort(self) -> None:
+        """Remove the temporary files that are still there."""
+        for _, tmp, _ in self._entries:
+            with contextlib.suppress(OSError):
+                tmp.unlink()
+        self._close()
+
+    def _close(self) -> None:
+        for _, _, fd in self._entries:
+            with contextlib.suppress(OSError):
+                os.close(fd)
+        self._entries = []
+
+
 @contextlib.contextmanager
 def atomic_output(path: str | os.PathLike, overwrite: bool = False) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; rename it onto ``path`` on success.
 
     The temporary name keeps the target's suffix. On any exception, including
     ``KeyboardInterrupt``, the temporary file is removed and the target is untouched.
+    An :class:`OutputSet` of one file.
     """
-    path = check_writable(path, overwrite)
-    for _ in range(100):
-        tmp_path = temporary_name(path)
-        try:
-            fd = os.open(tmp_path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
-        except FileExistsError:
-            continue
-        except OSError as e:
-            raise OutputError(f"{path}: cannot write in {path.parent}: {e.strerror}") from None
-        os.close(fd)
-        break
-    else:
-        raise OutputError(f"{path}: no free temporary name in {path.parent}")
+    with OutputSet(overwrite) as outputs:
+        yield outputs.new(path)
+
+
+def _is_leftover(name: str, path: Path | None) -> bool:
+    """Whether ``name`` has the shape of a temporary name: of ``path`` if given."""
+    if path is None:
+        return name.startswith(_TMP) and _LEFTOVER.fullmatch(name) is not None
+    head, tail = f"{_TMP}{path.stem}.", path.suffix
+    middle = name[len(head):len(name) - len(tail)] if tail else name[len(head):]
+    return (name.startswith(head) and name.endswith(tail) and len(middle) == 8
+            and all(c in _ALPHABET for c in middle))
+
+
+def _remove_if_abandoned(leftover: Path, since: float | None) -> bool:
+    """Remove ``leftover`` unless it is no regular file, newer than ``since`` or locked
+    by a live writer (the lock is taken here, so no writer can start meanwhile)."""
+    st = _lstat(leftover)
+    if st is None or not stat.S_ISREG(st.st_mode):
+        return False
+    if since is not None and st.st_mtime >= since:
+        return False
     try:
-        yield tmp_path
-        if path.exists():
-            if not overwrite:
-                raise OutputError(
-                    f"{path}: appeared while writing (use --overwrite to replace it)")
-            os.chmod(tmp_path, stat.S_IMODE(path.stat().st_mode))
-        os.replace(tmp_path, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            tmp_path.unlink()
-        raise
+        fd = os.open(leftover, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0)
+                     | getattr(os, "O_NONBLOCK", 0))
+    except OSError:
+        return False
+    try:
+        if fcntl is not None:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        if os.fstat(fd).st_ino != st.st_ino:
+            return False
+        leftover.unlink()
+        return True
+    except OSError:  # locked: a process is writing it
+        return False
+    finally:
+        os.close(fd)
 
 
-def remove_leftovers(path: str | os.PathLike) -> int:
-    """Remove temporary files of :func:`atomic_output` for ``path`` that a process killed
-    while writing (SIGKILL, power loss) left behind; returns how many.
+def remove_leftovers(path: str | os.PathLike, *, since: float | None = None,
+                     folder: bool = False) -> int:
+    """Remove temporary files that a process killed while writing (SIGKILL, power loss)
+    left behind; returns how many.
 
-    They are named ``.rectify-tmp.STEM.`` + 8 characters of ``[a-z0-9_]`` + ``SUFFIX``
-    beside ``path``; no other writer should be writing ``path`` at the same time.
+    Parameters
+    ----------
+    path : path
+        The target whose temporary files (``.rectify-tmp.STEM.`` + 8 characters of
+        ``[a-z0-9_]`` + ``SUFFIX``, beside it) are looked for.
+    since : float, optional
+        A time (``time.time()``, e.g. :data:`RUN_START`): only files last modified before
+        it are removed. Without it, age is no protection.
+    folder : bool
+        Every temporary file of that shape in ``path``'s folder, whatever its target.
+
+    A file locked by a live writer is never removed (where ``fcntl`` exists); nor is
+    anything else than a regular file of that name shape.
     """
     path = Path(path)
     removed = 0
-    for leftover in path.parent.glob(f"{_TMP}*"):
-        name = leftover.name
-        head, tail = f"{_TMP}{path.stem}.", path.suffix
-        middle = name[len(head):len(name) - len(tail)] if tail else name[len(head):]
-        if (name.startswith(head) and name.endswith(tail) and len(middle) == 8
-                and all(c in _ALPHABET for c in middle)):
-            with contextlib.suppress(OSError):
-                leftover.unlink()
-                removed += 1
+    try:
+        candidates = list(path.parent.glob(f"{_TMP}*"))
+    except OSError:
+        return 0
+    for leftover in candidates:
+        if _is_leftover(leftover.name, None if folder else path):
+            removed += _remove_if_abandoned(leftover, since)
     return removed
 
 
 def write_text(path: str | os.PathLike, text: str, overwrite: bool = False) -> Path:
     """Write ``text`` (UTF-8) atomically to ``path``."""
-    with atomic_output(path, overwrite) as tmp:
-        tmp.write_text(text, encoding="utf-8")
+    with OutputSet(overwrite) as outputs:
+        outputs.write_text(path, text)
     return Path(path)

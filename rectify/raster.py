@@ -20,11 +20,15 @@ Conventions
 
 Files and codecs
 ----------------
-OpenCV is never given a file name: files are read into memory and decoded with
-``cv2.imdecode``, and images are encoded with ``cv2.imencode`` and written by Python
-(through :func:`rectify.files.atomic_output`), so any name the operating system accepts
-works, including names that are not valid UTF-8 (on which OpenCV 5.1's ``imread`` and
-``imwrite`` crash the process).
+OpenCV is never given the name of an input: files are read into memory and decoded
+with ``cv2.imdecode``. Before decoding, the size the header declares is checked against
+a pixel limit (``max_pixels``), so a small file that would decode to gigabytes is
+refused at once. Images are written to a temporary file (:class:`rectify.files.OutputSet`)
+by ``cv2.imwrite`` when its name is UTF-8, and otherwise, or when ``imwrite`` fails
+without saying why, encoded with ``cv2.imencode`` and written by Python: any name the
+operating system accepts works, including names that are not valid UTF-8 (on which
+OpenCV 5.1's ``imread`` and ``imwrite`` crash the process), and a failed write is
+reported with the operating system's reason.
 
 Reduced reading
 ---------------
@@ -79,7 +83,7 @@ import numpy as np
 
 from rectify.camera import DIAGONAL_35MM
 from rectify.errors import DegenerateError, FileFormatError, InputError, OutputError
-from rectify.files import atomic_output, check_writable, write_text
+from rectify.files import OutputSet, check_writable, write_error
 
 __all__ = [
     "Exif",
@@ -100,10 +104,23 @@ __all__ = [
     "read_world_file",
     "write_prj",
     "REDUCTIONS",
+    "DEFAULT_MAX_PIXELS",
+    "megapixels",
 ]
 
 REDUCTIONS = (1, 2, 4, 8)
 """The reduction factors :func:`read_image` accepts."""
+
+#: Images larger than this many pixels, decoded or written, are refused unless a larger
+#: limit is given (about 1.5 GB as 8-bit RGB).
+DEFAULT_MAX_PIXELS = 500_000_000
+
+
+def megapixels(pixels: int) -> str:
+    """A pixel count in megapixels for messages: three significant digits, whole numbers
+    from 100 MP (``0.1``, ``2.5``, ``12.3``, ``500``)."""
+    mp = pixels / 1e6
+    return f"{mp:.0f}" if mp >= 100 else f"{mp:.3g}"
 
 _FULL_SCALE = {np.dtype(np.uint8): 255.0, np.dtype(np.uint16): 65535.0, np.dtype(np.float32): 1.0}
 _DTYPE_NAMES = "uint8, uint16 or float32"
@@ -897,6 +914,11 @@ def _quiet_opencv() -> Iterator[list[str]]:
             mine.extend(codec)
 
 
+#: What OpenCV's allocator and libpng say when memory runs out.
+_OUT_OF_MEMORY = ("Insufficient memory", "Failed to allocate", "Out of memory",
+                  "out of memory")
+
+
 def _cannot_decode(path: Path, why: str = "unsupported format or corrupt file") -> InputError:
     return InputError(f"cannot decode {path} as an image ({why})")
 
@@ -914,10 +936,17 @@ def _decode(path: Path, flags: int, probe: _Probe) -> np.ndarray:
         fmt = {3: "H", 4: "I"}.get(entry.type)
         if fmt is not None and entry.count == 1 and entry.field_offset + 4 <= data.size:
             struct.pack_into(bo + fmt, data, entry.field_offset, 1)
-    pixels = None
+    pixels, failure = None, ""
     with _quiet_opencv() as messages:
-        with contextlib.suppress(cv2.error):
+        try:
             pixels = cv2.imdecode(data, flags)
+        except cv2.error as e:
+            failure = str(e)
+    del data
+    if any(m in failure for m in _OUT_OF_MEMORY) or any(
+            m in line for line in messages for m in _OUT_OF_MEMORY):
+        size = "" if probe.size is None else f" for its {probe.size[0]} x {probe.size[1]} pixels"
+        raise InputError(f"cannot decode {path}: not enough memory{size}")
     corrupt = [m for m in messages if m.startswith(_CORRUPT)]
     if corrupt:
         # as GDAL does by default: data the decoder had to invent is no image to survey on
@@ -952,7 +981,27 @@ def _reduce_area(pixels: np.ndarray, s: int) -> np.ndarray:
     return cv2.resize(pixels, (w_r, h_r), interpolation=cv2.INTER_AREA)
 
 
-def read_image(path: str | os.PathLike, *, ignore_exif: bool = False, reduce: int = 1) -> Image:
+def _check_decoded_size(path: Path, probe: _Probe, reduce: int, by_decoder: bool,
+                        max_pixels: int | None) -> None:
+    """Refuse, before decoding, an image whose declared size decodes to more pixels than
+    ``max_pixels`` (a JPEG reduced by its decoder counts reduced)."""
+    if max_pixels is None or probe.size is None:
+        return
+    width, height = probe.size
+    if by_decoder:
+        width, height = -(-width // reduce), -(-height // reduce)
+    if width * height <= max_pixels:
+        return
+    how = f" decoded at 1/{reduce}" if by_decoder else ""
+    raise InputError(
+        f"{path}: the image is {probe.size[0]} x {probe.size[1]} pixels by its header"
+        f"{how} ({megapixels(width * height)} MP{' decoded' if by_decoder else ''}), more "
+        f"than the limit of {megapixels(max_pixels)} MP on pixels decoded; raise "
+        "--max-pixels to read it")
+
+
+def read_image(path: str | os.PathLike, *, ignore_exif: bool = False, reduce: int = 1,
+               max_pixels: int | None = DEFAULT_MAX_PIXELS) -> Image:
     """Read an image file through OpenCV, keeping its pixel type and channels.
 
     Parameters
@@ -967,6 +1016,11 @@ def read_image(path: str | os.PathLike, *, ignore_exif: bool = False, reduce: in
         ``ceil(W / reduce) × ceil(H / reduce)`` pixels; the geometry is in the module
         notes and :attr:`Image.reduced_from_full`. 8-bit JPEG files are reduced while
         decoding, others with a box average.
+    max_pixels : int or None
+        Refuse, before decoding, an image whose header declares more pixels than this
+        (counted after a JPEG's reduction in the decoder, the only one that saves
+        memory); None: no limit. Formats whose size the header parser does not read are
+        checked once decoded.
 
     Returns
     -------
@@ -979,7 +1033,8 @@ def read_image(path: str | os.PathLike, *, ignore_exif: bool = False, reduce: in
     InputError
         ``IMAGE: no such file``; a file that cannot be decoded (unknown format, corrupt or
         truncated); a pixel type other than uint8, uint16, float32; a channel count other
-        than 1, 3 or 4; ``reduce`` not one of 1, 2, 4, 8.
+        than 1, 3 or 4; ``reduce`` not one of 1, 2, 4, 8; more pixels than ``max_pixels``;
+        not enough memory to decode it.
     """
     path = Path(path)
     if reduce not in REDUCTIONS or isinstance(reduce, bool):
@@ -990,6 +1045,7 @@ def read_image(path: str | os.PathLike, *, ignore_exif: bool = False, reduce: in
     frame = probe.jpeg_frame
     by_decoder = (reduce > 1 and frame is not None and frame.precision == 8
                   and frame.height > 0 and frame.width > 0)
+    _check_decoded_size(path, probe, reduce, by_decoder, max_pixels)
     if by_decoder:
         modes = _REDUCED_GREY if frame.components == 1 else _REDUCED_COLOR
         pixels = _decode(path, modes[reduce] | cv2.IMREAD_IGNORE_ORIENTATION, probe)
@@ -1003,6 +1059,9 @@ def read_image(path: str | os.PathLike, *, ignore_exif: bool = False, reduce: in
     pixels = _check_pixels(pixels, path)
     if not by_decoder:
         stored_full = (pixels.shape[1], pixels.shape[0])
+        if probe.size is None:
+            _check_decoded_size(path, dataclasses.replace(probe, size=stored_full), 1, False,
+                                max_pixels)
         if reduce > 1:
             pixels = _reduce_area(pixels, reduce)
 
@@ -1240,15 +1299,16 @@ def _encoder_params(ext: str, quality: int | None) -> list[int]:
 
 
 def write_image(path: str | os.PathLike, pixels: np.ndarray, *, overwrite: bool = False,
-                quality: int | None = None) -> Path:
+                quality: int | None = None, outputs: OutputSet | None = None) -> Path:
     """Write pixels to an image file, atomically.
 
     OpenCV writes a temporary file beside ``path`` that is renamed onto it on success, so
     a failure or Ctrl-C leaves neither a partial file nor the temporary one. Where the
-    path is not UTF-8 (OpenCV's file functions crash on such names) the pixels are
-    encoded in memory with ``cv2.imencode`` and the bytes written here. The formats and
-    what they hold are tabulated in :func:`check_writable_format`, which this function
-    applies first.
+    path is not UTF-8 (OpenCV's file functions crash on such names), or OpenCV fails to
+    write (it does not say why), the pixels are encoded in memory with ``cv2.imencode``
+    and the bytes written here, so that the operating system's reason (no space left,
+    quota, read-only file system) is reported. The formats and what they hold are
+    tabulated in :func:`check_writable_format`, which this function applies first.
 
     Parameters
     ----------
@@ -1262,6 +1322,9 @@ def write_image(path: str | os.PathLike, pixels: np.ndarray, *, overwrite: bool 
     quality : int, optional
         JPEG or WebP quality, 1 to 100: JPEG 95 and lossless WebP when not given; refused
         for other formats.
+    outputs : rectify.files.OutputSet, optional
+        Write into this set of files, renamed into place by its commit (``overwrite`` is
+        then the set's); by default the image is a set of its own.
 
     Returns
     -------
@@ -1273,7 +1336,8 @@ def write_image(path: str | os.PathLike, pixels: np.ndarray, *, overwrite: bool 
     OutputError
         The file exists and ``overwrite`` is false, or its folder does not; pixels the
         format cannot hold unchanged (the rules of :func:`check_writable_format`); an
-        array of another shape; OpenCV fails to encode; the file cannot be written.
+        array of another shape; OpenCV fails to encode; the file cannot be written
+        (``PATH: cannot write: REASON``).
     """
     path = Path(path)
     pixels = np.asarray(pixels)
@@ -1283,29 +1347,43 @@ def write_image(path: str | os.PathLike, pixels: np.ndarray, *, overwrite: bool 
     channels = 1 if pixels.ndim == 2 else pixels.shape[2]
     check_writable_format(path, shape=pixels.shape[:2], dtype=pixels.dtype, channels=channels,
                           quality=quality)
-    check_writable(path, overwrite)
-    ext = path.suffix.lower()
-    params = _encoder_params(ext, quality)
-    with atomic_output(path, overwrite) as tmp:
-        failure, encoded = "", None
-        with _quiet_opencv():
-            try:
-                if _utf8(tmp):  # OpenCV writes the file itself, encoding as it goes
-                    ok = cv2.imwrite(os.fspath(tmp), pixels, params)
-                else:  # OpenCV crashes on other paths: encode in memory, write below
-                    ok, encoded = cv2.imencode(ext, pixels, params)
-            except cv2.error as e:
-                ok = False
-                failure = str(e).strip().splitlines()[-1] if str(e).strip() else "OpenCV error"
-        if not ok:
-            raise OutputError(f"{path}: OpenCV could not write the image"
-                              + (f": {failure}" if failure else ""))
-        if encoded is not None:
-            try:
-                tmp.write_bytes(encoded)
-            except OSError as e:
-                raise OutputError(f"{path}: cannot write ({e.strerror or e})") from None
+    if outputs is None:
+        check_writable(path, overwrite)
+        with OutputSet(overwrite) as own:
+            return _encode_into(own, path, pixels, quality)
+    return _encode_into(outputs, path, pixels, quality)
+
+
+def _encode_into(outputs: OutputSet, path: Path, pixels: np.ndarray,
+                 quality: int | None) -> Path:
+    """Encode checked pixels into a new temporary file of ``outputs`` for ``path``."""
+    params = _encoder_params(path.suffix.lower(), quality)
+    tmp = outputs.new(path)
+    # OpenCV writes the file itself, encoding as it goes, where it can be given the name
+    if not (_utf8(tmp) and _opencv(path, cv2.imwrite, os.fspath(tmp), pixels, params)):
+        encoded = _opencv(path, cv2.imencode, path.suffix.lower(), pixels, params)
+        if encoded is False:
+            raise OutputError(f"{path}: OpenCV could not encode the image")
+        try:
+            tmp.write_bytes(encoded)
+        except OSError as e:
+            raise write_error(path, e) from None
     return path
+
+
+def _opencv(path: Path, function, *args):
+    """``cv2.imwrite`` or ``cv2.imencode`` quietly: True or the encoded bytes on
+    success, False on failure; an OpenCV exception is an :class:`OutputError`."""
+    with _quiet_opencv():
+        try:
+            result = function(*args)
+        except cv2.error as e:
+            failure = str(e).strip().splitlines()[-1] if str(e).strip() else "OpenCV error"
+            raise OutputError(f"{path}: OpenCV could not write the image: {failure}") from None
+    if isinstance(result, tuple):
+        ok, encoded = result
+        return encoded if ok else False
+    return bool(result)
 
 
 def _utf8(path: Path) -> bool:
@@ -1439,7 +1517,7 @@ def _finite_six(params: Sequence[float]) -> tuple[float, ...]:
 
 
 def write_world_file(image_path: str | os.PathLike, params: Sequence[float], *,
-                     overwrite: bool = False) -> Path:
+                     overwrite: bool = False, outputs: OutputSet | None = None) -> Path:
     """Write the ESRI world file beside an image (path from :func:`world_file_path`).
 
     Parameters
@@ -1452,6 +1530,8 @@ def write_world_file(image_path: str | os.PathLike, params: Sequence[float], *,
         precision, so :func:`read_world_file` returns the same floats.
     overwrite : bool
         Replace an existing world file.
+    outputs : rectify.files.OutputSet, optional
+        Write into this set of files (see :func:`write_image`).
 
     Returns
     -------
@@ -1471,9 +1551,15 @@ def write_world_file(image_path: str | os.PathLike, params: Sequence[float], *,
     if a * e - b * d == 0.0:
         raise DegenerateError(f"world file: A·E - B·D is 0 for (A, D, B, E) = "
                               f"{(a, d, b, e)}: the pixel grid collapses")
-    target = world_file_path(image_path)
     text = "".join(f"{v!r}\n" for v in (a, d, b, e, c, f))
-    return write_text(target, text, overwrite)
+    return _write_text(world_file_path(image_path), text, overwrite, outputs)
+
+
+def _write_text(path: Path, text: str, overwrite: bool, outputs: OutputSet | None) -> Path:
+    if outputs is not None:
+        return outputs.write_text(path, text)
+    with OutputSet(overwrite) as own:
+        return own.write_text(path, text)
 
 
 def _world_file_candidates(path: Path) -> list[Path]:
@@ -1542,7 +1628,8 @@ def read_world_file(path: str | os.PathLike) -> tuple[float, float, float, float
     return tuple(values)
 
 
-def write_prj(image_path: str | os.PathLike, wkt: str, *, overwrite: bool = False) -> Path:
+def write_prj(image_path: str | os.PathLike, wkt: str, *, overwrite: bool = False,
+              outputs: OutputSet | None = None) -> Path:
     """Write the CRS of an image as WKT to the ``.prj`` file beside it.
 
     Parameters
@@ -1554,6 +1641,8 @@ def write_prj(image_path: str | os.PathLike, wkt: str, *, overwrite: bool = Fals
         ``#CRS:`` line), written as given with surrounding whitespace removed.
     overwrite : bool
         Replace an existing ``.prj`` file.
+    outputs : rectify.files.OutputSet, optional
+        Write into this set of files (see :func:`write_image`).
 
     Returns
     -------
@@ -1569,4 +1658,5 @@ def write_prj(image_path: str | os.PathLike, wkt: str, *, overwrite: bool = Fals
     """
     if not isinstance(wkt, str) or not wkt.strip():
         raise InputError(f"prj: expected WKT text, got {wkt!r}")
-    return write_text(Path(image_path).with_suffix(".prj"), wkt.strip() + "\n", overwrite)
+    return _write_text(Path(image_path).with_suffix(".prj"), wkt.strip() + "\n", overwrite,
+                       outputs)

@@ -56,7 +56,13 @@ import cv2
 import numpy as np
 
 from rectify.errors import DegenerateError, InputError, OutputError
-from rectify.raster import full_scale, premultiply, unpremultiply
+from rectify.raster import (  # noqa: F401 - the pixel limit is the raster module's too
+    DEFAULT_MAX_PIXELS,
+    full_scale,
+    megapixels,
+    premultiply,
+    unpremultiply,
+)
 
 __all__ = [
     "OutputGrid",
@@ -83,19 +89,10 @@ INTERPOLATIONS = {
 #: band along the footprint's edge where the kernel reaches past the source.
 _KERNEL_RADIUS = {"nearest": 1, "linear": 2, "cubic": 3, "lanczos": 5}
 
-#: Output size refused without an explicit larger ``max_pixels`` (about 1.5 GB as RGB).
-DEFAULT_MAX_PIXELS = 500_000_000
 DEFAULT_TILE = 8192
 _SHRT_MAX = 32767
 #: Grids beyond this many pixels are refused before their size is even counted exactly.
 _ABSURD_PIXELS = 1e15
-
-
-def megapixels(pixels: int) -> str:
-    """A pixel count in megapixels for messages: three significant digits, whole numbers
-    from 100 MP (``0.1``, ``2.5``, ``12.3``, ``500``)."""
-    mp = pixels / 1e6
-    return f"{mp:.0f}" if mp >= 100 else f"{mp:.3g}"
 
 
 @dataclass(frozen=True)

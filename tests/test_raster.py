@@ -625,14 +625,20 @@ def test_a_failing_file_write_is_an_output_error(tmp_path, monkeypatch):
     monkeypatch.setattr(pathlib.Path, "write_bytes", full)
     # a name that is not UTF-8 is encoded in memory and written by rectify
     name = os.fsdecode(b"\xffa.tif")
-    with pytest.raises(OutputError, match=r"a\.tif: cannot write \(No space left on device\)"):
+    with pytest.raises(OutputError, match=r"a\.tif: cannot write: No space left on device$"):
         raster.write_image(tmp_path / name, np.zeros((4, 4), np.uint8))
     folder_is(tmp_path, [])
-    # a UTF-8 name is written by OpenCV, whose failure is reported as such
+    # a UTF-8 name is written by OpenCV; when it fails (without saying why) the image is
+    # encoded in memory and written by rectify, which reports the system's reason
     monkeypatch.setattr(cv2, "imwrite", lambda *args: False)
-    with pytest.raises(OutputError, match=r"b\.tif: OpenCV could not write the image"):
+    with pytest.raises(OutputError, match=r"b\.tif: cannot write: No space left on device$"):
         raster.write_image(tmp_path / "b.tif", np.zeros((4, 4), np.uint8))
     folder_is(tmp_path, [])
+    monkeypatch.undo()
+    monkeypatch.setattr(cv2, "imwrite", lambda *args: False)
+    raster.write_image(tmp_path / "c.tif", np.full((4, 4), 7, np.uint8))
+    assert np.all(cv2.imread(str(tmp_path / "c.tif"), cv2.IMREAD_UNCHANGED) == 7)
+    folder_is(tmp_path, ["c.tif"])
 
 
 def test_writable_extensions():
