@@ -70,6 +70,7 @@ import math
 import os
 import re
 import stat
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -471,6 +472,19 @@ def _read_json(path: Path, text: str) -> ControlPoints:
         ) from None
     except RecursionError:
         raise FileFormatError(f"{path}: invalid JSON: nested too deeply") from None
+    except ValueError:
+        # json reads integers with int(), which refuses more digits than the interpreter's
+        # limit (sys.get_int_max_str_digits()).
+        limit = sys.get_int_max_str_digits()
+        found = re.search(rf"\d{{{limit + 1},}}", text)
+        where = str(path)
+        if found is not None:
+            line = text.count("\n", 0, found.start()) + 1
+            where += f", line {line}"
+        raise FileFormatError(
+            f"{where}: an integer of more than {limit} digits, expected coordinates as "
+            "numbers of ordinary size"
+        ) from None
     if not isinstance(doc, dict) or "points" not in doc:
         raise FileFormatError(
             f'{path}: expected a JSON object with a "points" list, got {_json_kind(doc)}'

@@ -980,3 +980,166 @@ def test_json_nested_too_deeply(tmp_path):
     path.write_text("[" * 100000 + "]" * 100000)
     with pytest.raises(FileFormatError, match=r"deep\.json: invalid JSON: nested too deeply"):
         read(path)
+
+
+# ------------------------------------------------------------------------ garbled input
+
+_CELLS = (
+    "0", "1", "-2.5", "+.5", "5.", "1e3", "-1E-3", "12,5", "1.234,5", "1.5.3", "", " ", '"q"',
+    '"', "abc", "nan", "NaN", "inf", "-Infinity", "1e999", "-1e999", "1e-999", "1" * 400,
+    "1_0", "\u0661", "0x10", "#", "1 2", "yes", "no", "true", "maybe", "P1", "\ufeff1",
+    "\u00e9", "\x7f", "\t", "\\", "'", "9" * 20 + "." + "9" * 20,
+)
+_HEADER_CELLS = (
+    "col", "row", "x", "y", "z", "name", "enabled", "enable", "Col", " ROW ", "X", "mapX",
+    "mapY", "sourceX", "sourceY", "pixelX", "pixelY", "dX", "dY", "residual", "east", "",
+    "note", '"x"', "x;y", "\ufeffcol",
+)
+_SEPARATORS = (",", ";", "\t", "|", " ", ", ", ";;")
+_JUNK_BYTES = (
+    b"\xff", b"\xfe\xff", b"\xc3", b"\xed\xa0\x80", b"\x00", b"\xef\xbb\xbf", b"\r", b"\n",
+    b"\r\n", b'"', b"#", b",", b";", b"\t", b"\x1a", b"\xe2\x80\xa8",
+)
+_JSON_VALUES = (
+    None, True, False, 0, 1, -1.5, 1e308, "1", "", "P1", [], {}, [1], [1, 2], [1, 2, 3],
+    [1, 2, 3, 4], [True, False], ["1", "2"], [None, None], [[1, 2]], {"image": [1, 2]},
+)
+
+
+def _templates() -> dict[str, list[bytes]]:
+    """Well-formed files of every format, for garbling."""
+    sample = _sample()
+    plain = dataclasses.replace(sample, names=None, crs="EPSG:3857")
+    out = {
+        ".csv": [
+            b"col,row,x,y\n0,0,0,0\n10,0,1,0\n10,10,1,1\n0,10,0,1\n",
+            b"#CRS: EPSG:4326\nname;col;row;x;y;z;enabled\nA;1,5;2;3;4;5;1\nB;0;0;0;0;0;0\n",
+        ],
+        ".json": [b'{"points": [{"image": [1, 2], "object": [3, 4]}]}'],
+        ".points": [b"mapX,mapY,sourceX,sourceY,enable,dX,dY,residual\n1,2,3.5,-4.5,1,0,0,0\n"],
+    }
+    for suffix, text in (
+        (".csv", points._csv_text(sample, Path("s.csv"))),
+        (".json", points._json_text(sample)),
+        (".points", points._points_text(plain, Path("s.points"), None)),
+    ):
+        out[suffix].append(text.encode())
+    return out
+
+
+def _garble(rng: np.random.Generator, data: bytes) -> bytes:
+    """``data`` with one to four random cuts, insertions, replacements or line shuffles."""
+    for _ in range(rng.integers(1, 5)):
+        i = int(rng.integers(0, len(data) + 1))
+        kind = rng.integers(0, 6)
+        if kind == 0:
+            data = data[:i]  # truncated
+        elif kind == 1:
+            data = data[:i] + data[i + int(rng.integers(1, 20)) :]
+        elif kind == 2:
+            data = data[:i] + _JUNK_BYTES[rng.integers(len(_JUNK_BYTES))] + data[i:]
+        elif kind == 3:
+            data = data[:i] + _CELLS[rng.integers(len(_CELLS))].encode() + data[i + 1 :]
+        elif kind == 4:
+            lines = data.split(b"\n")
+            rng.shuffle(lines)
+            data = b"\n".join(lines[: int(rng.integers(1, len(lines) + 1))])
+        else:
+            data = data.replace(b",", _SEPARATORS[rng.integers(len(_SEPARATORS))].encode())
+    return data
+
+
+def _line_file(rng: np.random.Generator) -> bytes:
+    """A made-up CSV or .points file: random header, separators, field counts, cells."""
+    k = int(rng.integers(0, 9))
+    header = [_HEADER_CELLS[j] for j in rng.integers(0, len(_HEADER_CELLS), k)]
+    if rng.random() < 0.6:  # mostly with the columns needed, to get past the header
+        header += ["col", "row", "x", "y"] if rng.random() < 0.5 else ["mapX", "mapY",
+                                                                      "sourceX", "sourceY"]
+        rng.shuffle(header)
+    sep = _SEPARATORS[rng.integers(len(_SEPARATORS))] if rng.random() < 0.4 else ","
+    lines = ["#CRS: EPSG:3857"] if rng.random() < 0.2 else []
+    lines.append(sep.join(header))
+    for _ in range(rng.integers(0, 5)):
+        n = len(header) + int(rng.integers(-1, 2)) if rng.random() < 0.3 else len(header)
+        lines.append(sep.join(_CELLS[j] for j in rng.integers(0, len(_CELLS), max(n, 0))))
+    return "\n".join(lines).encode()
+
+
+def _json_value(rng: np.random.Generator, depth: int = 0) -> object:
+    if depth > 2 or rng.random() < 0.5:
+        return _JSON_VALUES[rng.integers(len(_JSON_VALUES))]
+    if rng.random() < 0.5:
+        return [_json_value(rng, depth + 1) for _ in range(rng.integers(0, 4))]
+    keys = ("points", "image", "object", "name", "enabled", "crs", "other")
+    return {keys[j]: _json_value(rng, depth + 1) for j in rng.integers(0, len(keys), 3)}
+
+
+def _json_file(rng: np.random.Generator) -> bytes:
+    """JSON of a wrong shape: wrong types, lengths, keys; now and then a huge number."""
+    items = []
+    for _ in range(rng.integers(0, 4)):
+        item = {"image": [1.5, 2], "object": [3, 4]}
+        for key in rng.choice(["image", "object", "name", "enabled", "crs"], 2):
+            item[str(key)] = _json_value(rng)
+        items.append(item)
+    doc: object = {"points": items} if rng.random() < 0.8 else _json_value(rng)
+    if isinstance(doc, dict) and rng.random() < 0.3:
+        doc["crs"] = _json_value(rng)
+    text = json.dumps(doc)
+    if rng.random() < 0.25:  # numbers JSON allows but floats cannot hold, and NaN
+        text = text.replace("1.5", rng.choice(["1" * 5000, "1e400", "-1e400", "NaN", "-Infinity",
+                                               "1" * 400]), 1)
+    return text.encode()
+
+
+def _bad_inputs() -> list[tuple[str, bytes]]:
+    """Distinct garbled control-point files, as (suffix, content), from a seeded generator."""
+    rng = np.random.default_rng(20240512)
+    found: dict[tuple[str, bytes], None] = {}
+    for suffix in SUFFIXES:
+        for data in (b"", b"\xef\xbb\xbf", b"\n\r\n", b"# only a comment\n", b"#CRS: x\n",
+                     b"\xef\xbb\xbf#CRS: EPSG:4326\n", b"null", b"[]", b"{}", b'{"points": []}',
+                     b'{"points": {}}', b'"points"', b"[" * 3000, b"col,row,x,y\n",
+                     b"mapX,mapY,sourceX,sourceY\n", b"\xff\xfe" + "col,row".encode("utf-16-le")):
+            found[suffix, data] = None
+        for _ in range(60):
+            found[suffix, rng.bytes(int(rng.integers(1, 120)))] = None
+    for number in ("1" * 5000, "1" * 400, "1e400", "-1e400", "NaN", "Infinity", "-0", "1e-400"):
+        for doc in ('{"points": [{"image": [%s, 2], "object": [3, 4]}]}',
+                    '{"points": [{"image": [1, 2], "object": [3, 4, %s]}]}'):
+            found[".json", (doc % number).encode()] = None
+    for suffix, texts in _templates().items():
+        for text in texts:
+            for _ in range(80):
+                found[suffix, _garble(rng, text)] = None
+    for _ in range(150):
+        found[str(rng.choice([".csv", ".points"])), _line_file(rng)] = None
+    for _ in range(150):
+        found[".json", _json_file(rng)] = None
+    return list(found)
+
+
+BAD_INPUTS = _bad_inputs()
+
+
+def test_garbled_files_parse_or_raise_an_input_error_naming_the_file(tmp_path):
+    assert len(BAD_INPUTS) > 900  # distinct inputs, all tried below
+    outcomes = {"parsed": 0, "refused": 0}
+    for i, (suffix, data) in enumerate(BAD_INPUTS):
+        path = tmp_path / f"garbled{i}{suffix}"
+        path.write_bytes(data)
+        try:
+            pts = read(path)
+        except InputError as e:
+            message = str(e)
+            assert message.startswith(str(path)), (data, message)
+            assert "\n" not in message and "\r" not in message, (data, message)
+            outcomes["refused"] += 1
+        except Exception as e:  # noqa: BLE001 - any other type is the failure looked for
+            pytest.fail(f"{suffix} file {data[:200]!r}: {type(e).__name__}: {e}")
+        else:
+            assert pts.n >= 1 and np.isfinite(pts.image).all() and np.isfinite(pts.object).all()
+            outcomes["parsed"] += 1
+    # the garbling leaves some files readable, and the rest are refused
+    assert outcomes["parsed"] > 20 and outcomes["refused"] > 600, outcomes
