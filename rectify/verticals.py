@@ -121,7 +121,7 @@ from rectify.checks import below_right_angle, number, positive
 from rectify.errors import DegenerateError, HorizonError, InputError, OutputError
 from rectify.files import write_text
 from rectify.pipeline import WarpOptions, WarpResult, check_output, warp_file
-from rectify.warp import OutputGrid, apply_homography, megapixels
+from rectify.warp import DEFAULT_MAX_PIXELS, OutputGrid, apply_homography, megapixels
 
 __all__ = [
     "VanishingPoint",
@@ -316,8 +316,22 @@ def largest_rectangle(polygon) -> tuple[float, float, float, float]:
     return (float(max(l0, l1)), y0, float(min(r0, r1)), y1)
 
 
+def _refuse_size(size: tuple[int, int] | None, max_pixels: float) -> None:
+    """Refuse a corrected image of ``size = (width, height)`` pixels (None: unbounded),
+    naming what shrinks it here: the generic grid check of :mod:`rectify.warp` would
+    advise options of ``rectify warp``."""
+    shown = ("unbounded" if size is None
+             else f"{size[0]} x {size[1]} px ({megapixels(size[0] * size[1])} MP)")
+    raise OutputError(
+        f"the corrected image would be {shown}, more than the limit of "
+        f"{megapixels(max_pixels)} MP: lower --strength or --aspect, use --crop, or raise "
+        "--max-pixels"
+    )
+
+
 def corrected_grid(image_from_corrected: np.ndarray, frame: PixelFrame, *, crop: bool = False,
-                   interp: str = "linear") -> OutputGrid:
+                   interp: str = "linear", max_pixels: float = DEFAULT_MAX_PIXELS
+                   ) -> OutputGrid:
     """The output grid of a correction: 1 corrected-plane unit per pixel.
 
     By default the grid covers the bounding box of the corrected source (its pixel-edge
@@ -336,6 +350,8 @@ def corrected_grid(image_from_corrected: np.ndarray, frame: PixelFrame, *, crop:
         Keep only the largest rectangle of valid pixels.
     interp : str
         The interpolation of the warp, for the crop's inset.
+    max_pixels : float
+        The largest output accepted, pixels; checked before the grid is built.
 
     Returns
     -------
@@ -346,6 +362,8 @@ def corrected_grid(image_from_corrected: np.ndarray, frame: PixelFrame, *, crop:
     HorizonError
         The correction's horizon crosses the source (``D <= 0`` at a corner: the image
         would fold), or the output grid reaches its other horizon (``E <= 0``).
+    OutputError
+        The grid would have more than ``max_pixels`` pixels.
     """
     H = np.asarray(image_from_corrected, dtype=np.float64)
     corrected_from_image = np.linalg.inv(H)
@@ -368,23 +386,30 @@ def corrected_grid(image_from_corrected: np.ndarray, frame: PixelFrame, *, crop:
             raise DegenerateError(f"the image ({w_img} x {h_img} px) is too small to crop")
         inner = _corners(w_img, h_img, inset, edges=False)
         valid, _ = apply_homography(corrected_from_image, inner)
+        if not np.all(np.isfinite(valid)):
+            _refuse_size(None, max_pixels)
         x0, y0, x1, y1 = largest_rectangle(valid)
         nx, ny = math.floor(x1 - x0 + 1e-9) + 1, math.floor(y1 - y0 + 1e-9) + 1
-        first_x = x0 + 0.5 * ((x1 - x0) - (nx - 1))
-        top_y = y1 - 0.5 * ((y1 - y0) - (ny - 1))
-        grid = OutputGrid(first_x - 0.5, top_y + 0.5, 1.0, nx, ny)
+        left = x0 + 0.5 * ((x1 - x0) - (nx - 1)) - 0.5
+        top = y1 - 0.5 * ((y1 - y0) - (ny - 1)) + 0.5
     else:
+        if not np.all(np.isfinite(quad)):
+            _refuse_size(None, max_pixels)
         lo, hi = quad.min(axis=0), quad.max(axis=0)
-        grid = OutputGrid.from_resolution((lo[0], lo[1], hi[0], hi[1]), 1.0)
-    xmin, ymin, xmax, ymax = grid.extent
-    box = np.array([[xmin, ymin], [xmax, ymin], [xmax, ymax], [xmin, ymax]])
+        # whole pixels from the upper-left corner, as OutputGrid.from_resolution counts them
+        nx = max(1, math.ceil(hi[0] - lo[0] - 1e-6))
+        ny = max(1, math.ceil(hi[1] - lo[1] - 1e-6))
+        left, top = float(lo[0]), float(hi[1])
+    box = np.array([[left, top - ny], [left + nx, top - ny], [left + nx, top], [left, top]])
     _, e = apply_homography(H, box)
     if np.any(e <= 0.0):
         raise HorizonError(
             "the correction's horizon falls inside the output, which would show what lies "
             "behind the camera; crop, reduce the strength or check the angles"
         )
-    return grid
+    if nx * ny > max_pixels:
+        _refuse_size((nx, ny), max_pixels)
+    return OutputGrid(left, top, 1.0, nx, ny)
 
 
 # --------------------------------------------------------------------------- segments
@@ -1283,14 +1308,8 @@ def correct_file(image_path, out, *, tilt=None, roll=0.0, pan=None, auto=False,
             estimated.append("pan")
 
     H = correction_homography(frame, tilt_value, roll_value, pan_value, strength, aspect)
-    grid = corrected_grid(H, frame, crop=crop, interp=options.interp)
-    if grid.pixels > options.max_pixels:
-        raise OutputError(
-            f"the corrected image would be {grid.width} x {grid.height} px "
-            f"({megapixels(grid.pixels)} MP), more than the limit of "
-            f"{megapixels(options.max_pixels)} MP: the image reaches close to the correction's "
-            "horizon; reduce the strength, crop, or raise --max-pixels"
-        )
+    grid = corrected_grid(H, frame, crop=crop, interp=options.interp,
+                          max_pixels=options.max_pixels)
     result = VerticalsResult(
         image=image_path, image_size=(width, height), tilt=tilt_value, roll=roll_value,
         pan=pan_value, estimated=tuple(estimated), focal_px=f_px, focal_source=f_source,

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import re
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -193,6 +194,30 @@ def test_too_few_lines_exit_1(tmp_path, runner):
     assert r.exit_code == 1
     assert r.stderr.startswith("error: found 0 near-vertical line segments, expected at least 8")
     assert files(tmp_path) == ["blank.png"]
+
+
+def option_names(text: str) -> set[str]:
+    return set(re.findall(r"(?<![\w-])--[a-z][a-z0-9-]*", text))
+
+
+@pytest.mark.parametrize("extra", [(), ("--crop",)])
+def test_oversized_output_names_verticals_options(tmp_path, runner, facade, extra):
+    """An aspect of 1e12 makes the output some 6e14 px tall: the refusal names the options of
+    ``verticals`` (not warp's --resolution or --extent), as does every message of
+    rectify.verticals that names an option."""
+    r = invoke(runner, "verticals", facade, "-o", tmp_path / "out.png", "--tilt", "10",
+               "--focal-px", F, "--aspect", "1e12", *extra)
+    assert r.exit_code == 1
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1, r.stderr
+    assert re.fullmatch(r"error: the corrected image would be \d+ x \d{15} px \(\d+ MP\), "
+                        r"more than the limit of 500 MP: lower --strength or --aspect, use "
+                        r"--crop, or raise --max-pixels", lines[0]), lines[0]
+    assert files(tmp_path) == ["facade.png"]
+    offered = option_names(invoke(runner, "verticals", "--help").stdout)
+    source = Path(vt.__file__).read_text(encoding="utf-8")
+    named = option_names(lines[0]) | option_names(source)
+    assert named and named <= offered, named - offered
 
 
 def test_never_overwrites_without_flag(tmp_path, runner, facade):
