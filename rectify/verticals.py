@@ -140,6 +140,8 @@ __all__ = [
     "focal_length",
     "correct_file",
     "DETECT_SIZE",
+    "MIN_SUPPORT",
+    "MAX_SPREAD",
 ]
 
 DETECT_SIZE = 2048
@@ -154,6 +156,22 @@ _LSD_SCALE = 0.8
 
 #: Segments refined at a time (bounds the memory of the intensity profiles).
 _REFINE_CHUNK = 256
+
+MIN_SUPPORT = 0.35
+"""Share of the candidate segments' length that must support a vanishing point.
+
+Calibrated on rendered scenes (``tests/test_verticals.py``): a façade keeps 0.9 to 1.0
+of it, and about 0.4 with as much near-vertical clutter drawn over it as it has lines of
+its own; near-vertical segments without a common vanishing point give 0.1 to 0.3 when
+their directions spread over ±7° or more (narrower spreads are left to
+:data:`MAX_SPREAD`)."""
+
+MAX_SPREAD = 0.4
+"""Largest RMS residual of the supporting segments, as a fraction of the inlier angle.
+
+Residuals spread uniformly over the inlier window (chance agreement) have the RMS
+``1/√3 ≈ 0.58`` of it; rendered façades give 0.1 to 0.3, up to 0.4 with strong JPEG
+artefacts or uncorrected barrel distortion."""
 
 
 # --------------------------------------------------------------------------- validation
@@ -668,6 +686,12 @@ class VanishingPoint:
         return int(self.inliers.sum())
 
     @property
+    def support(self) -> float:
+        """The inliers' share of the candidates' summed length, 0..1."""
+        total = float(np.sum(self.lengths[self.candidates]))
+        return float(np.sum(self.lengths[self.inliers])) / total if total > 0 else 0.0
+
+    @property
     def spread(self) -> float:
         """Length-weighted RMS of the inliers' residuals, radians."""
         w = self.lengths[self.inliers]
@@ -684,6 +708,7 @@ class VanishingPoint:
             "direction": [float(v) for v in self.direction],
             "candidates": self.n_candidates,
             "supporting": self.n_inliers,
+            "support_fraction": self.support,
             "spread_deg": math.degrees(self.spread),
             "max_residual_deg": (math.degrees(float(np.max(self.residuals[self.inliers])))
                                  if self.n_inliers else None),
@@ -721,7 +746,8 @@ def _image_residuals(points: np.ndarray, mid: np.ndarray, unit: np.ndarray) -> n
 
 
 def _vanishing_point(seg: np.ndarray, frame: PixelFrame, candidates: np.ndarray, *,
-                     inlier_angle: float, iterations: int, min_segments: int, seed: int,
+                     inlier_angle: float, iterations: int, min_segments: int,
+                     min_support: float, max_spread: float, seed: int,
                      what: str) -> VanishingPoint:
     n_all = len(seg)
     mid = 0.5 * (seg[:, :2] + seg[:, 2:])
@@ -799,13 +825,40 @@ def _vanishing_point(seg: np.ndarray, frame: PixelFrame, candidates: np.ndarray,
     point = point / np.linalg.norm(point)
     if point[2] < 0:
         point = -point
-    return VanishingPoint(direction=direction, point=point, candidates=candidates.copy(),
-                          inliers=inliers, residuals=residuals, lengths=lengths)
+    vp = VanishingPoint(direction=direction, point=point, candidates=candidates.copy(),
+                        inliers=inliers, residuals=residuals, lengths=lengths)
+    _check_consensus(vp, inlier_angle, min_support, max_spread, what)
+    return vp
+
+
+def _check_consensus(vp: VanishingPoint, inlier_angle: float, min_support: float,
+                     max_spread: float, what: str) -> None:
+    """Refuse a vanishing point that chance alignments could have produced.
+
+    Segments with no common vanishing point still let RANSAC find one that a few of them
+    pass within ``inlier_angle`` of: a small share of the candidates (each agrees by
+    chance with probability about ``2·inlier_angle`` over the width of their angle
+    distribution), whose residuals fill the window (uniform residuals in
+    ``[0, inlier_angle]`` have the RMS ``inlier_angle/√3 ≈ 0.58·inlier_angle``). Lines
+    that truly converge give the opposite: most of the candidates' length, with
+    residuals at the level of the segments' angle noise, well inside the window.
+    """
+    support, spread = vp.support, vp.spread
+    if support >= min_support and spread <= max_spread * inlier_angle:
+        return
+    raise DegenerateError(
+        f"the {what} lines do not meet in one vanishing point: {vp.n_inliers} of "
+        f"{vp.n_candidates} segments support it, {100 * support:.0f} % of their "
+        f"length (expected at least {100 * min_support:.0f} %), with a spread of "
+        f"{math.degrees(spread):.3f}° (expected at most "
+        f"{math.degrees(max_spread * inlier_angle):.3g}°); give the angles instead"
+    )
 
 
 def vertical_vanishing_point(segments, frame: PixelFrame, *, max_angle: float = math.radians(30),
                              inlier_angle: float = math.radians(1.0), iterations: int = 2000,
-                             min_segments: int = 8, seed: int = 0) -> VanishingPoint:
+                             min_segments: int = 8, min_support: float = MIN_SUPPORT,
+                             max_spread: float = MAX_SPREAD, seed: int = 0) -> VanishingPoint:
     """The vanishing point of the near-vertical segments.
 
     1. Candidates: segments within ``max_angle`` of the image's vertical axis.
@@ -818,6 +871,13 @@ def vertical_vanishing_point(segments, frame: PixelFrame, *, max_angle: float = 
        ``|V| = 1`` (the eigenvector of the smallest eigenvalue of ``Σ w_i n_i n_iᵀ``),
        ``w_i`` the length divided by ``sin²`` of the arc from the segment's midpoint to
        ``V``, repeated with the new inliers until they no longer change.
+    4. Consensus: the inliers must carry at least ``min_support`` of the candidates'
+       summed length, and the length-weighted RMS of their residuals
+       (:attr:`VanishingPoint.spread`) must stay within ``max_spread · inlier_angle``.
+       Segments without a common vanishing point fail one or the other: RANSAC still
+       finds chance alignments among them, but of a small share of the candidates, or
+       with residuals filling the inlier window (their RMS approaches
+       ``inlier_angle/√3``), not concentrated at the segments' angle noise.
 
     Directions in the camera frame are homogeneous image coordinates scaled by the focal
     length, so parallel segments (a vanishing point at infinity) need no special case.
@@ -834,6 +894,10 @@ def vertical_vanishing_point(segments, frame: PixelFrame, *, max_angle: float = 
         RANSAC hypotheses.
     min_segments : int
         Fewest candidates, and fewest inliers, accepted.
+    min_support : float
+        Smallest share, 0..1, of the candidates' summed length that the inliers must carry.
+    max_spread : float
+        Largest RMS residual of the inliers, as a fraction of ``inlier_angle``.
     seed : int
         Seed of the RANSAC generator.
 
@@ -845,13 +909,15 @@ def vertical_vanishing_point(segments, frame: PixelFrame, *, max_angle: float = 
     Raises
     ------
     DegenerateError
-        Fewer than ``min_segments`` candidates or inliers, or inliers on nearly one line.
+        Fewer than ``min_segments`` candidates or inliers, inliers on nearly one line, or
+        no consensus (step 4).
     """
     seg = _check_segments(segments)
     vec = seg[:, 2:] - seg[:, :2]
     from_vertical = np.arctan2(np.abs(vec[:, 0]), np.abs(vec[:, 1]))
     vp = _vanishing_point(seg, frame, from_vertical < max_angle, inlier_angle=inlier_angle,
                           iterations=int(iterations), min_segments=int(min_segments),
+                          min_support=float(min_support), max_spread=float(max_spread),
                           seed=seed, what="near-vertical")
     if vp.direction[2] < 0:
         vp = dataclasses.replace(vp, direction=-vp.direction)
@@ -861,13 +927,15 @@ def vertical_vanishing_point(segments, frame: PixelFrame, *, max_angle: float = 
 def horizontal_vanishing_point(segments, frame: PixelFrame, *, roll: float = 0.0,
                                exclude=None, max_angle: float = math.radians(40),
                                inlier_angle: float = math.radians(1.0), iterations: int = 2000,
-                               min_segments: int = 8, seed: int = 0) -> VanishingPoint:
+                               min_segments: int = 8, min_support: float = MIN_SUPPORT,
+                               max_spread: float = MAX_SPREAD, seed: int = 0
+                               ) -> VanishingPoint:
     """The vanishing point of the near-horizontal segments (the façade's horizontals).
 
     As :func:`vertical_vanishing_point`, with the candidates within ``max_angle`` of the
     horizon once the roll β is removed (segment directions in the viewplane turned by
     :func:`~rectify.camera.unroll_matrix`), less the segments in ``exclude`` (for
-    example the vertical vanishing point's inliers).
+    example the vertical vanishing point's inliers), and the same consensus test.
 
     Returns
     -------
@@ -884,6 +952,7 @@ def horizontal_vanishing_point(segments, frame: PixelFrame, *, roll: float = 0.0
         candidates &= ~np.asarray(exclude, dtype=bool)
     vp = _vanishing_point(seg, frame, candidates, inlier_angle=inlier_angle,
                           iterations=int(iterations), min_segments=int(min_segments),
+                          min_support=float(min_support), max_spread=float(max_spread),
                           seed=seed, what="near-horizontal")
     if vp.direction[0] < 0:
         vp = dataclasses.replace(vp, direction=-vp.direction)

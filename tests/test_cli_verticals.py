@@ -12,12 +12,16 @@ import numpy as np
 import pytest
 from conftest import invoke
 from test_verticals import (
+    NO_CONSENSUS,
+    RANDOM_F,
+    RANDOM_SIZE,
     F,
     files,
     p90,
     pillow_jpeg,
     read,
     render,
+    strokes,
     vertical_deviations,
     write,
 )
@@ -194,6 +198,19 @@ def test_too_few_lines_exit_1(tmp_path, runner):
     assert r.exit_code == 1
     assert r.stderr.startswith("error: found 0 near-vertical line segments, expected at least 8")
     assert files(tmp_path) == ["blank.png"]
+
+
+def test_no_common_vanishing_point_exit_1(tmp_path, runner):
+    """Random near-vertical strokes: refused with the support and the spread, no file."""
+    img = write(tmp_path / "strokes.png", strokes(np.zeros(RANDOM_SIZE, np.uint8), 0, 80, 10.0,
+                                                  background=200))
+    r = invoke(runner, "verticals", img, "-o", tmp_path / "out.png", "--auto",
+               "--focal-px", RANDOM_F, "--report", tmp_path / "r.json")
+    assert r.exit_code == 1
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), r.stderr
+    assert re.fullmatch("error: " + NO_CONSENSUS, lines[0]), lines[0]
+    assert files(tmp_path) == ["strokes.png"]
 
 
 def option_names(text: str) -> set[str]:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import functools
 import json
 import math
+import re
 from pathlib import Path
 
 import cv2
@@ -481,6 +482,94 @@ def test_too_few_lines_is_degenerate():
     noisy = one_edge + rng.normal(0, 0.01, one_edge.shape)
     with pytest.raises(DegenerateError, match="lie on nearly one line"):
         vt.vertical_vanishing_point(noisy, frame)
+
+
+def strokes(pixels: np.ndarray, seed: int, n: int, max_deg: float, length=(80, 500),
+            background: int | None = None) -> np.ndarray:
+    """``n`` dark strokes 3 px wide at random places, each within ``max_deg`` of vertical,
+    drawn on a copy of ``pixels`` (or on a plain ``background`` of its shape): line
+    segments that share no vanishing point."""
+    rng = np.random.default_rng(seed)
+    img = pixels.copy() if background is None else np.full_like(pixels, background)
+    h, w = img.shape[:2]
+    for _ in range(n):
+        x, y = rng.uniform(0, w), rng.uniform(0, h)
+        ang, half = math.radians(rng.uniform(-max_deg, max_deg)), rng.uniform(*length) / 2
+        dx, dy = half * math.sin(ang), half * math.cos(ang)
+        colour = tuple(int(v) for v in rng.integers(0, 120, 3))
+        cv2.line(img, (round(x - dx), round(y - dy)), (round(x + dx), round(y + dy)), colour,
+                 3, cv2.LINE_AA)
+    return img
+
+
+#: 1600 x 1200 px at 1500 px focal length, 80 strokes within 10° of vertical: the
+#: reported case. Before the consensus test RANSAC found tilts of -8° to +14° on them.
+RANDOM_SIZE, RANDOM_F = (1200, 1600, 3), 1500.0
+NO_CONSENSUS = (r"the near-vertical lines do not meet in one vanishing point: \d+ of \d+ "
+                r"segments support it, \d+ % of their length \(expected at least 35 %\), "
+                r"with a spread of \d\.\d{3}° \(expected at most 0\.4°\); give the angles "
+                r"instead")
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_segments_without_a_common_vanishing_point_are_refused(seed):
+    """Chance alignments carry a small share of the near-vertical length (18 to 24 % on
+    these seeds), far from the 96 % and more of the rendered façades."""
+    blank = np.zeros(RANDOM_SIZE, np.uint8)
+    img = strokes(blank, seed, 80, 10.0, background=200)
+    frame = PixelFrame(1600, 1200, RANDOM_F)
+    seg = vt.detect_segments(img)
+    with pytest.raises(DegenerateError, match=NO_CONSENSUS) as caught:
+        vt.vertical_vanishing_point(seg, frame)
+    found = re.search(r"(\d+) of (\d+) segments support it, (\d+) % of their length",
+                      str(caught.value))
+    supporting, candidates, share = (int(v) for v in found.groups())
+    assert 20 <= supporting <= 45 and 150 <= candidates <= 220 and share <= 25
+    # what was refused is what the thresholds let through when lowered
+    vp = vt.vertical_vanishing_point(seg, frame, min_support=0.0, max_spread=1.0)
+    assert (vp.n_inliers, vp.n_candidates) == (supporting, candidates)
+    assert round(100 * vp.support) == share and vp.support < vt.MIN_SUPPORT
+
+
+def test_nearly_parallel_segments_without_consensus_fail_on_their_spread():
+    """Strokes within 2° of vertical agree by chance with over half of their length, but
+    their residuals fill the 1° window (RMS 0.55°, uniform would be 0.58°); the façade's
+    stay near the segments' angle noise (RMS 0.17°)."""
+    frame = PixelFrame(1600, 1200, RANDOM_F)
+    seg = vt.detect_segments(strokes(np.zeros(RANDOM_SIZE, np.uint8), 0, 80, 2.0,
+                                     background=200))
+    loose = vt.vertical_vanishing_point(seg, frame, min_support=0.0, max_spread=1.0)
+    assert loose.support > 0.6 and math.degrees(loose.spread) > 0.5
+    with pytest.raises(DegenerateError, match=NO_CONSENSUS):
+        vt.vertical_vanishing_point(seg, frame)
+    facade = vt.estimate_angles(render(800, 600, F, 20, 3), PixelFrame(800, 600, F))
+    assert facade.vertical.support > 0.95 and math.degrees(facade.vertical.spread) < 0.2
+    assert math.degrees(facade.tilt) == pytest.approx(20.0, abs=0.1)
+
+
+@pytest.mark.parametrize(("clutter", "support", "accepted"),
+                         [(40, 0.59, True), (80, 0.42, True), (120, 0.32, False)])
+def test_threshold_between_cluttered_facades(clutter, support, accepted):
+    """Where the support threshold lies: the façade (20° up, 3° roll) under 40, 80 and 120
+    random strokes within 10° of vertical. Its own ~200 verticals still give the tilt to
+    0.5°, but at 120 strokes they carry under a third of the near-vertical length, as
+    little as chance alignments can: refused. About 100 strokes sit on the threshold
+    (a support of 0.345 to 0.375 over three seeds); the spread stays below 0.41°."""
+    frame = PixelFrame(800, 600, F)
+    img = strokes(render(800, 600, F, 20, 3), 0, clutter, 10.0, length=(40, 250))
+    seg = vt.detect_segments(img)
+    vp = vt.vertical_vanishing_point(seg, frame, min_support=0.0, max_spread=1.0)
+    assert vp.support == pytest.approx(support, abs=0.02)
+    assert math.degrees(vp.spread) < 0.35
+    assert math.degrees(vt.angles_from_vanishing_point(vp, frame)[0]) == pytest.approx(
+        20.0, abs=0.5)
+    if accepted:
+        found = vt.estimate_angles(img, frame)
+        assert found.vertical.support == vp.support
+        assert math.degrees(found.tilt) == pytest.approx(20.0, abs=0.5)
+    else:
+        with pytest.raises(DegenerateError, match=NO_CONSENSUS):
+            vt.vertical_vanishing_point(seg, frame)
 
 
 def test_segments_are_refined_at_full_resolution():
