@@ -85,10 +85,11 @@ from rectify.pipeline import (
     WarpResult,
     check_output,
     fit_points,
+    georeference_files,
     image_extent,
-    warp_file,
+    report_text,
+    warp_pixels,
     write_output,
-    write_report,
 )
 from rectify.projective import ProjectiveMapping
 from rectify.raster import unpremultiply
@@ -982,7 +983,8 @@ def _check_plane_seen(H: np.ndarray, sign: int, grid: OutputGrid, image_size, na
     if not inside.any():
         raise DegenerateError(
             f"the output extent {', '.join(f'{v:g}' for v in grid.extent)} on plane {name} "
-            "lies outside what the camera saw: no part of it is in the image"
+            "lies outside what the camera saw: no part of it is in the image, the output "
+            "would be background only"
         )
 
 
@@ -1057,21 +1059,23 @@ def rectify_plane(
                                  size=size, image_size=image_size)
     H = plane_homography(mapping, plane)
     _check_plane_seen(H, mapping.front_sign, grid, image_size, plane.name)
-    result = warp_file(image_path, H, grid, out, options, valid_sign=float(mapping.front_sign),
-                       crs=pts.crs if plane.is_map else None)
+    crs = pts.crs if plane.is_map else None
+    pixels, result = warp_pixels(image_path, H, grid, out, options,
+                                 valid_sign=float(mapping.front_sign), crs=crs)
     result.extra.update({"points": str(points_path), "plane": plane.to_dict(),
                          "view_angle_deg": math.degrees(angle), **info})
-    return _finish(result, pts, mapping, report, options)
+    return _finish(result, pixels, pts, mapping, report, options, crs)
 
 
-def _finish(result: WarpResult, pts, mapping: ProjectiveMapping, report, options: WarpOptions
-            ) -> WarpResult:
-    """Add the recovered camera to the result and write the report, if asked for."""
+def _finish(result: WarpResult, pixels: np.ndarray, pts, mapping: ProjectiveMapping, report,
+            options: WarpOptions, crs: str | None) -> WarpResult:
+    """Add the recovered camera to the result, and write the image, its world file and
+    ``.prj`` and the report together (:func:`rectify.pipeline.write_output`)."""
     camera = _camera_or_none(mapping)
     if camera is not None:
         result.extra["camera"] = camera.to_dict()
-    if report is not None:
-        write_report(report, pts, mapping, result, overwrite=options.overwrite)
+    extras = [] if report is None else [(report, report_text(pts, mapping, result))]
+    write_output(result.output, pixels, result.grid, options, crs=crs, extras=extras)
     return result
 
 
@@ -1145,7 +1149,8 @@ class Dem:
         return "DEM" if self.source is None else f"{self.source}"
 
     @classmethod
-    def read(cls, path: str | os.PathLike, *, nodata: float | None = None) -> Dem:
+    def read(cls, path: str | os.PathLike, *, nodata: float | None = None,
+             max_pixels: int | None = raster.DEFAULT_MAX_PIXELS) -> Dem:
         """Read a single-band elevation raster (float32 TIFF, or 8/16-bit) and its world
         file (``.tfw``, ``.tifw`` or ``.wld`` beside it) through OpenCV.
 
@@ -1154,6 +1159,8 @@ class Dem:
         path : path
         nodata : float, optional
             Elevation value meaning "no data" (as well as NaN).
+        max_pixels : int, optional
+            Refuse a raster whose header declares more posts, before decoding it.
 
         Raises
         ------
@@ -1161,7 +1168,7 @@ class Dem:
             Not a single-band image; no world file (the DEM has no georeferencing).
         """
         path = Path(path)
-        img = raster.read_image(path, ignore_exif=True)
+        img = raster.read_image(path, ignore_exif=True, max_pixels=max_pixels)
         if img.channels != 1:
             raise InputError(f"{path}: expected a single-band elevation raster, got "
                              f"{img.channels} channels")
@@ -1695,16 +1702,18 @@ def orthorectify(
     check_output(image_path, out, options, inputs=(points_path, dem_path,
                                                    raster.world_file_path(dem_path)),
                  extras=(report,))
-    dem = Dem.read(dem_path, nodata=nodata)
+    dem = Dem.read(dem_path, nodata=nodata, max_pixels=options.max_pixels)
     pts, mapping = _read_3d_points(points_path, refine, robust)
     image_size = raster.image_size(image_path, ignore_exif=options.ignore_exif)
     grid = plan_dem_grid(dem, mapping, pts.used().object, extent=extent,
                          resolution=resolution, size=size, image_size=image_size)
     grid.check_size(options.max_pixels)
+    _check_dem_seen(dem, mapping, grid, image_size)
     factor = 1
     if options.antialias and options.interp != "nearest":
         factor = _dem_reduction(mapping, dem, grid)
-    img = raster.read_image(image_path, ignore_exif=options.ignore_exif, reduce=factor)
+    img = raster.read_image(image_path, ignore_exif=options.ignore_exif, reduce=factor,
+                            max_pixels=options.max_pixels)
     pixels, stats = orthorectify_array(
         img.pixels, mapping, dem, grid, source_from_image=img.reduced_from_full,
         image_size=image_size, interp=options.interp,
@@ -1714,10 +1723,48 @@ def orthorectify(
         raise DegenerateError(
             f"the orthophoto lies outside what the camera saw: of {stats.pixels} pixels, "
             f"{stats.no_terrain} have no terrain, {stats.outside} are outside the image or "
-            f"behind the camera, {stats.hidden} are hidden by the terrain"
+            f"behind the camera, {stats.hidden} are hidden by the terrain; the output would "
+            "be background only"
         )
     result = WarpResult(Path(out), grid, img.scale, tuple(img.pixels.shape), img.orientation)
-    result.world_file, result.prj = write_output(out, pixels, grid, options, crs=pts.crs)
+    written, _ = georeference_files(out, options, pts.crs)
+    result.world_file = written[0] if written else None
+    result.prj = written[1] if len(written) > 1 else None
     result.extra.update({"points": str(points_path), "dem": dem.to_dict(),
                          "pixels": stats.to_dict(), "visibility": visibility})
-    return _finish(result, pts, mapping, report, options)
+    return _finish(result, pixels, pts, mapping, report, options, pts.crs)
+
+
+def _check_dem_seen(dem: Dem, mapping: ProjectiveMapping, grid: OutputGrid, image_size):
+    """Refuse, before allocating, an orthophoto grid that surely sees nothing of the image.
+
+    Neither a 65 x 65 lattice of the grid's pixel centres, lifted onto the terrain, maps
+    into the image, nor does the box of the DEM posts seen in the image (a lattice of at
+    most 257 x 257 posts, grown by the lattice step so no post between is missed) meet
+    the grid. Otherwise the orthophoto is computed and refused if no pixel was seen.
+    """
+    width, height = image_size
+    jj, ii = np.meshgrid(np.linspace(0, grid.width - 1, 65), np.linspace(0, grid.height - 1, 65))
+    x = grid.xmin + (jj.ravel() + 0.5) * grid.res
+    y = grid.ymax - (ii.ravel() + 0.5) * grid.res
+    z = dem.sample(x, y)
+    ok = np.isfinite(z)
+    fh = mapping(np.column_stack([x[ok], y[ok], z[ok]]))
+    if np.any((fh[:, 0] >= -0.5) & (fh[:, 0] <= width - 0.5)
+              & (fh[:, 1] >= -0.5) & (fh[:, 1] <= height - 0.5)):
+        return
+    rows, cols = dem.shape
+    step = max(1.0, (max(rows, cols) - 1) / 256)
+    try:
+        seen = _dem_footprint(dem, mapping, image_size)
+    except DegenerateError:
+        seen = None
+    if seen is not None:
+        pad = step * dem.spacing
+        if (seen[0] - pad < grid.xmax and seen[2] + pad > grid.xmin
+                and seen[1] - pad < grid.ymax and seen[3] + pad > grid.ymin):
+            return
+    x0, y0, x1, y1 = grid.extent
+    raise DegenerateError(
+        f"the orthophoto (x {x0:.6g} to {x1:.6g}, y {y0:.6g} to {y1:.6g}) lies outside what "
+        "the camera saw: no part of it is in the image, the output would be background only")

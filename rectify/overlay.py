@@ -19,7 +19,7 @@ from rectify.points import ControlPoints
 from rectify.projective import ProjectiveMapping
 from rectify.warp import OutputGrid
 
-__all__ = ["draw_overlay", "residual_exaggeration"]
+__all__ = ["draw_overlay", "overlay_pixels", "residual_exaggeration"]
 
 _SHIFT = 4  # sub-pixel bits for cv2 drawing
 _MAX_SIDE = 3000  # the picture is reduced to at most this many pixels on its long side
@@ -59,13 +59,38 @@ def draw_overlay(
     ignore_exif: bool = False,
     overwrite: bool = False,
     valid_sign: float = 1.0,
+    max_pixels: int | None = raster.DEFAULT_MAX_PIXELS,
 ) -> float:
-    """Write the check picture to ``out`` (PNG or JPEG); returns the exaggeration used."""
+    """Write the check picture (:func:`overlay_pixels`) to ``out`` (PNG or JPEG); returns
+    the exaggeration used."""
+    canvas, scale = overlay_pixels(image_path, pts, mapping, grid, ignore_exif=ignore_exif,
+                                   valid_sign=valid_sign, max_pixels=max_pixels)
+    raster.write_image(out, canvas, overwrite=overwrite)
+    return scale
+
+
+def overlay_pixels(
+    image_path: str | os.PathLike,
+    pts: ControlPoints,
+    mapping: ProjectiveMapping,
+    grid: OutputGrid,
+    *,
+    ignore_exif: bool = False,
+    valid_sign: float = 1.0,
+    max_pixels: int | None = raster.DEFAULT_MAX_PIXELS,
+) -> tuple[np.ndarray, float]:
+    """The check picture: the source, reduced to at most 3000 pixels on its long side
+    (by 8 at most), as 8-bit BGR, with the control points, their residuals exaggerated,
+    and the outline of ``grid``; and the exaggeration used.
+
+    ``max_pixels`` limits the pixels decoded (:func:`rectify.raster.read_image`).
+    """
     probe = raster.image_size(image_path, ignore_exif=ignore_exif)
     factor = 1
     while max(probe) / factor > _MAX_SIDE and factor < 8:
         factor *= 2
-    img = raster.read_image(image_path, ignore_exif=ignore_exif, reduce=factor)
+    img = raster.read_image(image_path, ignore_exif=ignore_exif, reduce=factor,
+                            max_pixels=max_pixels)
     canvas = _to_bgr8(img.pixels)
     s = float(img.scale)
     h, w = canvas.shape[:2]
@@ -112,8 +137,7 @@ def draw_overlay(
                 (0, 0, 0), thick + 2, cv2.LINE_AA)
     cv2.putText(canvas, text, (10, int(30 * font + 10)), cv2.FONT_HERSHEY_SIMPLEX, font,
                 (255, 255, 255), thick, cv2.LINE_AA)
-    raster.write_image(out, canvas, overwrite=overwrite)
-    return scale
+    return canvas, scale
 
 
 def _to_bgr8(pixels: np.ndarray) -> np.ndarray:

@@ -25,7 +25,7 @@ import numpy as np
 from rectify import points as points_io
 from rectify import raster
 from rectify.errors import DegenerateError, InputError, OutputError
-from rectify.files import check_distinct, check_writable, write_text
+from rectify.files import RUN_START, OutputSet, check_distinct, check_writable, remove_leftovers
 from rectify.projective import ProjectiveMapping
 from rectify.warp import (
     DEFAULT_MAX_PIXELS,
@@ -35,6 +35,7 @@ from rectify.warp import (
     image_border,
     parse_background,
     reduction_factor,
+    sees_source,
     warp_array,
 )
 
@@ -48,10 +49,12 @@ __all__ = [
     "image_extent",
     "plan_grid",
     "check_output",
+    "warp_pixels",
     "warp_file",
     "write_output",
     "georeference_files",
     "rectify_file",
+    "report_text",
 ]
 
 _ALPHA_FORMATS = (".png", ".tif", ".tiff", ".webp")
@@ -171,12 +174,19 @@ def solve_report(pts: points_io.ControlPoints, mapping: ProjectiveMapping) -> di
     }
 
 
+def report_text(pts: points_io.ControlPoints, mapping: ProjectiveMapping,
+                result: WarpResult) -> str:
+    """The ``--report`` JSON: the adjustment (:func:`solve_report`) and what the warp did."""
+    doc = {"adjustment": solve_report(pts, mapping), **result.to_dict()}
+    return json.dumps(doc, indent=2) + "\n"
+
+
 def write_report(path: str | os.PathLike, pts: points_io.ControlPoints,
                  mapping: ProjectiveMapping, result: WarpResult, *, overwrite: bool = False
                  ) -> None:
-    """Write ``--report``: the adjustment (:func:`solve_report`) and what the warp did."""
-    doc = {"adjustment": solve_report(pts, mapping), **result.to_dict()}
-    write_text(path, json.dumps(doc, indent=2) + "\n", overwrite=overwrite)
+    """Write ``--report`` (:func:`report_text`) atomically."""
+    with OutputSet(overwrite) as outputs:
+        outputs.write_text(path, report_text(pts, mapping, result))
 
 
 def _none_if_nan(v: np.ndarray):
@@ -209,7 +219,7 @@ def image_extent(mapping: ProjectiveMapping, image_size: tuple[int, int], valid_
     to ``limit`` (the control points' box grown 4 times its size each way), because
     towards the horizon the footprint grows without bound.
     """
-    obj, _ = _border_on_object(mapping, image_size, valid_sign)
+    obj, _ = _border_on_object(mapping.matrix, image_size, valid_sign)
     if not len(obj):
         raise DegenerateError("the whole image lies beyond the mapping's horizon")
     lo, hi = obj.min(axis=0), obj.max(axis=0)
@@ -233,29 +243,32 @@ def footprint_meets(mapping: ProjectiveMapping, image_size: tuple[int, int],
               & (im[:, 1] >= -0.5) & (im[:, 1] <= h - 0.5))
     if inside.any():
         return True
-    obj, _ = _border_on_object(mapping, image_size)
+    obj, _ = _border_on_object(mapping.matrix, image_size, mapping.front_sign)
     return bool(np.any((obj[:, 0] >= xmin) & (obj[:, 0] <= xmax)
                        & (obj[:, 1] >= ymin) & (obj[:, 1] <= ymax)))
 
 
-def _border_on_object(mapping: ProjectiveMapping, image_size: tuple[int, int],
-                      valid_sign: float | None = None) -> tuple[np.ndarray, bool]:
-    """The image border (pixel edges, 64 points a side) on the object plane: the points on
-    the valid side of the horizon (``valid_sign``, default the mapping's front), and
-    whether that is all of them."""
-    sign = mapping.front_sign if valid_sign is None else valid_sign
+def _border_on_object(H: np.ndarray, image_size: tuple[int, int],
+                      valid_sign: float) -> tuple[np.ndarray, bool]:
+    """The image border (pixel edges, 64 points a side) on the object plane of the
+    object-to-image homography ``H``: the points on the valid side of the horizon
+    (``valid_sign``), and whether that is all of them."""
+    H = np.asarray(H, dtype=np.float64)
     border = image_border(*image_size, 65)
-    Hinv = np.linalg.inv(mapping.matrix)
+    try:
+        Hinv = np.linalg.inv(H)
+    except np.linalg.LinAlgError:
+        return np.empty((0, 2)), False
     h = border @ Hinv[:, :2].T + Hinv[:, 2]
     with np.errstate(divide="ignore", invalid="ignore"):
         obj = h[:, :2] / h[:, 2:3]
-    w = obj @ mapping.matrix[2, :2] + mapping.matrix[2, 2]
-    ok = (w * sign > 0) & np.all(np.isfinite(obj), axis=1)
+    w = obj @ H[2, :2] + H[2, 2]
+    ok = (w * valid_sign > 0) & np.all(np.isfinite(obj), axis=1)
     return obj[ok], bool(ok.all())
 
 
-def _footprint_text(mapping: ProjectiveMapping, image_size: tuple[int, int]) -> str:
-    obj, whole = _border_on_object(mapping, image_size)
+def _footprint_text(H: np.ndarray, image_size: tuple[int, int], valid_sign: float) -> str:
+    obj, whole = _border_on_object(H, image_size, valid_sign)
     if not len(obj):
         return " (the whole image lies beyond the horizon)"
     lo, hi = obj.min(axis=0), obj.max(axis=0)
@@ -297,7 +310,8 @@ def plan_grid(
         if image_size is not None and not footprint_meets(mapping, image_size, ext):
             raise InputError(
                 f"--extent {','.join(f'{v:g}' for v in ext)} lies outside the image's "
-                f"footprint on the object plane{_footprint_text(mapping, image_size)}: the "
+                f"footprint on the object plane"
+                f"{_footprint_text(mapping.matrix, image_size, mapping.front_sign)}: the "
                 "output would be background only")
     if size is not None:
         return OutputGrid.from_size(ext, size[0], size[1])
@@ -309,41 +323,37 @@ def plan_grid(
 # --------------------------------------------------------------------------- warping
 
 
+
 def check_output(image_path: str | os.PathLike, out: str | os.PathLike | None,
                  options: WarpOptions, *, inputs=(), extras=(), images=(),
                  crs: str | None = None, shape: tuple[int, int] | None = None) -> None:
     """Refuse the outputs of a command before any work.
 
-    The output image ``out`` (None for a dry run), its world file and ``.prj`` (with
-    ``options.world_file``; the ``.prj`` when there is a ``crs``) and the ``extras``
-    (report, overlay; None entries ignored) must differ from the image, the other
-    ``inputs`` and each other, and may exist only with ``overwrite``; so may the world
-    file and ``.prj`` beside ``out`` that this run does not write (they would georeference
-    the new image with an earlier one's values: :func:`write_output` removes them); the
-    folders must be writable; ``--background transparent`` needs a format with alpha. The
-    image formats of ``out`` (with ``options.quality`` and, when known, its ``shape``
-    (height, width)) and of the other images written (``images``, e.g. an overlay) must
-    hold them.
+    The output image ``out`` (None for a dry run) is checked first, then the ``extras``
+    (report, overlay; None entries ignored), then its world file and ``.prj`` (with
+    ``options.world_file``; the ``.prj`` when there is a ``crs``): they must differ from
+    the image, the other ``inputs`` and each other, and may exist only with
+    ``overwrite``; their folders must be writable. The existing files that would
+    georeference ``out`` wrongly (:func:`georeference_files`) are refused without
+    ``overwrite`` (:func:`write_output` removes them). ``--background transparent`` needs
+    a format with alpha. The image formats of ``out`` (with ``options.quality`` and, when
+    known, its ``shape`` (height, width)) and of the other images written (``images``,
+    e.g. an overlay) must hold them.
     """
     image_path = Path(image_path)
-    outputs, stale = [], []
+    extras = [Path(p) for p in extras if p is not None]
+    for path in ([] if out is None else [Path(out)]) + extras:
+        check_writable(path, options.overwrite)
+    written, stale = ([], []) if out is None else georeference_files(out, options, crs)
+    stale = [p for p in stale if os.path.lexists(p)]
     if out is not None:
-        written, stale = georeference_files(out, options, crs)
-        outputs = [Path(out), *written]
-        # the input's own world file and .prj (``scan.jpg`` → ``scan.prj`` for ``-o
-        # scan.png``, ``a.tif`` → ``a.tfw`` for ``-o a.tiff``) are neither replaced nor removed
-        own = {raster.world_file_path(image_path).resolve(),
-               image_path.with_suffix(".prj").resolve()}
-        for path in (*written, *stale):
-            if path.exists() and path.resolve() in own:
-                raise OutputError(f"{path}: belongs to the input {image_path} and would also "
-                                  f"georeference {out}; choose another output name")
-    outputs += [Path(p) for p in extras if p is not None]
+        _check_not_the_inputs_own(image_path, out, [*written, *stale])
+    outputs = ([] if out is None else [Path(out)]) + written + extras
     check_distinct([image_path, *inputs], outputs + stale)
-    for path in outputs:
+    for path in written:
         check_writable(path, options.overwrite)
     for path in stale:
-        if path.exists() and not options.overwrite:
+        if not options.overwrite:
             raise _stale(path, out)
     if out is not None:
         raster.check_writable_format(out, shape=shape, quality=options.quality)
@@ -357,6 +367,95 @@ def check_output(image_path: str | os.PathLike, out: str | os.PathLike | None,
             f"{out}: --background transparent needs a format with alpha "
             f"({', '.join(_ALPHA_FORMATS)}), not {Path(out).suffix or 'no extension'}"
         )
+
+
+def _check_not_the_inputs_own(image_path: Path, out, paths) -> None:
+    """Refuse to replace or remove the input's own world file or ``.prj`` (``scan.jpg`` →
+    ``scan.prj`` for ``-o scan.png``, ``a.tif`` → ``a.tfw`` for ``-o a.tiff``)."""
+    own = {p.resolve() for p in (*raster.georeferencing_files(image_path),
+                                 image_path.with_suffix(".prj"))}
+    for path in paths:
+        if os.path.lexists(path) and path.resolve() in own:
+            raise OutputError(f"{path}: belongs to the input {image_path} and would also "
+                              f"georeference {out}; choose another output name")
+
+
+def _check_footprint(object_to_image: np.ndarray, grid: OutputGrid,
+                     image_size: tuple[int, int], valid_sign: float) -> None:
+    """Refuse a grid none of whose pixels the image reaches (:func:`sees_source`)."""
+    image_from_grid = object_to_image @ grid.object_from_grid
+    width, height = image_size
+    if sees_source(image_from_grid, (grid.height, grid.width), valid_sign=valid_sign,
+                   bounds=(-0.5, -0.5, width - 0.5, height - 0.5)):
+        return
+    x0, y0, x1, y1 = grid.extent
+    raise DegenerateError(
+        f"no output pixel falls inside the image: the output (x {x0:.6g} to {x1:.6g}, "
+        f"y {y0:.6g} to {y1:.6g}) lies outside the image's footprint"
+        f"{_footprint_text(object_to_image, image_size, valid_sign)} and would be "
+        "background only")
+
+
+def warp_pixels(
+    image_path: str | os.PathLike,
+    object_to_image: np.ndarray,
+    grid: OutputGrid,
+    out: str | os.PathLike,
+    options: WarpOptions = WarpOptions(),
+    *,
+    valid_sign: float = 1.0,
+    crs: str | None = None,
+) -> tuple[np.ndarray, WarpResult]:
+    """Warp an image file onto ``grid``, for :func:`write_output` to write to ``out``.
+
+    The parameters are those of :func:`warp_file`. Before the image is decoded, the output
+    size is checked against ``options.max_pixels`` and the outputs by
+    :func:`check_output`; a grid none of whose pixel centres maps into the image (the
+    output would be background only) is refused; and the image's declared size is checked
+    against ``options.max_pixels`` too (:func:`rectify.raster.read_image`). When the
+    output is more than about 2x coarser than the source everywhere, the source is decoded
+    reduced by a power of two (JPEG: in the decoder) and the scale composed into the
+    matrix.
+
+    Returns
+    -------
+    (ndarray, WarpResult)
+        The pixels, and the result naming the world file and ``.prj`` to be written.
+    """
+    image_path, out = Path(image_path), Path(out)
+    grid.check_size(options.max_pixels)
+    check_output(image_path, out, options, crs=crs, shape=(grid.height, grid.width))
+    object_to_image = np.asarray(object_to_image, dtype=np.float64)
+    image_size = raster.image_size(image_path, ignore_exif=options.ignore_exif)
+    _check_footprint(object_to_image, grid, image_size, valid_sign)
+    image_from_grid = object_to_image @ grid.object_from_grid
+    factor = 1
+    if options.antialias and options.interp != "nearest":
+        factor = reduction_factor(image_from_grid, (grid.height, grid.width),
+                                  valid_sign=valid_sign)
+    img = raster.read_image(image_path, ignore_exif=options.ignore_exif, reduce=factor,
+                            max_pixels=options.max_pixels)
+    background = parse_background(options.background)
+    # the warp adds alpha (grey becomes BGRA) for a transparent background
+    channels = 4 if background == "transparent" else img.channels
+    raster.check_writable_format(out, shape=(grid.height, grid.width), dtype=img.pixels.dtype,
+                                 channels=channels, quality=options.quality)
+    matrix = img.reduced_from_full @ image_from_grid
+    # a reduced decode rounds its size up: the source ends at the full image's edge
+    full_w, full_h = img.full_size
+    edges = np.array([[-0.5, -0.5, 1.0], [full_w - 0.5, full_h - 0.5, 1.0]])
+    edges = edges @ img.reduced_from_full.T
+    lo, hi = edges[:, :2].min(axis=0), edges[:, :2].max(axis=0)
+    pixels = warp_array(
+        img.pixels, matrix, (grid.height, grid.width), interp=options.interp,
+        background=background, valid_sign=valid_sign,
+        tile=options.tile, source_bounds=(lo[0], lo[1], hi[0], hi[1]),
+    )
+    result = WarpResult(out, grid, img.scale, tuple(img.pixels.shape), img.orientation)
+    written, _ = georeference_files(out, options, crs)
+    result.world_file = written[0] if written else None
+    result.prj = written[1] if len(written) > 1 else None
+    return pixels, result
 
 
 def warp_file(
@@ -381,65 +480,62 @@ def warp_file(
     valid_sign : sign of the homography's weight on the valid side of its horizon.
     crs : CRS text for a ``.prj`` beside the world file.
 
-    The output size is checked against ``options.max_pixels`` and the output path for
-    existence before the image is decoded. When the output is more than about 2x
-    coarser than the source everywhere, the source is decoded reduced by a power of two
-    (JPEG: in the decoder) and the scale composed into the matrix.
+    :func:`warp_pixels` (which checks everything it can before decoding), then
+    :func:`write_output`.
     """
-    image_path, out = Path(image_path), Path(out)
-    grid.check_size(options.max_pixels)
-    check_output(image_path, out, options, crs=crs, shape=(grid.height, grid.width))
-    image_from_grid = np.asarray(object_to_image, dtype=np.float64) @ grid.object_from_grid
-    factor = 1
-    if options.antialias and options.interp != "nearest":
-        factor = reduction_factor(image_from_grid, (grid.height, grid.width),
-                                  valid_sign=valid_sign)
-    img = raster.read_image(image_path, ignore_exif=options.ignore_exif, reduce=factor)
-    background = parse_background(options.background)
-    # the warp adds alpha (grey becomes BGRA) for a transparent background
-    channels = 4 if background == "transparent" else img.channels
-    raster.check_writable_format(out, shape=(grid.height, grid.width), dtype=img.pixels.dtype,
-                                 channels=channels, quality=options.quality)
-    matrix = img.reduced_from_full @ image_from_grid
-    # a reduced decode rounds its size up: the source ends at the full image's edge
-    full_w, full_h = img.full_size
-    edges = np.array([[-0.5, -0.5, 1.0], [full_w - 0.5, full_h - 0.5, 1.0]])
-    edges = edges @ img.reduced_from_full.T
-    lo, hi = edges[:, :2].min(axis=0), edges[:, :2].max(axis=0)
-    pixels = warp_array(
-        img.pixels, matrix, (grid.height, grid.width), interp=options.interp,
-        background=background, valid_sign=valid_sign,
-        tile=options.tile, source_bounds=(lo[0], lo[1], hi[0], hi[1]),
-    )
-    result = WarpResult(out, grid, img.scale, tuple(img.pixels.shape), img.orientation)
-    result.world_file, result.prj = write_output(out, pixels, grid, options, crs=crs)
+    pixels, result = warp_pixels(image_path, object_to_image, grid, out, options,
+                                 valid_sign=valid_sign, crs=crs)
+    write_output(out, pixels, grid, options, crs=crs)
     return result
 
 
 def write_output(out: str | os.PathLike, pixels: np.ndarray, grid: OutputGrid,
-                 options: WarpOptions, *, crs: str | None = None
+                 options: WarpOptions, *, crs: str | None = None, extras=()
                  ) -> tuple[Path | None, Path | None]:
-    """Write a warped image atomically, with its world file and ``.prj`` if asked for.
+    """Write a warped image with its world file and ``.prj`` if asked for, and the
+    ``extras``, all or none of them.
 
-    A world file or ``.prj`` beside ``out`` that this run does not write describes an
-    earlier image there; with ``overwrite`` it is removed once the new image is in place
-    (:func:`check_output` refuses it without).
+    ``extras`` are ``(path, content)`` pairs: text (a report), bytes, or pixels (a check
+    picture). Everything is written to temporary files first and renamed into place once
+    all are complete (:class:`rectify.files.OutputSet`), the image last; a failure or
+    Ctrl-C before then leaves none of them. Temporary files that killed runs left in the
+    folders written to are removed first (``since`` the start of this run, and only
+    those no live process holds). A world file or ``.prj`` that would georeference
+    ``out`` with an earlier image's values (:func:`georeference_files`) is removed with
+    ``overwrite``, once the new files are in place (:func:`check_output` refuses it
+    without).
 
     Returns the paths of the world file and the ``.prj`` (None where not written).
     """
-    raster.write_image(out, pixels, overwrite=options.overwrite, quality=options.quality)
-    world = prj = None
-    if options.world_file:
-        world = raster.write_world_file(out, grid.world_file, overwrite=options.overwrite)
-        if crs:
-            prj = raster.write_prj(out, crs, overwrite=options.overwrite)
-    _, stale = georeference_files(out, options, crs)
+    out = Path(out)
+    written, stale = georeference_files(out, options, crs)
+    stale = [p for p in stale if os.path.lexists(p)]
     for path in stale:
-        if options.overwrite:
-            path.unlink(missing_ok=True)
-        elif path.exists():
+        if not options.overwrite:
             raise _stale(path, out)
+    for one_per_folder in {p.parent: p for p in [out, *(Path(p) for p, _ in extras)]}.values():
+        remove_leftovers(one_per_folder, since=RUN_START, folder=True)
+    world = prj = None
+    with OutputSet(options.overwrite) as outputs:
+        for path, content in extras:
+            _write_extra(outputs, Path(path), content, options)
+        if options.world_file:
+            world = raster.write_world_file(out, grid.world_file, outputs=outputs)
+            if crs:
+                prj = raster.write_prj(out, crs, outputs=outputs)
+        raster.write_image(out, pixels, quality=options.quality, outputs=outputs)
+        for path in stale:
+            outputs.remove(path)
     return world, prj
+
+
+def _write_extra(outputs: OutputSet, path: Path, content, options: WarpOptions) -> None:
+    if isinstance(content, str):
+        outputs.write_text(path, content)
+    elif isinstance(content, bytes):
+        outputs.write_bytes(path, content)
+    else:
+        raster.write_image(path, content, outputs=outputs)
 
 
 def _stale(path: Path, out) -> OutputError:
@@ -447,14 +543,70 @@ def _stale(path: Path, out) -> OutputError:
                        "wrongly (use --overwrite to have it removed, or remove it)")
 
 
+#: Extensions of images that may share a base name, and so a ``.wld`` and ``.prj``.
+_IMAGE_EXTENSIONS = frozenset({
+    ".png", ".jpg", ".jpeg", ".jpe", ".tif", ".tiff", ".webp", ".gif", ".bmp", ".jp2",
+    ".j2k", ".jpx", ".img", ".pgm", ".ppm", ".pnm", ".pbm", ".exr", ".hdr", ".avif",
+    ".heic", ".heif", ".jxl", ".ecw", ".sid", ".vrt", ".kea", ".rst", ".sdat", ".asc",
+})
+
+
 def georeference_files(out: str | os.PathLike, options: WarpOptions, crs: str | None = None
                        ) -> tuple[list[Path], list[Path]]:
-    """The world file and ``.prj`` beside an output image: ``(written, not_written)``,
-    those this run writes (the world file with ``options.world_file``, the ``.prj`` with
-    it and a ``crs``) and those it does not (stale if they exist)."""
-    world, prj = raster.world_file_path(out), Path(out).with_suffix(".prj")
-    written = [world, *([prj] if crs else [])] if options.world_file else []
-    return written, [p for p in (world, prj) if p not in written]
+    """The files beside an output image that georeference it: ``(written, stale)``.
+
+    ``written``: those this run writes: with ``options.world_file`` the world file
+    (:func:`rectify.raster.world_file_path`, ``x.png`` → ``x.pgw``) and, with a ``crs``
+    too, ``x.prj``. ``stale``: those it does not write that readers would take for the new
+    image's (they describe an earlier one; whether they exist is not looked at):
+
+    - world files, in the order GDAL looks for them (``GDALReadWorldFile``): the
+      derived extension (``x.pgw``; GDAL tries its upper case too), the extension plus
+      ``w`` (``x.pngw``), then ``x.wld``. Readers take the first that exists, so when
+      this run writes one, the others are never read and are left alone;
+    - ``x.prj``, which ArcGIS, GeoTools, MapServer and others read beside a world file
+      (GDAL's PNG and JPEG drivers do not, so QGIS takes the CRS from elsewhere).
+
+    ``x.wld`` and ``x.prj`` carry the base name alone: they may belong to any image
+    ``x.EXT`` beside (``x.tif`` with its own ``x.prj``). While such another image
+    exists (an extension of :data:`_IMAGE_EXTENSIONS`, any case), they are its, not
+    stale, and never removed.
+    """
+    out = Path(out)
+    world = raster.world_file_path(out)
+    prj = out.with_suffix(".prj")
+    prjs = [prj, out.with_suffix(".PRJ")]
+    if options.world_file:
+        written = [world, *([prj] if crs else [])]
+        stale = [] if crs else prjs
+    else:
+        written, stale = [], [*raster.georeferencing_files(out), *prjs]
+    stale = [p for p in dict.fromkeys(stale) if p not in written]
+    shared = {out.with_suffix(".wld"), out.with_suffix(".WLD"), *prjs}
+    if any(p in shared for p in stale) and _another_image(out):
+        stale = [p for p in stale if p not in shared]
+    return written, stale
+
+
+def _another_image(out: Path) -> bool:
+    """Whether an image other than ``out`` with its base name exists beside it."""
+    try:
+        names = os.listdir(out.parent)
+    except OSError:
+        return False
+    for name in names:
+        other = out.parent / name
+        if (Path(name).stem == out.stem and Path(name).suffix.lower() in _IMAGE_EXTENSIONS
+                and name != out.name and not _same_file(other, out)):
+            return True
+    return False
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return False
 
 
 def rectify_file(
@@ -473,8 +625,10 @@ def rectify_file(
 ) -> WarpResult:
     """Rectify an image onto the object plane of its 2D control points (``rectify warp``).
 
-    The points of a QGIS ``.points`` file are taken in the stored pixel order (see the
-    module notes): ``options.ignore_exif`` is set for them.
+    The image, its world file and ``.prj``, the ``report`` and the ``overlay`` are all
+    computed before any is written, and appear together or not at all
+    (:func:`write_output`). The points of a QGIS ``.points`` file are taken in the
+    stored pixel order (see the module notes): ``options.ignore_exif`` is set for them.
     """
     image_path = Path(image_path)
     pts = points_io.read(points_path)
@@ -494,17 +648,21 @@ def rectify_file(
         image_size = raster.image_size(image_path, ignore_exif=options.ignore_exif)
     grid = plan_grid(mapping, pts, extent=extent, resolution=resolution, size=size,
                      image_size=image_size)
-    result = warp_file(image_path, mapping.matrix, grid, out, options, valid_sign=sign,
-                       crs=pts.crs)
+    pixels, result = warp_pixels(image_path, mapping.matrix, grid, out, options,
+                                 valid_sign=sign, crs=pts.crs)
     result.extra["points"] = str(points_path)
     result.extra["rms"] = float(mapping.rms)
     if pts.qgis_rows is not None:
         result.extra["qgis_rows"] = pts.qgis_rows
+    extras = []
     if report is not None:
-        write_report(report, pts, mapping, result, overwrite=options.overwrite)
+        extras.append((report, report_text(pts, mapping, result)))
     if overlay is not None:
-        from rectify.overlay import draw_overlay
+        from rectify.overlay import overlay_pixels
 
-        draw_overlay(image_path, pts, mapping, grid, overlay, ignore_exif=options.ignore_exif,
-                     overwrite=options.overwrite, valid_sign=sign)
+        picture, _ = overlay_pixels(image_path, pts, mapping, grid,
+                                    ignore_exif=options.ignore_exif, valid_sign=sign,
+                                    max_pixels=options.max_pixels)
+        extras.append((overlay, picture))
+    write_output(out, pixels, grid, options, crs=pts.crs, extras=extras)
     return result

@@ -100,6 +100,7 @@ __all__ = [
     "premultiply",
     "unpremultiply",
     "world_file_path",
+    "georeferencing_files",
     "write_world_file",
     "read_world_file",
     "write_prj",
@@ -1560,6 +1561,32 @@ def _write_text(path: Path, text: str, overwrite: bool, outputs: OutputSet | Non
         return outputs.write_text(path, text)
     with OutputSet(overwrite) as own:
         return own.write_text(path, text)
+
+
+def georeferencing_files(image_path: str | os.PathLike) -> list[Path]:
+    """The world files that GDAL reads for an image, in the order it looks for them.
+
+    ``GDALReadWorldFile`` (the PNG, JPEG, TIFF, GIF, BMP, WebP drivers) tries the
+    extension's first and last letters and ``w`` (``x.png`` → ``x.pgw``), the extension
+    and ``w`` (``x.pngw``), then ``.wld``, each in lower and in upper case, and takes the
+    first that exists.
+
+    Parameters
+    ----------
+    image_path : str or path-like
+
+    Returns
+    -------
+    list of pathlib.Path
+        Without repeats; ``[x.wld, x.WLD]`` for an image without extension.
+    """
+    path = Path(image_path)
+    ext = path.suffix[1:]
+    names = [ext[0] + ext[-1] + "w", ext + "w"] if len(ext) >= 2 else []
+    found = []
+    for name in [*names, "wld"]:
+        found += [path.with_suffix("." + name.lower()), path.with_suffix("." + name.upper())]
+    return list(dict.fromkeys(found))
 
 
 def _world_file_candidates(path: Path) -> list[Path]:

@@ -69,6 +69,7 @@ __all__ = [
     "INTERPOLATIONS",
     "DEFAULT_MAX_PIXELS",
     "warp_array",
+    "sees_source",
     "parse_background",
     "local_scale",
     "reduction_factor",
@@ -617,6 +618,38 @@ def _sample_edge_tile(block: np.ndarray, sample: np.ndarray, M: np.ndarray, span
 
 
 # --------------------------------------------------------------------------- warping
+
+#: Output rows whose spans :func:`sees_source` computes at a time.
+_SPAN_ROWS = 65536
+
+
+def sees_source(image_from_grid: np.ndarray, shape: tuple[int, int], *, bounds,
+                valid_sign: float = 1.0) -> bool:
+    """Whether any output pixel of :func:`warp_array` would show the source.
+
+    Exactly the pixels whose centre maps into ``bounds`` (left, top, right, bottom: the
+    source's pixel edges) on the valid side of the horizon: the footprint polygon is
+    clipped to the output rectangle and its rows are scanned for a pixel centre, without
+    allocating the output. Cost: the rows the footprint spans, a few numbers each.
+    """
+    H = np.asarray(image_from_grid, dtype=np.float64)
+    out_h, out_w = (int(v) for v in shape)
+    g = _footprint_constraints(H, tuple(float(v) for v in bounds), float(valid_sign))
+    poly = np.array([[0, 0], [out_w - 1, 0], [out_w - 1, out_h - 1], [0, out_h - 1]],
+                    dtype=np.float64)
+    for row in g:
+        poly = _clip_polygon(poly, row)
+    if len(poly) == 0 or not np.all(np.isfinite(poly)):
+        return len(poly) > 0
+    first = max(0, math.floor(poly[:, 1].min()))
+    last = min(out_h - 1, math.ceil(poly[:, 1].max()))
+    for r0 in range(first, last + 1, _SPAN_ROWS):
+        rows = min(_SPAN_ROWS, last + 1 - r0)
+        lo, hi = _row_spans(g @ translation(0, r0), rows, out_w)
+        if np.any(lo <= hi):
+            return True
+    return False
+
 
 
 def warp_array(

@@ -452,7 +452,7 @@ def test_corrupt_jpeg_data_is_one_error_line(tmp_path, good):
     """libjpeg prints its warnings itself (to file descriptor 2) and decodes grey filler;
     the command refuses the image with one line, as GDAL does."""
     _, pts, _, _ = good
-    noise = np.random.default_rng(0).integers(0, 256, (200, 300, 3), dtype=np.uint8)
+    noise = np.random.default_rng(0).integers(0, 256, (800, 900, 3), dtype=np.uint8)
     ok, buf = cv2.imencode(".jpg", noise)
     data = bytearray(buf.tobytes())
     data[len(data) // 2: len(data) // 2 + 50] = b"\x00" * 50
