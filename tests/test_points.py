@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import copy
 import dataclasses
 import json
 import math
@@ -1068,7 +1069,7 @@ def _line_file(rng: np.random.Generator) -> bytes:
 
 def _json_value(rng: np.random.Generator, depth: int = 0) -> object:
     if depth > 2 or rng.random() < 0.5:
-        return _JSON_VALUES[rng.integers(len(_JSON_VALUES))]
+        return copy.deepcopy(_JSON_VALUES[rng.integers(len(_JSON_VALUES))])  # changed later
     if rng.random() < 0.5:
         return [_json_value(rng, depth + 1) for _ in range(rng.integers(0, 4))]
     keys = ("points", "image", "object", "name", "enabled", "crs", "other")
