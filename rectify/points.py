@@ -48,7 +48,8 @@ before anything is read. Numbers in ``.csv`` and ``.points`` files are plain dec
     QGIS Georeferencer: an optional first line ``#CRS: <WKT>`` (the WKT contains commas;
     its text is kept verbatim), then the header ``mapX,mapY,sourceX,sourceY,enable,dX,dY,
     residual``. QGIS 2 wrote ``pixelX,pixelY`` for ``sourceX,sourceY`` and no ``dX,dY,
-    residual``; both are read. Rows with ``enable=0`` are kept, disabled. The format has no
+    residual``; both are read. As QGIS writes them, columns are always separated by ``,``
+    and numbers take ``.``. Rows with ``enable=0`` are kept, disabled. The format has no
     names: points are named ``P1``, ``P2``, ... by row. ``dX, dY, residual`` are ignored on
     input; on output they are zero, or image residuals ``observed - fitted`` in pixels
     turned into the file's y-up pixel frame: ``dX = residual col``, ``dY = -residual row``,
