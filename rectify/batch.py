@@ -31,7 +31,7 @@ Folders
   followed link (to the output folder, into it or to a folder that holds it).
 - No file that existed before the batch is overwritten or removed without
   ``WarpOptions.overwrite``, but files that this output folder's batch wrote for the same
-  image and that a rerun may replace (see "Summary and resume" and :attr:`Job.fresh`).
+  image and that a rerun may replace (see "Summary and resume" and :attr:`Job.replaceable`).
   A job's files (:attr:`Job.writes`) are its output and the world file and ``.prj``
   beside it: those it writes, and those it removes because they would georeference the
   new output wrongly (:func:`rectify.pipeline.georeference_files`). Every file is written
@@ -138,12 +138,14 @@ from __future__ import annotations
 import concurrent.futures as cf
 import contextlib
 import dataclasses
+import errno
 import fnmatch
 import hashlib
 import json
 import math
 import os
 import signal
+import socket
 import tempfile
 import threading
 import time
@@ -158,7 +160,8 @@ from rectify import __version__, raster
 from rectify import points as points_io
 from rectify.checks import below_right_angle, number, positive
 from rectify.errors import InputError, OutputError, error_text
-from rectify.files import remove_leftovers, write_text
+from rectify.files import MAX_TEXT_BYTES, check_regular_file, remove_leftovers, write_text
+from rectify.interrupts import TERMINATING, is_default
 from rectify.pipeline import WarpOptions, georeference_files, rectify_file
 from rectify.warp import parse_background
 from rectify.workers import pool_context, start_fork_server
@@ -167,6 +170,7 @@ __all__ = [
     "IMAGE_SUFFIXES",
     "FORMATS",
     "SUMMARY_NAME",
+    "LOCK_NAME",
     "STATUSES",
     "IN_FLIGHT_PER_WORKER",
     "BatchSpec",
@@ -190,6 +194,8 @@ IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".tif", ".tiff", ".webp")
 FORMATS = {"png": ".png", "jpg": ".jpg", "tif": ".tif"}
 #: File name of the summary in the output folder.
 SUMMARY_NAME = "rectify-batch.json"
+#: File name of the lock that a running batch holds in its output folder.
+LOCK_NAME = ".rectify-batch.lock"
 #: Every status an image can have in the summary.
 STATUSES = ("done", "skipped", "failed", "interrupted", "pending")
 #: Jobs submitted at a time per local worker process (per worker thread on Dask).
@@ -325,6 +331,8 @@ class BatchSpec:
                 raise OptionError(("format",), f"expected one of {', '.join(FORMATS)}, "
                                   f"got {self.format!r}")
             put("format", str(self.format).lower())
+        if self.format is not None:
+            _check_alpha(self.options, FORMATS[self.format], ("format", "background"))
         if self.resolution is not None and self.size is not None:
             raise OptionError(("resolution", "size"),
                               "give either a resolution or a size, not both")
@@ -417,6 +425,19 @@ class BatchSpec:
         if self.options.quality is not None and output.suffix.lower() not in _QUALITY_SUFFIXES:
             return dataclasses.replace(self.options, quality=None)
         return self.options
+
+
+def _check_alpha(options: WarpOptions, suffix: str, names: tuple[str, ...],
+                 example: str | None = None) -> None:
+    """Refuse a transparent background for outputs of a format without alpha."""
+    if parse_background(options.background) != "transparent":
+        return
+    try:
+        raster.check_writable_format(Path(f"output{suffix}"), channels=4)
+    except OutputError:
+        what = f"{example} would be written as {suffix}" if example else f"{suffix} has none"
+        raise OptionError(names, f"a transparent background needs a format with alpha: "
+                          f"{what}; choose png or tif") from None
 
 
 # --------------------------------------------------------------------------- discovery
@@ -554,15 +575,15 @@ class Job:
     resume : bool
         Skip the job when its fingerprint equals ``previous`` and ``previous_files``
         exist.
-    fresh : bool
-        The job may replace its files (:attr:`writes`) without ``overwrite``: each of
-        them that existed at planning is one this output folder's batch wrote for the
-        image and that a rerun may replace: a world file or ``.prj`` that the finished
-        record lists beside an output since removed, or any of them when the record is
-        ``pending`` or ``interrupted`` and ``owned`` (see the module notes). A fresh job
-        that finds files made after planning made them itself in an earlier attempt (a
-        local worker that died after the rename, a Dask task run again after its worker
-        was lost) and replaces them.
+    replaceable : tuple of (pathlib.Path, tuple)
+        The job's files (:attr:`writes`) that existed at planning and that this output
+        folder's batch wrote for the image and a rerun may replace without
+        ``overwrite`` (a world file or ``.prj`` that the finished record lists beside an
+        output since removed, or any of them when the record is ``pending`` or
+        ``interrupted`` and ``owned``: see the module notes), each with its
+        ``(device, inode, size, mtime_ns)`` then. The job removes each one that is still
+        that file before it writes; any other file at its paths, also one that appears
+        during the run, is replaced only with ``overwrite``.
     owned : bool
         Each of the job's files that existed at planning is one this output folder's
         batch wrote for the image (also a finished output, which only ``overwrite``
@@ -581,7 +602,7 @@ class Job:
     previous: str | None = None
     previous_files: tuple[Path, ...] = ()
     resume: bool = False
-    fresh: bool = False
+    replaceable: tuple[tuple[Path, tuple], ...] = ()
     owned: bool = False
 
     @property
@@ -594,12 +615,8 @@ class Job:
         return (self.output, *written, *removed)
 
     def warp_options(self) -> WarpOptions:
-        """The warp options of this output (:meth:`BatchSpec.options_for`), with
-        ``overwrite`` for a fresh job."""
-        options = self.spec.options_for(self.output)
-        if self.fresh and not options.overwrite:
-            options = dataclasses.replace(options, overwrite=True)
-        return options
+        """The warp options of this output (:meth:`BatchSpec.options_for`)."""
+        return self.spec.options_for(self.output)
 
 
 @dataclass
@@ -628,6 +645,9 @@ class BatchPlan:
         Records of the previous summary by input path (resume or overwrite), to carry
         the RMS and size of skipped images and of failed ones whose earlier output is
         in place.
+    summary_state : tuple or None
+        ``(device, inode, size, mtime_ns)`` of the summary at planning (None: there was
+        none); :func:`run_batch` refuses a plan whose summary has changed since.
     """
 
     input_dir: Path
@@ -637,6 +657,7 @@ class BatchPlan:
     entries: list[dict]
     kept: list[dict]
     previous: dict[str, dict]
+    summary_state: tuple | None = None
 
     @property
     def summary_path(self) -> Path:
@@ -708,11 +729,11 @@ def plan_batch(input_dir: str | os.PathLike, output_dir: str | os.PathLike,
         raise OutputError(f"{output_dir}: is a file, expected a folder")
     points = None
     if spec.points is not None:
+        check_regular_file(spec.points, "control-point file", max_bytes=MAX_TEXT_BYTES)
         points = spec.points.resolve()
-        if not points.is_file():
-            raise InputError(f"{spec.points}: no such control-point file")
 
     summary = output_dir / SUMMARY_NAME
+    summary_state = _states([summary])[0]
     previous: dict[str, dict] = {}
     if summary.exists():
         if resume:
@@ -733,6 +754,9 @@ def plan_batch(input_dir: str | os.PathLike, output_dir: str | os.PathLike,
     digest = spec.digest()
     outputs = [rel_path.with_suffix(FORMATS[spec.format] if spec.format is not None
                                     else rel_path.suffix).as_posix() for rel_path in images]
+    by_suffix = {Path(o).suffix.lower(): o for o in outputs}
+    for suffix, example in sorted(by_suffix.items()):  # before any image is tried
+        _check_alpha(spec.options, suffix, ("background",), example)
     # names that differ in case alone are one file where the file system ignores case
     fold = (len({o.lower() for o in outputs}) < len(set(outputs))
             and _ignores_case(output_dir))
@@ -742,8 +766,8 @@ def plan_batch(input_dir: str | os.PathLike, output_dir: str | os.PathLike,
     for rel_path, out_rel in zip(images, outputs):
         rel = rel_path.as_posix()
         source = input_dir / rel_path
-        job_points, problem = points, None
-        if spec.mode == "sidecar":
+        job_points, problem = points, _not_regular(source, "image")
+        if problem is None and spec.mode == "sidecar":
             found = _sidecars(source.parent, cache).get(source.stem, [])
             if not found:
                 problem = (f"no control points: expected {source.stem}.csv, "
@@ -793,8 +817,10 @@ def plan_batch(input_dir: str | os.PathLike, output_dir: str | os.PathLike,
             else:
                 own = replaceable = set()
             there = [p for p in job.writes if p.exists()]
-            job = dataclasses.replace(job, fresh=all(p in replaceable for p in there),
-                                      owned=all(p in own for p in there))
+            job = dataclasses.replace(
+                job, owned=all(p in own for p in there),
+                replaceable=tuple((p, st) for p, st in zip(there, _states(there))
+                                  if p in replaceable and st is not None))
             if job.owned and entry["status"] == "pending":
                 entry["owned"] = True
             jobs.append(job)
@@ -802,7 +828,17 @@ def plan_batch(input_dir: str | os.PathLike, output_dir: str | os.PathLike,
     seen = {e["input"] for e in entries}
     kept = [r for key, r in sorted(previous.items())
             if key not in seen and (input_dir / key).is_file()]
-    return BatchPlan(input_dir, output_dir, spec, jobs, entries, kept, previous)
+    return BatchPlan(input_dir, output_dir, spec, jobs, entries, kept, previous,
+                     summary_state)
+
+
+def _not_regular(path: Path, what: str, max_bytes: int | None = None) -> str | None:
+    """Why ``path`` cannot be read whole (a FIFO, a device, too large), or None."""
+    try:
+        check_regular_file(path, what, max_bytes=max_bytes)
+    except InputError as exc:
+        return str(exc)
+    return None
 
 
 def _ignores_case(folder: Path) -> bool:
@@ -882,6 +918,9 @@ def fingerprint(image: str | os.PathLike, points: str | os.PathLike | None, spec
     str
         64 hexadecimal digits.
     """
+    check_regular_file(image, "image")  # a FIFO or /dev/zero would never end the hash
+    if points is not None:
+        check_regular_file(points, "control-point file", max_bytes=MAX_TEXT_BYTES)
     h = hashlib.sha256(_FINGERPRINT_TAG)
     h.update(_file_sha256(Path(image)))
     h.update(_file_sha256(Path(points)) if points is not None else bytes(32))
@@ -954,6 +993,7 @@ def run_job(job: Job) -> dict:
         else:
             job.output.parent.mkdir(parents=True, exist_ok=True)
             _remove_leftovers(job)
+            _remove_replaceable(job)
             entry.update(_rectify(job))
             entry["status"] = "done"
     except Exception as exc:  # one image fails alone, whatever went wrong with it
@@ -979,6 +1019,14 @@ def _states(paths) -> tuple:
         else:
             states.append((st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns))
     return tuple(states)
+
+
+def _remove_replaceable(job: Job) -> None:
+    """Remove the files of :attr:`Job.replaceable` that are still the files planned on."""
+    for path, state in job.replaceable:
+        if _states([path]) == (state,):
+            with contextlib.suppress(FileNotFoundError):
+                path.unlink()
 
 
 def _remove_leftovers(job: Job) -> None:
@@ -1042,6 +1090,8 @@ def _init_worker(alive=None) -> None:
 
     cv2.setNumThreads(1)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if hasattr(signal, "SIGHUP"):  # a hang-up reaches the coordinator, which stops us
+        signal.signal(signal.SIGHUP, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, _on_sigterm)
     if alive is not None:
         threading.Thread(target=_watch_coordinator, args=(alive,), daemon=True,
@@ -1264,6 +1314,114 @@ class _DaskRunner:
         self._client.close()
 
 
+# --------------------------------------------------------------------------- the lock
+
+
+class _FolderLock:
+    """The output folder's lock: one batch at a time writes into a folder.
+
+    ``LOCK_NAME`` in the folder holds the owner's pid, host and start time as JSON, and
+    the owner holds an advisory lock (``flock``) on it for the whole run. The kernel
+    drops that lock when the owner exits, however it ends (also SIGKILL), so a lock file
+    that nobody holds is stale and taken over. Where the file system has no ``flock``
+    (some network file systems), a lock file is stale when it names a process of this
+    host that no longer runs; one of another host is then left to the user to remove.
+    """
+
+    def __init__(self, folder: Path):
+        self.path = folder / LOCK_NAME
+        self._fd: int | None = None
+
+    def acquire(self) -> None:
+        """Take the lock, or raise :class:`OutputError` naming its owner."""
+        for _ in range(100):  # an owner that releases while we open: open again
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+            try:
+                held = _flock(fd)
+                owner = _lock_owner(fd)
+                if held is None:  # no flock here: judge by the owner's pid
+                    held = not _owner_alive(owner)
+                if not held:
+                    raise OutputError(self._busy(owner))
+                if os.fstat(fd).st_ino != os.stat(self.path).st_ino:
+                    raise FileNotFoundError  # released and removed since we opened it
+            except FileNotFoundError:
+                os.close(fd)
+                continue
+            except BaseException:
+                os.close(fd)
+                raise
+            me = {"pid": os.getpid(), "host": _host(),
+                  "started": datetime.now(timezone.utc).isoformat(timespec="seconds")}
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, (json.dumps(me) + "\n").encode(), 0)
+            self._fd = fd
+            return
+        raise OutputError(f"{self.path}: cannot take the batch lock of {self.path.parent}")
+
+    def release(self) -> None:
+        if self._fd is not None:
+            with contextlib.suppress(OSError):
+                self.path.unlink()  # before the unlock: nobody takes a removed file
+            os.close(self._fd)
+            self._fd = None
+
+    def _busy(self, owner: dict) -> str:
+        who = (f"pid {owner.get('pid')} on {owner.get('host')}, started "
+               f"{owner.get('started')}" if owner else "a process")
+        hint = ""
+        if owner and owner.get("host") != _host():
+            hint = f"; if it no longer runs, remove {self.path}"
+        return (f"{self.path.parent}: another rectify batch ({who}) is writing to this "
+                f"folder; wait for it to finish or choose another output folder{hint}")
+
+
+def _flock(fd: int) -> bool | None:
+    """Lock ``fd`` exclusively without waiting: True if taken, False if another process
+    holds it, None where the file system or the platform has no ``flock``."""
+    try:
+        import fcntl
+    except ImportError:
+        return None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return False
+    except OSError as exc:
+        if exc.errno in (errno.ENOLCK, errno.EOPNOTSUPP, errno.EINVAL):
+            return None
+        raise
+    return True
+
+
+def _lock_owner(fd: int) -> dict:
+    try:
+        owner = json.loads(os.pread(fd, 4096, 0).decode("utf-8"))
+    except (OSError, ValueError):
+        return {}
+    return owner if isinstance(owner, dict) else {}
+
+
+def _owner_alive(owner: dict) -> bool:
+    """Whether the owner of a lock file runs: on this host, by its pid; elsewhere,
+    assumed (it cannot be asked)."""
+    if not owner:
+        return False
+    if owner.get("host") != _host():
+        return True
+    try:
+        os.kill(int(owner["pid"]), 0)
+    except (ProcessLookupError, KeyError, TypeError, ValueError):
+        return False
+    except PermissionError:  # another user's process
+        return True
+    return True
+
+
+def _host() -> str:
+    return socket.gethostname()
+
+
 # --------------------------------------------------------------------------- running
 
 
@@ -1335,11 +1493,13 @@ class BatchResult:
 
 
 class BatchInterrupted(KeyboardInterrupt):
-    """Ctrl-C stopped a batch; the summary is written and ``result`` describes it."""
+    """Ctrl-C, SIGTERM or SIGHUP stopped a batch; the summary is written and ``result``
+    describes it. ``signum`` is the terminating signal, None for Ctrl-C."""
 
-    def __init__(self, result: BatchResult):
+    def __init__(self, result: BatchResult, signum: int | None = None):
         super().__init__("interrupted")
         self.result = result
+        self.signum = signum
 
 
 def _count(entries: list[dict]) -> dict[str, int]:
@@ -1438,21 +1598,31 @@ class _CtrlC:
     def __init__(self):
         self.requested = 0
         self.delivered = 0
-        self._previous = None
+        self.signum: int | None = None  # SIGTERM or SIGHUP, once one came
+        self._previous: dict[int, object] = {}
 
     def __enter__(self) -> _CtrlC:
-        if (threading.current_thread() is threading.main_thread()
-                and signal.getsignal(signal.SIGINT) is signal.default_int_handler):
-            self._previous = signal.signal(signal.SIGINT, self._on_sigint)
+        if threading.current_thread() is not threading.main_thread():
+            return self
+        if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+            self._previous[signal.SIGINT] = signal.signal(signal.SIGINT, self._on_sigint)
+        for signum in TERMINATING:
+            if is_default(signal.getsignal(signum)):
+                self._previous[signum] = signal.signal(signum, self._on_termination)
         return self
 
     def __exit__(self, *exc) -> None:
-        if self._previous is not None:
-            signal.signal(signal.SIGINT, self._previous)
-            self._previous = None
+        for signum, handler in self._previous.items():
+            signal.signal(signum, handler)
+        self._previous.clear()
 
     def _on_sigint(self, signum, frame) -> None:
         self.requested += 1
+
+    def _on_termination(self, signum, frame) -> None:
+        # as two quick Ctrl-Cs: the running jobs are abandoned, their writes unwound
+        self.signum = signum
+        self.requested = max(self.requested, self.delivered) + 2
 
     def deliver(self) -> None:
         """Raise ``KeyboardInterrupt`` for a Ctrl-C counted but not yet raised."""
@@ -1530,10 +1700,16 @@ def run_batch(plan: BatchPlan, *, workers: int | None = None, scheduler: str | N
             # if nobody has: SIGINT ignored from its start. Now, before the batch takes
             # Ctrl-C: the start ignores SIGINT for an instant, which would lose one.
             start_fork_server()
+    lock = _FolderLock(plan.output_dir)
     try:
         plan.output_dir.mkdir(parents=True, exist_ok=True)
+        lock.acquire()
+        if _states([plan.summary_path])[0] != plan.summary_state:
+            raise OutputError(f"{plan.summary_path}: changed since this batch was planned "
+                              "(another batch wrote here): plan it again")
         remove_leftovers(plan.summary_path)  # of a batch killed while writing it
     except BaseException:
+        lock.release()
         runner.close()
         raise
     summary = _Summary(plan, runner.description)
@@ -1634,10 +1810,13 @@ def run_batch(plan: BatchPlan, *, workers: int | None = None, scheduler: str | N
             try:
                 runner.close()
             finally:
-                summary.write(entries, final=True, interrupted=interrupted)
+                try:
+                    summary.write(entries, final=True, interrupted=interrupted)
+                finally:
+                    lock.release()
     result = BatchResult(plan.summary_path, entries, interrupted,
                          round(time.perf_counter() - t0, 3), runner.description)
     if interrupted:
-        raise BatchInterrupted(result)
+        raise BatchInterrupted(result, ctrl_c.signum)
     return result
 

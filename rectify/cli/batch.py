@@ -153,9 +153,12 @@ def batch_cli(
             signal.signal(signal.SIGINT, signal.SIG_IGN)
         display.table(stop.result)
         done = stop.result.counts["done"] + stop.result.counts["skipped"]
-        typer.echo(f"error: interrupted: {done} of {len(stop.result.entries)} images "
+        how, code = "interrupted", 130
+        if stop.signum is not None:
+            how, code = f"terminated ({signal.Signals(stop.signum).name})", 128 + stop.signum
+        typer.echo(f"error: {how}: {done} of {len(stop.result.entries)} images "
                    f"finished, summary in {_shown(stop.result.summary)}", err=True)
-        raise typer.Exit(130) from None
+        raise typer.Exit(code) from None
     display.table(result)
     failed = len(result.failed)
     if failed:

@@ -1,0 +1,274 @@
+"""A batch loses nothing: one owner per output folder, no file replaced that it did not
+write, inputs that could never be read refused, termination signals unwound.
+
+Every concurrent case runs real processes: the batches, their workers and the writer of
+the file that appears are separate processes.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from conftest import invoke
+from test_batch import (
+    CLI,
+    RES,
+    SUMMARY_NAME,
+    add_image,
+    by_input,
+    files_under,
+    slow_folder,
+    summary_of,
+    wait_for_first_output,
+)
+
+from rectify.batch import LOCK_NAME, BatchSpec, OptionError, plan_batch, run_batch
+from rectify.errors import OutputError
+from rectify.pipeline import WarpOptions
+
+HOLD_LOCK = (  # holds an output folder's lock until its standard input closes
+    "import sys; from pathlib import Path; from rectify.batch import _FolderLock\n"
+    "lock = _FolderLock(Path(sys.argv[1])); lock.acquire(); print('held', flush=True)\n"
+    "sys.stdin.read(); lock.release()\n")
+
+
+def digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def temporaries(folder: Path) -> list[str]:
+    return sorted(p.name for p in folder.rglob(".rectify-tmp.*"))
+
+
+def holder(folder: Path) -> subprocess.Popen:
+    proc = subprocess.Popen([sys.executable, "-c", HOLD_LOCK, str(folder)],
+                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    assert proc.stdout.readline().strip() == "held"
+    return proc
+
+
+# --- a file that appears during the run --------------------------------------------------
+
+
+def test_a_file_that_appears_during_the_run_is_never_replaced(tmp_path):
+    """Another process writes a file at a later image's output path while the batch
+    runs: that image fails ("exists already") and the file stays as it was."""
+    src, out = tmp_path / "in", tmp_path / "out"
+    for i in range(8):
+        add_image(src, f"p{i}.png", i)
+    user_file = tmp_path / "user.png"
+    add_image(tmp_path, "user.png", 99, sidecar=None)
+    want = digest(user_file)
+    plan = plan_batch(src, out, BatchSpec(resolution=float(RES)))
+
+    def progress(event):
+        if event.finished == 1:  # a worker process is busy; p7 is not yet handed out
+            subprocess.run(["cp", str(user_file), str(out / "p7.png")], check=True)
+
+    result = run_batch(plan, workers=1, progress=progress)
+    entries = by_input({"images": result.entries})
+    assert entries["p7.png"]["status"] == "failed"
+    assert "p7.png: exists already" in entries["p7.png"]["error"]
+    assert digest(out / "p7.png") == want
+    assert [e["status"] for k, e in sorted(entries.items()) if k != "p7.png"] == ["done"] * 7
+    assert temporaries(out) == [] and not (out / LOCK_NAME).exists()
+
+
+def test_a_new_job_without_files_does_not_overwrite(tmp_path):
+    """A job none of whose files existed at planning may replace nothing (``all([])``
+    once made it an overwriting one)."""
+    src, out = tmp_path / "in", tmp_path / "out"
+    add_image(src, "a.png", 1)
+    plan = plan_batch(src, out, BatchSpec(resolution=float(RES)))
+    assert plan.jobs[0].replaceable == ()
+    assert plan.jobs[0].warp_options().overwrite is False
+
+
+# --- one owner per output folder ------------------------------------------------------------
+
+
+def test_a_second_batch_into_a_busy_folder_is_refused_and_touches_nothing(tmp_path):
+    pts = slow_folder(tmp_path, 16)
+    other = tmp_path / "other"
+    for i in range(4):
+        add_image(other, f"q{i}.png", i)
+    out = tmp_path / "out"
+    first = subprocess.Popen([*CLI, "batch", str(tmp_path / "in"), "-o", str(out),
+                              "--points", str(pts), "--size", "2000", "--workers", "1",
+                              "--resume", "--quiet"],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    wait_for_first_output(out, first)
+    owner = json.loads((out / LOCK_NAME).read_text())
+    assert (owner["pid"], owner["host"]) == (first.pid, socket.gethostname())
+    second = subprocess.run([*CLI, "batch", str(other), "-o", str(out), "--resolution", RES,
+                             "--resume", "--quiet"], capture_output=True, text=True,
+                            timeout=120)
+    stdout, stderr = first.communicate(timeout=120)
+    assert first.returncode == 0, stderr
+    assert second.returncode == 1
+    assert second.stderr.splitlines() == [
+        f"error: {out}: another rectify batch (pid {first.pid} on {socket.gethostname()}, "
+        f"started {owner['started']}) is writing to this folder; wait for it to finish or "
+        "choose another output folder"]
+    doc = summary_of(out)
+    assert doc["counts"]["done"] == 16 and len(doc["images"]) == 16
+    assert files_under(out) == {f"img{i:02d}.png" for i in range(16)} | {SUMMARY_NAME}
+
+
+def test_a_stale_lock_is_taken_over(tmp_path):
+    """A lock file whose owner is gone (killed outright: nobody holds its lock) does not
+    stop the next batch, which removes it when done."""
+    src, out = tmp_path / "in", tmp_path / "out"
+    add_image(src, "a.png", 1)
+    out.mkdir()
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True, check=True)
+    (out / LOCK_NAME).write_text(json.dumps({"pid": int(dead.stdout), "host": "x",
+                                             "started": "then"}))
+    result = run_batch(plan_batch(src, out, BatchSpec(resolution=float(RES))), workers=1)
+    assert result.counts["done"] == 1
+    assert not (out / LOCK_NAME).exists()
+
+
+def test_a_held_lock_refuses_the_run_before_any_image(tmp_path):
+    src, out = tmp_path / "in", tmp_path / "out"
+    add_image(src, "a.png", 1)
+    out.mkdir()
+    plan = plan_batch(src, out, BatchSpec(resolution=float(RES)))
+    proc = holder(out)
+    try:
+        with pytest.raises(OutputError, match=r"another rectify batch \(pid \d+ on .*\) is "
+                                              r"writing to this folder"):
+            run_batch(plan, workers=1)
+    finally:
+        proc.communicate("")
+    assert files_under(out) == set()  # the holder released and removed its lock
+
+
+def test_a_plan_whose_summary_changed_since_is_refused(tmp_path):
+    src, out = tmp_path / "in", tmp_path / "out"
+    add_image(src, "a.png", 1)
+    plan = plan_batch(src, out, BatchSpec(resolution=float(RES)))
+    run_batch(plan_batch(src, out, BatchSpec(resolution=float(RES))), workers=1)
+    with pytest.raises(OutputError, match=r"changed since this batch was planned"):
+        run_batch(plan, workers=1)
+
+
+def test_a_dask_batch_into_a_busy_folder_is_refused(tmp_path):
+    from distributed import LocalCluster
+
+    src, out = tmp_path / "in", tmp_path / "out"
+    add_image(src, "a.png", 1)
+    out.mkdir()
+    proc = holder(out)
+    try:
+        with LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                          host="127.0.0.1", dashboard_address=None) as cluster:
+            r = subprocess.run([*CLI, "batch", str(src), "-o", str(out), "--resolution", RES,
+                                "--scheduler", cluster.scheduler_address],
+                               capture_output=True, text=True, timeout=120)
+    finally:
+        proc.communicate("")
+    assert r.returncode == 1
+    assert "another rectify batch (pid" in r.stderr and len(r.stderr.splitlines()) == 1
+    assert files_under(out) == set()
+
+
+# --- inputs that a read could never finish ------------------------------------------------------
+
+
+def test_fifos_and_devices_named_as_images_fail_alone_and_at_once(tmp_path):
+    src, out = tmp_path / "in", tmp_path / "out"
+    add_image(src, "good.png", 1)
+    fifo = add_image(src, "pipe.jpg", 2)
+    fifo.unlink()
+    os.mkfifo(fifo)
+    zero = add_image(src, "zero.jpg", 3)
+    zero.unlink()
+    zero.symlink_to("/dev/zero")
+    t0 = time.monotonic()
+    r = subprocess.run([*CLI, "batch", str(src), "-o", str(out), "--resolution", RES,
+                        "--quiet"], capture_output=True, text=True, timeout=120)
+    assert time.monotonic() - t0 < 60
+    assert r.returncode == 1
+    entries = by_input(summary_of(out))
+    assert entries["good.png"]["status"] == "done"
+    assert entries["pipe.jpg"]["status"] == "failed"
+    assert entries["pipe.jpg"]["error"].endswith("pipe.jpg: is a FIFO, expected a regular image")
+    assert entries["zero.jpg"]["error"].endswith("zero.jpg: is a device, expected a regular "
+                                                 "image")
+
+
+def test_a_sidecar_that_never_ends_fails_its_image_alone(tmp_path):
+    src, out = tmp_path / "in", tmp_path / "out"
+    add_image(src, "good.png", 1)
+    add_image(src, "zero.png", 2).with_suffix(".csv").unlink()
+    (src / "zero.csv").symlink_to("/dev/zero")
+    r = subprocess.run([*CLI, "batch", str(src), "-o", str(out), "--resolution", RES,
+                        "--quiet"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 1
+    entries = by_input(summary_of(out))
+    assert entries["good.png"]["status"] == "done"
+    assert entries["zero.png"]["status"] == "failed"
+
+
+# --- options refused before anything is made -------------------------------------------------
+
+
+@pytest.mark.parametrize("args, name", [
+    (["--format", "jpg"], "jpg"),
+    ([], "a.jpg"),  # the input's own format
+])
+def test_a_transparent_background_without_alpha_is_refused_up_front(tmp_path, runner, args,
+                                                                    name):
+    src, out = tmp_path / "in", tmp_path / "out"
+    add_image(src, "a.jpg", 1)
+    r = invoke(runner, "batch", src, "-o", out, "--resolution", RES, "--background",
+               "transparent", *args)
+    assert r.exit_code == 2
+    assert "a transparent background needs a format with alpha" in r.stderr
+    assert name in r.stderr
+    assert not out.exists()
+
+
+def test_batch_spec_refuses_a_transparent_jpeg():
+    with pytest.raises(OptionError, match=r"format, background: a transparent background "
+                                          r"needs a format with alpha: \.jpg has none"):
+        BatchSpec(format="jpg", options=WarpOptions(background="transparent"))
+
+
+# --- termination signals ----------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("signum, code, name", [(signal.SIGTERM, 143, "SIGTERM"),
+                                                (signal.SIGHUP, 129, "SIGHUP")])
+def test_a_terminated_batch_writes_its_summary_and_leaves_no_temporary_file(tmp_path, signum,
+                                                                            code, name):
+    pts = slow_folder(tmp_path, 16)
+    out = tmp_path / "out"
+    proc = subprocess.Popen([*CLI, "batch", str(tmp_path / "in"), "-o", str(out), "--points",
+                             str(pts), "--size", "2000", "--workers", "2", "--quiet"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    wait_for_first_output(out, proc)
+    proc.send_signal(signum)  # to the coordinator alone, as `kill PID` sends it
+    _, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == code, stderr
+    assert "Traceback" not in stderr
+    assert stderr.splitlines()[-1].startswith(f"error: terminated ({name}): ")
+    doc = summary_of(out)
+    assert doc["interrupted"] is True and doc["complete"] is False
+    statuses = {e["status"] for e in doc["images"]}
+    assert statuses <= {"done", "pending", "interrupted"} and "done" in statuses
+    assert temporaries(out) == [] and not (out / LOCK_NAME).exists()
+    done = {e["input"] for e in doc["images"] if e["status"] == "done"}
+    assert {n for n in files_under(out) if n.startswith("img")} <= done | {
+        e["input"] for e in doc["images"] if e.get("owned")}
