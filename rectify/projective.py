@@ -46,6 +46,19 @@ of the accuracy that forming ``MᵀWM`` loses. Optionally the linear solution
 is refined by Levenberg-Marquardt on the geometric error in the image, and blunders are
 rejected by iterative data snooping (Baarda 1968) or RANSAC (Fischler and Bolles 1981).
 
+The adjustment report comes from the one fit, in O(n) (Cook and Weisberg 1982): with the
+geometric model's Jacobian ``J``, ``N = JᵀWJ`` and the hat matrix's 2 x 2 block of point
+``i``, ``H_ii = J_i N⁻¹ J_iᵀ W_i``, the redundancy numbers are the diagonal of ``I − H``,
+and the variance of unit weight without point ``i`` (both coordinates, ``r − 2`` degrees
+of freedom) is ``(vᵀWv − v_iᵀ W_i (I − H_ii)⁻¹ v_i) / (r − 2)``, where ``v`` are the
+residuals one Gauss–Newton step on from the fit; the standardized residuals are tested
+against Student's t. Leave-one-out residuals of a refined fit are ``(I − H_ii)⁻¹ v_i``
+(the refit linearized at the fit); those of the linear solution are exactly its refit
+without point ``i``, by a rank-two downdate of ``MᵀWM`` that includes the move of the
+normalising centroid. Data snooping refits once per rejected point. Coordinates must
+have magnitudes up to about 3.35e153 and extents of at least 2.98e-154, so that float64
+holds the squares of their differences; in that range the fit does not depend on units.
+
 A degenerate configuration raises :class:`~rectify.errors.DegenerateError` (or
 :class:`~rectify.errors.HorizonError`) naming the points: too few points, collinear or
 coplanar points, a normal matrix singular at a Cholesky pivot, control points on both
@@ -61,6 +74,8 @@ References
   doi:10.1137/1.9781611971484.
 - W. Baarda (1968), *A Testing Procedure for Use in Geodetic Networks*. Netherlands
   Geodetic Commission, Publications on Geodesy 2(5).
+- R. D. Cook, S. Weisberg (1982), *Residuals and Influence in Regression*. Chapman and
+  Hall.
 - D. W. Marquardt (1963), An algorithm for least-squares estimation of nonlinear
   parameters. J. SIAM 11(2), 431-441, doi:10.1137/0111030.
 - M. A. Fischler, R. C. Bolles (1981), Random sample consensus. Comm. ACM 24(6), 381-395,
@@ -106,6 +121,26 @@ _HORIZON_TOL = 1e-12
 horizon."""
 
 _MIN_POINTS = {2: 4, 3: 6}
+
+_COORD_MAX = 2.0**510
+"""Largest admissible magnitude of a coordinate, about 3.35e153: Hartley's normalisation
+sums the squares of the differences of coordinates (up to twice this magnitude, three of
+them), which beyond it overflow float64."""
+
+_SPAN_MIN = 2.0**-510
+"""Smallest admissible extent of a point set (largest over the axes), about 2.98e-154:
+below it the squares of the differences of its coordinates underflow float64, and
+Hartley's normalisation, which divides by their root, fails."""
+
+_REFIT_BELOW = 1e-3
+"""Smallest eigenvalue of ``I − H_ii`` for which the leave-one-out solution of the linear
+fit is taken from the downdate rather than from a refit (the downdate magnifies rounding
+errors by its reciprocal)."""
+
+_LOO_TOL = 1e-10
+"""Smallest eigenvalue of ``I − H_ii`` (``H_ii`` the 2 x 2 block of the hat matrix) for
+which the other points count as determining the mapping without point ``i``: below it the
+leave-one-out residual ``(I − H_ii)⁻¹ v_i`` would magnify rounding errors by over 1e10."""
 
 
 # --------------------------------------------------------------------------------------
@@ -178,6 +213,20 @@ class _Cholesky:
         return float(np.abs(self._As).sum(axis=0).max() * np.abs(inv_scaled).sum(axis=0).max())
 
 
+def _equilibrate(H: np.ndarray) -> np.ndarray:
+    """``H`` (or a stack (..., m, k) of matrices) scaled by rows and columns to entries of at
+    most 1 in magnitude, with a 1 in every nonzero row and column (four sweeps)."""
+    G = np.array(H, dtype=float)
+    for _ in range(4):
+        rows = np.abs(G).max(axis=-1, keepdims=True)
+        rows[rows == 0] = 1.0
+        G = G / rows
+        cols = np.abs(G).max(axis=-2, keepdims=True)
+        cols[cols == 0] = 1.0
+        G = G / cols
+    return G
+
+
 def _equilibrated_singular_ratio(H: np.ndarray) -> float:
     """Smallest over largest singular value of ``H`` after row and column scaling.
 
@@ -185,16 +234,25 @@ def _equilibrated_singular_ratio(H: np.ndarray) -> float:
     mapping between coordinates of very different magnitudes (pixels and UTM metres), so
     the ratio measures how close the mapping is to a singular one.
     """
-    G = np.array(H, dtype=float)
-    for _ in range(4):
-        rows = np.abs(G).max(axis=1, keepdims=True)
-        rows[rows == 0] = 1.0
-        G = G / rows
-        cols = np.abs(G).max(axis=0, keepdims=True)
-        cols[cols == 0] = 1.0
-        G = G / cols
-    s = np.linalg.svd(G, compute_uv=False)
+    s = np.linalg.svd(_equilibrate(H), compute_uv=False)
     return float(s[-1] / s[0]) if s[0] > 0 else 0.0
+
+
+def _nonsingular(H: np.ndarray) -> np.ndarray:
+    """``_equilibrated_singular_ratio(H_i) > _SINGULAR_TOL`` for a stack of (3, k) matrices.
+
+    For the equilibrated ``G``, ``σ3/σ1 ≥ σ1σ2σ3/σ1³ ≥ √det(GGᵀ)/‖G‖_F³``, which settles
+    nearly all of them without a singular value decomposition.
+    """
+    G = _equilibrate(H)
+    gram = np.linalg.det(G @ np.swapaxes(G, -1, -2))
+    frobenius = (G**2).sum(axis=(-1, -2))
+    ok = np.sqrt(np.maximum(gram, 0.0)) > _SINGULAR_TOL * frobenius**1.5
+    unsure = np.flatnonzero(~ok)
+    if unsure.size:
+        s = np.linalg.svd(G[unsure], compute_uv=False)
+        ok[unsure] = s[:, -1] > _SINGULAR_TOL * s[:, 0]
+    return ok
 
 
 # --------------------------------------------------------------------------------------
@@ -350,6 +408,26 @@ def _check_duplicates(arr: np.ndarray, what: str, labels: _Labels) -> None:
         group = int(np.flatnonzero(counts > 1)[0])
         members = np.flatnonzero(inverse.reshape(-1) == group)
         raise InputError(f"{what} {labels(members)} are duplicates: the same coordinates twice")
+
+
+def _check_range(arr: np.ndarray, what: str) -> None:
+    """Coordinates whose squared differences float64 holds: magnitudes up to
+    ``_COORD_MAX``, an extent of at least ``_SPAN_MIN``. Hartley's normalisation brings any
+    such set to unit size, and the fit and its report do not depend on the units."""
+    magnitude = float(np.abs(arr).max())
+    if magnitude > _COORD_MAX:
+        raise InputError(
+            f"{what} coordinates of magnitude {magnitude:.3g} overflow float64 in the fit "
+            f"(above {_COORD_MAX:.3g} the squares of their differences exceed its range): "
+            "express them in larger units"
+        )
+    span = float(np.ptp(arr, axis=0).max())
+    if span < _SPAN_MIN:
+        raise InputError(
+            f"{what} points span {span:.3g} units: too small to fit (below {_SPAN_MIN:.3g} "
+            "the squares of their differences underflow float64): express them in smaller "
+            "units"
+        )
 
 
 def _flatness(centred: np.ndarray) -> np.ndarray:
@@ -652,23 +730,31 @@ def _jsonable(value: Any) -> Any:
     return value
 
 
+def _rows(a: np.ndarray | None, n: int = 0) -> list:
+    """The rows of an array as lists of floats, NaN and inf as None (``n`` Nones for None):
+    what :func:`_jsonable` makes of them, for all rows at once."""
+    if a is None:
+        return [None] * n
+    rows = a.tolist()
+    for i, j in np.argwhere(~np.isfinite(a)).tolist():
+        rows[i][j] = None
+    return rows
+
+
 def _student_inside(t: float, df: int) -> float:
     """``P(|T| < t)`` for Student's t with ``df`` degrees of freedom (an integer ≥ 1):
-    the finite series of Abramowitz and Stegun 26.7.3 (odd ``df``) and 26.7.4 (even)."""
+    the finite series of Abramowitz and Stegun 26.7.3 (odd ``df``) and 26.7.4 (even),
+    its terms as one cumulative product (``df`` is about twice the number of points)."""
     theta = math.atan(t / math.sqrt(df))
     s, c2 = math.sin(theta), math.cos(theta) ** 2
     if df % 2:  # (2/π)(θ + sin θ (cos θ + 2/3 cos³θ + … + 2·4…(df−3)/(1·3…(df−2)) cos^(df−2) θ))
-        term = math.cos(theta)
-        total = term if df > 1 else 0.0
-        for k in range(1, (df - 1) // 2):
-            term *= 2 * k / (2 * k + 1) * c2
-            total += term
+        k = np.arange(1, (df - 1) // 2)
+        terms = math.cos(theta) * np.cumprod(2 * k / (2 * k + 1) * c2)
+        total = math.cos(theta) + float(terms.sum()) if df > 1 else 0.0
         return 2 / math.pi * (theta + s * total)
-    term = total = 1.0  # sin θ (1 + 1/2 cos²θ + … + 1·3…(df−3)/(2·4…(df−2)) cos^(df−2) θ)
-    for k in range(1, df // 2):
-        term *= (2 * k - 1) / (2 * k) * c2
-        total += term
-    return s * total
+    # sin θ (1 + 1/2 cos²θ + … + 1·3…(df−3)/(2·4…(df−2)) cos^(df−2) θ)
+    k = np.arange(1, df // 2)
+    return s * (1.0 + float(np.cumprod((2 * k - 1) / (2 * k) * c2).sum()))
 
 
 def _critical(df: int) -> float:
@@ -738,7 +824,8 @@ class AdjustmentReport:
     leave_one_out : ndarray, (N, 2)
         Each inlier's observed minus its prediction by the mapping fitted to the other
         inliers (NaN where those do not determine a mapping, or predict a point beyond the
-        horizon); for rejected points, their residual.
+        horizon); for rejected points, their residual. For a refined fit, the refit is
+        that of the geometric model linearized at the fit, ``(I − H_ii)⁻¹ v_i``.
     condition : float
         1-norm condition number of the seed's normal matrix ``MᵀWM`` as solved: equilibrated,
         in normalised coordinates.
@@ -809,25 +896,26 @@ class AdjustmentReport:
 
     def to_dict(self) -> dict[str, Any]:
         """The report as plain Python data for JSON (NaN and missing values are None)."""
-        points = []
-        for i in range(len(self.image_points)):
-            points.append(
-                {
-                    "index": i,
-                    "name": self.names[i] if self.names is not None else None,
-                    "object": self.object_points[i],
-                    "image": self.image_points[i],
-                    "weight": self.weights[i],
-                    "fitted": self.fitted[i],
-                    "residual": self.residuals[i],
-                    "standardized": None if self.standardized is None else self.standardized[i],
-                    "redundancy_number": None
-                    if self.redundancy_numbers is None
-                    else self.redundancy_numbers[i],
-                    "leave_one_out": self.leave_one_out[i],
-                    "rejected": not bool(self.inliers[i]),
-                }
-            )
+        n = len(self.image_points)
+        columns = zip(
+            range(n),
+            self.names if self.names is not None else [None] * n,
+            _rows(self.object_points),
+            _rows(self.image_points),
+            _rows(self.weights),
+            _rows(self.fitted),
+            _rows(self.residuals),
+            _rows(self.standardized, n),
+            _rows(self.redundancy_numbers, n),
+            _rows(self.leave_one_out),
+            (~self.inliers).tolist(),
+        )
+        points = [
+            {"index": i, "name": name, "object": obj, "image": img, "weight": weight,
+             "fitted": fit, "residual": res, "standardized": std, "redundancy_number": red,
+             "leave_one_out": loo, "rejected": rejected}
+            for i, name, obj, img, weight, fit, res, std, red, loo, rejected in columns
+        ]
         worst = self.worst
         data = {
             "n_points": int(self.inliers.sum()),
@@ -850,9 +938,8 @@ class AdjustmentReport:
                 "exceeds": self.worst_exceeds,
             },
             "covariance": self.covariance,
-            "points": points,
         }
-        return _jsonable(data)
+        return {**_jsonable(data), "points": points}
 
 
 def _report(
@@ -866,20 +953,28 @@ def _report(
     robust: str | None,
     leave_one_out: bool = True,
 ) -> AdjustmentReport:
-    """Residuals, σ0, covariance, standardized and leave-one-out residuals of a fit."""
+    """Residuals, σ0, covariance, standardized and leave-one-out residuals of a fit.
+
+    Everything comes from the one fit, in O(n): the statistics from the hat matrix of the
+    geometric model, the leave-one-out residuals from rank-two downdates (see
+    :func:`_leave_one_out_linear` and :func:`_leave_one_out_geometric`). The sums of
+    squares are formed in the normalised image frame, where they cannot under- or
+    overflow whatever the image units.
+    """
     n_all, d = x.shape
     u = 3 * d + 2
     fitted = _evaluate(sol.matrix, sol.front_sign, x)
     v = f - fitted
     n = int(inliers.sum())
     r = 2 * n - u
-    vin = v[inliers]
-    rms = float(np.sqrt((vin**2).sum(axis=1).mean()))
+    t = sol.image_frame.scale
+    vn = v * t  # residuals in the normalised image frame, f' = t (f − centroid)
+    rms = float(np.sqrt((vn[inliers] ** 2).sum(axis=1).mean())) / t
 
-    # The geometric model's Jacobian in image units: f = m_img + f'/s_img.
+    # The geometric model's Jacobian in the normalised frames (image units only scale it:
+    # J = Jn / t, which cancels from every statistic below).
     xn = sol.object_frame.apply(x)
-    _, _, Jn = _model_jacobian(sol.params_n, xn)
-    J = Jn / sol.image_frame.scale
+    _, _, J = _model_jacobian(sol.params_n, xn)
     win = np.repeat(inliers, 2)
     sw = w.reshape(-1)
     N = (J[win].T * sw[win]) @ J[win]
@@ -889,6 +984,7 @@ def _report(
         Ninv = None
 
     sigma0 = covariance = redundancy_numbers = standardized = None
+    Qii = vi = None
     if r > 0 and Ninv is not None:
         # The statistics are those of the geometric least-squares adjustment. Residuals of
         # the linear solution are not its residuals (not W-orthogonal to J), and with them
@@ -896,11 +992,12 @@ def _report(
         # first carried one Gauss–Newton step to the least-squares residuals of the model
         # linearized at the fitted parameters, v − J N⁻¹ JᵀWv (a step of zero, to
         # rounding, for a refined fit). Rejected points are predicted after the same step.
-        vv = v.reshape(-1)
+        vv = vn.reshape(-1)
         vv = vv - J @ (Ninv @ (J[win].T @ (sw[win] * vv[win])))
         ssr = float(sw[win] @ vv[win] ** 2)
-        sigma0 = math.sqrt(ssr / r)
-        covariance = _covariance_to_seed(sol, sigma0**2 * Ninv)
+        sigma0_n = math.sqrt(ssr / r)
+        sigma0 = sigma0_n / t
+        covariance = _covariance_to_seed(sol, sigma0_n**2 * Ninv)
         leverage = np.einsum("ij,jk,ik->i", J, Ninv, J)  # diag(J N⁻¹ Jᵀ)
         qvv = 1.0 / sw + np.where(win, -leverage, leverage)
         redundancy_numbers = np.where(win, qvv * sw, np.nan).reshape(n_all, 2)
@@ -920,24 +1017,17 @@ def _report(
                 deleted = np.where((det > 0) & (deleted > 0), deleted, np.nan)
             else:
                 deleted = np.full(n_all, np.nan)
-            variance = np.where(inliers, deleted, sigma0**2)
+            variance = np.where(inliers, deleted, sigma0_n**2)
             standardized = vi / np.sqrt(variance[:, None] * qvv.reshape(n_all, 2))
 
     loo = v.copy()
     idx = np.flatnonzero(inliers)
-    if not leave_one_out:
-        loo[idx] = np.nan
-    elif n - 1 >= _MIN_POINTS[d]:
-        for i in idx:
-            keep = idx[idx != i]
-            try:
-                other = _fit(x[keep], f[keep], w[keep], _Labels(None), refine)
-            except RectifyError:
-                loo[i] = np.nan
-                continue
-            loo[i] = f[i] - _evaluate(other.matrix, other.front_sign, x[i])
-    else:
-        loo[idx] = np.nan
+    loo[idx] = np.nan
+    if leave_one_out and n - 1 >= _MIN_POINTS[d]:
+        if not refine:
+            loo[idx] = _leave_one_out_linear(sol, x[idx], f[idx], w[idx])
+        elif Qii is not None:
+            loo[idx] = _leave_one_out_geometric(Qii[idx], vi[idx], w[idx]) / t
 
     return AdjustmentReport(
         names=names,
@@ -960,6 +1050,146 @@ def _report(
         robust=robust,
         critical=_critical(r - 2),
     )
+
+
+def _inverse_2x2(Q: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Inverses of symmetric 2 x 2 blocks ``Q_ii`` of ``Q_vv`` and the smaller eigenvalue of
+    each ``I − H_ii = Q_ii W_i`` (that of the symmetric ``W_i^½ Q_ii W_i^½``)."""
+    a, b, c = Q[:, 0, 0], 0.5 * (Q[:, 0, 1] + Q[:, 1, 0]), Q[:, 1, 1]
+    det = a * c - b * b
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = np.stack([np.stack([c, -b], -1), np.stack([-b, a], -1)], -2) / det[:, None, None]
+    sa, sb, sc = a * w[:, 0], b * np.sqrt(w[:, 0] * w[:, 1]), c * w[:, 1]
+    smallest = 0.5 * (sa + sc - np.hypot(sa - sc, 2 * sb))
+    return inv, smallest
+
+
+def _leave_one_out_geometric(Qii: np.ndarray, vi: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Leave-one-out residuals of the geometric model linearized at the fit, ``(I − H_ii)⁻¹
+    v_i = W_i⁻¹ Q_ii⁻¹ v_i`` (Cook and Weisberg 1982), for the inliers' blocks ``Q_ii`` of
+    ``Q_vv`` and least-squares residuals ``v_i``; NaN where the others do not determine the
+    mapping (an eigenvalue of ``I − H_ii`` below ``_LOO_TOL``)."""
+    inv, smallest = _inverse_2x2(Qii, w)
+    loo = np.einsum("iab,ib->ia", inv, vi) / w
+    loo[~(smallest > _LOO_TOL)] = np.nan
+    return loo
+
+
+def _leave_one_out_linear(sol: _Solution, x: np.ndarray, f: np.ndarray,
+                          w: np.ndarray) -> np.ndarray:
+    """Leave-one-out residuals of the linear solution: each point's observed minus its
+    prediction by the linear solution of the other points, for all points from the one
+    factorisation of ``N = MᵀWM`` (the points are those of the fit ``sol``, in its order).
+
+    Without point ``i`` in the fit's normalised frames, the solution is
+    ``p̂ = p − B_iᵀ Q_i⁻¹ e_i`` with ``B_i = M_i N⁻¹``, ``Q_i = W_i⁻¹ − M_i N⁻¹ M_iᵀ`` and
+    the algebraic residual ``e_i = q_i − M_i p`` (Cook and Weisberg 1982), its residual sum
+    of squares ``ρ = eᵀWe − e_iᵀ Q_i⁻¹ e_i`` and ``N_(i)⁻¹ = N⁻¹ + B_iᵀ Q_i⁻¹ B_i``. A refit
+    would also move the object centroid by ``δ = −x'_i / (n − 1)``, where its
+    normalisation puts ``1 + cᵀx`` to 1; the linear solution depends on that (the other
+    normalisations only scale the equations). The solution of the homogeneous form
+    ``(p, c0)`` with ``cᵀδ + c0 = 1`` is, up to scale, ::
+
+        ((1 + gᵀp̂) p̂ + ρ N_(i)⁻¹ g,  1 + gᵀp̂),    g = (0ᵀ, 0ᵀ, δᵀ, 0, 0)ᵀ
+
+    (minimising ``β² ρ + zᵀ N_(i) z`` over ``p = β p̂ + z``, ``c0 = β``). NaN where the
+    refit fails: the others lie on both sides of its horizon or on it, or give a singular
+    mapping or one whose form ``1 + cᵀx`` the object origin does not allow; or where the
+    point itself is beyond the horizon of the others' mapping. Points whose ``I − H_ii``
+    has an eigenvalue below ``_REFIT_BELOW`` (at most ``u`` of them) are refitted.
+    """
+    n, d = x.shape
+    u = 3 * d + 2
+    obj, img = sol.object_frame, sol.image_frame
+    xn, fn = obj.apply(x), img.apply(f)
+    M, q = _design(xn, fn)
+    p = sol.params_n
+    Ninv = sol.normal.inverse()
+    Mi = M.reshape(n, 2, u)
+    Bi = (M @ Ninv).reshape(n, 2, u)
+    Q = -np.einsum("iak,ibk->iab", Bi, Mi)
+    Q[:, [0, 1], [0, 1]] += 1.0 / w
+    Qinv, smallest = _inverse_2x2(Q, w)
+    e = (q - M @ p).reshape(n, 2)
+    Qe = np.einsum("iab,ib->ia", Qinv, e)
+    p_hat = p - np.einsum("iak,ia->ik", Bi, Qe)
+    rho = np.maximum(float(w.reshape(-1) @ e.reshape(-1) ** 2) - (e * Qe).sum(axis=1), 0.0)
+    delta = -xn / (n - 1)
+    g = np.zeros((n, u))
+    g[:, 2 * d : 3 * d] = delta
+    Bg = np.einsum("iak,ik->ia", Bi, g)
+    Ng = g @ Ninv + np.einsum("iak,ia->ik", Bi, np.einsum("iab,ib->ia", Qinv, Bg))
+    beta = 1.0 + (g * p_hat).sum(axis=1)
+    hp = beta[:, None] * p_hat + rho[:, None] * Ng
+    # scaled so that 1 + cᵀx is 1 at the others' centroid, as the refit's normalisation
+    # puts it (the scale is (1 + gᵀp̂)² + ρ gᵀN_(i)⁻¹g > 0)
+    at_centroid = (g * hp).sum(axis=1) + beta
+    hp /= at_centroid[:, None]
+    hc = beta / at_centroid
+
+    c = hp[:, 2 * d : 3 * d]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        D = (c * xn).sum(axis=1) + hc
+        pred = np.stack([(hp[:, :d] * xn).sum(axis=1) + hp[:, 3 * d],
+                         (hp[:, d : 2 * d] * xn).sum(axis=1) + hp[:, 3 * d + 1]], -1)
+        loo = f - (img.centroid + pred / D[:, None] / img.scale)
+    ok = D > 0
+    ok &= _others_in_front(c, hc, xn, p)
+    ok &= _seed_form_exists(hp, hc, sol, x)
+    loo[~ok] = np.nan
+    # Where I − H_ii is near singular the downdate loses digits (1e-8 measured for the
+    # last point but four on a plane); since the leverages add up to u, at most u points
+    # have an eigenvalue below _REFIT_BELOW, and those are refitted.
+    for i in np.flatnonzero(~(smallest >= _REFIT_BELOW)):
+        keep = np.arange(n) != i
+        try:
+            other = _fit(x[keep], f[keep], w[keep], _Labels(None), refine=False)
+        except RectifyError:
+            loo[i] = np.nan
+            continue
+        loo[i] = f[i] - _evaluate(other.matrix, other.front_sign, x[i])
+    return loo
+
+
+def _others_in_front(c: np.ndarray, c0: np.ndarray, xn: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Whether, for each ``i``, all points but ``i`` have ``c_iᵀx'_k + c0_i > _HORIZON_TOL``.
+
+    With the fit's denominators ``D_k = 1 + cᵀx'_k``, ``c_iᵀx'_k + c0_i ≥ min_{k≠i} D_k −
+    ‖c_i − c‖ max‖x'‖ − |c0_i − 1|``, which settles nearly every ``i`` at once; the rest
+    are computed point by point.
+    """
+    n, d = xn.shape
+    c_fit = p[2 * d : 3 * d]
+    D = xn @ c_fit + 1.0
+    order = np.argpartition(D, 1)[:2] if n > 2 else np.argsort(D)
+    order = order[np.argsort(D[order])]
+    others_min = np.where(np.arange(n) == order[0], D[order[1]], D[order[0]])
+    radius = float(np.sqrt((xn**2).sum(axis=1)).max())
+    bound = (others_min - np.sqrt(((c - c_fit) ** 2).sum(axis=1)) * radius
+             - np.abs(c0 - 1.0))
+    ok = bound > 2 * _HORIZON_TOL
+    for i in np.flatnonzero(~ok):
+        Di = np.delete(xn, i, axis=0) @ c[i] + c0[i]
+        ok[i] = bool(np.all(Di > _HORIZON_TOL))
+    return ok
+
+
+def _seed_form_exists(hp: np.ndarray, hc: np.ndarray, sol: _Solution,
+                      x: np.ndarray) -> np.ndarray:
+    """Whether each leave-one-out mapping passes :func:`_fit`'s last checks: the object
+    origin off its horizon, and the mapping not singular."""
+    n, d = x.shape
+    H = np.empty((n, 3, d + 1))
+    H[:, 0, :d], H[:, 1, :d], H[:, 2, :d] = hp[:, :d], hp[:, d : 2 * d], hp[:, 2 * d : 3 * d]
+    H[:, 0, d], H[:, 1, d], H[:, 2, d] = hp[:, 3 * d], hp[:, 3 * d + 1], hc
+    G = sol.image_frame.inverse_matrix() @ H @ sol.object_frame.matrix()
+    centroid = x.mean(axis=0)
+    others = centroid + (centroid - x) / (n - 1)
+    origin = G[:, 2, -1]
+    tilt = np.abs((G[:, 2, :-1] * others).sum(axis=1))
+    ok = np.abs(origin) > _HORIZON_TOL * np.maximum(1.0, tilt)
+    ok[ok] = _nonsingular(G[ok] / origin[ok, None, None])
+    return ok
 
 
 def _readonly_bool(a: np.ndarray) -> np.ndarray:
@@ -1103,6 +1333,8 @@ class ProjectiveMapping:
             )
         _check_duplicates(x, "object", labels)
         _check_duplicates(f, "image", labels)
+        _check_range(x, "object")
+        _check_range(f, "image")
         if robust not in (None, "snooping", "ransac"):
             raise InputError(f"robust must be None, 'snooping' or 'ransac', got {robust!r}")
         threshold = positive(threshold, "threshold")

@@ -21,7 +21,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from skimage.transform import ProjectiveTransform
 
-from rectify.errors import DegenerateError, HorizonError, InputError
+from rectify.errors import DegenerateError, HorizonError, InputError, RectifyError
 from rectify.projective import (
     BAARDA_CRITICAL,
     SNOOPING_ALPHA,
@@ -29,9 +29,11 @@ from rectify.projective import (
     ProjectiveMapping,
     _Cholesky,
     _critical,
+    _evaluate,
     _fit,
     _Labels,
     _SingularError,
+    _weights,
 )
 
 SQUARE = [(0.0, 0.0), (10.0, 0.0), (10.0, 8.0), (0.0, 8.0)]
@@ -984,3 +986,171 @@ def test_statistics_of_the_linear_fit_are_those_of_the_geometric_adjustment():
     assert linear.sigma0 == pytest.approx(refined.sigma0, rel=1e-3)
     np.testing.assert_allclose(linear.report.standardized, refined.report.standardized,
                                rtol=0.02, atol=0.02)
+
+
+# --------------------------------------------------------------------------------------
+# Leave-one-out residuals in closed form, against refitting without each point
+# --------------------------------------------------------------------------------------
+
+
+def _refit_leave_one_out(x, f, weights, refine):
+    """The reference: each point's observed minus its prediction by the mapping fitted
+    to the others, refitted point by point (as the report once computed them)."""
+    n = len(x)
+    w = _weights(weights, n, _Labels(None))
+    loo = np.full((n, 2), np.nan)
+    for i in range(n):
+        keep = np.arange(n) != i
+        try:
+            other = _fit(x[keep], f[keep], w[keep], _Labels(None), refine)
+        except RectifyError:
+            continue
+        loo[i] = f[i] - _evaluate(other.matrix, other.front_sign, x[i])
+    return loo
+
+
+def _random_scene(seed: int, n: int, dim: int, weighting: str | None):
+    """Seeded control points with 0.5 px noise: a tilted plane (2D) or a camera looking at
+    a box (3D), and weights per point, per coordinate or none."""
+    rng = np.random.default_rng(seed)
+    if dim == 2:
+        H = np.array([[150.0, 12.0, 400.0], [-8.0, -140.0, 2600.0], [0.004, -0.002, 1.0]])
+        x = rng.uniform(0, 15, (n, 2))
+        f = homography(H, x)
+    else:
+        P = camera(centre=[10.0, -40.0, 12.0], target=[10.0, 10.0, 8.0])
+        x = rng.uniform(0, 20, (n, 3))
+        f = project(P, x)
+    f = f + rng.normal(0, 0.5, f.shape)
+    weights = {None: None, "point": rng.uniform(0.3, 3.0, n),
+               "coordinate": rng.uniform(0.3, 3.0, (n, 2))}[weighting]
+    return x, f, weights
+
+
+@pytest.mark.parametrize("weighting", [None, "point", "coordinate"])
+@pytest.mark.parametrize("dim, n", [(2, 5), (2, 9), (2, 40), (3, 7), (3, 12), (3, 40)])
+def test_leave_one_out_of_the_linear_fit_is_the_refit_without_each_point(dim, n, weighting):
+    """Unrefined: the closed form (rank-two downdate, and the shift of the normalising
+    centroid) is the linear solution of the other points, to 1e-9 of the largest
+    leave-one-out residual, for 5 seeds each."""
+    for seed in range(5):
+        x, f, weights = _random_scene(100 * seed + n, n, dim, weighting)
+        rep = ProjectiveMapping.fit(x, f, weights=weights).report
+        ref = _refit_leave_one_out(x, f, weights, refine=False)
+        assert np.isfinite(ref).all()
+        np.testing.assert_allclose(rep.leave_one_out, ref, rtol=0,
+                                   atol=1e-9 * np.abs(ref).max())
+
+
+@pytest.mark.parametrize("weighting", [None, "coordinate"])
+@pytest.mark.parametrize("dim, tol", [(2, 1e-3), (3, 3e-3)])
+def test_leave_one_out_of_the_refined_fit_is_the_linearized_refit(dim, tol, weighting):
+    """Refined: ``(I − H_ii)⁻¹ v_i`` is the refit of the geometric model linearized at the
+    fit; with 30 points and 0.5 px noise it is within ``tol`` (1e-3 in 2D, 3e-3 in 3D) of
+    the largest leave-one-out residual from an actual Levenberg–Marquardt refit (the
+    discrepancy, second order in the step, measured up to 4e-4 and 1.2e-3)."""
+    for seed in range(5):
+        x, f, weights = _random_scene(7 + seed, 30, dim, weighting)
+        rep = ProjectiveMapping.fit(x, f, weights=weights, refine=True).report
+        ref = _refit_leave_one_out(x, f, weights, refine=True)
+        np.testing.assert_allclose(rep.leave_one_out, ref, rtol=0,
+                                   atol=tol * np.abs(ref).max())
+
+
+@pytest.mark.parametrize("refine", [False, True])
+def test_leave_one_out_is_nan_where_the_others_do_not_determine_the_mapping(refine):
+    """Five points of which three are collinear: without either of the other two, four
+    points with three on a line are left, and the refit fails; the others are finite."""
+    x = np.array([(0, 0), (5, 0), (10, 0), (10, 8), (0, 8)], dtype=float)
+    rng = np.random.default_rng(3)
+    f = homography(np.array([[150.0, 12.0, 400.0], [-8.0, -140.0, 2600.0],
+                             [0.004, -0.002, 1.0]]), x) + rng.normal(0, 0.5, (5, 2))
+    rep = ProjectiveMapping.fit(x, f, refine=refine).report
+    ref = _refit_leave_one_out(x, f, None, refine)
+    np.testing.assert_array_equal(np.isnan(rep.leave_one_out).any(axis=1),
+                                  np.isnan(ref).any(axis=1))
+    assert np.isnan(rep.leave_one_out[[3, 4]]).all()
+    assert np.isfinite(rep.leave_one_out[:3]).all()
+    if not refine:
+        np.testing.assert_allclose(rep.leave_one_out[:3], ref[:3], rtol=0, atol=1e-9)
+
+
+def test_the_report_refits_nothing(monkeypatch):
+    """The report and each round of data snooping come from the one fit: ``_fit`` runs
+    once per fitted set (the first, and one more per rejected blunder), never per point."""
+    import rectify.projective as projective
+
+    calls = []
+    real_fit = projective._fit
+
+    def counting(x, *args):
+        calls.append(len(x))
+        return real_fit(x, *args)
+
+    monkeypatch.setattr(projective, "_fit", counting)
+    x, f, _ = _random_scene(1, 60, 2, None)
+    rep = ProjectiveMapping.fit(x, f).report
+    assert calls == [60] and np.isfinite(rep.leave_one_out).all()
+    calls.clear()
+    f[[5, 17, 33]] += [[9.0, -7.0], [-8.0, 6.0], [7.0, 9.0]]
+    rep = ProjectiveMapping.fit(x, f, robust="snooping").report
+    assert rep.rejected == (5, 17, 33)
+    assert calls == [60, 59, 58, 57]
+
+
+# --------------------------------------------------------------------------------------
+# The range of coordinates float64 can fit
+# --------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("scale", [1e-150, 1e-10, 1e10, 1e150])
+def test_fit_does_not_depend_on_the_units(scale):
+    """Object or image points scaled by up to 1e±150: the same mapping, σ0, standardized
+    and leave-one-out residuals (Hartley's normalisation takes out the units)."""
+    x, f, _ = _noisy_scene(12, 0.4, seed=1)
+    base = ProjectiveMapping.fit(x, f)
+    for obj, img, k in ((x * scale, f, 1.0), (x, f * scale, scale)):
+        m = ProjectiveMapping.fit(obj, img)
+        np.testing.assert_allclose(m(obj), k * base(x), rtol=1e-9)
+        assert m.sigma0 == pytest.approx(k * base.sigma0, rel=1e-9)
+        assert m.rms == pytest.approx(k * base.rms, rel=1e-9)
+        np.testing.assert_allclose(m.report.standardized, base.report.standardized, rtol=1e-7)
+        np.testing.assert_allclose(m.report.leave_one_out, k * base.report.leave_one_out,
+                                   rtol=1e-7)
+
+
+@pytest.mark.parametrize("what, scale, message", [
+    ("object", 1e-300, r"^object points span 1\.43e-299 units: too small to fit \(below "
+     r"2\.98e-154 the squares of their differences underflow float64\): express them in "
+     r"smaller units$"),
+    ("object", 1e200, r"^object coordinates of magnitude 1\.47e\+201 overflow float64 in the "
+     r"fit \(above 3\.35e\+153 the squares of their differences exceed its range\): "
+     r"express them in larger units$"),
+    ("image", 1e-300, r"^image points span 1\.92e-297 units: too small to fit"),
+    ("image", 1e200, r"^image coordinates of magnitude 2\.4e\+203 overflow float64"),
+])
+def test_coordinates_beyond_float64_are_refused_with_the_reason(what, scale, message):
+    x, f, _ = _noisy_scene(12, 0.4, seed=1)
+    obj, img = (x * scale, f) if what == "object" else (x, f * scale)
+    with pytest.raises(InputError, match=message):
+        ProjectiveMapping.fit(obj, img)
+
+
+@pytest.mark.parametrize("column, scale, message", [
+    ("object", 1e-300, "error: object points span 1.43e-299 units: too small to fit"),
+    ("object", 1e200, "error: object coordinates of magnitude 1.47e+201 overflow float64"),
+    ("image", 1e-300, "error: image points span 1.92e-297 units: too small to fit"),
+])
+def test_solve_refuses_coordinates_beyond_float64_in_one_line(tmp_path, column, scale,
+                                                               message):
+    from conftest import invoke, write_csv
+    from typer.testing import CliRunner
+
+    x, f, _ = _noisy_scene(12, 0.4, seed=1)
+    obj, img = (x * scale, f) if column == "object" else (x, f * scale)
+    pts = write_csv(tmp_path / "p.csv", obj, img)
+    r = invoke(CliRunner(), "solve", pts)
+    assert r.exit_code == 1, (r.stdout, r.stderr)
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(message), r.stderr
+    assert "Traceback" not in r.stdout + r.stderr
