@@ -34,9 +34,15 @@ Folders
   image and that a rerun may replace (see "Summary and resume" and :attr:`Job.replaceable`).
   A job's files (:attr:`Job.writes`) are its output and the world file and ``.prj``
   beside it: those it writes, and those it removes because they would georeference the
-  new output wrongly (:func:`rectify.pipeline.georeference_files`). Every file is written
-  atomically (a temporary file beside the target, renamed), so an interrupted or failed
-  job leaves no partial file.
+  new output wrongly (:func:`rectify.pipeline.georeference_files`). A replaceable file
+  is removed only while it is still the file planned on; any other file at a job's paths,
+  also one that appears during the run, is replaced only with ``overwrite``. Every file
+  is written atomically (a temporary file beside the target, renamed), so an interrupted
+  or failed job leaves no partial file.
+- One batch at a time writes into an output folder: :func:`run_batch` holds its lock
+  (:data:`LOCK_NAME`, with the owner's pid, host and start) for the whole run, and refuses
+  a folder another batch holds, or whose summary changed since the plan was made. A lock
+  left by a batch killed outright is taken over (see :class:`_FolderLock`).
 
 Job model
 ---------
@@ -62,13 +68,17 @@ the output folder is created only then. At most :data:`IN_FLIGHT_PER_WORKER` job
 memory stays bounded on a folder of any size. A local worker
 process that dies (a crash in a codec, the out-of-memory killer) takes the images it
 held with it; those are retried one at a time in a fresh pool, and the one whose worker
-dies again fails alone. A job removes the temporary files that a writer killed outright
-(SIGKILL) left beside its outputs before it writes them, and a batch those beside its
-summary. A coordinating process killed outright leaves no local worker behind: each one
-watches a pipe that only the coordinator holds open and, once that ends, stops as SIGTERM
-stops it (its atomic writes unwound), so that none goes on writing outputs that no
-summary records, or waits forever with the fork server. Tasks already running on Dask
-workers finish there.
+dies again fails alone. Before it writes, a job removes the temporary files that a
+writer killed outright (SIGKILL) left beside its outputs, and a batch those in the
+output folder: only those older than the run that no live writer holds
+(:mod:`rectify.files`). A worker whose result never came back (it died after renaming
+its output into place) leaves an output that the retry finds in its way and does not
+replace: that image fails ("exists already"), and nothing of anybody else's is ever
+taken for its own. A coordinating process killed outright leaves no local worker behind:
+each one watches a pipe that only the coordinator holds open and, once that ends, stops
+as SIGTERM stops it (its atomic writes unwound), so that none goes on writing outputs
+that no summary records, or waits forever with the fork server. Tasks already running on
+Dask workers finish there.
 
 Summary and resume
 ------------------
@@ -119,7 +129,10 @@ written by something else, is still replaced only with ``overwrite``.
 
 Interruption
 ------------
-Local workers ignore SIGINT, so a Ctrl-C reaches the coordinating process only. Run from
+Local workers ignore SIGINT and SIGHUP, so a Ctrl-C or a hang-up reaches the coordinating
+process only. SIGTERM and SIGHUP to the coordinator (where Python's default or
+:mod:`rectify.interrupts`' handler is set) act as two quick Ctrl-Cs: the running jobs are
+abandoned as described below, and :class:`BatchInterrupted` carries the signal. Run from
 the main thread with Python's default SIGINT handler, the coordinator takes a Ctrl-C only
 while it waits for jobs (looking for one every 0.1 s there), never between a finished job
 and its record nor inside the locks of :mod:`concurrent.futures`. It then submits nothing
@@ -589,6 +602,11 @@ class Job:
         batch wrote for the image (also a finished output, which only ``overwrite``
         replaces); written as ``"owned": true`` into the job's ``pending`` and
         ``interrupted`` records, so that a resume may redo it.
+    since : float or None
+        When the run started (``time.time()``, set by :func:`run_batch`): temporary files
+        beside the job's outputs that are older and that no live writer holds are
+        leftovers of a killed run, removed before the job writes; newer ones are not
+        this job's to remove.
     """
 
     input: Path
@@ -604,6 +622,7 @@ class Job:
     resume: bool = False
     replaceable: tuple[tuple[Path, tuple], ...] = ()
     owned: bool = False
+    since: float | None = None
 
     @property
     def writes(self) -> tuple[Path, ...]:
@@ -992,7 +1011,7 @@ def run_job(job: Job) -> dict:
             entry["status"] = "skipped"
         else:
             job.output.parent.mkdir(parents=True, exist_ok=True)
-            _remove_leftovers(job)
+            _remove_leftovers(job, job.since)
             _remove_replaceable(job)
             entry.update(_rectify(job))
             entry["status"] = "done"
@@ -1029,15 +1048,16 @@ def _remove_replaceable(job: Job) -> None:
                 path.unlink()
 
 
-def _remove_leftovers(job: Job) -> None:
+def _remove_leftovers(job: Job, since: float | None) -> None:
     """Remove the temporary files that a process killed while writing this job's outputs
-    (SIGKILL, power loss) left beside them: the output, and with a world file the world
-    file and ``.prj`` (the files a job removes are not written)."""
+    (SIGKILL, power loss) left beside them, older than ``since`` and held by no live
+    writer: the output's, and with a world file the world file's and ``.prj``'s (the
+    files a job removes are not written)."""
     paths = [job.output]
     if job.spec.options.world_file:
         paths += [raster.world_file_path(job.output), job.output.with_suffix(".prj")]
     for path in paths:
-        remove_leftovers(path)
+        remove_leftovers(path, since=since)
 
 
 def _rectify(job: Job) -> dict:
@@ -1701,13 +1721,15 @@ def run_batch(plan: BatchPlan, *, workers: int | None = None, scheduler: str | N
             # Ctrl-C: the start ignores SIGINT for an instant, which would lose one.
             start_fork_server()
     lock = _FolderLock(plan.output_dir)
+    started = time.time()
     try:
         plan.output_dir.mkdir(parents=True, exist_ok=True)
         lock.acquire()
         if _states([plan.summary_path])[0] != plan.summary_state:
             raise OutputError(f"{plan.summary_path}: changed since this batch was planned "
                               "(another batch wrote here): plan it again")
-        remove_leftovers(plan.summary_path)  # of a batch killed while writing it
+        # of a run killed while writing (the summary, images since gone from the input)
+        remove_leftovers(plan.summary_path, since=started, folder=True)
     except BaseException:
         lock.release()
         runner.close()
@@ -1748,7 +1770,7 @@ def run_batch(plan: BatchPlan, *, workers: int | None = None, scheduler: str | N
             entry.update(status="failed", error=exc_text)
             record(job, entry)
 
-    queue = deque(plan.jobs)
+    queue = deque(dataclasses.replace(job, since=started) for job in plan.jobs)
     suspects: deque[Job] = deque()
     alone: set[str] = set()
     in_flight: dict[cf.Future, Job] = {}
@@ -1804,7 +1826,7 @@ def run_batch(plan: BatchPlan, *, workers: int | None = None, scheduler: str | N
                             entry["owned"] = True
                         entries[index[job.relative]] = entry
                         if runner.local:  # the workers are gone: nobody writes these now
-                            _remove_leftovers(job)
+                            _remove_leftovers(job, None)
                     in_flight.clear()
         finally:
             try:
