@@ -109,3 +109,39 @@ def runner() -> CliRunner:
 def invoke(runner: CliRunner, *args):
     """Run the CLI in-process; returns the result with ``exit_code``, ``stdout``, ``stderr``."""
     return runner.invoke(app, [str(a) for a in args], catch_exceptions=False)
+
+
+def write_zero_png(path, width: int, height: int) -> None:
+    """A real 16-bit grey PNG of zeros, written without holding its pixels: after a full
+    flush every block of zeros compresses alike, so one block's deflate output is repeated
+    (the checksum of n zero bytes is ``(n mod 65521) << 16 | 1``)."""
+    import struct
+    import zlib
+
+    n = (2 * width + 1) * height  # a filter byte and two bytes a pixel, per row
+    block = 1 << 20
+    count, rest = divmod(n, block)
+    assert count >= 1, "at least 1 MiB of pixel data"
+    co = zlib.compressobj(9, zlib.DEFLATED, -15)
+    first = co.compress(bytes(block)) + co.flush(zlib.Z_FULL_FLUSH)
+    steady = co.compress(bytes(block)) + co.flush(zlib.Z_FULL_FLUSH)
+    tail = co.compress(bytes(rest)) + co.flush()
+    body = b"\x78\xda" + first + steady * (count - 1) + tail + struct.pack(
+        ">I", (n % 65521) << 16 | 1)
+
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return (struct.pack(">I", len(data)) + kind + data
+                + struct.pack(">I", zlib.crc32(kind + data)))
+
+    with open(path, "wb") as f:
+        f.write(b"\x89PNG\r\n\x1a\n")
+        f.write(chunk(b"IHDR", struct.pack(">IIBBBBB", width, height, 16, 0, 0, 0, 0)))
+        f.write(chunk(b"IDAT", body) + chunk(b"IEND", b""))
+
+
+@pytest.fixture(scope="session")
+def huge_png(tmp_path_factory):
+    """A 30000 x 30000 16-bit PNG of a few MB that decodes to 1.8 GB."""
+    path = tmp_path_factory.mktemp("huge") / "huge.png"
+    write_zero_png(path, 30000, 30000)
+    return path

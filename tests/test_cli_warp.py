@@ -2,16 +2,34 @@
 
 from __future__ import annotations
 
+import errno
 import json
+import os
+import resource
+import shutil
+import signal
 import subprocess
 import sys
+import time
+from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
 from conftest import PlaneScene, invoke, psnr, smooth_texture, write_csv
+from typer.testing import CliRunner
 
 from rectify import points as points_io
+from rectify.errors import DegenerateError, InputError, OutputError
+from rectify.files import temporary_name
+from rectify.pipeline import WarpOptions, rectify_file
+
+
+@pytest.fixture
+def runner() -> CliRunner:
+    """The CLI runner with a console of fixed width: rich lays tables out to the terminal
+    (``COLUMNS``), which these tests must not depend on."""
+    return CliRunner(env={"COLUMNS": "200"})
 
 # --- the main job ---------------------------------------------------------------------
 
@@ -696,3 +714,311 @@ def test_ctrl_c_while_the_command_starts_is_one_line():
     r = subprocess.run([sys.executable, "-c", script, "warp", "--help"], capture_output=True,
                        text=True, timeout=60)
     assert (r.returncode, r.stderr, r.stdout) == (130, "error: interrupted\n", "")
+
+
+# --- nothing lost: outputs appear whole and together, or not at all ---------------------
+
+
+def names(folder) -> list[str]:
+    return sorted(p.name for p in Path(folder).iterdir())
+
+
+def test_a_prj_shared_with_another_image_is_kept(tmp_path, runner, good):
+    """``x.prj`` carries the base name alone: beside ``x.tif`` it is that image's and
+    stays when ``-o x.png --overwrite`` writes no .prj; alone it is stale and goes."""
+    img, pts, _, _ = good
+    cv2.imwrite(str(tmp_path / "x.tif"), np.zeros((8, 8), np.uint8))
+    (tmp_path / "x.prj").write_text('PROJCS["x.tif"]\n')
+    (tmp_path / "x.wld").write_text("1\n0\n0\n-1\n0\n0\n")
+    out = tmp_path / "x.png"
+    r = invoke(runner, "warp", img, pts, "-o", out, "--overwrite")
+    assert r.exit_code == 0, r.stderr
+    assert names(tmp_path) == ["f.csv", "f.png", "x.png", "x.prj", "x.tif", "x.wld"]
+    assert (tmp_path / "x.prj").read_text() == 'PROJCS["x.tif"]\n'
+    # without x.tif they would georeference x.png: removed with --overwrite
+    (tmp_path / "x.tif").unlink()
+    r = invoke(runner, "warp", img, pts, "-o", out, "--overwrite")
+    assert r.exit_code == 0, r.stderr
+    assert names(tmp_path) == ["f.csv", "f.png", "x.png"]
+
+
+def test_x_pngw_and_x_wld_are_stale_for_x_png(tmp_path, runner, good):
+    """GDAL reads ``x.pngw`` and ``x.wld`` for ``x.png`` when there is no ``x.pgw``."""
+    img, pts, _, _ = good
+    for name in ("x.pngw", "x.wld"):
+        (tmp_path / name).write_text("1\n0\n0\n-1\n0\n0\n")
+        _bad(runner, tmp_path, ["warp", img, pts, "-o", tmp_path / "x.png"],
+             f"{name}: exists already and would georeference the new")
+        r = invoke(runner, "warp", img, pts, "-o", tmp_path / "x.png", "--overwrite")
+        assert r.exit_code == 0, r.stderr
+        assert names(tmp_path) == ["f.csv", "f.png", "x.png"]
+        (tmp_path / "x.png").unlink()
+    # written, x.pgw comes first: an x.wld beside is never read and is left alone
+    (tmp_path / "x.wld").write_text("1\n0\n0\n-1\n0\n0\n")
+    r = invoke(runner, "warp", img, pts, "-o", tmp_path / "x.png", "--overwrite",
+               "--world-file")
+    assert r.exit_code == 0, r.stderr
+    assert names(tmp_path) == ["f.csv", "f.png", "x.pgw", "x.png", "x.wld"]
+
+
+def _far_points(tmp_path, good, shift=5000.0):
+    _, _, obj, im = good
+    return write_csv(tmp_path / "far.csv", obj, im + [shift, 0.0])
+
+
+@pytest.mark.parametrize("extra", [["--resolution", "0.05"], ["--size", "300"], []])
+def test_a_grid_the_image_does_not_reach_is_refused(tmp_path, runner, good, extra):
+    """All control points beside the image: the grid lies outside its footprint; refused
+    before decoding, with the footprint, instead of an all-black image and exit 0."""
+    img, _, _, _ = good
+    far = _far_points(tmp_path, good)
+    _bad(runner, tmp_path, ["warp", img, far, "-o", tmp_path / "o.png", *extra],
+         "no output pixel falls inside the image: the output (x ")
+    r = invoke(runner, "warp", img, far, "-o", tmp_path / "o.png", *extra)
+    assert "lies outside the image's footprint (x " in r.stderr
+    assert r.stderr.rstrip().endswith("and would be background only")
+    with pytest.raises(DegenerateError, match="would be background only"):
+        rectify_file(img, far, tmp_path / "o.png")
+    assert names(tmp_path) == ["f.csv", "f.png", "far.csv"]
+
+
+def test_a_thin_footprint_between_pixel_centres_is_refused(tmp_path, runner, good):
+    """The footprint reaches the grid, but no pixel centre: still background only."""
+    from rectify.pipeline import warp_file
+    from rectify.warp import OutputGrid
+
+    img = good[0]
+    H = np.diag([1.0, 1.0, 1.0])  # object (x, y) = image (col, row)
+    # the image spans x -0.5..899.5; pixel centres at 899.7, 900.7, ...: none inside
+    grid = OutputGrid(899.2, 10.0, 1.0, 5, 5)
+    with pytest.raises(DegenerateError, match="would be background only"):
+        warp_file(img, H, grid, tmp_path / "o.png")
+    assert names(tmp_path) == ["f.csv", "f.png"]
+    warp_file(img, H, OutputGrid(898.6, 10.0, 1.0, 5, 5), tmp_path / "o.png")
+
+
+def _peak_rss_kb(args) -> tuple[int, str]:
+    """Run the CLI in a fresh process: its exit code and stderr and its peak RSS."""
+    code = ("import resource, sys\nfrom rectify.cli.app import main\n"
+            "try:\n    main(sys.argv[1:])\nexcept SystemExit as e:\n    status = e.code\n"
+            "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, status)\n")
+    p = subprocess.run([sys.executable, "-c", code, *map(str, args)], capture_output=True,
+                       text=True, timeout=120)
+    rss, status = p.stdout.split()
+    return int(rss), int(status), p.stderr
+
+
+def test_a_huge_source_is_refused_before_decoding(tmp_path, good, huge_png):
+    """A 30000 x 30000 16-bit PNG of a few MB would decode to 1.8 GB (and OpenCV peaks
+    far above): refused from its header, naming the limit, quickly and in little memory."""
+    _, pts, _, _ = good
+    out = tmp_path / "o.png"
+    t0 = time.perf_counter()
+    rss, status, err = _peak_rss_kb(["warp", huge_png, pts, "-o", out])
+    assert time.perf_counter() - t0 < 30
+    assert status == 1 and err.splitlines() == [
+        f"error: {huge_png}: the image is 30000 x 30000 pixels by its header (900 MP), more "
+        "than the limit of 500 MP on pixels decoded; raise --max-pixels to read it"]
+    assert rss < 400_000, f"peak RSS {rss} kB: the image was decoded"
+    rss, status, err = _peak_rss_kb(["warp", huge_png, pts, "-o", out, "--max-pixels", "100",
+                                     "--overlay", tmp_path / "ov.png"])
+    assert status == 1 and "limit of 100 MP" in err and rss < 400_000
+    assert names(tmp_path) == ["f.csv", "f.png"]
+
+
+def test_the_overlay_reads_within_the_limit(tmp_path, runner, good):
+    img, pts, _, _ = good  # 900 x 800 = 0.72 MP
+    _bad(runner, tmp_path, ["warp", img, pts, "-o", tmp_path / "o.png", "--max-pixels",
+                            "0.5", "--size", "100"],
+         "the image is 900 x 800 pixels by its header (0.72 MP), more than the limit of "
+         "0.5 MP on pixels decoded; raise --max-pixels to read it")
+
+
+def _old(path, seconds=3600):
+    t = time.time() - seconds
+    os.utime(path, (t, t))
+    return path
+
+
+def test_leftovers_of_killed_runs_are_removed_but_not_a_live_writers(tmp_path, runner, good):
+    """A run writing into a folder removes the temporary files that killed runs left
+    there (ours by name shape, older than this run), never one a live process is writing
+    (it holds a lock on it), nor a user's file."""
+    img, pts, _, _ = good
+    out = tmp_path / "o.png"
+    killed = [temporary_name(out), temporary_name(tmp_path / "other.tif"),
+              temporary_name(tmp_path / "o.json")]
+    for p in killed:
+        p.write_bytes(b"partial")
+        _old(p)
+    user = tmp_path / ".rectify-tmp.notes.txt"
+    user.write_text("mine")
+    _old(user)
+    writer = subprocess.Popen(
+        [sys.executable, "-c",
+         "import sys\nfrom rectify.files import atomic_output\n"
+         "with atomic_output(sys.argv[1]) as tmp:\n"
+         "    tmp.write_bytes(b'partial')\n    print(tmp, flush=True)\n    sys.stdin.read()",
+         str(out)], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    try:
+        live = Path(writer.stdout.readline().strip())
+        _old(live)  # old, but locked
+        r = invoke(runner, "warp", img, pts, "-o", out)
+        assert r.exit_code == 0, r.stderr
+        assert names(tmp_path) == sorted([".rectify-tmp.notes.txt", live.name, "f.csv",
+                                          "f.png", "o.png"])
+    finally:
+        writer.stdin.close()
+        writer.wait(30)
+        writer.stdout.close()
+    # o.png appeared while it wrote: it refuses to replace it, and removes its own file
+    assert writer.returncode == 1 and not live.exists()
+    assert names(tmp_path) == sorted([".rectify-tmp.notes.txt", "f.csv", "f.png", "o.png"])
+
+
+def test_a_killed_run_leaves_a_temporary_file_the_next_run_removes(tmp_path, runner, good):
+    """SIGTERM and SIGHUP (no handler here) and SIGKILL end a run while it writes; its
+    temporary file stays, and the next run into the folder removes it."""
+    img, pts, _, _ = good
+    out = tmp_path / "o.png"
+    for sig in (signal.SIGKILL, signal.SIGTERM, signal.SIGHUP):
+        writer = subprocess.Popen(
+            [sys.executable, "-c",
+             "import sys, time\nfrom rectify.files import atomic_output\n"
+             "with atomic_output(sys.argv[1]) as tmp:\n"
+             "    tmp.write_bytes(b'partial')\n    print(tmp, flush=True)\n    time.sleep(60)",
+             str(out)], stdout=subprocess.PIPE, text=True)
+        leftover = Path(writer.stdout.readline().strip())
+        writer.send_signal(sig)
+        writer.wait(30)
+        writer.stdout.close()
+        _old(leftover)  # from a run before this one
+    assert len(names(tmp_path)) == 5
+    r = invoke(runner, "warp", img, pts, "-o", out)
+    assert r.exit_code == 0, r.stderr
+    assert names(tmp_path) == ["f.csv", "f.png", "o.png"]
+
+
+@pytest.mark.parametrize("where", ["report", "overlay", "rename"])
+def test_an_interrupted_write_leaves_no_output_of_the_set(tmp_path, runner, good, where,
+                                                          monkeypatch):
+    """Ctrl-C (or a full disk) while the report or overlay is made, or while the files are
+    renamed into place: neither the image nor anything else of the set is left, so the
+    rerun is not refused as "exists already"."""
+    import rectify.files
+    import rectify.overlay
+    import rectify.pipeline
+
+    img, pts, _, _ = good
+    args = ["warp", img, pts, "-o", tmp_path / "o.png", "--report", tmp_path / "r.json",
+            "--overlay", tmp_path / "ov.png", "--world-file"]
+
+    def interrupt(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    if where == "report":
+        monkeypatch.setattr(rectify.pipeline, "report_text", interrupt)
+    elif where == "overlay":
+        monkeypatch.setattr(rectify.overlay, "overlay_pixels", interrupt)
+    else:  # the image is renamed last: the report, overlay and world file are undone
+        replace = os.replace
+
+        def full(src, dst):
+            if str(dst).endswith("o.png"):
+                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(src))
+            replace(src, dst)
+
+        monkeypatch.setattr(rectify.files.os, "replace", full)
+    r = invoke(runner, *args)
+    assert r.exit_code == (1 if where == "rename" else 130), r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+    if where == "rename":
+        assert r.stderr.strip() == f"error: {tmp_path / 'o.png'}: cannot write: No space " \
+                                   "left on device"
+    assert names(tmp_path) == ["f.csv", "f.png"]
+    monkeypatch.undo()
+    r = invoke(runner, *args)
+    assert r.exit_code == 0, r.stderr
+    assert names(tmp_path) == ["f.csv", "f.png", "o.pgw", "o.png", "ov.png", "r.json"]
+
+
+def _limited(limit_bytes):
+    def preexec():
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit_bytes, limit_bytes))
+    return preexec
+
+
+@pytest.mark.parametrize("name", ["o.png", "o.tif", "o.jpg"])
+def test_a_write_the_file_system_refuses_says_why(tmp_path, good, name):
+    """A real OS write failure (files limited to 20 kB: EFBIG, as ENOSPC on a full disk)
+    is reported with its reason, for the image, not as "OpenCV could not write"."""
+    img, pts, _, _ = good
+    out = tmp_path / name
+    p = subprocess.run([sys.executable, "-m", "rectify", "warp", img, pts, "-o", out],
+                       capture_output=True, text=True, preexec_fn=_limited(20_000),
+                       timeout=120)
+    assert p.returncode == 1
+    assert p.stderr.splitlines() == [f"error: {out}: cannot write: File too large"]
+    assert names(tmp_path) == ["f.csv", "f.png"]
+    # the report, small, is written; the image is not: neither is left
+    p = subprocess.run([sys.executable, "-m", "rectify", "warp", img, pts, "-o", out,
+                        "--report", tmp_path / "r.json"], capture_output=True, text=True,
+                       preexec_fn=_limited(20_000), timeout=120)
+    assert p.stderr.splitlines() == [f"error: {out}: cannot write: File too large"]
+    assert names(tmp_path) == ["f.csv", "f.png"]
+
+
+def _without_write_permission():
+    """Run as a user the folder's permissions apply to: root drops its capability to
+    override them (setpriv), anyone else is subject to them anyway."""
+    if os.geteuid() != 0:
+        return []
+    setpriv = shutil.which("setpriv")
+    assert setpriv, "root needs setpriv (util-linux) to test permissions"
+    caps = "-dac_override,-dac_read_search"
+    return [setpriv, f"--inh-caps={caps}", f"--bounding-set={caps}"]
+
+
+@pytest.mark.parametrize("mode", [0o555, 0o644, 0o444])
+def test_an_unwritable_folder_names_the_output_image(tmp_path, good, mode):
+    """No --world-file: the message is about the image, never ``x.pgw``."""
+    img, pts, _, _ = good
+    ro = tmp_path / "rodir"
+    ro.mkdir()
+    ro.chmod(mode)
+    try:
+        p = subprocess.run([*_without_write_permission(), sys.executable, "-m", "rectify",
+                            "warp", img, pts, "-o", ro / "x.png"], capture_output=True,
+                           text=True, timeout=120)
+    finally:
+        ro.chmod(0o755)
+    assert p.returncode == 1
+    assert p.stderr.splitlines() == [
+        f"error: {ro / 'x.png'}: cannot write in folder {ro} (permission denied)"]
+    assert names(ro) == []
+
+
+@pytest.mark.parametrize("length", [300, 240])
+def test_a_name_too_long_names_the_output_image(tmp_path, runner, good, length):
+    """Too long for the folder, or for the temporary name (22 bytes more): refused up
+    front, about the image itself, never its world file."""
+    img, pts, _, _ = good
+    out = tmp_path / ("a" * (length - 4) + ".png")
+    limit = os.pathconf(tmp_path, "PC_NAME_MAX") - 22
+    _bad(runner, tmp_path, ["warp", img, pts, "-o", out],
+         f"{out}: file name too long ({length} bytes; at most {limit} in {tmp_path}, as its "
+         "temporary file adds 22)")
+    with pytest.raises(OutputError, match="file name too long"):
+        rectify_file(img, pts, out, options=WarpOptions(world_file=True))
+    r = invoke(runner, "warp", img, pts, "-o", tmp_path / ("a" * (limit - 4) + ".png"))
+    assert r.exit_code == 0, r.stderr
+
+
+def test_errors_named_in_library_and_cli_alike(tmp_path, good):
+    """The library raises what the command line prints."""
+    img, pts, _, _ = good
+    with pytest.raises(InputError, match="0.5 MP on pixels decoded"):
+        rectify_file(img, pts, tmp_path / "o.png", size=(100, None),
+                     options=WarpOptions(max_pixels=500_000))
+    assert names(tmp_path) == ["f.csv", "f.png"]

@@ -33,7 +33,9 @@ Background = Annotated[
                  "a grey value V or a colour R,G,B. Default black.", show_default=False),
 ]
 MaxPixels = Annotated[
-    float, typer.Option("--max-pixels", help="Refuse outputs larger than this many megapixels.")
+    float, typer.Option("--max-pixels", help="Refuse outputs larger than this many "
+                        "megapixels, and source images (DEMs too) that would decode to more "
+                        "(a JPEG counts as decoded reduced).")
 ]
 IgnoreExif = Annotated[
     bool,

@@ -60,8 +60,7 @@ def _print_table(rep: dict) -> None:
 
     worst = rep["worst"]["name"] if rep["worst"] and rep["worst"]["exceeds"] else None
     # names and file names are the user's text, not rich markup
-    table = Table(title=Text(f"{rep['model']} mapping, {rep['points_file']}"),
-                  title_justify="left")
+    table = Table()
     for col, just in (("point", "left"), ("use", "center"), ("v col", "right"),
                       ("v row", "right"), ("|v| px", "right"), ("std", "right"),
                       ("LOO px", "right"), ("", "left")):
@@ -83,6 +82,8 @@ def _print_table(rep: dict) -> None:
                       _fmt(None if v is None else v[1]), _fmt(length), _fmt(std_max, ".2f"),
                       _fmt(loo_len), flag)
     console = Console()
+    # the title on a line of its own, never wrapped: a file name stays whole to copy
+    console.print(Text(f"{rep['model']} mapping, {rep['points_file']}"), soft_wrap=True)
     console.print(table)
     critical = f", critical |std| {rep['worst']['critical']:.2f}" if rep["worst"] else ""
     console.print(
