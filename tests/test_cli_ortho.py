@@ -335,3 +335,70 @@ def test_readme_commands_on_the_shipped_samples(tmp_path, runner):
     assert sheet.shape == (800, 800, 3)
     total = sum(p.stat().st_size for p in s.glob("*") if p.name.startswith(("ortho_", "cube_")))
     assert total < 1_000_000
+
+
+# --------------------------------------------------------------------------- nothing lost
+
+
+def _shifted_points(path, src, shift):
+    """The control points with their image columns moved by ``shift`` pixels."""
+    lines = src.read_text().splitlines()
+    head = next(i for i, line in enumerate(lines) if line and not line.startswith("#"))
+    cols = lines[head].split(",")
+    k = cols.index("col")
+    out = lines[:head + 1]
+    for line in lines[head + 1:]:
+        f = line.split(",")
+        if len(f) > k and not line.startswith("#"):
+            f[k] = repr(float(f[k]) + shift)
+        out.append(",".join(f))
+    path.write_text("\n".join(out) + "\n")
+    return path
+
+
+@pytest.mark.parametrize("extent", [[], ["--extent", "image"]])
+def test_dem_points_beside_the_image_are_background_only(tmp_path, runner, hill, extent):
+    """Every control point 5000 px beside the image: nothing of the DEM is seen; refused
+    (before the orthophoto is allocated) rather than an all-black image with exit 0."""
+    _, img, pts, dem = hill
+    far = _shifted_points(tmp_path / "far.csv", pts, 5000.0)
+    out = tmp_path / "o.png"
+    failed(ortho(runner, img, far, "-o", out, "--dem", dem, *extent), out,
+           "outside what the camera saw")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["far.csv"]
+
+
+def test_plane_points_beside_the_image_are_background_only(tmp_path, runner, building):
+    _, img, pts = building
+    far = _shifted_points(tmp_path / "far.csv", pts, 5000.0)
+    out = tmp_path / "o.png"
+    failed(ortho(runner, img, far, "-o", out, "--plane", "y=0", "--resolution", "0.05"), out,
+           "would be background only")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["far.csv"]
+
+
+def test_a_dem_or_image_over_the_pixel_limit_is_refused(tmp_path, runner, hill):
+    _, img, pts, dem = hill
+    out = tmp_path / "o.png"
+    line = failed(ortho(runner, img, pts, "-o", out, "--dem", dem, "--max-pixels", "0.001"),
+                  out, "MP on pixels decoded; raise --max-pixels to read it")
+    assert line.startswith(f"error: {dem}: the image is ")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_report_and_image_appear_together(tmp_path, runner, building, monkeypatch):
+    import rectify.ortho
+
+    _, img, pts = building
+    out, report = tmp_path / "o.png", tmp_path / "r.json"
+
+    def interrupt(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(rectify.ortho, "report_text", interrupt)
+    r = ortho(runner, img, pts, "-o", out, "--plane", "y=0", "--report", report)
+    assert r.exit_code == 130 and list(tmp_path.iterdir()) == []
+    monkeypatch.undo()
+    r = ortho(runner, img, pts, "-o", out, "--plane", "y=0", "--report", report)
+    assert r.exit_code == 0, r.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["o.png", "r.json"]

@@ -100,3 +100,63 @@ def test_check_regular_file_refuses_what_a_read_could_not_finish(tmp_path):
         check_regular_file(tmp_path, "image")
     with pytest.raises(InputError, match=r"nope\.csv: no such control-point file"):
         check_regular_file(tmp_path / "nope.csv", "control-point file")
+
+
+def test_output_set_appears_together_or_not_at_all(tmp_path, monkeypatch):
+    from rectify.files import OutputSet
+
+    (tmp_path / "old.txt").write_text("old")
+    with pytest.raises(KeyboardInterrupt):
+        with OutputSet(overwrite=True) as outputs:
+            outputs.write_text(tmp_path / "a.json", "{}")
+            outputs.write_text(tmp_path / "old.txt", "new")
+            raise KeyboardInterrupt
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["old.txt"]
+    # a rename that fails midway undoes those done, where nothing was there before
+    replace = os.replace
+
+    def failing(src, dst):
+        if str(dst).endswith("b.png"):
+            raise OSError(28, os.strerror(28))
+        replace(src, dst)
+
+    monkeypatch.setattr(os, "replace", failing)
+    with pytest.raises(OutputError, match=r"b\.png: cannot write: No space left on device$"):
+        with OutputSet(overwrite=True) as outputs:
+            outputs.write_text(tmp_path / "a.json", "{}")
+            outputs.write_bytes(tmp_path / "b.png", b"png")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["old.txt"]
+
+
+def test_leftovers_by_age_and_lock(tmp_path):
+    import fcntl
+    import time
+
+    target = tmp_path / "o.png"
+    new, old, held = (temporary_name(target) for _ in range(3))
+    for p in (new, old, held):
+        p.write_bytes(b"x")
+    t = time.time() - 3600
+    os.utime(old, (t, t))
+    os.utime(held, (t, t))
+    with open(held, "rb") as f:  # another open file: its lock is another writer's
+        fcntl.flock(f, fcntl.LOCK_EX)
+        assert remove_leftovers(target, since=time.time() - 60) == 1
+        assert sorted(p.name for p in tmp_path.iterdir()) == sorted([new.name, held.name])
+    assert remove_leftovers(target, since=time.time() - 60) == 1
+    assert [p.name for p in tmp_path.iterdir()] == [new.name]
+    other = temporary_name(tmp_path / "report.json")
+    other.write_bytes(b"x")
+    assert remove_leftovers(target, folder=True) == 2
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_names_too_long_for_the_temporary_name(tmp_path):
+    from rectify.files import check_writable
+
+    limit = os.pathconf(tmp_path, "PC_NAME_MAX") - 22
+    check_writable(tmp_path / ("a" * limit))
+    with pytest.raises(OutputError, match=rf"file name too long \({limit + 1} bytes; at most "
+                                          rf"{limit} in "):
+        write_text(tmp_path / ("a" * (limit + 1)), "x")
+    assert list(tmp_path.iterdir()) == []

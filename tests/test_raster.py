@@ -982,3 +982,25 @@ def test_premultiply_refuses_non_bgra():
         raster.premultiply(np.zeros((4, 4, 4), np.int32))
     with pytest.raises(InputError, match="expected dtype uint8, uint16 or float32, got int8"):
         raster.unpremultiply(np.zeros((4, 4, 4), np.float32), dtype=np.int8)
+
+
+def test_read_image_refuses_more_pixels_than_the_limit_before_decoding(tmp_path, monkeypatch,
+                                                                       huge_png):
+    """The header's size is checked before decoding; a JPEG counts as its decoder reduces
+    it, which saves the memory; other formats are reduced after a full decode."""
+    path = tmp_path / "a.jpg"
+    cv2.imwrite(str(path), np.zeros((400, 600, 3), np.uint8))
+    assert raster.read_image(path, reduce=2, max_pixels=300 * 200).pixels.shape == (200, 300, 3)
+    with pytest.raises(InputError, match=r"a\.jpg: the image is 600 x 400 pixels by its header "
+                                         r"decoded at 1/2 \(0\.06 MP decoded\), more than the "
+                                         r"limit of 0\.06 MP on pixels decoded"):
+        raster.read_image(path, reduce=2, max_pixels=300 * 200 - 1)
+    png = tmp_path / "a.png"
+    cv2.imwrite(str(png), np.zeros((400, 600), np.uint16))
+    with pytest.raises(InputError, match=r"600 x 400 pixels by its header \(0\.24 MP\)"):
+        raster.read_image(png, reduce=8, max_pixels=240_000 - 1)
+    monkeypatch.setattr(cv2, "imdecode", lambda *a: pytest.fail("decoded"))
+    with pytest.raises(InputError, match=r"30000 x 30000 pixels by its header \(900 MP\), more "
+                                         r"than the limit of 500 MP"):
+        raster.read_image(huge_png)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.jpg", "a.png"]

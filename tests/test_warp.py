@@ -467,3 +467,21 @@ def test_absurd_grid_sizes_are_refused_with_a_message():
         OutputGrid.from_resolution((0, 0, 1, 1), 1e-300)
     with pytest.raises(OutputError, match="inf x inf pixels"):
         OutputGrid.from_resolution((-1e300, -1e300, 1e300, 1e300), 1e-10)
+
+
+def test_sees_source_agrees_with_the_warp():
+    """``sees_source`` says exactly whether ``warp_array`` shows any source pixel, for
+    random homographies, footprints inside, beside and across the grid (seeded)."""
+    from rectify.warp import sees_source
+
+    rng = np.random.default_rng(12)
+    src = np.full((40, 50), 200, np.uint8)
+    seen = 0
+    for _ in range(200):
+        H = np.eye(3) + rng.normal(0, [[0.3, 0.3, 40], [0.3, 0.3, 40], [0.002, 0.002, 0.1]])
+        shape = tuple(int(v) for v in rng.integers(1, 60, 2))
+        out = warp_array(src, H, shape, interp="nearest", background="transparent")
+        expected = bool(np.any(out[..., 3] > 0))
+        assert sees_source(H, shape, bounds=(-0.5, -0.5, 49.5, 39.5)) == expected
+        seen += expected
+    assert 20 < seen < 180  # both answers were tried
