@@ -21,6 +21,7 @@ import cv2
 import numpy as np
 import psutil
 import pytest
+from compare import assert_same_file
 from conftest import PlaneScene, invoke, smooth_texture, write_csv
 
 import rectify.cli.batch  # noqa: F401  (registers the command)
@@ -263,7 +264,7 @@ def test_sidecars_failures_isolated_and_outputs_match_rectify_file(tmp_path, run
         (ref / rel).parent.mkdir(parents=True, exist_ok=True)
         rectify_file(src / rel, sidecar, ref / rel, resolution=float(RES))
         assert_same_image(out / rel, ref / rel)
-        assert (out / rel).read_bytes() == (ref / rel).read_bytes()
+        assert_same_file(out / rel, ref / rel)
 
     doc = summary_of(out)
     entries = by_input(doc)
@@ -355,7 +356,7 @@ def test_one_points_file_glob_format_world_file(tmp_path, runner):
         want = ref / (Path(rel).name + ".tif")
         rectify_file(src / f"{rel}.png", pts, want, size=(200, None),
                      options=WarpOptions(world_file=True))
-        assert (out / f"{rel}.tif").read_bytes() == want.read_bytes()
+        assert_same_file(out / f"{rel}.tif", want)
         assert (out / f"{rel}.tfw").read_text() == want.with_suffix(".tfw").read_text()
     doc = summary_of(out)
     e = by_input(doc)["s1/p1.png"]
@@ -506,7 +507,7 @@ def test_leftover_of_a_killed_writer_is_removed(tmp_path, runner):
     writer.kill()
     writer.wait(10)
     writer.stdout.close()
-    assert leftover.parent == out / "sub" and leftover.read_bytes() == b"partial"
+    assert leftover.parent == out / "sub" and leftover.read_text() == "partial"
     r = invoke(runner, "batch", src, "-o", out, "--size", "80", "-q", "--workers", "1")
     assert r.exit_code == 0, r.stderr
     assert not leftover.exists()
@@ -542,7 +543,7 @@ def test_verticals_mode(tmp_path, runner):
     for rel in ("k1.png", "sub/k2.jpg"):
         want = ref / Path(rel).name
         found = correct_file(src / rel, want, auto=True, focal_px=350.0)
-        assert (out / rel).read_bytes() == want.read_bytes()
+        assert_same_file(out / rel, want)
         v = entries[rel]["verticals"]
         assert v["mode"] == "auto" and v["tilt_deg"] == pytest.approx(found.tilt_deg)
         assert v["tilt_deg"] > 5  # looking up
@@ -557,7 +558,7 @@ def test_verticals_mode(tmp_path, runner):
         source = src / (rel if rel != "sub/k2.png" else "sub/k2.jpg")
         correct_file(source, want, tilt=math.radians(12), focal_mm=28.0, sensor_width_mm=24.0,
                      strength=0.8, crop=True)
-        assert (out2 / rel).read_bytes() == want.read_bytes()
+        assert_same_file(out2 / rel, want)
     entries = by_input(summary_of(out2))
     assert entries["k1.png"]["verticals"]["tilt_deg"] == pytest.approx(12.0)
     assert entries["k1.png"]["verticals"]["mode"] == "manual"
@@ -618,7 +619,7 @@ def test_dask_cluster_matches_local_run(tmp_path, runner):
         outputs = {Path(rel).with_suffix(".png").as_posix() for rel in good}
         assert files_under(remote) == files_under(local) == outputs | {SUMMARY_NAME}
         for rel in outputs:
-            assert (remote / rel).read_bytes() == (local / rel).read_bytes()
+            assert_same_file(remote / rel, local / rel)
         a, b = by_input(summary_of(local)), by_input(summary_of(remote))
         keys = ("output", "points", "status", "error", "fingerprint", "rms", "size")
         assert {k: [e[f] for f in keys] for k, e in a.items()} == \
@@ -704,7 +705,7 @@ def test_ctrl_c_stops_cleanly_and_resume_finishes(tmp_path):
     assert files_under(out) == set(done) | {SUMMARY_NAME}  # no partial or temporary file
     want = tmp_path / "want.png"
     rectify_file(src / done[0], pts, want, size=(2000, None))
-    assert (out / done[0]).read_bytes() == want.read_bytes()
+    assert_same_file(out / done[0], want)
 
     before = mtimes(out, done)
     r = subprocess.run([*cmd, "--resume", "--quiet"], capture_output=True, text=True,
@@ -738,9 +739,9 @@ def test_killed_worker_fails_no_image(tmp_path):
     assert doc["counts"]["done"] == 16
     want = tmp_path / "want.png"
     rectify_file(src / "img00.png", pts, want, size=(2000, None))
-    reference = want.read_bytes()
     assert files_under(out) == {f"img{i:02d}.png" for i in range(16)} | {SUMMARY_NAME}
-    assert all((out / f"img{i:02d}.png").read_bytes() == reference for i in range(16))
+    for i in range(16):
+        assert_same_file(out / f"img{i:02d}.png", want)
 
 
 def test_quick_second_ctrl_c_prints_no_traceback(tmp_path):
@@ -882,21 +883,21 @@ def test_resume_redoes_a_deleted_output_beside_its_own_world_file(tmp_path, runn
     args = ["batch", src, "-o", out, "--points", pts, "--size", "100", "--world-file", "-q"]
     assert invoke(runner, *args).exit_code == 0
     assert files_under(out) == {"m0.jpg", "m0.jgw", "m1.jpg", "m1.jgw", SUMMARY_NAME}
-    want = (out / "m0.jpg").read_bytes()
+    want = tmp_path / "m0-first.jpg"
+    (out / "m0.jpg").rename(want)
     before = mtimes(out, ["m1.jpg", "m1.jgw"])
-    (out / "m0.jpg").unlink()
     r = invoke(runner, *args, "--resume")
     assert r.exit_code == 0, r.stderr
     entries = by_input(summary_of(out))
     assert entries["m0.jpg"]["status"] == "done" and entries["m1.jpg"]["status"] == "skipped"
-    assert (out / "m0.jpg").read_bytes() == want
+    assert_same_file(out / "m0.jpg", want)
     assert files_under(out) == {"m0.jpg", "m0.jgw", "m1.jpg", "m1.jgw", SUMMARY_NAME}
     assert mtimes(out, ["m1.jpg", "m1.jgw"]) == before
 
 
 def test_a_stale_world_file_of_another_is_not_removed_without_overwrite(tmp_path, runner):
     """A world file or .prj beside an output that the batch does not write would
-    georeference it wrongly: refused without --overwrite (the job is not "fresh" then),
+    georeference it wrongly: refused without --overwrite (the batch did not write it),
     removed with it."""
     src, out = tmp_path / "in", tmp_path / "out"
     add_image(src, "a.png", 1)
@@ -981,14 +982,14 @@ def test_resume_after_the_coordinator_was_killed(tmp_path):
     entries = by_input(summary_of(out))
     assert entries["img15.png"]["status"] == "failed"
     assert "exists already" in entries["img15.png"]["error"]
-    assert (out / "img15.png").read_bytes() == b"someone else's file"
+    assert (out / "img15.png").read_text() == "someone else's file"
     assert {k for k, e in entries.items() if e["status"] in ("done", "skipped")} == {
         f"img{i:02d}.png" for i in range(15)}
     want = tmp_path / "want.png"
     rectify_file(tmp_path / "in" / "img00.png", pts, want, size=(2000, None))
     assert files_under(out) == {f"img{i:02d}.png" for i in range(16)} | {SUMMARY_NAME}
     for i in range(15):
-        assert (out / f"img{i:02d}.png").read_bytes() == want.read_bytes()
+        assert_same_file(out / f"img{i:02d}.png", want)
 
 
 def test_failed_resume_keeps_the_finished_record(tmp_path, runner):
