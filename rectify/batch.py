@@ -785,7 +785,7 @@ def plan_batch(input_dir: str | os.PathLike, output_dir: str | os.PathLike,
     for rel_path, out_rel in zip(images, outputs):
         rel = rel_path.as_posix()
         source = input_dir / rel_path
-        job_points, problem = points, _not_regular(source, "image")
+        job_points, problem = points, _not_regular(source, "image file")
         if problem is None and spec.mode == "sidecar":
             found = _sidecars(source.parent, cache).get(source.stem, [])
             if not found:
@@ -937,7 +937,7 @@ def fingerprint(image: str | os.PathLike, points: str | os.PathLike | None, spec
     str
         64 hexadecimal digits.
     """
-    check_regular_file(image, "image")  # a FIFO or /dev/zero would never end the hash
+    check_regular_file(image, "image file")  # a FIFO or /dev/zero would never end the hash
     if points is not None:
         check_regular_file(points, "control-point file", max_bytes=MAX_TEXT_BYTES)
     h = hashlib.sha256(_FINGERPRINT_TAG)

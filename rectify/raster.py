@@ -83,7 +83,7 @@ import numpy as np
 
 from rectify.camera import DIAGONAL_35MM
 from rectify.errors import DegenerateError, FileFormatError, InputError, OutputError
-from rectify.files import OutputSet, check_writable, write_error
+from rectify.files import MAX_TEXT_BYTES, OutputSet, check_regular_file, check_writable, write_error
 
 __all__ = [
     "Exif",
@@ -549,10 +549,8 @@ def _scan_tiff(f: io.BufferedIOBase) -> _Probe:
 
 
 def _open_for_reading(path: Path) -> io.BufferedReader:
-    if not path.exists():
-        raise InputError(f"{path}: no such file")
-    if path.is_dir():
-        raise InputError(f"{path}: is a folder, expected an image file")
+    # a FIFO or a device would block the open or never end the read: refused first
+    check_regular_file(path, "image file")
     try:
         return open(path, "rb")
     except OSError as e:
@@ -1630,6 +1628,7 @@ def read_world_file(path: str | os.PathLike) -> tuple[float, float, float, float
             raise InputError(f"{path}: no such file")
         names = ", ".join(p.name for p in candidates)
         raise InputError(f"{path}: no world file beside it (looked for {names})")
+    check_regular_file(found, "world file", max_bytes=MAX_TEXT_BYTES)
     try:
         text = found.read_text(encoding="utf-8")
     except UnicodeDecodeError:

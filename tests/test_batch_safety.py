@@ -203,9 +203,10 @@ def test_fifos_and_devices_named_as_images_fail_alone_and_at_once(tmp_path):
     entries = by_input(summary_of(out))
     assert entries["good.png"]["status"] == "done"
     assert entries["pipe.jpg"]["status"] == "failed"
-    assert entries["pipe.jpg"]["error"].endswith("pipe.jpg: is a FIFO, expected a regular image")
+    assert entries["pipe.jpg"]["error"].endswith(
+        "pipe.jpg: is a FIFO, expected a regular image file")
     assert entries["zero.jpg"]["error"].endswith("zero.jpg: is a device, expected a regular "
-                                                 "image")
+                                                 "image file")
 
 
 def test_a_sidecar_that_never_ends_fails_its_image_alone(tmp_path):

@@ -471,7 +471,7 @@ def test_exif_without_metadata_and_other_formats(tmp_path):
     assert raster.read_exif(tmp_path / "plain.png") == raster.Exif()
     assert raster.read_exif(tmp_path / "plain.bmp") == raster.Exif()
     assert raster.read_image(tmp_path / "plain.bmp").pixels.shape == (3, 4)
-    with pytest.raises(InputError, match=r"nothing\.jpg: no such file"):
+    with pytest.raises(InputError, match=r"nothing\.jpg: no such image file"):
         raster.read_exif(tmp_path / "nothing.jpg")
 
 
@@ -513,7 +513,7 @@ def test_garbage_tiff_header_gives_empty_exif(tmp_path):
 
 
 def test_missing_and_undecodable_files(tmp_path):
-    with pytest.raises(InputError, match=r"missing\.png: no such file"):
+    with pytest.raises(InputError, match=r"missing\.png: no such image file"):
         raster.read_image(tmp_path / "missing.png")
     with pytest.raises(InputError, match="is a folder"):
         raster.read_image(tmp_path)
