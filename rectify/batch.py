@@ -157,6 +157,7 @@ import hashlib
 import json
 import math
 import os
+import shutil
 import signal
 import socket
 import tempfile
@@ -607,6 +608,10 @@ class Job:
         beside the job's outputs that are older and that no live writer holds are
         leftovers of a killed run, removed before the job writes; newer ones are not
         this job's to remove.
+    retry : bool
+        The job runs again because its worker died. Its outputs may then be there
+        already, renamed into place by the dead worker before it could report them:
+        the job writes its files aside and keeps those there that hold the same bytes.
     """
 
     input: Path
@@ -623,6 +628,7 @@ class Job:
     replaceable: tuple[tuple[Path, tuple], ...] = ()
     owned: bool = False
     since: float | None = None
+    retry: bool = False
 
     @property
     def writes(self) -> tuple[Path, ...]:
@@ -1013,7 +1019,7 @@ def run_job(job: Job) -> dict:
             job.output.parent.mkdir(parents=True, exist_ok=True)
             _remove_leftovers(job, job.since)
             _remove_replaceable(job)
-            entry.update(_rectify(job))
+            entry.update(_rectify_again(job) if job.retry else _rectify(job))
             entry["status"] = "done"
     except Exception as exc:  # one image fails alone, whatever went wrong with it
         entry.update(status="failed", error=error_text(exc))
@@ -1093,6 +1099,31 @@ def _rectify(job: Job) -> dict:
         fields.update(size=[warp.grid.width, warp.grid.height],
                       resolution=warp.grid.res, files=written)
     return fields
+
+
+def _rectify_again(job: Job) -> dict:
+    """:func:`_rectify` for a job whose worker died (:attr:`Job.retry`): where none of its
+    files is there, as usual; else written into a scratch folder beside the output, and
+    each file there already must be the same bytes as the one made again (what the dead
+    worker wrote: the same code on the same input), the others are moved into place. A
+    file of other content is anybody's but the job's: "exists already"."""
+    if not any(p.exists() for p in job.writes):
+        return _rectify(job)
+    scratch = Path(tempfile.mkdtemp(prefix=".rectify-retry.", dir=job.output.parent))
+    try:
+        fields = _rectify(dataclasses.replace(job, output=scratch / job.output.name))
+        made = [scratch / Path(f).name for f in fields.get("files", [job.output_relative])]
+        for path in made:
+            target = job.output.with_name(path.name)
+            if target.exists() and _file_sha256(target) != _file_sha256(path):
+                raise OutputError(f"{target}: exists already (use --overwrite to replace it)")
+        for path in made:
+            target = job.output.with_name(path.name)
+            if not target.exists():
+                os.replace(path, target)
+        return fields
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
 
 
 # --------------------------------------------------------------------------- executors
@@ -1765,6 +1796,7 @@ def run_batch(plan: BatchPlan, *, workers: int | None = None, scheduler: str | N
                     continue
                 exc_text = ("the worker process died while rectifying this image (a crash "
                             "in a codec, or out of memory)")
+                _remove_leftovers(job, None)  # the dead worker's; live writers hold theirs
             else:
                 exc_text = f"the worker could not run this image: {error_text(exc)}"
             entry.update(status="failed", error=exc_text)
@@ -1791,7 +1823,9 @@ def run_batch(plan: BatchPlan, *, workers: int | None = None, scheduler: str | N
                     ctrl_c.deliver()  # a Ctrl-C held back: before anything more is sent
                     if suspects:
                         if not in_flight:  # a job whose worker died runs alone
-                            job = suspects.popleft()
+                            # its dead worker's temporary files are newer than the run
+                            job = dataclasses.replace(suspects.popleft(), since=None,
+                                                      retry=True)
                             alone.add(job.relative)
                             in_flight[runner.submit(job)] = job
                     else:

@@ -273,3 +273,35 @@ def test_a_terminated_batch_writes_its_summary_and_leaves_no_temporary_file(tmp_
     done = {e["input"] for e in doc["images"] if e["status"] == "done"}
     assert {n for n in files_under(out) if n.startswith("img")} <= done | {
         e["input"] for e in doc["images"] if e.get("owned")}
+
+
+# --- a job retried after its worker died ------------------------------------------------------
+
+
+def test_a_retried_job_keeps_what_its_dead_worker_wrote_and_nothing_else(tmp_path):
+    """The retry of a job whose worker died after renaming its output into place finds
+    that output: the same bytes as its own are kept (done); other bytes are refused."""
+    import dataclasses
+
+    from rectify.batch import run_job
+
+    src, out = tmp_path / "in", tmp_path / "out"
+    add_image(src, "a.png", 1)
+    add_image(src, "b.png", 2)
+    spec = BatchSpec(resolution=float(RES), options=WarpOptions(world_file=True))
+    plan = plan_batch(src, out, spec)
+    out.mkdir()
+    first = run_job(plan.jobs[0])  # as the worker that died had done
+    assert first["status"] == "done" and first["files"] == ["a.png", "a.pgw"]
+    (out / "a.pgw").unlink()  # it died between the two renames
+    written = digest(out / "a.png")
+    again = run_job(dataclasses.replace(plan.jobs[0], retry=True))
+    assert again["status"] == "done" and again["files"] == ["a.png", "a.pgw"]
+    assert digest(out / "a.png") == written and (out / "a.pgw").is_file()
+
+    (out / "b.png").write_bytes((out / "a.png").read_bytes())  # not b's own
+    foreign = run_job(dataclasses.replace(plan.jobs[1], retry=True))
+    assert foreign["status"] == "failed"
+    assert foreign["error"] == f"{out / 'b.png'}: exists already (use --overwrite to replace it)"
+    assert digest(out / "b.png") == written
+    assert sorted(p.name for p in out.iterdir()) == ["a.pgw", "a.png", "b.png"]
