@@ -120,7 +120,7 @@ from rectify.camera import PixelFrame, TiltedViewplane, unroll_matrix
 from rectify.checks import below_right_angle, number, positive
 from rectify.errors import DegenerateError, HorizonError, InputError, OutputError
 from rectify.files import write_text
-from rectify.pipeline import WarpOptions, WarpResult, check_output, warp_file
+from rectify.pipeline import WarpOptions, WarpResult, check_output, warp_pixels, write_output
 from rectify.warp import DEFAULT_MAX_PIXELS, OutputGrid, apply_homography, megapixels
 
 __all__ = [
@@ -1288,8 +1288,9 @@ def correct_file(image_path, out, *, tilt=None, roll=0.0, pan=None, auto=False,
     (``auto=True``): tilt and roll are estimated with :func:`estimate_angles`. The pan is
     ``None`` (not corrected, ε = 0), a number, or ``"auto"``: estimated from the
     horizontal vanishing point, with the given or the estimated tilt and roll. Then one
-    warp through :func:`rectify.pipeline.warp_file` with :func:`correction_homography`
-    onto :func:`corrected_grid`.
+    warp through :func:`rectify.pipeline.warp_pixels` with :func:`correction_homography`
+    onto :func:`corrected_grid`, written with its report, both or neither
+    (:func:`rectify.pipeline.write_output`).
 
     Parameters
     ----------
@@ -1364,7 +1365,8 @@ def correct_file(image_path, out, *, tilt=None, roll=0.0, pan=None, auto=False,
     estimated: list[str] = []
     found = None
     if auto or auto_pan:
-        pixels = raster.read_image(image_path, ignore_exif=options.ignore_exif).pixels
+        pixels = raster.read_image(image_path, ignore_exif=options.ignore_exif,
+                                   max_pixels=options.max_pixels).pixels
         if auto:
             found = estimate_angles(pixels, frame, pan=auto_pan)
             tilt_value, roll_value = found.tilt, found.roll
@@ -1388,9 +1390,12 @@ def correct_file(image_path, out, *, tilt=None, roll=0.0, pan=None, auto=False,
         horizontal=None if found is None else found.horizontal,
         horizontal_elevation=None if found is None else found.horizontal_elevation,
     )
-    if not dry_run:
-        result.warp = warp_file(image_path, H, grid, out, options, valid_sign=1.0)
-    if report is not None:
-        write_text(report, json.dumps(result.to_dict(), indent=2) + "\n",
-                   overwrite=options.overwrite)
+    if dry_run:
+        if report is not None:
+            write_text(report, json.dumps(result.to_dict(), indent=2) + "\n",
+                       overwrite=options.overwrite)
+        return result
+    pixels, result.warp = warp_pixels(image_path, H, grid, out, options, valid_sign=1.0)
+    extras = [] if report is None else [(report, json.dumps(result.to_dict(), indent=2) + "\n")]
+    write_output(out, pixels, grid, options, extras=extras)  # image and report together
     return result
