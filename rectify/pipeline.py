@@ -139,7 +139,8 @@ def solve_report(pts: points_io.ControlPoints, mapping: ProjectiveMapping) -> di
     independent check points with ``"enabled": false`` and their residual
     ``observed - fitted``.
     """
-    rep = mapping.to_dict()["report"]
+    doc = mapping.to_dict()
+    rep = doc["report"]
     by_name = {p["name"]: p for p in rep["points"]}
     fitted_all = mapping(pts.object)
     points = []
@@ -157,7 +158,7 @@ def solve_report(pts: points_io.ControlPoints, mapping: ProjectiveMapping) -> di
         entry["index"] = i
         points.append(entry)
     return {
-        "model": f"{mapping.to_dict()['n_params']}-parameter",
+        "model": f"{doc['n_params']}-parameter",
         "points_file": None if pts.source is None else str(pts.source),
         "crs": pts.crs,
         "qgis_rows": pts.qgis_rows,

@@ -53,58 +53,61 @@ def solve_cli(
     _print_table(report)
 
 
-def _print_table(rep: dict) -> None:
-    from rich.console import Console
-    from rich.table import Table
-    from rich.text import Text
+#: Columns of the per-point table: heading and alignment ("<" left, ">" right, "^" centre).
+_COLUMNS = (("point", "<"), ("use", "^"), ("v col", ">"), ("v row", ">"), ("|v| px", ">"),
+            ("std", ">"), ("LOO px", ">"), ("", "<"))
 
+
+def _point_row(p: dict, worst: str | None) -> tuple[str, ...]:
+    v = p["residual"]
+    length = None if v is None else math.hypot(*v)
+    std = p.get("standardized")
+    std_max = None if std is None or None in std else max(abs(s) for s in std)
+    loo = p.get("leave_one_out")
+    loo_len = None if loo is None or None in loo else math.hypot(*loo)
+    if not p["enabled"]:
+        use, flag = "check", "disabled"
+    elif p.get("rejected"):
+        use, flag = "no", "rejected"
+    else:
+        use, flag = "yes", "blunder?" if p["name"] == worst else ""
+    return (p["name"], use, _fmt(None if v is None else v[0]), _fmt(None if v is None else v[1]),
+            _fmt(length), _fmt(std_max, ".2f"), _fmt(loo_len), flag)
+
+
+def _print_table(rep: dict) -> None:
+    # plain text, columns as wide as their widest cell: thousands of points print at once
+    # (a rich table takes seconds per thousand rows), and names are printed as written
     worst = rep["worst"]["name"] if rep["worst"] and rep["worst"]["exceeds"] else None
-    # names and file names are the user's text, not rich markup
-    table = Table()
-    for col, just in (("point", "left"), ("use", "center"), ("v col", "right"),
-                      ("v row", "right"), ("|v| px", "right"), ("std", "right"),
-                      ("LOO px", "right"), ("", "left")):
-        table.add_column(col, justify=just)
-    for p in rep["points"]:
-        v = p["residual"]
-        length = None if v is None else math.hypot(*v)
-        std = p.get("standardized")
-        std_max = None if std is None or None in std else max(abs(s) for s in std)
-        loo = p.get("leave_one_out")
-        loo_len = None if loo is None or None in loo else math.hypot(*loo)
-        if not p["enabled"]:
-            use, flag = "check", "disabled"
-        elif p.get("rejected"):
-            use, flag = "no", "rejected"
-        else:
-            use, flag = "yes", "blunder?" if p["name"] == worst else ""
-        table.add_row(Text(p["name"]), use, _fmt(None if v is None else v[0]),
-                      _fmt(None if v is None else v[1]), _fmt(length), _fmt(std_max, ".2f"),
-                      _fmt(loo_len), flag)
-    console = Console()
+    rows = [tuple(head for head, _ in _COLUMNS)]
+    rows += [_point_row(p, worst) for p in rep["points"]]
+    widths = [max(len(r[i]) for r in rows) for i in range(len(_COLUMNS))]
+    lines = ["  ".join(format(cell, f"{align}{w}") for cell, (_, align), w
+                       in zip(row, _COLUMNS, widths)).rstrip() for row in rows]
+    lines.insert(1, "  ".join("-" * w for w in widths).rstrip())
     # the title on a line of its own, never wrapped: a file name stays whole to copy
-    console.print(Text(f"{rep['model']} mapping, {rep['points_file']}"), soft_wrap=True)
-    console.print(table)
+    typer.echo(f"{rep['model']} mapping, {rep['points_file']}")
+    typer.echo("\n".join(lines))
     critical = f", critical |std| {rep['worst']['critical']:.2f}" if rep["worst"] else ""
-    console.print(
+    typer.echo(
         f"points {rep['n_points']}, unknowns {rep['n_params']}, redundancy {rep['redundancy']}"
         f"{critical}"
     )
-    console.print(
+    typer.echo(
         f"RMS {_fmt(rep['rms'], '.4g')} px, σ0 {_fmt(rep['sigma0'], '.4g')}, "
         f"leave-one-out RMS {_fmt(rep['leave_one_out_rms'], '.4g')} px"
     )
     if rep["qgis_rows"]:
-        console.print(f"QGIS file with {rep['qgis_rows']} source rows")
+        typer.echo(f"QGIS file with {rep['qgis_rows']} source rows")
     cam = rep.get("camera")
     if cam is not None and "error" in cam:
-        console.print(f"camera: {cam['error']}")
+        typer.echo(f"camera: {cam['error']}")
     elif cam is not None:
         x, y, z = cam["position"]
         cx, cy = cam["principal_point"]
-        console.print(
+        typer.echo(
             f"camera at ({x:.4f}, {y:.4f}, {z:.4f}); elevation α {cam['alpha_deg']:.3f}°, "
             f"roll β {cam['beta_deg']:.3f}°, azimuth γ {cam['gamma_deg']:.3f}°"
         )
-        console.print(f"focal length {cam['focal_px']:.2f} px (aspect {cam['aspect']:.5f}), "
-                      f"principal point ({cx:.2f}, {cy:.2f}), skew {cam['skew']:.3g}")
+        typer.echo(f"focal length {cam['focal_px']:.2f} px (aspect {cam['aspect']:.5f}), "
+                   f"principal point ({cx:.2f}, {cy:.2f}), skew {cam['skew']:.3g}")
