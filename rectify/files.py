@@ -76,8 +76,8 @@ def check_regular_file(path: str | os.PathLike, what: str, *,
             st.st_mode) else "a socket" if stat.S_ISSOCK(st.st_mode) else "not a file")
         raise InputError(f"{os.fsdecode(path)}: is {kind}, expected a regular {what}")
     if max_bytes is not None and st.st_size > max_bytes:
-        raise InputError(f"{os.fsdecode(path)}: {st.st_size / 2**20:.1f} MiB is larger than "
-                         f"a {what} may be ({max_bytes / 2**20:g} MiB)")
+        raise InputError(f"{os.fsdecode(path)}: {st.st_size:,} bytes, larger than a {what} "
+                         f"may be ({max_bytes / 2**20:.6g} MiB)")
     return st.st_size
 
 

@@ -1106,6 +1106,8 @@ def image_size(path: str | os.PathLike, *, ignore_exif: bool = False) -> tuple[i
         raise _cannot_decode(path, probe.truncated)
     if probe.size is not None:
         width, height = probe.size
+        if width < 1 or height < 1:
+            raise _cannot_decode(path, f"its header declares {width} x {height} pixels")
     else:
         pixels = _check_pixels(_decode(path, cv2.IMREAD_UNCHANGED, probe), path)
         height, width = pixels.shape[:2]

@@ -87,7 +87,7 @@ def test_check_regular_file_refuses_what_a_read_could_not_finish(tmp_path):
     ok = tmp_path / "pts.csv"
     ok.write_text("col,row,x,y\n")
     assert check_regular_file(ok, "control-point file") == 12
-    with pytest.raises(InputError, match=r"pts\.csv: 0\.0 MiB is larger than a "
+    with pytest.raises(InputError, match=r"pts\.csv: 12 bytes, larger than a "
                                          r"control-point file may be"):
         check_regular_file(ok, "control-point file", max_bytes=10)
     fifo = tmp_path / "pipe.csv"

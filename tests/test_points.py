@@ -870,7 +870,7 @@ def test_files_over_the_size_limit_are_refused_before_reading(tmp_path, monkeypa
     path = write(_sample(), tmp_path / f"big{suffix}")
     monkeypatch.setattr(points, "MAX_TEXT_BYTES", path.stat().st_size - 1)
     with pytest.raises(
-        InputError, match=re.escape(str(path)) + r": 0\.0 MiB is larger than a control-point "
+        InputError, match=re.escape(str(path)) + r": \d+ bytes, larger than a control-point "
         r"file may be \(.* MiB\)$"
     ):
         read(path)

@@ -1004,3 +1004,20 @@ def test_read_image_refuses_more_pixels_than_the_limit_before_decoding(tmp_path,
                                          r"than the limit of 500 MP"):
         raster.read_image(huge_png)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.jpg", "a.png"]
+
+
+def test_a_header_declaring_no_pixels_cannot_be_decoded(tmp_path):
+    import struct
+    import zlib
+
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return (struct.pack(">I", len(data)) + kind + data
+                + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF))
+
+    path = tmp_path / "empty.png"
+    path.write_bytes(b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", 0, 0, 8, 0,
+                                                                        0, 0, 0))
+                     + chunk(b"IDAT", zlib.compress(b"")) + chunk(b"IEND", b""))
+    with pytest.raises(InputError, match=r"empty\.png as an image \(its header declares 0 x 0 "
+                                         r"pixels\)"):
+        raster.image_size(path)
