@@ -798,10 +798,20 @@ def test_a_thin_footprint_between_pixel_centres_is_refused(tmp_path, runner, goo
 
 
 def _peak_rss_kb(args) -> tuple[int, str]:
-    """Run the CLI in a fresh process: its exit code and stderr and its peak RSS."""
-    code = ("import resource, sys\nfrom rectify.cli.app import main\n"
+    """Run the CLI in a fresh process: its peak RSS, exit code and stderr.
+
+    The peak is the process's own ``VmHWM``: ``ru_maxrss`` keeps the high-water mark of
+    the parent it was forked from across ``exec`` (Linux), here the whole test session's.
+    """
+    code = ("import sys\nfrom rectify.cli.app import main\n"
             "try:\n    main(sys.argv[1:])\nexcept SystemExit as e:\n    status = e.code\n"
-            "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, status)\n")
+            "try:\n    hwm = [ln.split()[1] for ln in open('/proc/self/status')\n"
+            "           if ln.startswith('VmHWM:')][0]\n"
+            "except OSError:  # no /proc: the maximum as getrusage has it (bytes on macOS)\n"
+            "    import resource\n"
+            "    hwm = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss // (\n"
+            "        1024 if sys.platform == 'darwin' else 1)\n"
+            "print(hwm, status)\n")
     p = subprocess.run([sys.executable, "-c", code, *map(str, args)], capture_output=True,
                        text=True, timeout=120)
     rss, status = p.stdout.split()
