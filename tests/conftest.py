@@ -2,7 +2,13 @@
 
 from __future__ import annotations
 
-import cv2
+import os
+
+# help as the installed command prints it (plain text: see rectify.cli), whatever imports
+# typer first; typer reads this once, on its import
+os.environ.setdefault("TYPER_USE_RICH", "0")
+
+import cv2  # noqa: E402
 import numpy as np
 import pytest
 from typer.testing import CliRunner
