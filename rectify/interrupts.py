@@ -6,7 +6,9 @@ temporary files of atomic writes (:mod:`rectify.files`) behind. With
 ``KeyboardInterrupt``) in the main thread instead, so that every ``finally`` and
 ``except BaseException`` runs, and the command line exits with ``128 + signal``
 (143 for SIGTERM, 129 for SIGHUP), as a shell reports a process killed by it. A signal
-that is ignored (``nohup`` ignores SIGHUP) stays ignored.
+that is ignored (``nohup`` ignores SIGHUP) stays ignored. As for Ctrl-C, Python runs the
+handler between bytecodes: a signal that arrives during a long OpenCV call (encoding a
+large output) takes effect when that call returns.
 
 This module imports only the standard library.
 """

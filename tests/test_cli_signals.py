@@ -36,7 +36,7 @@ def test_a_terminating_signal_while_writing_leaves_no_temporary_file(tmp_path, s
                                                                      name):
     out = tmp_path / "x.png"
     proc = subprocess.Popen([*CLI, "warp", SAMPLES / "facade.jpg", SAMPLES / "facade.csv",
-                             "-o", out, "--size", "20000"],
+                             "-o", out, "--size", "5000"],  # written for about 1.5 s
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         writing = _wait_for(lambda: any(p.name.startswith(".rectify-tmp.")
