@@ -1,6 +1,7 @@
 """SIGTERM and SIGHUP end a command as Ctrl-C does: no temporary file left, 128 + signal.
 
-Names that are not UTF-8 are shown one way, ``\\xNN``, by every command and stream.
+Names that are not UTF-8 are shown one way, ``\\xNN``, by every command and stream; the
+out-of-memory line names only the command's own options.
 """
 
 from __future__ import annotations
@@ -96,3 +97,29 @@ def test_every_command_shows_a_name_that_is_not_utf8_the_same_way(tmp_path, comm
     assert r.returncode == 1, err
     assert len(err.splitlines()) == 1 and err.startswith("error: ")
     assert "nope\\xe9.jpg" in err and "\\udc" not in err
+
+
+@pytest.mark.parametrize("command, hint", [
+    ("solve", ""),
+    ("warp", " (try a coarser --resolution, a smaller --size or --extent)"),
+])
+def test_out_of_memory_names_only_the_commands_own_options(tmp_path, runner, monkeypatch,
+                                                           command, hint):
+    """The allocation that fails is simulated (a real one would take the machine's
+    memory); what is tested is the line the command prints for it."""
+    from conftest import invoke
+
+    import rectify.pipeline
+    import rectify.points
+
+    def exhausted(*args, **kwargs):
+        raise MemoryError
+
+    monkeypatch.setattr(rectify.points, "read", exhausted)
+    monkeypatch.setattr(rectify.pipeline, "rectify_file", exhausted)
+    args = {"solve": ["solve", SAMPLES / "facade.csv"],
+            "warp": ["warp", SAMPLES / "facade.jpg", SAMPLES / "facade.csv", "-o",
+                     tmp_path / "x.png"]}[command]
+    r = invoke(runner, *args)
+    assert r.exit_code == 1
+    assert r.stderr.splitlines() == [f"error: not enough memory for this job{hint}"]
