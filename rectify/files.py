@@ -187,6 +187,35 @@ def _lock(fd: int) -> None:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
 
 
+#: Errors of ``os.link`` where a file system has no hard links (FAT, some network shares).
+_NO_LINKS = {errno.EPERM, errno.EXDEV, errno.EMLINK, errno.ENOSYS,
+             getattr(errno, "ENOTSUP", errno.EOPNOTSUPP), errno.EOPNOTSUPP}
+
+
+def _place(tmp: Path, path: Path, overwrite: bool) -> None:
+    """Move ``tmp`` onto ``path``. Without ``overwrite`` a file that appeared at ``path``
+    meanwhile is never replaced: the new file is linked there, which fails if the name is
+    taken, then its temporary name is removed (``os.replace`` would replace it silently).
+    Where the file system has no hard links, the check and the rename are two steps."""
+    if overwrite:
+        os.replace(tmp, path)
+        return
+    try:
+        os.link(tmp, path, follow_symlinks=False)
+    except FileExistsError:
+        raise OutputError(f"{path}: appeared while writing (use --overwrite to replace it)"
+                          ) from None
+    except OSError as exc:
+        if exc.errno not in _NO_LINKS:
+            raise
+        if _lstat(path) is not None:
+            raise OutputError(f"{path}: appeared while writing (use --overwrite to replace "
+                              "it)") from None
+        os.replace(tmp, path)
+        return
+    os.unlink(tmp)
+
+
 class OutputSet:
     """Files that appear together or not at all.
 
@@ -269,7 +298,7 @@ class OutputSet:
                 if st is not None and not stat.S_ISLNK(st.st_mode):
                     os.chmod(tmp, stat.S_IMODE(st.st_mode))
                 try:
-                    os.replace(tmp, path)
+                    _place(tmp, path, self.overwrite)
                 except OSError as exc:
                     raise write_error(path, exc) from None
                 done.append((path, st is None))

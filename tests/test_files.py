@@ -160,3 +160,23 @@ def test_names_too_long_for_the_temporary_name(tmp_path):
                                           rf"{limit} in "):
         write_text(tmp_path / ("a" * (limit + 1)), "x")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_placing_a_file_never_replaces_one_that_appeared_meanwhile(tmp_path):
+    """The last step of a commit, without overwrite: a name taken since the check keeps
+    its file (a link fails where a rename would replace it silently)."""
+    from rectify.files import _place
+
+    target, tmp = tmp_path / "out.png", tmp_path / ".rectify-tmp.out.abcdefgh.png"
+    tmp.write_text("new")
+    target.write_text("the user's, written after the check")
+    with pytest.raises(OutputError, match=r"out\.png: appeared while writing"):
+        _place(tmp, target, overwrite=False)
+    assert target.read_text() == "the user's, written after the check"
+    assert tmp.read_text() == "new"  # left for the caller's clean-up
+    target.unlink()
+    _place(tmp, target, overwrite=False)
+    assert target.read_text() == "new" and not tmp.exists()
+    tmp.write_text("newer")
+    _place(tmp, target, overwrite=True)
+    assert target.read_text() == "newer" and not tmp.exists()
