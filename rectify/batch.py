@@ -72,13 +72,13 @@ dies again fails alone. Before it writes, a job removes the temporary files that
 writer killed outright (SIGKILL) left beside its outputs, and a batch those in the
 output folder: only those older than the run that no live writer holds
 (:mod:`rectify.files`). A worker whose result never came back (it died after renaming
-its output into place) leaves an output that the retry finds in its way and does not
-replace: that image fails ("exists already"), and nothing of anybody else's is ever
-taken for its own. A coordinating process killed outright leaves no local worker behind:
-each one watches a pipe that only the coordinator holds open and, once that ends, stops
-as SIGTERM stops it (its atomic writes unwound), so that none goes on writing outputs
-that no summary records, or waits forever with the fork server. Tasks already running on
-Dask workers finish there.
+its output into place) leaves an output that the retry finds in its way: it keeps it if
+it holds the bytes it makes again itself, and fails the image ("exists already")
+otherwise, so that nothing of anybody else's is ever taken for its own. A coordinating
+process killed outright leaves no local worker behind: each one watches a pipe that only
+the coordinator holds open and, once that ends, stops as SIGTERM stops it (its atomic
+writes unwound), so that none goes on writing outputs that no summary records, or waits
+forever with the fork server. Tasks already running on Dask workers finish there.
 
 Summary and resume
 ------------------
@@ -174,7 +174,14 @@ from rectify import __version__, raster
 from rectify import points as points_io
 from rectify.checks import below_right_angle, number, positive
 from rectify.errors import InputError, OutputError, error_text
-from rectify.files import MAX_TEXT_BYTES, check_regular_file, remove_leftovers, write_text
+from rectify.files import (
+    MAX_TEXT_BYTES,
+    OutputSet,
+    check_regular_file,
+    remove_leftovers,
+    temporary_name,
+    write_text,
+)
 from rectify.interrupts import TERMINATING, is_default
 from rectify.pipeline import WarpOptions, georeference_files, rectify_file
 from rectify.warp import parse_background
@@ -608,10 +615,13 @@ class Job:
         beside the job's outputs that are older and that no live writer holds are
         leftovers of a killed run, removed before the job writes; newer ones are not
         this job's to remove.
-    retry : bool
-        The job runs again because its worker died. Its outputs may then be there
-        already, renamed into place by the dead worker before it could report them:
-        the job writes its files aside and keeps those there that hold the same bytes.
+    adopt : bool
+        Files at the job's paths may be this folder's batch's own work that no record
+        lists: a worker that died after renaming its output into place (the job runs
+        again), or a run killed outright whose record is ``pending`` or ``interrupted``
+        and ``owned``. The job then writes its files aside first: each file there
+        already must hold the same bytes as the one made again (the same code on the
+        same input and options), and is kept; any other is "exists already".
     """
 
     input: Path
@@ -628,7 +638,7 @@ class Job:
     replaceable: tuple[tuple[Path, tuple], ...] = ()
     owned: bool = False
     since: float | None = None
-    retry: bool = False
+    adopt: bool = False
 
     @property
     def writes(self) -> tuple[Path, ...]:
@@ -834,16 +844,18 @@ def plan_batch(input_dir: str | os.PathLike, output_dir: str | os.PathLike,
             )
             # the files at the job's paths that this folder's batch wrote for the image,
             # and those of them a rerun may replace without overwrite
-            if finished:
-                own, replaceable = set(files), set(files) - {job.output}
+            adopt = False
+            if finished:  # its world file and .prj are stale once the output is gone
+                own = set(files)
+                replaceable = set() if job.output.exists() else own - {job.output}
             elif (same and record.get("status") in ("pending", "interrupted")
                   and record.get("owned") is True):
-                own = replaceable = set(job.writes)
+                own, replaceable, adopt = set(job.writes), set(), True
             else:
                 own = replaceable = set()
             there = [p for p in job.writes if p.exists()]
             job = dataclasses.replace(
-                job, owned=all(p in own for p in there),
+                job, owned=all(p in own for p in there), adopt=adopt and bool(there),
                 replaceable=tuple((p, st) for p, st in zip(there, _states(there))
                                   if p in replaceable and st is not None))
             if job.owned and entry["status"] == "pending":
@@ -1019,7 +1031,7 @@ def run_job(job: Job) -> dict:
             job.output.parent.mkdir(parents=True, exist_ok=True)
             _remove_leftovers(job, job.since)
             _remove_replaceable(job)
-            entry.update(_rectify_again(job) if job.retry else _rectify(job))
+            entry.update(_rectify_adopting(job) if job.adopt else _rectify(job))
             entry["status"] = "done"
     except Exception as exc:  # one image fails alone, whatever went wrong with it
         entry.update(status="failed", error=error_text(exc))
@@ -1047,11 +1059,21 @@ def _states(paths) -> tuple:
 
 
 def _remove_replaceable(job: Job) -> None:
-    """Remove the files of :attr:`Job.replaceable` that are still the files planned on."""
+    """Remove the stale files of :attr:`Job.replaceable` while the output is still gone:
+    each is first moved to a temporary name, and removed only if it is the very file
+    planned on (else it is put back)."""
+    if job.output.exists():  # written since planning: its world file is not stale now
+        return
     for path, state in job.replaceable:
-        if _states([path]) == (state,):
-            with contextlib.suppress(FileNotFoundError):
-                path.unlink()
+        aside = temporary_name(path)
+        try:
+            os.rename(path, aside)
+        except FileNotFoundError:
+            continue
+        if _states([aside]) == (state,):
+            aside.unlink()
+        else:
+            os.replace(aside, path)
 
 
 def _remove_leftovers(job: Job, since: float | None) -> None:
@@ -1101,29 +1123,57 @@ def _rectify(job: Job) -> dict:
     return fields
 
 
-def _rectify_again(job: Job) -> dict:
-    """:func:`_rectify` for a job whose worker died (:attr:`Job.retry`): where none of its
-    files is there, as usual; else written into a scratch folder beside the output, and
-    each file there already must be the same bytes as the one made again (what the dead
-    worker wrote: the same code on the same input), the others are moved into place. A
-    file of other content is anybody's but the job's: "exists already"."""
-    if not any(p.exists() for p in job.writes):
+_SCRATCH = ".rectify-scratch."
+_SCRATCH_LOCK = "lock"
+
+
+def _rectify_adopting(job: Job) -> dict:
+    """:func:`_rectify` for a job that may find its own files in place (:attr:`Job.adopt`):
+    written into a scratch folder beside the output, then each file already at its path
+    must hold the same bytes (and is kept), the others are moved into place; a file of
+    other content is "exists already". With ``overwrite``, or where nothing is there, as
+    usual."""
+    if job.spec.options.overwrite or not any(p.exists() for p in job.writes):
         return _rectify(job)
-    scratch = Path(tempfile.mkdtemp(prefix=".rectify-retry.", dir=job.output.parent))
+    _remove_scratch_leftovers(job.output.parent)
+    scratch = Path(tempfile.mkdtemp(prefix=_SCRATCH, dir=job.output.parent))
+    lock = os.open(scratch / _SCRATCH_LOCK, os.O_WRONLY | os.O_CREAT, 0o600)
     try:
+        _flock(lock)  # held while the folder is in use (where there is no flock, a killed
+        # job's folder stays)
         fields = _rectify(dataclasses.replace(job, output=scratch / job.output.name))
         made = [scratch / Path(f).name for f in fields.get("files", [job.output_relative])]
-        for path in made:
-            target = job.output.with_name(path.name)
-            if target.exists() and _file_sha256(target) != _file_sha256(path):
-                raise OutputError(f"{target}: exists already (use --overwrite to replace it)")
-        for path in made:
-            target = job.output.with_name(path.name)
-            if not target.exists():
-                os.replace(path, target)
+        with OutputSet() as outputs:  # the missing ones together, none replacing another
+            for path in made:
+                target = job.output.with_name(path.name)
+                if not target.exists():
+                    os.replace(path, outputs.new(target))
+                elif _file_sha256(target) != _file_sha256(path):
+                    raise OutputError(f"{target}: exists already (use --overwrite to replace "
+                                      "it)")
         return fields
     finally:
+        os.close(lock)
         shutil.rmtree(scratch, ignore_errors=True)
+
+
+def _remove_scratch_leftovers(folder: Path) -> None:
+    """Remove the scratch folders of :func:`_rectify_adopting` in ``folder`` that a job
+    killed outright left: those whose lock nobody holds."""
+    try:
+        found = [p for p in folder.iterdir() if p.name.startswith(_SCRATCH) and p.is_dir()]
+    except OSError:
+        return
+    for path in found:
+        try:
+            fd = os.open(path / _SCRATCH_LOCK, os.O_RDONLY)
+        except OSError:
+            continue  # no lock file yet, or not ours to judge
+        try:
+            if _flock(fd):
+                shutil.rmtree(path, ignore_errors=True)
+        finally:
+            os.close(fd)
 
 
 # --------------------------------------------------------------------------- executors
@@ -1761,6 +1811,7 @@ def run_batch(plan: BatchPlan, *, workers: int | None = None, scheduler: str | N
                               "(another batch wrote here): plan it again")
         # of a run killed while writing (the summary, images since gone from the input)
         remove_leftovers(plan.summary_path, since=started, folder=True)
+        _remove_scratch_leftovers(plan.output_dir)
     except BaseException:
         lock.release()
         runner.close()
@@ -1825,7 +1876,7 @@ def run_batch(plan: BatchPlan, *, workers: int | None = None, scheduler: str | N
                         if not in_flight:  # a job whose worker died runs alone
                             # its dead worker's temporary files are newer than the run
                             job = dataclasses.replace(suspects.popleft(), since=None,
-                                                      retry=True)
+                                                      adopt=True)
                             alone.add(job.relative)
                             in_flight[runner.submit(job)] = job
                     else:

@@ -295,13 +295,102 @@ def test_a_retried_job_keeps_what_its_dead_worker_wrote_and_nothing_else(tmp_pat
     assert first["status"] == "done" and first["files"] == ["a.png", "a.pgw"]
     (out / "a.pgw").unlink()  # it died between the two renames
     written = digest(out / "a.png")
-    again = run_job(dataclasses.replace(plan.jobs[0], retry=True))
+    again = run_job(dataclasses.replace(plan.jobs[0], adopt=True))
     assert again["status"] == "done" and again["files"] == ["a.png", "a.pgw"]
     assert digest(out / "a.png") == written and (out / "a.pgw").is_file()
 
     (out / "b.png").write_bytes((out / "a.png").read_bytes())  # not b's own
-    foreign = run_job(dataclasses.replace(plan.jobs[1], retry=True))
+    foreign = run_job(dataclasses.replace(plan.jobs[1], adopt=True))
     assert foreign["status"] == "failed"
     assert foreign["error"] == f"{out / 'b.png'}: exists already (use --overwrite to replace it)"
     assert digest(out / "b.png") == written
     assert sorted(p.name for p in out.iterdir()) == ["a.pgw", "a.png", "b.png"]
+
+
+def test_a_retry_with_overwrite_replaces_without_comparing(tmp_path):
+    import dataclasses
+
+    from rectify.batch import run_job
+
+    src, out = tmp_path / "in", tmp_path / "out"
+    add_image(src, "a.png", 1)
+    spec = BatchSpec(resolution=float(RES), options=WarpOptions(overwrite=True))
+    plan = plan_batch(src, out, spec)
+    out.mkdir()
+    (out / "a.png").write_text("an old output the user asked to replace")
+    entry = run_job(dataclasses.replace(plan.jobs[0], adopt=True))
+    assert entry["status"] == "done", entry["error"]
+    assert (out / "a.png").stat().st_size > 1000
+    assert sorted(p.name for p in out.iterdir()) == ["a.png"]
+
+
+def test_a_refused_rerun_keeps_the_finished_outputs_world_file(tmp_path, runner):
+    """Changed options refused because the output exists: nothing of that output is
+    touched, its world file included, and a resume with the first options skips it."""
+    src, out = tmp_path / "in", tmp_path / "out"
+    add_image(src, "a.png", 1)
+    first = ["batch", src, "-o", out, "--resolution", RES, "--world-file", "--workers", "1",
+             "-q"]
+    assert invoke(runner, *first).exit_code == 0
+    before = {n: digest(out / n) for n in ("a.png", "a.pgw")}
+    r = invoke(runner, "batch", src, "-o", out, "--resolution", "0.03", "--world-file",
+               "--workers", "1", "-q", "--resume")
+    assert r.exit_code == 1
+    entry = by_input(summary_of(out))["a.png"]
+    assert entry["status"] == "failed" and "a.png: exists already" in entry["error"]
+    assert entry["files"] == ["a.png", "a.pgw"]
+    assert {n: digest(out / n) for n in ("a.png", "a.pgw")} == before
+    r = invoke(runner, *first, "--resume")
+    assert r.exit_code == 0 and by_input(summary_of(out))["a.png"]["status"] == "skipped"
+
+
+def test_a_resume_never_takes_a_file_put_at_a_pending_path_for_its_own(tmp_path):
+    """After a run killed outright, a pending image's path holds a file somebody put
+    there since: the resume fails that image and keeps the file; the outputs the killed
+    run wrote (the same bytes as a rerun's) are kept and recorded as done."""
+    import psutil
+    from test_batch import crashed_batch
+
+    cmd, _, helpers = crashed_batch(tmp_path, set())
+    out = tmp_path / "out"
+    psutil.wait_procs(helpers, timeout=10)  # the workers stop once the coordinator is gone
+    pending = [e["input"] for e in summary_of(out)["images"]
+               if e["status"] == "pending" and not (out / e["input"]).exists()]
+    written = sorted(n for n in files_under(out) if n.startswith("img"))
+    assert pending and written
+    mine = out / pending[-1]
+    add_image(tmp_path, "mine.png", 42, sidecar=None).rename(mine)
+    want = digest(mine)
+    r = subprocess.run([*cmd, "--resume", "--quiet"], capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 1, r.stderr
+    entries = by_input(summary_of(out))
+    assert entries[pending[-1]]["status"] == "failed"
+    assert "exists already" in entries[pending[-1]]["error"]
+    assert digest(mine) == want
+    assert all(entries[n]["status"] in ("done", "skipped") for n in written)
+    assert temporaries(out) == [] and not any(p.name.startswith(".rectify-scratch.")
+                                              for p in out.iterdir())
+
+
+def test_scratch_folders_of_killed_jobs_are_removed_and_live_ones_kept(tmp_path):
+    src, out = tmp_path / "in", tmp_path / "out"
+    add_image(src, "a.png", 1)
+    out.mkdir()
+    dead = out / ".rectify-scratch.deadbeef"
+    dead.mkdir()
+    (dead / "lock").write_text("")
+    (dead / "a.png").write_text("half of a killed job's output")
+    live = out / ".rectify-scratch.livelive"
+    live.mkdir()
+    (live / "lock").write_text("")
+    hold = subprocess.Popen([sys.executable, "-c", (
+        "import fcntl, os, sys\nfd = os.open(sys.argv[1], os.O_RDONLY)\n"
+        "fcntl.flock(fd, fcntl.LOCK_EX)\nprint('held', flush=True)\nsys.stdin.read()\n"),
+        str(live / "lock")], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    try:
+        assert hold.stdout.readline().strip() == "held"
+        run_batch(plan_batch(src, out, BatchSpec(resolution=float(RES))), workers=1)
+        assert not dead.exists() and live.is_dir()
+    finally:
+        hold.communicate("")
