@@ -115,17 +115,17 @@ decode that reads the same bytes again from the cache.
 With ``resume=True`` an image whose previous record is ``done`` or ``skipped`` (or
 ``failed`` with the ``files`` of an output left in place), whose recorded files exist and
 whose fingerprint is unchanged is skipped and nothing of it is rewritten; every other
-image runs again, and replaces an existing file only with ``overwrite`` or when this
-output folder's batch wrote it for the image and a rerun may replace it: a world file or
-``.prj`` that the finished record lists (in ``files``) beside an output since removed, or
-any file of the image when its record is ``pending`` or ``interrupted`` and owned
-(``"owned": true``). The records of a run's jobs are ``pending`` until they finish (a
+image runs again, and replaces an existing file only with ``overwrite``, but for a world
+file or ``.prj`` that the finished record lists (in ``files``) beside an output since
+removed (stale: removed). The records of a run's jobs are ``pending`` until they finish (a
 resume's finished images keep their earlier record instead), and owned when each file at
 the image's output paths that existed when the run planned it is one this folder's batch
 wrote for the image; a run killed outright (its summary is written at most once a second)
 or stopped by a second Ctrl-C may have written such an image after its last summary, and a
-resume redoes it: it has no fingerprint to be skipped by. A file that was there before,
-written by something else, is still replaced only with ``overwrite``.
+resume redoes it: it has no fingerprint to be skipped by. The files it then finds at the
+image's paths are kept if they hold the bytes it makes again, and refused ("exists
+already") if not (:attr:`Job.adopt`): a file put there by something else is replaced only
+with ``overwrite``.
 
 Interruption
 ------------
@@ -597,14 +597,12 @@ class Job:
         Skip the job when its fingerprint equals ``previous`` and ``previous_files``
         exist.
     replaceable : tuple of (pathlib.Path, tuple)
-        The job's files (:attr:`writes`) that existed at planning and that this output
-        folder's batch wrote for the image and a rerun may replace without
-        ``overwrite`` (a world file or ``.prj`` that the finished record lists beside an
-        output since removed, or any of them when the record is ``pending`` or
-        ``interrupted`` and ``owned``: see the module notes), each with its
-        ``(device, inode, size, mtime_ns)`` then. The job removes each one that is still
-        that file before it writes; any other file at its paths, also one that appears
-        during the run, is replaced only with ``overwrite``.
+        Stale files the job removes without ``overwrite``: the world file and ``.prj``
+        that the finished record lists beside an output that was gone at planning, each
+        with its ``(device, inode, size, mtime_ns)`` then. They are removed only while
+        the output is still gone and each is still that file; any other file at the
+        job's paths, also one that appears during the run, is replaced only with
+        ``overwrite``.
     owned : bool
         Each of the job's files that existed at planning is one this output folder's
         batch wrote for the image (also a finished output, which only ``overwrite``
