@@ -7,9 +7,12 @@ permissions (``0666`` less the umask); a replaced file keeps its own.
 Temporary files are named ``.rectify-tmp.STEM.XXXXXXXX.SUFFIX`` beside their target
 (``X`` from ``[a-z0-9_]``), so that :func:`remove_leftovers` recognises exactly those.
 While a temporary file is being written its writer holds an advisory lock on it
-(``flock``, exclusive; where ``fcntl`` is missing there is no lock): a temporary file
-that is not locked was left by a process killed while writing (SIGKILL, power loss),
-and :func:`remove_leftovers` removes it, unless it is newer than the run asking.
+(``flock``, exclusive), taken the instant after the file is made. A temporary file that
+is not locked was left by a process killed while writing (SIGKILL, power loss), and
+:func:`remove_leftovers` removes it, unless it is newer than the run asking. Where there
+is no ``flock`` (no ``fcntl``, some network file systems) there is no lock: only the age
+protects a live writer's file there, so a removal without ``since`` may take it (the
+writer then fails, "No such file"; nothing else is lost).
 
 An :class:`OutputSet` makes several files (an image, its world file, ``.prj``, report,
 check picture) appear together or not at all: all are written to temporary files first

@@ -35,7 +35,7 @@ _MEMORY_HINTS = {
     "warp": " (try a coarser --resolution, a smaller --size or --extent)",
     "ortho": " (try a coarser --resolution, a smaller --size or --extent)",
     "verticals": " (try --crop, a smaller --aspect or a lower --max-pixels)",
-    "batch": " (try fewer --workers, or a coarser --resolution)",
+    "batch": " (try fewer --workers)",
 }
 
 
