@@ -931,14 +931,17 @@ def test_an_interrupted_write_leaves_no_output_of_the_set(tmp_path, runner, good
     elif where == "overlay":
         monkeypatch.setattr(rectify.overlay, "overlay_pixels", interrupt)
     else:  # the image is renamed last: the report, overlay and world file are undone
-        replace = os.replace
+        replace, link = os.replace, os.link
 
-        def full(src, dst):
-            if str(dst).endswith("o.png"):
-                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(src))
-            replace(src, dst)
+        def full(move):  # a new file is linked into place, a replaced one renamed
+            def fails_for_the_image(src, dst, **kwargs):
+                if str(dst).endswith("o.png"):
+                    raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(src))
+                move(src, dst, **kwargs)
+            return fails_for_the_image
 
-        monkeypatch.setattr(rectify.files.os, "replace", full)
+        monkeypatch.setattr(rectify.files.os, "replace", full(replace))
+        monkeypatch.setattr(rectify.files.os, "link", full(link))
     r = invoke(runner, *args)
     assert r.exit_code == (1 if where == "rename" else 130), r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
