@@ -241,7 +241,7 @@ def test_existing_output_is_kept(tmp_path, runner, building):
     out.write_bytes(b"keep")
     r = ortho(runner, img, pts, "-o", out, "--plane", "y=0")
     assert r.exit_code == 1 and "exists already" in r.stderr
-    assert out.read_bytes() == b"keep"
+    assert out.read_text() == "keep"
     r = ortho(runner, img, pts, "-o", out, "--plane", "y=0", "--overwrite")
     assert r.exit_code == 0, r.stderr
     assert cv2.imread(str(out)) is not None

@@ -376,9 +376,9 @@ def test_existing_output_is_kept(tmp_path, runner, good):
     out = tmp_path / "o.png"
     out.write_bytes(b"keep me")
     _bad(runner, tmp_path, ["warp", img, pts, "-o", out, "--resolution", "0.05"], "--overwrite")
-    assert out.read_bytes() == b"keep me"
+    assert out.read_text() == "keep me"
     r = invoke(runner, "warp", img, pts, "-o", out, "--resolution", "0.05", "--overwrite")
-    assert r.exit_code == 0 and out.read_bytes() != b"keep me"
+    assert r.exit_code == 0 and out.stat().st_size > len("keep me")
 
 
 def test_output_may_not_be_input(tmp_path, runner, good):

@@ -2,6 +2,7 @@
 reduced decoding, world files, premultiplied alpha and the error messages."""
 
 import errno
+import hashlib
 import json
 import math
 import os
@@ -213,7 +214,8 @@ def test_jpeg_default_quality_is_95_and_quality_is_passed(tmp_path):
     low = raster.write_image(tmp_path / "low.jpeg", pixels, quality=30)
     for path, quality in ((default, 95), (low, 30)):
         encoded = cv2.imencode(".jpg", pixels, [cv2.IMWRITE_JPEG_QUALITY, quality])[1]
-        assert path.read_bytes() == encoded.tobytes()
+        # the same encoder on the same machine: the quality is what differs
+        assert hashlib.sha256(path.read_bytes()).digest() == hashlib.sha256(encoded).digest()
     err_default = np.abs(raster.read_image(default).pixels.astype(int) - pixels).mean()
     err_low = np.abs(raster.read_image(low).pixels.astype(int) - pixels).mean()
     assert err_default < err_low
