@@ -151,7 +151,6 @@ from __future__ import annotations
 import concurrent.futures as cf
 import contextlib
 import dataclasses
-import errno
 import fnmatch
 import hashlib
 import json
@@ -180,10 +179,16 @@ from rectify.files import (
     check_regular_file,
     remove_leftovers,
     temporary_name,
+    try_lock,
     write_text,
 )
 from rectify.interrupts import TERMINATING, is_default
-from rectify.pipeline import WarpOptions, georeference_files, rectify_file
+from rectify.pipeline import (
+    WarpOptions,
+    check_background_format,
+    georeference_files,
+    rectify_file,
+)
 from rectify.warp import parse_background
 from rectify.workers import pool_context, start_fork_server
 
@@ -450,11 +455,10 @@ class BatchSpec:
 
 def _check_alpha(options: WarpOptions, suffix: str, names: tuple[str, ...],
                  example: str | None = None) -> None:
-    """Refuse a transparent background for outputs of a format without alpha."""
-    if parse_background(options.background) != "transparent":
-        return
+    """Refuse a transparent background for outputs of a format without alpha (the rule
+    of :func:`rectify.pipeline.check_background_format`), as an :class:`OptionError`."""
     try:
-        raster.check_writable_format(Path(f"output{suffix}"), channels=4)
+        check_background_format(Path(f"output{suffix}"), options)
     except OutputError:
         what = f"{example} would be written as {suffix}" if example else f"{suffix} has none"
         raise OptionError(names, f"a transparent background needs a format with alpha: "
@@ -1137,7 +1141,7 @@ def _rectify_adopting(job: Job) -> dict:
     scratch = Path(tempfile.mkdtemp(prefix=_SCRATCH, dir=job.output.parent))
     lock = os.open(scratch / _SCRATCH_LOCK, os.O_WRONLY | os.O_CREAT, 0o600)
     try:
-        _flock(lock)  # held while the folder is in use (where there is no flock, a killed
+        try_lock(lock)  # held while the folder is in use (where there is no flock, a killed
         # job's folder stays)
         fields = _rectify(dataclasses.replace(job, output=scratch / job.output.name))
         made = [scratch / Path(f).name for f in fields.get("files", [job.output_relative])]
@@ -1168,7 +1172,7 @@ def _remove_scratch_leftovers(folder: Path) -> None:
         except OSError:
             continue  # no lock file yet, or not ours to judge
         try:
-            if _flock(fd):
+            if try_lock(fd):
                 shutil.rmtree(path, ignore_errors=True)
         finally:
             os.close(fd)
@@ -1436,7 +1440,7 @@ class _FolderLock:
         for _ in range(100):  # an owner that releases while we open: open again
             fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
             try:
-                held = _flock(fd)
+                held = try_lock(fd)
                 owner = _lock_owner(fd)
                 if held is None:  # no flock here: judge by the owner's pid
                     held = not _owner_alive(owner)
@@ -1473,24 +1477,6 @@ class _FolderLock:
             hint = f"; if it no longer runs, remove {self.path}"
         return (f"{self.path.parent}: another rectify batch ({who}) is writing to this "
                 f"folder; wait for it to finish or choose another output folder{hint}")
-
-
-def _flock(fd: int) -> bool | None:
-    """Lock ``fd`` exclusively without waiting: True if taken, False if another process
-    holds it, None where the file system or the platform has no ``flock``."""
-    try:
-        import fcntl
-    except ImportError:
-        return None
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except BlockingIOError:
-        return False
-    except OSError as exc:
-        if exc.errno in (errno.ENOLCK, errno.EOPNOTSUPP, errno.EINVAL):
-            return None
-        raise
-    return True
 
 
 def _lock_owner(fd: int) -> dict:

@@ -183,11 +183,27 @@ def temporary_name(path: str | os.PathLike) -> Path:
     return path.with_name(f"{_TMP}{path.stem}.{middle}{path.suffix}")
 
 
+def try_lock(fd: int) -> bool | None:
+    """Take an exclusive advisory lock (``flock``) on ``fd`` without waiting: True if
+    taken, False if another process holds it, None where the platform or the file system
+    has no ``flock``. It lasts until ``fd`` is closed (or its process ends)."""
+    if fcntl is None:
+        return None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return False
+    except OSError as exc:
+        if exc.errno in (errno.ENOLCK, errno.EOPNOTSUPP, errno.EINVAL):
+            return None
+        raise
+    return True
+
+
 def _lock(fd: int) -> None:
     """Hold an exclusive advisory lock on ``fd`` (a file system without locks: none)."""
-    if fcntl is not None:
-        with contextlib.suppress(OSError):
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    with contextlib.suppress(OSError):
+        try_lock(fd)
 
 
 #: Errors of ``os.link`` where a file system has no hard links (FAT, some network shares).
@@ -369,8 +385,8 @@ def _remove_if_abandoned(leftover: Path, since: float | None) -> bool:
     except OSError:
         return False
     try:
-        if fcntl is not None:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        if try_lock(fd) is not True and fcntl is not None:
+            return False  # held by a writer, or not to be judged here: kept
         if os.fstat(fd).st_ino != st.st_ino:
             return False
         leftover.unlink()

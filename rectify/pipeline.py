@@ -49,6 +49,7 @@ __all__ = [
     "image_extent",
     "plan_grid",
     "check_output",
+    "check_background_format",
     "warp_pixels",
     "warp_file",
     "write_output",
@@ -361,8 +362,13 @@ def check_output(image_path: str | os.PathLike, out: str | os.PathLike | None,
     for path in images:
         if path is not None:
             raster.check_writable_format(path)
-    background = parse_background(options.background)
-    if (out is not None and background == "transparent"
+    if out is not None:
+        check_background_format(out, options)
+
+
+def check_background_format(out: str | os.PathLike, options: WarpOptions) -> None:
+    """Refuse ``--background transparent`` for an output format without alpha."""
+    if (parse_background(options.background) == "transparent"
             and Path(out).suffix.lower() not in _ALPHA_FORMATS):
         raise OutputError(
             f"{out}: --background transparent needs a format with alpha "
