@@ -172,7 +172,7 @@ from pathlib import Path
 from rectify import __version__, raster
 from rectify import points as points_io
 from rectify.checks import below_right_angle, number, positive
-from rectify.errors import InputError, OutputError, error_text
+from rectify.errors import InputError, OptionError, OutputError, error_text
 from rectify.files import (
     MAX_TEXT_BYTES,
     OutputSet,
@@ -241,32 +241,6 @@ _DASK_RECOUNT = 5.0  # seconds between counts of the scheduler's worker threads
 
 
 # --------------------------------------------------------------------------- the spec
-
-
-class OptionError(InputError):
-    """Options of a batch that are refused: a bad value, or options that conflict.
-
-    Parameters
-    ----------
-    names : sequence of str
-        The parameters involved: fields of :class:`BatchSpec` (``world_file`` for
-        ``options.world_file``) or the ``workers`` and ``scheduler`` of :func:`run_batch`.
-    reason : str
-        What is wrong with them, without their names.
-
-    Attributes
-    ----------
-    names : tuple of str
-    reason : str
-    """
-
-    def __init__(self, names, reason: str):
-        self.names = tuple(names)
-        self.reason = reason
-        super().__init__(f"{', '.join(self.names)}: {reason}")
-
-    def __reduce__(self):
-        return type(self), (self.names, self.reason)
 
 
 def _checked(check: Callable, value, name: str) -> float:

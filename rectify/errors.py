@@ -43,6 +43,22 @@ class OutputError(RectifyError):
     """An output cannot be written: exists without overwrite, too large, unsupported format."""
 
 
+class OptionError(InputError):
+    """Options that are refused: a bad value, or options that conflict.
+
+    ``names`` are the library's parameter names (``resolution``, ``focal_px``), which the
+    command line shows as its option flags; ``reason`` says what is wrong, without them.
+    """
+
+    def __init__(self, names, reason: str):
+        self.names = tuple(names)
+        self.reason = reason
+        super().__init__(f"{', '.join(self.names)}: {reason}")
+
+    def __reduce__(self):
+        return type(self), (self.names, self.reason)
+
+
 def _escape(char: str) -> str:
     code = ord(char)
     if 0xDC80 <= code <= 0xDCFF:  # a byte that is not UTF-8, as os.fsdecode carries it
