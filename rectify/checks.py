@@ -1,13 +1,15 @@
 """Checks of scalar arguments: each returns the value as a float or raises
-:class:`~rectify.errors.InputError` naming the argument and the value it got."""
+:class:`~rectify.errors.InputError` naming the argument and the value it got; and
+:func:`jsonable`, the one conversion of results to plain JSON data."""
 
 from __future__ import annotations
 
 import math
+import os
 
 from rectify.errors import InputError
 
-__all__ = ["number", "positive", "non_negative", "below_right_angle"]
+__all__ = ["number", "positive", "non_negative", "below_right_angle", "jsonable"]
 
 
 def number(value, name: str) -> float:
@@ -44,3 +46,24 @@ def below_right_angle(value, name: str) -> float:
         raise InputError(f"{name}: expected an angle with |{name}| < 90°, got "
                          f"{math.degrees(out):.6g}°")
     return out
+
+
+def jsonable(value):
+    """Plain JSON data: numpy scalars and arrays to Python numbers and nested lists, tuples
+    to lists, paths to strings, dict keys to strings, NaN and ±inf to None.
+
+    >>> import numpy as np
+    >>> jsonable({"rms": np.float64("nan"), 1: (np.arange(2), 0.5)})
+    {'rms': None, '1': [[0, 1], 0.5]}
+    """
+    if isinstance(value, dict):
+        return {str(k): jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [jsonable(v) for v in value]
+    if hasattr(value, "tolist"):  # numpy arrays and scalars
+        return jsonable(value.tolist())
+    if isinstance(value, os.PathLike):
+        return os.fspath(value)
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value

@@ -91,7 +91,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from rectify.checks import positive
+from rectify.checks import jsonable, positive
 from rectify.errors import DegenerateError, HorizonError, InputError, RectifyError
 
 __all__ = ["BAARDA_CRITICAL", "SNOOPING_ALPHA", "AdjustmentReport", "ProjectiveMapping"]
@@ -715,24 +715,9 @@ def _readonly(a: np.ndarray | None) -> np.ndarray | None:
     return a
 
 
-def _jsonable(value: Any) -> Any:
-    """Plain Python data for JSON: arrays to nested lists, NaN and inf to None."""
-    if isinstance(value, dict):
-        return {k: _jsonable(v) for k, v in value.items()}
-    if isinstance(value, np.ndarray):
-        return _jsonable(value.tolist())
-    if isinstance(value, list | tuple):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, np.generic):
-        value = value.item()
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    return value
-
-
 def _rows(a: np.ndarray | None, n: int = 0) -> list:
     """The rows of an array as lists of floats, NaN and inf as None (``n`` Nones for None):
-    what :func:`_jsonable` makes of them, for all rows at once."""
+    what :func:`~rectify.checks.jsonable` makes of them, for all rows at once."""
     if a is None:
         return [None] * n
     rows = a.tolist()
@@ -939,7 +924,7 @@ class AdjustmentReport:
             },
             "covariance": self.covariance,
         }
-        return {**_jsonable(data), "points": points}
+        return {**jsonable(data), "points": points}
 
 
 def _report(
