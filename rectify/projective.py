@@ -1499,7 +1499,8 @@ class ProjectiveMapping:
         return self.front_sign == other.front_sign and np.array_equal(self.matrix, other.matrix)
 
     def __hash__(self) -> int:
-        return hash((self.matrix.shape, self.matrix.tobytes(), self.front_sign))
+        # + 0.0 turns -0.0 into 0.0: the two compare equal, so they must hash alike
+        return hash((self.matrix.shape, (self.matrix + 0.0).tobytes(), self.front_sign))
 
     def __repr__(self) -> str:
         fitted = "" if self.report is None else f", rms={self.report.rms:.4g}"

@@ -672,6 +672,15 @@ def test_value_object():
         _ = bare.rms
 
 
+def test_equal_mappings_hash_equal_also_with_negative_zero():
+    plus = ProjectiveMapping(np.array([[2.0, 0.0, 5.0], [0.0, 3.0, 7.0], [0.0, 0.0, 1.0]]))
+    minus = ProjectiveMapping(np.array([[2.0, -0.0, 5.0], [-0.0, 3.0, 7.0], [-0.0, 0.0, 1.0]]))
+    assert plus == minus
+    assert hash(plus) == hash(minus)
+    assert len({plus, minus}) == 1
+    assert {plus: "a", minus: "b"} == {plus: "b"}
+
+
 # --------------------------------------------------------------------------------------
 # The normal equations' Cholesky solve
 # --------------------------------------------------------------------------------------
