@@ -76,27 +76,16 @@ from typing import Any
 import cv2
 import numpy as np
 
-from rectify import points as points_io
 from rectify import raster, rotation
 from rectify.camera import Camera, PixelFrame
 from rectify.errors import DegenerateError, FileFormatError, InputError
-from rectify.pipeline import (
-    WarpOptions,
-    WarpResult,
-    check_output,
-    fit_points,
-    georeference_files,
-    image_extent,
-    report_text,
-    warp_pixels,
-    write_output,
-)
 from rectify.projective import ProjectiveMapping
 from rectify.raster import unpremultiply
 from rectify.warp import (
     INTERPOLATIONS,
     OutputGrid,
     image_border,
+    image_extent,
     local_scale,
     parse_background,
     prepare_source,
@@ -117,12 +106,10 @@ __all__ = [
     "plane_homography",
     "check_plane_view",
     "plan_plane_grid",
-    "rectify_plane",
     "Dem",
     "OrthoStats",
     "orthorectify_array",
     "plan_dem_grid",
-    "orthorectify",
     "EDGE_ON_SINE",
     "NEAR_PLANE",
     "DEFAULT_ORTHO_TILE",
@@ -845,7 +832,7 @@ def check_plane_view(mapping: ProjectiveMapping, plane: Plane, at: Sequence[floa
     return math.asin(min(1.0, sine))
 
 
-def _near_plane(plane: Plane, obj: np.ndarray) -> np.ndarray:
+def near_plane(plane: Plane, obj: np.ndarray) -> np.ndarray:
     """Which points lie on the plane, within :data:`NEAR_PLANE` of the points' extent."""
     span = float(np.linalg.norm(obj.max(axis=0) - obj.min(axis=0)))
     return np.abs(plane.distance(obj)) <= NEAR_PLANE * span
@@ -897,7 +884,7 @@ def plan_plane_grid(
     obj = _points3(object_points, "object points")
     H = plane_homography(mapping, plane)
     uv = plane.to_plane(obj)
-    near = _near_plane(plane, obj)
+    near = near_plane(plane, obj)
     box_uv, source = uv, "all points"
     if near.sum() >= 3:
         b = _box(uv[near])
@@ -954,7 +941,7 @@ def _plane_footprint(H: np.ndarray, sign: int, box_uv: np.ndarray, box, image_si
     return (e[0] + m[0], e[1] + m[1], e[2] + m[0], e[3] + m[1])
 
 
-def _check_plane_seen(H: np.ndarray, sign: int, grid: OutputGrid, image_size, name: str):
+def check_plane_seen(H: np.ndarray, sign: int, grid: OutputGrid, image_size, name: str):
     """Raise unless some of ``grid`` is in the image.
 
     Two samples, so that neither a small image footprint inside a large grid nor a small
@@ -986,104 +973,6 @@ def _check_plane_seen(H: np.ndarray, sign: int, grid: OutputGrid, image_size, na
             "lies outside what the camera saw: no part of it is in the image, the output "
             "would be background only"
         )
-
-
-def _read_3d_points(points_path: str | os.PathLike, refine: bool, robust: str | None):
-    pts = points_io.read(points_path)
-    if pts.dim != 3:
-        raise InputError(
-            f"{points_path}: the control points have 2D object coordinates; `rectify ortho` "
-            "needs 3D points (x, y, z columns); for one plane with 2D points use `rectify warp`"
-        )
-    return pts, fit_points(pts, refine=refine, robust=robust)
-
-
-def rectify_plane(
-    image_path: str | os.PathLike,
-    points_path: str | os.PathLike,
-    out: str | os.PathLike,
-    *,
-    plane: Plane | str,
-    extent: Any = "points",
-    resolution: float | None = None,
-    size: tuple[int, int | None] | None = None,
-    options: WarpOptions = WarpOptions(),
-    refine: bool = False,
-    robust: str | None = None,
-    report: str | os.PathLike | None = None,
-) -> WarpResult:
-    """Rectify a photograph onto one plane of a 3D scene (``rectify ortho --plane``).
-
-    The 11-parameter mapping is fitted to the 3D control points, restricted to the plane
-    (:func:`plane_homography`) and warped by :func:`rectify.pipeline.warp_file`, the same
-    tiled warp as ``rectify warp``. The output is in plane coordinates (x = u, y = v); a
-    world file refers to them, and a ``.prj`` is written only for planes ``z = C``, whose
-    (u, v) are the object's map coordinates.
-
-    Parameters
-    ----------
-    image_path, points_path, out : paths
-        The photograph, the 3D control points (.csv with a z column, or .json), the output.
-    plane : Plane or str
-        A :class:`Plane` or its text (:meth:`Plane.parse`, ``mean`` over the used points).
-    extent, resolution, size
-        As in :func:`plan_plane_grid`.
-    options : WarpOptions
-    refine, robust
-        As in :meth:`rectify.projective.ProjectiveMapping.fit`.
-    report : path, optional
-        Write the adjustment, the camera, the plane and the grid as JSON.
-
-    Raises
-    ------
-    InputError
-        2D control points, too few points, a malformed plane, bad options.
-    DegenerateError
-        Coplanar 3D points, a plane seen edge-on or from behind, an extent outside what the
-        camera saw.
-    OutputError
-        The output (or report, world file) exists without ``overwrite``.
-    """
-    image_path = Path(image_path)
-    check_output(image_path, out, options, inputs=(points_path,), extras=(report,))
-    pts, mapping = _read_3d_points(points_path, refine, robust)
-    used = pts.used().object
-    if isinstance(plane, str):
-        plane = Plane.parse(plane, used)
-    image_size = raster.image_size(image_path, ignore_exif=options.ignore_exif)
-    # the plane is looked at where the control points show it: on it, or projected onto it
-    near = _near_plane(plane, used)
-    ref = plane.to_plane(used[near] if near.sum() >= 3 else used).mean(axis=0)
-    angle = check_plane_view(mapping, plane, ref)
-    grid, info = plan_plane_grid(mapping, plane, used, extent=extent, resolution=resolution,
-                                 size=size, image_size=image_size)
-    H = plane_homography(mapping, plane)
-    _check_plane_seen(H, mapping.front_sign, grid, image_size, plane.name)
-    crs = pts.crs if plane.is_map else None
-    pixels, result = warp_pixels(image_path, H, grid, out, options,
-                                 valid_sign=float(mapping.front_sign), crs=crs)
-    result.extra.update({"points": str(points_path), "plane": plane.to_dict(),
-                         "view_angle_deg": math.degrees(angle), **info})
-    return _finish(result, pixels, pts, mapping, report, options, crs)
-
-
-def _finish(result: WarpResult, pixels: np.ndarray, pts, mapping: ProjectiveMapping, report,
-            options: WarpOptions, crs: str | None) -> WarpResult:
-    """Add the recovered camera to the result, and write the image, its world file and
-    ``.prj`` and the report together (:func:`rectify.pipeline.write_output`)."""
-    camera = _camera_or_none(mapping)
-    if camera is not None:
-        result.extra["camera"] = camera.to_dict()
-    extras = [] if report is None else [(report, report_text(pts, mapping, result))]
-    write_output(result.output, pixels, result.grid, options, crs=crs, extras=extras)
-    return result
-
-
-def _camera_or_none(mapping: ProjectiveMapping) -> CameraEstimate | None:
-    try:
-        return recover_camera(mapping)
-    except DegenerateError:
-        return None
 
 
 # --------------------------------------------------------------------------- DEM
@@ -1617,7 +1506,7 @@ def _dem_footprint(dem: Dem, mapping: ProjectiveMapping, image_size) -> tuple:
     return (max(lo[0], e[0]), max(lo[1], e[1]), min(hi[0], e[2]), min(hi[1], e[3]))
 
 
-def _dem_reduction(mapping: ProjectiveMapping, dem: Dem, grid: OutputGrid) -> int:
+def dem_reduction(mapping: ProjectiveMapping, dem: Dem, grid: OutputGrid) -> int:
     """Power-of-two source reduction for an orthophoto much coarser than the image.
 
     The rule of :func:`rectify.warp.reduction_factor`: the smallest local scale ``√|det J|``
@@ -1647,95 +1536,7 @@ def _dem_reduction(mapping: ProjectiveMapping, dem: Dem, grid: OutputGrid) -> in
     return factor
 
 
-def orthorectify(
-    image_path: str | os.PathLike,
-    points_path: str | os.PathLike,
-    dem_path: str | os.PathLike,
-    out: str | os.PathLike,
-    *,
-    extent: Any = None,
-    resolution: float | None = None,
-    size: tuple[int, int | None] | None = None,
-    options: WarpOptions = WarpOptions(),
-    nodata: float | None = None,
-    visibility: bool = True,
-    refine: bool = False,
-    robust: str | None = None,
-    report: str | os.PathLike | None = None,
-    tile: int = DEFAULT_ORTHO_TILE,
-) -> WarpResult:
-    """Orthorectify a photograph over a DEM (``rectify ortho --dem``).
-
-    The 11-parameter mapping is fitted to the 3D control points; the DEM (a single-band
-    raster with a world file, :meth:`Dem.read`) lifts every output pixel onto the terrain,
-    :func:`orthorectify_array` samples the image there, and the result is written
-    atomically by :func:`rectify.pipeline.write_output` (world file and ``.prj`` with
-    ``options.world_file``).
-
-    Parameters
-    ----------
-    extent, resolution, size
-        As in :func:`plan_dem_grid` (default: the DEM's own grid).
-    options : WarpOptions
-        Interpolation, background, size limit, EXIF, quality, overwrite, world file,
-        antialiasing (the source is decoded reduced when the orthophoto is more than about
-        2x coarser than it everywhere).
-    nodata : float, optional
-        DEM value meaning "no data".
-    visibility : bool
-        Turn output pixels the terrain hides from the camera into background.
-    refine, robust, report
-        As in :func:`rectify_plane`.
-    tile : int
-        Output tile edge of the remap.
-
-    Raises
-    ------
-    InputError
-        2D or too few control points, a DEM that is not single-band or has no world file.
-    DegenerateError
-        Coplanar points; no output pixel seen by the camera.
-    OutputError
-        Existing output without ``overwrite``; an output larger than the limit.
-    """
-    image_path = Path(image_path)
-    check_output(image_path, out, options, inputs=(points_path, dem_path,
-                                                   raster.world_file_path(dem_path)),
-                 extras=(report,))
-    dem = Dem.read(dem_path, nodata=nodata, max_pixels=options.max_pixels)
-    pts, mapping = _read_3d_points(points_path, refine, robust)
-    image_size = raster.image_size(image_path, ignore_exif=options.ignore_exif)
-    grid = plan_dem_grid(dem, mapping, pts.used().object, extent=extent,
-                         resolution=resolution, size=size, image_size=image_size)
-    grid.check_size(options.max_pixels)
-    _check_dem_seen(dem, mapping, grid, image_size)
-    factor = 1
-    if options.antialias and options.interp != "nearest":
-        factor = _dem_reduction(mapping, dem, grid)
-    img = raster.read_image(image_path, ignore_exif=options.ignore_exif, reduce=factor,
-                            max_pixels=options.max_pixels)
-    pixels, stats = orthorectify_array(
-        img.pixels, mapping, dem, grid, source_from_image=img.reduced_from_full,
-        image_size=image_size, interp=options.interp,
-        background=parse_background(options.background), visibility=visibility, tile=tile,
-    )
-    if stats.seen == 0:
-        raise DegenerateError(
-            f"the orthophoto lies outside what the camera saw: of {stats.pixels} pixels, "
-            f"{stats.no_terrain} have no terrain, {stats.outside} are outside the image or "
-            f"behind the camera, {stats.hidden} are hidden by the terrain; the output would "
-            "be background only"
-        )
-    result = WarpResult(Path(out), grid, img.scale, tuple(img.pixels.shape), img.orientation)
-    written, _ = georeference_files(out, options, pts.crs)
-    result.world_file = written[0] if written else None
-    result.prj = written[1] if len(written) > 1 else None
-    result.extra.update({"points": str(points_path), "dem": dem.to_dict(),
-                         "pixels": stats.to_dict(), "visibility": visibility})
-    return _finish(result, pixels, pts, mapping, report, options, pts.crs)
-
-
-def _check_dem_seen(dem: Dem, mapping: ProjectiveMapping, grid: OutputGrid, image_size):
+def check_dem_seen(dem: Dem, mapping: ProjectiveMapping, grid: OutputGrid, image_size):
     """Refuse, before allocating, an orthophoto grid that surely sees nothing of the image.
 
     Neither a 65 x 65 lattice of the grid's pixel centres, lifted onto the terrain, maps
@@ -1768,3 +1569,10 @@ def _check_dem_seen(dem: Dem, mapping: ProjectiveMapping, grid: OutputGrid, imag
     raise DegenerateError(
         f"the orthophoto (x {x0:.6g} to {x1:.6g}, y {y0:.6g} to {y1:.6g}) lies outside what "
         "the camera saw: no part of it is in the image, the output would be background only")
+
+
+def __getattr__(name):  # temporary, while callers move to rectify.jobs
+    if name in ('rectify_plane', 'orthorectify'):
+        from rectify import jobs
+        return getattr(jobs, name)
+    raise AttributeError("module {__name__!r} has no attribute {name!r}")

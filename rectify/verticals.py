@@ -106,11 +106,9 @@ the façade's horizontals: ``X(α)ᵀ Y(β)ᵀ C41 x1 = Z(γ) x1 = (cos γ, -sin
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import os
 from dataclasses import dataclass
-from pathlib import Path
 
 import cv2
 import numpy as np
@@ -119,14 +117,11 @@ from rectify import raster, rotation
 from rectify.camera import PixelFrame, TiltedViewplane, unroll_matrix
 from rectify.checks import below_right_angle, number, positive
 from rectify.errors import DegenerateError, HorizonError, InputError, OutputError
-from rectify.files import write_text
-from rectify.pipeline import WarpOptions, WarpResult, check_output, warp_pixels, write_output
 from rectify.warp import DEFAULT_MAX_PIXELS, OutputGrid, apply_homography, megapixels
 
 __all__ = [
     "VanishingPoint",
     "Estimate",
-    "VerticalsResult",
     "correction_homography",
     "corrected_grid",
     "largest_rectangle",
@@ -138,7 +133,6 @@ __all__ = [
     "pan_from_vanishing_point",
     "estimate_angles",
     "focal_length",
-    "correct_file",
     "DETECT_SIZE",
     "MIN_SUPPORT",
     "MAX_SPREAD",
@@ -1174,228 +1168,8 @@ def focal_length(image_path: str | os.PathLike, width: int, height: int, *,
     return float(found), source
 
 
-@dataclass
-class VerticalsResult:
-    """What :func:`correct_file` did. Angles in radians; ``*_deg`` properties in degrees.
-
-    Attributes
-    ----------
-    image : Path
-    image_size : (width, height) of the source as shown (EXIF orientation applied unless
-        ignored).
-    tilt, roll, pan : float
-        The camera angles used (α, β and ε; pan 0 when not corrected).
-    estimated : tuple of str
-        Which of ``"tilt"``, ``"roll"``, ``"pan"`` were estimated from the image.
-    focal_px : float
-    focal_source : str
-        See :func:`focal_length`.
-    strength, aspect : float
-    crop : bool
-    homography : (3, 3) ndarray
-        ``image_from_corrected`` (:func:`correction_homography`).
-    grid : OutputGrid
-    detected : int or None
-        Segments detected (auto only).
-    vertical, horizontal : VanishingPoint or None
-        The vanishing points behind the estimate.
-    horizontal_elevation : float or None
-        See :func:`pan_from_vanishing_point`.
-    warp : WarpResult or None
-        None for a dry run.
-    """
-
-    image: Path
-    image_size: tuple[int, int]
-    tilt: float
-    roll: float
-    pan: float
-    estimated: tuple[str, ...]
-    focal_px: float
-    focal_source: str
-    strength: float
-    aspect: float
-    crop: bool
-    homography: np.ndarray
-    grid: OutputGrid
-    detected: int | None = None
-    vertical: VanishingPoint | None = None
-    horizontal: VanishingPoint | None = None
-    horizontal_elevation: float | None = None
-    warp: WarpResult | None = None
-
-    @property
-    def tilt_deg(self) -> float:
-        return math.degrees(self.tilt)
-
-    @property
-    def roll_deg(self) -> float:
-        return math.degrees(self.roll)
-
-    @property
-    def pan_deg(self) -> float:
-        return math.degrees(self.pan)
-
-    @property
-    def segments(self) -> int | None:
-        """Segments supporting the vertical vanishing point (auto only)."""
-        return None if self.vertical is None else self.vertical.n_inliers
-
-    @property
-    def spread_deg(self) -> float | None:
-        """Residual spread of the supporting segments, degrees (auto only)."""
-        return None if self.vertical is None else math.degrees(self.vertical.spread)
-
-    def to_dict(self) -> dict:
-        angles = {}
-        for name in ("tilt", "roll", "pan"):
-            value = getattr(self, name)
-            angles[name] = {"rad": value, "deg": math.degrees(value),
-                            "estimated": name in self.estimated}
-        return {
-            "image": str(self.image),
-            "image_size": list(self.image_size),
-            "mode": "auto" if self.estimated else "manual",
-            **angles,
-            "delta_deg": -math.degrees(self.strength * self.tilt),
-            "epsilon_deg": math.degrees(self.strength * self.pan),
-            "focal_px": self.focal_px,
-            "focal_source": self.focal_source,
-            "strength": self.strength,
-            "aspect": self.aspect,
-            "crop": self.crop,
-            "segments_detected": self.detected,
-            "vertical_vanishing_point": (None if self.vertical is None
-                                         else self.vertical.to_dict()),
-            "horizontal_vanishing_point": (None if self.horizontal is None
-                                           else self.horizontal.to_dict()),
-            "horizontal_elevation_deg": (None if self.horizontal_elevation is None
-                                         else math.degrees(self.horizontal_elevation)),
-            "image_from_corrected": self.homography.tolist(),
-            "grid": self.grid.to_dict(),
-            "dry_run": self.warp is None,
-            "output": None if self.warp is None else self.warp.to_dict(),
-        }
-
-
-def correct_file(image_path, out, *, tilt=None, roll=0.0, pan=None, auto=False,
-                 focal_px=None, focal_mm=None, sensor_width_mm=None, strength=1.0,
-                 aspect=1.0, crop=False, options=WarpOptions(), report=None,
-                 dry_run=False) -> VerticalsResult:
-    """Correct the converging verticals of an image file (``rectify verticals``).
-
-    Manual: the camera's ``tilt`` α and ``roll`` β (and ``pan`` ε) are given. Automatic
-    (``auto=True``): tilt and roll are estimated with :func:`estimate_angles`. The pan is
-    ``None`` (not corrected, ε = 0), a number, or ``"auto"``: estimated from the
-    horizontal vanishing point, with the given or the estimated tilt and roll. Then one
-    warp through :func:`rectify.pipeline.warp_pixels` with :func:`correction_homography`
-    onto :func:`corrected_grid`, written with its report, both or neither
-    (:func:`rectify.pipeline.write_output`).
-
-    Parameters
-    ----------
-    image_path : path
-        The source image.
-    out : path or None
-        The output image (None only for a dry run). Never overwritten without
-        ``options.overwrite``; written atomically.
-    tilt : float or None
-        α, radians, positive looking up; |α| < π/2. Required unless ``auto``.
-    roll : float
-        β, radians; must stay 0 with ``auto``.
-    pan : float, "auto" or None
-        ε, radians, |ε| < π/2 (see :func:`correction_homography`).
-    auto : bool
-        Estimate tilt and roll from the image.
-    focal_px, focal_mm, sensor_width_mm : float or None
-        The focal length (see :func:`focal_length`); with none, the EXIF.
-    strength : float
-        0..1, the fraction of the tilted-viewplane angles applied (module notes).
-    aspect : float
-        Scale of the output's vertical axis, > 0.
-    crop : bool
-        Keep the largest axis-aligned rectangle of valid pixels.
-    options : WarpOptions
-        Interpolation, background, quality, size limit, EXIF orientation, overwriting,
-        antialiasing, as for ``rectify warp``.
-    report : path or None
-        Write :meth:`VerticalsResult.to_dict` as JSON (also on a dry run).
-    dry_run : bool
-        Estimate and plan the output, write no image.
-
-    Returns
-    -------
-    VerticalsResult
-
-    Raises
-    ------
-    InputError
-        Conflicting or missing angles, no focal length, bad values.
-    DegenerateError
-        Too few supporting lines for an estimate.
-    HorizonError
-        The correction would fold the image.
-    OutputError
-        The output exists, cannot be written or would be too large.
-    """
-    image_path = Path(image_path)
-    if auto and tilt is not None:
-        raise InputError("give the tilt or ask for its estimate (auto), not both")
-    if auto and number(roll, "roll") != 0.0:
-        raise InputError("the roll is estimated with the tilt (auto); give no roll")
-    if not auto and tilt is None:
-        raise InputError("expected the camera's tilt (--tilt DEG) or its estimate (--auto)")
-    auto_pan = isinstance(pan, str)
-    if auto_pan and pan != "auto":
-        raise InputError(f"pan: expected an angle or 'auto', got {pan!r}")
-    pan_value = 0.0 if pan is None or auto_pan else below_right_angle(pan, "pan")
-    tilt_value = None if tilt is None else below_right_angle(tilt, "tilt")
-    roll_value = number(roll, "roll")
-    strength = _check_strength(strength)
-    aspect = _check_aspect(aspect)
-    if not dry_run and out is None:
-        raise InputError("expected an output image (or a dry run)")
-    check_output(image_path, None if dry_run else out, options, extras=(report,))
-
-    width, height = raster.image_size(image_path, ignore_exif=options.ignore_exif)
-    f_px, f_source = focal_length(image_path, width, height, focal_px=focal_px,
-                                  focal_mm=focal_mm, sensor_width_mm=sensor_width_mm)
-    frame = PixelFrame(width, height, f_px)
-
-    estimated: list[str] = []
-    found = None
-    if auto or auto_pan:
-        pixels = raster.read_image(image_path, ignore_exif=options.ignore_exif,
-                                   max_pixels=options.max_pixels).pixels
-        if auto:
-            found = estimate_angles(pixels, frame, pan=auto_pan)
-            tilt_value, roll_value = found.tilt, found.roll
-            estimated += ["tilt", "roll"]
-        else:
-            found = estimate_angles(pixels, frame, pan=True, tilt=tilt_value, roll=roll_value)
-        del pixels
-        if auto_pan:
-            pan_value = found.pan
-            estimated.append("pan")
-
-    H = correction_homography(frame, tilt_value, roll_value, pan_value, strength, aspect)
-    grid = corrected_grid(H, frame, crop=crop, interp=options.interp,
-                          max_pixels=options.max_pixels)
-    result = VerticalsResult(
-        image=image_path, image_size=(width, height), tilt=tilt_value, roll=roll_value,
-        pan=pan_value, estimated=tuple(estimated), focal_px=f_px, focal_source=f_source,
-        strength=strength, aspect=aspect, crop=bool(crop), homography=H, grid=grid,
-        detected=None if found is None else found.detected,
-        vertical=None if found is None else found.vertical,
-        horizontal=None if found is None else found.horizontal,
-        horizontal_elevation=None if found is None else found.horizontal_elevation,
-    )
-    if dry_run:
-        if report is not None:
-            write_text(report, json.dumps(result.to_dict(), indent=2) + "\n",
-                       overwrite=options.overwrite)
-        return result
-    pixels, result.warp = warp_pixels(image_path, H, grid, out, options, valid_sign=1.0)
-    extras = [] if report is None else [(report, json.dumps(result.to_dict(), indent=2) + "\n")]
-    write_output(out, pixels, grid, options, extras=extras)  # image and report together
-    return result
+def __getattr__(name):  # temporary, while callers move to rectify.jobs
+    if name in ('correct_file', 'VerticalsResult'):
+        from rectify import jobs
+        return getattr(jobs, name)
+    raise AttributeError("module {__name__!r} has no attribute {name!r}")

@@ -56,6 +56,7 @@ import cv2
 import numpy as np
 
 from rectify.errors import DegenerateError, InputError, OutputError
+from rectify.projective import ProjectiveMapping
 from rectify.raster import (  # noqa: F401 - the pixel limit is the raster module's too
     DEFAULT_MAX_PIXELS,
     full_scale,
@@ -65,6 +66,9 @@ from rectify.raster import (  # noqa: F401 - the pixel limit is the raster modul
 )
 
 __all__ = [
+    "image_extent",
+    "footprint_meets",
+    "footprint_text",
     "OutputGrid",
     "INTERPOLATIONS",
     "DEFAULT_MAX_PIXELS",
@@ -621,6 +625,75 @@ def _sample_edge_tile(block: np.ndarray, sample: np.ndarray, M: np.ndarray, span
 
 #: Output rows whose spans :func:`sees_source` computes at a time.
 _SPAN_ROWS = 65536
+
+
+def image_extent(mapping: ProjectiveMapping, image_size: tuple[int, int], valid_sign: float,
+                 limit: tuple[float, float, float, float]) -> tuple[float, float, float, float]:
+    """Object extent of the whole source footprint, clipped where it nears the horizon.
+
+    The image border (pixel edges, 64 points a side) is mapped to the object plane; only
+    points on the control points' side of the horizon count, and the result is clipped
+    to ``limit`` (the control points' box grown 4 times its size each way), because
+    towards the horizon the footprint grows without bound.
+    """
+    obj, _ = _border_on_object(mapping.matrix, image_size, valid_sign)
+    if not len(obj):
+        raise DegenerateError("the whole image lies beyond the mapping's horizon")
+    lo, hi = obj.min(axis=0), obj.max(axis=0)
+    xmin, ymin = max(lo[0], limit[0]), max(lo[1], limit[1])
+    xmax, ymax = min(hi[0], limit[2]), min(hi[1], limit[3])
+    if not (xmax > xmin and ymax > ymin):
+        raise DegenerateError("the image footprint does not overlap the control points")
+    return (xmin, ymin, xmax, ymax)
+
+
+def footprint_meets(mapping: ProjectiveMapping, image_size: tuple[int, int],
+                    extent: tuple[float, float, float, float], samples: int = 65) -> bool:
+    """Whether the image's footprint reaches the object ``extent``: a point of the
+    extent's border or interior (a ``samples`` x ``samples`` lattice) maps into the image
+    in front of the camera, or a point of the image border maps into the extent."""
+    xmin, ymin, xmax, ymax = extent
+    gx, gy = np.meshgrid(np.linspace(xmin, xmax, samples), np.linspace(ymin, ymax, samples))
+    im = mapping(np.column_stack([gx.ravel(), gy.ravel()]))  # NaN beyond the horizon
+    w, h = image_size
+    inside = ((im[:, 0] >= -0.5) & (im[:, 0] <= w - 0.5)
+              & (im[:, 1] >= -0.5) & (im[:, 1] <= h - 0.5))
+    if inside.any():
+        return True
+    obj, _ = _border_on_object(mapping.matrix, image_size, mapping.front_sign)
+    return bool(np.any((obj[:, 0] >= xmin) & (obj[:, 0] <= xmax)
+                       & (obj[:, 1] >= ymin) & (obj[:, 1] <= ymax)))
+
+
+def _border_on_object(H: np.ndarray, image_size: tuple[int, int],
+                      valid_sign: float) -> tuple[np.ndarray, bool]:
+    """The image border (pixel edges, 64 points a side) on the object plane of the
+    object-to-image homography ``H``: the points on the valid side of the horizon
+    (``valid_sign``), and whether that is all of them."""
+    H = np.asarray(H, dtype=np.float64)
+    border = image_border(*image_size, 65)
+    try:
+        Hinv = np.linalg.inv(H)
+    except np.linalg.LinAlgError:
+        return np.empty((0, 2)), False
+    h = border @ Hinv[:, :2].T + Hinv[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        obj = h[:, :2] / h[:, 2:3]
+    w = obj @ H[2, :2] + H[2, 2]
+    ok = (w * valid_sign > 0) & np.all(np.isfinite(obj), axis=1)
+    return obj[ok], bool(ok.all())
+
+
+def footprint_text(H: np.ndarray, image_size: tuple[int, int], valid_sign: float) -> str:
+    obj, whole = _border_on_object(H, image_size, valid_sign)
+    if not len(obj):
+        return " (the whole image lies beyond the horizon)"
+    lo, hi = obj.min(axis=0), obj.max(axis=0)
+    span = float(np.max(hi - lo))
+    digits = max(0, 3 - math.floor(math.log10(span))) if span > 0 else 3
+    bounds = (f"x {lo[0]:.{digits}f} to {hi[0]:.{digits}f}, "
+              f"y {lo[1]:.{digits}f} to {hi[1]:.{digits}f}")
+    return f" ({bounds})" if whole else f" ({bounds}, and beyond towards the horizon)"
 
 
 def sees_source(image_from_grid: np.ndarray, shape: tuple[int, int], *, bounds,

@@ -387,7 +387,7 @@ def test_a_dem_or_image_over_the_pixel_limit_is_refused(tmp_path, runner, hill):
 
 
 def test_report_and_image_appear_together(tmp_path, runner, building, monkeypatch):
-    import rectify.ortho
+    import rectify.jobs
 
     _, img, pts = building
     out, report = tmp_path / "o.png", tmp_path / "r.json"
@@ -395,7 +395,7 @@ def test_report_and_image_appear_together(tmp_path, runner, building, monkeypatc
     def interrupt(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(rectify.ortho, "report_text", interrupt)
+    monkeypatch.setattr(rectify.jobs, "report_text", interrupt)
     r = ortho(runner, img, pts, "-o", out, "--plane", "y=0", "--report", report)
     assert r.exit_code == 130 and list(tmp_path.iterdir()) == []
     monkeypatch.undo()

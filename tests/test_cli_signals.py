@@ -109,14 +109,14 @@ def test_out_of_memory_names_only_the_commands_own_options(tmp_path, runner, mon
     memory); what is tested is the line the command prints for it."""
     from conftest import invoke
 
-    import rectify.pipeline
+    import rectify.jobs
     import rectify.points
 
     def exhausted(*args, **kwargs):
         raise MemoryError
 
     monkeypatch.setattr(rectify.points, "read", exhausted)
-    monkeypatch.setattr(rectify.pipeline, "rectify_file", exhausted)
+    monkeypatch.setattr(rectify.jobs, "rectify_file", exhausted)
     args = {"solve": ["solve", SAMPLES / "facade.csv"],
             "warp": ["warp", SAMPLES / "facade.jpg", SAMPLES / "facade.csv", "-o",
                      tmp_path / "x.png"]}[command]

@@ -30,7 +30,7 @@ import rectify.cli.verticals  # noqa: F401  (registers the command on the app)
 from rectify import camera, raster
 from rectify import verticals as vt
 from rectify.camera import PixelFrame
-from rectify.pipeline import WarpOptions
+from rectify.jobs import WarpOptions
 
 
 def plain(text: str) -> str:

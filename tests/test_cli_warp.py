@@ -22,7 +22,7 @@ from typer.testing import CliRunner
 from rectify import points as points_io
 from rectify.errors import DegenerateError, InputError, OutputError
 from rectify.files import temporary_name
-from rectify.pipeline import WarpOptions, rectify_file
+from rectify.jobs import WarpOptions, rectify_file
 
 
 @pytest.fixture
@@ -620,7 +620,7 @@ def test_an_extent_the_image_does_not_reach_is_refused(tmp_path, runner):
 
 
 def test_footprint_meets_finds_a_corner_overlap_either_way():
-    from rectify.pipeline import footprint_meets
+    from rectify.jobs import footprint_meets
     from rectify.projective import ProjectiveMapping
 
     # col = 2x, row = 100 − 2y: a 200 x 100 px image covers x −0.25..99.75, y 0.25..50.25
@@ -635,13 +635,13 @@ def test_footprint_meets_finds_a_corner_overlap_either_way():
 
 def test_unexpected_exception_is_one_line(tmp_path, runner, good, monkeypatch):
     """A defect inside the library still gives one line (and the traceback with --debug)."""
-    import rectify.pipeline
+    import rectify.jobs
 
     def broken(*args, **kwargs):
         raise ZeroDivisionError("division by zero")
 
     img, pts, _, _ = good
-    monkeypatch.setattr(rectify.pipeline, "rectify_file", broken)
+    monkeypatch.setattr(rectify.jobs, "rectify_file", broken)
     _bad(runner, tmp_path, ["warp", img, pts, "-o", tmp_path / "o.png"],
          "internal error: ZeroDivisionError: division by zero (run with --debug")
 
@@ -685,7 +685,7 @@ def test_float_image_to_png_is_refused_before_the_warp(tmp_path, runner, facade_
 def test_reduced_decode_ends_at_the_full_image_edge(tmp_path):
     """A 101 px wide image decoded reduced by 4 is 26 px wide; its last reduced pixel
     reaches 3 full pixels beyond the image. Output pixels centred there are background."""
-    from rectify.pipeline import warp_file
+    from rectify.jobs import warp_file
     from rectify.warp import OutputGrid
 
     src = tmp_path / "w.png"
@@ -784,7 +784,7 @@ def test_a_grid_the_image_does_not_reach_is_refused(tmp_path, runner, good, extr
 
 def test_a_thin_footprint_between_pixel_centres_is_refused(tmp_path, runner, good):
     """The footprint reaches the grid, but no pixel centre: still background only."""
-    from rectify.pipeline import warp_file
+    from rectify.jobs import warp_file
     from rectify.warp import OutputGrid
 
     img = good[0]
@@ -916,8 +916,8 @@ def test_an_interrupted_write_leaves_no_output_of_the_set(tmp_path, runner, good
     renamed into place: neither the image nor anything else of the set is left, so the
     rerun is not refused as "exists already"."""
     import rectify.files
+    import rectify.jobs
     import rectify.overlay
-    import rectify.pipeline
 
     img, pts, _, _ = good
     args = ["warp", img, pts, "-o", tmp_path / "o.png", "--report", tmp_path / "r.json",
@@ -927,7 +927,7 @@ def test_an_interrupted_write_leaves_no_output_of_the_set(tmp_path, runner, good
         raise KeyboardInterrupt
 
     if where == "report":
-        monkeypatch.setattr(rectify.pipeline, "report_text", interrupt)
+        monkeypatch.setattr(rectify.jobs, "report_text", interrupt)
     elif where == "overlay":
         monkeypatch.setattr(rectify.overlay, "overlay_pixels", interrupt)
     else:  # the image is renamed last: the report, overlay and world file are undone

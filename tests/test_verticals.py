@@ -23,7 +23,7 @@ from rectify import rotation
 from rectify import verticals as vt
 from rectify.camera import Camera, PixelFrame, TiltedViewplane, unroll_matrix
 from rectify.errors import DegenerateError, HorizonError, InputError, OutputError
-from rectify.pipeline import WarpOptions
+from rectify.jobs import WarpOptions
 
 # --------------------------------------------------------------------------- the scene
 

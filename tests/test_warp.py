@@ -221,7 +221,7 @@ def test_local_scale_and_reduction_factor():
 def test_antialiasing_on_a_coarse_output(tmp_path):
     """White noise rectified 4x coarser: the pre-reduction averages 4 x 4 source pixels
     (standard deviation / 4); without it bilinear sampling averages at most 2 x 2 (/ 2)."""
-    from rectify.pipeline import WarpOptions, warp_file
+    from rectify.jobs import WarpOptions, warp_file
     from rectify.warp import OutputGrid
 
     img = np.random.default_rng(7).integers(0, 256, (1000, 2000), dtype=np.uint8)

@@ -197,7 +197,7 @@ def warp_options(*, interp: str, background: str | None, max_pixels: float,
                  world_file: bool = False):
     """The library's WarpOptions from the shared options (``--max-pixels`` in megapixels);
     a bad ``--interp``, ``--background`` or ``--max-pixels`` is a usage error."""
-    from rectify.pipeline import WarpOptions
+    from rectify.jobs import WarpOptions
 
     interp = check_interp(interp)
     background = check_background(background)

@@ -78,7 +78,8 @@ def ortho_cli(
     output extent bounds pixel edges; world files carry the centre of the upper-left pixel.
     """
     from rectify.errors import InputError
-    from rectify.ortho import orthorectify, parse_plane_spec, rectify_plane
+    from rectify.jobs import orthorectify, rectify_plane
+    from rectify.ortho import parse_plane_spec
 
     if (plane is None) == (dem is None):
         raise typer.BadParameter("give exactly one of --plane and --dem", param_hint="--plane")

@@ -34,7 +34,7 @@ def solve_cli(
     Disabled points are shown as independent check points.
     """
     from rectify import points as points_io
-    from rectify.pipeline import fit_points, solve_report
+    from rectify.jobs import fit_points, solve_report
 
     pts = points_io.read(points)
     mapping = fit_points(pts, refine=refine, robust=opt.check_robust(robust))

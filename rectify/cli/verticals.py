@@ -124,7 +124,7 @@ def verticals_cli(
     grows by 1/cos(tilt) at full --strength (6.4 % at 20°); --aspect cos(tilt)
     restores it. The angles found are printed on stderr.
     """
-    from rectify.verticals import correct_file
+    from rectify.jobs import correct_file
 
     _check_usage(output, tilt, roll, auto, focal_px, focal_mm, sensor_width_mm, dry_run)
     _check_values(tilt, roll, focal_px, focal_mm, sensor_width_mm, strength, aspect)

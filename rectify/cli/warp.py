@@ -50,7 +50,7 @@ def warp_cli(
     reads them. Pixel centres are at integer (col, row); the output extent
     bounds pixel edges; world files carry the centre of the upper-left pixel.
     """
-    from rectify.pipeline import rectify_file
+    from rectify.jobs import rectify_file
 
     if resolution is not None and size is not None:
         raise typer.BadParameter("give --resolution or --size, not both", param_hint="--size")
