@@ -1,26 +1,18 @@
-"""Safe output files: written to temporary files in the target folder, then renamed.
+"""Files: bounded text input, and output written to a temporary file, then renamed.
 
-A failure or Ctrl-C while writing never leaves a partial file at a target path, and an
-existing file is replaced only when ``overwrite=True``. New files get the usual
-permissions (``0666`` less the umask); a replaced file keeps its own.
-
-Temporary files are named ``.rectify-tmp.STEM.XXXXXXXX.SUFFIX`` beside their target
-(``X`` from ``[a-z0-9_]``), so that :func:`remove_leftovers` recognises exactly those.
-While a temporary file is being written its writer holds an advisory lock on it
-(``flock``, exclusive), taken the instant after the file is made. A temporary file that
-is not locked was left by a process killed while writing (SIGKILL, power loss), and
-:func:`remove_leftovers` removes it, unless it is newer than the run asking. Where there
-is no ``flock`` (no ``fcntl``, some network file systems) there is no lock: only the age
-protects a live writer's file there, so a removal without ``since`` may take it (the
-writer then fails, "No such file"; nothing else is lost).
-
-An :class:`OutputSet` makes several files (an image, its world file, ``.prj``, report,
-check picture) appear together or not at all: all are written to temporary files first
-and renamed once all are complete.
+Output never leaves a partial file at a target path (a failure or Ctrl-C removes the
+temporary file) and replaces an existing file only with ``overwrite=True``. New files get
+``0666`` less the umask; a replaced file keeps its mode. Temporary files are named
+``.rectify-tmp.STEM.XXXXXXXX.SUFFIX`` beside their target (``X`` from ``[a-z0-9_]``) and
+are locked (``flock``, exclusive) by their writer from the instant they exist: an unlocked
+one was left by a killed process and :func:`remove_leftovers` removes it, unless it is
+newer than the run asking (where there is no ``flock`` only that age protects a writer).
+An :class:`OutputSet` makes several files appear together or not at all.
 """
 
 from __future__ import annotations
 
+import codecs
 import contextlib
 import errno
 import os
@@ -31,7 +23,7 @@ import time
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 
-from rectify.errors import InputError, OutputError
+from rectify.errors import FileFormatError, InputError, OutputError
 
 try:
     import fcntl
@@ -57,14 +49,9 @@ def check_regular_file(path: str | os.PathLike, what: str, *,
                        max_bytes: int | None = None) -> int:
     """Refuse ``path`` unless it is a regular file (after links) of at most ``max_bytes``.
 
-    A FIFO, a device (``/dev/zero``), a socket or a folder would block a read, or never
-    end it; they are refused before anything is read. ``what`` names the file's role in
-    the message ("control-point file", "image"). Returns the size in bytes.
-
-    Raises
-    ------
-    InputError
-        No such file, not a regular file, or larger than ``max_bytes``.
+    A FIFO, a device (``/dev/zero``), a socket or a folder would block a read or never end
+    it. ``what`` names the file's role in the message ("control-point file"). Returns the
+    size in bytes; raises :class:`InputError`.
     """
     try:
         st = os.stat(path)
@@ -82,6 +69,75 @@ def check_regular_file(path: str | os.PathLike, what: str, *,
         raise InputError(f"{os.fsdecode(path)}: {st.st_size:,} bytes, larger than a {what} "
                          f"may be ({max_bytes / 2**20:.6g} MiB)")
     return st.st_size
+
+
+def read_text(path: str | os.PathLike, what: str = "text file") -> str:
+    """The UTF-8 text of a regular file of at most :data:`MAX_TEXT_BYTES`.
+
+    The read stops after ``MAX_TEXT_BYTES + 1`` bytes, as the file may grow or be replaced
+    after the check. Byte-order marks are dropped and line ends made ``\\n``.
+
+    Raises
+    ------
+    InputError
+        Not a regular file (:func:`check_regular_file`), too large, or unreadable.
+    FileFormatError
+        Not UTF-8 text (UTF-16, a NUL byte, a Latin-1 export), naming the line.
+    """
+    limit = MAX_TEXT_BYTES
+    check_regular_file(path, what, max_bytes=limit)
+    name = os.fsdecode(path)
+    try:
+        # O_NONBLOCK: a FIFO put in the file's place after the check opens at once (and is
+        # refused below) instead of waiting for a writer
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
+    except OSError as e:
+        raise InputError(f"{name}: cannot read the {what}: {e.strerror or e}") from None
+    chunks: list[bytes] = []
+    size = 0
+    with open(fd, "rb", buffering=0) as f:
+        try:
+            if not stat.S_ISREG(os.fstat(fd).st_mode):
+                raise InputError(f"{name}: is no longer a regular file, expected a regular "
+                                 f"{what}")
+            while size <= limit:
+                chunk = f.read(min(1 << 20, limit + 1 - size))
+                if not chunk:
+                    break
+                chunks.append(chunk)
+                size += len(chunk)
+        except OSError as e:
+            raise InputError(f"{name}: cannot read the {what}: {e.strerror or e}") from None
+    if size > limit:
+        raise InputError(f"{name}: more than {limit / 2**20:g} MiB, larger than a {what} may be")
+    return _decode(name, b"".join(chunks))
+
+
+def _decode(name: str, data: bytes) -> str:
+    if data.startswith((codecs.BOM_UTF16_LE, codecs.BOM_UTF16_BE)):
+        raise FileFormatError(f"{name}, line 1: starts with a UTF-16 byte-order mark, expected "
+                              "UTF-8 text (save the file as UTF-8)")
+    # text never holds NUL; UTF-16 without a byte-order mark always does (and passes for UTF-8)
+    nul = data.find(b"\0")
+    if nul >= 0:
+        raise FileFormatError(f"{name}, line {_line_at(data, nul)}: a NUL byte at byte {nul}, "
+                              "expected UTF-8 text (UTF-16 text? save the file as UTF-8)")
+    skip = len(codecs.BOM_UTF8) if data.startswith(codecs.BOM_UTF8) else 0
+    try:
+        text = data[skip:].decode("utf-8")
+    except UnicodeDecodeError as e:
+        at = skip + e.start
+        raise FileFormatError(
+            f"{name}, line {_line_at(data, at)}: not UTF-8 text ({e.reason} at byte {at}), "
+            "expected UTF-8 (a Latin-1 or Windows-1252 export? save the file as UTF-8)"
+        ) from None
+    # some writers put a second mark after the first
+    return text.lstrip("\ufeff").replace("\r\n", "\n").replace("\r", "\n")
+
+
+def _line_at(data: bytes, offset: int) -> int:
+    """The number of the line (from 1) that holds byte ``offset``."""
+    return data[:offset].replace(b"\r\n", b"\n").replace(b"\r", b"\n").count(b"\n") + 1
 
 
 def name_max(folder: str | os.PathLike) -> int:

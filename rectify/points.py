@@ -62,7 +62,6 @@ arithmetic, so every format reads back the float64 values that were written.
 
 from __future__ import annotations
 
-import codecs
 import csv
 import dataclasses
 import decimal
@@ -70,7 +69,6 @@ import json
 import math
 import os
 import re
-import stat
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -80,7 +78,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from rectify.errors import FileFormatError, InputError, OutputError
-from rectify.files import MAX_TEXT_BYTES, check_regular_file, write_text
+from rectify.files import read_text, write_text
 
 __all__ = ["ControlPoints", "SUFFIXES", "read", "write"]
 
@@ -324,87 +322,7 @@ def read(path: str | os.PathLike) -> ControlPoints:
         raise InputError(
             f"{path}: control-point file with {got}, expected one of {', '.join(SUFFIXES)}"
         )
-    return reader(path, _read_text(path))
-
-
-def _read_text(path: Path) -> str:
-    """The text of a control-point file, read with a bound on its size.
-
-    Nothing is read unless ``path`` is a regular file of at most ``MAX_TEXT_BYTES``: a
-    FIFO would block the read and a device such as ``/dev/zero`` would never end it.
-    The read itself stops after ``MAX_TEXT_BYTES + 1`` bytes, as the file may grow, or
-    be replaced, between the check and the read. A byte-order mark is dropped; line
-    ends ``\\r\\n`` and ``\\r`` become ``\\n``.
-    """
-    limit = MAX_TEXT_BYTES
-    check_regular_file(path, "control-point file", max_bytes=limit)
-    try:
-        # O_NONBLOCK: a FIFO put in the file's place after the check opens at once
-        # (and is refused below) instead of waiting for a writer.
-        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
-    except OSError as e:
-        raise InputError(
-            f"{path}: cannot read the control-point file: {e.strerror or e}"
-        ) from None
-    chunks: list[bytes] = []
-    size = 0
-    with open(fd, "rb", buffering=0) as f:
-        try:
-            if not stat.S_ISREG(os.fstat(fd).st_mode):
-                raise InputError(
-                    f"{path}: is no longer a regular file, expected a regular "
-                    "control-point file"
-                )
-            while size <= limit:
-                chunk = f.read(min(1 << 20, limit + 1 - size))
-                if not chunk:
-                    break
-                chunks.append(chunk)
-                size += len(chunk)
-        except OSError as e:
-            raise InputError(
-                f"{path}: cannot read the control-point file: {e.strerror or e}"
-            ) from None
-    if size > limit:
-        raise InputError(
-            f"{path}: more than {limit / 2**20:g} MiB, larger than a control-point file "
-            "may be"
-        )
-    return _decode(path, b"".join(chunks))
-
-
-def _decode(path: Path, data: bytes) -> str:
-    """``data`` as UTF-8 text without byte-order marks, line ends made ``\\n``."""
-    if data.startswith((codecs.BOM_UTF16_LE, codecs.BOM_UTF16_BE)):
-        raise FileFormatError(
-            f"{path}, line 1: starts with a UTF-16 byte-order mark, expected UTF-8 text "
-            "(save the file as UTF-8)"
-        )
-    # Text of these formats never holds NUL, UTF-16 without a byte-order mark always does
-    # (and would pass for UTF-8).
-    nul = data.find(b"\0")
-    if nul >= 0:
-        raise FileFormatError(
-            f"{path}, line {_line_at(data, nul)}: a NUL byte at byte {nul}, expected UTF-8 "
-            "text (UTF-16 text? save the file as UTF-8)"
-        )
-    skip = len(codecs.BOM_UTF8) if data.startswith(codecs.BOM_UTF8) else 0
-    try:
-        text = data[skip:].decode("utf-8")
-    except UnicodeDecodeError as e:
-        at = skip + e.start
-        raise FileFormatError(
-            f"{path}, line {_line_at(data, at)}: not UTF-8 text ({e.reason} at byte {at}), "
-            "expected UTF-8 (a Latin-1 or Windows-1252 export? save the file as UTF-8)"
-        ) from None
-    # Some writers put a second mark after the first; it is no part of the header.
-    return text.lstrip("\ufeff").replace("\r\n", "\n").replace("\r", "\n")
-
-
-def _line_at(data: bytes, offset: int) -> int:
-    """The number of the line (from 1) that holds byte ``offset`` of ``data``."""
-    head = data[:offset]
-    return head.replace(b"\r\n", b"\n").replace(b"\r", b"\n").count(b"\n") + 1
+    return reader(path, read_text(path, "control-point file"))
 
 
 def _read_csv(path: Path, text: str) -> ControlPoints:

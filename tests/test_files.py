@@ -180,3 +180,21 @@ def test_placing_a_file_never_replaces_one_that_appeared_meanwhile(tmp_path):
     tmp.write_text("newer")
     _place(tmp, target, overwrite=True)
     assert target.read_text() == "newer" and not tmp.exists()
+
+
+def test_read_text_is_bounded_and_names_the_files_role(tmp_path, monkeypatch):
+    from rectify import files
+    from rectify.errors import FileFormatError, InputError
+
+    path = tmp_path / "a.wld"
+    path.write_bytes(b"\xef\xbb\xbf1\r\n2\r3\n")
+    assert files.read_text(path, "world file") == "1\n2\n3\n"
+    monkeypatch.setattr(files, "MAX_TEXT_BYTES", 4)
+    with pytest.raises(InputError, match=r"a\.wld: 10 bytes, larger than a world file may be"):
+        files.read_text(path, "world file")
+    path.write_bytes(b"1\n\xe92\n")
+    monkeypatch.setattr(files, "MAX_TEXT_BYTES", 64)
+    with pytest.raises(FileFormatError, match=r"a\.wld, line 2: not UTF-8 text"):
+        files.read_text(path, "world file")
+    with pytest.raises(InputError, match=r"no\.wld: no such world file"):
+        files.read_text(tmp_path / "no.wld", "world file")

@@ -868,13 +868,13 @@ def test_only_regular_files_are_read(tmp_path, suffix):
 @pytest.mark.parametrize("suffix", SUFFIXES)
 def test_files_over_the_size_limit_are_refused_before_reading(tmp_path, monkeypatch, suffix):
     path = write(_sample(), tmp_path / f"big{suffix}")
-    monkeypatch.setattr(points, "MAX_TEXT_BYTES", path.stat().st_size - 1)
+    monkeypatch.setattr(files, "MAX_TEXT_BYTES", path.stat().st_size - 1)
     with pytest.raises(
         InputError, match=re.escape(str(path)) + r": \d+ bytes, larger than a control-point "
         r"file may be \(.* MiB\)$"
     ):
         read(path)
-    monkeypatch.setattr(points, "MAX_TEXT_BYTES", path.stat().st_size)
+    monkeypatch.setattr(files, "MAX_TEXT_BYTES", path.stat().st_size)
     assert read(path).n == _sample().n
 
 
@@ -884,16 +884,17 @@ def test_a_file_that_grows_after_the_check_is_read_no_further_than_the_limit(
     path = write(_sample(), tmp_path / "growing.csv")
     limit = path.stat().st_size + 5
     checked = []
+    real_check = files.check_regular_file
 
     def check_then_grow(p, what, *, max_bytes):
-        size = files.check_regular_file(p, what, max_bytes=max_bytes)
+        size = real_check(p, what, max_bytes=max_bytes)
         checked.append((Path(p), what, max_bytes))
         with open(p, "a") as f:  # another program appends after the size was checked
             f.write("0,0,0,0,1\n" * 10)
         return size
 
-    monkeypatch.setattr(points, "MAX_TEXT_BYTES", limit)
-    monkeypatch.setattr(points, "check_regular_file", check_then_grow)
+    monkeypatch.setattr(files, "MAX_TEXT_BYTES", limit)
+    monkeypatch.setattr(files, "check_regular_file", check_then_grow)
     with pytest.raises(
         InputError, match=re.escape(f"{path}: more than {limit / 2**20:g} MiB, larger than a "
                                     "control-point file may be")
@@ -904,14 +905,15 @@ def test_a_file_that_grows_after_the_check_is_read_no_further_than_the_limit(
 
 def test_a_fifo_put_in_place_after_the_check_is_refused_without_blocking(tmp_path, monkeypatch):
     path = write(_sample(), tmp_path / "swapped.points")
+    real_check = files.check_regular_file
 
     def check_then_swap(p, what, *, max_bytes):
-        size = files.check_regular_file(p, what, max_bytes=max_bytes)
+        size = real_check(p, what, max_bytes=max_bytes)
         os.unlink(p)
         os.mkfifo(p)
         return size
 
-    monkeypatch.setattr(points, "check_regular_file", check_then_swap)
+    monkeypatch.setattr(files, "check_regular_file", check_then_swap)
     with pytest.raises(
         InputError, match=re.escape(f"{path}: is no longer a regular file, expected a regular "
                                     "control-point file")
