@@ -1059,3 +1059,94 @@ def test_overwrite_with_a_glob_keeps_the_records_of_the_others(tmp_path, runner)
     assert r.exit_code == 0, r.stderr
     assert {e["status"] for e in summary_of(out)["images"]} == {"skipped"}
     assert mtimes(out, ["s2/p2.png", "s2/p3.png"]) == before
+
+
+# --- defects of issue 13 ------------------------------------------------------------------
+
+
+def test_quality_enters_the_fingerprint_of_lossy_outputs_only(tmp_path, runner):
+    """--quality decides a JPEG's bytes, not a PNG's: a rerun with another quality skips
+    the PNG outputs and redoes the JPEG ones."""
+    src, out = tmp_path / "in", tmp_path / "out"
+    add_image(src, "a.png", 1)
+    add_image(src, "b.jpg", 2)
+    args = ["batch", src, "-o", out, "--size", "80", "-q", "--workers", "1"]
+    assert invoke(runner, *args, "--quality", "80").exit_code == 0
+    r = invoke(runner, *args, "--quality", "50", "--resume", "--overwrite")
+    assert r.exit_code == 0, r.stderr
+    entries = by_input(summary_of(out))
+    assert entries["a.png"]["status"] == "skipped"
+    assert entries["b.jpg"]["status"] == "done"
+
+
+def test_verticals_records_come_from_the_typed_result(tmp_path, monkeypatch):
+    """The verticals fields of a record are read from the result's attributes, not from
+    its JSON form."""
+    from rectify.jobs import VerticalsResult
+
+    src = tmp_path / "in"
+    src.mkdir()
+    photo = np.full((200, 150, 3), 215, np.uint8)
+    cv2.imwrite(str(src / "k.png"), photo)
+    plan = plan_batch(src, tmp_path / "out", BatchSpec(verticals=math.radians(12),
+                                                      focal_px=300.0))
+    (tmp_path / "out").mkdir()
+
+    def no_json(self):
+        raise AssertionError("read through to_dict()")
+
+    monkeypatch.setattr(VerticalsResult, "to_dict", no_json)
+    record = batch.run_job(plan.jobs[0])
+    record = record if isinstance(record, dict) else record.to_dict()
+    assert record["status"] == "done", record["error"]
+    assert record["verticals"]["mode"] == "manual"
+    assert record["verticals"]["tilt_deg"] == pytest.approx(12.0)
+    assert record["verticals"]["focal_px"] == 300.0
+
+
+def test_a_job_sweeps_no_folder_and_a_run_each_folder_once(tmp_path, monkeypatch):
+    """Leftovers of killed writers are looked for once per output folder and run, not by
+    every job (a listing of the folder per image: quadratic in a folder of thousands)."""
+    import pathlib
+
+    src, out = tmp_path / "in", tmp_path / "out"
+    for rel in ("a.png", "b.png", "c.png", "sub/d.png", "sub/e.png"):
+        add_image(src, rel, len(rel))
+    listings = []
+    glob = pathlib.Path.glob
+
+    def counted(self, pattern, *args, **kwargs):
+        if pattern.startswith(".rectify-tmp."):
+            listings.append(self)
+        return glob(self, pattern, *args, **kwargs)
+
+    monkeypatch.setattr(pathlib.Path, "glob", counted)
+    plan = plan_batch(src, out, BatchSpec(size=(80, None)))
+    (out / "sub").mkdir(parents=True)
+    batch.run_job(plan.jobs[0])
+    assert listings == []  # the job itself lists nothing
+    plan = plan_batch(src, out, BatchSpec(size=(80, None), options=WarpOptions(overwrite=True)))
+    result = run_batch(plan, workers=1)  # the workers' listings are not counted here
+    assert result.counts["done"] == 5
+    assert sorted(listings) == [out, out / "sub"]
+
+
+def test_the_batch_reads_no_private_name_of_the_standard_library():
+    """concurrent.futures' and multiprocessing's private attributes change between Python
+    versions; read through getattr defaults they would fail silently."""
+    import ast
+
+    privates = {"_processes", "_cancel_pending_futures", "_inheriting",
+                "_executor_manager_thread"}
+    root = Path(batch.__file__).parent
+    files = sorted(root.glob("*.py")) if root.name == "batch" else [Path(batch.__file__)]
+    found = []
+    for path in files + [Path(batch.__file__).parent / "workers.py"]:
+        if not path.exists():
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Attribute) and node.attr in privates:
+                found.append((path.name, node.attr))
+            if isinstance(node, ast.Constant) and node.value in privates:
+                found.append((path.name, node.value))
+    assert found == []
