@@ -1,48 +1,43 @@
 """Coordinate rotations, Euler sequences, single-axis rotation and angle helpers.
 
-Reference: G. Hoffmann, *Euler Angles and Projections*, sections *Coordinate Rotations*
-through *Angle between two Vectors* (the seed).
-
 Conventions
 -----------
-- Vectors are column vectors; a matrix applies on the left; frames are right-handed.
-- Rotations are **coordinate transformations** (passive): ``x2 = R21 @ x1`` expresses in
-  frame 2 the vector given by its frame-1 coordinates ``x1``. Swapping the indices is
-  transposing: ``R12 = R21.T``. The rows of ``R21`` are frame 2's axes written in frame 1.
-- Positive angles turn the frame in the right-screw direction about the axis.
-- The elementary rotations are the seed's::
+Vectors are column vectors, a matrix applies on the left, frames are right-handed.
+Rotations are **coordinate transformations** (passive): ``x2 = R21 @ x1`` expresses in
+frame 2 the vector whose frame-1 coordinates are ``x1``; the rows of ``R21`` are frame 2's
+axes in frame 1 and ``R12 = R21.T``. Positive angles turn the frame in the right-screw
+sense. The elementary rotations are the paper's::
 
-      X21(a) = [[1, 0, 0], [0, cos a, sin a], [0, -sin a, cos a]]
-      Y21(b) = [[cos b, 0, -sin b], [0, 1, 0], [sin b, 0, cos b]]
-      Z21(c) = [[cos c, sin c, 0], [-sin c, cos c, 0], [0, 0, 1]]
+    X21(a) = [[1, 0, 0], [0, cos a, sin a], [0, -sin a, cos a]]
+    Y21(b) = [[cos b, 0, -sin b], [0, 1, 0], [sin b, 0, cos b]]
+    Z21(c) = [[cos c, sin c, 0], [-sin c, cos c, 0], [0, 0, 1]]
 
-- A sequence is named by its axes **in the order they are applied**, and its angles are
-  given in the same order: ``matrix("zxy", (g, a, b)) == y(b) @ x(a) @ z(g)``.
-  The seed's sequences:
+A sequence is named by its axes **in the order applied**, angles in the same order, so
+the first axis stands rightmost: ``matrix("zxy", (g, a, b)) == y(b) @ x(a) @ z(g)``.
 
-  ==========  ========  ===================================  ======================
-  name        sequence  angles (in order)                    matrix
-  ==========  ========  ===================================  ======================
-  camera      ``zxy``   azimuth γ, elevation α, roll β       C41 (D41 for β = 0)
-  tilted      ``xz``    δ, ε                                 T41
-  aircraft A  ``zyx``   yaw ψ, pitch θ, roll φ               A41
-  aircraft B  ``zxy``   yaw ψ, roll Φ, pitch θ               B41
-  gyro        ``xyz``   α, β, flywheel γ                     G41
-  ==========  ========  ===================================  ======================
+==========  ========  ===============================  =====================
+name        sequence  angles (in order)                matrix
+==========  ========  ===============================  =====================
+camera      ``zxy``   azimuth γ, elevation α, roll β   C41 (D41 for β = 0)
+tilted      ``xz``    δ, ε                             T41
+aircraft A  ``zyx``   yaw ψ, pitch θ, roll φ           A41
+aircraft B  ``zxy``   yaw ψ, roll Φ, pitch θ           B41
+gyro        ``xyz``   α, β, flywheel γ                 G41
+==========  ========  ===============================  =====================
 
-- Relation to active rotations (SciPy, most robotics code): the passive ``X21(a)`` is the
-  transpose of the active rotation by ``a`` about x. Hence
-  ``matrix(seq, angles) == Rotation.from_euler(seq.upper(), angles).as_matrix().T``
-  (intrinsic, upper-case axes in SciPy).
+SciPy's active rotations are the transposes:
+``matrix(seq, angles) == Rotation.from_euler(seq.upper(), angles).as_matrix().T``.
+Angles are radians. The paper's printed G41 has the wrong sign in element (2, 1);
+:func:`gyro` uses the product of its elementary rotations (``docs/rotations.md``).
 
-Seed misprint
--------------
-The printed gyro matrix G41 has the wrong sign in row 2, column 1: it prints
-``cos(β) sin(γ)``, but ``Z(γ) Y(β) X(α)`` gives ``-cos(β) sin(γ)``. The closed forms
-C41, D41, T41, A41 and the object-rotation matrices of ``MatObj3Da``/``MatObj3Db``
-agree with the products of their elementary rotations. :func:`gyro` uses the product.
+Reference: the paper, sections *Coordinate Rotations* to *Angle between two Vectors*.
 
-Angles are radians.
+>>> import numpy as np
+>>> g, a, b = 0.3, -0.2, 0.1
+>>> np.allclose(matrix("zxy", (g, a, b)), y(b) @ x(a) @ z(g))
+True
+>>> np.allclose(angles("zxy", matrix("zxy", (g, a, b))), (g, a, b))
+True
 """
 
 from __future__ import annotations
@@ -54,47 +49,19 @@ import numpy as np
 from rectify.errors import InputError
 
 __all__ = [
-    "x",
-    "y",
-    "z",
-    "matrix",
-    "angles",
-    "camera_matrix",
-    "tilted_matrix",
-    "aircraft_a",
-    "aircraft_b",
-    "gyro",
-    "linearized",
-    "axis_angle",
-    "from_axis_angle",
-    "rotate_about_axis",
-    "align_axis",
-    "angle_between",
-    "atangens",
-    "acosinus",
-    "atan3",
-    "CAMERA",
-    "TILTED",
-    "AIRCRAFT_A",
-    "AIRCRAFT_B",
-    "GYRO",
+    "x", "y", "z", "matrix", "angles", "camera_matrix", "tilted_matrix", "aircraft_a",
+    "aircraft_b", "gyro", "linearized", "axis_angle", "from_axis_angle", "rotate_about_axis",
+    "align_axis", "angle_between", "atangens", "acosinus", "atan3",
+    "CAMERA", "TILTED", "AIRCRAFT_A", "AIRCRAFT_B", "GYRO",
 ]
 
-CAMERA = "zxy"
-"""Camera sequence C41: azimuth γ about z, elevation α about x, roll β about y."""
-TILTED = "xz"
-"""Tilted-image sequence T41 (with Y43 = I): δ about x, then ε about z."""
-AIRCRAFT_A = "zyx"
-"""Aircraft A41: yaw ψ about z, pitch θ about y, roll φ about x (gimbal lock at cos θ = 0)."""
-AIRCRAFT_B = "zxy"
-"""Aircraft B41: yaw ψ about z, roll Φ about x, pitch θ about y (gimbal lock at cos Φ = 0)."""
-GYRO = "xyz"
-"""Gyro G41: α about x, β about y (cardan frames), flywheel γ about z."""
+# The paper's sequences (see the table above); A locks at cos θ = 0, B at cos Φ = 0.
+CAMERA, TILTED, AIRCRAFT_A, AIRCRAFT_B, GYRO = "zxy", "xz", "zyx", "zxy", "xyz"
 
 _AXES = {"x": 0, "y": 1, "z": 2}
 
-#: Below this value of cos(middle angle) (Tait-Bryan) or sin(middle angle) (proper Euler)
-#: :func:`angles` treats the matrix as gimbal-locked and sets the last angle to zero.
+#: cos (Tait-Bryan) or sin (proper Euler) of the middle angle below which :func:`angles`
+#: sets the last angle to zero.
 GIMBAL_TOLERANCE = 1e-12
 
 
@@ -109,12 +76,9 @@ def _finite(value, name: str) -> np.ndarray:
 
 
 def _elementary(axis: int, angle) -> np.ndarray:
-    """Passive elementary rotation about ``axis`` (0, 1, 2) by ``angle``; shape (..., 3, 3).
-
-    For every axis, with ``(i, j, k)`` the cyclic order starting at the axis,
-    ``R[j, j] = R[k, k] = cos``, ``R[j, k] = sin``, ``R[k, j] = -sin``. For y this gives
-    the seed's "different sign pattern" (``R[0, 2] = -sin``) without a special case.
-    """
+    """Passive rotation about ``axis`` (0, 1, 2), (..., 3, 3): with ``(axis, j, k)`` cyclic,
+    ``R[j, j] = R[k, k] = cos``, ``R[j, k] = sin``, ``R[k, j] = -sin`` (y's sign pattern
+    comes out of the cyclic order)."""
     a = np.asarray(angle, dtype=np.float64)
     c, s = np.cos(a), np.sin(a)
     out = np.zeros(a.shape + (3, 3))
@@ -128,17 +92,21 @@ def _elementary(axis: int, angle) -> np.ndarray:
 
 
 def x(a) -> np.ndarray:
-    """The seed's X21(α): coordinate rotation about the x axis. Broadcasts over ``a``."""
+    """The paper's X21(α) about the x axis; broadcasts over ``a``.
+
+    >>> np.allclose(x(0.5) @ [0, 1, 0], [0, np.cos(0.5), -np.sin(0.5)])
+    True
+    """
     return _elementary(0, _finite(a, "x angle"))
 
 
 def y(b) -> np.ndarray:
-    """The seed's Y21(β): coordinate rotation about the y axis. Broadcasts over ``b``."""
+    """The paper's Y21(β) about the y axis; broadcasts over ``b``."""
     return _elementary(1, _finite(b, "y angle"))
 
 
 def z(c) -> np.ndarray:
-    """The seed's Z21(γ): coordinate rotation about the z axis. Broadcasts over ``c``."""
+    """The paper's Z21(γ) about the z axis; broadcasts over ``c``."""
     return _elementary(2, _finite(c, "z angle"))
 
 
@@ -148,23 +116,17 @@ def z(c) -> np.ndarray:
 def _parse(sequence: str, max_len: int | None = None) -> list[int]:
     if not isinstance(sequence, str) or not sequence:
         raise InputError(f"expected a sequence of axis letters such as 'zxy', got {sequence!r}")
-    axes = []
     for letter in sequence:
         if letter not in _AXES:
-            raise InputError(
-                f"unknown axis {letter!r} in sequence {sequence!r}; expected the letters x, y, z"
-            )
-        axes.append(_AXES[letter])
-    for first, second in zip(axes, axes[1:]):
-        if first == second:
-            raise InputError(
-                f"sequence {sequence!r} turns twice in a row about the same axis; "
-                "merge the two angles"
-            )
+            raise InputError(f"unknown axis {letter!r} in sequence {sequence!r}; expected the "
+                             "letters x, y, z")
+    axes = [_AXES[letter] for letter in sequence]
+    if any(first == second for first, second in zip(axes, axes[1:])):
+        raise InputError(f"sequence {sequence!r} turns twice in a row about the same axis; "
+                         "merge the two angles")
     if max_len is not None and len(axes) > max_len:
-        raise InputError(
-            f"sequence {sequence!r} has {len(axes)} axes; angles() handles at most {max_len}"
-        )
+        raise InputError(f"sequence {sequence!r} has {len(axes)} axes; angles() handles at "
+                         f"most {max_len}")
     return axes
 
 
@@ -176,26 +138,15 @@ def _parse_with_angles(sequence: str, angles) -> list[int]:
     except TypeError:
         raise InputError(f"expected {len(axes)} angles for {sequence!r}, got {angles!r}") from None
     if n_angles != len(axes):
-        raise InputError(
-            f"sequence {sequence!r} needs {len(axes)} angles, got {n_angles}: {angles!r}"
-        )
+        raise InputError(f"sequence {sequence!r} needs {len(axes)} angles, got {n_angles}: "
+                         f"{angles!r}")
     return axes
 
 
 def matrix(sequence: str, angles: Sequence[float]) -> np.ndarray:
-    """Rotation matrix of an axis sequence, axes and angles in the order applied.
-
-    ``matrix("zxy", (g, a, b)) = Y(b) @ X(a) @ Z(g)``: the first axis is applied first,
-    so its matrix stands rightmost. Any number of axes is accepted (no axis twice in a
-    row). Angles may be arrays of one common shape; the result then has shape (..., 3, 3).
-
-    Parameters
-    ----------
-    sequence : str
-        Axis letters, e.g. ``"zxy"`` (camera C41), ``"xz"`` (tilted T41).
-    angles : sequence of float or arrays
-        One angle (radians) per axis, in the same order.
-    """
+    """Rotation of an axis sequence (``"zxy"``, any length, no axis twice in a row), one
+    angle per axis in the order applied: ``matrix("zxy", (g, a, b)) = Y(b) X(a) Z(g)``.
+    Angles of one common shape give (..., 3, 3)."""
     axes = _parse_with_angles(sequence, angles)
     result = None
     for axis, angle in zip(axes, angles):
@@ -205,12 +156,12 @@ def matrix(sequence: str, angles: Sequence[float]) -> np.ndarray:
 
 
 def camera_matrix(alpha: float, beta: float, gamma: float) -> np.ndarray:
-    """Camera C41 = Y(β) X(α) Z(γ): elevation α, roll β, azimuth γ (D41 when β = 0)."""
+    """Camera C41 = Y(β) X(α) Z(γ), D41 for β = 0."""
     return matrix(CAMERA, (gamma, alpha, beta))
 
 
 def tilted_matrix(delta: float, epsilon: float) -> np.ndarray:
-    """Tilted image T41 = Z(ε) X(δ) (the seed sets Y43 = I)."""
+    """Tilted image T41 = Z(ε) X(δ) (the paper sets Y43 = I)."""
     return matrix(TILTED, (delta, epsilon))
 
 
@@ -225,7 +176,7 @@ def aircraft_b(psi: float, Phi: float, theta: float) -> np.ndarray:
 
 
 def gyro(alpha: float, beta: float, gamma: float) -> np.ndarray:
-    """Gyro G41 = Z(γ) Y(β) X(α). The seed's printed element (2, 1) has the wrong sign."""
+    """Gyro G41 = Z(γ) Y(β) X(α) (the paper's printed element (2, 1) has the wrong sign)."""
     return matrix(GYRO, (alpha, beta, gamma))
 
 
@@ -237,15 +188,13 @@ def _check_rotation(R, name: str = "R") -> np.ndarray:
         raise InputError(f"{name}: expected finite values, got {R.tolist()}")
     err = np.abs(R @ R.T - np.eye(3)).max()
     if err > 1e-6 or np.linalg.det(R) < 0:
-        raise InputError(
-            f"{name}: expected an orthonormal matrix with determinant +1, got "
-            f"|R Rᵀ - I| = {err:.3g}, det = {np.linalg.det(R):.6g}"
-        )
+        raise InputError(f"{name}: expected an orthonormal matrix with determinant +1, got "
+                         f"|R Rᵀ - I| = {err:.3g}, det = {np.linalg.det(R):.6g}")
     return R
 
 
 def _active_angle(Q: np.ndarray, axis: int) -> float:
-    """Angle of an active rotation ``Q`` about ``axis``, read from its skew and trace parts."""
+    """Angle of an active rotation ``Q`` about ``axis``, from its skew and trace parts."""
     j, k = (axis + 1) % 3, (axis + 2) % 3
     return float(np.arctan2(Q[k, j] - Q[j, k], Q[j, j] + Q[k, k]))
 
@@ -255,27 +204,18 @@ def _active(axis: int, angle: float) -> np.ndarray:
 
 
 def angles(sequence: str, R) -> tuple[float, ...]:
-    """Angles of a rotation matrix in a sequence of one, two or three axes; inverse of
-    :func:`matrix`, angles in the same order as the axes.
+    """Angles of ``R`` in a sequence of one to three axes, the inverse of :func:`matrix`.
 
-    Uses atan2 throughout. Ranges: for a Tait-Bryan sequence (three different axes) the
-    middle angle is in [-π/2, π/2], for a proper Euler sequence (first axis = last) in
-    [0, π]; the others in (-π, π].
-
-    At gimbal lock (cos of the Tait-Bryan middle angle, or sin of the proper-Euler middle
-    angle, below :data:`GIMBAL_TOLERANCE`) only the sum or difference of the first and
-    last angles is determined: the **last angle is set to 0** and the first carries the
-    whole turn. Elsewhere the last angle is computed from the residual rotation
-    ``R_j(b)ᵀ R_i(a)ᵀ Rᵀ`` rather than from matrix elements of its own, so that
-    ``matrix(seq, angles(seq, R))`` reproduces ``R`` to rounding also close to the lock.
-
-    For one- and two-axis sequences ``R`` must be of that form; otherwise
-    :class:`~rectify.errors.InputError` states the deviation.
+    Middle angle in [-π/2, π/2] (Tait-Bryan) or [0, π] (proper Euler), the others in
+    (-π, π]. At gimbal lock (cos, resp. sin, of the middle angle below
+    :data:`GIMBAL_TOLERANCE`) the **last angle is 0** and the first carries the turn. The
+    last angle comes from the residual rotation ``R_j(b)ᵀ R_i(a)ᵀ Rᵀ``, so ``matrix``
+    reproduces ``R`` to rounding also near the lock. A matrix not of a one- or two-axis
+    form raises :class:`~rectify.errors.InputError` with the deviation.
     """
     axes = _parse(sequence, max_len=3)
     R = _check_rotation(R)
-    # the nearest orthonormal matrix (polar factor): a matrix accepted with a small
-    # orthonormality error is still a rotation of any three-axis form
+    # the polar factor: a matrix accepted with a small orthonormality error still has angles
     U, _, Vt = np.linalg.svd(R)
     R = U @ Vt
     M = R.T  # active form: M = Rot_1(a1) @ Rot_2(a2) @ Rot_3(a3)
@@ -283,7 +223,7 @@ def angles(sequence: str, R) -> tuple[float, ...]:
         result: tuple[float, ...] = (_active_angle(M, axes[0]),)
     elif len(axes) == 2:
         i, j = axes
-        # M = Rot_i(a) Rot_j(b), so column j of M is e_j turned about e_i by a.
+        # M = Rot_i(a) Rot_j(b): column j of M is e_j turned about e_i by a
         col = M[:, j]
         a = float(np.arctan2(np.cross(np.eye(3)[j], col)[i], col[j]))
         b = _active_angle(_active(i, a).T @ M, j)
@@ -293,10 +233,8 @@ def angles(sequence: str, R) -> tuple[float, ...]:
     back = matrix(sequence, result)
     dev = np.abs(back - R).max()
     if dev > 1e-8:
-        raise InputError(
-            f"the matrix is not a rotation of the form {sequence!r} (closest angles leave a "
-            f"deviation of {dev:.3g})"
-        )
+        raise InputError(f"the matrix is not a rotation of the form {sequence!r} (closest "
+                         f"angles leave a deviation of {dev:.3g})")
     return tuple(float(v) for v in result)
 
 
@@ -327,17 +265,8 @@ def _three_axis_angles(M: np.ndarray, i: int, j: int, last: int) -> tuple[float,
 
 
 def linearized(sequence: str, angles: Sequence[float]) -> np.ndarray:
-    """Small-angle linearisation of :func:`matrix` (seed, *Matrix Features*).
-
-    With ``sin a ≈ a``, ``cos a ≈ 1`` and products of angles neglected, every elementary
-    rotation becomes ``I - [a e_axis]×`` and their product the sum::
-
-        L = I - [w]×,   w = Σ angle_k · e_(axis k)
-
-    so linearised matrices commute: the order of the sequence no longer matters. ``L``
-    differs from :func:`matrix` by second-order terms and is orthonormal only to first
-    order.
-    """
+    """Small-angle form of :func:`matrix` (the paper, *Matrix Features*):
+    ``L = I - [w]×`` with ``w = Σ angle_k e_(axis k)``; the order no longer matters."""
     axes = _parse_with_angles(sequence, angles)
     w = np.zeros(3)
     for axis, angle in zip(axes, angles):
@@ -354,23 +283,12 @@ def _skew(v: np.ndarray) -> np.ndarray:
 
 
 def axis_angle(R) -> tuple[np.ndarray, float]:
-    """Single-axis form of a coordinate rotation: ``R == from_axis_angle(n, eta)``.
+    """Single-axis form ``(n, eta)``, ``eta`` in [0, π]: ``R == from_axis_angle(n, eta)``.
 
-    ``n`` is a unit vector and ``eta`` in [0, π] the angle by which the frame turns about
-    ``n`` (right screw). The seed (after Hoschek and Lasser) gives
-    ``eta = arccos((trace - 1) / 2)`` and ``n = (a32 - a23, a13 - a31, a21 - a12) / (2 sin
-    eta)`` for the object-rotation (active) matrix; a coordinate rotation is its
-    transpose, which flips the sign of that vector. Both of the seed's formulas lose all
-    precision near 0 and π, so this uses instead::
-
-        v   = (a23 - a32, a31 - a13, a12 - a21)     # = 2 sin(eta) n for R passive
-        eta = atan2(|v| / 2, (trace - 1) / 2)
-
-    and, when ``eta`` is close to π where ``v`` vanishes, the symmetric part
-    ``(R + Rᵀ)/2 = cos(eta) I + (1 - cos eta) n nᵀ``: ``n`` is its largest column
-    normalised, with the sign taken from ``v`` (and, at exactly π, chosen with its largest
-    component positive). At ``eta = 0`` the axis is undetermined and ``(0, 0, 1)`` is
-    returned.
+    ``v = (a23 - a32, a31 - a13, a12 - a21) = 2 sin(eta) n`` and
+    ``eta = atan2(|v| / 2, (trace - 1) / 2)``, accurate where the paper's arccos is not;
+    beyond 2π/3 ``n`` is the largest column of ``(R + Rᵀ)/2 - cos(eta) I`` with the sign of
+    ``v`` (at π: largest component positive). At ``eta = 0``, ``n = (0, 0, 1)``.
     """
     R = _check_rotation(R)
     v = np.array([R[1, 2] - R[2, 1], R[2, 0] - R[0, 2], R[0, 1] - R[1, 0]])
@@ -392,10 +310,11 @@ def axis_angle(R) -> tuple[np.ndarray, float]:
 
 
 def from_axis_angle(n, eta: float) -> np.ndarray:
-    """Coordinate rotation turning the frame by ``eta`` about the axis ``n`` (right screw).
+    """``R = cos(eta) I + (1 - cos eta) n nᵀ - sin(eta) [n]×``: the frame turned by ``eta``
+    about ``n`` (right screw), the transpose of Rodrigues' active rotation.
 
-    ``R = cos(eta) I + (1 - cos eta) n nᵀ - sin(eta) [n]×`` (the transpose of Rodrigues'
-    active rotation). ``from_axis_angle((1, 0, 0), a) == x(a)``.
+    >>> np.allclose(from_axis_angle((1, 0, 0), 0.4), x(0.4))
+    True
     """
     n = _unit(n, "axis n")
     eta = float(_finite(eta, "angle eta"))
@@ -413,20 +332,10 @@ def _unit(v, name: str) -> np.ndarray:
 
 
 def rotate_about_axis(points, p, n, eta: float) -> np.ndarray:
-    """Body rotation of object points about the axis through ``p`` along ``n`` (seed,
-    *Body Rotation about an Axis*); right-screw positive ``eta``.
-
-    Per point ``x1``: ``r = x1 - p``, ``u = (rᵀn) n``, ``a = r - u``, ``b = n × a``,
-    ``x2 = p + u + a cos(eta) + b sin(eta)``. This is an *active* rotation of the points:
-    for ``p = 0`` it equals ``from_axis_angle(n, eta).T @ x1``.
-
-    Parameters
-    ----------
-    points : (3,) or (N, 3) array
-    p : (3,) array, a point of the axis
-    n : (3,) array, the axis direction (normalised here)
-    eta : float, radians
-    """
+    """Points (3,) or (N, 3) turned by ``eta`` (right screw) about the axis through ``p``
+    along ``n`` (the paper, *Body Rotation about an Axis*): ``r = x1 - p``,
+    ``u = (rᵀn) n``, ``a = r - u``, ``x2 = p + u + a cos(eta) + (n × a) sin(eta)``, an
+    active rotation (for ``p = 0``, ``from_axis_angle(n, eta).T @ x1``)."""
     pts = _finite(points, "points")
     single = pts.ndim == 1
     pts = np.atleast_2d(pts)
@@ -446,13 +355,9 @@ def rotate_about_axis(points, p, n, eta: float) -> np.ndarray:
 
 
 def align_axis(n) -> tuple[float, float]:
-    """Yaw ψ and pitch θ of the A sequence that put the body z4 axis along ``n`` (seed,
-    *Aligning a Body Axis*); the roll φ is free and taken as 0.
-
-    ``ψ = atan2(n_y, n_x)``, ``θ = atan2(√(n_x² + n_y²), n_z)``; for ``n`` along ±z the
-    yaw is 0 and θ is 0 (up) or π (straight down). Then row 3 of
-    ``aircraft_a(ψ, θ, 0)`` (z4 written in frame 1) equals ``n / |n|``.
-    """
+    """Yaw ψ and pitch θ of the A sequence putting body z4 along ``n`` (the paper,
+    *Aligning a Body Axis*; roll 0): ``ψ = atan2(n_y, n_x)``, ``θ = atan2(√(n_x² + n_y²),
+    n_z)``, ψ = 0 along ±z. Row 3 of ``aircraft_a(ψ, θ, 0)`` is then ``n / |n|``."""
     n = _unit(n, "normal n")
     r = float(np.hypot(n[0], n[1]))
     if r > 1e-16:
@@ -461,11 +366,8 @@ def align_axis(n) -> tuple[float, float]:
 
 
 def angle_between(a, b) -> np.ndarray | float:
-    """Angle in [0, π] between vectors: ``atan2(|a × b|, a · b)`` (seed, ``Angle2``).
-
-    Accurate also for tiny and nearly opposite vectors, where ``arccos`` of the
-    normalised dot product is not. Broadcasts over leading axes of (..., 3) arrays.
-    """
+    """``atan2(|a × b|, a · b)`` in [0, π] (the paper's ``Angle2``), accurate also where
+    arccos is not; broadcasts over (..., 3)."""
     a = _finite(a, "vector a")
     b = _finite(b, "vector b")
     if a.shape[-1:] != (3,) or b.shape[-1:] != (3,):
@@ -481,11 +383,8 @@ def angle_between(a, b) -> np.ndarray | float:
 
 
 def atangens(n, d):
-    """The seed's ``Atangens``: ``atan2(n, d)`` in (-π, π], element-wise.
-
-    Raises :class:`~rectify.errors.InputError` where the seed sets ``flag = 1``:
-    both ``|n|`` and ``|d|`` at most 1e-16 (no direction).
-    """
+    """The paper's ``Atangens``: ``atan2(n, d)``; InputError where it sets ``flag = 1``
+    (``|n|, |d| <= 1e-16``)."""
     n = _finite(n, "numerator n")
     d = _finite(d, "denominator d")
     bad = (np.abs(n) <= 1e-16) & (np.abs(d) <= 1e-16)
@@ -498,11 +397,7 @@ def atangens(n, d):
 
 
 def acosinus(value):
-    """The seed's ``Acosinus``: ``arccos`` through ``atangens(sqrt(1 - x²), x)``, in [0, π].
-
-    Raises :class:`~rectify.errors.InputError` where the seed sets ``flag = 1``
-    (``x² > 1``).
-    """
+    """The paper's ``Acosinus``: ``atan2(sqrt(1 - x²), x)``; InputError for ``x² > 1``."""
     v = _finite(value, "cosine")
     bad = v * v > 1.0
     if np.any(bad):
@@ -513,20 +408,14 @@ def acosinus(value):
 
 
 def atan3(n: float, d: float, previous: float) -> float:
-    """The seed's ``Atan3``: the solution of ``tan(a) = n / d`` that continues ``previous``.
+    """The paper's ``Atan3`` (*Aircraft Simulation*): the root of ``tan a = n / d`` that
+    continues ``previous``, by Newton from it, ``a ← a - (d sin a - n cos a) / (d cos a +
+    n sin a)``, to convergence (at most 8 steps; the paper takes 3); the branch
+    ``atan2(n, d) + kπ`` nearest ``previous`` where Newton settles elsewhere; ``previous``
+    for ``n = d = 0``. No 2π jumps at ±π (``docs/attitude.md``).
 
-    Newton's iteration on ``g(a) = d sin a - n cos a`` started at the previous value
-    (seed, *Aircraft Simulation*)::
-
-        a ← a - (d sin a - n cos a) / (d cos a + n sin a)
-
-    The zeros of ``g`` are ``atan2(n, d) + kπ``; started within about 66° of one, Newton
-    converges to it, so the result moves continuously with ``n`` and ``d`` and never
-    jumps by 2π at ±π (it may differ from ``atan2`` by a multiple of π, which is what
-    keeps a converted Euler angle continuous). The seed takes three steps; this iterates
-    to convergence (at most 8 steps) and, where Newton does not settle on the branch of
-    ``atan2(n, d) + kπ`` nearest ``previous`` (a start further away), takes that branch.
-    With ``n = d = 0`` there is no information and ``previous`` is returned.
+    >>> round(atan3(0.0, -1.0, 3.0), 6), round(atan3(0.0, -1.0, -3.0), 6)
+    (3.141593, -3.141593)
     """
     n, d, a = float(n), float(d), float(previous)
     if not (np.isfinite(n) and np.isfinite(d) and np.isfinite(a)):
