@@ -1,5 +1,5 @@
-"""Tests of rectify.raster: real files through OpenCV, EXIF against Pillow, geometry of
-reduced decoding, world files, premultiplied alpha and the error messages."""
+"""Tests of rectify.image: real files through OpenCV, EXIF against Pillow, geometry of
+reduced decoding, premultiplied alpha and the error messages."""
 
 import errno
 import hashlib
@@ -20,8 +20,13 @@ from hypothesis import strategies as st
 from PIL import Image as PILImage
 from PIL import ImageOps, TiffImagePlugin
 
-from rectify import raster
-from rectify.errors import DegenerateError, FileFormatError, InputError, OutputError
+from rectify.errors import InputError, OutputError
+from rectify.image import codecs
+from rectify.image.alpha import full_scale, premultiply, unpremultiply
+from rectify.image.capture import quiet_opencv
+from rectify.image.codecs import image_size, read_image, write_image
+from rectify.image.exif import Exif, apply_orientation, orientation_matrix, read_exif
+from rectify.image.formats import check_writable_format, writable_extensions
 
 RNG_SEED = 20261214
 
@@ -171,8 +176,8 @@ ROUND_TRIPS = [
 def test_round_trip_keeps_dtype_channels_and_pixels(tmp_path, ext, dtype, channels):
     shape = (23, 37) if channels == 1 else (23, 37, channels)
     pixels = random_pixels(shape, dtype)
-    path = raster.write_image(tmp_path / f"img{ext}", pixels)
-    img = raster.read_image(path)
+    path = write_image(tmp_path / f"img{ext}", pixels)
+    img = read_image(path)
     assert img.pixels.dtype == np.dtype(dtype)
     assert img.pixels.shape == shape
     np.testing.assert_array_equal(img.pixels, pixels)
@@ -187,9 +192,9 @@ def test_webp_lossless_round_trip(tmp_path, channels):
     if channels == 4:
         pixels[..., 3] = 255  # colour under alpha 0 is not kept by lossless WebP
         pixels[::3, :, 3] = 17
-    path = raster.write_image(tmp_path / "img.webp", pixels)
-    np.testing.assert_array_equal(raster.read_image(path).pixels, pixels)
-    assert raster.image_size(path) == (28, 19)
+    path = write_image(tmp_path / "img.webp", pixels)
+    np.testing.assert_array_equal(read_image(path).pixels, pixels)
+    assert image_size(path) == (28, 19)
 
 
 def test_channel_order_is_bgr_against_pillow(tmp_path):
@@ -197,41 +202,41 @@ def test_channel_order_is_bgr_against_pillow(tmp_path):
     bgra[0, 0] = (255, 0, 0, 255)  # blue
     bgra[0, 1] = (0, 255, 0, 255)  # green
     bgra[0, 2] = (0, 0, 255, 128)  # red, half transparent
-    raster.write_image(tmp_path / "order.png", bgra)
+    write_image(tmp_path / "order.png", bgra)
     rgba = np.asarray(PILImage.open(tmp_path / "order.png").convert("RGBA"))
     np.testing.assert_array_equal(rgba[0], [(0, 0, 255, 255), (0, 255, 0, 255), (255, 0, 0, 128)])
 
     rgb = random_pixels((5, 7, 3), np.uint8)
     PILImage.fromarray(rgb).save(tmp_path / "pillow.png")
-    np.testing.assert_array_equal(raster.read_image(tmp_path / "pillow.png").pixels,
+    np.testing.assert_array_equal(read_image(tmp_path / "pillow.png").pixels,
                                   rgb[..., ::-1])
 
 
 def test_jpeg_default_quality_is_95_and_quality_is_passed(tmp_path):
     gradient = np.add.outer(np.arange(40), np.arange(60)).astype(np.uint8) * 3
     pixels = np.dstack([gradient, gradient[::-1], rng().integers(0, 255, (40, 60), np.uint8)])
-    default = raster.write_image(tmp_path / "default.jpg", pixels)
-    low = raster.write_image(tmp_path / "low.jpeg", pixels, quality=30)
+    default = write_image(tmp_path / "default.jpg", pixels)
+    low = write_image(tmp_path / "low.jpeg", pixels, quality=30)
     for path, quality in ((default, 95), (low, 30)):
         encoded = cv2.imencode(".jpg", pixels, [cv2.IMWRITE_JPEG_QUALITY, quality])[1]
         # the same encoder on the same machine: the quality is what differs
         assert hashlib.sha256(path.read_bytes()).digest() == hashlib.sha256(encoded).digest()
-    err_default = np.abs(raster.read_image(default).pixels.astype(int) - pixels).mean()
-    err_low = np.abs(raster.read_image(low).pixels.astype(int) - pixels).mean()
+    err_default = np.abs(read_image(default).pixels.astype(int) - pixels).mean()
+    err_low = np.abs(read_image(low).pixels.astype(int) - pixels).mean()
     assert err_default < err_low
-    grey = raster.write_image(tmp_path / "grey.JPG", gradient)
-    assert raster.read_image(grey).pixels.ndim == 2
+    grey = write_image(tmp_path / "grey.JPG", gradient)
+    assert read_image(grey).pixels.ndim == 2
 
 
 def test_write_image_overwrite(tmp_path):
     first = np.zeros((4, 5), np.uint8)
     second = np.full((4, 5), 7, np.uint8)
-    path = raster.write_image(tmp_path / "a.png", first)
+    path = write_image(tmp_path / "a.png", first)
     with pytest.raises(OutputError, match=r"a\.png: exists already \(use --overwrite"):
-        raster.write_image(path, second)
-    np.testing.assert_array_equal(raster.read_image(path).pixels, first)
-    raster.write_image(path, second, overwrite=True)
-    np.testing.assert_array_equal(raster.read_image(path).pixels, second)
+        write_image(path, second)
+    np.testing.assert_array_equal(read_image(path).pixels, first)
+    write_image(path, second, overwrite=True)
+    np.testing.assert_array_equal(read_image(path).pixels, second)
     folder_is(tmp_path, ["a.png"])
 
 
@@ -252,26 +257,26 @@ def test_orientation_lossless_matches_pillow_exif_transpose(tmp_path, orientatio
     path = tmp_path / f"o{orientation}{ext}"
     PILImage.fromarray(asymmetric_rgb()).save(path, exif=pillow_exif(orientation))
     viewer = np.asarray(ImageOps.exif_transpose(PILImage.open(path)))[..., ::-1]
-    img = raster.read_image(path)
+    img = read_image(path)
     np.testing.assert_array_equal(img.pixels, viewer)
     assert img.orientation == img.exif.orientation == orientation
-    assert img.full_size == raster.image_size(path) == (viewer.shape[1], viewer.shape[0])
+    assert img.full_size == image_size(path) == (viewer.shape[1], viewer.shape[0])
 
-    stored = raster.read_image(path, ignore_exif=True)
+    stored = read_image(path, ignore_exif=True)
     np.testing.assert_array_equal(stored.pixels, asymmetric_rgb()[..., ::-1])
     assert stored.orientation == 1 and stored.exif.orientation == orientation
-    assert raster.image_size(path, ignore_exif=True) == (17, 12)
+    assert image_size(path, ignore_exif=True) == (17, 12)
 
 
 @pytest.mark.parametrize("orientation", range(1, 9))
 def test_orientation_jpeg_matches_pillow_on_the_same_decoded_pixels(tmp_path, orientation):
     path = tmp_path / f"o{orientation}.jpg"
     PILImage.fromarray(asymmetric_rgb()).save(path, exif=pillow_exif(orientation), quality=100)
-    stored = raster.read_image(path, ignore_exif=True).pixels
+    stored = read_image(path, ignore_exif=True).pixels
     as_pillow = PILImage.fromarray(stored[..., ::-1].copy())
     as_pillow.getexif()[0x0112] = orientation
     viewer = np.asarray(ImageOps.exif_transpose(as_pillow))[..., ::-1]
-    img = raster.read_image(path)
+    img = read_image(path)
     np.testing.assert_array_equal(img.pixels, viewer)
     assert img.orientation == orientation
 
@@ -281,19 +286,19 @@ def test_orientation_of_16_bit_and_float_tiff(tmp_path):
         stored = random_pixels((9, 14), dtype)
         path = tmp_path / f"six_{np.dtype(dtype).name}.tif"
         PILImage.fromarray(stored).save(path, exif=pillow_exif(6))
-        img = raster.read_image(path)
+        img = read_image(path)
         assert img.pixels.dtype == np.dtype(dtype)
         np.testing.assert_array_equal(img.pixels, np.rot90(stored, k=-1))  # quarter turn
-        np.testing.assert_array_equal(raster.read_image(path, ignore_exif=True).pixels, stored)
+        np.testing.assert_array_equal(read_image(path, ignore_exif=True).pixels, stored)
 
 
 @pytest.mark.parametrize("orientation", range(1, 9))
 def test_orientation_matrix_agrees_with_apply_orientation(orientation):
     height, width = 5, 8
     stored = np.arange(height * width).reshape(height, width)
-    shown = raster.apply_orientation(stored, orientation)
+    shown = apply_orientation(stored, orientation)
     assert shown.flags.c_contiguous
-    m = raster.orientation_matrix(orientation, width, height)
+    m = orientation_matrix(orientation, width, height)
     rows, cols = np.mgrid[0:height, 0:width]
     col_d, row_d, one = m @ np.stack([cols.ravel(), rows.ravel(), np.ones(cols.size)])
     np.testing.assert_array_equal(one, 1.0)
@@ -302,10 +307,10 @@ def test_orientation_matrix_agrees_with_apply_orientation(orientation):
 
 def test_orientation_six_is_a_quarter_turn_with_stored_row_zero_on_the_right():
     stored = np.array([[1, 2, 3], [4, 5, 6]])
-    np.testing.assert_array_equal(raster.apply_orientation(stored, 6), [[4, 1], [5, 2], [6, 3]])
-    np.testing.assert_array_equal(raster.apply_orientation(stored, 8), [[3, 6], [2, 5], [1, 4]])
+    np.testing.assert_array_equal(apply_orientation(stored, 6), [[4, 1], [5, 2], [6, 3]])
+    np.testing.assert_array_equal(apply_orientation(stored, 8), [[3, 6], [2, 5], [1, 4]])
     with pytest.raises(InputError, match="orientation 1 to 8, got 9"):
-        raster.apply_orientation(stored, 9)
+        apply_orientation(stored, 9)
 
 
 # --- reduced decoding ---------------------------------------------------------------------
@@ -337,9 +342,9 @@ def test_reduced_decoding_follows_the_documented_geometry(tmp_path, kind, s):
     else:
         pixels = grey
     path = tmp_path / kind
-    raster.write_image(path, pixels, quality=100 if kind.endswith(".jpg") else None)
+    write_image(path, pixels, quality=100 if kind.endswith(".jpg") else None)
 
-    img = raster.read_image(path, reduce=s)
+    img = read_image(path, reduce=s)
     assert img.scale == s
     assert img.full_size == (BLOB_W, BLOB_H)
     assert img.pixels.shape[:2] == (math.ceil(BLOB_H / s), math.ceil(BLOB_W / s))
@@ -361,10 +366,10 @@ def test_reduced_from_full_holds_in_the_displayed_frame(tmp_path, orientation, e
     grey = np.rint(30 + 200 * gaussian_blob(BLOB_H, BLOB_W, BLOB_CX, BLOB_CY)).astype(np.uint8)
     path = tmp_path / f"o{orientation}{ext}"
     PILImage.fromarray(grey).save(path, exif=pillow_exif(orientation), quality=100)
-    full = raster.read_image(path)
+    full = read_image(path)
     shown = centroid(full.pixels, 30)
     for s in (2, 4, 8):
-        img = raster.read_image(path, reduce=s)
+        img = read_image(path, reduce=s)
         assert img.orientation == orientation and img.full_size == full.full_size
         expected = (img.reduced_from_full @ [*shown, 1])[:2]
         np.testing.assert_allclose(centroid(img.pixels, 30), expected, atol=0.05)
@@ -372,18 +377,18 @@ def test_reduced_from_full_holds_in_the_displayed_frame(tmp_path, orientation, e
 
 
 def test_reduced_sizes_round_up_and_tiny_images_keep_one_pixel(tmp_path):
-    path = raster.write_image(tmp_path / "tiny.png", random_pixels((5, 9, 3), np.uint16))
-    assert raster.read_image(path, reduce=2).pixels.shape == (3, 5, 3)
-    assert raster.read_image(path, reduce=8).pixels.shape == (1, 2, 3)
-    assert raster.read_image(path, reduce=8).pixels.dtype == np.uint16
+    path = write_image(tmp_path / "tiny.png", random_pixels((5, 9, 3), np.uint16))
+    assert read_image(path, reduce=2).pixels.shape == (3, 5, 3)
+    assert read_image(path, reduce=8).pixels.shape == (1, 2, 3)
+    assert read_image(path, reduce=8).pixels.dtype == np.uint16
 
 
 def test_reducing_bgra_lets_no_colour_bleed_from_transparent_pixels(tmp_path):
     pixels = np.zeros((8, 8, 4), np.uint8)
     pixels[..., 1] = 255  # green under alpha 0
     pixels[:, 1::2] = (0, 0, 200, 255)  # opaque red in every other column
-    path = raster.write_image(tmp_path / "stripes.png", pixels)
-    reduced = raster.read_image(path, reduce=2).pixels
+    path = write_image(tmp_path / "stripes.png", pixels)
+    reduced = read_image(path, reduce=2).pixels
     np.testing.assert_array_equal(reduced[..., :3], np.broadcast_to([0, 0, 200], (4, 4, 3)))
     np.testing.assert_array_equal(reduced[..., 3], 128)
 
@@ -394,22 +399,22 @@ def test_reducing_bgra_lets_no_colour_bleed_from_transparent_pixels(tmp_path):
 @pytest.mark.parametrize("byte_order", ["<", ">"])
 def test_exif_from_hand_built_blocks_in_both_byte_orders(tmp_path, byte_order):
     path = jpeg_with_app1(tmp_path / "camera.jpg", camera_block(byte_order))
-    exif = raster.read_exif(path)
+    exif = read_exif(path)
     for name, value in CAMERA_BLOCK_FIELDS.items():
         assert getattr(exif, name) == pytest.approx(value), name
-    assert raster.read_image(path).orientation == 6
+    assert read_image(path).orientation == 6
 
 
 def test_exif_written_by_pillow_in_jpeg_and_tiff(tmp_path):
     exif = pillow_exif(orientation=8, make="Canon", model="EOS 5D", focal=(24, 1), f35=24)
     PILImage.fromarray(asymmetric_rgb()).save(tmp_path / "pillow.jpg", exif=exif)
-    found = raster.read_exif(tmp_path / "pillow.jpg")
+    found = read_exif(tmp_path / "pillow.jpg")
     assert (found.orientation, found.make, found.model) == (8, "Canon", "EOS 5D")
     assert (found.focal_length_mm, found.focal_length_35mm) == (24.0, 24.0)
     assert found.focal_plane_x_resolution is None
     # Pillow's TIFF writer keeps IFD0 tags only
     PILImage.fromarray(asymmetric_rgb()).save(tmp_path / "pillow.tif", exif=exif)
-    found = raster.read_exif(tmp_path / "pillow.tif")
+    found = read_exif(tmp_path / "pillow.tif")
     assert (found.orientation, found.make, found.model) == (8, "Canon", "EOS 5D")
 
 
@@ -434,13 +439,13 @@ def test_exif_of_a_tiff_file_with_an_exif_sub_ifd(tmp_path, byte_order):
     block_ifd0 = [(0x0112, 3, 6), (0x010F, 2, "Acme"), (0x0110, 2, "Rectifier 3000")]
     path = grey_tiff_file(tmp_path / "hand.tif", byte_order, pixels, block_ifd0,
                           [(0x920A, 5, (17, 4)), (0xA405, 3, 26), (0xA002, 4, 4000)])
-    exif = raster.read_exif(path)
+    exif = read_exif(path)
     assert (exif.orientation, exif.make, exif.model) == (6, "Acme", "Rectifier 3000")
     assert (exif.focal_length_mm, exif.focal_length_35mm) == (4.25, 26.0)
     assert exif.pixel_x_dimension == 4000
-    np.testing.assert_array_equal(raster.read_image(path).pixels, np.rot90(pixels, k=-1))
-    np.testing.assert_array_equal(raster.read_image(path, ignore_exif=True).pixels, pixels)
-    assert raster.image_size(path) == (6, 10)
+    np.testing.assert_array_equal(read_image(path).pixels, np.rot90(pixels, k=-1))
+    np.testing.assert_array_equal(read_image(path, ignore_exif=True).pixels, pixels)
+    assert image_size(path) == (6, 10)
 
 
 def test_exif_block_is_the_one_opencv_reports(tmp_path):
@@ -450,31 +455,31 @@ def test_exif_block_is_the_one_opencv_reports(tmp_path):
                                    [cv2.IMAGE_METADATA_EXIF], [np.frombuffer(block, np.uint8)])
     _, kinds, blocks = cv2.imreadWithMetadata(str(path), cv2.IMREAD_UNCHANGED)
     assert list(kinds) == [cv2.IMAGE_METADATA_EXIF] and bytes(blocks[0].ravel()) == block
-    assert raster.read_exif(path) == raster.read_exif(jpeg_with_app1(tmp_path / "b.jpg", block))
-    assert raster.read_exif(path).model == "Rectifier 3000"
+    assert read_exif(path) == read_exif(jpeg_with_app1(tmp_path / "b.jpg", block))
+    assert read_exif(path).model == "Rectifier 3000"
 
 
 def test_focal_length_in_pixels():
-    exif = raster.Exif(**CAMERA_BLOCK_FIELDS)
+    exif = Exif(**CAMERA_BLOCK_FIELDS)
     f_px = 4.25 * 4000 / 6.17
     assert exif.focal_length_px(4000, 3000) == pytest.approx(f_px)
     assert exif.focal_length_px(1500, 2000) == pytest.approx(f_px / 2)  # rotated, reduced
-    only_35mm = raster.Exif(focal_length_35mm=26.0)
+    only_35mm = Exif(focal_length_35mm=26.0)
     assert only_35mm.focal_length_px(4000, 3000) == pytest.approx(26.0 / 43.2666 * 5000, 1e-5)
-    inch = raster.Exif(focal_length_mm=50.0, focal_plane_x_resolution=2540.0)
+    inch = Exif(focal_length_mm=50.0, focal_plane_x_resolution=2540.0)
     assert inch.focal_length_px(100, 100) == pytest.approx(5000.0)  # unit 2 (inch) default
-    assert raster.Exif(focal_length_mm=50.0).focal_length_px(100, 100) is None
-    assert raster.Exif().focal_length_px(100, 100) is None
+    assert Exif(focal_length_mm=50.0).focal_length_px(100, 100) is None
+    assert Exif().focal_length_px(100, 100) is None
 
 
 def test_exif_without_metadata_and_other_formats(tmp_path):
-    raster.write_image(tmp_path / "plain.png", np.zeros((3, 4), np.uint8))
+    write_image(tmp_path / "plain.png", np.zeros((3, 4), np.uint8))
     cv2.imwrite(str(tmp_path / "plain.bmp"), np.zeros((3, 4), np.uint8))
-    assert raster.read_exif(tmp_path / "plain.png") == raster.Exif()
-    assert raster.read_exif(tmp_path / "plain.bmp") == raster.Exif()
-    assert raster.read_image(tmp_path / "plain.bmp").pixels.shape == (3, 4)
+    assert read_exif(tmp_path / "plain.png") == Exif()
+    assert read_exif(tmp_path / "plain.bmp") == Exif()
+    assert read_image(tmp_path / "plain.bmp").pixels.shape == (3, 4)
     with pytest.raises(InputError, match=r"nothing\.jpg: no such image file"):
-        raster.read_exif(tmp_path / "nothing.jpg")
+        read_exif(tmp_path / "nothing.jpg")
 
 
 def test_every_truncation_of_an_exif_block_gives_a_usable_image(tmp_path):
@@ -482,11 +487,11 @@ def test_every_truncation_of_an_exif_block_gives_a_usable_image(tmp_path):
     pixels = random_pixels((8, 8), np.uint8)
     for n in range(len(block)):
         path = jpeg_with_app1(tmp_path / "cut.jpg", block[:n], pixels)
-        exif = raster.read_exif(path)
-        assert isinstance(exif, raster.Exif)
-        img = raster.read_image(path)
+        exif = read_exif(path)
+        assert isinstance(exif, Exif)
+        img = read_image(path)
         assert img.pixels.shape == (8, 8) and img.orientation in (1, 6)
-    assert raster.read_exif(path).orientation == 6  # the last cut still holds IFD0
+    assert read_exif(path).orientation == 6  # the last cut still holds IFD0
 
 
 @settings(max_examples=150, deadline=None,
@@ -500,15 +505,15 @@ def test_garbage_exif_never_raises(tmp_path, data):
     if data.draw(st.booleans()):
         block = bytearray(data.draw(st.binary(max_size=64)))
     path = jpeg_with_app1(tmp_path / "garbage.jpg", bytes(block))
-    exif = raster.read_exif(path)
+    exif = read_exif(path)
     assert exif.orientation is None or 1 <= exif.orientation <= 8
-    assert raster.read_image(path).pixels.shape == (8, 8)
+    assert read_image(path).pixels.shape == (8, 8)
 
 
 def test_garbage_tiff_header_gives_empty_exif(tmp_path):
     path = tmp_path / "bad.tif"
     path.write_bytes(b"II*\0" + struct.pack("<I", 10**9) + b"\0" * 32)
-    assert raster.read_exif(path) == raster.Exif()
+    assert read_exif(path) == Exif()
 
 
 # --- errors -------------------------------------------------------------------------------
@@ -516,32 +521,32 @@ def test_garbage_tiff_header_gives_empty_exif(tmp_path):
 
 def test_missing_and_undecodable_files(tmp_path):
     with pytest.raises(InputError, match=r"missing\.png: no such image file"):
-        raster.read_image(tmp_path / "missing.png")
+        read_image(tmp_path / "missing.png")
     with pytest.raises(InputError, match="is a folder"):
-        raster.read_image(tmp_path)
+        read_image(tmp_path)
     (tmp_path / "text.png").write_text("not an image")
     with pytest.raises(InputError, match=r"cannot decode .*text\.png as an image"):
-        raster.read_image(tmp_path / "text.png")
+        read_image(tmp_path / "text.png")
     whole = cv2.imencode(".jpg", random_pixels((64, 64, 3), np.uint8))[1].tobytes()
     (tmp_path / "cut.jpg").write_bytes(whole[: len(whole) // 2])
     with pytest.raises(InputError, match=r"cannot decode .*cut\.jpg as an image \(truncated"):
-        raster.read_image(tmp_path / "cut.jpg")
+        read_image(tmp_path / "cut.jpg")
     with pytest.raises(InputError, match="truncated"):
-        raster.image_size(tmp_path / "cut.jpg")
+        image_size(tmp_path / "cut.jpg")
     whole = cv2.imencode(".png", random_pixels((64, 64, 3), np.uint8))[1].tobytes()
     (tmp_path / "cut.png").write_bytes(whole[: len(whole) // 2])
     with pytest.raises(InputError, match=r"cannot decode .*cut\.png as an image"):
-        raster.read_image(tmp_path / "cut.png")
+        read_image(tmp_path / "cut.png")
 
 
 def test_codecs_print_nothing_on_failure_or_on_warnings(tmp_path, capfd):
     whole = cv2.imencode(".tif", random_pixels((64, 64, 3), np.uint8))[1].tobytes()
     (tmp_path / "cut.tif").write_bytes(whole[: len(whole) // 2])
-    raster.write_image(tmp_path / "bgra.tif", random_pixels((4, 4, 4), np.uint8))
+    write_image(tmp_path / "bgra.tif", random_pixels((4, 4, 4), np.uint8))
     capfd.readouterr()
     with pytest.raises(InputError, match=r"cannot decode .*cut\.tif"):
-        raster.read_image(tmp_path / "cut.tif")
-    assert raster.read_image(tmp_path / "bgra.tif").channels == 4  # libtiff warns here
+        read_image(tmp_path / "cut.tif")
+    assert read_image(tmp_path / "bgra.tif").channels == 4  # libtiff warns here
     assert capfd.readouterr() == ("", "")
 
 
@@ -552,14 +557,14 @@ def test_unsupported_pixel_types_are_refused_on_reading(tmp_path, dtype):
     assert cv2.imread(str(path), cv2.IMREAD_UNCHANGED).dtype == np.dtype(dtype)
     with pytest.raises(InputError, match=f"unsupported pixel type {np.dtype(dtype).name}: "
                                          "expected uint8, uint16 or float32"):
-        raster.read_image(path)
+        read_image(path)
 
 
 def test_reduce_must_be_a_power_of_two_up_to_eight(tmp_path):
-    path = raster.write_image(tmp_path / "a.png", np.zeros((4, 4), np.uint8))
+    path = write_image(tmp_path / "a.png", np.zeros((4, 4), np.uint8))
     for bad in (0, 3, 16, 2.5, True):
         with pytest.raises(InputError, match="reduce must be one of 1, 2, 4, 8"):
-            raster.read_image(path, reduce=bad)
+            read_image(path, reduce=bad)
 
 
 WRITE_ERRORS = [
@@ -587,7 +592,7 @@ WRITE_ERRORS = [
 @pytest.mark.parametrize(("name", "pixels", "kwargs", "message"), WRITE_ERRORS)
 def test_write_errors_leave_no_file(tmp_path, name, pixels, kwargs, message):
     with pytest.raises(OutputError, match=message):
-        raster.write_image(tmp_path / name, pixels, **kwargs)
+        write_image(tmp_path / name, pixels, **kwargs)
     folder_is(tmp_path, [])
 
 
@@ -599,7 +604,7 @@ def test_interrupted_write_leaves_no_file(tmp_path, monkeypatch):
 
     monkeypatch.setattr(pathlib.Path, "write_bytes", interrupted)
     with pytest.raises(KeyboardInterrupt):  # a name written by rectify itself
-        raster.write_image(tmp_path / os.fsdecode(b"\xffa.png"), np.zeros((4, 4), np.uint8))
+        write_image(tmp_path / os.fsdecode(b"\xffa.png"), np.zeros((4, 4), np.uint8))
     folder_is(tmp_path, [])
 
 
@@ -614,7 +619,7 @@ def test_interrupted_encoding_leaves_no_file_and_restores_descriptor_2(tmp_path,
     monkeypatch.setattr(cv2, "imencode", interrupted)  # other paths: encoded in memory
     for name in ("a.png", os.fsdecode(b"\xffa.png")):
         with pytest.raises(KeyboardInterrupt):
-            raster.write_image(tmp_path / name, np.zeros((4, 4), np.uint8))
+            write_image(tmp_path / name, np.zeros((4, 4), np.uint8))
     after = os.fstat(2)
     assert (after.st_dev, after.st_ino) == (before.st_dev, before.st_ino)
     folder_is(tmp_path, [])
@@ -628,24 +633,24 @@ def test_a_failing_file_write_is_an_output_error(tmp_path, monkeypatch):
     # a name that is not UTF-8 is encoded in memory and written by rectify
     name = os.fsdecode(b"\xffa.tif")
     with pytest.raises(OutputError, match=r"a\.tif: cannot write: No space left on device$"):
-        raster.write_image(tmp_path / name, np.zeros((4, 4), np.uint8))
+        write_image(tmp_path / name, np.zeros((4, 4), np.uint8))
     folder_is(tmp_path, [])
     # a UTF-8 name is written by OpenCV; when it fails (without saying why) the image is
     # encoded in memory and written by rectify, which reports the system's reason
     monkeypatch.setattr(cv2, "imwrite", lambda *args: False)
     with pytest.raises(OutputError, match=r"b\.tif: cannot write: No space left on device$"):
-        raster.write_image(tmp_path / "b.tif", np.zeros((4, 4), np.uint8))
+        write_image(tmp_path / "b.tif", np.zeros((4, 4), np.uint8))
     folder_is(tmp_path, [])
     monkeypatch.undo()
     monkeypatch.setattr(cv2, "imwrite", lambda *args: False)
-    raster.write_image(tmp_path / "c.tif", np.full((4, 4), 7, np.uint8))
+    write_image(tmp_path / "c.tif", np.full((4, 4), 7, np.uint8))
     assert np.all(cv2.imread(str(tmp_path / "c.tif"), cv2.IMREAD_UNCHANGED) == 7)
     folder_is(tmp_path, ["c.tif"])
 
 
 def test_writable_extensions():
-    assert set(raster.writable_extensions()) >= {".png", ".jpg", ".jpeg", ".tif", ".tiff"}
-    assert (".webp" in raster.writable_extensions()) == cv2.haveImageWriter("x.webp")
+    assert set(writable_extensions()) >= {".png", ".jpg", ".jpeg", ".tif", ".tiff"}
+    assert (".webp" in writable_extensions()) == cv2.haveImageWriter("x.webp")
 
 
 # --- format checks without pixels ---------------------------------------------------------
@@ -687,7 +692,7 @@ FORMAT_REFUSALS = [
 @pytest.mark.parametrize(("name", "given", "message"), FORMAT_REFUSALS)
 def test_check_writable_format_refuses_without_pixels(tmp_path, name, given, message):
     with pytest.raises(OutputError, match=message):
-        raster.check_writable_format(tmp_path / name, **given)
+        check_writable_format(tmp_path / name, **given)
     assert list(tmp_path.iterdir()) == []
 
 
@@ -705,18 +710,18 @@ def test_check_writable_format_refuses_without_pixels(tmp_path, name, given, mes
     ],
 )
 def test_check_writable_format_accepts_what_the_format_holds(tmp_path, name, given):
-    assert raster.check_writable_format(tmp_path / name, **given) == tmp_path / name
+    assert check_writable_format(tmp_path / name, **given) == tmp_path / name
 
 
 def test_check_writable_format_refuses_malformed_arguments():
     with pytest.raises(InputError, match=r"shape: expected \(height, width\), got \(1, 2, 3\)"):
-        raster.check_writable_format("a.png", shape=(1, 2, 3))
+        check_writable_format("a.png", shape=(1, 2, 3))
     with pytest.raises(InputError, match="shape: expected an integer, got 2.5"):
-        raster.check_writable_format("a.png", shape=(2.5, 3))
+        check_writable_format("a.png", shape=(2.5, 3))
     with pytest.raises(InputError, match=r"shape: expected \(height, width\) >= 0"):
-        raster.check_writable_format("a.png", shape=(-1, 3))
+        check_writable_format("a.png", shape=(-1, 3))
     with pytest.raises(InputError, match="channels: expected an integer, got '3'"):
-        raster.check_writable_format("a.png", channels="3")
+        check_writable_format("a.png", channels="3")
 
 
 SIDE_LIMITS = [(".jpg", 65500, ()), (".png", 1_000_000, ()), (".webp", 16383, (3,))]
@@ -732,16 +737,16 @@ def test_side_limits_are_those_of_the_encoders(tmp_path, ext, limit, extra):
     except cv2.error:
         encoded = False
     assert not encoded
-    path = raster.write_image(tmp_path / f"at_limit{ext}", at_limit)
-    assert raster.image_size(path) == (limit, 1)
-    assert raster.check_writable_format(f"tall{ext}", shape=(limit, 1)).name == f"tall{ext}"
+    path = write_image(tmp_path / f"at_limit{ext}", at_limit)
+    assert image_size(path) == (limit, 1)
+    assert check_writable_format(f"tall{ext}", shape=(limit, 1)).name == f"tall{ext}"
     with pytest.raises(OutputError, match=f"at most {limit} pixels on a side"):
-        raster.check_writable_format(f"tall{ext}", shape=(limit + 1, 1))
+        check_writable_format(f"tall{ext}", shape=(limit + 1, 1))
 
 
 def test_write_image_refuses_by_check_writable_format_before_encoding(tmp_path, monkeypatch):
     calls = []
-    check = raster.check_writable_format
+    check = check_writable_format
 
     def spy(path, **given):
         calls.append(given)
@@ -750,30 +755,30 @@ def test_write_image_refuses_by_check_writable_format_before_encoding(tmp_path, 
     def no_encoding(*args):
         raise AssertionError("encoded an image the format cannot hold")
 
-    monkeypatch.setattr(raster, "check_writable_format", spy)
-    raster.write_image(tmp_path / "a.jpg", np.zeros((3, 5, 3), np.uint8), quality=70)
+    monkeypatch.setattr(codecs, "check_writable_format", spy)
+    write_image(tmp_path / "a.jpg", np.zeros((3, 5, 3), np.uint8), quality=70)
     assert calls == [{"shape": (3, 5), "dtype": np.dtype(np.uint8), "channels": 3,
                       "quality": 70}]
     monkeypatch.setattr(cv2, "imencode", no_encoding)
     with pytest.raises(OutputError, match="JPEG holds at most 65500 pixels on a side"):
-        raster.write_image(tmp_path / "wide.jpg", np.zeros((1, 65501), np.uint8))
+        write_image(tmp_path / "wide.jpg", np.zeros((1, 65501), np.uint8))
     with pytest.raises(OutputError, match="exists already"):
-        raster.write_image(tmp_path / "a.jpg", np.zeros((3, 5, 3), np.uint8))
+        write_image(tmp_path / "a.jpg", np.zeros((3, 5, 3), np.uint8))
     folder_is(tmp_path, ["a.jpg"])
 
 
 def test_full_scale():
-    assert raster.full_scale(np.uint8) == 255.0
-    assert raster.full_scale(np.dtype(np.uint16)) == 65535.0
-    assert raster.full_scale("float32") == 1.0
+    assert full_scale(np.uint8) == 255.0
+    assert full_scale(np.dtype(np.uint16)) == 65535.0
+    assert full_scale("float32") == 1.0
     for dtype in (np.int16, np.float64, bool):
         with pytest.raises(InputError, match=f"expected a pixel type uint8, uint16 or float32, "
                                              f"got {np.dtype(dtype)}"):
-            raster.full_scale(dtype)
+            full_scale(dtype)
     with pytest.raises(InputError, match="got 'pixels'"):
-        raster.full_scale("pixels")
+        full_scale("pixels")
     opaque = np.full((1, 1, 4), 65535, np.uint16)
-    assert raster.premultiply(opaque)[0, 0, 0] == raster.full_scale(np.uint16)
+    assert premultiply(opaque)[0, 0, 0] == full_scale(np.uint16)
 
 
 # --- file names and codec output ----------------------------------------------------------
@@ -782,19 +787,19 @@ NON_UTF8_SCRIPT = textwrap.dedent("""
     import json, os, sys
     from pathlib import Path
     import numpy as np
-    from rectify import raster
+    from rectify.image.codecs import image_size, read_image, write_image
 
     folder = Path(sys.argv[1])
     name = "caf" + os.fsdecode(b"\\xff")
     grey = (np.arange(24 * 40, dtype=np.uint16).reshape(24, 40) % 251).astype(np.uint8)
-    png = raster.write_image(folder / (name + ".png"), grey)
-    jpg = raster.write_image(folder / (name + ".jpg"), np.dstack([grey] * 3), quality=100)
-    full = raster.read_image(png)
-    reduced = raster.read_image(jpg, reduce=2)
+    png = write_image(folder / (name + ".png"), grey)
+    jpg = write_image(folder / (name + ".jpg"), np.dstack([grey] * 3), quality=100)
+    full = read_image(png)
+    reduced = read_image(jpg, reduce=2)
     print(json.dumps({
         "png_equal": bool((full.pixels == grey).all()),
         "jpg_reduced_shape": list(reduced.pixels.shape),
-        "jpg_size": list(raster.image_size(jpg)),
+        "jpg_size": list(image_size(jpg)),
     }))
 """)
 
@@ -824,16 +829,42 @@ def test_corrupt_jpeg_data_is_refused_also_inside_another_capture(tmp_path, capf
     bad = corrupt_jpeg(tmp_path / "bad.jpg")
     capfd.readouterr()
     with pytest.raises(InputError, match=r"cannot decode .*bad\.jpg as an image \(Corrupt JPEG"):
-        raster.read_image(bad)
-    with raster._quiet_opencv():  # as while another thread decodes
+        read_image(bad)
+    with quiet_opencv():  # as while another thread decodes
         with pytest.raises(InputError, match=r"bad\.jpg as an image \(Corrupt JPEG data"):
-            raster.read_image(bad, reduce=2)
+            read_image(bad, reduce=2)
     assert capfd.readouterr() == ("", "")
+
+
+def test_codec_capture_works_without_os_pread(tmp_path, monkeypatch, capfd):
+    # Windows has no os.pread: every read whose codec printed anything failed there
+    bad = corrupt_jpeg(tmp_path / "bad.jpg")
+    monkeypatch.delattr(os, "pread")
+    capfd.readouterr()
+    with pytest.raises(InputError, match=r"bad\.jpg as an image \(Corrupt JPEG data"):
+        read_image(bad)
+    with quiet_opencv():  # the nested capture reads the shared file from where it began
+        with pytest.raises(InputError, match=r"bad\.jpg as an image \(Corrupt JPEG data"):
+            read_image(bad, reduce=2)
+        os.write(2, b"a line from elsewhere\n")
+    assert capfd.readouterr() == ("", "a line from elsewhere\n")
+
+
+def test_opencv_never_opens_an_input_and_writes_through_a_utf8_name(tmp_path, monkeypatch):
+    path = write_image(tmp_path / "a.png", np.zeros((4, 5), np.uint8))
+    for name in ("imread", "imreadmulti", "imreadWithMetadata", "imcount"):
+        monkeypatch.setattr(cv2, name, lambda *a, **k: pytest.fail("OpenCV opened the input"))
+    assert read_image(path).pixels.shape == (4, 5) and image_size(path) == (5, 4)
+    written = []
+    imwrite = cv2.imwrite
+    monkeypatch.setattr(cv2, "imwrite", lambda name, *a: written.append(name) or imwrite(name, *a))
+    write_image(tmp_path / "b.png", np.zeros((4, 5), np.uint8))
+    assert len(written) == 1 and ".rectify-tmp.b." in written[0]
 
 
 def test_other_output_on_descriptor_2_during_a_codec_call_is_passed_on(tmp_path, monkeypatch,
                                                                        capfd):
-    path = raster.write_image(tmp_path / "a.png", np.zeros((4, 4), np.uint8))
+    path = write_image(tmp_path / "a.png", np.zeros((4, 4), np.uint8))
     decode = cv2.imdecode
 
     def noisy(data, flags):
@@ -843,7 +874,7 @@ def test_other_output_on_descriptor_2_during_a_codec_call_is_passed_on(tmp_path,
 
     monkeypatch.setattr(cv2, "imdecode", noisy)
     capfd.readouterr()
-    assert raster.read_image(path).pixels.shape == (4, 4)
+    assert read_image(path).pixels.shape == (4, 4)
     assert capfd.readouterr() == ("", "a line from elsewhere\n\n")
 
 
@@ -863,79 +894,9 @@ def test_descriptor_2_is_the_real_one_outside_the_codec_calls(tmp_path, monkeypa
 
     monkeypatch.setattr(pathlib.Path, "write_bytes", watched_write)
     monkeypatch.setattr(np, "fromfile", watched_read)
-    path = raster.write_image(tmp_path / os.fsdecode(b"\xffa.jpg"), np.zeros((8, 8), np.uint8))
-    raster.read_image(path)
+    path = write_image(tmp_path / os.fsdecode(b"\xffa.jpg"), np.zeros((8, 8), np.uint8))
+    read_image(path)
     assert seen == [("write", real.st_ino), ("read", real.st_ino)]
-
-
-# --- world files --------------------------------------------------------------------------
-
-
-@pytest.mark.parametrize(
-    ("image", "world"),
-    [("a.png", "a.pgw"), ("a.jpg", "a.jgw"), ("a.jpeg", "a.jgw"), ("a.tif", "a.tfw"),
-     ("a.tiff", "a.tfw"), ("a.webp", "a.wpw"), ("a.bmp", "a.bpw"), ("A.TIF", "A.TFW"),
-     ("dir.d/scan", "dir.d/scan.wld")],
-)
-def test_world_file_path(image, world):
-    assert raster.world_file_path(image).as_posix() == world
-
-
-def test_world_file_round_trip_with_an_asymmetric_grid(tmp_path):
-    # rotated, sheared, unequal pixel sizes: every coefficient distinct and needing repr
-    params = (0.25 + 1e-13, 0.1 + 0.2, -0.02, -0.5000000000001, 1000.125 / 3, 2000.375 / 7)
-    image = tmp_path / "map.tif"
-    written = raster.write_world_file(image, params)
-    assert written == tmp_path / "map.tfw"
-    lines = written.read_text().splitlines()
-    assert [float(v) for v in lines] == list(params)  # ESRI order A, D, B, E, C, F
-    assert raster.read_world_file(image) == params
-    assert raster.read_world_file(written) == params
-    with pytest.raises(OutputError, match="exists already"):
-        raster.write_world_file(image, params)
-    raster.write_world_file(image, params[::-1], overwrite=True)
-    assert raster.read_world_file(image) == params[::-1]
-
-
-@pytest.mark.parametrize("name", ["map.tifw", "map.wld"])
-def test_world_file_found_under_other_names(tmp_path, name):
-    (tmp_path / name).write_text("2\n0\n0\n-2\n101\n199\n\n")
-    assert raster.read_world_file(tmp_path / "map.tif") == (2.0, 0.0, 0.0, -2.0, 101.0, 199.0)
-
-
-def test_world_file_errors(tmp_path):
-    with pytest.raises(InputError, match=r"no world file beside it \(looked for map\.tfw, "
-                                         r"map\.tifw, map\.wld\)"):
-        raster.read_world_file(tmp_path / "map.tif")
-    with pytest.raises(InputError, match=r"gone\.pgw: no such file"):
-        raster.read_world_file(tmp_path / "gone.pgw")
-    (tmp_path / "five.tfw").write_text("1\n0\n0\n-1\n5\n")
-    with pytest.raises(FileFormatError, match=r"five\.tfw: expected 6 lines .* got 5"):
-        raster.read_world_file(tmp_path / "five.tfw")
-    (tmp_path / "word.tfw").write_text("1\n0\nzero\n-1\n5\n6\n")
-    with pytest.raises(FileFormatError, match=r"word\.tfw, line 3: expected a number, got 'zero'"):
-        raster.read_world_file(tmp_path / "word.tfw")
-    (tmp_path / "nan.tfw").write_text("1\n0\n0\n-1\nnan\n6\n")
-    with pytest.raises(FileFormatError, match=r"nan\.tfw, line 5"):
-        raster.read_world_file(tmp_path / "nan.tfw")
-    with pytest.raises(InputError, match="expected 6 numbers"):
-        raster.write_world_file(tmp_path / "x.png", (1, 0, 0, -1, 0))
-    with pytest.raises(InputError, match="C must be finite"):
-        raster.write_world_file(tmp_path / "x.png", (1, 0, 0, -1, math.inf, 0))
-    with pytest.raises(DegenerateError, match="A·E - B·D is 0"):
-        raster.write_world_file(tmp_path / "x.png", (1, 2, 0.5, 1, 0, 0))
-    assert not (tmp_path / "x.pgw").exists()
-
-
-def test_write_prj(tmp_path):
-    wkt = 'GEOGCS["WGS 84",DATUM["WGS_1984",SPHEROID["WGS 84",6378137,298.257223563]]]'
-    path = raster.write_prj(tmp_path / "map.png", f"  {wkt}\n")
-    assert path == tmp_path / "map.prj" and path.read_text() == wkt + "\n"
-    with pytest.raises(OutputError, match="exists already"):
-        raster.write_prj(tmp_path / "map.png", wkt)
-    with pytest.raises(InputError, match="expected WKT text"):
-        raster.write_prj(tmp_path / "other.png", "  ")
-    folder_is(tmp_path, ["map.prj"])
 
 
 # --- premultiplied alpha ------------------------------------------------------------------
@@ -944,12 +905,12 @@ def test_write_prj(tmp_path):
 def test_premultiply_round_trip_is_exact_for_every_uint8_pair():
     colour, alpha = np.meshgrid(np.arange(256), np.arange(256), indexing="ij")
     bgra = np.stack([colour, 255 - colour, colour // 2, alpha], axis=-1).astype(np.uint8)
-    pre = raster.premultiply(bgra)
+    pre = premultiply(bgra)
     assert pre.dtype == np.float32
     np.testing.assert_allclose(pre[..., :3], bgra[..., :3] * (alpha[..., None] / 255.0),
                                rtol=1e-6, atol=1e-4)
     np.testing.assert_array_equal(pre[..., 3], alpha)
-    back = raster.unpremultiply(pre, dtype=np.uint8)
+    back = unpremultiply(pre, dtype=np.uint8)
     visible = alpha > 0
     np.testing.assert_array_equal(back[visible], bgra[visible])
     np.testing.assert_array_equal(back[~visible], 0)
@@ -959,13 +920,13 @@ def test_premultiply_round_trip_uint16_and_float32():
     bgra16 = random_pixels((64, 64, 4), np.uint16, 1)
     bgra16[:4, :, 3] = 0
     bgra16[4:8, :, 3] = 1
-    back = raster.unpremultiply(raster.premultiply(bgra16), dtype=np.uint16)
+    back = unpremultiply(premultiply(bgra16), dtype=np.uint16)
     np.testing.assert_array_equal(back[4:], bgra16[4:])
     np.testing.assert_array_equal(back[:4], 0)
 
     bgraf = random_pixels((64, 64, 4), np.float32, 2)
     bgraf[:4, :, 3] = 0.0
-    back = raster.unpremultiply(raster.premultiply(bgraf), dtype=np.float32)
+    back = unpremultiply(premultiply(bgraf), dtype=np.float32)
     assert back.dtype == np.float32
     np.testing.assert_allclose(back[4:], bgraf[4:], rtol=2e-7)
     np.testing.assert_array_equal(back[:4], 0.0)
@@ -973,17 +934,17 @@ def test_premultiply_round_trip_uint16_and_float32():
 
 def test_unpremultiply_clips_interpolation_overshoot():
     pre = np.array([[[300.0, 10.0, -5.0, 270.0], [40.0, 40.0, 40.0, -3.0]]], np.float32)
-    np.testing.assert_array_equal(raster.unpremultiply(pre, dtype=np.uint8),
+    np.testing.assert_array_equal(unpremultiply(pre, dtype=np.uint8),
                                   [[[255, 10, 0, 255], [0, 0, 0, 0]]])
 
 
 def test_premultiply_refuses_non_bgra():
     with pytest.raises(InputError, match=r"expected BGRA pixels of shape \(H, W, 4\), got"):
-        raster.premultiply(np.zeros((4, 4, 3), np.uint8))
+        premultiply(np.zeros((4, 4, 3), np.uint8))
     with pytest.raises(InputError, match="expected uint8, uint16 or float32 pixels, got int32"):
-        raster.premultiply(np.zeros((4, 4, 4), np.int32))
+        premultiply(np.zeros((4, 4, 4), np.int32))
     with pytest.raises(InputError, match="expected dtype uint8, uint16 or float32, got int8"):
-        raster.unpremultiply(np.zeros((4, 4, 4), np.float32), dtype=np.int8)
+        unpremultiply(np.zeros((4, 4, 4), np.float32), dtype=np.int8)
 
 
 def test_read_image_refuses_more_pixels_than_the_limit_before_decoding(tmp_path, monkeypatch,
@@ -992,19 +953,19 @@ def test_read_image_refuses_more_pixels_than_the_limit_before_decoding(tmp_path,
     it, which saves the memory; other formats are reduced after a full decode."""
     path = tmp_path / "a.jpg"
     cv2.imwrite(str(path), np.zeros((400, 600, 3), np.uint8))
-    assert raster.read_image(path, reduce=2, max_pixels=300 * 200).pixels.shape == (200, 300, 3)
+    assert read_image(path, reduce=2, max_pixels=300 * 200).pixels.shape == (200, 300, 3)
     with pytest.raises(InputError, match=r"a\.jpg: the image is 600 x 400 pixels by its header "
                                          r"decoded at 1/2 \(0\.06 MP decoded\), more than the "
                                          r"limit of 0\.06 MP on pixels decoded"):
-        raster.read_image(path, reduce=2, max_pixels=300 * 200 - 1)
+        read_image(path, reduce=2, max_pixels=300 * 200 - 1)
     png = tmp_path / "a.png"
     cv2.imwrite(str(png), np.zeros((400, 600), np.uint16))
     with pytest.raises(InputError, match=r"600 x 400 pixels by its header \(0\.24 MP\)"):
-        raster.read_image(png, reduce=8, max_pixels=240_000 - 1)
+        read_image(png, reduce=8, max_pixels=240_000 - 1)
     monkeypatch.setattr(cv2, "imdecode", lambda *a: pytest.fail("decoded"))
     with pytest.raises(InputError, match=r"30000 x 30000 pixels by its header \(900 MP\), more "
                                          r"than the limit of 500 MP"):
-        raster.read_image(huge_png)
+        read_image(huge_png)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.jpg", "a.png"]
 
 
@@ -1022,4 +983,4 @@ def test_a_header_declaring_no_pixels_cannot_be_decoded(tmp_path):
                      + chunk(b"IDAT", zlib.compress(b"")) + chunk(b"IEND", b""))
     with pytest.raises(InputError, match=r"empty\.png as an image \(its header declares 0 x 0 "
                                          r"pixels\)"):
-        raster.image_size(path)
+        image_size(path)

@@ -1,0 +1,124 @@
+"""Pillow's lazy EXIF reader against rectify's own header parser, on the warp path.
+
+A warp needs, before decoding, the orientation and the focal-length tags (focal length,
+35 mm equivalent, focal-plane resolution) of one file. Compared per call:
+
+- ``rectify``: :func:`rectify.image.exif.read_exif` (the whole header probe: JPEG frame,
+  truncation check, EXIF), and its EXIF part alone on the raw block;
+- ``pillow``: ``PIL.Image.open(path).getexif()`` with ``get_ifd(0x8769)`` and the tags read;
+- ``pillow block``: ``PIL.Image.Exif().load(block)`` on the raw block the probe finds.
+
+and the import each one adds to a process that has numpy and cv2 loaded already (median
+of ``python -X importtime`` runs). Files: ``samples/*.jpg`` and a 24 MP JPEG encoded by
+OpenCV with an EXIF block written by Pillow (with a 32 KB maker note, as cameras write).
+
+Run: ``python benchmarks/bench_exif.py [--repeat 7]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import struct
+import subprocess
+import sys
+import tempfile
+import timeit
+from pathlib import Path
+
+import cv2
+import numpy as np
+from PIL import Image, TiffImagePlugin
+
+from rectify.image import exif as ours
+
+ROOT = Path(__file__).resolve().parent.parent
+TAGS = (0x920A, 0xA405, 0xA20E, 0xA20F, 0xA210, 0xA002, 0xA003)
+
+
+def pillow_exif(path: Path) -> tuple:
+    with Image.open(path) as im:
+        exif = im.getexif()
+        sub = exif.get_ifd(0x8769)
+        return exif.get(0x0112), exif.get(0x010F), tuple(sub.get(t) for t in TAGS)
+
+
+def pillow_block(block: bytes) -> tuple:
+    exif = Image.Exif()
+    exif.load(block)
+    sub = exif.get_ifd(0x8769)
+    return exif.get(0x0112), exif.get(0x010F), tuple(sub.get(t) for t in TAGS)
+
+
+def exif_block(path: Path) -> bytes:
+    """The TIFF structure of the first APP1 ``Exif`` segment, found independently."""
+    data = path.read_bytes()
+    start = data.index(b"Exif\0\0") + 6
+    (length,) = struct.unpack(">H", data[start - 8 : start - 6])
+    return data[start : start - 8 + length]
+
+
+def make_24mp(path: Path) -> Path:
+    rng = np.random.default_rng(0)
+    small = (rng.random((250, 375, 3)) * 255).astype(np.uint8)
+    jpeg = cv2.imencode(".jpg", cv2.resize(small, (6000, 4000)), [cv2.IMWRITE_JPEG_QUALITY, 95])
+    exif = Image.Exif()
+    exif.update({0x0112: 1, 0x010F: "Acme", 0x0110: "Rectifier 3000"})
+    sub = exif.get_ifd(0x8769)
+    sub.update({0x920A: TiffImagePlugin.IFDRational(24, 1), 0xA405: 36,
+                0xA20E: TiffImagePlugin.IFDRational(6000 * 100, 2350),
+                0xA20F: TiffImagePlugin.IFDRational(4000 * 100, 1567), 0xA210: 4,
+                0xA002: 6000, 0xA003: 4000, 0x927C: bytes(rng.integers(0, 256, 32768, np.uint8))})
+    segment = b"Exif\0\0" + exif.tobytes()
+    encoded = jpeg[1].tobytes()
+    path.write_bytes(encoded[:2] + b"\xff\xe1" + struct.pack(">H", len(segment) + 2) + segment
+                     + encoded[2:])
+    return path
+
+
+def per_call_us(function, arg, repeat: int) -> float:
+    number = 200
+    return min(timeit.repeat(lambda: function(arg), number=number, repeat=repeat)) / number * 1e6
+
+
+def import_ms(module: str, repeat: int) -> float:
+    """Median cumulative import time of ``module`` after numpy and cv2 (``-X importtime``)."""
+    times = []
+    for _ in range(repeat):
+        p = subprocess.run([sys.executable, "-X", "importtime", "-c",
+                            f"import numpy, cv2; import {module}"],
+                           capture_output=True, text=True, check=True)
+        # the lines after cv2's own: what the module adds; top-level entries carry the total
+        lines = p.stderr.splitlines()
+        after = next(i for i in range(len(lines) - 1, -1, -1) if lines[i].endswith("| cv2"))
+        total = 0
+        for line in lines[after + 1 :]:
+            _, cumulative, name = line.split("|")
+            if not name.startswith("  "):  # a top-level import
+                total += int(cumulative)
+        times.append(total / 1000)
+    return statistics.median(times)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeat", type=int, default=7)
+    args = parser.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        files = [*sorted((ROOT / "samples").glob("*.jpg")), make_24mp(Path(tmp) / "24mp.jpg")]
+        print(f"{'file':24} {'rectify probe':>14} {'rectify EXIF':>13} {'pillow open':>12} "
+              f"{'pillow block':>13}   (µs per call, best of {args.repeat})")
+        for path in files:
+            block = exif_block(path) if b"Exif\0\0" in path.read_bytes()[:65536] else b""
+            row = [per_call_us(ours.read_exif, path, args.repeat),
+                   per_call_us(ours._parse_exif_block, block, args.repeat),
+                   per_call_us(pillow_exif, path, args.repeat),
+                   per_call_us(pillow_block, block, args.repeat) if block else float("nan")]
+            print(f"{path.name:24} " + " ".join(f"{v:13.1f}" for v in row))
+        print(f"\nimport after numpy and cv2 (ms, median of {args.repeat}):")
+        for module in ("PIL.Image", "rectify.image.exif"):
+            print(f"  {module:24} {import_ms(module, args.repeat):6.1f}")
+
+
+if __name__ == "__main__":
+    main()

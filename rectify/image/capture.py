@@ -1,0 +1,154 @@
+"""Quiet codec calls: OpenCV's log off, and what libjpeg/libpng print on descriptor 2 caught.
+
+libjpeg and libpng print warnings (corrupt data, truncation) straight to file descriptor
+2, where no OpenCV function reports them; the command line promises one ``error:`` line.
+While a codec call runs, descriptor 2 points at an unnamed temporary file; the codec
+messages found there are handed to the caller, any other line is written to the real
+descriptor 2 afterwards. Nested and concurrent uses share one capture (docs/image.md).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import io
+import os
+import tempfile
+import threading
+from collections.abc import Iterator
+
+import cv2
+
+__all__ = ["quiet_opencv", "CODEC_MESSAGES", "CORRUPT"]
+
+#: The first words of libjpeg's warnings (``JWRN_*`` in its ``jerror.h``) and of libpng's
+#: warnings and errors.
+CODEC_MESSAGES = (
+    "Corrupt JPEG data", "Premature end of JPEG file", "Unknown Adobe color transform",
+    "Inconsistent progression sequence", "Warning: unknown JFIF revision",
+    "Invalid SOS parameters", "Application transferred too many scanlines", "libpng ",
+)
+
+#: Messages for data the decoder had to invent (grey filler) or could not decode.
+CORRUPT = ("Corrupt JPEG data", "Premature end of JPEG file", "libpng error")
+
+
+@dataclasses.dataclass
+class _Capture:
+    log_level: int  # OpenCV's, before
+    file: io.BufferedRandom | None = None  # None: descriptor 2 was left alone
+    saved_fd: int = -1  # a duplicate of the real descriptor 2
+
+
+_lock = threading.Lock()
+_capture: _Capture | None = None
+_users = 0
+
+
+def _start() -> _Capture:
+    logging = cv2.utils.logging
+    capture = _Capture(logging.getLogLevel())
+    logging.setLogLevel(logging.LOG_LEVEL_SILENT)
+    file = saved = None
+    try:
+        file = tempfile.TemporaryFile()
+        saved = os.dup(2)
+        os.dup2(file.fileno(), 2)
+    except OSError:  # no descriptor 2 to redirect, or no temporary file: nothing captured
+        if saved is not None:
+            os.close(saved)
+        if file is not None:
+            file.close()
+        return capture
+    capture.file, capture.saved_fd = file, saved
+    return capture
+
+
+def _end(capture: _Capture) -> bytes:
+    """Point descriptor 2 back where it was; what it received meanwhile."""
+    cv2.utils.logging.setLogLevel(capture.log_level)
+    if capture.file is None:
+        return b""
+    try:
+        os.dup2(capture.saved_fd, 2)
+    finally:
+        os.close(capture.saved_fd)
+        try:
+            data = _read_from(capture.file, 0)
+        finally:
+            capture.file.close()
+    return data
+
+
+def _read_from(file: io.BufferedRandom, offset: int) -> bytes:
+    """The capture file from ``offset`` on (called with ``_lock`` held).
+
+    Descriptor 2 shares the file's position, at which the codecs write: ``os.pread``
+    leaves it alone. Where there is none (Windows), the position is put back at the end,
+    where the next write goes.
+    """
+    fd = file.fileno()
+    size = os.fstat(fd).st_size
+    if size <= offset:
+        return b""
+    if hasattr(os, "pread"):
+        return os.pread(fd, size - offset, offset)
+    os.lseek(fd, offset, os.SEEK_SET)
+    try:
+        return os.read(fd, size - offset)
+    finally:
+        os.lseek(fd, 0, os.SEEK_END)
+
+
+def _split(data: bytes) -> tuple[list[str], bytes]:
+    """The codec messages among captured lines, and the other lines as they were."""
+    codec: list[str] = []
+    other: list[bytes] = []
+    for line in data.splitlines(keepends=True):
+        text = line.decode("utf-8", "replace").strip()
+        if text.startswith(CODEC_MESSAGES):
+            codec.append(text)
+        else:
+            other.append(line)
+    return codec, b"".join(other)
+
+
+def _write_fd2(data: bytes) -> None:
+    with contextlib.suppress(OSError):
+        view = memoryview(data)
+        while view:
+            view = view[os.write(2, view):]
+
+
+@contextlib.contextmanager
+def quiet_opencv() -> Iterator[list[str]]:
+    """Enclose one codec call (``cv2.imdecode``, ``cv2.imencode`` or ``cv2.imwrite``); the
+    list yielded receives, when the block ends, the codec messages printed meanwhile.
+
+    The first of nested or concurrent uses sets the capture up, the last undoes it;
+    with several threads decoding at once a message may reach another of them as well,
+    but is never missed. Only a crash inside the codec loses what it prints.
+    """
+    global _capture, _users
+    with _lock:
+        if _capture is None:
+            _capture = _start()
+        capture = _capture
+        _users += 1
+        start = 0 if capture.file is None else os.fstat(capture.file.fileno()).st_size
+    mine: list[str] = []
+    try:
+        yield mine
+    finally:
+        with _lock:
+            _users -= 1
+            if _users == 0:
+                _capture = None
+                data = _end(capture)
+                codec, _ = _split(data[start:])
+                _write_fd2(_split(data)[1])
+            elif capture.file is not None:
+                codec, _ = _split(_read_from(capture.file, start))
+            else:
+                codec = []
+            mine.extend(codec)
