@@ -1,45 +1,37 @@
-"""The seed's camera: look-at angles, central and parallel projection, the tilted viewplane,
-and the pixel frame that ties the viewplane to an image.
-
-Reference: G. Hoffmann, *Euler Angles and Projections*, sections *Camera Angles*, *Tilted
-Image Angles*, *Orthogonal Projection* and *Non-Orthogonal Projection* (the seed).
+"""The paper's camera: look-at angles, central and parallel projection, the tilted
+viewplane, and the pixel frame that ties the viewplane to an image.
 
 Conventions
 -----------
-- Vectors are column vectors; a matrix applies on the left; frames are right-handed.
-- Rotations are passive coordinate transformations, ``x2 = R21 @ x1``
-  (see :mod:`rectify.rotation`); the rows of ``R21`` are frame 2's axes written in frame 1.
+Vectors are column vectors, a matrix applies on the left, frames are right-handed;
+rotations are passive, ``x2 = R21 @ x1`` (:mod:`rectify.rotation`).
+
 - **Object frame 1**: x right or east, y north, z up.
-- **Camera frame 4**, coordinates ``u = (u, v, w)``: ``u = C41 (x - a)`` for a camera at
-  ``a`` with ``C41 = Y(β) X(α) Z(γ)`` (:func:`rectify.rotation.camera_matrix`). Its axes
-  are u to the right, v along the optical axis (forward, the direction the camera looks)
-  and w up: the image appears in the z, x plane of the camera, as in the seed. The camera
-  looks along row 2 of ``C41``, ``(-cos α sin γ, cos α cos γ, sin α)`` in the object frame:
+- **Camera frame 4**: ``u = (u, v, w) = C41 (x - a)`` for a camera at ``a``,
+  ``C41 = Y(β) X(α) Z(γ)``: u right, v along the optical axis (forward), w up; the camera
+  looks along row 2 of C41, ``(-cos α sin γ, cos α cos γ, sin α)``. Azimuth γ turns
+  counter-clockwise seen from above (γ = 0 looks north, π/2 west); elevation α is
+  positive looking up; roll β turns the camera clockwise seen from behind, so the scene
+  turns counter-clockwise on the viewplane.
+- **Viewplane** ``(r, t)``: the plane ``v = d``; r right (along u), t up (along w), origin at
+  the viewpoint ``a + d · (row 2 of C41)``.
+- **Tilted viewplane** ``(f, h)``: through the viewpoint, axes the rows of
+  ``T41 = Z(ε) X(δ)`` in the camera frame, the plane ``g = 0``.
+- **Pixel frame** ``(col, row) = (x, y)``: pixel centres, origin at the top-left pixel's
+  centre, x right, y down (OpenCV and scikit-image).
 
-  - azimuth γ turns about z, counter-clockwise seen from above; γ = 0 looks north (+y),
-    γ = π/2 looks west (-x);
-  - elevation α is positive looking up, in [-π/2, π/2];
-  - roll β turns about the optical axis in the right-screw sense: the camera turns
-    clockwise as seen from behind it (its right side goes down), so the scene appears
-    turned counter-clockwise on the viewplane.
+The chain is ``x --Camera.project--> (r, t) --TiltedViewplane.forward--> (f, h)`` and
+``(col, row) --PixelFrame.to_viewplane--> (r, t)``. Mappings take (N, 2) (objects (N, 3))
+or one point (2,) ((3,)) and return as many dimensions; what they cannot map (behind the
+camera, beyond a horizon) is NaN, and a NaN given to a 2D mapping stays NaN.
 
-- **Viewplane** ``(r, t)``: the plane ``v = d`` through the viewpoint, orthogonal to the
-  optical axis; ``r`` to the right (along u), ``t`` up (along w), origin at the viewpoint.
-- **Tilted viewplane** ``(f, h)``: the plane through the viewpoint whose frame is
-  ``T41 = Z(ε) X(δ)`` relative to the camera frame (:func:`rectify.rotation.tilted_matrix`),
-  ``f`` along its first axis, ``h`` along its third, ``g = 0`` on the plane.
-- **Pixel frame** ``(col, row)``: x right, y down, **pixel centres at integer coordinates**,
-  origin at the centre of the top-left pixel (OpenCV and scikit-image).
+Reference: the paper, sections *Camera Angles*, *Tilted Image Angles*, *Orthogonal
+Projection*, *Non-Orthogonal Projection*; derivations in ``docs/viewplane.md``.
 
-The chain from the object to the image is::
-
-    x  --Camera.project-->  (r, t)  --TiltedViewplane.forward-->  (f, h)
-    (col, row)  --PixelFrame.to_viewplane-->  (r, t)   (and back with to_pixels)
-
-Mapping functions take ``(N, 2)`` (or ``(N, 3)`` object) arrays, or a single point of
-shape ``(2,)`` (``(3,)``), and return the same number of dimensions. Points they cannot
-map (behind the camera, beyond a horizon) come back as NaN, never as a silent value; a
-NaN given to a 2D mapping stays NaN, so invalid points can be carried through a chain.
+>>> import numpy as np
+>>> cam = Camera.look_at((0.0, -10.0, 0.0), (0.0, 0.0, 0.0))
+>>> np.allclose(cam.project([[1.0, 0.0, 2.0]]), [[1.0, 2.0]])
+True
 """
 
 from __future__ import annotations
@@ -53,19 +45,12 @@ from rectify import rotation
 from rectify.checks import below_right_angle, number, positive
 from rectify.errors import DegenerateError, InputError
 
-__all__ = [
-    "Camera",
-    "TiltedViewplane",
-    "PixelFrame",
-    "implicit_matrix",
-    "unroll_matrix",
-    "DIAGONAL_35MM",
-]
+__all__ = ["Camera", "TiltedViewplane", "PixelFrame", "implicit_matrix", "unroll_matrix",
+           "DIAGONAL_35MM"]
 
+#: Diagonal of the 36 mm x 24 mm frame (43.27 mm), to which 35 mm-equivalent focal lengths
+#: refer.
 DIAGONAL_35MM = math.hypot(36.0, 24.0)
-"""Diagonal of the 36 mm x 24 mm frame in mm (43.2666…), to which 35 mm-equivalent focal
-lengths refer; the one value of rectify (:meth:`rectify.raster.Exif.focal_length_px`
-uses it too)."""
 
 
 # --------------------------------------------------------------------------- validation
@@ -110,33 +95,10 @@ def _size(value, name: str) -> int:
 
 @dataclass(frozen=True)
 class Camera:
-    """A camera of the seed: position ``a``, angles α, β, γ of the C sequence, distance d.
-
-    Seed, *Orthogonal Projection*: the camera at ``a = (a, b, c)`` is rotated by
-    ``C = C41 = Y(β) X(α) Z(γ)``; the viewplane is centred in the viewpoint
-    ``a_v = a + d · (row 2 of C)`` and orthogonal to the viewline, so objects near the
-    viewplane are mapped with scale one.
-
-    Parameters
-    ----------
-    position : (3,) array_like
-        The centre of projection ``a`` in object coordinates (stored as a tuple).
-    alpha : float
-        Elevation α, radians, positive looking up.
-    beta : float
-        Roll β about the optical axis, radians (see the module conventions).
-    gamma : float
-        Azimuth γ, radians, counter-clockwise from north seen from above.
-    d : float
-        Distance of the viewpoint, and so of the viewplane, from the centre of projection.
-        With ``d`` equal to the focal length in pixels the viewplane is measured in pixels
-        (:class:`PixelFrame`).
-
-    Raises
-    ------
-    InputError
-        A non-finite value, a position that is not a 3-vector, or ``d <= 0``.
-    """
+    """The paper's camera (*Orthogonal Projection*): centre ``position`` = ``a``, rotated by
+    ``C41 = Y(β) X(α) Z(γ)`` (elevation ``alpha``, roll ``beta``, azimuth ``gamma``,
+    radians), viewplane at distance ``d`` > 0 (the focal length in pixels gives a viewplane
+    in pixels, :class:`PixelFrame`). Objects near the viewplane map with scale one."""
 
     position: tuple[float, float, float]
     alpha: float
@@ -153,37 +115,14 @@ class Camera:
 
     @classmethod
     def look_at(cls, position, viewpoint, roll: float = 0.0) -> Camera:
-        """The camera at ``position`` aimed at ``viewpoint``, at distance ``d`` from it.
+        """The camera at ``position`` = ``a`` aimed at ``viewpoint`` = ``a_v`` (the paper,
+        *Orthogonal Projection*)::
 
-        Seed, *Orthogonal Projection*::
+            γ = atan2(a - a_v, -(b - b_v)),   α = atan2(-(c - c_v), √((a - a_v)² + (b - b_v)²)),
+            d = |a - a_v|
 
-            tan γ = (a - a_v) / (-(b - b_v))
-            tan α = -(c - c_v) / √((a - a_v)² + (b - b_v)²)
-            d     = √((a - a_v)² + (b - b_v)² + (c - c_v)²)
-
-        read literally as ``γ = atan2(a - a_v, -(b - b_v))`` and
-        ``α = atan2(-(c - c_v), √((a - a_v)² + (b - b_v)²))``. The printed signs are right
-        in this reading: with ``cos α >= 0`` row 2 of C41,
-        ``(-cos α sin γ, cos α cos γ, sin α)``, is then exactly ``(a_v - a) / d``, the unit
-        vector from the camera to the viewpoint.
-
-        Looking straight up or down (``a - a_v = b - b_v = 0``) the azimuth and the roll
-        turn about the same axis and only their sum is determined: γ is set to 0, so that
-        looking down (α = -π/2) has u east and w north, and ``roll`` carries any turn.
-
-        Parameters
-        ----------
-        position, viewpoint : (3,) array_like
-            The centre of projection ``a`` and the viewpoint ``a_v``, object coordinates.
-        roll : float
-            Roll β, radians.
-
-        Raises
-        ------
-        DegenerateError
-            ``position`` and ``viewpoint`` coincide: no direction of view.
-        InputError
-            A non-finite value or a shape other than (3,).
+        Straight up or down γ = 0 (looking down: u east, w north) and ``roll`` carries the
+        turn. Coincident points raise :class:`~rectify.errors.DegenerateError`.
         """
         a = _vector(position, 3, "position")
         a_v = _vector(viewpoint, 3, "viewpoint")
@@ -201,60 +140,24 @@ class Camera:
 
     @property
     def matrix(self) -> np.ndarray:
-        """``C41 = Y(β) X(α) Z(γ)``, (3, 3): camera coordinates ``u = C41 (x - a)``.
-
-        Its rows are the camera axes u (right), v (optical axis), w (up) in object
-        coordinates.
-        """
+        """``C41``: ``u = C41 (x - a)``; rows u (right), v (optical axis), w (up)."""
         return rotation.camera_matrix(self.alpha, self.beta, self.gamma)
 
     @property
     def viewpoint(self) -> np.ndarray:
-        """The viewpoint ``a_v = a + d · v_axis``, (3,): the centre of the viewplane."""
+        """The viewpoint ``a_v = a + d · v_axis``: the centre of the viewplane."""
         return np.asarray(self.position) + self.d * self.matrix[1]
 
     def to_camera(self, points) -> np.ndarray:
-        """Camera coordinates ``u = C (x - a)`` of object points, (N, 3) or (3,).
-
-        Raises
-        ------
-        InputError
-            Points not of shape (3,) or (N, 3), or not finite.
-        """
+        """Camera coordinates ``u = C (x - a)`` of finite object points, (N, 3) or (3,)."""
         pts, single = _points(points, 3, "points", allow_nan=False)
         u = (pts - np.asarray(self.position)) @ self.matrix.T
         return u[0] if single else u
 
     def project(self, points, parallel: bool = False) -> np.ndarray:
-        """Project object points onto the viewplane (seed, *Orthogonal Projection*).
-
-        Central projection::
-
-            u = C (x - a),   r = d u / v,   t = d w / v
-
-        and for ``parallel=True`` the parallel projection along the optical axis,
-        ``r = u``, ``t = w``. At the viewpoint ``v = d``, so points in the viewplane through
-        the viewpoint are mapped with scale one by both.
-
-        Parameters
-        ----------
-        points : (N, 3) or (3,) array_like
-            Object points, finite.
-        parallel : bool
-            Parallel instead of central projection.
-
-        Returns
-        -------
-        (N, 2) or (2,) ndarray
-            ``(r, t)``. In a central projection a point on or behind the camera's plane
-            (``v <= 0``) has no image in front of the camera and gets ``(nan, nan)``. A
-            parallel projection maps every point.
-
-        Raises
-        ------
-        InputError
-            Points not of shape (3,) or (N, 3), or not finite.
-        """
+        """Viewplane ``(r, t)`` of finite object points (the paper, *Orthogonal Projection*):
+        ``u = C (x - a)``, ``r = d u / v``, ``t = d w / v``, NaN for ``v <= 0``; with
+        ``parallel``, ``r = u``, ``t = w``."""
         pts, single = _points(points, 3, "points", allow_nan=False)
         u = (pts - np.asarray(self.position)) @ self.matrix.T
         if parallel:
@@ -268,36 +171,14 @@ class Camera:
 
 
 def implicit_matrix(rt, d: float) -> np.ndarray:
-    """The seed's completely linear implicit form of the central projection.
-
-    Seed, *Orthogonal Projection*: for a viewplane point ``(r, t)`` at distance ``d``::
+    """The paper's linear implicit form of the central projection (*Orthogonal
+    Projection*), (N, 2, 3) or (2, 3) for viewplane points (N, 2) or (2,)::
 
         A = [[-1, r/d,  0],
-             [ 0, t/d, -1]],      u = C (x - a),      A u = 0
+             [ 0, t/d, -1]],      A u = 0 for u = C (x - a)
 
-    ``A u = 0`` is ``r = d u / v`` and ``t = d w / v`` with the denominators multiplied
-    out. It is linear in ``u``, hence in the elements of ``[C | -C a]`` once ``x`` is
-    known: ``A (C x - C a) = 0`` gives two homogeneous linear equations per control point
-    ``(x, r, t)`` in the twelve unknowns of ``[C | -C a]``. A resection stacks these two
-    rows per point (``kron(A_i, [x_iᵀ, 1])`` against ``vec([C | -C a])``, row-major) into
-    one system and solves it.
-
-    Parameters
-    ----------
-    rt : (N, 2) or (2,) array_like
-        Viewplane points, finite.
-    d : float
-        Viewplane distance, > 0.
-
-    Returns
-    -------
-    (N, 2, 3) or (2, 3) ndarray
-        One matrix ``A`` per point.
-
-    Raises
-    ------
-    InputError
-        Wrong shape, non-finite values or ``d <= 0``.
+    linear in ``[C | -C a]``: a resection stacks ``kron(A_i, [x_iᵀ, 1])`` against
+    ``vec([C | -C a])`` (row-major).
     """
     pts, single = _points(rt, 2, "rt", allow_nan=False)
     d = positive(d, "d")
@@ -310,21 +191,9 @@ def implicit_matrix(rt, d: float) -> np.ndarray:
 
 
 def unroll_matrix(beta: float) -> np.ndarray:
-    """Homography from the viewplane of a camera with roll β to that of the same camera with
-    roll 0, (3, 3): ``[r0, t0, 1] = H @ [r, t, 1]``.
-
-    ``C41 = Y(β) D41``, so ``u = Y(β) u0`` and, the optical axis being unchanged,
-    ``r = r0 cos β - t0 sin β`` and ``t = r0 sin β + t0 cos β``; the inverse turns the
-    viewplane back by β::
-
-        H = [[ cos β, sin β, 0],
-             [-sin β, cos β, 0],
-             [     0,     0, 1]]
-
-    Removing the roll first is what lets :class:`TiltedViewplane` use δ = -α for a
-    rolled camera (the seed: the third rotation Y43 of T41 "can be replaced later by β in
-    C41").
-    """
+    """Homography viewplane of roll β → viewplane of roll 0, ``[r0, t0, 1] = H [r, t, 1]``,
+    ``H = [[cos β, sin β, 0], [-sin β, cos β, 0], [0, 0, 1]]`` (``C41 = Y(β) D41``): what
+    lets :class:`TiltedViewplane` use δ = -α for a rolled camera."""
     beta = number(beta, "beta")
     c, s = math.cos(beta), math.sin(beta)
     return np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])
@@ -335,73 +204,22 @@ def unroll_matrix(beta: float) -> np.ndarray:
 
 @dataclass(frozen=True)
 class TiltedViewplane:
-    """The seed's tilted viewplane: the viewplane projected centrally onto a plane through
-    the viewpoint turned by ``T41 = Z(ε) X(δ)``, like the tilted film plane of a studio
-    camera (seed, *Tilted Image Angles* and *Non-Orthogonal Projection*).
+    """The paper's tilted viewplane (*Tilted Image Angles*, *Non-Orthogonal Projection*):
+    the viewplane projected centrally onto the plane through the viewpoint turned by
+    ``T41 = Z(ε) X(δ)``, |δ|, |ε| < π/2, at distance ``d`` > 0::
 
-    Parameters
-    ----------
-    delta : float
-        δ, radians, the turn about the camera's u axis; |δ| < π/2.
-    epsilon : float
-        ε, radians, the turn about the plane's normal that follows δ; |ε| < π/2.
-    d : float
-        Distance of the viewplane from the centre of projection, > 0.
+        D = 1 - (r/d) tan ε / cos δ + (t/d) tan δ,   f = [r / cos ε] / D,
+                                                     h = [t / cos δ - r tan ε tan δ] / D
+        E = 1 + (f/d) cos δ sin ε - (h/d) sin δ,     r = [f cos ε] / E,
+                                                     t = [h cos δ + f sin ε sin δ] / E
 
-    Raises
-    ------
-    InputError
-        A non-finite value, |δ| or |ε| >= π/2, or ``d <= 0``.
+    NaN where ``D <= 0`` or ``E <= 0`` (beyond the horizons). δ = -α makes an elevated
+    camera's verticals parallel, with also ε = -γ a front view of a façade ``y = const``
+    (derivations in ``docs/viewplane.md``).
 
-    Notes
-    -----
-    **The mapping.** In camera coordinates the centre of projection is the origin, the
-    viewpoint is ``p_v = (0, d, 0)`` and the viewplane point ``(r, t)`` is ``(r, d, t)``.
-    The rows of ``T = T41`` are the tilted plane's axes (f, g, h) and the plane is
-    ``g = 0``: ``T[1] · (p - p_v) = 0``. The ray ``p = λ (r, d, t)`` meets it at
-    ``λ = T[1]·p_v / T[1]·(r, d, t) = 1 / D``, and ``f = T[0]·(p - p_v)``,
-    ``h = T[2]·(p - p_v)``. Worked out, these are the seed's formulas::
-
-        D = 1 - (r/d) tan ε / cos δ + (t/d) tan δ
-        f = [r / cos ε] / D
-        h = [t / cos δ - r tan ε tan δ] / D
-
-    and back, ``p = p_v + Tᵀ (f, 0, h)`` projected onto ``v = d``::
-
-        E = 1 + (f/d) cos δ sin ε - (h/d) sin δ
-        r = [f cos ε] / E
-        t = [h cos δ + f sin ε sin δ] / E
-
-    The derivation confirms every term of the printed formulas. As homographies,
-    ``[f, h, 1] ∝ matrix @ [r, t, 1]`` and ``[r, t, 1] ∝ inverse_matrix @ [f, h, 1]``::
-
-        matrix = [[1/cos ε,           0,        0],
-                  [-tan ε tan δ,      1/cos δ,  0],
-                  [-tan ε/(d cos δ),  tan δ/d,  1]]
-
-        inverse_matrix = [[cos ε,             0,         0],
-                          [sin ε sin δ,       cos δ,     0],
-                          [cos δ sin ε / d,  -sin δ / d, 1]]
-
-    Their last rows are the horizons: where ``D <= 0`` the ray does not reach the tilted
-    plane in front of the camera, where ``E <= 0`` the tilted-plane point lies on or
-    behind the camera's plane ``v = 0``. Such points map to NaN. The viewpoint maps to
-    itself, ``(0, 0)``; objects near the tilted plane through it keep scale one, while the
-    viewplane near its centre is stretched by ``1/cos ε`` in f and ``1/cos δ`` in h.
-
-    **Why δ = -α makes verticals parallel.** A central projection onto a plane maps a
-    family of parallel lines to parallel lines exactly when the plane contains their
-    direction (their vanishing point is then at infinity). For a camera of elevation α
-    and roll 0, ``C41 = X(α) Z(γ)``, and the object's vertical ``z1 = (0, 0, 1)`` has the
-    camera coordinates ``C41 z1 = (0, sin α, cos α)``. The tilted plane's normal
-    ``T[1]`` is ``(0, cos δ, sin δ)`` for ε = 0; its dot product with the vertical is
-    ``cos δ sin α + sin δ cos α = sin(α + δ)``, zero for δ = -α. In the object frame the
-    tilted plane's axes are the rows of ``T41 C41 = Z(ε) X(δ) X(α) Z(γ) = Z(ε + γ)`` for
-    δ = -α: the normal ``(-sin(ε + γ), cos(ε + γ), 0)`` is horizontal, the plane is
-    vertical, and ``h`` runs along z1, so verticals become lines of constant ``f``. With
-    also ε = -γ the tilted plane is parallel to a façade ``y = const`` and shows it as a
-    similarity (a front view). A rolled camera is first unrolled with
-    :func:`unroll_matrix`.
+    >>> tv = TiltedViewplane(-0.3, 0.1, 1000.0)
+    >>> np.allclose(tv.inverse(tv.forward([120.0, -40.0])), [120.0, -40.0])
+    True
     """
 
     delta: float
@@ -415,7 +233,7 @@ class TiltedViewplane:
 
     @property
     def matrix(self) -> np.ndarray:
-        """Homography viewplane → tilted plane, (3, 3): ``[f, h, 1] ∝ matrix @ [r, t, 1]``."""
+        """``[f, h, 1] ∝ matrix @ [r, t, 1]``."""
         de, ep, d = self.delta, self.epsilon, self.d
         return np.array(
             [
@@ -427,8 +245,7 @@ class TiltedViewplane:
 
     @property
     def inverse_matrix(self) -> np.ndarray:
-        """Homography tilted plane → viewplane, (3, 3):
-        ``[r, t, 1] ∝ inverse_matrix @ [f, h, 1]``."""
+        """``[r, t, 1] ∝ inverse_matrix @ [f, h, 1]``."""
         de, ep, d = self.delta, self.epsilon, self.d
         return np.array(
             [
@@ -439,60 +256,32 @@ class TiltedViewplane:
         )
 
     def forward(self, rt) -> np.ndarray:
-        """Viewplane ``(r, t)`` → tilted plane ``(f, h)`` with the seed's D formula.
-
-        Parameters
-        ----------
-        rt : (N, 2) or (2,) array_like
-            Viewplane points; NaN entries stay NaN.
-
-        Returns
-        -------
-        (N, 2) or (2,) ndarray
-            ``(f, h)``; NaN where ``D <= 0`` (beyond the horizon).
-
-        Raises
-        ------
-        InputError
-            Wrong shape or infinite values.
-        """
+        """Viewplane ``(r, t)`` → tilted plane ``(f, h)`` by the paper's D formula."""
         pts, single = _points(rt, 2, "rt", allow_nan=True)
         de, ep, d = self.delta, self.epsilon, self.d
         r, t = pts[:, 0], pts[:, 1]
         D = 1.0 - (r / d) * math.tan(ep) / math.cos(de) + (t / d) * math.tan(de)
-        ok = D > 0.0
-        fh = np.full_like(pts, np.nan)
-        fh[ok, 0] = (r[ok] / math.cos(ep)) / D[ok]
-        fh[ok, 1] = (t[ok] / math.cos(de) - r[ok] * math.tan(ep) * math.tan(de)) / D[ok]
-        return fh[0] if single else fh
+        return _quotient(r / math.cos(ep), t / math.cos(de) - r * math.tan(ep) * math.tan(de),
+                         D, single)
 
     def inverse(self, fh) -> np.ndarray:
-        """Tilted plane ``(f, h)`` → viewplane ``(r, t)`` with the seed's E formula.
-
-        Parameters
-        ----------
-        fh : (N, 2) or (2,) array_like
-            Tilted-plane points; NaN entries stay NaN.
-
-        Returns
-        -------
-        (N, 2) or (2,) ndarray
-            ``(r, t)``; NaN where ``E <= 0`` (no image in front of the camera).
-
-        Raises
-        ------
-        InputError
-            Wrong shape or infinite values.
-        """
+        """Tilted plane ``(f, h)`` → viewplane ``(r, t)`` by the paper's E formula."""
         pts, single = _points(fh, 2, "fh", allow_nan=True)
         de, ep, d = self.delta, self.epsilon, self.d
         f, h = pts[:, 0], pts[:, 1]
         E = 1.0 + (f / d) * math.cos(de) * math.sin(ep) - (h / d) * math.sin(de)
-        ok = E > 0.0
-        rt = np.full_like(pts, np.nan)
-        rt[ok, 0] = (f[ok] * math.cos(ep)) / E[ok]
-        rt[ok, 1] = (h[ok] * math.cos(de) + f[ok] * math.sin(ep) * math.sin(de)) / E[ok]
-        return rt[0] if single else rt
+        return _quotient(f * math.cos(ep), h * math.cos(de) + f * math.sin(ep) * math.sin(de),
+                         E, single)
+
+
+def _quotient(first: np.ndarray, second: np.ndarray, den: np.ndarray,
+              single: bool) -> np.ndarray:
+    """``(first, second) / den`` where ``den > 0``, NaN elsewhere."""
+    ok = den > 0.0
+    out = np.full((len(den), 2), np.nan)
+    out[ok, 0] = first[ok] / den[ok]
+    out[ok, 1] = second[ok] / den[ok]
+    return out[0] if single else out
 
 
 # --------------------------------------------------------------------------- pixel frame
@@ -500,42 +289,14 @@ class TiltedViewplane:
 
 @dataclass(frozen=True)
 class PixelFrame:
-    """An image of ``width`` x ``height`` pixels on the viewplane at distance ``focal_px``.
+    """An image of ``width`` x ``height`` pixels on the viewplane at ``d = focal_px``
+    (square pixels), principal point ``(cx, cy)`` (default the centre of the pixel grid,
+    ``((width - 1) / 2, (height - 1) / 2)``) at the viewplane's origin::
 
-    Pixel coordinates are ``(col, row)``, x right, y down, pixel centres at integers,
-    origin at the centre of the top-left pixel. The viewplane is measured in pixels and
-    lies at ``d = focal_px`` from the centre of projection, so that a :class:`Camera` with
-    ``d = focal_px`` projects straight into this frame. With the principal point
-    ``(cx, cy)`` at the viewplane's origin::
+        r = col - cx,   t = cy - row
 
-        r = col - cx        (r to the right)
-        t = cy - row        (t up)
-
-    or, as homographies, ``[r, t, 1] = matrix @ [col, row, 1]`` and
-    ``[col, row, 1] = inverse_matrix @ [r, t, 1]``::
-
-        matrix = [[1,  0, -cx],        inverse_matrix = [[1,  0, cx],
-                  [0, -1,  cy],                          [0, -1, cy],
-                  [0,  0,   1]]                          [0,  0,  1]]
-
-    In OpenCV's terms the intrinsic matrix is ``K = [[f, 0, cx], [0, f, cy], [0, 0, 1]]``
-    for the camera axes (u, -w, v).
-
-    Parameters
-    ----------
-    width, height : int
-        Image size in pixels, > 0.
-    focal_px : float
-        Focal length in pixels (square pixels), > 0.
-    principal_point : (2,) array_like or None
-        ``(cx, cy)`` in pixel coordinates; by default the image centre
-        ``((width - 1) / 2, (height - 1) / 2)``. Stored as a tuple.
-
-    Raises
-    ------
-    InputError
-        A size that is not a positive integer, a non-positive or non-finite focal length,
-        or a principal point that is not a finite 2-vector.
+    so a :class:`Camera` with ``d = focal_px`` projects straight into this frame. In
+    OpenCV's terms ``K = [[f, 0, cx], [0, f, cy], [0, 0, 1]]`` for the axes (u, -w, v).
     """
 
     width: int
@@ -562,8 +323,7 @@ class PixelFrame:
         sensor_width_mm: float,
         principal_point=None,
     ) -> PixelFrame:
-        """Frame from a focal length and the sensor width along the image width, both in mm:
-        ``focal_px = focal_mm · width / sensor_width_mm``."""
+        """``focal_px = focal_mm · width / sensor_width_mm``."""
         focal_mm = positive(focal_mm, "focal_mm")
         sensor = positive(sensor_width_mm, "sensor_width_mm")
         width = _size(width, "width")
@@ -573,12 +333,8 @@ class PixelFrame:
     def from_focal_35mm(
         cls, width: int, height: int, focal_35mm: float, principal_point=None
     ) -> PixelFrame:
-        """Frame from a 35 mm-equivalent focal length (EXIF ``FocalLengthIn35mmFilm``).
-
-        The equivalence refers to the diagonal, √(36² + 24²) = 43.27 mm for the
-        36 mm x 24 mm frame (:data:`DIAGONAL_35MM`):
-        ``focal_px = focal_35mm · √(width² + height²) / DIAGONAL_35MM``.
-        """
+        """``focal_px = focal_35mm · √(width² + height²) / DIAGONAL_35MM`` (EXIF
+        ``FocalLengthIn35mmFilm`` refers to the diagonal)."""
         focal_35mm = positive(focal_35mm, "focal_35mm")
         width, height = _size(width, "width"), _size(height, "height")
         diagonal_px = math.hypot(width, height)
@@ -591,33 +347,25 @@ class PixelFrame:
 
     @property
     def matrix(self) -> np.ndarray:
-        """Homography pixels → viewplane, (3, 3): ``[r, t, 1] = matrix @ [col, row, 1]``."""
+        """``[r, t, 1] = matrix @ [col, row, 1]``."""
         cx, cy = self.principal_point
         return np.array([[1.0, 0.0, -cx], [0.0, -1.0, cy], [0.0, 0.0, 1.0]])
 
     @property
     def inverse_matrix(self) -> np.ndarray:
-        """Homography viewplane → pixels, (3, 3): ``[col, row, 1] = inverse_matrix @ [r, t, 1]``."""
+        """``[col, row, 1] = inverse_matrix @ [r, t, 1]``."""
         cx, cy = self.principal_point
         return np.array([[1.0, 0.0, cx], [0.0, -1.0, cy], [0.0, 0.0, 1.0]])
 
     def to_viewplane(self, colrow) -> np.ndarray:
-        """Pixel ``(col, row)`` → viewplane ``(r, t) = (col - cx, cy - row)``.
-
-        Accepts (N, 2) or (2,); NaN entries stay NaN; raises
-        :class:`~rectify.errors.InputError` for other shapes or infinite values.
-        """
+        """Pixel ``(col, row)`` → viewplane ``(r, t) = (col - cx, cy - row)``."""
         pts, single = _points(colrow, 2, "colrow", allow_nan=True)
         cx, cy = self.principal_point
         rt = np.column_stack([pts[:, 0] - cx, cy - pts[:, 1]])
         return rt[0] if single else rt
 
     def to_pixels(self, rt) -> np.ndarray:
-        """Viewplane ``(r, t)`` → pixel ``(col, row) = (cx + r, cy - t)``.
-
-        Accepts (N, 2) or (2,); NaN entries stay NaN; raises
-        :class:`~rectify.errors.InputError` for other shapes or infinite values.
-        """
+        """Viewplane ``(r, t)`` → pixel ``(col, row) = (cx + r, cy - t)``."""
         pts, single = _points(rt, 2, "rt", allow_nan=True)
         cx, cy = self.principal_point
         colrow = np.column_stack([cx + pts[:, 0], cy - pts[:, 1]])
