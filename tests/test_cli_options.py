@@ -116,3 +116,44 @@ def test_checks_raise_usage_errors_naming_the_option(check, value):
     with pytest.raises(typer.BadParameter) as info:
         check(value, "--opt")
     assert info.value.param_hint == "--opt"
+
+
+def test_the_hosts_own_debug_flag_does_not_matter(tmp_path, monkeypatch, capsys):
+    # a program that calls main() may have a --debug of its own in sys.argv
+    from rectify.cli import main
+
+    monkeypatch.setattr("sys.argv", ["host", "--debug"])
+    with pytest.raises(SystemExit) as info:
+        main(["solve", str(tmp_path / "nope.csv")])
+    err = capsys.readouterr().err
+    assert info.value.code == 1
+    assert len(err.splitlines()) == 1 and err.startswith("error: ") and "Traceback" not in err
+
+
+def _clean_env() -> dict:
+    import os
+
+    return {k: v for k, v in os.environ.items() if not k.startswith("TYPER_")}
+
+
+def test_importing_the_cli_leaves_the_environment_alone():
+    import subprocess
+    import sys
+
+    code = "import os, rectify.cli; print(os.environ.get('TYPER_USE_RICH'))"
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       env=_clean_env(), timeout=60)
+    assert (r.returncode, r.stdout.strip()) == (0, "None"), r.stderr
+
+
+def test_the_console_script_prints_plain_help():
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(sys.executable).with_name("rectify")
+    r = subprocess.run([script, "warp", "--help"], capture_output=True, text=True,
+                       env=_clean_env(), timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.startswith("Usage: rectify warp") and "--resolution" in r.stdout
+    assert not set("╭─╮│") & set(r.stdout), "rich help boxes"
