@@ -1,81 +1,30 @@
 """Rigid-body attitude simulation with two Euler-angle sequences against gimbal lock.
 
-Reference: G. Hoffmann, *Euler Angles and Projections* (the seed), sections *Aircraft
-Angles* and *Aircraft Simulation (1)* to *(3)*, whose Pascal procedures ``Integ``,
-``MatObj3Da``, ``MatObj3Db`` and ``ATan3`` this module follows.
-
 Conventions
 -----------
-- Vectors are column vectors; a matrix applies on the left; frames are right-handed.
-- Rotations are **coordinate transformations** (passive), as in :mod:`rectify.rotation`:
-  ``x4 = R41 @ x1`` expresses in the body frame 4 a vector given in the reference frame 1.
-  The rows of ``R41`` are the body axes written in frame 1. The seed's object-rotation
-  matrices (``MatObj3Da``, ``MatObj3Db``) are the transposes ``O = R41ᵀ``; their columns
-  are the body axes in frame 1.
-- Body axes: x4 is the nose (roll axis), y4 the pitch axis, z4 the yaw axis. The seed
-  notes that the same matrices serve both the flight-mechanics frame (y right wing, z down)
-  and the general one (y left wing, z up, nose down is then a positive pitch), provided
-  frames 1 and 4 have the same handedness. Positive angles and rates turn in the right
-  screw direction about their axes.
-- The body rates ``ω = (wx, wy, wz)`` are the angular velocity of frame 4 relative to
-  frame 1, written in frame 4 (principal axes of inertia).
-- The two sequences, axes and angles in the order applied:
+Vectors are column vectors, a matrix applies on the left, frames are right-handed;
+rotations are passive (:mod:`rectify.rotation`): ``x4 = R41 @ x1`` expresses in the body
+frame 4 a vector of the reference frame 1, the rows of ``R41`` are the body axes in
+frame 1, and the paper's object-rotation matrices ``MatObj3Da``/``MatObj3Db`` are
+``O = R41ᵀ``. Body axes: x4 nose (roll), y4 pitch, z4 yaw; positive angles and rates turn
+in the right-screw sense. Body rates ``ω = (wx, wy, wz)`` are frame 4's angular velocity
+relative to frame 1, in frame 4 (principal axes of inertia).
 
-  ====  ========  ============================  =================================
-  name  sequence  angles (in this order)        matrix
-  ====  ========  ============================  =================================
-  A     ``zyx``   yaw ψ, pitch θ, roll φ        A41 = X(φ) Y(θ) Z(ψ)
-  B     ``zxy``   yaw ψ, roll Φ, pitch θ        B41 = Y(θ) X(Φ) Z(ψ)
-  ====  ========  ============================  =================================
+====  ========  ========================  ======================
+name  sequence  angles (in this order)    matrix
+====  ========  ========================  ======================
+A     ``zyx``   yaw ψ, pitch θ, roll φ    A41 = X(φ) Y(θ) Z(ψ)
+B     ``zxy``   yaw ψ, roll Φ, pitch θ    B41 = Y(θ) X(Φ) Z(ψ)
+====  ========  ========================  ======================
 
-  Both describe the same attitude: ``A41(angles_a) == B41(angles_b)``, although all three
-  angles differ between the sets (even the yaw).
-- Angles are radians and are **continuous**: they are not reduced to (-π, π] and may grow
-  without bound during loops and rolls.
+Both describe one attitude, ``A41(angles_a) == B41(angles_b)``. Angles are radians and
+**continuous**: never reduced to (-π, π]. A is integrated while ``|sin θ| < 0.7``, B
+otherwise, so the cosine divided by is at least 0.7; the other sequence's angles follow
+by ``Atan3`` from their previous values, checked against the matrix
+(:data:`CONSISTENCY_TOLERANCE`). Why this works: ``docs/attitude.md``.
 
-Why two sequences
------------------
-Integrating Euler angles needs their rates as functions of the body rates. For A,
-
-.. math::
-
-    \\dot\\psi = (w_y \\sin\\phi + w_z \\cos\\phi) / \\cos\\theta,\\quad
-    \\dot\\theta = w_y \\cos\\phi - w_z \\sin\\phi,\\quad
-    \\dot\\phi = w_x + (w_y \\sin\\phi + w_z \\cos\\phi) \\tan\\theta
-
-which is singular at ``cos θ = 0`` (gimbal lock: nose straight up or down), and ill
-conditioned near it. For B (:func:`rate_matrix_b`) the singularity is at ``cos Φ = 0``
-(a wing straight up or down). The seed integrates A while ``|sin θ| < 0.7`` and B
-otherwise. Since the B roll satisfies ``sin Φ = sin φ cos θ`` (element ``o32`` of both
-matrices), ``|sin θ| ≥ 0.7`` gives ``|sin Φ| ≤ |cos θ| ≤ 0.714``, so ``|cos Φ| ≥ 0.7``:
-whichever sequence is integrated, the cosine it divides by is at least 0.7, and a
-vertical climb passes through A's singularity while the integration runs in B.
-
-How the angles stay continuous
-------------------------------
-After each step the other sequence's angles are computed from the attitude matrix. With
-``atan2`` they would jump: by 2π when an angle passes ±π, and by π in two angles at once
-when the body passes over the vertical (``A41(ψ, θ, φ) = A41(ψ + π, π - θ, φ + π)``).
-The seed instead solves ``tan a = n / d`` by Newton's iteration started at the angle's
-previous value (:func:`rectify.rotation.atan3`). The solutions ``atan2(n, d) + kπ`` are
-spaced by π, and Newton from the previous value, one time step away, converges to the
-one nearest to it (from within about 66° of a root it always does), so
-each angle moves on from where it was: no 2π and no π jumps, only the small change of
-one time step. The roots are taken one after the other, and each uses the cosine of the
-one before, which selects matching branches (see :class:`Simulator`).
-
-The seed's procedures check out against the matrices: ``MatObj3Da`` and ``MatObj3Db`` are
-``A41ᵀ`` and ``B41ᵀ`` (here ``rotation.aircraft_a(...).T`` and ``aircraft_b(...).T``), the
-rate equations of ``Integ`` are :func:`rate_matrix_a` and :func:`rate_matrix_b`, and every
-``Atan3`` call's arguments give the angle assigned (see ``_b_from_o`` and ``_a_from_o``).
-
-Near the *derived* sequence's own singularity (a 90° bank in level flight for B, the
-vertical for A) its first and last angles turn by up to π within a few steps, and the
-three independent branch choices can stop belonging together. Each step therefore checks
-that the derived angles reproduce the attitude matrix and, if they do not (deviation above
-:data:`CONSISTENCY_TOLERANCE`), replaces them by whichever of the matrix's two angle
-triples lies nearest the previous values. Away from both singularities the check never
-triggers and the result is the seed's.
+Reference: the paper, sections *Aircraft Angles* and *Aircraft Simulation (1)* to *(3)*,
+procedures ``Integ``, ``MatObj3Da``, ``MatObj3Db`` and ``ATan3``.
 """
 
 from __future__ import annotations
@@ -89,48 +38,26 @@ from rectify import rotation
 from rectify.checks import non_negative, number, positive
 from rectify.errors import DegenerateError, InputError
 
-__all__ = [
-    "Simulator",
-    "rate_matrix_a",
-    "rate_matrix_b",
-    "body_rate_matrix_a",
-    "body_rate_matrix_b",
-    "CONTROLLERS",
-    "SWITCH_SINE",
-    "CONSISTENCY_TOLERANCE",
-    "HISTORY_DTYPE",
-]
+__all__ = ["Simulator", "rate_matrix_a", "rate_matrix_b", "body_rate_matrix_a",
+           "body_rate_matrix_b", "CONTROLLERS", "SWITCH_SINE", "CONSISTENCY_TOLERANCE",
+           "HISTORY_DTYPE"]
 
+#: Controller modes: none, roll and pitch commanded, pitch and heading commanded.
 CONTROLLERS = (None, "roll-pitch", "pitch-yaw")
-"""Attitude-controller modes: none, roll and pitch commanded, pitch and heading commanded."""
-
+#: The paper's toggle: A is integrated while ``|sin θ| < 0.7``, B otherwise.
 SWITCH_SINE = 0.7
-"""The seed's toggle: sequence A is integrated while ``|sin θ| < 0.7``, B otherwise."""
-
+#: Largest ``max |A41(angles_a) - B41(angles_b)|`` kept; beyond it the derived angles are
+#: replaced by the matrix's angle triple nearest their previous values.
 CONSISTENCY_TOLERANCE = 1e-9
-"""Largest accepted ``max |A41(angles_a) - B41(angles_b)|`` before the derived angles are
-replaced by the matrix's angle triple nearest their previous values."""
 
 #: Below this ``|cos|`` of the middle angle the rate matrices raise DegenerateError.
 _LOCK_COSINE = 1e-12
 
-HISTORY_DTYPE = np.dtype(
-    [
-        ("t", "f8"),
-        ("mode", "U1"),
-        ("psi_a", "f8"),
-        ("theta_a", "f8"),
-        ("phi_a", "f8"),
-        ("psi_b", "f8"),
-        ("Phi_b", "f8"),
-        ("theta_b", "f8"),
-        ("wx", "f8"),
-        ("wy", "f8"),
-        ("wz", "f8"),
-    ]
-)
-"""Record of one simulation state: time (s), mode ("A" or "B"), the A angles (ψ, θ, φ),
-the B angles (ψ, Φ, θ) in radians, and the body rates (rad/s)."""
+#: One simulation state: time (s), mode ("A" or "B"), the A angles (ψ, θ, φ), the B angles
+#: (ψ, Φ, θ) in radians, the body rates (rad/s).
+HISTORY_DTYPE = np.dtype([("t", "f8"), ("mode", "U1")] + [
+    (name, "f8") for name in ("psi_a", "theta_a", "phi_a", "psi_b", "Phi_b", "theta_b",
+                              "wx", "wy", "wz")])
 
 
 # --------------------------------------------------------------------------- kinematics
@@ -145,120 +72,74 @@ def _angles3(angles, name: str) -> tuple[float, float, float]:
     return float(arr[0]), float(arr[1]), float(arr[2])
 
 
-def _check_lock(cosine: float, what: str) -> None:
-    if abs(cosine) < _LOCK_COSINE:
+def _trig(angles, sequence: str, lock: str | None = None):
+    """Sines and cosines of three angles; at a gimbal lock (``lock`` names it: the cosine
+    of the middle angle below ``_LOCK_COSINE``) a DegenerateError."""
+    arr = _angles3(angles, f"{sequence} angles")
+    sin, cos = tuple(math.sin(v) for v in arr), tuple(math.cos(v) for v in arr)
+    if lock is not None and abs(cos[1]) < _LOCK_COSINE:
         raise DegenerateError(
-            f"gimbal lock of sequence {what}: the Euler-angle rates are undefined "
-            f"(cosine of the middle angle {cosine:.3g})"
+            f"gimbal lock of sequence {sequence} ({lock}): the Euler-angle rates are "
+            f"undefined (cosine of the middle angle {cos[1]:.3g})"
         )
+    return sin, cos
 
 
 def body_rate_matrix_a(psi: float, theta: float, phi: float) -> np.ndarray:
-    """Body rates from the A-angle rates: ``ω = W_A @ (ψ̇, θ̇, φ̇)``.
+    """``W_A`` with ``ω = W_A @ (ψ̇, θ̇, φ̇)``; from ``ω = φ̇ e_x + X(φ) θ̇ e_y + X(φ) Y(θ) ψ̇ e_z``::
 
-    From ``A41 = X(φ) Y(θ) Z(ψ)``, each angle rate turns about its own axis, carried into
-    the body frame by the rotations applied after it::
+        W_A = [[-sin θ, 0, 1], [cos θ sin φ, cos φ, 0], [cos θ cos φ, -sin φ, 0]]
 
-        ω = φ̇ e_x + X(φ) θ̇ e_y + X(φ) Y(θ) ψ̇ e_z
-
-        W_A = [[-sin θ,          0,      1],
-               [ cos θ sin φ,  cos φ,    0],
-               [ cos θ cos φ, -sin φ,    0]]
-
-    Columns in the order of the angles (ψ, θ, φ). ``det W_A = -cos θ``.
+    ``det W_A = -cos θ``.
     """
-    psi, theta, phi = _angles3((psi, theta, phi), "A angles")
-    st, ct = math.sin(theta), math.cos(theta)
-    sp, cp = math.sin(phi), math.cos(phi)
+    (_, st, sp), (_, ct, cp) = _trig((psi, theta, phi), "A")
     return np.array([[-st, 0.0, 1.0], [ct * sp, cp, 0.0], [ct * cp, -sp, 0.0]])
 
 
 def body_rate_matrix_b(psi: float, Phi: float, theta: float) -> np.ndarray:
-    """Body rates from the B-angle rates: ``ω = W_B @ (ψ̇, Φ̇, θ̇)``.
+    """``W_B`` with ``ω = W_B @ (ψ̇, Φ̇, θ̇)``; from ``ω = θ̇ e_y + Y(θ) Φ̇ e_x + Y(θ) X(Φ) ψ̇ e_z``::
 
-    From ``B41 = Y(θ) X(Φ) Z(ψ)``::
+        W_B = [[-sin θ cos Φ, cos θ, 0], [sin Φ, 0, 1], [cos θ cos Φ, sin θ, 0]]
 
-        ω = θ̇ e_y + Y(θ) Φ̇ e_x + Y(θ) X(Φ) ψ̇ e_z
-
-        W_B = [[-sin θ cos Φ,  cos θ,  0],
-               [ sin Φ,        0,      1],
-               [ cos θ cos Φ,  sin θ,  0]]
-
-    Columns in the order of the angles (ψ, Φ, θ). ``det W_B = cos Φ``.
+    ``det W_B = cos Φ``.
     """
-    psi, Phi, theta = _angles3((psi, Phi, theta), "B angles")
-    st, ct = math.sin(theta), math.cos(theta)
-    sP, cP = math.sin(Phi), math.cos(Phi)
+    (_, sP, st), (_, cP, ct) = _trig((psi, Phi, theta), "B")
     return np.array([[-st * cP, ct, 0.0], [sP, 0.0, 1.0], [ct * cP, st, 0.0]])
 
 
 def rate_matrix_a(psi: float, theta: float, phi: float) -> np.ndarray:
-    """A-angle rates from the body rates: ``(ψ̇, θ̇, φ̇) = E_A @ ω``, ``E_A = W_A⁻¹``.
-
-    Seed, *Aircraft Simulation (3)* (``Integ``, mode A)::
+    """``E_A = W_A⁻¹``, ``(ψ̇, θ̇, φ̇) = E_A @ ω`` (the paper's ``Integ``, mode A)::
 
         ψ̇ = (wy sin φ + wz cos φ) / cos θ
         θ̇ =  wy cos φ - wz sin φ
         φ̇ =  wx + (wy sin φ + wz cos φ) tan θ
 
-    Raises
-    ------
-    DegenerateError
-        At the gimbal lock ``cos θ = 0``.
+    DegenerateError at the gimbal lock ``cos θ = 0``.
     """
-    psi, theta, phi = _angles3((psi, theta, phi), "A angles")
-    ct = math.cos(theta)
-    _check_lock(ct, "A (cos θ = 0)")
-    st = math.sin(theta)
-    sp, cp = math.sin(phi), math.cos(phi)
-    return np.array(
-        [
-            [0.0, sp / ct, cp / ct],
-            [0.0, cp, -sp],
-            [1.0, sp * st / ct, cp * st / ct],
-        ]
-    )
+    (_, st, sp), (_, ct, cp) = _trig((psi, theta, phi), "A", "cos θ = 0")
+    return np.array([[0.0, sp / ct, cp / ct], [0.0, cp, -sp], [1.0, sp * st / ct, cp * st / ct]])
 
 
 def rate_matrix_b(psi: float, Phi: float, theta: float) -> np.ndarray:
-    """B-angle rates from the body rates: ``(ψ̇, Φ̇, θ̇) = E_B @ ω``, ``E_B = W_B⁻¹``.
-
-    Seed, *Aircraft Simulation (3)* (``Integ``, mode B)::
+    """``E_B = W_B⁻¹``, ``(ψ̇, Φ̇, θ̇) = E_B @ ω`` (the paper's ``Integ``, mode B)::
 
         ψ̇ = (-wx sin θ + wz cos θ) / cos Φ
         Φ̇ =   wx cos θ + wz sin θ
         θ̇ =   wy + (wx sin θ - wz cos θ) tan Φ
 
-    Raises
-    ------
-    DegenerateError
-        At the gimbal lock ``cos Φ = 0``.
+    DegenerateError at the gimbal lock ``cos Φ = 0``.
     """
-    psi, Phi, theta = _angles3((psi, Phi, theta), "B angles")
-    cP = math.cos(Phi)
-    _check_lock(cP, "B (cos Φ = 0)")
-    sP = math.sin(Phi)
-    st, ct = math.sin(theta), math.cos(theta)
-    return np.array(
-        [
-            [-st / cP, 0.0, ct / cP],
-            [ct, 0.0, st],
-            [st * sP / cP, 1.0, -ct * sP / cP],
-        ]
-    )
+    (_, sP, st), (_, cP, ct) = _trig((psi, Phi, theta), "B", "cos Φ = 0")
+    return np.array([[-st / cP, 0.0, ct / cP], [ct, 0.0, st],
+                     [st * sP / cP, 1.0, -ct * sP / cP]])
 
 
 # --------------------------------------------------------------------------- conversion
 
 
 def _b_from_o(o: np.ndarray, previous: Sequence[float]) -> tuple[float, float, float]:
-    """B angles (ψ, Φ, θ) from ``o = A41ᵀ`` by the seed's ``Atan3`` chain (mode A).
-
-    In B form ``o31 = -sin θ cos Φ``, ``o33 = cos θ cos Φ``, ``o32 = sin Φ``,
-    ``o12 = -cos Φ sin ψ``, ``o22 = cos Φ cos ψ``, hence::
-
-        tan θ = -o31 / o33,   tan Φ = o32 cos θ / o33,   tan ψ = -o12 / o22
-    """
+    """B angles (ψ, Φ, θ) from ``o = A41ᵀ`` by the paper's ``Atan3`` chain (mode A):
+    ``tan θ = -o31 / o33``, ``tan Φ = o32 cos θ / o33``, ``tan ψ = -o12 / o22``."""
     psi0, Phi0, theta0 = previous
     theta = rotation.atan3(-o[2, 0], o[2, 2], theta0)
     Phi = rotation.atan3(o[2, 1] * math.cos(theta), o[2, 2], Phi0)
@@ -267,13 +148,8 @@ def _b_from_o(o: np.ndarray, previous: Sequence[float]) -> tuple[float, float, f
 
 
 def _a_from_o(o: np.ndarray, previous: Sequence[float]) -> tuple[float, float, float]:
-    """A angles (ψ, θ, φ) from ``o = B41ᵀ`` by the seed's ``Atan3`` chain (mode B).
-
-    In A form ``o32 = sin φ cos θ``, ``o33 = cos φ cos θ``, ``o31 = -sin θ``,
-    ``o21 = cos θ sin ψ``, ``o11 = cos θ cos ψ``, hence::
-
-        tan φ = o32 / o33,   tan θ = -o31 cos φ / o33,   tan ψ = o21 / o11
-    """
+    """A angles (ψ, θ, φ) from ``o = B41ᵀ`` by the paper's ``Atan3`` chain (mode B):
+    ``tan φ = o32 / o33``, ``tan θ = -o31 cos φ / o33``, ``tan ψ = o21 / o11``."""
     psi0, theta0, phi0 = previous
     phi = rotation.atan3(o[2, 1], o[2, 2], phi0)
     theta = rotation.atan3(-o[2, 0] * math.cos(phi), o[2, 2], theta0)
@@ -284,12 +160,8 @@ def _a_from_o(o: np.ndarray, previous: Sequence[float]) -> tuple[float, float, f
 def _consistent(
     sequence: str, derived: tuple[float, float, float], previous, R: np.ndarray
 ) -> tuple[float, float, float]:
-    """``derived`` if it reproduces ``R``, else the angle triple of ``R`` nearest ``previous``.
-
-    A Tait-Bryan matrix away from gimbal lock has exactly two angle triples modulo 2π,
-    ``(a, b, c)`` and ``(a + π, π - b, c + π)``; each is shifted by multiples of 2π to lie
-    nearest the previous angles, and the nearer triple is taken.
-    """
+    """``derived`` if it reproduces ``R``, else of ``R``'s two angle triples (mod 2π),
+    ``(a, b, c)`` and ``(a + π, π - b, c + π)``, the one nearest ``previous``."""
     if np.abs(rotation.matrix(sequence, derived) - R).max() <= CONSISTENCY_TOLERANCE:
         return derived
     a, b, c = rotation.angles(sequence, R)
@@ -320,62 +192,35 @@ def _triple(value, name: str, *, positive: bool = False, nonnegative: bool = Fal
 
 
 class Simulator:
-    """The seed's rigid-body attitude simulation (``Integ``), integrated in sequence A or B.
+    """The paper's rigid-body attitude simulation (``Integ``), integrated in sequence A or B.
 
     Parameters
     ----------
     dt : float
-        Time step (s); the seed's ``dT = 0.1``.
+        Time step (s); the paper's ``dT = 0.1``.
     inertia : (3,) floats
-        Principal moments of inertia ``(Jx, Jy, Jz)``; the seed's ``(0.6, 1, 1.5)``. They
-        must satisfy the triangle inequalities of a rigid body (``Jx + Jy ≥ Jz`` etc.).
+        Principal moments ``(Jx, Jy, Jz)`` of a rigid body (``Jx + Jy ≥ Jz`` etc.).
     controller : None, "roll-pitch" or "pitch-yaw"
-        ``None``: rate dampers only. ``"roll-pitch"``: roll and pitch held at the
-        commanded angles. ``"pitch-yaw"``: pitch and heading held; the roll command follows
-        the heading error (the seed's ``CPsi``).
-    damping : (3,) floats, keyword-only
-        Rate-damper gains ``(dampP, dampQ, dampR) = (2, 3, 2)``.
-    gains : (3,) floats, keyword-only
-        Controller gains ``(conPhi, conThe, conPsi) = (4, 10, 1)``.
-    yaw_rate : float, keyword-only
-        ``ratePsi = 1``: yaw torque per unit of ``sin(roll) cos(pitch)``, with a controller.
-    angles_a : (3,) floats, keyword-only
-        Initial attitude as A angles (ψ, θ, φ); the B angles are computed from it.
-    rates : (3,) floats, keyword-only
-        Initial body rates (wx, wy, wz).
+        Rate dampers only; roll and pitch held at commanded angles; pitch and heading held
+        (the roll command follows the heading error, the paper's ``CPsi``).
+    damping, gains, yaw_rate : keyword-only
+        ``(dampP, dampQ, dampR)``, ``(conPhi, conThe, conPsi)`` and ``ratePsi``.
+    angles_a, rates : (3,) floats, keyword-only
+        Initial A angles (ψ, θ, φ) and body rates.
 
     Notes
     -----
-    One :meth:`step` is the seed's ``Integ``:
+    One :meth:`step` is ``Integ``: choose A if ``|sin θ_A| < SWITCH_SINE``, else B; the
+    torque ``T = -D ω + T_applied``, with a controller also (on the active sequence's ψ,
+    roll, θ and the commands ψc, φc, θc)::
 
-    1. Choose the sequence: A if ``|sin θ_A| < 0.7`` (:data:`SWITCH_SINE`), else B.
-    2. Torques: rate dampers and the applied torque, ``T = -D ω + T_applied``. With a
-       controller, using the active sequence's yaw ψ, roll (φ or Φ) and pitch θ, and the
-       commands ``ψc, φc, θc``::
+        φc  = conPsi sin(ψ - ψc)          (pitch-yaw only)
+        Tx -= conPhi sin(φ - φc),   Ty -= conThe sin(θ - θc),   Tz -= ratePsi sin φ cos θ
 
-           φc  = conPsi (sin ψ cos ψc - cos ψ sin ψc)          (pitch-yaw only)
-           Tx -= conPhi (sin φ cos φc - cos φ sin φc)
-           Ty -= conThe (sin θ cos θc - cos θ sin θc)
-           Tz -= ratePsi sin φ cos θ
-
-       The controller acts on sines and cosines, ``sin(φ - φc)`` and so on, not on angle
-       differences, so it is blind to turns of 2π. Its laws take the active sequence's
-       angles by name; since ``Φ ≠ φ`` when the body is banked, the torque changes at a
-       switch (the rates stay continuous: torques enter through ``dt``).
-    3. Euler's equations in principal axes, one explicit step from the old rates::
-
-           ωx ← ωx + dt ((Jy - Jz) ωy ωz + Tx) / Jx
-           ωy ← ωy + dt ((Jz - Jx) ωz ωx + Ty) / Jy
-           ωz ← ωz + dt ((Jx - Jy) ωx ωy + Tz) / Jz
-
-    4. "False Euler": the **new** rates are used at once for the angles of the active
-       sequence, ``q ← q + dt E(q) ω`` (:func:`rate_matrix_a`, :func:`rate_matrix_b`).
-    5. The other sequence's angles from the object-rotation matrix ``o = R41ᵀ``
-       (``MatObj3Da`` / ``MatObj3Db``) by ``Atan3`` from their previous values, in the
-       seed's order: in mode A ``θ_B, Φ_B, ψ_B``, in mode B ``φ, θ_A, ψ_A`` (each using the
-       cosine just found), then the consistency check of the module docstring.
-
-    Attributes are read-only; the state changes only through :meth:`step` and :meth:`run`.
+    Euler's equations, one explicit step, ``ωx ← ωx + dt ((Jy - Jz) ωy ωz + Tx) / Jx`` and
+    cyclically; the **new** rates at once for the active angles, ``q ← q + dt E(q) ω``
+    ("false Euler"); the other angles from ``o = R41ᵀ`` by ``Atan3`` (mode A: θ_B, Φ_B,
+    ψ_B; mode B: φ, θ_A, ψ_A), then the consistency check.
 
     Examples
     --------
@@ -421,11 +266,7 @@ class Simulator:
         self._b = rotation.angles(rotation.AIRCRAFT_B, rotation.aircraft_a(*a))
         self._mode = "A" if abs(math.sin(a[1])) < SWITCH_SINE else "B"
         self._steps = 0
-        self._roll_c = 0.0
-        self._pitch_c = 0.0
-        self._yaw_c = 0.0
-
-    # ------------------------------------------------------------------ state
+        self._roll_c = self._pitch_c = self._yaw_c = 0.0
 
     @property
     def dt(self) -> float:
@@ -459,22 +300,19 @@ class Simulator:
 
     @property
     def mode(self) -> str:
-        """Sequence integrated in the last step, "A" or "B"; before the first step, the one
-        the first step will integrate. The other sequence's angles are derived."""
+        """Sequence integrated in the last step (before it: in the first), "A" or "B"."""
         return self._mode
 
     @property
     def matrix(self) -> np.ndarray:
-        """Attitude ``R41`` (a new array): A41(angles_a) in mode A, B41(angles_b) in mode B.
-        The two agree to :data:`CONSISTENCY_TOLERANCE`."""
+        """Attitude ``R41``: A41(angles_a) in mode A, B41(angles_b) in mode B."""
         if self._mode == "A":
             return rotation.aircraft_a(*self._a)
         return rotation.aircraft_b(*self._b)
 
     @property
     def commanded(self) -> tuple[float, float, float]:
-        """Commanded (roll, pitch, yaw), radians. In pitch-yaw mode the roll command is the
-        one derived from the heading error at the last step."""
+        """Commanded (roll, pitch, yaw), radians (pitch-yaw: roll from the last step)."""
         return self._roll_c, self._pitch_c, self._yaw_c
 
     @property
@@ -488,17 +326,11 @@ class Simulator:
         rec["wx"], rec["wy"], rec["wz"] = self._w
         return rec[()]
 
-    # ------------------------------------------------------------------ control
-
     def command(
         self, *, roll: float | None = None, pitch: float | None = None, yaw: float | None = None
     ) -> None:
-        """Set the controller's commanded angles (radians); ``None`` leaves one unchanged.
-
-        ``pitch`` is used by both controllers, ``roll`` by "roll-pitch" and ``yaw`` (the
-        heading) by "pitch-yaw". A command the controller does not use raises
-        :class:`~rectify.errors.InputError`, as does any command without a controller.
-        """
+        """Set commanded angles (radians; None: unchanged): ``pitch`` for both controllers,
+        ``roll`` for "roll-pitch", ``yaw`` (heading) for "pitch-yaw"; others raise."""
         if self._controller is None:
             raise InputError("command: this Simulator has no controller (controller=None)")
         if roll is not None and self._controller == "pitch-yaw":
@@ -515,88 +347,61 @@ class Simulator:
             if value is not None:
                 setattr(self, f"_{name}_c", number(value, f"command {name}"))
 
-    # ------------------------------------------------------------------ integration
-
     def step(self, torque: Sequence[float] = (0.0, 0.0, 0.0)) -> None:
-        """Advance by one time step ``dt`` (the seed's ``Integ``, see the class notes).
-
-        Parameters
-        ----------
-        torque : (3,) floats
-            Applied torque ``(tx, ty, tz)`` in body axes during this step (the seed's
-            ``Txc, Tyc, Tzc``; a keystroke gives ±2 for one step).
-
-        Raises
-        ------
-        InputError
-            For a torque that is not three finite numbers.
-        DegenerateError
-            If the step produces non-finite values (``dt`` or torques far too large); the
-            state is then left unchanged.
-        """
+        """Advance by ``dt`` (the paper's ``Integ``, see the class notes) with the applied
+        body torque ``(tx, ty, tz)``; DegenerateError, the state unchanged, if it diverges."""
         tau = _triple(torque, "torque")
-        psi_a, theta_a, phi_a = self._a
-        mode_a = abs(math.sin(theta_a)) < SWITCH_SINE
-        w = self._w
-        T = -self._damping * w + tau
-        if self._controller is not None:
-            con_phi, con_theta, con_psi = self._gains
-            if mode_a:
-                psi, roll, pitch = psi_a, phi_a, theta_a
-            else:
-                psi, roll, pitch = self._b
-            if self._controller == "pitch-yaw":
-                self._roll_c = con_psi * math.sin(psi - self._yaw_c)
-            T[0] -= con_phi * math.sin(roll - self._roll_c)
-            T[1] -= con_theta * math.sin(pitch - self._pitch_c)
-            T[2] -= self._yaw_rate * math.sin(roll) * math.cos(pitch)
-
-        jx, jy, jz = self._inertia
-        wx, wy, wz = (float(v) for v in w)
-        with np.errstate(over="ignore", invalid="ignore"):
-            gyroscopic = np.array([(jy - jz) * wy * wz, (jz - jx) * wz * wx, (jx - jy) * wx * wy])
-            w_new = w + self._dt * (gyroscopic + T) / self._inertia
-            if mode_a:
-                a_new = np.asarray(self._a) + self._dt * (rate_matrix_a(*self._a) @ w_new)
-            else:
-                b_new = np.asarray(self._b) + self._dt * (rate_matrix_b(*self._b) @ w_new)
-        integrated = a_new if mode_a else b_new
+        mode_a = abs(math.sin(self._a[1])) < SWITCH_SINE
+        w_new, integrated = self._integrate(self._torque(tau, mode_a), mode_a)
         if not (np.all(np.isfinite(w_new)) and np.all(np.isfinite(integrated))):
             raise DegenerateError(
                 f"the integration diverged at t = {self.time + self._dt:.6g} s "
                 f"(dt = {self._dt}, torque = {tau.tolist()}); reduce dt or the torques"
             )
         if mode_a:
-            R41 = rotation.aircraft_a(*a_new)
-            o = R41.T  # MatObj3Da
-            b_new = _consistent(rotation.AIRCRAFT_B, _b_from_o(o, self._b), self._b, R41)
+            R41 = rotation.aircraft_a(*integrated)  # MatObj3Da is its transpose
+            a_new = integrated
+            b_new = _consistent(rotation.AIRCRAFT_B, _b_from_o(R41.T, self._b), self._b, R41)
         else:
-            R41 = rotation.aircraft_b(*b_new)
-            o = R41.T  # MatObj3Db
-            a_new = _consistent(rotation.AIRCRAFT_A, _a_from_o(o, self._a), self._a, R41)
-
+            R41 = rotation.aircraft_b(*integrated)  # MatObj3Db is its transpose
+            b_new = integrated
+            a_new = _consistent(rotation.AIRCRAFT_A, _a_from_o(R41.T, self._a), self._a, R41)
         self._w = w_new
         self._a = tuple(float(v) for v in a_new)
         self._b = tuple(float(v) for v in b_new)
         self._mode = "A" if mode_a else "B"
         self._steps += 1
 
+    def _torque(self, tau: np.ndarray, mode_a: bool) -> np.ndarray:
+        """Dampers, applied torque and controller laws, on the active sequence's angles."""
+        T = -self._damping * self._w + tau
+        if self._controller is not None:
+            con_phi, con_theta, con_psi = self._gains
+            psi_a, theta_a, phi_a = self._a
+            psi, roll, pitch = (psi_a, phi_a, theta_a) if mode_a else self._b
+            if self._controller == "pitch-yaw":
+                self._roll_c = con_psi * math.sin(psi - self._yaw_c)
+            T[0] -= con_phi * math.sin(roll - self._roll_c)
+            T[1] -= con_theta * math.sin(pitch - self._pitch_c)
+            T[2] -= self._yaw_rate * math.sin(roll) * math.cos(pitch)
+        return T
+
+    def _integrate(self, T: np.ndarray, mode_a: bool) -> tuple[np.ndarray, np.ndarray]:
+        """New rates by Euler's equations, then the active angles from the new rates."""
+        jx, jy, jz = self._inertia
+        w = self._w
+        wx, wy, wz = (float(v) for v in w)
+        with np.errstate(over="ignore", invalid="ignore"):
+            gyroscopic = np.array([(jy - jz) * wy * wz, (jz - jx) * wz * wx, (jx - jy) * wx * wy])
+            w_new = w + self._dt * (gyroscopic + T) / self._inertia
+            if mode_a:
+                return w_new, np.asarray(self._a) + self._dt * (rate_matrix_a(*self._a) @ w_new)
+            return w_new, np.asarray(self._b) + self._dt * (rate_matrix_b(*self._b) @ w_new)
+
     def run(self, n: int, torque=(0.0, 0.0, 0.0)) -> np.ndarray:
-        """Take ``n`` steps and return the history, the current state included.
-
-        Parameters
-        ----------
-        n : int
-            Number of steps (≥ 0).
-        torque : (3,) or (n, 3) floats
-            Applied torque, the same at every step or one row per step.
-
-        Returns
-        -------
-        ndarray of :data:`HISTORY_DTYPE`, shape (n + 1,)
-            Row 0 is the state before the first step, row k the state after step k; field
-            ``mode`` of row k is the sequence integrated in step k.
-        """
+        """Take ``n`` steps with a torque (3,) or one per step (n, 3); the history, (n + 1,)
+        of :data:`HISTORY_DTYPE`: row 0 before the first step, row k after step k (its
+        ``mode`` the sequence step k integrated)."""
         if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
             raise InputError(f"run: expected a non-negative integer number of steps, got {n!r}")
         tau = np.asarray(torque, dtype=np.float64)
