@@ -26,8 +26,8 @@ import numpy as np
 from rectify import points as points_io
 from rectify import raster
 from rectify.camera import PixelFrame
-from rectify.checks import below_right_angle, number
-from rectify.errors import DegenerateError, InputError, OutputError
+from rectify.checks import below_right_angle, number, positive
+from rectify.errors import DegenerateError, InputError, OptionError, OutputError
 from rectify.files import (
     RUN_START,
     OutputSet,
@@ -55,8 +55,6 @@ from rectify.ortho import (
 from rectify.projective import ProjectiveMapping
 from rectify.verticals import (
     VanishingPoint,
-    _check_aspect,
-    _check_strength,
     corrected_grid,
     correction_homography,
     estimate_angles,
@@ -78,6 +76,8 @@ from rectify.warp import (
 
 __all__ = [
     "WarpOptions",
+    "GridOptions",
+    "VerticalsOptions",
     "WarpResult",
     "fit_points",
     "solve_report",
@@ -101,6 +101,23 @@ __all__ = [
 _ALPHA_FORMATS = (".png", ".tif", ".tiff", ".webp")
 
 
+# --------------------------------------------------------------------------- options
+
+
+def _checked(check, value, name: str):
+    """``check(value, name)`` of :mod:`rectify.checks`, its refusal as an OptionError."""
+    try:
+        return check(value, name)
+    except OptionError:
+        raise
+    except InputError as exc:
+        raise OptionError((name,), str(exc).removeprefix(f"{name}: ")) from None
+
+
+def _put(obj, name: str, value) -> None:
+    object.__setattr__(obj, name, value)
+
+
 @dataclass(frozen=True)
 class WarpOptions:
     """Options shared by every command that writes a warped image."""
@@ -117,14 +134,169 @@ class WarpOptions:
 
     def __post_init__(self):
         if self.interp not in INTERPOLATIONS:
-            raise InputError(
-                f"interpolation: expected one of {', '.join(INTERPOLATIONS)}, got {self.interp!r}"
-            )
-        parse_background(self.background)
+            raise OptionError(("interp",), f"expected one of {', '.join(INTERPOLATIONS)}, "
+                              f"got {self.interp!r}")
+        _checked(lambda v, _: parse_background(v), self.background, "background")
         if self.max_pixels < 1:
-            raise InputError(f"max pixels: expected a positive number, got {self.max_pixels}")
+            raise OptionError(("max_pixels",),
+                              f"expected a positive number, got {self.max_pixels}")
         if self.quality is not None and not 1 <= self.quality <= 100:
-            raise InputError(f"quality: expected 1..100, got {self.quality}")
+            raise OptionError(("quality",), f"expected 1..100, got {self.quality}")
+        if self.tile < 1:
+            raise OptionError(("tile",), f"expected a positive number, got {self.tile}")
+
+
+#: Named extents of :class:`GridOptions`.
+EXTENTS = ("points", "image", "dem")
+
+
+@dataclass(frozen=True)
+class GridOptions:
+    """The output grid asked for: an ``extent`` and a ``resolution`` or a ``size``.
+
+    ``extent``: ``"points"`` (the control points' box), ``"image"`` (the image's
+    footprint), ``"dem"`` or None (the DEM's grid; None is ``"points"`` without a DEM), or
+    the pixel edges ``(xmin, ymin, xmax, ymax)`` (a tuple or ``"XMIN,YMIN,XMAX,YMAX"``).
+    ``resolution`` in object units per pixel, or ``size`` ``(width, height | None)`` in
+    pixels (or ``"W"``, ``"WxH"``); with neither, the job's default.
+    """
+
+    extent: Any = "points"
+    resolution: float | None = None
+    size: tuple[int, int | None] | None = None
+
+    def __post_init__(self):
+        if self.resolution is not None and self.size is not None:
+            raise OptionError(("resolution", "size"),
+                              "give either a resolution or a size, not both")
+        if self.resolution is not None:
+            _put(self, "resolution", _checked(positive, self.resolution, "resolution"))
+        if self.size is not None:
+            _put(self, "size", _parse_size(self.size))
+        _put(self, "extent", _parse_extent(self.extent))
+
+    def needs_image_size(self) -> bool:
+        """Whether planning the grid reads the image's size (``"image"`` or numbers)."""
+        return self.extent not in ("points", "dem", None)
+
+
+def _grid_options(grid: GridOptions | None, args: dict, extent="points") -> GridOptions:
+    """``grid``, or one built from the keyword arguments ``extent``, ``resolution``,
+    ``size`` (``extent`` defaulting to the job's own)."""
+    if grid is None:
+        return GridOptions(**{"extent": extent, **args})
+    if args:
+        raise TypeError(f"give grid or {', '.join(args)}, not both")
+    return grid
+
+
+def _parse_extent(extent):
+    if extent is None:
+        return None
+    parts = extent
+    if isinstance(extent, str):
+        text = extent.strip().lower()
+        if text in EXTENTS:
+            return text
+        parts = text.split(",")
+    try:
+        values = tuple(float(v) for v in parts)
+    except (TypeError, ValueError):
+        values = ()
+    if len(values) != 4:
+        raise OptionError(("extent",), "expected 'points', 'image', 'dem' or 4 numbers "
+                          f"XMIN,YMIN,XMAX,YMAX, got {extent!r}")
+    xmin, ymin, xmax, ymax = values
+    if not all(math.isfinite(v) for v in values):
+        raise OptionError(("extent",), f"expected 4 finite numbers, got {extent!r}")
+    if not (xmin < xmax and ymin < ymax):
+        raise OptionError(("extent",), f"expected XMIN < XMAX and YMIN < YMAX, got {extent!r}")
+    return values
+
+
+def _parse_size(size) -> tuple[int, int | None]:
+    given = size
+    if isinstance(size, str):
+        size = size.lower().split("x")
+    try:
+        values = [int(v) for v in size if v is not None]
+        whole = all(v is None or float(v) == int(v) for v in size)
+    except (TypeError, ValueError):
+        raise OptionError(("size",), f"expected W or WxH in pixels, got {given!r}") from None
+    if not whole or len(values) not in (1, 2) or len(size) > 2 or min(values) < 1:
+        raise OptionError(("size",), f"expected W or WxH in positive pixels, got {given!r}")
+    return values[0], values[1] if len(values) == 2 else None
+
+
+@dataclass(frozen=True)
+class VerticalsOptions:
+    """What :func:`correct_file` corrects. Angles in radians.
+
+    Manual: the camera's ``tilt`` α (positive looking up, |α| < π/2), ``roll`` β and
+    ``pan`` ε. ``auto``: tilt and roll estimated from the image. ``pan``: None (not
+    corrected), an angle, or ``"auto"`` (estimated from the horizontal vanishing point).
+    ``strength`` (0..1) is the fraction of the tilted-viewplane angles applied, ``aspect``
+    (> 0) scales the output's vertical axis, ``crop`` keeps the largest rectangle of valid
+    pixels. The focal length: ``focal_px``, or ``focal_mm`` with ``sensor_width_mm``
+    (along the image's width), or none (the EXIF).
+    """
+
+    tilt: float | None = None
+    roll: float = 0.0
+    pan: float | str | None = None
+    auto: bool = False
+    strength: float = 1.0
+    aspect: float = 1.0
+    crop: bool = False
+    focal_px: float | None = None
+    focal_mm: float | None = None
+    sensor_width_mm: float | None = None
+
+    def __post_init__(self):
+        self._check_angles()
+        strength = _checked(number, self.strength, "strength")
+        if not 0.0 <= strength <= 1.0:
+            raise OptionError(("strength",), f"expected a value in 0..1, got {strength:g}")
+        _put(self, "strength", strength)
+        _put(self, "aspect", _checked(positive, self.aspect, "aspect"))
+        _put(self, "crop", bool(self.crop))
+        self._check_focal()
+
+    def _check_angles(self) -> None:
+        if self.auto and self.tilt is not None:
+            raise OptionError(("tilt", "auto"),
+                              "give the tilt or ask for its estimate (auto), not both")
+        roll = _checked(number, self.roll, "roll")
+        if self.auto and roll != 0.0:
+            raise OptionError(("roll", "auto"),
+                              "the roll is estimated with the tilt (auto); give no roll")
+        if not self.auto and self.tilt is None:
+            raise OptionError(("tilt", "auto"), "expected the camera's tilt (--tilt DEG) or "
+                              "its estimate (--auto)")
+        if isinstance(self.pan, str):
+            if self.pan != "auto":
+                raise OptionError(("pan",), f"expected an angle or 'auto', got {self.pan!r}")
+        elif self.pan is not None:
+            _put(self, "pan", _checked(below_right_angle, self.pan, "pan"))
+        if self.tilt is not None:
+            _put(self, "tilt", _checked(below_right_angle, self.tilt, "tilt"))
+        _put(self, "roll", roll)
+
+    def _check_focal(self) -> None:
+        given = [n for n in ("focal_px", "focal_mm", "sensor_width_mm")
+                 if getattr(self, n) is not None]
+        if self.focal_px is not None and len(given) > 1:
+            raise OptionError(given, "give the focal length in pixels, or in mm with the "
+                              "sensor width, not both")
+        if (self.focal_mm is None) != (self.sensor_width_mm is None):
+            raise OptionError(("focal_mm", "sensor_width_mm"), "a focal length in mm needs "
+                              "the sensor width in mm along the image's width, and the reverse")
+        for name in given:
+            _put(self, name, _checked(positive, getattr(self, name), name))
+
+    @property
+    def auto_pan(self) -> bool:
+        return self.pan == "auto"
 
 
 @dataclass
@@ -255,10 +427,8 @@ def default_resolution(mapping: ProjectiveMapping, object_points: np.ndarray) ->
 def plan_grid(
     mapping: ProjectiveMapping,
     pts: points_io.ControlPoints,
+    spec: GridOptions = GridOptions(),
     *,
-    extent="points",
-    resolution: float | None = None,
-    size: tuple[int, int | None] | None = None,
     image_size: tuple[int, int] | None = None,
 ) -> OutputGrid:
     """Output grid from ``--extent`` (``"points"``, ``"image"`` or 4 numbers) and
@@ -268,18 +438,19 @@ def plan_grid(
     obj = used.object[:, :2]
     lo, hi = obj.min(axis=0), obj.max(axis=0)
     box = (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
-    if resolution is not None and size is not None:
-        raise InputError("give either a resolution or a size, not both")
-    if isinstance(extent, str) and extent == "points":
+    extent, resolution, size = spec.extent, spec.resolution, spec.size
+    if extent == "dem":
+        raise OptionError(("extent",), "'dem' needs a DEM (--dem)")
+    if extent in ("points", None):
         ext = box
-    elif isinstance(extent, str) and extent == "image":
+    elif extent == "image":
         if image_size is None:
             raise InputError("--extent image needs the image size")
         dx, dy = box[2] - box[0], box[3] - box[1]
         limit = (box[0] - 4 * dx, box[1] - 4 * dy, box[2] + 4 * dx, box[3] + 4 * dy)
         ext = image_extent(mapping, image_size, float(mapping.front_sign), limit)
     else:
-        ext = tuple(float(v) for v in extent)
+        ext = extent
         if image_size is not None and not footprint_meets(mapping, image_size, ext):
             raise InputError(
                 f"--extent {','.join(f'{v:g}' for v in ext)} lies outside the image's "
@@ -590,15 +761,14 @@ def rectify_file(
     image_path: str | os.PathLike,
     points_path: str | os.PathLike,
     out: str | os.PathLike,
+    grid: GridOptions | None = None,
     *,
-    extent="points",
-    resolution: float | None = None,
-    size: tuple[int, int | None] | None = None,
     options: WarpOptions = WarpOptions(),
     refine: bool = False,
     robust: str | None = None,
     report: str | os.PathLike | None = None,
     overlay: str | os.PathLike | None = None,
+    **grid_args,
 ) -> WarpResult:
     """Rectify an image onto the object plane of its 2D control points (``rectify warp``).
 
@@ -608,6 +778,7 @@ def rectify_file(
     stored pixel order (see the module notes): ``options.ignore_exif`` is set for them.
     """
     image_path = Path(image_path)
+    grid = _grid_options(grid, grid_args)
     pts = points_io.read(points_path)
     if pts.dim != 2:
         raise InputError(
@@ -621,10 +792,9 @@ def rectify_file(
     mapping = fit_points(pts, refine=refine, robust=robust)
     sign = float(mapping.front_sign)
     image_size = None
-    if not (isinstance(extent, str) and extent == "points"):  # "image", or 4 numbers
+    if grid.needs_image_size():
         image_size = raster.image_size(image_path, ignore_exif=options.ignore_exif)
-    grid = plan_grid(mapping, pts, extent=extent, resolution=resolution, size=size,
-                     image_size=image_size)
+    grid = plan_grid(mapping, pts, grid, image_size=image_size)
     pixels, result = warp_pixels(image_path, mapping.matrix, grid, out, options,
                                  valid_sign=sign, crs=pts.crs)
     result.extra["points"] = str(points_path)
@@ -664,13 +834,12 @@ def rectify_plane(
     out: str | os.PathLike,
     *,
     plane: Plane | str,
-    extent: Any = "points",
-    resolution: float | None = None,
-    size: tuple[int, int | None] | None = None,
+    grid: GridOptions | None = None,
     options: WarpOptions = WarpOptions(),
     refine: bool = False,
     robust: str | None = None,
     report: str | os.PathLike | None = None,
+    **grid_args,
 ) -> WarpResult:
     """Rectify a photograph onto one plane of a 3D scene (``rectify ortho --plane``).
 
@@ -705,6 +874,9 @@ def rectify_plane(
         The output (or report, world file) exists without ``overwrite``.
     """
     image_path = Path(image_path)
+    spec = _grid_options(grid, grid_args)
+    if spec.extent == "dem":
+        raise OptionError(("extent",), "'dem' needs a DEM (--dem)")
     check_output(image_path, out, options, inputs=(points_path,), extras=(report,))
     pts, mapping = _read_3d_points(points_path, refine, robust)
     used = pts.used().object
@@ -715,8 +887,9 @@ def rectify_plane(
     near = near_plane(plane, used)
     ref = plane.to_plane(used[near] if near.sum() >= 3 else used).mean(axis=0)
     angle = check_plane_view(mapping, plane, ref)
-    grid, info = plan_plane_grid(mapping, plane, used, extent=extent, resolution=resolution,
-                                 size=size, image_size=image_size)
+    grid, info = plan_plane_grid(mapping, plane, used, extent=spec.extent or "points",
+                                 resolution=spec.resolution, size=spec.size,
+                                 image_size=image_size)
     H = plane_homography(mapping, plane)
     check_plane_seen(H, mapping.front_sign, grid, image_size, plane.name)
     crs = pts.crs if plane.is_map else None
@@ -751,10 +924,8 @@ def orthorectify(
     points_path: str | os.PathLike,
     dem_path: str | os.PathLike,
     out: str | os.PathLike,
+    grid: GridOptions | None = None,
     *,
-    extent: Any = None,
-    resolution: float | None = None,
-    size: tuple[int, int | None] | None = None,
     options: WarpOptions = WarpOptions(),
     nodata: float | None = None,
     visibility: bool = True,
@@ -762,6 +933,7 @@ def orthorectify(
     robust: str | None = None,
     report: str | os.PathLike | None = None,
     tile: int = DEFAULT_ORTHO_TILE,
+    **grid_args,
 ) -> WarpResult:
     """Orthorectify a photograph over a DEM (``rectify ortho --dem``).
 
@@ -798,14 +970,15 @@ def orthorectify(
         Existing output without ``overwrite``; an output larger than the limit.
     """
     image_path = Path(image_path)
+    spec = _grid_options(grid, grid_args, extent=None)
     check_output(image_path, out, options, inputs=(points_path, dem_path,
                                                    raster.world_file_path(dem_path)),
                  extras=(report,))
     dem = Dem.read(dem_path, nodata=nodata, max_pixels=options.max_pixels)
     pts, mapping = _read_3d_points(points_path, refine, robust)
     image_size = raster.image_size(image_path, ignore_exif=options.ignore_exif)
-    grid = plan_dem_grid(dem, mapping, pts.used().object, extent=extent,
-                         resolution=resolution, size=size, image_size=image_size)
+    grid = plan_dem_grid(dem, mapping, pts.used().object, extent=spec.extent,
+                         resolution=spec.resolution, size=spec.size, image_size=image_size)
     grid.check_size(options.max_pixels)
     check_dem_seen(dem, mapping, grid, image_size)
     factor = 1
@@ -941,10 +1114,9 @@ class VerticalsResult:
         }
 
 
-def correct_file(image_path, out, *, tilt=None, roll=0.0, pan=None, auto=False,
-                 focal_px=None, focal_mm=None, sensor_width_mm=None, strength=1.0,
-                 aspect=1.0, crop=False, options=WarpOptions(), report=None,
-                 dry_run=False) -> VerticalsResult:
+def correct_file(image_path, out, verticals: VerticalsOptions | None = None, *,
+                 options=WarpOptions(), report=None, dry_run=False,
+                 **verticals_args) -> VerticalsResult:
     """Correct the converging verticals of an image file (``rectify verticals``).
 
     Manual: the camera's ``tilt`` α and ``roll`` β (and ``pan`` ε) are given. Automatic
@@ -1002,27 +1174,22 @@ def correct_file(image_path, out, *, tilt=None, roll=0.0, pan=None, auto=False,
         The output exists, cannot be written or would be too large.
     """
     image_path = Path(image_path)
-    if auto and tilt is not None:
-        raise InputError("give the tilt or ask for its estimate (auto), not both")
-    if auto and number(roll, "roll") != 0.0:
-        raise InputError("the roll is estimated with the tilt (auto); give no roll")
-    if not auto and tilt is None:
-        raise InputError("expected the camera's tilt (--tilt DEG) or its estimate (--auto)")
-    auto_pan = isinstance(pan, str)
-    if auto_pan and pan != "auto":
-        raise InputError(f"pan: expected an angle or 'auto', got {pan!r}")
-    pan_value = 0.0 if pan is None or auto_pan else below_right_angle(pan, "pan")
-    tilt_value = None if tilt is None else below_right_angle(tilt, "tilt")
-    roll_value = number(roll, "roll")
-    strength = _check_strength(strength)
-    aspect = _check_aspect(aspect)
+    if verticals is None:
+        verticals = VerticalsOptions(**verticals_args)
+    elif verticals_args:
+        raise TypeError(f"give verticals or {', '.join(verticals_args)}, not both")
+    v = verticals
+    auto, auto_pan = v.auto, v.auto_pan
+    tilt_value, roll_value = v.tilt, v.roll
+    pan_value = v.pan if isinstance(v.pan, float) else 0.0
+    strength, aspect, crop = v.strength, v.aspect, v.crop
     if not dry_run and out is None:
         raise InputError("expected an output image (or a dry run)")
     check_output(image_path, None if dry_run else out, options, extras=(report,))
 
     width, height = raster.image_size(image_path, ignore_exif=options.ignore_exif)
-    f_px, f_source = focal_length(image_path, width, height, focal_px=focal_px,
-                                  focal_mm=focal_mm, sensor_width_mm=sensor_width_mm)
+    f_px, f_source = focal_length(image_path, width, height, focal_px=v.focal_px,
+                                  focal_mm=v.focal_mm, sensor_width_mm=v.sensor_width_mm)
     frame = PixelFrame(width, height, f_px)
 
     estimated: list[str] = []
