@@ -8,8 +8,9 @@ A warp needs, before decoding, the orientation and the focal-length tags (focal 
 - ``pillow``: ``PIL.Image.open(path).getexif()`` with ``get_ifd(0x8769)`` and the tags read;
 - ``pillow block``: ``PIL.Image.Exif().load(block)`` on the raw block the probe finds.
 
-and the import each one adds to a process that has numpy and cv2 loaded already (median
-of ``python -X importtime`` runs). Files: ``samples/*.jpg`` and a 24 MP JPEG encoded by
+the import each one adds to a process that has loaded what the warp path loads anyway
+(median of ``python -X importtime`` runs), and the import plus one call in a fresh process.
+Files: ``samples/*.jpg`` and a 24 MP JPEG encoded by
 OpenCV with an EXIF block written by Pillow (with a 32 KB maker note, as cameras write).
 
 Run: ``python benchmarks/bench_exif.py [--repeat 7]``.
@@ -81,23 +82,41 @@ def per_call_us(function, arg, repeat: int) -> float:
     return min(timeit.repeat(lambda: function(arg), number=number, repeat=repeat)) / number * 1e6
 
 
+PRELOAD = "import numpy, cv2, rectify.camera, rectify.files"  # on the warp path anyway
+
+
 def import_ms(module: str, repeat: int) -> float:
-    """Median cumulative import time of ``module`` after numpy and cv2 (``-X importtime``)."""
+    """Median time ``-X importtime`` gives the top-level imports after :data:`PRELOAD`."""
     times = []
     for _ in range(repeat):
-        p = subprocess.run([sys.executable, "-X", "importtime", "-c",
-                            f"import numpy, cv2; import {module}"],
-                           capture_output=True, text=True, check=True)
-        # the lines after cv2's own: what the module adds; top-level entries carry the total
+        command = [sys.executable, "-X", "importtime", "-c", f"{PRELOAD}; import {module}"]
+        p = subprocess.run(command, capture_output=True, text=True, check=True)
         lines = p.stderr.splitlines()
-        after = next(i for i in range(len(lines) - 1, -1, -1) if lines[i].endswith("| cv2"))
+        after = max(i for i, line in enumerate(lines) if line.endswith("| rectify.files"))
         total = 0
         for line in lines[after + 1 :]:
             _, cumulative, name = line.split("|")
-            if not name.startswith("  "):  # a top-level import
+            if not name.startswith("  "):  # a top-level import: its cumulative time
                 total += int(cumulative)
         times.append(total / 1000)
     return statistics.median(times)
+
+
+FIRST_CALL = {
+    "rectify": "from rectify.image.exif import read_exif; read_exif(path)",
+    "pillow": ("from PIL import Image\n"
+               "with Image.open(path) as im:\n"
+               "    e = im.getexif(); e.get(0x0112); e.get_ifd(0x8769).get(0x920A)"),
+}
+
+
+def first_call_ms(kind: str, path: Path, repeat: int) -> float:
+    """Median wall time of the import and one call in a fresh process, as a warp makes it."""
+    code = (f"{PRELOAD}, time\npath = {str(path)!r}\nt = time.perf_counter()\n"
+            f"{FIRST_CALL[kind]}\nprint(time.perf_counter() - t)")
+    runs = [float(subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                                 check=True).stdout) * 1000 for _ in range(repeat)]
+    return statistics.median(runs)
 
 
 def main() -> None:
@@ -111,13 +130,19 @@ def main() -> None:
         for path in files:
             block = exif_block(path) if b"Exif\0\0" in path.read_bytes()[:65536] else b""
             row = [per_call_us(ours.read_exif, path, args.repeat),
-                   per_call_us(ours._parse_exif_block, block, args.repeat),
+                   per_call_us(ours._parse_exif_block, block, args.repeat) if block
+                   else float("nan"),
                    per_call_us(pillow_exif, path, args.repeat),
                    per_call_us(pillow_block, block, args.repeat) if block else float("nan")]
             print(f"{path.name:24} " + " ".join(f"{v:13.1f}" for v in row))
-        print(f"\nimport after numpy and cv2 (ms, median of {args.repeat}):")
+        print(f"\nimport after the warp path's own ({PRELOAD}), ms, median of "
+              f"{args.repeat}:")
         for module in ("PIL.Image", "rectify.image.exif"):
             print(f"  {module:24} {import_ms(module, args.repeat):6.1f}")
+        print(f"\nimport and first call in a fresh process, ms, median of {args.repeat}:")
+        for path in (ROOT / "samples" / "facade_up.jpg", files[-1]):
+            print(f"  {path.name:24} rectify {first_call_ms('rectify', path, args.repeat):6.1f}"
+                  f"   pillow {first_call_ms('pillow', path, args.repeat):6.1f}")
 
 
 if __name__ == "__main__":

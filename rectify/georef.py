@@ -27,14 +27,8 @@ import numpy as np
 from rectify.errors import DegenerateError, FileFormatError, InputError
 from rectify.files import MAX_TEXT_BYTES, OutputSet, check_regular_file
 
-__all__ = [
-    "GeoTransform",
-    "world_file_path",
-    "georeferencing_files",
-    "write_world_file",
-    "read_world_file",
-    "write_prj",
-]
+__all__ = ["GeoTransform", "world_file_path", "georeferencing_files", "write_world_file",
+           "read_world_file", "write_prj"]
 
 _WORLD_ORDER = "ADBECF"
 
@@ -100,21 +94,14 @@ class GeoTransform:
 
     @classmethod
     def from_world_file(cls, six: Sequence[float]) -> GeoTransform:
-        """From the six numbers of a world file in its order ``A, D, B, E, C, F``.
-
-        Raises
-        ------
-        InputError
-            Not six finite numbers.
-        """
+        """From a world file's six numbers in its order ``A, D, B, E, C, F``; ``InputError``
+        unless six finite numbers."""
         try:
             values = tuple(float(v) for v in six)
         except (TypeError, ValueError):
-            raise InputError(f"world file: expected 6 numbers (A, D, B, E, C, F), got "
-                             f"{six!r}") from None
+            values = ()
         if len(values) != 6:
-            raise InputError(f"world file: expected 6 numbers (A, D, B, E, C, F), got "
-                             f"{len(values)}")
+            raise InputError(f"world file: expected 6 numbers (A, D, B, E, C, F), got {six!r}")
         for name, value in zip(_WORLD_ORDER, values):
             if not math.isfinite(value):
                 raise InputError(f"world file: {name} must be finite, got {value!r}")
@@ -162,13 +149,8 @@ class GeoTransform:
         )
 
     def __invert__(self) -> GeoTransform:
-        """The inverse map, ``(x, y) → (col, row)``.
-
-        Raises
-        ------
-        DegenerateError
-            ``a·e - b·d`` is 0: the pixel grid collapses onto a line.
-        """
+        """The inverse map ``(x, y) → (col, row)``; ``DegenerateError`` when ``a·e - b·d`` is
+        0 (the pixel grid collapses onto a line)."""
         det = self.determinant
         inv = 1.0 / det if det != 0.0 else math.inf
         if not math.isfinite(inv):
@@ -297,30 +279,24 @@ def read_world_file(path: str | os.PathLike) -> GeoTransform:
     if len(lines) != 6:
         raise FileFormatError(f"{found}: expected 6 lines (A, D, B, E, C, F), got "
                               f"{len(lines)}")
-    values = []
-    for number, line in enumerate(lines, start=1):
-        try:
-            value = float(line.strip())
-        except ValueError:
-            value = math.nan
-        if not math.isfinite(value):
-            raise FileFormatError(f"{found}, line {number}: expected a number, got "
-                                  f"{line.strip()!r}")
-        values.append(value)
-    return GeoTransform.from_world_file(values)
+    return GeoTransform.from_world_file(
+        [_world_file_number(found, n, line) for n, line in enumerate(lines, start=1)])
+
+
+def _world_file_number(path: Path, number: int, line: str) -> float:
+    try:
+        value = float(line.strip())
+    except ValueError:
+        value = math.nan
+    if not math.isfinite(value):
+        raise FileFormatError(f"{path}, line {number}: expected a number, got {line.strip()!r}")
+    return value
 
 
 def write_prj(image_path: str | os.PathLike, wkt: str, *, overwrite: bool = False,
               outputs: OutputSet | None = None) -> Path:
-    """Write a CRS given as WKT to ``image_path`` with the extension ``.prj``.
-
-    Raises
-    ------
-    InputError
-        ``wkt`` is empty.
-    OutputError
-        The file exists and ``overwrite`` is false.
-    """
+    """Write a CRS given as WKT to ``image_path`` with the extension ``.prj``; ``InputError``
+    for empty text, ``OutputError`` when it exists without ``overwrite``."""
     if not isinstance(wkt, str) or not wkt.strip():
         raise InputError(f"prj: expected WKT text, got {wkt!r}")
     return _write_text(Path(image_path).with_suffix(".prj"), wkt.strip() + "\n", overwrite,

@@ -39,45 +39,40 @@ class _Capture:
     file: io.BufferedRandom | None = None  # None: descriptor 2 was left alone
     saved_fd: int = -1  # a duplicate of the real descriptor 2
 
+    @classmethod
+    def start(cls) -> _Capture:
+        logging = cv2.utils.logging
+        capture = cls(logging.getLogLevel())
+        logging.setLogLevel(logging.LOG_LEVEL_SILENT)
+        try:
+            with contextlib.ExitStack() as undo:
+                file = undo.enter_context(tempfile.TemporaryFile())
+                saved = os.dup(2)
+                undo.callback(os.close, saved)
+                os.dup2(file.fileno(), 2)
+                undo.pop_all()
+        except OSError:  # no descriptor 2 to redirect, or no temporary file: none captured
+            return capture
+        capture.file, capture.saved_fd = file, saved
+        return capture
+
+    def end(self) -> bytes:
+        """Point descriptor 2 back where it was; what it received meanwhile."""
+        cv2.utils.logging.setLogLevel(self.log_level)
+        if self.file is None:
+            return b""
+        try:
+            os.dup2(self.saved_fd, 2)
+        finally:
+            os.close(self.saved_fd)
+            with self.file:
+                data = _read_from(self.file, 0)
+        return data
+
 
 _lock = threading.Lock()
 _capture: _Capture | None = None
 _users = 0
-
-
-def _start() -> _Capture:
-    logging = cv2.utils.logging
-    capture = _Capture(logging.getLogLevel())
-    logging.setLogLevel(logging.LOG_LEVEL_SILENT)
-    file = saved = None
-    try:
-        file = tempfile.TemporaryFile()
-        saved = os.dup(2)
-        os.dup2(file.fileno(), 2)
-    except OSError:  # no descriptor 2 to redirect, or no temporary file: nothing captured
-        if saved is not None:
-            os.close(saved)
-        if file is not None:
-            file.close()
-        return capture
-    capture.file, capture.saved_fd = file, saved
-    return capture
-
-
-def _end(capture: _Capture) -> bytes:
-    """Point descriptor 2 back where it was; what it received meanwhile."""
-    cv2.utils.logging.setLogLevel(capture.log_level)
-    if capture.file is None:
-        return b""
-    try:
-        os.dup2(capture.saved_fd, 2)
-    finally:
-        os.close(capture.saved_fd)
-        try:
-            data = _read_from(capture.file, 0)
-        finally:
-            capture.file.close()
-    return data
 
 
 def _read_from(file: io.BufferedRandom, offset: int) -> bytes:
@@ -132,7 +127,7 @@ def quiet_opencv() -> Iterator[list[str]]:
     global _capture, _users
     with _lock:
         if _capture is None:
-            _capture = _start()
+            _capture = _Capture.start()
         capture = _capture
         _users += 1
         start = 0 if capture.file is None else os.fstat(capture.file.fileno()).st_size
@@ -144,7 +139,7 @@ def quiet_opencv() -> Iterator[list[str]]:
             _users -= 1
             if _users == 0:
                 _capture = None
-                data = _end(capture)
+                data = capture.end()
                 codec, _ = _split(data[start:])
                 _write_fd2(_split(data)[1])
             elif capture.file is not None:

@@ -1,14 +1,11 @@
 """What an image file's header says before decoding: EXIF values, size, orientation.
 
-A small parser of the TIFF structure (both byte orders) inside JPEG ``APP1 "Exif"``
-segments, PNG ``eXIf`` and WebP ``EXIF`` chunks, and of a TIFF file's own IFD0 with its
-Exif sub-IFD; it also reads the JPEG frame header and checks for the end-of-image marker.
-Unreadable or garbage EXIF gives an empty :class:`Exif`. Why not OpenCV's or Pillow's
-reader: docs/image.md.
+Parses the TIFF structure (both byte orders) in JPEG ``APP1 "Exif"`` segments, PNG
+``eXIf`` and WebP ``EXIF`` chunks and TIFF files, the JPEG frame header and whether a JPEG
+ends; garbage EXIF gives an empty :class:`Exif`. Why not Pillow's reader: docs/image.md.
 
-Orientation: ``[col_d, row_d, 1]ᵀ = orientation_matrix(o, W, H) @ [col_s, row_s, 1]ᵀ``
-from stored to displayed pixel coordinates (pixel centres at integers); the eight cases
-are tabulated at :func:`orientation_matrix`.
+Orientation maps stored to displayed pixel coordinates (centres at integers),
+``[col_d, row_d, 1]ᵀ = orientation_matrix(o, W, H) @ [col_s, row_s, 1]ᵀ``.
 """
 
 from __future__ import annotations
@@ -20,6 +17,7 @@ import os
 import struct
 from collections.abc import Callable
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -104,16 +102,7 @@ _TAG_ORIENTATION, _TAG_EXIF_IFD, _TAG_WIDTH, _TAG_LENGTH = 0x0112, 0x8769, 0x010
 _Reader = Callable[[int, int], bytes]  # (offset, n) -> exactly n bytes, or raise _Bad
 
 
-def _bytes_reader(data: bytes) -> _Reader:
-    def read(offset: int, n: int) -> bytes:
-        if offset < 0 or n < 0 or offset + n > len(data):
-            raise _Bad
-        return data[offset : offset + n]
-
-    return read
-
-
-def _file_reader(f: io.BufferedIOBase) -> _Reader:
+def _reader(f: io.BufferedIOBase) -> _Reader:
     def read(offset: int, n: int) -> bytes:
         f.seek(offset)
         chunk = f.read(n)
@@ -124,8 +113,7 @@ def _file_reader(f: io.BufferedIOBase) -> _Reader:
     return read
 
 
-@dataclasses.dataclass(frozen=True)
-class _Entry:
+class _Entry(NamedTuple):
     type: int
     count: int
     field: bytes  # the 4-byte value-or-offset field
@@ -235,7 +223,7 @@ def _parse_exif_block(data: bytes | None) -> Exif:
     if not data:
         return Exif()
     try:
-        return _parse_tiff(_bytes_reader(data.removeprefix(b"Exif\0\0")))[0]
+        return _parse_tiff(_reader(io.BytesIO(data.removeprefix(b"Exif\0\0"))))[0]
     except _PARSE_ERRORS:
         return Exif()
 
@@ -243,18 +231,14 @@ def _parse_exif_block(data: bytes | None) -> Exif:
 # --- file headers ---------------------------------------------------------------------
 
 
-@dataclasses.dataclass(frozen=True)
-class _JpegFrame:
+class _JpegFrame(NamedTuple):
     precision: int
     height: int
     width: int
     components: int
 
 
-@dataclasses.dataclass(frozen=True)
-class _Probe:
-    """What the header bytes tell before decoding."""
-
+class _Probe(NamedTuple):  # what the header bytes tell before decoding
     kind: str | None  # "jpeg", "png", "tiff", "webp" or None
     exif: Exif = Exif()
     size: tuple[int, int] | None = None  # stored (width, height) from the header
@@ -365,7 +349,7 @@ def _scan_webp(f: io.BufferedIOBase, size: int) -> _Probe:
 
 def _scan_tiff(f: io.BufferedIOBase, size: int) -> _Probe:
     try:
-        exif, orientation, dims = _parse_tiff(_file_reader(f))
+        exif, orientation, dims = _parse_tiff(_reader(f))
     except _PARSE_ERRORS:
         return _Probe("tiff")
     return _Probe("tiff", exif, dims, tiff_orientation=orientation)

@@ -68,9 +68,7 @@ def _check_extension(path: Path) -> str:
     raise OutputError(f"{path}: cannot write {ext or 'a file without extension'}: {expected}")
 
 
-def _check_dtype(path: Path, dtype) -> np.dtype | None:
-    if dtype is None:
-        return None
+def _check_dtype(path: Path, dtype) -> np.dtype:
     try:
         dtype = np.dtype(dtype)
     except TypeError:
@@ -81,9 +79,7 @@ def _check_dtype(path: Path, dtype) -> np.dtype | None:
     return dtype
 
 
-def _check_channels(path: Path, channels) -> int | None:
-    if channels is None:
-        return None
+def _check_channels(path: Path, channels) -> int:
     channels = _index(channels, "channels")
     if channels not in (1, 3, 4):
         raise OutputError(f"{path}: cannot write {channels}-channel pixels: expected 1 "
@@ -91,9 +87,7 @@ def _check_channels(path: Path, channels) -> int | None:
     return channels
 
 
-def _check_shape(path: Path, shape) -> tuple[int, int] | None:
-    if shape is None:
-        return None
+def _check_shape(path: Path, shape) -> tuple[int, int]:
     if not isinstance(shape, Sequence) or len(shape) != 2:
         raise InputError(f"shape: expected (height, width), got {shape!r}")
     height, width = (_index(v, "shape") for v in shape)
@@ -166,9 +160,9 @@ def check_writable_format(
     """
     path = Path(path)
     ext = _check_extension(path)
-    dtype = _check_dtype(path, dtype)
-    channels = _check_channels(path, channels)
-    shape = _check_shape(path, shape)
+    dtype = None if dtype is None else _check_dtype(path, dtype)
+    channels = None if channels is None else _check_channels(path, channels)
+    shape = None if shape is None else _check_shape(path, shape)
     kind = None if channels is None else {1: "grey", 3: "BGR", 4: "BGRA"}[channels]
     what = " ".join(str(v) for v in (kind, dtype) if v is not None)
     _check_content(path, ext, dtype, channels, quality, what)
