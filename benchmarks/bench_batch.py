@@ -135,7 +135,7 @@ def run_batch_child(src: Path, points: Path, out: Path, workers: int) -> None:
     """Run one batch in this (child) process as ``rectify batch`` does; print the wall
     time and the peak memory of this process and of its largest worker as JSON."""
     started = time.perf_counter()
-    from rectify.workers import start_fork_server
+    from rectify.batch.workers import start_fork_server
 
     start_fork_server()  # as `rectify batch` does, before it imports the library
     from rectify.batch import BatchSpec, plan_batch, run_batch
@@ -148,8 +148,8 @@ def run_batch_child(src: Path, points: Path, out: Path, workers: int) -> None:
     first: list[float] = []  # when the first image finished, less its own job time
 
     def watch(event) -> None:
-        if event.entry is not None and not first:
-            first.append(time.perf_counter() - event.entry["seconds"])
+        if event.record is not None and not first:
+            first.append(time.perf_counter() - event.record.seconds)
         for p in worker_processes(me):
             mib = high_water_mib(p.pid)
             if mib is not None:

@@ -31,13 +31,14 @@ from rectify.batch import (
     SUMMARY_NAME,
     BatchInterrupted,
     BatchSpec,
-    OptionError,
     discover,
-    error_text,
     plan_batch,
     run_batch,
 )
-from rectify.errors import DegenerateError, InputError
+from rectify.batch import plan as batch_plan
+from rectify.batch import records as batch_records
+from rectify.batch import runners as batch_runners
+from rectify.errors import DegenerateError, InputError, OptionError, error_text
 from rectify.pipeline import WarpOptions, rectify_file
 
 # A 6 m x 4 m façade (4 cm texels) seen obliquely in a 300 x 200 image.
@@ -146,7 +147,7 @@ def test_plan_refuses_sidecar_problems_and_output_collisions(tmp_path):
     add_image(src, "lone.png", 3, sidecar=None)
     add_image(src, "one.jpg", 4)  # with --format png: one.png again
     plan = plan_batch(src, tmp_path / "out", BatchSpec(format="png"))
-    entries = {e["input"]: e for e in plan.entries}
+    entries = {r.input: r.to_dict() for r in plan.records}
     assert [j.relative for j in plan.jobs] == ["one.jpg"]
     assert entries["one.png"]["error"] == "output one.png is also the output of one.jpg"
     assert entries["two.png"]["error"] == (
@@ -408,7 +409,7 @@ def test_ctrl_c_after_the_last_image_is_complete(tmp_path):
     plan = plan_batch(src, out, BatchSpec(size=(100, None)))
 
     def ctrl_c_at_the_end(event):
-        if event.entry is not None and event.finished == event.total:
+        if event.record is not None and event.finished == event.total:
             signal.raise_signal(signal.SIGINT)  # as a Ctrl-C in this very instant
 
     with pytest.raises(BatchInterrupted) as info:
@@ -433,9 +434,9 @@ def test_ctrl_c_while_recording_loses_no_record(tmp_path):
     returned = []
 
     def ctrl_c_while_recording(event):
-        if event.entry is not None and not returned:
+        if event.record is not None and not returned:
             signal.raise_signal(signal.SIGINT)
-            returned.append(event.entry["input"])  # reached: the Ctrl-C was held back
+            returned.append(event.record.input)  # reached: the Ctrl-C was held back
 
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
     with pytest.raises(BatchInterrupted) as info:
@@ -460,7 +461,7 @@ def test_summary_text_is_json_whatever_the_values():
                "note": "façade ✓ \u2028 \\"}
     plain = {"input": "b.png", "status": "done", "rms": 0.1}
     for images in ([], [plain], [awkward], [plain, awkward, plain] * 4):
-        text = batch._summary_text(head, images)
+        text = batch_records.summary_text(head, images)
         doc = json.loads(text, parse_constant=lambda name: pytest.fail(name))
         assert {k: v for k, v in doc.items() if k != "images"} == head
         assert len(doc["images"]) == len(images)
@@ -475,9 +476,9 @@ def test_summary_text_is_json_whatever_the_values():
             got = doc["images"][images.index(awkward)]
             assert got["rms"] is None and got["size"] == [3, 4] and got["resolution"] == 0.25
             assert got["error"] == awkward["error"] and got["note"] == awkward["note"]
-    assert '"images": []' in batch._summary_text(head, [])
+    assert '"images": []' in batch_records.summary_text(head, [])
     with pytest.raises(ValueError):
-        batch._summary_text({"images": []}, [plain])
+        batch_records.summary_text({"images": []}, [plain])
 
 
 def test_one_image_summary_parses(tmp_path, runner):
@@ -655,11 +656,11 @@ def test_scheduler_connect_timeout():
     """10 s unless Dask's connect timeout is shorter (Dask's own default is 30 s)."""
     import dask
 
-    assert batch._connect_timeout() == 10.0
+    assert batch_runners.connect_timeout() == 10.0
     with dask.config.set({"distributed.comm.timeouts.connect": "2s"}):
-        assert batch._connect_timeout() == 2.0
+        assert batch_runners.connect_timeout() == 2.0
     with dask.config.set({"distributed.comm.timeouts.connect": "1 minute"}):
-        assert batch._connect_timeout() == 10.0
+        assert batch_runners.connect_timeout() == 10.0
 
 
 # --- interruption and crashed workers (subprocesses) -------------------------------------
@@ -821,8 +822,8 @@ def test_names_differing_in_case_only_on_a_case_sensitive_file_system(tmp_path, 
     r = invoke(runner, "batch", src, "-o", out, "--size", "100", "-q")
     assert r.exit_code == 0, r.stderr
     assert files_under(out) == {"a.png", "A.png", SUMMARY_NAME}
-    assert batch._ignores_case(out) is False
-    assert batch._ignores_case(out / "not" / "yet") is False
+    assert batch_plan._ignores_case(out) is False
+    assert batch_plan._ignores_case(out / "not" / "yet") is False
     assert sorted(p.name for p in tmp_path.iterdir()) == ["in", "out"]  # no probe left
 
 NOT_UTF8 = os.fsdecode(b"caf\xe9")  # a Latin-1 name: not UTF-8
@@ -1105,8 +1106,9 @@ def test_verticals_records_come_from_the_typed_result(tmp_path, monkeypatch):
 
 
 def test_a_job_sweeps_no_folder_and_a_run_each_folder_once(tmp_path, monkeypatch):
-    """Leftovers of killed writers are looked for once per output folder and run, not by
-    every job (a listing of the folder per image: quadratic in a folder of thousands)."""
+    """Leftovers of killed writers are looked for once per output folder and run: a job
+    adds no listing of the folder to that of the single-image call it makes (a listing per
+    image is quadratic in a folder of thousands)."""
     import pathlib
 
     src, out = tmp_path / "in", tmp_path / "out"
@@ -1124,7 +1126,11 @@ def test_a_job_sweeps_no_folder_and_a_run_each_folder_once(tmp_path, monkeypatch
     plan = plan_batch(src, out, BatchSpec(size=(80, None)))
     (out / "sub").mkdir(parents=True)
     batch.run_job(plan.jobs[0])
-    assert listings == []  # the job itself lists nothing
+    by_job = len(listings)
+    listings.clear()
+    rectify_file(src / "a.png", src / "a.csv", tmp_path / "one" / "a.png", size=(80, None))
+    assert by_job == len(listings)
+    listings.clear()
     plan = plan_batch(src, out, BatchSpec(size=(80, None), options=WarpOptions(overwrite=True)))
     result = run_batch(plan, workers=1)  # the workers' listings are not counted here
     assert result.counts["done"] == 5

@@ -31,13 +31,13 @@ from test_batch import (
     wait_for_first_output,
 )
 
-from rectify.batch import LOCK_NAME, BatchSpec, OptionError, plan_batch, run_batch
-from rectify.errors import OutputError
+from rectify.batch import LOCK_NAME, BatchSpec, plan_batch, run_batch
+from rectify.errors import OptionError, OutputError
 from rectify.pipeline import WarpOptions
 
 HOLD_LOCK = (  # holds an output folder's lock until its standard input closes
-    "import sys; from pathlib import Path; from rectify.batch import _FolderLock\n"
-    "lock = _FolderLock(Path(sys.argv[1])); lock.acquire(); print('held', flush=True)\n"
+    "import sys; from pathlib import Path; from rectify.batch.coordinator import FolderLock\n"
+    "lock = FolderLock(Path(sys.argv[1])); lock.acquire(); print('held', flush=True)\n"
     "sys.stdin.read(); lock.release()\n")
 
 
@@ -75,7 +75,7 @@ def test_a_file_that_appears_during_the_run_is_never_replaced(tmp_path):
             subprocess.run(["cp", str(user_file), str(out / "p7.png")], check=True)
 
     result = run_batch(plan, workers=1, progress=progress)
-    entries = by_input({"images": result.entries})
+    entries = by_input({"images": [r.to_dict() for r in result.records]})
     assert entries["p7.png"]["status"] == "failed"
     assert "p7.png: exists already" in entries["p7.png"]["error"]
     assert digest(out / "p7.png") == want
@@ -291,16 +291,16 @@ def test_a_retried_job_keeps_what_its_dead_worker_wrote_and_nothing_else(tmp_pat
     spec = BatchSpec(resolution=float(RES), options=WarpOptions(world_file=True))
     plan = plan_batch(src, out, spec)
     out.mkdir()
-    first = run_job(plan.jobs[0])  # as the worker that died had done
+    first = run_job(plan.jobs[0]).to_dict()  # as the worker that died had done
     assert first["status"] == "done" and first["files"] == ["a.png", "a.pgw"]
     (out / "a.pgw").unlink()  # it died between the two renames
     written = digest(out / "a.png")
-    again = run_job(dataclasses.replace(plan.jobs[0], adopt=True))
+    again = run_job(dataclasses.replace(plan.jobs[0], adopt=True)).to_dict()
     assert again["status"] == "done" and again["files"] == ["a.png", "a.pgw"]
     assert digest(out / "a.png") == written and (out / "a.pgw").is_file()
 
     (out / "b.png").write_bytes((out / "a.png").read_bytes())  # not b's own
-    foreign = run_job(dataclasses.replace(plan.jobs[1], adopt=True))
+    foreign = run_job(dataclasses.replace(plan.jobs[1], adopt=True)).to_dict()
     assert foreign["status"] == "failed"
     assert foreign["error"] == f"{out / 'b.png'}: exists already (use --overwrite to replace it)"
     assert digest(out / "b.png") == written
@@ -318,7 +318,7 @@ def test_a_retry_with_overwrite_replaces_without_comparing(tmp_path):
     plan = plan_batch(src, out, spec)
     out.mkdir()
     (out / "a.png").write_text("an old output the user asked to replace")
-    entry = run_job(dataclasses.replace(plan.jobs[0], adopt=True))
+    entry = run_job(dataclasses.replace(plan.jobs[0], adopt=True)).to_dict()
     assert entry["status"] == "done", entry["error"]
     assert (out / "a.png").stat().st_size > 1000
     assert sorted(p.name for p in out.iterdir()) == ["a.png"]

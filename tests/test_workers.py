@@ -30,16 +30,16 @@ def fork_servers():
 
 SCRIPT = FIND_SERVERS + r"""
 import concurrent.futures as cf, json, os, sys
-from rectify.workers import pool_context, start_fork_server
+from rectify.batch.workers import pool_context, start_fork_server
 
 started = start_fork_server()
-light = not any(m in sys.modules for m in ("numpy", "cv2", "rectify.batch"))
+light = not any(m in sys.modules for m in ("numpy", "cv2", "rectify.batch.runners"))
 servers = fork_servers()
 with cf.ProcessPoolExecutor(1, mp_context=pool_context()) as pool:
     parent = pool.submit(os.getppid).result()
     # imported by the fork server before the fork, not by this job
     preloaded = pool.submit(eval, "[m in __import__('sys').modules "
-                                  "for m in ('numpy', 'cv2', 'rectify.batch')]").result()
+                                  "for m in ('numpy', 'cv2', 'rectify.batch.runners')]").result()
 print(json.dumps({"started": started, "light": light, "parent": parent,
                   "servers": [[p.pid, " ".join(p.cmdline())] for p in servers],
                   "preloaded": preloaded}))
@@ -64,16 +64,16 @@ def test_fork_server_starts_before_the_library_and_preloads_it():
     r = python("-c", SCRIPT)
     out = json.loads(r.stdout)
     assert out["started"] is True
-    assert out["light"], "start_fork_server imported numpy, OpenCV or rectify.batch"
+    assert out["light"], "start_fork_server imported numpy, OpenCV or rectify.batch.runners"
     [(pid, cmdline)] = out["servers"]  # started at once, before any worker was asked for
-    assert "rectify.batch" in cmdline
+    assert "rectify.batch.runners" in cmdline
     assert out["parent"] == pid  # the worker is forked by that server
     assert out["preloaded"] == [True, True, True]
 
 
 @needs_fork_server
 def test_start_fork_server_again_keeps_the_running_one():
-    script = FIND_SERVERS + ("from rectify.workers import start_fork_server\n"
+    script = FIND_SERVERS + ("from rectify.batch.workers import start_fork_server\n"
                              "start_fork_server(); [a] = fork_servers()\n"
                              "start_fork_server(); [b] = fork_servers()\n"
                              "print(a.pid == b.pid)")
@@ -88,7 +88,7 @@ def test_unguarded_start_in_a_script_is_harmless_to_its_workers(tmp_path):
     script = tmp_path / "job.py"
     script.write_text(
         "import concurrent.futures as cf, os\n"
-        "from rectify.workers import pool_context, start_fork_server\n"
+        "from rectify.batch.workers import pool_context, start_fork_server\n"
         "start_fork_server()\n"
         "if __name__ == '__main__':\n"
         "    with cf.ProcessPoolExecutor(2, mp_context=pool_context()) as pool:\n"
@@ -119,7 +119,7 @@ def test_ctrl_c_while_the_fork_server_imports_reaches_only_the_coordinator():
     is still importing must neither kill it nor print its traceback."""
     script = FIND_SERVERS + r"""
 import concurrent.futures as cf, os, signal, time
-from rectify.workers import pool_context, start_fork_server
+from rectify.batch.workers import pool_context, start_fork_server
 
 caught = []
 signal.signal(signal.SIGINT, lambda *_: caught.append(time.monotonic()))
@@ -142,7 +142,7 @@ def test_a_temporary_folder_too_long_for_a_socket_still_runs_workers(tmp_path):
     assert len(str(long_tmp)) >= 150  # far past a socket address's 107 bytes
     script = (
         "import concurrent.futures as cf, os\n"
-        "from rectify.workers import pool_context\n"
+        "from rectify.batch.workers import pool_context\n"
         "with cf.ProcessPoolExecutor(1, mp_context=pool_context()) as pool:\n"
         "    print(pool.submit(os.getppid).result() != os.getpid())\n"
     )

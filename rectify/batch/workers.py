@@ -1,32 +1,6 @@
-"""Local batch worker processes: how they start, and starting early.
-
-Workers are forked from a fork server (``multiprocessing``'s ``forkserver``) that has
-imported :mod:`rectify.batch` (and with it numpy, OpenCV and rectify) but run no OpenCV
-operation, so that N workers cost one import instead of N, and no worker is a fork of a
-process whose OpenCV threads may have started: a fork taken after OpenCV has run a
-parallel operation can deadlock in the child. The idle BLAS thread pools that numpy and
-OpenCV start on import re-initialise through ``pthread_atfork``. Where the platform has
-no fork server (Windows), workers are spawned.
-
-Importing the fork server's modules takes about 0.15 s. :func:`start_fork_server` starts
-it at once, so that this import runs on another core while the caller does its own
-start-up (``rectify batch`` calls it before it imports the library; :func:`rectify.batch.run_batch`
-calls it too, if nobody has); the workers are forked from it when the pool is created. A
-process has one fork server, started once; it keeps the modules it was started with.
-
-Ctrl-C: started by :func:`start_fork_server` from the main thread, the fork server
-ignores SIGINT from its start (the caller ignores it for the millisecond the start takes),
-so that a Ctrl-C, which the terminal sends to the whole process group, reaches the
-coordinating process alone, which ends the batch cleanly, and never prints a traceback
-from the fork server's imports. Every worker forked from it starts with SIGINT ignored,
-also those of other ``forkserver`` pools of the same process (the start method
-``ProcessPoolExecutor`` uses by default from Python 3.14 on Linux): a Ctrl-C interrupts
-their caller, not the tasks running in them.
-
-The fork server listens on a Unix socket in multiprocessing's temporary folder, made in
-the system's temporary folder: a ``TMPDIR`` too long for a socket address (108 bytes on
-Linux) would make every pool fail ("AF_UNIX path too long"). That folder is then made in
-the first short writable one of ``/tmp``, ``/var/tmp`` and ``/dev/shm`` instead.
+"""Local batch worker processes: forked from a fork server that has imported the library
+but run no OpenCV operation (a fork after OpenCV's threads started can deadlock), spawned
+where there is none (Windows); starting it early, with SIGINT ignored (``docs/batch.md``).
 
 This module imports only the standard library.
 """
@@ -44,7 +18,7 @@ import threading
 __all__ = ["PRELOAD", "pool_context", "start_fork_server"]
 
 #: The module the fork server imports before it forks workers.
-PRELOAD = "rectify.batch"
+PRELOAD = "rectify.batch.runners"
 
 #: Bytes of a Unix socket address (``sun_path``), less its final NUL.
 _SOCKET_PATH_MAX = 107
@@ -56,7 +30,7 @@ _SHORT_TEMP_DIRS = ("/tmp", "/var/tmp", "/dev/shm")
 
 def _short_socket_folder() -> None:
     """Make multiprocessing's temporary folder in a short folder where the system's one
-    is too long for the fork server's socket (see the module notes)."""
+    is too long for the fork server's socket (108 bytes on Linux)."""
     base = tempfile.gettempdir()
     if len(os.fsencode(base)) + _SOCKET_NAME_LENGTH <= _SOCKET_PATH_MAX:
         return
@@ -101,11 +75,9 @@ def start_fork_server() -> bool:
     if pool_context().get_start_method() != "forkserver":
         return False
     if (multiprocessing.parent_process() is not None
-            or getattr(multiprocessing.current_process(), "_inheriting", False)):
-        # a process that multiprocessing started: it may not start processes while it
-        # starts itself (a worker re-importing the caller's main module), and a pool of
-        # its own would fork from a fork server of its own anyway. ``_inheriting`` is
-        # the flag multiprocessing itself checks there; parent_process() is set later.
+            or multiprocessing.current_process().name != "MainProcess"):
+        # a process that multiprocessing started, also while it re-imports the caller's
+        # main module (its name is set then, its parent later): it may not start processes
         return False
     from multiprocessing import forkserver
 

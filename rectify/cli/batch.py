@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import math
+import contextlib
 import signal
 import sys
 import threading
@@ -18,6 +18,19 @@ from rectify.errors import shown as _shown
 _MAX_FAILURES_SHOWN = 10
 
 
+Verticals = Annotated[str | None, typer.Option(
+    "--verticals", parser=opt.pan, metavar="auto|DEG", show_default=False,
+    help="Correct converging verticals instead: 'auto' (tilt estimated from each image) or "
+    "the camera tilt in degrees.")]
+Workers = Annotated[int | None, typer.Option(
+    "--workers", "-j", help="Local worker processes. Default: the number of cores.",
+    show_default=False)]
+Scheduler = Annotated[str | None, typer.Option(
+    "--scheduler", help="Run on a dask.distributed scheduler at tcp://HOST:PORT instead of "
+    "local processes. It must answer within 10 s and have a worker within 30 s.",
+    show_default=False)]
+
+
 @app.command("batch")
 def batch_cli(
     input_dir: Annotated[Path, typer.Argument(
@@ -31,24 +44,13 @@ def batch_cli(
         "--points", help="One control-point file (.csv, .json, .points) for every image. "
         "Default: the sidecar NAME.csv, NAME.json or NAME.points beside each NAME.jpg.",
         show_default=False)] = None,
-    verticals: Annotated[str | None, typer.Option(
-        "--verticals", help="Correct converging verticals instead: 'auto' (tilt estimated "
-        "from each image) or the camera tilt in degrees.", show_default=False)] = None,
-    focal_px: Annotated[float | None, typer.Option(
-        "--focal-px", help="--verticals: focal length in pixels where EXIF has none.",
-        show_default=False)] = None,
-    focal_mm: Annotated[float | None, typer.Option(
-        "--focal-mm", help="--verticals: focal length in mm (with --sensor-width-mm).",
-        show_default=False)] = None,
-    sensor_width_mm: Annotated[float | None, typer.Option(
-        "--sensor-width-mm", help="--verticals: sensor width in mm along the image's width.",
-        show_default=False)] = None,
-    strength: Annotated[float, typer.Option(
-        "--strength", help="--verticals: fraction of the tilt corrected, 0..1.")] = 1.0,
-    aspect: Annotated[float, typer.Option(
-        "--aspect", help="--verticals: scale of the output's vertical axis (> 0).")] = 1.0,
-    crop: Annotated[bool, typer.Option(
-        "--crop", help="--verticals: keep the largest rectangle of valid pixels.")] = False,
+    verticals: Verticals = None,
+    focal_px: opt.FocalPx = None,
+    focal_mm: opt.FocalMm = None,
+    sensor_width_mm: opt.SensorWidth = None,
+    strength: opt.Strength = 1.0,
+    aspect: opt.Aspect = 1.0,
+    crop: opt.Crop = False,
     glob: Annotated[str | None, typer.Option(
         "--glob", help="Only images matching PATTERN (case-insensitive): the file name, or "
         "with '/' the path relative to INPUT_DIR ('*' matches across folders).",
@@ -56,32 +58,20 @@ def batch_cli(
     format_: Annotated[str | None, typer.Option(
         "--format", help="Output format png, jpg or tif. Default: that of each input.",
         show_default=False)] = None,
-    resolution: Annotated[float | None, typer.Option(
-        "--resolution", "-r", help="Object units per output pixel. Default: the source's "
-        "sampling at the control points.", show_default=False)] = None,
-    size: Annotated[str | None, typer.Option(
-        "--size", help="Output width W, or WxH, in pixels.", show_default=False)] = None,
-    extent: Annotated[str | None, typer.Option(
-        "--extent", help="'points' (default), 'image' or XMIN,YMIN,XMAX,YMAX of the pixel "
-        "edges in object units.", show_default=False)] = None,
+    resolution: opt.Resolution = None,
+    size: opt.Size = None,
+    extent: opt.Extent = None,
     interp: opt.Interp = "linear",
     background: opt.Background = None,
     world_file: opt.WorldFile = False,
     refine: opt.Refine = False,
     robust: opt.Robust = None,
-    quality: Annotated[int | None, typer.Option(
-        "--quality", min=1, max=100, help="JPEG/WebP quality (default 95); other formats "
-        "ignore it.", show_default=False)] = None,
+    quality: opt.Quality = None,
     max_pixels: opt.MaxPixels = 500.0,
     ignore_exif: opt.IgnoreExif = False,
     no_antialias: opt.NoAntialias = False,
-    workers: Annotated[int | None, typer.Option(
-        "--workers", "-j", help="Local worker processes. Default: the number of cores.",
-        show_default=False)] = None,
-    scheduler: Annotated[str | None, typer.Option(
-        "--scheduler", help="Run on a dask.distributed scheduler at tcp://HOST:PORT instead "
-        "of local processes. It must answer within 10 s and have a worker within 30 s.",
-        show_default=False)] = None,
+    workers: Workers = None,
+    scheduler: Scheduler = None,
     resume: Annotated[bool, typer.Option(
         "--resume", help="Skip images whose output exists and whose input, points and "
         "options are unchanged since the last run (see rectify-batch.json); redo the "
@@ -121,64 +111,66 @@ def batch_cli(
     worker sees at the same paths (NFS, SMB, a cluster file system); outputs are byte for
     byte those of a local run.
     """
-    if scheduler is None:
-        # the fork server imports the library on another core while this process does
-        from rectify.workers import start_fork_server
+    if scheduler is None:  # the fork server imports the library on another core meanwhile
+        from rectify.batch.workers import start_fork_server
 
         start_fork_server()
-    from rectify.batch import BatchInterrupted, BatchSpec, OptionError, plan_batch, run_batch
+    from rectify.batch import BatchSpec
 
     options = opt.warp_options(
         interp=interp, background=background, max_pixels=max_pixels, ignore_exif=ignore_exif,
         quality=quality, overwrite=overwrite, no_antialias=no_antialias, world_file=world_file)
+    with _usage_errors():
+        spec = BatchSpec(
+            points=points, verticals=verticals, extent=extent or "points",
+            resolution=resolution, size=size, refine=refine, robust=robust,
+            focal_px=focal_px, focal_mm=focal_mm, sensor_width_mm=sensor_width_mm,
+            strength=strength, aspect=aspect, crop=crop, options=options, format=format_)
+        _run(input_dir, output, spec, glob=glob, resume=resume, workers=workers,
+             scheduler=scheduler, quiet=quiet)
+
+
+@contextlib.contextmanager
+def _usage_errors():
+    """Refused or conflicting options as usage errors naming their flags."""
+    from rectify.errors import OptionError
+
+    try:
+        yield
+    except OptionError as exc:
+        raise typer.BadParameter(
+            exc.reason, param_hint=["--" + name.replace("_", "-") for name in exc.names]
+        ) from None
+
+
+def _run(input_dir, output, spec, *, glob, resume, workers, scheduler, quiet) -> None:
+    """Plan and run the batch; print the table and the error line; exit 1 or 128+N."""
+    from rectify.batch import BatchInterrupted, plan_batch, run_batch
+
     display = _Display(quiet=quiet, terminal=sys.stderr.isatty())
     try:
-        spec = BatchSpec(
-            points=points, verticals=_parse_verticals(verticals),
-            extent=opt.parse_extent(extent), resolution=resolution, size=opt.parse_size(size),
-            refine=refine, robust=opt.check_robust(robust), focal_px=focal_px,
-            focal_mm=focal_mm, sensor_width_mm=sensor_width_mm, strength=strength,
-            aspect=aspect, crop=crop, options=options, format=format_)
         plan = plan_batch(input_dir, output, spec, glob=glob, resume=resume)
         with display:
             result = run_batch(plan, workers=workers, scheduler=scheduler,
                                progress=display.update)
-    except OptionError as exc:  # refused or conflicting options: a usage error
-        raise typer.BadParameter(
-            exc.reason, param_hint=["--" + name.replace("_", "-") for name in exc.names]
-        ) from None
     except BatchInterrupted as stop:
         # stopped and summarised: a further Ctrl-C must not cut the report short
         if threading.current_thread() is threading.main_thread():
             signal.signal(signal.SIGINT, signal.SIG_IGN)
-        display.table(stop.result)
-        done = stop.result.counts["done"] + stop.result.counts["skipped"]
+        result = stop.result
+        display.table(result)
+        done = result.counts["done"] + result.counts["skipped"]
         how, code = "interrupted", 130
         if stop.signum is not None:
             how, code = f"terminated ({signal.Signals(stop.signum).name})", 128 + stop.signum
-        typer.echo(f"error: {how}: {done} of {len(stop.result.entries)} images "
-                   f"finished, summary in {_shown(stop.result.summary)}", err=True)
+        typer.echo(f"error: {how}: {done} of {len(result.records)} images finished, "
+                   f"summary in {_shown(result.summary)}", err=True)
         raise typer.Exit(code) from None
     display.table(result)
-    failed = len(result.failed)
-    if failed:
-        typer.echo(f"error: {failed} of {len(result.entries)} images failed (see "
+    if result.failed:
+        typer.echo(f"error: {len(result.failed)} of {len(result.records)} images failed (see "
                    f"{_shown(result.summary)})", err=True)
         raise typer.Exit(1)
-
-
-def _parse_verticals(text: str | None) -> str | float | None:
-    """``auto`` or a tilt in degrees → ``"auto"`` or radians (the range is the library's
-    to check)."""
-    if text is None:
-        return None
-    if text.strip().lower() == "auto":
-        return "auto"
-    try:
-        return math.radians(float(text))
-    except ValueError:
-        raise typer.BadParameter(f"expected 'auto' or a tilt in degrees, got {text!r}",
-                                 param_hint="--verticals") from None
 
 
 #: Terminal columns from which the bar shows its rate, elapsed time and ETA too.
@@ -258,11 +250,11 @@ class _Display:
             return
         if event.stopping is not None:
             typer.echo(_stopping(event.stopping), err=True)
-        elif event.entry is not None:
-            e = event.entry
-            detail = e["error"] if e["status"] == "failed" else f"{e['seconds']:.2f} s"
-            typer.echo(f"[{event.finished}/{event.total}] {e['status']} "
-                       f"{_shown(e['input'])}: {_shown(detail)}", err=True)
+        elif event.record is not None:
+            r = event.record
+            detail = r.error if r.status == "failed" else f"{r.seconds:.2f} s"
+            typer.echo(f"[{event.finished}/{event.total}] {r.status} "
+                       f"{_shown(r.input)}: {_shown(detail)}", err=True)
 
     def table(self, result) -> None:
         """Print the counts per status and the failed images (the first few) on stdout."""
@@ -273,7 +265,7 @@ class _Display:
         from rich.text import Text
 
         counts = {k: v for k, v in result.counts.items() if v}
-        table = Table(title=f"rectify batch: {len(result.entries)} images in "
+        table = Table(title=f"rectify batch: {len(result.records)} images in "
                             f"{result.seconds:.1f} s ({result.executor})",
                       title_justify="left")
         table.add_column("status")
@@ -286,7 +278,7 @@ class _Display:
         if failed:
             fails = Table("failed image", "error", title_justify="left")
             for e in failed[:_MAX_FAILURES_SHOWN]:
-                fails.add_row(Text(_shown(e["input"])), Text(_shown(e["error"])))
+                fails.add_row(Text(_shown(e.input)), Text(_shown(e.error)))
             if len(failed) > _MAX_FAILURES_SHOWN:
                 fails.add_row(f"… {len(failed) - _MAX_FAILURES_SHOWN} more", "see the summary")
             console.print(fails)

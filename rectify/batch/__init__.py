@@ -1,0 +1,34 @@
+"""Folder jobs: every image of a folder tree, in local processes or on a Dask cluster.
+
+Conventions are those of :mod:`rectify.jobs`: image ``(col, row)``, pixel centres at
+integers, y down; object x right/east, y up/north; angles in radians. The rules of
+discovery, output paths, the summary, resuming and interruption: ``docs/batch.md``.
+
+Names are imported on first use, so that :mod:`rectify.batch.workers` (standard library
+only) starts the fork server before numpy and OpenCV are imported.
+"""
+
+import importlib
+
+_EXPORTS = {
+    "BatchSpec": "spec", "FORMATS": "spec",
+    "BatchPlan": "plan", "IMAGE_SUFFIXES": "plan", "discover": "plan", "plan_batch": "plan",
+    "Job": "job", "fingerprint": "job", "run_job": "job",
+    "Record": "records", "STATUSES": "records", "SUMMARY_NAME": "records",
+    "IN_FLIGHT_PER_WORKER": "runners", "default_workers": "runners",
+    "LOCK_NAME": "coordinator", "BatchProgress": "coordinator", "BatchResult": "coordinator",
+    "BatchInterrupted": "coordinator", "run_batch": "coordinator",
+}
+__all__ = list(_EXPORTS)
+
+
+def __getattr__(name: str):
+    if name not in _EXPORTS:
+        raise AttributeError(f"module 'rectify.batch' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"rectify.batch.{_EXPORTS[name]}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted([*globals(), *_EXPORTS])

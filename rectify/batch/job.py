@@ -1,0 +1,279 @@
+"""One image of a batch: what it is (:class:`Job`), its fingerprint, and running it.
+
+A job calls the single-image functions of :mod:`rectify.jobs`, so its output is byte for
+byte that of ``rectify warp`` or ``rectify verticals`` with the same options. What a job
+replaces, removes or adopts at its paths: ``docs/batch.md``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import hashlib
+import os
+import shutil
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from rectify import raster
+from rectify.batch.records import Record
+from rectify.batch.spec import BatchSpec
+from rectify.checks import jsonable
+from rectify.errors import OutputError, error_text
+from rectify.files import (
+    MAX_TEXT_BYTES,
+    OutputSet,
+    check_regular_file,
+    remove_leftovers,
+    temporary_name,
+    try_lock,
+)
+from rectify.jobs import WarpOptions, correct_file, georeference_files, rectify_file
+
+__all__ = ["Job", "fingerprint", "run_job", "file_states", "remove_leftovers_of",
+           "remove_scratch_leftovers"]
+
+_FINGERPRINT_TAG = b"rectify-batch-fingerprint-1\0"
+_SCRATCH = ".rectify-scratch."
+_SCRATCH_LOCK = "lock"
+
+
+@dataclass(frozen=True)
+class Job:
+    """One image of a batch, complete enough to run on any worker that sees the files.
+
+    Attributes
+    ----------
+    input, output : pathlib.Path
+        Absolute paths of the source image and the output file.
+    relative, output_relative : str
+        The same relative to the input and output folders (POSIX), as in the summary.
+    points, points_label : pathlib.Path, str or None
+        The control-point file (None in verticals mode), and as the summary names it.
+    spec_digest : str
+        :meth:`BatchSpec.digest` for the output's format.
+    previous : str or None
+        Fingerprint of the finished record of the same output in the previous summary.
+    previous_files : tuple of pathlib.Path
+        The files that record lists (output, world file, ``.prj``).
+    resume : bool
+        Skip the job when its fingerprint is ``previous`` and ``previous_files`` exist.
+    replaceable : tuple of (pathlib.Path, tuple)
+        Stale world file and ``.prj`` of a finished output gone at planning, with their
+        :func:`file_states` then: removed without ``overwrite`` while still those files.
+    owned : bool
+        Each of the job's files that existed at planning is this folder's batch's own.
+    adopt : bool
+        Files at its paths may be this folder's batch's own work that no record lists;
+        kept when they hold the bytes the job makes again, else "exists already".
+    sweep : bool
+        Remove the temporary files beside its outputs that no live writer holds, of any
+        age (a retry after its worker died); else the run swept the folder at its start.
+    """
+
+    input: Path
+    output: Path
+    relative: str
+    output_relative: str
+    points: Path | None
+    points_label: str | None
+    spec: BatchSpec
+    spec_digest: str
+    previous: str | None = None
+    previous_files: tuple[Path, ...] = ()
+    resume: bool = False
+    replaceable: tuple[tuple[Path, tuple], ...] = ()
+    owned: bool = False
+    adopt: bool = False
+    sweep: bool = False
+
+    @property
+    def writes(self) -> tuple[Path, ...]:
+        """Every file the job may write or remove: the output, and the world file and
+        ``.prj`` it writes or removes (:func:`rectify.jobs.georeference_files`)."""
+        written, removed = georeference_files(self.output, self.spec.options)
+        return (self.output, *written, *removed)
+
+    def warp_options(self) -> WarpOptions:
+        """The warp options of this output (:meth:`BatchSpec.options_for`)."""
+        return self.spec.options_for(self.output)
+
+    def record(self, **fields) -> Record:
+        """A record of this job's image."""
+        return Record(self.relative, self.output_relative, self.points_label, **fields)
+
+
+def _file_sha256(path: Path) -> bytes:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        while chunk := f.read(1 << 20):
+            h.update(chunk)
+    return h.digest()
+
+
+def fingerprint(image: str | os.PathLike, points: str | os.PathLike | None, spec_digest: str,
+                output_relative: str) -> str:
+    """SHA-256 (hex) of what an output is made from: the image's and the control-point
+    file's bytes, the options' digest and the output's relative path."""
+    check_regular_file(image, "image file")  # a FIFO or /dev/zero would never end the hash
+    if points is not None:
+        check_regular_file(points, "control-point file", max_bytes=MAX_TEXT_BYTES)
+    h = hashlib.sha256(_FINGERPRINT_TAG)
+    h.update(_file_sha256(Path(image)))
+    h.update(_file_sha256(Path(points)) if points is not None else bytes(32))
+    h.update(spec_digest.encode() + b"\0" + name_bytes(output_relative))
+    return h.hexdigest()
+
+
+def name_bytes(name: str) -> bytes:
+    """A name as UTF-8, with the bytes of a name that is not UTF-8 as they are (the same on
+    every machine, unlike :func:`os.fsencode`)."""
+    try:
+        return name.encode("utf-8", "surrogateescape")
+    except UnicodeEncodeError:  # a lone surrogate of a Windows name
+        return name.encode("utf-8", "surrogatepass")
+
+
+def file_states(paths) -> tuple:
+    """``(device, inode, size, mtime_ns)`` of each file, None for one that is missing."""
+    states = []
+    for path in paths:
+        try:
+            st = path.stat()
+        except OSError:
+            states.append(None)
+        else:
+            states.append((st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns))
+    return tuple(states)
+
+
+def run_job(job: Job) -> Record:
+    """Run one image and return its record; never raises for bad input.
+
+    Skips the image (``job.resume``) when its fingerprint is ``job.previous`` and the
+    recorded files exist; else writes it through :func:`rectify.jobs.rectify_file` or
+    :func:`rectify.jobs.correct_file`. Any ``Exception`` fails the image with a one-line
+    message, and a failed attempt that left the finished output of ``job.previous``
+    untouched keeps its ``fingerprint`` and ``files``. ``KeyboardInterrupt`` and
+    ``SystemExit`` pass through once the atomic writes are unwound.
+    """
+    t0 = time.perf_counter()
+    record = job.record()
+    before = file_states(job.previous_files) if job.previous is not None else None
+    try:
+        record.fingerprint = fingerprint(job.input, job.points, job.spec_digest,
+                                         job.output_relative)
+        if (job.resume and job.previous is not None and record.fingerprint == job.previous
+                and job.previous_files and all(p.is_file() for p in job.previous_files)):
+            record.status = "skipped"
+        else:
+            job.output.parent.mkdir(parents=True, exist_ok=True)
+            if job.sweep:
+                remove_leftovers_of(job)
+            _remove_replaceable(job)
+            fields = _rectify_adopting(job) if job.adopt else _rectify(job)
+            record = dataclasses.replace(record, status="done", **fields)
+    except Exception as exc:  # one image fails alone, whatever went wrong with it
+        record.status, record.error = "failed", error_text(exc)
+        if before and None not in before and file_states(job.previous_files) == before:
+            # the earlier output is untouched: a later resume may still skip it
+            root = job.output.parents[len(Path(job.output_relative).parts) - 1]
+            with contextlib.suppress(ValueError):  # a file outside the folder: not kept
+                record.files = [p.relative_to(root).as_posix() for p in job.previous_files]
+                record.fingerprint = job.previous
+    record.seconds = round(time.perf_counter() - t0, 4)
+    return record
+
+
+def _remove_replaceable(job: Job) -> None:
+    """Remove the stale files of :attr:`Job.replaceable` while the output is still gone:
+    each is moved aside and removed only if it is the file planned on, else put back."""
+    if job.output.exists():  # written since planning: its world file is not stale now
+        return
+    for path, state in job.replaceable:
+        aside = temporary_name(path)
+        try:
+            os.rename(path, aside)
+        except FileNotFoundError:
+            continue
+        if file_states([aside]) == (state,):
+            aside.unlink()
+        else:
+            os.replace(aside, path)
+
+
+def remove_leftovers_of(job: Job) -> None:
+    """Remove the temporary files beside the job's outputs that no live writer holds."""
+    paths = [job.output]
+    if job.spec.options.world_file:
+        paths += [raster.world_file_path(job.output), job.output.with_suffix(".prj")]
+    for path in paths:
+        remove_leftovers(path)
+
+
+def _rectify(job: Job) -> dict:
+    """The single-image library call of a job; the record fields it sets."""
+    spec, options = job.spec, job.warp_options()
+    if spec.mode == "verticals":
+        result = correct_file(job.input, job.output, spec.corrections, options=options)
+        fields = {"verticals": jsonable({
+            "mode": "auto" if result.estimated else "manual", "tilt_deg": result.tilt_deg,
+            "roll_deg": result.roll_deg, "focal_px": result.focal_px,
+            "focal_source": result.focal_source, "segments": result.detected})}
+        warp = result.warp
+    else:
+        warp = rectify_file(job.input, job.points, job.output, spec.grid, options=options,
+                            refine=spec.refine, robust=spec.robust)
+        fields = {"rms": jsonable(warp.extra["rms"])}
+    folder = Path(job.output_relative).parent
+    files = [job.output_relative] + [(folder / Path(p).name).as_posix()
+                                     for p in (warp.world_file, warp.prj) if p is not None]
+    return {**fields, "size": [warp.grid.width, warp.grid.height],
+            "resolution": warp.grid.res, "files": files}
+
+
+def _rectify_adopting(job: Job) -> dict:
+    """:func:`_rectify` for a job that may find its own files in place: written into a
+    scratch folder beside the output, then each file already at its path must hold the
+    same bytes (kept), the others are moved into place together."""
+    if job.spec.options.overwrite or not any(p.exists() for p in job.writes):
+        return _rectify(job)
+    remove_scratch_leftovers(job.output.parent)
+    scratch = Path(tempfile.mkdtemp(prefix=_SCRATCH, dir=job.output.parent))
+    lock = os.open(scratch / _SCRATCH_LOCK, os.O_WRONLY | os.O_CREAT, 0o600)
+    try:
+        try_lock(lock)  # held while in use (without flock, a killed job's folder stays)
+        fields = _rectify(dataclasses.replace(job, output=scratch / job.output.name))
+        with OutputSet() as outputs:  # the missing ones together, none replacing another
+            for path in (scratch / Path(f).name for f in fields["files"]):
+                target = job.output.with_name(path.name)
+                if not target.exists():
+                    os.replace(path, outputs.new(target))
+                elif _file_sha256(target) != _file_sha256(path):
+                    raise OutputError(f"{target}: exists already (use --overwrite to replace "
+                                      "it)")
+        return fields
+    finally:
+        os.close(lock)
+        shutil.rmtree(scratch, ignore_errors=True)
+
+
+def remove_scratch_leftovers(folder: Path) -> None:
+    """Remove the scratch folders in ``folder`` that jobs killed outright left: those
+    whose lock nobody holds."""
+    try:
+        found = [p for p in folder.iterdir() if p.name.startswith(_SCRATCH) and p.is_dir()]
+    except OSError:
+        return
+    for path in found:
+        try:
+            fd = os.open(path / _SCRATCH_LOCK, os.O_RDONLY)
+        except OSError:
+            continue  # no lock file yet, or not ours to judge
+        try:
+            if try_lock(fd):
+                shutil.rmtree(path, ignore_errors=True)
+        finally:
+            os.close(fd)

@@ -1,0 +1,175 @@
+"""What to do with every image of a batch; angles in radians (``verticals``)."""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+from rectify.errors import OptionError, OutputError
+from rectify.jobs import GridOptions, VerticalsOptions, WarpOptions, check_background_format
+from rectify.warp import parse_background
+
+__all__ = ["FORMATS", "BatchSpec", "check_alpha"]
+
+#: Output formats selectable with ``BatchSpec.format``, and the extension each writes.
+FORMATS = {"png": ".png", "jpg": ".jpg", "tif": ".tif"}
+_LOSSY = (".jpg", ".jpeg", ".webp")  # the formats whose bytes ``quality`` decides
+_POINTS_OPTIONS = (("extent", "points"), ("resolution", None), ("size", None),
+                   ("refine", False), ("robust", None))
+_VERTICALS_OPTIONS = (("focal_px", None), ("focal_mm", None), ("sensor_width_mm", None),
+                      ("strength", 1.0), ("aspect", 1.0), ("crop", False))
+
+
+@dataclass(frozen=True)
+class BatchSpec:
+    """What to do with every image of a batch.
+
+    Parameters
+    ----------
+    points : path, optional
+        One control-point file for every image; else, without ``verticals``, each image
+        ``NAME.ext`` uses the sidecar ``NAME.csv``, ``NAME.json`` or ``NAME.points``.
+    verticals : "auto" or float, optional
+        Correct converging verticals instead: ``"auto"`` estimates the tilt from each
+        image, a float is the camera's tilt in radians (``|tilt| < π/2``).
+    extent, resolution, size, refine, robust
+        As for :func:`rectify.jobs.rectify_file` (control-point modes only); checked as
+        :class:`rectify.jobs.GridOptions`, which is :attr:`grid`.
+    focal_px, focal_mm, sensor_width_mm, strength, aspect, crop
+        As for :func:`rectify.jobs.correct_file` (verticals mode only); with ``verticals``
+        checked as :class:`rectify.jobs.VerticalsOptions`, which is :attr:`corrections`.
+    options : WarpOptions
+        ``quality`` applies to JPEG and WebP outputs only; a world file needs control
+        points.
+    format : {"png", "jpg", "tif"}, optional
+        Output format for every image (any case); default the input's own.
+
+    Raises
+    ------
+    OptionError
+        Options that conflict or do not apply to the mode, or a bad value.
+    """
+
+    points: Path | None = None
+    verticals: str | float | None = None
+    extent: str | tuple[float, float, float, float] = "points"
+    resolution: float | None = None
+    size: tuple[int, int | None] | None = None
+    refine: bool = False
+    robust: str | None = None
+    focal_px: float | None = None
+    focal_mm: float | None = None
+    sensor_width_mm: float | None = None
+    strength: float = 1.0
+    aspect: float = 1.0
+    crop: bool = False
+    options: WarpOptions = WarpOptions()
+    format: str | None = None
+
+    grid: GridOptions = dataclasses.field(init=False, repr=False, compare=False)
+    corrections: VerticalsOptions | None = dataclasses.field(init=False, repr=False,
+                                                             compare=False)
+
+    def __post_init__(self):
+        """Batch's own rules (mode, format); the values are checked by the option
+        objects of :mod:`rectify.jobs`, which the jobs are given."""
+        if self.points is not None:
+            self._put("points", Path(self.points))
+            if self.verticals is not None:
+                raise OptionError(("points", "verticals"),
+                                  "give control points or verticals, not both")
+        if self.format is not None:
+            if str(self.format).lower() not in FORMATS:
+                raise OptionError(("format",), f"expected one of {', '.join(FORMATS)}, "
+                                  f"got {self.format!r}")
+            self._put("format", str(self.format).lower())
+            check_alpha(self.options, FORMATS[self.format], ("format", "background"))
+        grid = GridOptions(self.extent, self.resolution, self.size)
+        self._put("grid", grid)
+        self._put("extent", grid.extent)
+        self._put("resolution", grid.resolution)
+        self._put("size", grid.size)
+        self._put("corrections", None)
+        if self.verticals is None:
+            if given := self._given(_VERTICALS_OPTIONS):
+                raise OptionError(given, "verticals options do not apply to control points")
+            return
+        if given := self._given(_POINTS_OPTIONS):
+            raise OptionError(given, "control-point options do not apply to verticals mode")
+        if self.options.world_file:
+            raise OptionError(("world_file",), "verticals mode writes no world file: its "
+                              "outputs are not georeferenced")
+        self._put("corrections", self._corrections())
+
+    def _corrections(self) -> VerticalsOptions:
+        if isinstance(self.verticals, str) and self.verticals != "auto":
+            raise OptionError(("verticals",), "expected 'auto' or a tilt in radians, "
+                              f"got {self.verticals!r}")
+        auto = self.verticals == "auto"
+        fields = {name: getattr(self, name) for name, _ in _VERTICALS_OPTIONS}
+        try:
+            corrections = VerticalsOptions(tilt=None if auto else self.verticals, auto=auto,
+                                           **fields)
+        except OptionError as exc:  # the tilt is batch's ``verticals``
+            names = ["verticals" if n == "tilt" else n for n in exc.names]
+            raise OptionError(names, exc.reason) from None
+        if not auto:
+            self._put("verticals", corrections.tilt)
+        for name in fields:
+            self._put(name, getattr(corrections, name))
+        return corrections
+
+    def _put(self, name: str, value) -> None:
+        object.__setattr__(self, name, value)
+
+    def _given(self, defaults) -> list[str]:
+        return [name for name, default in defaults if getattr(self, name) != default]
+
+    @property
+    def mode(self) -> str:
+        """``"points"`` (one set for all), ``"sidecar"`` or ``"verticals"``."""
+        if self.verticals is not None:
+            return "verticals"
+        return "points" if self.points is not None else "sidecar"
+
+    def normalized(self, suffix: str | None = None) -> dict:
+        """The options that decide an output's content, as JSON data; with the output's
+        ``suffix``, ``quality`` only where it decides the bytes (JPEG, WebP). Paths (their
+        bytes enter the fingerprint) and ``overwrite`` are left out."""
+        warp = dataclasses.asdict(self.options)
+        del warp["overwrite"]
+        background = parse_background(self.options.background)
+        warp["background"] = list(background) if isinstance(background, tuple) else background
+        if suffix is not None and suffix.lower() not in _LOSSY:
+            warp["quality"] = None
+        extent = self.extent if isinstance(self.extent, str) else [float(v) for v in self.extent]
+        fields = {name: getattr(self, name) for name, _ in _POINTS_OPTIONS + _VERTICALS_OPTIONS}
+        return {"mode": self.mode, "verticals": self.verticals, **fields, "extent": extent,
+                "size": None if self.size is None else list(self.size),
+                "format": self.format, "warp": warp}
+
+    def digest(self, suffix: str | None = None) -> str:
+        """SHA-256 (hex) of :meth:`normalized` as canonical JSON."""
+        text = json.dumps(self.normalized(suffix), sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(text.encode()).hexdigest()
+
+    def options_for(self, output: Path) -> WarpOptions:
+        """The warp options of one output: ``quality`` only for JPEG and WebP files."""
+        if self.options.quality is not None and output.suffix.lower() not in _LOSSY:
+            return dataclasses.replace(self.options, quality=None)
+        return self.options
+
+
+def check_alpha(options: WarpOptions, suffix: str, names: tuple[str, ...],
+                example: str | None = None) -> None:
+    """Refuse a transparent background for a format without alpha
+    (:func:`rectify.jobs.check_background_format`), as an :class:`OptionError`."""
+    try:
+        check_background_format(Path(f"output{suffix}"), options)
+    except OutputError:
+        what = f"{example} would be written as {suffix}" if example else f"{suffix} has none"
+        raise OptionError(names, f"a transparent background needs a format with alpha: "
+                          f"{what}; choose png or tif") from None
