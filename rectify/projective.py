@@ -2,84 +2,67 @@
 
 Conventions
 -----------
-- Vectors are column vectors and a matrix applies on the left:
+- Vectors are column vectors, a matrix applies on the left:
   ``[f, h, 1]ᵀ ∝ matrix @ [xᵀ, 1]ᵀ``.
-- Object coordinates ``x``: x right (east), y up (north), z up, in object units (metres on a
-  façade, map units on a map). A 2D object is a plane, a 3D object is space.
+- Object coordinates ``x``: x right (east), y up (north), z up, in object units. A 2D
+  object is a plane, a 3D object is space.
 - Image coordinates ``(f, h) = (col, row)``: x right, y down, pixel centres at integer
   coordinates, origin at the centre of the top-left pixel.
-- The mapping runs **object → image**, as in the seed (G. Hoffmann, *Euler Angles and
-  Projections*, section *Projective Mapping*)::
+- The mapping runs **object → image** (the paper, section *Projective Mapping*)::
 
       D = 1 + cᵀx,    f = (a0 + aᵀx) / D,    h = (b0 + bᵀx) / D
 
-  with the parameters in the seed's order ``p = (aᵀ, bᵀ, cᵀ, a0, b0)ᵀ``: 8 of them for a 2D
-  object (plane to plane, at least 4 control points), 11 for a 3D object (at least 6). The
-  homogeneous form is ::
+  parameters in the paper's order ``p = (aᵀ, bᵀ, cᵀ, a0, b0)ᵀ``: 8 for a 2D object (at
+  least 4 control points), 11 for a 3D object (at least 6)::
 
       matrix = [[a1, a2, (a3,) a0],
                 [b1, b2, (b3,) b0],
                 [c1, c2, (c3,)  1]]          # (3, 3) or (3, 4), matrix[2, -1] == 1
 
-- The horizon is the line (2D) or plane (3D) ``1 + cᵀx = 0``, whose image is at infinity. The
-  control points lie on one side of it, the *front*; a point on the horizon or beyond it has
-  no image (a real camera does not see it) and maps to NaN instead of to a mirrored point.
-  ``front_sign`` is the sign of ``1 + cᵀx`` on the front. It is +1 unless the origin of the
-  object coordinates is itself beyond the horizon, which happens, for instance, with map
-  coordinates of UTM magnitude and a slightly tilted photograph of the map.
+- The horizon ``1 + cᵀx = 0`` images to infinity. The control points lie on its *front*
+  side; a point on or beyond it maps to NaN, not to a mirrored point. ``front_sign`` is the
+  sign of ``1 + cᵀx`` on the front: +1 unless the object origin itself is beyond the
+  horizon (map coordinates of UTM magnitude and a slightly tilted photograph).
 
 Estimation
 ----------
-Multiplying by the denominator makes each control point ``(x_i, f_i, h_i)`` give two linear
-equations, the rows of the seed's design matrix ``M``::
+Each control point gives two rows of the paper's design matrix ``M``::
 
     [x_iᵀ, 0ᵀ, −f_i x_iᵀ, 1, 0] p = f_i
     [0ᵀ, x_iᵀ, −h_i x_iᵀ, 0, 1] p = h_i
 
-and with weights ``W`` the normal equations ``MᵀWM p = MᵀWq``, ``q = (f_1, h_1, …)ᵀ``, are
-solved by a Cholesky factorisation ``MᵀWM = LLᵀ`` and two triangular solves. Both point sets
-are normalised first (Hartley 1997: centroid to the origin, mean distance from it √2 in the
-plane, √3 in space) so that ``MᵀWM`` is well conditioned also for map coordinates of UTM
-magnitude; the solution is transformed back. Residuals of ``Mp = q`` recomputed from ``M``
-correct the solution (corrected semi-normal equations, Björck 1996), which recovers most
-of the accuracy that forming ``MᵀWM`` loses. Optionally the linear solution
-is refined by Levenberg-Marquardt on the geometric error in the image, and blunders are
-rejected by iterative data snooping (Baarda 1968) or RANSAC (Fischler and Bolles 1981).
-
-The adjustment report comes from the one fit, in O(n) (Cook and Weisberg 1982): with the
-geometric model's Jacobian ``J``, ``N = JᵀWJ`` and the hat matrix's 2 x 2 block of point
-``i``, ``H_ii = J_i N⁻¹ J_iᵀ W_i``, the redundancy numbers are the diagonal of ``I − H``,
-and the variance of unit weight without point ``i`` (both coordinates, ``r − 2`` degrees
-of freedom) is ``(vᵀWv − v_iᵀ W_i (I − H_ii)⁻¹ v_i) / (r − 2)``, where ``v`` are the
-residuals one Gauss–Newton step on from the fit; the standardized residuals are tested
-against Student's t. Leave-one-out residuals of a refined fit are ``(I − H_ii)⁻¹ v_i``
-(the refit linearized at the fit); those of the linear solution are exactly its refit
-without point ``i``, by a rank-two downdate of ``MᵀWM`` that includes the move of the
-normalising centroid. Data snooping refits once per rejected point. Coordinates must
-have magnitudes up to about 3.35e153 and extents of at least 2.98e-154, so that float64
-holds the squares of their differences; in that range the fit does not depend on units.
-
-A degenerate configuration raises :class:`~rectify.errors.DegenerateError` (or
-:class:`~rectify.errors.HorizonError`) naming the points: too few points, collinear or
-coplanar points, a normal matrix singular at a Cholesky pivot, control points on both
-sides of the horizon. Bad input raises :class:`~rectify.errors.InputError`. No fit returns a
-NaN or identity matrix.
+and the normal equations ``MᵀWM p = MᵀWq`` are solved by Cholesky, after Hartley's
+normalisation of both point sets and with corrected semi-normal equations; optionally
+refined by Levenberg-Marquardt on the image error, with blunders rejected by data
+snooping or RANSAC. The adjustment report comes from the one fit, in O(n). Degenerate
+configurations raise :class:`~rectify.errors.DegenerateError` or
+:class:`~rectify.errors.HorizonError` naming the points, bad input
+:class:`~rectify.errors.InputError`; no fit returns a NaN or identity matrix. The
+derivations: ``docs/adjustment.md``.
 
 References
 ----------
-- G. Hoffmann, *Euler Angles and Projections*, section *Projective Mapping* (the seed).
+- The paper, section *Projective Mapping*.
 - R. I. Hartley (1997), In defense of the eight-point algorithm. IEEE Trans. PAMI 19(6),
   580-593, doi:10.1109/34.601246.
 - Å. Björck (1996), *Numerical Methods for Least Squares Problems*. SIAM,
   doi:10.1137/1.9781611971484.
 - W. Baarda (1968), *A Testing Procedure for Use in Geodetic Networks*. Netherlands
   Geodetic Commission, Publications on Geodesy 2(5).
-- R. D. Cook, S. Weisberg (1982), *Residuals and Influence in Regression*. Chapman and
-  Hall.
+- R. D. Cook, S. Weisberg (1982), *Residuals and Influence in Regression*. Chapman and Hall.
 - D. W. Marquardt (1963), An algorithm for least-squares estimation of nonlinear
   parameters. J. SIAM 11(2), 431-441, doi:10.1137/0111030.
 - M. A. Fischler, R. C. Bolles (1981), Random sample consensus. Comm. ACM 24(6), 381-395,
   doi:10.1145/358669.358692.
+
+>>> import numpy as np
+>>> square = [[0, 0], [10, 0], [10, 5], [0, 5]]
+>>> photo = [[100, 900], [1900, 950], [1800, 80], [150, 60]]
+>>> m = ProjectiveMapping.fit(square, photo)
+>>> np.allclose(m(square), photo), np.allclose(m.inverse(photo), square)
+(True, True)
+>>> m.redundancy, float(m.matrix[2, 2]), m.params.shape
+(0, 1.0, (8,))
 """
 
 from __future__ import annotations
@@ -96,51 +79,28 @@ from rectify.errors import DegenerateError, HorizonError, InputError, RectifyErr
 
 __all__ = ["BAARDA_CRITICAL", "SNOOPING_ALPHA", "AdjustmentReport", "ProjectiveMapping"]
 
+#: Critical value of a standardized residual in data snooping (Baarda 1968): the two-sided
+#: normal quantile at :data:`SNOOPING_ALPHA`, the limit of :attr:`AdjustmentReport.critical`.
 BAARDA_CRITICAL = 3.29
-"""Critical value of a standardized residual in data snooping (Baarda 1968): the two-sided
-normal quantile for a significance level of 0.001, the limit of a report's
-:attr:`AdjustmentReport.critical` for a large redundancy."""
-
+#: Two-sided significance level of the test on each standardized residual.
 SNOOPING_ALPHA = 0.001
-"""Two-sided significance level of the test on each standardized residual."""
 
 _EPS = float(np.finfo(float).eps)
-
-_FLAT_TOL = 1e-9
-"""Relative flatness below which points count as collinear (2D) or coplanar (3D): the
-distance from the line or plane over the extent of the points, in normalised coordinates."""
-
-_PIVOT_TOL = 1e-14
-"""Smallest admissible Cholesky pivot of the equilibrated (unit-diagonal) normal matrix."""
-
-_SINGULAR_TOL = 1e-13
-"""Smallest admissible ratio of singular values of an equilibrated mapping matrix."""
-
-_HORIZON_TOL = 1e-12
-"""Denominators (normalised so that it is 1 at the centroid) at or below this are on the
-horizon."""
-
+_FLAT_TOL = 1e-9  # relative flatness (normalised) below which points are collinear/coplanar
+_PIVOT_TOL = 1e-14  # smallest Cholesky pivot of the equilibrated normal matrix
+_SINGULAR_TOL = 1e-13  # smallest singular-value ratio of an equilibrated mapping matrix
+_HORIZON_TOL = 1e-12  # denominators (1 at the centroid) at or below this are on the horizon
 _MIN_POINTS = {2: 4, 3: 6}
-
+# Coordinates whose squared differences float64 holds: magnitudes up to about 3.35e153,
+# extents of at least about 2.98e-154 (Hartley's normalisation sums and roots them).
 _COORD_MAX = 2.0**510
-"""Largest admissible magnitude of a coordinate, about 3.35e153: Hartley's normalisation
-sums the squares of the differences of coordinates (up to twice this magnitude, three of
-them), which beyond it overflow float64."""
-
 _SPAN_MIN = 2.0**-510
-"""Smallest admissible extent of a point set (largest over the axes), about 2.98e-154:
-below it the squares of the differences of its coordinates underflow float64, and
-Hartley's normalisation, which divides by their root, fails."""
-
+# Smallest eigenvalue of I − H_ii for which the linear fit's leave-one-out solution comes
+# from the downdate (which magnifies rounding by its reciprocal) rather than a refit.
 _REFIT_BELOW = 1e-3
-"""Smallest eigenvalue of ``I − H_ii`` for which the leave-one-out solution of the linear
-fit is taken from the downdate rather than from a refit (the downdate magnifies rounding
-errors by its reciprocal)."""
-
+# Smallest eigenvalue of I − H_ii for which the other points determine the mapping
+# without point i (below it (I − H_ii)⁻¹ v_i magnifies rounding by over 1e10).
 _LOO_TOL = 1e-10
-"""Smallest eigenvalue of ``I − H_ii`` (``H_ii`` the 2 x 2 block of the hat matrix) for
-which the other points count as determining the mapping without point ``i``: below it the
-leave-one-out residual ``(I − H_ii)⁻¹ v_i`` would magnify rounding errors by over 1e10."""
 
 
 # --------------------------------------------------------------------------------------
@@ -158,18 +118,12 @@ class _SingularError(Exception):
 
 
 class _Cholesky:
-    """Cholesky factorisation ``S A S = L Lᵀ`` of a symmetric positive definite matrix.
-
-    ``S = diag(A)^(-1/2)`` equilibrates ``A`` to unit diagonal (Jacobi scaling), so that the
-    pivots are relative: the pivot of column ``k`` is the part of that column not explained
-    by the columns before it, ``d_k = 1 − Σ_{j<k} l_kj²``, and ``d_k <= _PIVOT_TOL`` means
-    that the matrix is singular to working precision. Column by column
-    (Cholesky-Banachiewicz)::
+    """Cholesky factorisation ``S A S = L Lᵀ``, ``S = diag(A)^(-1/2)`` (Jacobi scaling, so
+    pivots are relative: ``d_k = 1 − Σ_{j<k} l_kj² <= _PIVOT_TOL`` is singular)::
 
         l_kk = √d_k,    l_ik = (a_ik − Σ_{j<k} l_ij l_kj) / l_kk    (i > k)
 
-    Then ``A y = b`` is ``L z = S b`` (forward substitution), ``Lᵀ w = z`` (back
-    substitution), ``y = S w``.
+    ``A y = b`` is ``L z = S b``, ``Lᵀ w = z``, ``y = S w``.
     """
 
     def __init__(self, A: np.ndarray):
@@ -214,8 +168,7 @@ class _Cholesky:
 
 
 def _equilibrate(H: np.ndarray) -> np.ndarray:
-    """``H`` (or a stack (..., m, k) of matrices) scaled by rows and columns to entries of at
-    most 1 in magnitude, with a 1 in every nonzero row and column (four sweeps)."""
+    """``H`` (or a stack) scaled by rows and columns to entries of at most 1 (four sweeps)."""
     G = np.array(H, dtype=float)
     for _ in range(4):
         rows = np.abs(G).max(axis=-1, keepdims=True)
@@ -228,22 +181,15 @@ def _equilibrate(H: np.ndarray) -> np.ndarray:
 
 
 def _equilibrated_singular_ratio(H: np.ndarray) -> float:
-    """Smallest over largest singular value of ``H`` after row and column scaling.
-
-    Diagonal scaling leaves a singular matrix singular but removes the bad scaling of a
-    mapping between coordinates of very different magnitudes (pixels and UTM metres), so
-    the ratio measures how close the mapping is to a singular one.
-    """
+    """Smallest over largest singular value of ``H`` equilibrated: how near singular a
+    mapping is, whatever the magnitudes of its coordinates (pixels and UTM metres)."""
     s = np.linalg.svd(_equilibrate(H), compute_uv=False)
     return float(s[-1] / s[0]) if s[0] > 0 else 0.0
 
 
 def _nonsingular(H: np.ndarray) -> np.ndarray:
-    """``_equilibrated_singular_ratio(H_i) > _SINGULAR_TOL`` for a stack of (3, k) matrices.
-
-    For the equilibrated ``G``, ``σ3/σ1 ≥ σ1σ2σ3/σ1³ ≥ √det(GGᵀ)/‖G‖_F³``, which settles
-    nearly all of them without a singular value decomposition.
-    """
+    """``_equilibrated_singular_ratio(H_i) > _SINGULAR_TOL`` for a stack of (3, k)
+    matrices; ``σ3/σ1 ≥ √det(GGᵀ)/‖G‖_F³`` settles most without an SVD."""
     G = _equilibrate(H)
     gram = np.linalg.det(G @ np.swapaxes(G, -1, -2))
     frobenius = (G**2).sum(axis=(-1, -2))
@@ -256,7 +202,7 @@ def _nonsingular(H: np.ndarray) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------------------
-# The seed's equations
+# The paper's equations
 # --------------------------------------------------------------------------------------
 
 
@@ -275,10 +221,8 @@ def _params_from_matrix(H: np.ndarray) -> np.ndarray:
 
 
 def _design(x: np.ndarray, fh: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The seed's design matrix ``M`` (two rows per point) and right side ``q``.
-
-    Rows ``[xᵀ, 0ᵀ, −f xᵀ, 1, 0]`` and ``[0ᵀ, xᵀ, −h xᵀ, 0, 1]``, right side ``(f, h)``.
-    """
+    """The design matrix ``M``, rows ``[xᵀ, 0ᵀ, −f xᵀ, 1, 0]``, ``[0ᵀ, xᵀ, −h xᵀ, 0, 1]``,
+    and the right side ``q = (f, h, …)``."""
     n, d = x.shape
     M = np.zeros((2 * n, 3 * d + 2))
     M[0::2, :d] = x
@@ -301,13 +245,8 @@ def _model(p: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _model_jacobian(p: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Model ``(f, h)``, denominators ``D`` and Jacobian ``J = ∂(f, h)/∂p`` (2 rows per point).
-
-    Differentiating ``f = (a0 + aᵀx)/D`` and ``h = (b0 + bᵀx)/D`` gives the seed's rows of
-    ``M`` with the modelled ``(f, h)`` in place of the observed ones, divided by ``D``::
-
-        ∂f/∂p = [xᵀ, 0ᵀ, −f xᵀ, 1, 0] / D,    ∂h/∂p = [0ᵀ, xᵀ, −h xᵀ, 0, 1] / D
-    """
+    """Model ``(f, h)``, ``D`` and ``J = ∂(f, h)/∂p``: the rows of ``M`` with the modelled
+    ``(f, h)``, divided by ``D``."""
     fh, D = _model(p, x)
     J, _ = _design(x, fh)
     return fh, D, J / np.repeat(D, 2)[:, None]
@@ -349,7 +288,7 @@ class _Frame(NamedTuple):
 class _Solution(NamedTuple):
     """A fitted mapping with the normalisation it was fitted in."""
 
-    matrix: np.ndarray  # seed form, matrix[2, -1] == 1
+    matrix: np.ndarray  # the paper's form, matrix[2, -1] == 1
     front_sign: int
     params_n: np.ndarray  # parameters in the normalised frames
     object_frame: _Frame
@@ -411,9 +350,8 @@ def _check_duplicates(arr: np.ndarray, what: str, labels: _Labels) -> None:
 
 
 def _check_range(arr: np.ndarray, what: str) -> None:
-    """Coordinates whose squared differences float64 holds: magnitudes up to
-    ``_COORD_MAX``, an extent of at least ``_SPAN_MIN``. Hartley's normalisation brings any
-    such set to unit size, and the fit and its report do not depend on the units."""
+    """Magnitudes up to ``_COORD_MAX``, an extent of at least ``_SPAN_MIN``: in that range
+    the fit and its report do not depend on the units."""
     magnitude = float(np.abs(arr).max())
     if magnitude > _COORD_MAX:
         raise InputError(
@@ -437,8 +375,7 @@ def _flatness(centred: np.ndarray) -> np.ndarray:
 
 
 def _collinear_triple(points: np.ndarray) -> tuple[int, int, int] | None:
-    """Among 4 points, a triple whose third point is within ``_FLAT_TOL`` of the line through
-    the other two, relative to the longest side of the triangle."""
+    """Among 4 points, a triple within ``_FLAT_TOL`` (of the longest side) of a line."""
     for triple in ((0, 1, 2), (0, 1, 3), (0, 2, 3), (1, 2, 3)):
         p, q, r = points[list(triple)]
         longest = max(np.hypot(*(q - p)), np.hypot(*(r - p)), np.hypot(*(r - q)))
@@ -449,13 +386,8 @@ def _collinear_triple(points: np.ndarray) -> tuple[int, int, int] | None:
 
 
 def _all_but_one_flat(points: np.ndarray) -> int | None:
-    """The index of a point without which the others are collinear (2D) or coplanar (3D).
-
-    A rank-one downdate of the scatter matrix, ``C_i = C − n/(n−1) (x_i − m)(x_i − m)ᵀ``,
-    gives the scatter of the points other than ``x_i`` for all ``i`` at once; its precision
-    (about ``ε‖C‖`` in the eigenvalues) only suffices to find candidates, which are
-    confirmed by the singular values of the other points themselves.
-    """
+    """A point without which the others are collinear (2D) or coplanar (3D): candidates from
+    the downdated scatter ``C − n/(n−1) (x_i − m)(x_i − m)ᵀ``, confirmed by an SVD."""
     n, k = points.shape
     centred = points - points.mean(axis=0)
     scatter = centred.T @ centred
@@ -470,15 +402,9 @@ def _all_but_one_flat(points: np.ndarray) -> int | None:
 
 
 def _check_geometry(xn: np.ndarray, fn: np.ndarray, labels: _Labels) -> None:
-    """Collinear and coplanar configurations, in normalised (centred) coordinates.
-
-    The mapping needs 4 points (2D) of which no 3 are collinear, or 6 points (3D) not all
-    coplanar, in the object and, correspondingly, in the image. Checked: 3 of 4 points
-    collinear; all points collinear; all 3D object points coplanar; all points but one
-    collinear (the line and the one point then fix only 7 of the 8 parameters) or, in 3D,
-    coplanar (a plane and one point are a critical configuration of the 11-parameter
-    mapping).
-    """
+    """Refuse, in normalised coordinates, object or image points of which 3 of 4 are
+    collinear, all are collinear, all 3D ones coplanar, or all but one collinear (2D) or
+    coplanar (3D): configurations that do not determine the mapping."""
     n, d = xn.shape
     minimum = _MIN_POINTS[d]
     for what, pts in (("object", xn), ("image", fn)):
@@ -519,11 +445,8 @@ def _check_geometry(xn: np.ndarray, fn: np.ndarray, labels: _Labels) -> None:
 
 
 def _solve_linear(xn: np.ndarray, fn: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, _Cholesky]:
-    """Least squares ``MᵀWM p = MᵀWq`` by Cholesky, with up to three steps of refinement.
-
-    The refinement (corrected semi-normal equations, Björck 1996) recomputes the residual
-    ``q − Mp`` from ``M`` itself, not from ``MᵀWM``: ``p ← p + (MᵀWM)⁻¹ MᵀW (q − Mp)``.
-    """
+    """``MᵀWM p = MᵀWq`` by Cholesky, then up to three corrections with the residual from
+    ``M`` itself, ``p ← p + (MᵀWM)⁻¹ MᵀW (q − Mp)`` (Björck 1996)."""
     M, q = _design(xn, fn)
     sw = w.reshape(-1)
     MtW = M.T * sw
@@ -538,12 +461,9 @@ def _solve_linear(xn: np.ndarray, fn: np.ndarray, w: np.ndarray) -> tuple[np.nda
 
 
 def _refine(p: np.ndarray, xn: np.ndarray, fn: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """Levenberg-Marquardt on the geometric error ``Σ w ‖(f, h)_obs − (f, h)(p)‖²``.
-
-    Each step solves ``(JᵀWJ + λ diag(JᵀWJ)) δ = JᵀW e`` by Cholesky (Marquardt 1963), with
-    ``J`` from :func:`_model_jacobian`; a step that puts a control point on or beyond the
-    horizon is rejected like one that increases the error.
-    """
+    """Levenberg-Marquardt on ``Σ w ‖(f, h)_obs − (f, h)(p)‖²``: steps
+    ``(JᵀWJ + λ diag(JᵀWJ)) δ = JᵀW e`` (Marquardt 1963); one that puts a control point on
+    or beyond the horizon counts as increasing the error."""
     sw = w.reshape(-1)
 
     def cost(params: np.ndarray) -> float:
@@ -624,7 +544,7 @@ def _fit(x: np.ndarray, f: np.ndarray, w: np.ndarray, labels: _Labels, refine: b
     if abs(origin) <= _HORIZON_TOL * max(1.0, tilt):
         raise DegenerateError(
             "the origin of the object coordinates lies on the horizon of the mapping, where "
-            "the seed's form 1 + cᵀx cannot be normalised: shift the object coordinates"
+            "the paper's form 1 + cᵀx cannot be normalised: shift the object coordinates"
         )
     matrix = image_from_object / origin
     matrix[2, -1] = 1.0
@@ -636,12 +556,10 @@ def _fit(x: np.ndarray, f: np.ndarray, w: np.ndarray, labels: _Labels, refine: b
     return _Solution(matrix, 1 if origin > 0 else -1, p, obj, img, chol)
 
 
-def _covariance_to_seed(sol: _Solution, cov_n: np.ndarray) -> np.ndarray:
-    """Propagate a covariance of the normalised parameters to the seed's parameters.
-
-    ``G(p') = T_img⁻¹ H'(p') T_obj`` is linear in ``p'`` and ``p = params(G) / G[2, -1]``, so
-    ``∂p/∂p'_j = (params(∂G/∂p'_j) − p ∂G[2, -1]/∂p'_j) / G[2, -1]`` and ``C = J C' Jᵀ``.
-    """
+def _covariance_to_params(sol: _Solution, cov_n: np.ndarray) -> np.ndarray:
+    """``C = J C' Jᵀ`` for the paper's parameters ``p = params(G) / G[2, -1]``,
+    ``G(p') = T_img⁻¹ H'(p') T_obj``: ``∂p/∂p'_j = (params(∂G/∂p'_j) − p ∂G[2, -1]/∂p'_j) /
+    G[2, -1]``."""
     d = sol.object_frame.centroid.shape[0]
     u = 3 * d + 2
     Ti, To = sol.image_frame.inverse_matrix(), sol.object_frame.matrix()
@@ -655,12 +573,9 @@ def _covariance_to_seed(sol: _Solution, cov_n: np.ndarray) -> np.ndarray:
 
 
 def _ransac(x: np.ndarray, f: np.ndarray, w: np.ndarray, threshold: float, seed: int) -> np.ndarray:
-    """Inlier mask of the largest consensus set of minimal-sample fits (Fischler and Bolles).
-
-    Samples of 4 (2D) or 6 (3D) points are drawn until, with probability 0.999, one was free
-    of blunders (at most 2000 draws); ties in the count are broken by the truncated squared
-    error (MSAC).
-    """
+    """Inliers of the largest consensus set of minimal-sample fits (Fischler and Bolles),
+    drawn until one is free of blunders with probability 0.999 (at most 2000); ties broken
+    by the truncated squared error (MSAC)."""
     n, d = x.shape
     k = _MIN_POINTS[d]
     rng = np.random.default_rng(seed)
@@ -716,8 +631,7 @@ def _readonly(a: np.ndarray | None) -> np.ndarray | None:
 
 
 def _rows(a: np.ndarray | None, n: int = 0) -> list:
-    """The rows of an array as lists of floats, NaN and inf as None (``n`` Nones for None):
-    what :func:`~rectify.checks.jsonable` makes of them, for all rows at once."""
+    """Rows as lists, NaN and inf as None (``n`` Nones for None): :func:`jsonable` at once."""
     if a is None:
         return [None] * n
     rows = a.tolist()
@@ -727,9 +641,8 @@ def _rows(a: np.ndarray | None, n: int = 0) -> list:
 
 
 def _student_inside(t: float, df: int) -> float:
-    """``P(|T| < t)`` for Student's t with ``df`` degrees of freedom (an integer ≥ 1):
-    the finite series of Abramowitz and Stegun 26.7.3 (odd ``df``) and 26.7.4 (even),
-    its terms as one cumulative product (``df`` is about twice the number of points)."""
+    """``P(|T| < t)`` for Student's t, ``df`` ≥ 1: the finite series of Abramowitz and Stegun
+    26.7.3 (odd ``df``) and 26.7.4 (even) as cumulative products."""
     theta = math.atan(t / math.sqrt(df))
     s, c2 = math.sin(theta), math.cos(theta) ** 2
     if df % 2:  # (2/π)(θ + sin θ (cos θ + 2/3 cos³θ + … + 2·4…(df−3)/(1·3…(df−2)) cos^(df−2) θ))
@@ -743,9 +656,8 @@ def _student_inside(t: float, df: int) -> float:
 
 
 def _critical(df: int) -> float:
-    """Two-sided critical value of Student's t with ``df`` degrees of freedom at
-    :data:`SNOOPING_ALPHA`, by bisection; BAARDA_CRITICAL where there is no such test
-    (``df < 1``)."""
+    """Two-sided Student's t quantile at :data:`SNOOPING_ALPHA`, by bisection;
+    :data:`BAARDA_CRITICAL` for ``df < 1``."""
     if df < 1:
         return BAARDA_CRITICAL
     inside = 1.0 - SNOOPING_ALPHA
@@ -762,67 +674,48 @@ def _critical(df: int) -> float:
 class AdjustmentReport:
     """How well a projective mapping fits its control points (least-squares adjustment).
 
-    All point arrays have one row per control point given to
-    :meth:`ProjectiveMapping.fit`, in that order, rejected ones included. Image quantities
-    are in image units (pixels), ``(col, row)``.
+    Point arrays have one row per control point given to :meth:`ProjectiveMapping.fit`,
+    rejected ones included; image quantities are in image units, ``(col, row)``. The
+    formulas are derived in ``docs/adjustment.md``.
 
     Attributes
     ----------
     names : tuple of str or None
-        Point names as given to ``fit``.
     object_points, image_points : ndarray, (N, d) and (N, 2)
         The control points; ``image_points`` are the observations.
     weights : ndarray, (N, 2)
         Weights of the image coordinates (inverse variances up to a common factor).
-    fitted : ndarray, (N, 2)
-        The mapping evaluated at the object points.
-    residuals : ndarray, (N, 2)
-        Observed minus fitted, ``v = f_obs − f(x)``.
+    fitted, residuals : ndarray, (N, 2)
+        The mapping at the object points; ``v = f_obs − f(x)``.
     inliers : ndarray of bool, (N,)
-        Points used in the adjustment; the others were rejected by the robust fit.
-    n_params : int
-        Unknowns ``u``: 8 or 11.
-    redundancy : int
-        ``r = 2n − u`` for the ``n`` inliers.
+        Points used; the others were rejected by the robust fit.
+    n_params, redundancy : int
+        ``u`` (8 or 11) and ``r = 2n − u`` for the ``n`` inliers.
     rms : float
-        Root mean square residual length over the inliers, ``√(Σ ‖v_i‖² / n)``.
+        ``√(Σ ‖v_i‖² / n)`` over the inliers.
     sigma0 : float or None
-        Standard deviation of unit weight, ``σ0 = √(vᵀWv / r)``; None when ``r = 0``. It
-        and the statistics below are those of the geometric least-squares adjustment: for
-        a mapping that was not refined (the linear solution), ``v`` there is the residual
-        after one Gauss–Newton step from it, ``v − J N⁻¹ JᵀWv``, not :attr:`residuals`.
+        ``σ0 = √(vᵀWv / r)`` of the geometric adjustment (for a linear solution ``v`` one
+        Gauss–Newton step on, ``v − J N⁻¹ JᵀWv``); None when ``r = 0``.
     covariance : ndarray, (u, u), or None
-        Covariance of the seed's parameters ``p``, ``σ0² N⁻¹`` with the normal matrix
-        ``N = JᵀWJ`` of the geometric model (``J = ∂f/∂p``); None when ``r = 0``.
+        ``σ0² N⁻¹`` of the paper's parameters, ``N = JᵀWJ``, ``J = ∂f/∂p``.
     redundancy_numbers : ndarray, (N, 2), or None
-        Diagonal of ``Q_vv W`` with ``Q_vv = W⁻¹ − J N⁻¹ Jᵀ``: the share of each observation in
-        the redundancy (they add up to ``r`` over the inliers). NaN for rejected points.
+        Diagonal of ``Q_vv W``, ``Q_vv = W⁻¹ − J N⁻¹ Jᵀ`` (summing to ``r``); NaN if rejected.
     standardized : ndarray, (N, 2), or None
-        Studentized residuals per coordinate, ``w_k = v_k / (σ0_(i) √q_kk)``, where
-        ``σ0_(i)² = (vᵀWv − v_iᵀ Q_ii⁻¹ v_i) / (r − 2)`` is the variance of unit weight
-        without point ``i`` (both of its coordinates, ``Q_ii`` their 2 x 2 block of
-        ``Q_vv``): a blunder of an image point is in both coordinates and would otherwise
-        mask itself by inflating ``σ0`` (externally studentized; Student's t with
-        ``r − 2`` degrees of freedom, tested against :attr:`critical`). For rejected
-        points ``σ0`` and ``q_vv = 1/w + (J N⁻¹ Jᵀ)_kk``, the variance of a prediction.
-        NaN when ``r ≤ 2``.
+        ``v_k / (σ0_(i) √q_kk)``, externally studentized with ``σ0_(i)`` without point ``i``
+        (both coordinates; Student's t, ``r − 2`` degrees of freedom); for rejected points
+        ``σ0`` and the prediction variance. NaN when ``r ≤ 2``.
     leave_one_out : ndarray, (N, 2)
-        Each inlier's observed minus its prediction by the mapping fitted to the other
-        inliers (NaN where those do not determine a mapping, or predict a point beyond the
-        horizon); for rejected points, their residual. For a refined fit, the refit is
-        that of the geometric model linearized at the fit, ``(I − H_ii)⁻¹ v_i``.
+        Observed minus the prediction by the other inliers' mapping (a refined fit: that
+        linearized at the fit, ``(I − H_ii)⁻¹ v_i``); NaN where they determine none or
+        predict beyond the horizon; for rejected points their residual.
     condition : float
-        1-norm condition number of the seed's normal matrix ``MᵀWM`` as solved: equilibrated,
-        in normalised coordinates.
+        1-norm condition number of ``MᵀWM`` as solved (equilibrated, normalised).
     refined : bool
-        Whether the linear solution was refined on the geometric error.
     robust : str or None
-        The robust method used, ``"snooping"`` or ``"ransac"``.
+        ``"snooping"`` or ``"ransac"``.
     critical : float
-        The critical value for the standardized residuals: Student's t quantile with
-        ``r − 2`` degrees of freedom at :data:`SNOOPING_ALPHA` (two-sided), so that the
-        test keeps its level with few points (5.96 for ``r = 8``, 3.79 for ``r = 24``,
-        tending to Baarda's normal :data:`BAARDA_CRITICAL` = 3.29 for large ``r``).
+        Student's t quantile for ``r − 2`` degrees of freedom at :data:`SNOOPING_ALPHA`
+        (5.96 for ``r = 8``, tending to :data:`BAARDA_CRITICAL`).
     """
 
     names: tuple[str, ...] | None
@@ -867,8 +760,7 @@ class AdjustmentReport:
 
     @property
     def worst_exceeds(self) -> bool:
-        """Whether the worst inlier's standardized residual exceeds :attr:`critical`: a
-        suspected blunder (data snooping)."""
+        """Whether the worst inlier's standardized residual exceeds :attr:`critical`."""
         i = self.worst
         return i is not None and float(np.nanmax(np.abs(self.standardized[i]))) > self.critical
 
@@ -938,14 +830,8 @@ def _report(
     robust: str | None,
     leave_one_out: bool = True,
 ) -> AdjustmentReport:
-    """Residuals, σ0, covariance, standardized and leave-one-out residuals of a fit.
-
-    Everything comes from the one fit, in O(n): the statistics from the hat matrix of the
-    geometric model, the leave-one-out residuals from rank-two downdates (see
-    :func:`_leave_one_out_linear` and :func:`_leave_one_out_geometric`). The sums of
-    squares are formed in the normalised image frame, where they cannot under- or
-    overflow whatever the image units.
-    """
+    """The report of a fit, all from the one fit in O(n); sums of squares in the normalised
+    image frame, where they cannot under- or overflow whatever the image units."""
     n_all, d = x.shape
     u = 3 * d + 2
     fitted = _evaluate(sol.matrix, sol.front_sign, x)
@@ -954,66 +840,15 @@ def _report(
     r = 2 * n - u
     t = sol.image_frame.scale
     vn = v * t  # residuals in the normalised image frame, f' = t (f − centroid)
-    rms = float(np.sqrt((vn[inliers] ** 2).sum(axis=1).mean())) / t
-
-    # The geometric model's Jacobian in the normalised frames (image units only scale it:
-    # J = Jn / t, which cancels from every statistic below).
-    xn = sol.object_frame.apply(x)
-    _, _, J = _model_jacobian(sol.params_n, xn)
-    win = np.repeat(inliers, 2)
-    sw = w.reshape(-1)
-    N = (J[win].T * sw[win]) @ J[win]
-    try:
-        Ninv = _Cholesky(N).inverse()
-    except _SingularError:
-        Ninv = None
-
-    sigma0 = covariance = redundancy_numbers = standardized = None
-    Qii = vi = None
-    if r > 0 and Ninv is not None:
-        # The statistics are those of the geometric least-squares adjustment. Residuals of
-        # the linear solution are not its residuals (not W-orthogonal to J), and with them
-        # vᵀWv − v_k²/q_kk below goes negative exactly for the largest ones; so they are
-        # first carried one Gauss–Newton step to the least-squares residuals of the model
-        # linearized at the fitted parameters, v − J N⁻¹ JᵀWv (a step of zero, to
-        # rounding, for a refined fit). Rejected points are predicted after the same step.
-        vv = vn.reshape(-1)
-        vv = vv - J @ (Ninv @ (J[win].T @ (sw[win] * vv[win])))
-        ssr = float(sw[win] @ vv[win] ** 2)
-        sigma0_n = math.sqrt(ssr / r)
-        sigma0 = sigma0_n / t
-        covariance = _covariance_to_seed(sol, sigma0_n**2 * Ninv)
-        leverage = np.einsum("ij,jk,ik->i", J, Ninv, J)  # diag(J N⁻¹ Jᵀ)
-        qvv = 1.0 / sw + np.where(win, -leverage, leverage)
-        redundancy_numbers = np.where(win, qvv * sw, np.nan).reshape(n_all, 2)
-        # σ0² without point i, both of its coordinates, since a blunder of an image point
-        # is in both: (vᵀWv − v_iᵀ Q_ii⁻¹ v_i) / (r − 2), Q_ii its 2 x 2 block of Q_vv
-        Ji = J.reshape(n_all, 2, -1)
-        Qii = -np.einsum("iak,kl,ibl->iab", Ji, Ninv, Ji)
-        Qii[:, [0, 1], [0, 1]] += 1.0 / w
-        vi = vv.reshape(n_all, 2)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            qvv = np.where(qvv > 0, qvv, np.nan)
-            if r > 2:
-                det = Qii[:, 0, 0] * Qii[:, 1, 1] - Qii[:, 0, 1] * Qii[:, 1, 0]
-                share = (Qii[:, 1, 1] * vi[:, 0] ** 2 - 2 * Qii[:, 0, 1] * vi[:, 0] * vi[:, 1]
-                         + Qii[:, 0, 0] * vi[:, 1] ** 2) / det
-                deleted = (ssr - share) / (r - 2)
-                deleted = np.where((det > 0) & (deleted > 0), deleted, np.nan)
-            else:
-                deleted = np.full(n_all, np.nan)
-            variance = np.where(inliers, deleted, sigma0_n**2)
-            standardized = vi / np.sqrt(variance[:, None] * qvv.reshape(n_all, 2))
-
+    stats = _Statistics.of(sol, x, vn, w, inliers, r)
     loo = v.copy()
     idx = np.flatnonzero(inliers)
     loo[idx] = np.nan
     if leave_one_out and n - 1 >= _MIN_POINTS[d]:
         if not refine:
             loo[idx] = _leave_one_out_linear(sol, x[idx], f[idx], w[idx])
-        elif Qii is not None:
-            loo[idx] = _leave_one_out_geometric(Qii[idx], vi[idx], w[idx]) / t
-
+        elif stats.Qii is not None:
+            loo[idx] = _leave_one_out_geometric(stats.Qii[idx], stats.vi[idx], w[idx]) / t
     return AdjustmentReport(
         names=names,
         object_points=_readonly(x),
@@ -1024,11 +859,11 @@ def _report(
         inliers=_readonly_bool(inliers),
         n_params=u,
         redundancy=r,
-        rms=rms,
-        sigma0=sigma0,
-        covariance=_readonly(covariance),
-        redundancy_numbers=_readonly(redundancy_numbers),
-        standardized=_readonly(standardized),
+        rms=float(np.sqrt((vn[inliers] ** 2).sum(axis=1).mean())) / t,
+        sigma0=None if stats.sigma0_n is None else stats.sigma0_n / t,
+        covariance=_readonly(stats.covariance),
+        redundancy_numbers=_readonly(stats.redundancy_numbers),
+        standardized=_readonly(stats.standardized),
         leave_one_out=_readonly(loo),
         condition=sol.normal.condition(),
         refined=refine,
@@ -1037,9 +872,67 @@ def _report(
     )
 
 
+class _Statistics(NamedTuple):
+    """The geometric adjustment's statistics, in the normalised frames."""
+
+    sigma0_n: float | None = None
+    covariance: np.ndarray | None = None
+    redundancy_numbers: np.ndarray | None = None
+    standardized: np.ndarray | None = None
+    Qii: np.ndarray | None = None  # 2 x 2 blocks of Q_vv per point
+    vi: np.ndarray | None = None  # least-squares residuals per point
+
+    @classmethod
+    def of(cls, sol: _Solution, x: np.ndarray, vn: np.ndarray, w: np.ndarray,
+           inliers: np.ndarray, r: int) -> _Statistics:
+        """From the hat matrix of the geometric model's Jacobian in the normalised frames
+        (image units only scale ``J`` and cancel). Residuals of a linear solution are first
+        carried one Gauss–Newton step on, to those of the model linearized at the fit
+        (with them ``vᵀWv − v_k²/q_kk`` would go negative for the largest); rejected points
+        are predicted after the same step."""
+        n_all = len(x)
+        _, _, J = _model_jacobian(sol.params_n, sol.object_frame.apply(x))
+        win = np.repeat(inliers, 2)
+        sw = w.reshape(-1)
+        try:
+            Ninv = _Cholesky((J[win].T * sw[win]) @ J[win]).inverse()
+        except _SingularError:
+            return cls()
+        if r <= 0:
+            return cls()
+        vv = vn.reshape(-1)
+        vv = vv - J @ (Ninv @ (J[win].T @ (sw[win] * vv[win])))
+        ssr = float(sw[win] @ vv[win] ** 2)
+        sigma0_n = math.sqrt(ssr / r)
+        leverage = np.einsum("ij,jk,ik->i", J, Ninv, J)  # diag(J N⁻¹ Jᵀ)
+        qvv = 1.0 / sw + np.where(win, -leverage, leverage)
+        Ji = J.reshape(n_all, 2, -1)
+        Qii = -np.einsum("iak,kl,ibl->iab", Ji, Ninv, Ji)
+        Qii[:, [0, 1], [0, 1]] += 1.0 / w
+        vi = vv.reshape(n_all, 2)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            qvv_pos = np.where(qvv > 0, qvv, np.nan)
+            variance = np.where(inliers, _deleted_variance(Qii, vi, ssr, r), sigma0_n**2)
+            standardized = vi / np.sqrt(variance[:, None] * qvv_pos.reshape(n_all, 2))
+        return cls(sigma0_n, _covariance_to_params(sol, sigma0_n**2 * Ninv),
+                   np.where(win, qvv * sw, np.nan).reshape(n_all, 2), standardized, Qii, vi)
+
+
+def _deleted_variance(Qii: np.ndarray, vi: np.ndarray, ssr: float, r: int) -> np.ndarray:
+    """σ0² without point i, both of its coordinates (a blunder of an image point is in
+    both): ``(vᵀWv − v_iᵀ Q_ii⁻¹ v_i) / (r − 2)``; NaN for ``r ≤ 2``."""
+    if r <= 2:
+        return np.full(len(vi), np.nan)
+    det = Qii[:, 0, 0] * Qii[:, 1, 1] - Qii[:, 0, 1] * Qii[:, 1, 0]
+    share = (Qii[:, 1, 1] * vi[:, 0] ** 2 - 2 * Qii[:, 0, 1] * vi[:, 0] * vi[:, 1]
+             + Qii[:, 0, 0] * vi[:, 1] ** 2) / det
+    deleted = (ssr - share) / (r - 2)
+    return np.where((det > 0) & (deleted > 0), deleted, np.nan)
+
+
 def _inverse_2x2(Q: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Inverses of symmetric 2 x 2 blocks ``Q_ii`` of ``Q_vv`` and the smaller eigenvalue of
-    each ``I − H_ii = Q_ii W_i`` (that of the symmetric ``W_i^½ Q_ii W_i^½``)."""
+    """Inverses of symmetric 2 x 2 blocks ``Q_ii`` and the smaller eigenvalue of each
+    ``I − H_ii = Q_ii W_i`` (that of ``W_i^½ Q_ii W_i^½``)."""
     a, b, c = Q[:, 0, 0], 0.5 * (Q[:, 0, 1] + Q[:, 1, 0]), Q[:, 1, 1]
     det = a * c - b * b
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -1050,10 +943,8 @@ def _inverse_2x2(Q: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _leave_one_out_geometric(Qii: np.ndarray, vi: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """Leave-one-out residuals of the geometric model linearized at the fit, ``(I − H_ii)⁻¹
-    v_i = W_i⁻¹ Q_ii⁻¹ v_i`` (Cook and Weisberg 1982), for the inliers' blocks ``Q_ii`` of
-    ``Q_vv`` and least-squares residuals ``v_i``; NaN where the others do not determine the
-    mapping (an eigenvalue of ``I − H_ii`` below ``_LOO_TOL``)."""
+    """``(I − H_ii)⁻¹ v_i = W_i⁻¹ Q_ii⁻¹ v_i`` (Cook and Weisberg 1982); NaN where an
+    eigenvalue of ``I − H_ii`` is below ``_LOO_TOL``."""
     inv, smallest = _inverse_2x2(Qii, w)
     loo = np.einsum("iab,ib->ia", inv, vi) / w
     loo[~(smallest > _LOO_TOL)] = np.nan
@@ -1062,31 +953,47 @@ def _leave_one_out_geometric(Qii: np.ndarray, vi: np.ndarray, w: np.ndarray) -> 
 
 def _leave_one_out_linear(sol: _Solution, x: np.ndarray, f: np.ndarray,
                           w: np.ndarray) -> np.ndarray:
-    """Leave-one-out residuals of the linear solution: each point's observed minus its
-    prediction by the linear solution of the other points, for all points from the one
-    factorisation of ``N = MᵀWM`` (the points are those of the fit ``sol``, in its order).
-
-    Without point ``i`` in the fit's normalised frames, the solution is
-    ``p̂ = p − B_iᵀ Q_i⁻¹ e_i`` with ``B_i = M_i N⁻¹``, ``Q_i = W_i⁻¹ − M_i N⁻¹ M_iᵀ`` and
-    the algebraic residual ``e_i = q_i − M_i p`` (Cook and Weisberg 1982), its residual sum
-    of squares ``ρ = eᵀWe − e_iᵀ Q_i⁻¹ e_i`` and ``N_(i)⁻¹ = N⁻¹ + B_iᵀ Q_i⁻¹ B_i``. A refit
-    would also move the object centroid by ``δ = −x'_i / (n − 1)``, where its
-    normalisation puts ``1 + cᵀx`` to 1; the linear solution depends on that (the other
-    normalisations only scale the equations). The solution of the homogeneous form
-    ``(p, c0)`` with ``cᵀδ + c0 = 1`` is, up to scale, ::
-
-        ((1 + gᵀp̂) p̂ + ρ N_(i)⁻¹ g,  1 + gᵀp̂),    g = (0ᵀ, 0ᵀ, δᵀ, 0, 0)ᵀ
-
-    (minimising ``β² ρ + zᵀ N_(i) z`` over ``p = β p̂ + z``, ``c0 = β``). NaN where the
-    refit fails: the others lie on both sides of its horizon or on it, or give a singular
-    mapping or one whose form ``1 + cᵀx`` the object origin does not allow; or where the
-    point itself is beyond the horizon of the others' mapping. Points whose ``I − H_ii``
-    has an eigenvalue below ``_REFIT_BELOW`` (at most ``u`` of them) are refitted.
-    """
+    """Each point's observed minus its prediction by the linear solution of the others, for
+    all points from the one factorisation of ``MᵀWM`` (Cook and Weisberg 1982), with the
+    move of the normalising centroid; NaN where that refit fails (``docs/adjustment.md``).
+    Points whose ``I − H_ii`` has an eigenvalue below ``_REFIT_BELOW`` are refitted."""
     n, d = x.shape
+    xn = sol.object_frame.apply(x)
+    hp, hc, smallest = _downdated_params(sol, xn, sol.image_frame.apply(f), w)
+    img = sol.image_frame
+    c = hp[:, 2 * d : 3 * d]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        D = (c * xn).sum(axis=1) + hc
+        pred = np.stack([(hp[:, :d] * xn).sum(axis=1) + hp[:, 3 * d],
+                         (hp[:, d : 2 * d] * xn).sum(axis=1) + hp[:, 3 * d + 1]], -1)
+        loo = f - (img.centroid + pred / D[:, None] / img.scale)
+    ok = D > 0
+    ok &= _others_in_front(c, hc, xn, sol.params_n)
+    ok &= _paper_form_exists(hp, hc, sol, x)
+    loo[~ok] = np.nan
+    # near-singular I − H_ii loses digits in the downdate (1e-8 measured for the last point
+    # but four on a plane); the leverages add up to u, so at most u points are refitted
+    for i in np.flatnonzero(~(smallest >= _REFIT_BELOW)):
+        keep = np.arange(n) != i
+        try:
+            other = _fit(x[keep], f[keep], w[keep], _Labels(None), False)
+        except RectifyError:
+            loo[i] = np.nan
+            continue
+        loo[i] = f[i] - _evaluate(other.matrix, other.front_sign, x[i])
+    return loo
+
+
+def _downdated_params(sol: _Solution, xn: np.ndarray, fn: np.ndarray,
+                      w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per point ``i``, the homogeneous solution ``(p, c0)`` without it, scaled so that
+    ``1 + cᵀx`` is 1 at the others' centroid, and the smaller eigenvalue of ``I − H_ii``::
+
+        p̂ = p − B_iᵀ Q_i⁻¹ e_i,   ρ = eᵀWe − e_iᵀ Q_i⁻¹ e_i,   g = (0ᵀ, 0ᵀ, δᵀ, 0, 0)ᵀ
+        (p, c0) ∝ ((1 + gᵀp̂) p̂ + ρ N_(i)⁻¹ g,  1 + gᵀp̂),   δ = −x'_i / (n − 1)
+    """
+    n, d = xn.shape
     u = 3 * d + 2
-    obj, img = sol.object_frame, sol.image_frame
-    xn, fn = obj.apply(x), img.apply(f)
     M, q = _design(xn, fn)
     p = sol.params_n
     Ninv = sol.normal.inverse()
@@ -1099,50 +1006,20 @@ def _leave_one_out_linear(sol: _Solution, x: np.ndarray, f: np.ndarray,
     Qe = np.einsum("iab,ib->ia", Qinv, e)
     p_hat = p - np.einsum("iak,ia->ik", Bi, Qe)
     rho = np.maximum(float(w.reshape(-1) @ e.reshape(-1) ** 2) - (e * Qe).sum(axis=1), 0.0)
-    delta = -xn / (n - 1)
     g = np.zeros((n, u))
-    g[:, 2 * d : 3 * d] = delta
+    g[:, 2 * d : 3 * d] = -xn / (n - 1)
     Bg = np.einsum("iak,ik->ia", Bi, g)
     Ng = g @ Ninv + np.einsum("iak,ia->ik", Bi, np.einsum("iab,ib->ia", Qinv, Bg))
     beta = 1.0 + (g * p_hat).sum(axis=1)
     hp = beta[:, None] * p_hat + rho[:, None] * Ng
-    # scaled so that 1 + cᵀx is 1 at the others' centroid, as the refit's normalisation
-    # puts it (the scale is (1 + gᵀp̂)² + ρ gᵀN_(i)⁻¹g > 0)
+    # the scale (1 + gᵀp̂)² + ρ gᵀN_(i)⁻¹g is positive
     at_centroid = (g * hp).sum(axis=1) + beta
-    hp /= at_centroid[:, None]
-    hc = beta / at_centroid
-
-    c = hp[:, 2 * d : 3 * d]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        D = (c * xn).sum(axis=1) + hc
-        pred = np.stack([(hp[:, :d] * xn).sum(axis=1) + hp[:, 3 * d],
-                         (hp[:, d : 2 * d] * xn).sum(axis=1) + hp[:, 3 * d + 1]], -1)
-        loo = f - (img.centroid + pred / D[:, None] / img.scale)
-    ok = D > 0
-    ok &= _others_in_front(c, hc, xn, p)
-    ok &= _seed_form_exists(hp, hc, sol, x)
-    loo[~ok] = np.nan
-    # Where I − H_ii is near singular the downdate loses digits (1e-8 measured for the
-    # last point but four on a plane); since the leverages add up to u, at most u points
-    # have an eigenvalue below _REFIT_BELOW, and those are refitted.
-    for i in np.flatnonzero(~(smallest >= _REFIT_BELOW)):
-        keep = np.arange(n) != i
-        try:
-            other = _fit(x[keep], f[keep], w[keep], _Labels(None), refine=False)
-        except RectifyError:
-            loo[i] = np.nan
-            continue
-        loo[i] = f[i] - _evaluate(other.matrix, other.front_sign, x[i])
-    return loo
+    return hp / at_centroid[:, None], beta / at_centroid, smallest
 
 
 def _others_in_front(c: np.ndarray, c0: np.ndarray, xn: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """Whether, for each ``i``, all points but ``i`` have ``c_iᵀx'_k + c0_i > _HORIZON_TOL``.
-
-    With the fit's denominators ``D_k = 1 + cᵀx'_k``, ``c_iᵀx'_k + c0_i ≥ min_{k≠i} D_k −
-    ‖c_i − c‖ max‖x'‖ − |c0_i − 1|``, which settles nearly every ``i`` at once; the rest
-    are computed point by point.
-    """
+    """Whether all points but ``i`` have ``c_iᵀx'_k + c0_i > _HORIZON_TOL``, for each ``i``:
+    the bound ``min_{k≠i} D_k − ‖c_i − c‖ max‖x'‖ − |c0_i − 1|`` settles most at once."""
     n, d = xn.shape
     c_fit = p[2 * d : 3 * d]
     D = xn @ c_fit + 1.0
@@ -1159,10 +1036,10 @@ def _others_in_front(c: np.ndarray, c0: np.ndarray, xn: np.ndarray, p: np.ndarra
     return ok
 
 
-def _seed_form_exists(hp: np.ndarray, hc: np.ndarray, sol: _Solution,
+def _paper_form_exists(hp: np.ndarray, hc: np.ndarray, sol: _Solution,
                       x: np.ndarray) -> np.ndarray:
-    """Whether each leave-one-out mapping passes :func:`_fit`'s last checks: the object
-    origin off its horizon, and the mapping not singular."""
+    """Whether each leave-one-out mapping passes :func:`_fit`'s last checks (the object
+    origin off its horizon, a mapping not singular)."""
     n, d = x.shape
     H = np.empty((n, 3, d + 1))
     H[:, 0, :d], H[:, 1, :d], H[:, 2, :d] = hp[:, :d], hp[:, d : 2 * d], hp[:, 2 * d : 3 * d]
@@ -1190,21 +1067,18 @@ def _readonly_bool(a: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True, eq=False)
 class ProjectiveMapping:
-    """The seed's projective mapping from object to image (section *Projective Mapping*).
-
-    ``D = 1 + cᵀx``, ``f = (a0 + aᵀx) / D``, ``h = (b0 + bᵀx) / D``, for 2D object points
-    (8 parameters, plane to plane) or 3D object points (11 parameters, space to image).
-    A value object: equal when the matrices and front signs are equal.
+    """The paper's projective mapping from object to image (section *Projective Mapping*),
+    ``f = (a0 + aᵀx) / D``, ``h = (b0 + bᵀx) / D``, ``D = 1 + cᵀx``: 8 parameters for 2D
+    object points, 11 for 3D. A value object: equal when matrix and front sign are.
 
     Parameters
     ----------
     matrix : array_like, (3, 3) or (3, 4)
-        ``[[aᵀ, a0], [bᵀ, b0], [cᵀ, 1]]``; ``[f, h, 1]ᵀ ∝ matrix @ [xᵀ, 1]ᵀ`` and
-        ``matrix[2, -1] == 1``.
+        ``[[aᵀ, a0], [bᵀ, b0], [cᵀ, 1]]``, ``matrix[2, -1] == 1``.
     front_sign : {1, -1}
-        Sign of ``1 + cᵀx`` on the side of the horizon where the mapping is valid.
+        Sign of ``1 + cᵀx`` where the mapping is valid.
     report : AdjustmentReport or None
-        The adjustment of a fitted mapping; None for one built from a matrix.
+        The adjustment of a fitted mapping.
 
     Examples
     --------
@@ -1248,132 +1122,58 @@ class ProjectiveMapping:
         threshold: float = 3.0,
         seed: int = 0,
     ) -> ProjectiveMapping:
-        """Fit the mapping to control points by least squares (seed, *Projective Mapping*).
-
-        Both point sets are normalised (Hartley 1997), the seed's normal equations
-        ``MᵀWM p = MᵀWq`` are solved by Cholesky and two triangular solves with iterative
-        refinement, and the solution is transformed back to the seed's form.
+        """Fit the mapping to control points by least squares (the paper, *Projective
+        Mapping*; see the module docstring).
 
         Parameters
         ----------
         object_points : array_like, (N, 2) or (N, 3)
-            Object coordinates; (N, 2) gives the 8-parameter mapping (N >= 4), (N, 3) the
-            11-parameter mapping (N >= 6).
+            (N, 2): the 8-parameter mapping (N >= 4); (N, 3): 11 parameters (N >= 6).
         image_points : array_like, (N, 2)
-            Observed image coordinates ``(col, row)``.
+            Observed ``(col, row)``.
         weights : array_like, (N,) or (N, 2), optional
-            Positive weights of the points (or of each image coordinate), inversely
-            proportional to their variances. Default: all 1.
+            Positive weights per point or per coordinate, inverse to the variances.
         refine : bool
-            Refine the linear solution by Levenberg-Marquardt on the geometric error
-            ``Σ w ‖f_obs − f(x)‖²`` in the image.
+            Levenberg-Marquardt on the image error ``Σ w ‖f_obs − f(x)‖²``.
         robust : {None, "snooping", "ransac"}
-            Reject blunders: ``"snooping"`` removes, one at a time, the point whose
-            standardized residual is largest while it exceeds the report's
-            :attr:`~AdjustmentReport.critical` (Baarda 1968, with Student's t), keeping
-            at least one point more than the minimum; ``"ransac"``
-            keeps the largest set of points within ``threshold`` of a mapping through a
-            minimal sample (Fischler and Bolles 1981), then refits on it until the set is
+            ``"snooping"`` removes, one at a time, the point whose standardized residual is
+            largest while it exceeds :attr:`~AdjustmentReport.critical` (keeping one more
+            than the minimum); ``"ransac"`` keeps the largest set within ``threshold``
+            image units of a minimal-sample mapping (drawn with ``seed``), refitted until
             stable. Rejected points are in ``report.rejected``.
         names : sequence of str, optional
-            Point names, used in error messages and the report.
-        threshold : float
-            RANSAC's inlier distance in image units.
-        seed : int
-            Seed of RANSAC's random sampling.
-
-        Returns
-        -------
-        ProjectiveMapping
-            With its :class:`AdjustmentReport` in ``report``.
+            Point names for messages and the report.
 
         Raises
         ------
         InputError
             Wrong shapes, non-finite values, duplicate points, bad weights or names.
         DegenerateError
-            Too few points, collinear points (3 of 4, or all), coplanar 3D points, a normal
-            matrix singular to working precision, a singular fitted mapping.
+            Too few, collinear or (3D) coplanar points; a singular normal matrix or mapping.
         HorizonError
-            Control points on both sides of the horizon of the fitted mapping.
+            Control points on both sides of the fitted mapping's horizon.
         """
-        x = _as_points(object_points, "object", (2, 3))
-        f = _as_points(image_points, "image", (2,))
-        n, d = x.shape
-        if len(f) != n:
-            raise InputError(f"got {n} object points but {len(f)} image points")
-        if names is not None:
-            names = tuple(str(s) for s in names)
-            if len(names) != n:
-                raise InputError(f"got {len(names)} names for {n} points")
-        labels = _Labels(names)
-        w = _weights(weights, n, labels)
-        _check_finite(x, "object", labels)
-        _check_finite(f, "image", labels)
-        minimum = _MIN_POINTS[d]
-        if n < minimum:
-            raise DegenerateError(
-                f"the {3 * d + 2}-parameter mapping needs at least {minimum} control points "
-                f"with {d}D object coordinates, got {n}"
-            )
-        _check_duplicates(x, "object", labels)
-        _check_duplicates(f, "image", labels)
-        _check_range(x, "object")
-        _check_range(f, "image")
+        x, f, w, names = _fit_input(object_points, image_points, weights, names)
         if robust not in (None, "snooping", "ransac"):
             raise InputError(f"robust must be None, 'snooping' or 'ransac', got {robust!r}")
         threshold = positive(threshold, "threshold")
         if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
             raise InputError(f"seed: expected an integer, got {seed!r}")
-        _check_geometry(_Frame.of(x).apply(x), _Frame.of(f).apply(f), labels)
-
-        inliers = np.ones(n, dtype=bool)
+        _check_geometry(_Frame.of(x).apply(x), _Frame.of(f).apply(f), _Labels(names))
         if robust == "ransac":
-            inliers = _ransac(x, f, w, threshold, seed)
-            for _ in range(10):
-                idx = np.flatnonzero(inliers)
-                sol = _fit(x[idx], f[idx], w[idx], _Labels(names, idx), refine)
-                err2 = ((f - _evaluate(sol.matrix, sol.front_sign, x)) ** 2).sum(axis=1)
-                new = np.nan_to_num(err2, nan=math.inf) <= threshold**2
-                if np.array_equal(new, inliers) or new.sum() < minimum:
-                    break
-                inliers = new
-            else:
-                idx = np.flatnonzero(inliers)
-                sol = _fit(x[idx], f[idx], w[idx], _Labels(names, idx), refine)
+            sol, inliers = _fit_ransac(x, f, w, names, refine, threshold, seed)
         else:
-            sol = _fit(x, f, w, labels, refine)
+            sol, inliers = _fit(x, f, w, _Labels(names), refine), np.ones(len(x), dtype=bool)
         if robust == "snooping":
-            while inliers.sum() - 1 > minimum:
-                rep = _report(sol, x, f, w, inliers, names, refine, robust, leave_one_out=False)
-                if rep.worst is None or not rep.worst_exceeds:
-                    break
-                trial = inliers.copy()
-                trial[rep.worst] = False
-                idx = np.flatnonzero(trial)
-                try:
-                    sol = _fit(x[idx], f[idx], w[idx], _Labels(names, idx), refine)
-                except RectifyError:
-                    break
-                inliers = trial
+            sol, inliers = _snoop(sol, x, f, w, inliers, names, refine)
         report = _report(sol, x, f, w, inliers, names, refine, robust)
         return cls(sol.matrix, sol.front_sign, report)
 
     @classmethod
     def from_matrix(cls, matrix: Any) -> ProjectiveMapping:
-        """The mapping of a homogeneous (3, 3) or (3, 4) matrix, scaled to ``matrix[2, -1] = 1``.
-
-        The front is the side where the given matrix's third row is positive (in front of
-        the camera for ``P = K[R|t]`` with ``det(KR) > 0``), so ``front_sign`` is the sign of
-        the given ``matrix[2, -1]``.
-
-        Raises
-        ------
-        InputError
-            Not a finite (3, 3) or (3, 4) matrix.
-        DegenerateError
-            ``matrix[2, -1]`` is 0 (the object origin is on the horizon, the seed's form does
-            not exist), or the matrix is singular (rank below 3).
+        """The mapping of a homogeneous (3, 3) or (3, 4) matrix scaled to ``matrix[2, -1] = 1``;
+        the front is where its third row is positive (in front of the camera for
+        ``P = K[R|t]``, ``det(KR) > 0``). DegenerateError for ``matrix[2, -1] = 0`` or rank < 3.
         """
         H = np.array(matrix, dtype=float)
         if H.shape not in ((3, 3), (3, 4)):
@@ -1384,7 +1184,7 @@ class ProjectiveMapping:
             scaled = H / last
         if last == 0 or not np.all(np.isfinite(scaled)):
             raise DegenerateError(
-                "matrix[2, -1] is 0: the object origin lies on the horizon and the seed's "
+                "matrix[2, -1] is 0: the object origin lies on the horizon and the paper's "
                 "form 1 + cᵀx does not exist; shift the object coordinates"
             )
         if _equilibrated_singular_ratio(scaled) <= _SINGULAR_TOL:
@@ -1394,7 +1194,7 @@ class ProjectiveMapping:
 
     @classmethod
     def from_params(cls, params: Any) -> ProjectiveMapping:
-        """The mapping of the seed's 8 or 11 parameters ``(aᵀ, bᵀ, cᵀ, a0, b0)``."""
+        """The mapping of the paper's 8 or 11 parameters ``(aᵀ, bᵀ, cᵀ, a0, b0)``."""
         p = np.array(params, dtype=float).reshape(-1)
         if p.size not in (8, 11):
             raise InputError(f"expected 8 or 11 parameters, got {p.size}")
@@ -1409,7 +1209,7 @@ class ProjectiveMapping:
 
     @property
     def params(self) -> np.ndarray:
-        """The seed's parameters ``p = (aᵀ, bᵀ, cᵀ, a0, b0)``: 8 or 11 values."""
+        """The paper's parameters ``p = (aᵀ, bᵀ, cᵀ, a0, b0)``: 8 or 11 values."""
         p = _params_from_matrix(self.matrix)
         p.setflags(write=False)
         return p
@@ -1448,35 +1248,20 @@ class ProjectiveMapping:
         return arr
 
     def __call__(self, object_points: Any) -> np.ndarray:
-        """Image points ``(col, row)`` of object points of shape (..., d).
-
-        ``f = (a0 + aᵀx) / D``, ``h = (b0 + bᵀx) / D`` with ``D = 1 + cᵀx``; NaN for points
-        on or beyond the horizon (see :meth:`beyond_horizon`).
-        """
+        """Image points ``(col, row)`` of object points (..., d); NaN on or beyond the horizon."""
         x = self._query(object_points, self.ndim, "object")
         return _evaluate(self.matrix, self.front_sign, x)
 
     def beyond_horizon(self, object_points: Any) -> np.ndarray:
-        """Which object points (..., d) lie on or beyond the horizon: ``front_sign·D <= 0``.
-
-        ``D = 1 + cᵀx``; points with NaN coordinates give False.
-        """
+        """Object points (..., d) with ``front_sign·(1 + cᵀx) <= 0`` (NaN points: False)."""
         x = self._query(object_points, self.ndim, "object")
         d = self.ndim
         D = x @ self.matrix[2, :d] + 1.0
         return self.front_sign * D <= 0
 
     def inverse(self, image_points: Any) -> np.ndarray:
-        """Object points of image points (..., 2), for the 8-parameter mapping.
-
-        ``[xᵀ, 1]ᵀ / D = matrix⁻¹ [f, h, 1]ᵀ``: the third component is ``1/D``, so image
-        points whose object point would be on or beyond the horizon give NaN.
-
-        Raises
-        ------
-        DegenerateError
-            For the 11-parameter mapping, which has no inverse.
-        """
+        """Object points of image points (..., 2): ``[xᵀ, 1]ᵀ / D = matrix⁻¹ [f, h, 1]ᵀ``, NaN
+        where ``1/D`` is beyond the horizon; DegenerateError for the 11-parameter mapping."""
         if self.ndim == 3:
             raise DegenerateError(
                 "the 11-parameter mapping has no inverse: an image point fixes a ray in "
@@ -1518,6 +1303,71 @@ class ProjectiveMapping:
             "front_sign": self.front_sign,
             "report": None if self.report is None else self.report.to_dict(),
         }
+
+
+def _fit_input(object_points: Any, image_points: Any, weights: Any,
+               names: Sequence[str] | None):
+    """Points, weights (n, 2) and names checked for shape, finiteness, number, duplicates
+    and range, in that order."""
+    x = _as_points(object_points, "object", (2, 3))
+    f = _as_points(image_points, "image", (2,))
+    n, d = x.shape
+    if len(f) != n:
+        raise InputError(f"got {n} object points but {len(f)} image points")
+    if names is not None:
+        names = tuple(str(s) for s in names)
+        if len(names) != n:
+            raise InputError(f"got {len(names)} names for {n} points")
+    labels = _Labels(names)
+    w = _weights(weights, n, labels)
+    _check_finite(x, "object", labels)
+    _check_finite(f, "image", labels)
+    if n < _MIN_POINTS[d]:
+        raise DegenerateError(
+            f"the {3 * d + 2}-parameter mapping needs at least {_MIN_POINTS[d]} control "
+            f"points with {d}D object coordinates, got {n}"
+        )
+    for what, arr in (("object", x), ("image", f)):
+        _check_duplicates(arr, what, labels)
+    for what, arr in (("object", x), ("image", f)):
+        _check_range(arr, what)
+    return x, f, w, names
+
+
+def _fit_subset(x, f, w, names, refine: bool, inliers: np.ndarray) -> _Solution:
+    idx = np.flatnonzero(inliers)
+    return _fit(x[idx], f[idx], w[idx], _Labels(names, idx), refine)
+
+
+def _fit_ransac(x, f, w, names, refine: bool, threshold: float,
+                seed: int) -> tuple[_Solution, np.ndarray]:
+    """RANSAC's consensus set, refitted until it is stable (at most 10 rounds)."""
+    inliers = _ransac(x, f, w, threshold, seed)
+    for _ in range(10):
+        sol = _fit_subset(x, f, w, names, refine, inliers)
+        err2 = ((f - _evaluate(sol.matrix, sol.front_sign, x)) ** 2).sum(axis=1)
+        new = np.nan_to_num(err2, nan=math.inf) <= threshold**2
+        if np.array_equal(new, inliers) or new.sum() < _MIN_POINTS[x.shape[1]]:
+            return sol, inliers
+        inliers = new
+    return _fit_subset(x, f, w, names, refine, inliers), inliers
+
+
+def _snoop(sol: _Solution, x, f, w, inliers: np.ndarray, names, refine: bool):
+    """Data snooping (Baarda 1968): reject the worst point while it exceeds the critical
+    value, keeping one point more than the minimum."""
+    while inliers.sum() - 1 > _MIN_POINTS[x.shape[1]]:
+        rep = _report(sol, x, f, w, inliers, names, refine, "snooping", leave_one_out=False)
+        if rep.worst is None or not rep.worst_exceeds:
+            break
+        trial = inliers.copy()
+        trial[rep.worst] = False
+        try:
+            sol = _fit_subset(x, f, w, names, refine, trial)
+        except RectifyError:
+            break
+        inliers = trial
+    return sol, inliers
 
 
 def _check_matrix_finite(H: np.ndarray) -> None:
