@@ -85,21 +85,23 @@ def per_call_us(function, arg, repeat: int) -> float:
 PRELOAD = "import numpy, cv2, rectify.camera, rectify.files"  # on the warp path anyway
 
 
-def import_ms(module: str, repeat: int) -> float:
-    """Median time ``-X importtime`` gives the top-level imports after :data:`PRELOAD`."""
-    times = []
+def import_ms(modules: tuple[str, ...], repeat: int) -> dict[str, float]:
+    """Median time ``-X importtime`` gives the top-level imports after :data:`PRELOAD`, the
+    modules measured in turn."""
+    times: dict[str, list[float]] = {m: [] for m in modules}
     for _ in range(repeat):
-        command = [sys.executable, "-X", "importtime", "-c", f"{PRELOAD}; import {module}"]
-        p = subprocess.run(command, capture_output=True, text=True, check=True)
-        lines = p.stderr.splitlines()
-        after = max(i for i, line in enumerate(lines) if line.endswith("| rectify.files"))
-        total = 0
-        for line in lines[after + 1 :]:
-            _, cumulative, name = line.split("|")
-            if not name.startswith("  "):  # a top-level import: its cumulative time
-                total += int(cumulative)
-        times.append(total / 1000)
-    return statistics.median(times)
+        for module in modules:
+            command = [sys.executable, "-X", "importtime", "-c", f"{PRELOAD}; import {module}"]
+            p = subprocess.run(command, capture_output=True, text=True, check=True)
+            lines = p.stderr.splitlines()
+            after = max(i for i, line in enumerate(lines) if line.endswith("| rectify.files"))
+            total = 0
+            for line in lines[after + 1 :]:
+                _, cumulative, name = line.split("|")
+                if not name.startswith("  "):  # a top-level import: its cumulative time
+                    total += int(cumulative)
+            times[module].append(total / 1000)
+    return {m: statistics.median(t) for m, t in times.items()}
 
 
 FIRST_CALL = {
@@ -110,13 +112,18 @@ FIRST_CALL = {
 }
 
 
-def first_call_ms(kind: str, path: Path, repeat: int) -> float:
-    """Median wall time of the import and one call in a fresh process, as a warp makes it."""
-    code = (f"{PRELOAD}, time\npath = {str(path)!r}\nt = time.perf_counter()\n"
-            f"{FIRST_CALL[kind]}\nprint(time.perf_counter() - t)")
-    runs = [float(subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                                 check=True).stdout) * 1000 for _ in range(repeat)]
-    return statistics.median(runs)
+def first_call_ms(path: Path, repeat: int) -> dict[str, float]:
+    """Median wall time of the import and one call in a fresh process, as a warp makes it;
+    the two readers in turn."""
+    runs: dict[str, list[float]] = {kind: [] for kind in FIRST_CALL}
+    for _ in range(repeat):
+        for kind, call in FIRST_CALL.items():
+            code = (f"{PRELOAD}, time\npath = {str(path)!r}\nt = time.perf_counter()\n"
+                    f"{call}\nprint(time.perf_counter() - t)")
+            p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                               check=True)
+            runs[kind].append(float(p.stdout) * 1000)
+    return {kind: statistics.median(r) for kind, r in runs.items()}
 
 
 def main() -> None:
@@ -137,12 +144,12 @@ def main() -> None:
             print(f"{path.name:24} " + " ".join(f"{v:13.1f}" for v in row))
         print(f"\nimport after the warp path's own ({PRELOAD}), ms, median of "
               f"{args.repeat}:")
-        for module in ("PIL.Image", "rectify.image.exif"):
-            print(f"  {module:24} {import_ms(module, args.repeat):6.1f}")
+        for module, ms in import_ms(("PIL.Image", "rectify.image.exif"), args.repeat).items():
+            print(f"  {module:24} {ms:6.1f}")
         print(f"\nimport and first call in a fresh process, ms, median of {args.repeat}:")
         for path in (ROOT / "samples" / "facade_up.jpg", files[-1]):
-            print(f"  {path.name:24} rectify {first_call_ms('rectify', path, args.repeat):6.1f}"
-                  f"   pillow {first_call_ms('pillow', path, args.repeat):6.1f}")
+            ms = first_call_ms(path, args.repeat)
+            print(f"  {path.name:24} rectify {ms['rectify']:6.1f}   pillow {ms['pillow']:6.1f}")
 
 
 if __name__ == "__main__":

@@ -201,20 +201,13 @@ def georeferencing_files(image_path: str | os.PathLike) -> list[Path]:
 def write_world_file(image_path: str | os.PathLike,
                      transform: GeoTransform | Sequence[float], *,
                      overwrite: bool = False, outputs: OutputSet | None = None) -> Path:
-    """Write the world file beside an image (at :func:`world_file_path`).
+    """Write the world file beside an image (at :func:`world_file_path`), into ``outputs``
+    (a :class:`rectify.files.OutputSet`) if given.
 
-    ``transform`` is a :class:`GeoTransform` or the six numbers ``A, D, B, E, C, F``; they
-    are written with ``repr`` precision, so :func:`read_world_file` gives the same floats.
-    ``outputs`` writes into that :class:`rectify.files.OutputSet`.
-
-    Raises
-    ------
-    InputError
-        Not six finite numbers.
-    DegenerateError
-        ``A·E - B·D == 0``.
-    OutputError
-        The world file exists and ``overwrite`` is false.
+    ``transform`` is a :class:`GeoTransform` or the six numbers ``A, D, B, E, C, F``,
+    written with ``repr`` precision so that :func:`read_world_file` gives the same floats.
+    ``InputError`` unless six finite numbers; ``DegenerateError`` when ``A·E - B·D == 0``;
+    ``OutputError`` when the file exists without ``overwrite``.
     """
     if not isinstance(transform, GeoTransform):
         transform = GeoTransform.from_world_file(transform)
@@ -233,21 +226,16 @@ def _write_text(path: Path, text: str, overwrite: bool, outputs: OutputSet | Non
         return own.write_text(path, text)
 
 
-def _world_file_candidates(path: Path) -> list[Path]:
+def _find_world_file(path: Path) -> Path:
     ext = path.suffix.lower()
     if ext == ".wld" or (len(ext) > 2 and ext.endswith("w")):
-        return [path]
-    candidates = [world_file_path(path), path.with_name(path.name + "w"),
-                  path.with_suffix(".wld")]
-    return list(dict.fromkeys(candidates))
-
-
-def _find_world_file(path: Path) -> Path:
-    candidates = _world_file_candidates(path)
+        if not path.is_file():
+            raise InputError(f"{path}: no such file")
+        return path
+    candidates = dict.fromkeys([world_file_path(path), path.with_name(path.name + "w"),
+                                path.with_suffix(".wld")])
     found = next((p for p in candidates if p.is_file()), None)
     if found is None:
-        if candidates == [path]:
-            raise InputError(f"{path}: no such file")
         names = ", ".join(p.name for p in candidates)
         raise InputError(f"{path}: no world file beside it (looked for {names})")
     return found

@@ -109,11 +109,6 @@ class Image:
 
 # --- decoding -------------------------------------------------------------------------
 
-_REDUCED_COLOR = {2: cv2.IMREAD_REDUCED_COLOR_2, 4: cv2.IMREAD_REDUCED_COLOR_4,
-                  8: cv2.IMREAD_REDUCED_COLOR_8}
-_REDUCED_GREY = {2: cv2.IMREAD_REDUCED_GRAYSCALE_2, 4: cv2.IMREAD_REDUCED_GRAYSCALE_4,
-                 8: cv2.IMREAD_REDUCED_GRAYSCALE_8}
-
 #: What OpenCV's allocator and libpng say when memory runs out.
 _OUT_OF_MEMORY = ("Insufficient memory", "Failed to allocate", "Out of memory",
                   "out of memory")
@@ -206,8 +201,9 @@ def _check_decoded_size(path: Path, size: tuple[int, int] | None, reduce: int,
 def _decode_reduced(path: Path, probe: _Probe, reduce: int) -> np.ndarray:
     """An 8-bit JPEG reduced by libjpeg's scaled inverse DCT while decoding."""
     frame = probe.jpeg_frame
-    modes = _REDUCED_GREY if frame.components == 1 else _REDUCED_COLOR
-    pixels = _decode(path, modes[reduce] | cv2.IMREAD_IGNORE_ORIENTATION, probe)
+    mode = getattr(cv2, f"IMREAD_REDUCED_{'GRAYSCALE' if frame.components == 1 else 'COLOR'}"
+                        f"_{reduce}")
+    pixels = _decode(path, mode | cv2.IMREAD_IGNORE_ORIENTATION, probe)
     expected = (-(-frame.height // reduce), -(-frame.width // reduce))
     if pixels.shape[:2] != expected:
         raise _cannot_decode(path, f"the reduced decoder gave {pixels.shape[:2]}, "

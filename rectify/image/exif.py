@@ -15,7 +15,7 @@ import io
 import math
 import os
 import struct
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import NamedTuple
 
@@ -306,18 +306,26 @@ def _scan_jpeg(f: io.BufferedIOBase, size: int) -> _Probe:
     return _Probe("jpeg", _parse_exif_block(exif_block), dims, frame, truncated)
 
 
-def _scan_png(f: io.BufferedIOBase, size: int) -> _Probe:
-    pos, dims, exif = 8, None, Exif()
+def _chunks(f: io.BufferedIOBase, size: int, png: bool) -> Iterator[tuple[bytes, int]]:
+    """``(type, length)`` of each PNG or RIFF (WebP) chunk, ``f`` at its data."""
+    pos = 8 if png else 12
     while pos + 8 <= size:
         f.seek(pos)
-        length, ctype = struct.unpack(">I4s", f.read(8))
-        if ctype == b"IEND":
+        head = f.read(8)
+        kind, length = struct.unpack(">I4s", head)[::-1] if png else struct.unpack("<4sI", head)
+        yield kind, length
+        pos += 12 + length if png else 8 + length + (length & 1)
+
+
+def _scan_png(f: io.BufferedIOBase, size: int) -> _Probe:
+    dims, exif = None, Exif()
+    for kind, length in _chunks(f, size, png=True):
+        if kind == b"IEND":
             return _Probe("png", exif, dims)
-        if ctype == b"IHDR" and length >= 8:
+        if kind == b"IHDR" and length >= 8:
             dims = struct.unpack(">II", f.read(8))
-        elif ctype == b"eXIf" and exif == Exif():
+        elif kind == b"eXIf" and exif == Exif():
             exif = _parse_exif_block(f.read(min(length, _CHUNK_CAP)))
-        pos += 12 + length
     return _Probe("png", exif, dims, truncated="truncated PNG: no IEND chunk")
 
 
@@ -335,15 +343,12 @@ def _webp_size(fourcc: bytes, data: bytes) -> tuple[int, int] | None:
 
 
 def _scan_webp(f: io.BufferedIOBase, size: int) -> _Probe:
-    pos, dims, exif = 12, None, Exif()
-    while pos + 8 <= size:
-        f.seek(pos)
-        fourcc, length = struct.unpack("<4sI", f.read(8))
-        if fourcc == b"EXIF":
+    dims, exif = None, Exif()
+    for kind, length in _chunks(f, size, png=False):
+        if kind == b"EXIF":
             exif = _parse_exif_block(f.read(min(length, _CHUNK_CAP)))
         elif dims is None:
-            dims = _webp_size(fourcc, f.read(min(length, 10)))
-        pos += 8 + length + (length & 1)
+            dims = _webp_size(kind, f.read(min(length, 10)))
     return _Probe("webp", exif, dims)
 
 
