@@ -1,50 +1,30 @@
-"""Output grids and the one warp of the project: inverse mapping through a homography.
+"""Output grids and the plane warp: inverse mapping through a homography, in tiles.
 
 Conventions
 -----------
-- Image coordinates are ``(col, row)``: x to the right, y down, pixel centres at integer
-  coordinates, origin at the centre of the top-left pixel (OpenCV's convention, so
-  ``cv2.warpPerspective`` needs no half-pixel shifts).
-- Object coordinates: x right or east, y up or north, in object units (metres on a
-  façade, map units on a map).
+- Image coordinates are ``(col, row)``: x right, y down, pixel centres at integers, origin
+  at the centre of the top-left pixel (OpenCV's, so ``cv2.warpPerspective`` needs no
+  half-pixel shifts). Object coordinates: x right or east, y up or north.
 - An :class:`OutputGrid` has an extent ``(xmin, ymin, xmax, ymax)`` bounding the **pixel
-  edges** and a square resolution ``res`` (object units per pixel). Output pixel
-  ``(row i, col j)`` has its centre at ``(xmin + (j + 0.5) res, ymax - (i + 0.5) res)``;
-  the world file carries the centre of the upper-left pixel.
-- Homographies apply to homogeneous column vectors on the left and are named for what
-  they map: ``image_from_grid @ [j, i, 1]ᵀ ∝ [col, row, 1]ᵀ``. Every warp here evaluates
-  the mapping at each output pixel centre and samples the source there (inverse
-  mapping, ``WARP_INVERSE_MAP``): no mapping is ever inverted to rectify.
+  edges** and a square resolution ``res``: pixel ``(row i, col j)`` has its centre at
+  ``(xmin + (j + 0.5) res, ymax - (i + 0.5) res)`` (:attr:`OutputGrid.transform`).
+- Homographies apply to homogeneous column vectors on the left and are named for what they
+  map: ``image_from_grid @ [j, i, 1]ᵀ ∝ [col, row, 1]ᵀ``. A warp evaluates the mapping at
+  every output pixel centre and samples the source there: nothing is inverted to rectify.
 
-The warp runs in tiles. Each tile's footprint in the source is cropped before OpenCV sees
-it, so no OpenCV call sees more than a tile of output or its footprint of source (OpenCV's
-``remap`` asserts sizes below ``SHRT_MAX``, opencv/opencv#26860, and its fixed-point
-coordinates are 16-bit), and no full-size coordinate maps are built. The output is
-allocated once, in the source's dtype; what a source needs before it is sampled (a
-premultiplied BGRA source, an alpha plane for ``"transparent"``) is done to one tile's crop
-at a time: peak memory is source + output + one tile's work arrays.
+The footprint has a hard edge: an output pixel shows the source where its centre maps into
+the source's pixel-edge rectangle ``[-0.5, W - 0.5] × [-0.5, H - 0.5]`` on the valid side of
+the horizon (homogeneous weight ``w`` of the valid sign), and is background elsewhere.
+Multiplied by ``w``, each bound is a linear inequality in ``(j, i)``: the footprint is a
+convex polygon, met by each output row in one run. Inside, the kernel reads replicated edge
+pixels, so values do not fade towards the background. A tile the edge crosses is sampled
+once with a constant border, and only the band along the edge again with replicated pixels
+(see docs/warp.md).
 
-The source's footprint has a hard edge: an output pixel shows the source where its
-centre maps into the source's pixel-edge rectangle ``[-0.5, W - 0.5] × [-0.5, H - 0.5]``
-on the valid side of the mapping's horizon, and is background elsewhere. Inside, the
-interpolation kernel reads replicated edge pixels where it reaches past the source, so
-values are not faded towards the background along the edge. Beyond the horizon (the
-homogeneous weight ``w`` has the other sign than on the valid side) pixels are
-background, never mirrored content. With ``w`` of the valid sign, each bound of the
-rectangle is a linear inequality in the output pixel ``(j, i)`` (multiply it by ``w``),
-so the footprint is a convex polygon, and each output row meets it in one run of pixels.
-A tile inside it is sampled once; a tile its edge crosses is sampled once with a constant
-border (exact wherever the kernel lies wholly inside or wholly outside the source), and
-only the thin band along the edge is sampled again with replicated edge pixels and cut
-to the footprint, so the edge costs little more than OpenCV's own constant border.
-
-Backgrounds (:func:`parse_background`): ``None`` is zeros; ``"transparent"`` gives a grey
-or BGR source an alpha channel (full inside the footprint, 0 outside); a colour is
-checked against the dtype's range for every channel count, taken as Rec. 601 luma on a
-grey source, and is opaque on a BGRA source: the outside is filled with R, G, B and full
-alpha, as gdalwarp initialises it with one ``-dstnodata`` value per band, alpha included,
-while ``None`` leaves it transparent. The source's own transparent pixels stay
-transparent either way (the background fills the outside; nothing is composited).
+Backgrounds (:func:`parse_background`): ``None`` is zeros; ``"transparent"`` gives a grey or
+BGR source an alpha channel; a colour is opaque, on a BGRA source too (gdalwarp's one
+``-dstnodata`` value per band, alpha included). The source's own transparent pixels stay
+transparent.
 """
 
 from __future__ import annotations
@@ -56,56 +36,43 @@ import cv2
 import numpy as np
 
 from rectify.errors import DegenerateError, InputError, OutputError
+from rectify.georef import GeoTransform
+from rectify.image.codecs import DEFAULT_MAX_PIXELS, megapixels
 from rectify.projective import ProjectiveMapping
-from rectify.raster import (  # noqa: F401 - the pixel limit is the raster module's too
-    DEFAULT_MAX_PIXELS,
-    full_scale,
-    megapixels,
-    premultiply,
-    unpremultiply,
+from rectify.sampler import (
+    INTERPOLATIONS,
+    KERNEL_RADIUS,
+    PREPARED_TILE,
+    Source,
+    interpolation_flags,
+    plan_tiles,
+    sample_homography,
+    translation,
 )
 
 __all__ = [
-    "image_extent",
-    "footprint_meets",
-    "footprint_text",
-    "OutputGrid",
-    "INTERPOLATIONS",
-    "DEFAULT_MAX_PIXELS",
-    "warp_array",
-    "sees_source",
-    "parse_background",
-    "local_scale",
-    "reduction_factor",
-    "translation",
-    "prepare_source",
-    "image_border",
-    "apply_homography",
+    "image_extent", "footprint_meets", "footprint_text", "OutputGrid", "INTERPOLATIONS",
+    "DEFAULT_MAX_PIXELS", "warp_array", "sees_source", "parse_background", "local_scale",
+    "reduction_factor", "power_of_two", "translation", "image_border", "apply_homography",
     "megapixels",
 ]
 
-INTERPOLATIONS = {
-    "nearest": cv2.INTER_NEAREST,
-    "linear": cv2.INTER_LINEAR,
-    "cubic": cv2.INTER_CUBIC,
-    "lanczos": cv2.INTER_LANCZOS4,
-}
-#: Kernel half-widths in source pixels: the crop margin of a tile, and the half-width of the
-#: band along the footprint's edge where the kernel reaches past the source.
-_KERNEL_RADIUS = {"nearest": 1, "linear": 2, "cubic": 3, "lanczos": 5}
-
 DEFAULT_TILE = 8192
-_SHRT_MAX = 32767
 #: Grids beyond this many pixels are refused before their size is even counted exactly.
 _ABSURD_PIXELS = 1e15
+#: Output rows whose spans :func:`sees_source` computes at a time.
+_SPAN_ROWS = 65536
+#: Strips along a footprint edge (:func:`_cover`): rows per strip, fewest rows, and the
+#: pixels outside the runs above which a strip is halved.
+_STRIP, _MIN_STRIP, _WASTE = 128, 4, 16384
 
 
 @dataclass(frozen=True)
 class OutputGrid:
     """A north-up raster grid in object coordinates, square pixels.
 
-    ``xmin, ymin, xmax, ymax`` bound the pixel edges; ``width * res == xmax - xmin`` and
-    ``height * res == ymax - ymin`` hold exactly by construction.
+    ``xmin, ymax`` are the upper-left pixel **edges**; ``width * res == xmax - xmin`` and
+    ``height * res == ymax - ymin`` by construction.
     """
 
     xmin: float
@@ -142,12 +109,8 @@ class OutputGrid:
 
     @classmethod
     def from_resolution(cls, extent, res: float) -> OutputGrid:
-        """Grid over ``extent`` at resolution ``res``, anchored at its upper-left corner.
-
-        The size is rounded up to whole pixels (``ceil((xmax - xmin) / res)``, with a
-        tolerance of 1e-6 pixel so that an exact fit is not grown), so the grid covers
-        the extent and may reach at most one pixel beyond it to the right and bottom.
-        """
+        """Grid over ``extent`` at ``res``, anchored at its upper-left corner; the size is
+        rounded up (1e-6 pixel tolerance), so it may reach one pixel beyond right and below."""
         xmin, ymin, xmax, ymax = _check_extent(extent)
         res = float(res)
         if not (math.isfinite(res) and res > 0):
@@ -158,42 +121,35 @@ class OutputGrid:
                 f"the output would be {cols:.3g} x {rows:.3g} pixels; choose a coarser "
                 "--resolution or a smaller --extent"
             )
-        width = max(1, math.ceil(cols - 1e-6))
-        height = max(1, math.ceil(rows - 1e-6))
-        return cls(xmin, ymax, res, width, height)
+        return cls(xmin, ymax, res, max(1, math.ceil(cols - 1e-6)), max(1, math.ceil(rows - 1e-6)))
 
     @classmethod
     def from_size(cls, extent, width: int, height: int | None = None) -> OutputGrid:
-        """Grid of ``width`` (× ``height``) square pixels fitting ``extent``.
-
-        With the width alone, ``res = (xmax - xmin) / width`` and the height follows. With
-        both, the extent is fitted inside ``width × height`` (the larger of the two
-        ratios is the resolution) and grown symmetrically about its centre along the
-        other axis.
-        """
+        """Grid of ``width`` (× ``height``) pixels fitting ``extent``; with both, the extent
+        is fitted inside and grown symmetrically about its centre along the other axis."""
         xmin, ymin, xmax, ymax = _check_extent(extent)
         if width < 1 or (height is not None and height < 1):
             raise InputError(f"size: expected positive pixel counts, got {width}x{height}")
         if height is None:
-            res = (xmax - xmin) / width
-            return cls.from_resolution((xmin, ymin, xmax, ymax), res)
+            return cls.from_resolution((xmin, ymin, xmax, ymax), (xmax - xmin) / width)
         res = max((xmax - xmin) / width, (ymax - ymin) / height)
         cx, cy = (xmin + xmax) / 2, (ymin + ymax) / 2
         return cls(cx - width * res / 2, cy + height * res / 2, res, int(width), int(height))
 
     @property
+    def transform(self) -> GeoTransform:
+        """Pixel ``(col, row)`` → object ``(x, y)``."""
+        return GeoTransform.from_grid(self.xmin, self.ymax, self.res)
+
+    @property
     def object_from_grid(self) -> np.ndarray:
-        """3x3 matrix: ``[x, y, 1]ᵀ = object_from_grid @ [col, row, 1]ᵀ`` (pixel centres)."""
-        r = self.res
-        return np.array(
-            [[r, 0.0, self.xmin + 0.5 * r], [0.0, -r, self.ymax - 0.5 * r], [0.0, 0.0, 1.0]]
-        )
+        """3x3: ``[x, y, 1]ᵀ = object_from_grid @ [col, row, 1]ᵀ``."""
+        return self.transform.matrix
 
     @property
     def world_file(self) -> tuple[float, float, float, float, float, float]:
-        """ESRI world file lines A, D, B, E, C, F (C, F: centre of the upper-left pixel)."""
-        r = self.res
-        return (r, 0.0, 0.0, -r, self.xmin + 0.5 * r, self.ymax - 0.5 * r)
+        """ESRI world file lines A, D, B, E, C, F."""
+        return self.transform.to_world_file()
 
     def check_size(self, max_pixels: int = DEFAULT_MAX_PIXELS) -> None:
         """Refuse grids above ``max_pixels`` before anything is allocated."""
@@ -201,19 +157,13 @@ class OutputGrid:
             raise OutputError(
                 f"the output would be {self.width} x {self.height} pixels "
                 f"({megapixels(self.pixels)} MP), more than the limit of "
-                f"{megapixels(max_pixels)} MP"
-                "; choose a coarser --resolution, a smaller --size or --extent, or raise "
-                "--max-pixels"
+                f"{megapixels(max_pixels)} MP; choose a coarser --resolution, a smaller "
+                "--size or --extent, or raise --max-pixels"
             )
 
     def to_dict(self) -> dict:
-        return {
-            "extent": list(self.extent),
-            "resolution": self.res,
-            "width": self.width,
-            "height": self.height,
-            "world_file": list(self.world_file),
-        }
+        return {"extent": list(self.extent), "resolution": self.res, "width": self.width,
+                "height": self.height, "world_file": list(self.world_file)}
 
 
 def _check_extent(extent) -> tuple[float, float, float, float]:
@@ -235,9 +185,8 @@ def _check_extent(extent) -> tuple[float, float, float, float]:
 
 
 def image_border(width: int, height: int, per_side: int) -> np.ndarray:
-    """(4 · per_side, 2) points ``(col, row)`` along the edges of an image's outer pixel
-    edges (the rectangle from ``(-0.5, -0.5)`` to ``(width - 0.5, height - 0.5)``):
-    top, bottom, left, right, ``per_side`` evenly spaced points each, corners included."""
+    """(4 · per_side, 2) points ``(col, row)`` evenly along an image's outer pixel edges
+    (top, bottom, left, right; corners included)."""
     t = np.linspace(0.0, 1.0, per_side)
     xs, ys = -0.5 + t * width, -0.5 + t * height
     return np.concatenate([
@@ -246,11 +195,6 @@ def image_border(width: int, height: int, per_side: int) -> np.ndarray:
         np.column_stack([np.full_like(ys, -0.5), ys]),
         np.column_stack([np.full_like(ys, width - 0.5), ys]),
     ])
-
-
-def translation(dx: float, dy: float) -> np.ndarray:
-    """3x3 matrix adding ``(dx, dy)``."""
-    return np.array([[1.0, 0.0, dx], [0.0, 1.0, dy], [0.0, 0.0, 1.0]])
 
 
 def apply_homography(H: np.ndarray, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -262,61 +206,58 @@ def apply_homography(H: np.ndarray, pts: np.ndarray) -> tuple[np.ndarray, np.nda
 
 
 def local_scale(image_from_grid: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Source pixels per output pixel at grid points: ``sqrt(|det J|)`` of the mapping.
-
-    ``J`` is the Jacobian of ``(col, row)`` with respect to the grid ``(j, i)``; for
-    ``H = [[A, b], [cᵀ, d]]`` and ``w = cᵀp + d`` it is ``det J = det(H) / w³``.
-    """
+    """Source pixels per output pixel at grid points: ``sqrt(|det J|) = sqrt(|det H / w³|)``
+    (``J`` the Jacobian of the mapping, ``w`` the homogeneous weight)."""
     p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
     w = p @ image_from_grid[2, :2] + image_from_grid[2, 2]
-    det = np.linalg.det(image_from_grid)
     with np.errstate(divide="ignore", invalid="ignore"):
-        return np.sqrt(np.abs(det / w**3))
+        return np.sqrt(np.abs(np.linalg.det(image_from_grid) / w**3))
+
+
+def power_of_two(limit: float, max_factor: int = 8) -> int:
+    """The largest power of two ``<= limit``, at most ``max_factor`` (1 at least)."""
+    factor = 1
+    while factor * 2 <= min(max_factor, limit):
+        factor *= 2
+    return factor
 
 
 def reduction_factor(image_from_grid: np.ndarray, shape: tuple[int, int], max_factor: int = 8,
                      valid_sign: float = 1.0) -> int:
     """Power-of-two source reduction that avoids aliasing without blurring any output part.
 
-    At a 9x9 lattice of output points the Jacobian ``J = (A - p cᵀ) / w`` of the mapping
-    (``H = [[A, b], [cᵀ, d]]``, ``p`` the image point, ``w`` its weight) gives the source
-    pixels per output pixel along the output's finest-sampled direction: the smaller
-    singular value of ``J``. With ``s_min`` its minimum over the lattice, the factor is
-    the largest power of two ``<= s_min`` (at most ``max_factor``): reduction starts once
-    the output is 2x coarser than the source in every direction everywhere, and no
-    region is sampled more coarsely than the output needs. Where the scale varies across
-    the output (a steep perspective) the finer parts set the factor, so the coarser ones
-    may still alias; points beyond the horizon are ignored.
+    ``s_min`` is the smallest singular value of the Jacobian ``J = (A - p cᵀ) / w``
+    (``H = [[A, b], [cᵀ, d]]``, ``p`` the image point) over a 9x9 lattice of output points
+    on the valid side: the source pixels per output pixel along the finest-sampled
+    direction. The factor is the largest power of two ``<= s_min``; where the scale varies
+    (steep perspective) the finer parts set it, so coarser ones may still alias.
     """
     h, w = shape
     jj, ii = np.meshgrid(np.linspace(0, w - 1, 9), np.linspace(0, h - 1, 9))
-    pts = np.column_stack([jj.ravel(), ii.ravel()])
-    img, weight = apply_homography(image_from_grid, pts)
+    img, weight = apply_homography(image_from_grid, np.column_stack([jj.ravel(), ii.ravel()]))
     ok = weight * valid_sign > 0
     if not ok.any():
         return 1
     A, c = image_from_grid[:2, :2], image_from_grid[2, :2]
     J = (A[None] - img[ok][:, :, None] * c[None, None, :]) / weight[ok][:, None, None]
     s_min = float(np.min(np.linalg.svd(J, compute_uv=False)[:, -1]))
-    factor = 1
-    while factor * 2 <= min(max_factor, s_min * (1 + 1e-9)):
-        factor *= 2
-    return factor
-
-
-# --------------------------------------------------------------------------- background
+    return power_of_two(s_min * (1 + 1e-9), max_factor)
 
 
 def parse_background(text: str | None):
-    """``None`` (black), ``"transparent"``, or a colour ``"R,G,B"`` / ``"V"`` → value.
+    """``None`` (black), ``"transparent"``, or a colour ``"R,G,B"`` / ``"V"``.
 
-    Returns ``None``, the string ``"transparent"``, or a tuple of floats in R, G, B order.
+    Returns ``None``, ``"transparent"`` or a tuple of floats (R, G, B order).
+    ``"none"``/``"alpha"`` are refused: to GDAL users "none" means no background given.
     """
     if text is None:
         return None
     t = text.strip().lower()
-    if t in ("transparent", "none", "alpha"):
+    if t == "transparent":
         return "transparent"
+    if t in ("none", "alpha"):
+        raise InputError(f"background: {text.strip()!r} is ambiguous: use 'transparent' for "
+                         "an alpha channel, or leave --background out for black")
     try:
         values = tuple(float(v) for v in t.split(","))
     except ValueError:
@@ -328,133 +269,16 @@ def parse_background(text: str | None):
     return values
 
 
-def _border_value(background, channels: int, dtype) -> tuple:
-    """The background in OpenCV's ``borderValue`` order (B, G, R, A) for an array of
-    ``channels`` channels and ``dtype``.
-
-    ``None`` and ``"transparent"`` are zeros (black, or transparent where there is an
-    alpha channel). A colour is refused unless every component is within the dtype's range
-    (0 … 255, 0 … 65535; float32: 0 or more), whatever the channel count; a grey array
-    takes its Rec. 601 luma, a BGRA array the colour with full alpha (opaque; it is the
-    same premultiplied, as alpha is full).
-    """
-    if background is None or background == "transparent":
-        return (0, 0, 0, 0)
-    rgb = background * 3 if len(background) == 1 else background
-    full = full_scale(dtype)
-    limit = full if np.issubdtype(dtype, np.integer) else math.inf
-    for v in rgb:
-        if not 0 <= v <= limit:
-            raise InputError(f"background: {v:g} is outside 0..{limit:g} for {np.dtype(dtype)}")
-    if channels == 1:
-        return (0.299 * rgb[0] + 0.587 * rgb[1] + 0.114 * rgb[2], 0, 0, 0)
-    return (rgb[2], rgb[1], rgb[0], full)
-
-
-# --------------------------------------------------------------------------- sources
-
-#: How a source is sampled: as it is, with a full alpha plane added (``"transparent"``
-#: on grey or BGR), or premultiplied by its own alpha (BGRA, sampled as float32).
-_AS_IS, _ADD_ALPHA, _PREMULTIPLIED = "as is", "add alpha", "premultiplied"
-
-#: Output tile edge when the sampled array is prepared per crop (alpha added or
-#: premultiplied): bounds the crop's copy and the float32 tile buffers (16 MB as BGRA).
-_PREPARED_TILE = 1024
-
-#: Rows per strip where a tile is crossed by the footprint's edge (:func:`_cover`), and how
-#: far strips are halved: down to ``_MIN_STRIP`` rows, while a strip's rectangle holds more
-#: than ``_WASTE`` pixels outside the runs it covers.
-_STRIP = 128
-_MIN_STRIP = 4
-_WASTE = 16384
-
-
-def _source_plan(src: np.ndarray, background):
-    """Check a source and its background: the source (2-D when grey), how it is sampled,
-    the number of channels of the output, and the background as :func:`_border_value`."""
-    if src.dtype not in (np.uint8, np.uint16, np.float32):
-        raise InputError(f"image dtype {src.dtype} is not supported (uint8, uint16, float32)")
-    if not (src.ndim == 2 or (src.ndim == 3 and src.shape[2] in (1, 3, 4))):
-        raise InputError(f"expected an (H, W) or (H, W, 1|3|4) image, got shape {src.shape}")
-    if src.ndim == 3 and src.shape[2] == 1:
-        src = src[..., 0]
-    channels = 1 if src.ndim == 2 else src.shape[2]
-    if channels == 4:
-        mode, out_channels = _PREMULTIPLIED, 4
-    elif background == "transparent":
-        mode, out_channels = _ADD_ALPHA, 4
-    else:
-        mode, out_channels = _AS_IS, channels
-    return src, mode, out_channels, _border_value(background, out_channels, src.dtype)
-
-
-def _prepare(pixels: np.ndarray, mode: str) -> np.ndarray:
-    """The array sampled for ``pixels`` (the whole source or a crop of it)."""
-    if mode == _ADD_ALPHA:
-        alpha = np.full(pixels.shape[:2], full_scale(pixels.dtype), dtype=pixels.dtype)
-        colour = [pixels] * 3 if pixels.ndim == 2 else [pixels]
-        return np.dstack([*colour, alpha])
-    if mode == _PREMULTIPLIED:
-        return premultiply(pixels)
-    return pixels
-
-
-def prepare_source(src: np.ndarray, background):
-    """The whole source prepared for sampling, with its border and fill values.
-
-    ``"transparent"`` adds a full alpha channel (zero outside the source); a source with
-    alpha is sampled premultiplied (float32; :func:`rectify.raster.unpremultiply` undoes
-    it), so no colour bleeds from transparent pixels. A colour background is refused when
-    a component is outside the dtype's range (every channel count alike); on a source with
-    alpha it is opaque (full alpha), the same premultiplied or not, so the fill value
-    serves both the premultiplied work array and the output. This prepares the whole
-    source at once (for a DEM remap); :func:`warp_array` prepares one tile's crop at a
-    time instead.
-
-    Parameters
-    ----------
-    src : (H, W) or (H, W, C) array
-        uint8, uint16 or float32; C in 1, 3, 4 (BGR(A)).
-    background : None, "transparent" or R, G, B values
-        As from :func:`parse_background`.
-
-    Returns
-    -------
-    work : ndarray
-        The array to sample: ``src`` itself, ``src`` with an alpha plane, or ``src``
-        premultiplied (float32).
-    border : tuple
-        OpenCV's ``borderValue`` (B, G, R, A) for ``work``.
-    fill : scalar or (C',) array
-        The value of pixels outside the source (beyond a horizon, outside a footprint),
-        in ``src``'s dtype.
-    premultiplied : bool
-        Whether ``work`` is premultiplied and the result needs ``unpremultiply``.
-    """
-    src, mode, channels, border = _source_plan(src, background)
-    return _prepare(src, mode), border, _fill(border, channels, src.dtype), mode == _PREMULTIPLIED
-
-
-def _fill(border, channels: int, dtype):
-    values = np.asarray(border[:channels], dtype=np.float64)
-    if np.issubdtype(dtype, np.integer):
-        values = np.clip(np.round(values), 0, np.iinfo(dtype).max)
-    values = values.astype(dtype)
-    return values[0] if channels == 1 else values
-
-
 # --------------------------------------------------------------------------- footprint
 
 
 def _footprint_constraints(H: np.ndarray, bounds, valid_sign: float) -> np.ndarray:
-    """(5, 3) rows ``g`` of the half-planes ``g · [j, i, 1] >= 0`` whose intersection is
-    the set of output points that see the source.
+    """(5, 3) rows ``g``: the output points that see the source are ``g · [j, i, 1] >= 0``
+    (the last row strictly).
 
-    With ``[u, v, w]ᵀ = H p`` and ``s`` the valid sign, the point ``(u / w, v / w)`` lies in
-    ``[left, right] × [top, bottom]`` on the valid side (``s w > 0``) exactly where
-    ``s (u - left w)``, ``s (right w - u)``, ``s (v - top w)``, ``s (bottom w - v)`` are
-    ``>= 0`` and ``s w > 0`` (the last row, strict): multiplying by ``s w`` turns each
-    bound into a linear function of ``p``, so the footprint is a convex polygon.
+    With ``[u, v, w]ᵀ = H p`` and ``s`` the valid sign, ``(u / w, v / w)`` lies in
+    ``[left, right] × [top, bottom]`` with ``s w > 0`` exactly where ``s (u - left w)``,
+    ``s (right w - u)``, ``s (v - top w)``, ``s (bottom w - v)`` are ``>= 0`` and ``s w > 0``.
     """
     left, top, right, bottom = bounds
     h0, h1, h2 = H
@@ -469,7 +293,7 @@ def _inside(values: np.ndarray) -> np.ndarray:
 
 def _clip_polygon(poly: np.ndarray, g: np.ndarray) -> np.ndarray:
     """The convex polygon ``poly`` (N, 2) clipped to ``g · [x, y, 1] >= 0``
-    (Sutherland–Hodgman; any degenerate polygon, down to a point, is allowed)."""
+    (Sutherland–Hodgman; degenerate polygons, down to a point, are allowed)."""
     if len(poly) == 0:
         return poly
     v = poly @ g[:2] + g[2]
@@ -483,17 +307,16 @@ def _clip_polygon(poly: np.ndarray, g: np.ndarray) -> np.ndarray:
     return np.array(keep).reshape(-1, 2)
 
 
-#: Four constraints that every point meets: with a fifth, :func:`_row_spans` gives the
-#: spans of that one alone.
+#: Four constraints every point meets: with a fifth, :func:`_row_spans` gives its spans alone.
 _ALWAYS = [np.array([0.0, 0.0, 1.0])] * 4
 
 
 def _row_spans(g: np.ndarray, rows: int, cols: int) -> tuple[np.ndarray, np.ndarray]:
     """First and last column of each row of a ``rows × cols`` tile inside the footprint
-    (constraints ``g`` in tile coordinates); an empty row has ``lo = cols, hi = cols - 1``.
+    (``g`` in tile coordinates); an empty row has ``lo = cols, hi = cols - 1``.
 
-    For a row ``i`` each constraint ``a j + (b i + c) >= 0`` bounds ``j`` from below
-    (``a > 0``) or above (``a < 0``), or holds for the whole row or none (``a = 0``).
+    In row ``i`` a constraint ``a j + (b i + c) >= 0`` bounds ``j`` from below (``a > 0``),
+    from above (``a < 0``), or holds for the whole row or none (``a = 0``).
     """
     i = np.arange(rows, dtype=np.float64)
     lo = np.zeros(rows)
@@ -513,54 +336,30 @@ def _row_spans(g: np.ndarray, rows: int, cols: int) -> tuple[np.ndarray, np.ndar
     return lo, hi
 
 
-def _fill_row(fill, cols: int, dtype) -> np.ndarray:
-    """One output row of ``fill``, contiguous: assigning slices of it copies memory at
-    full speed, where broadcasting a multi-channel value runs pixel by pixel."""
-    fill = np.asarray(fill, dtype=dtype)
-    row = np.empty((cols,) + fill.shape, dtype=dtype)
-    row[...] = fill
-    return row
-
-
-def _sample_into(dst: np.ndarray, sample: np.ndarray, M: np.ndarray, flags: int,
-                 premultiplied: bool, border: tuple | None = None) -> None:
-    """Warp ``sample`` through ``M`` (dst pixel → sample pixel) into ``dst``; past the
-    sample's border its edge pixels are replicated, or, given ``border``, that constant
-    (OpenCV's ``borderValue``) is used. Premultiplied samples are divided back into
-    ``dst``'s dtype."""
-    rows, cols = dst.shape[:2]
-    mode = cv2.BORDER_REPLICATE if border is None else cv2.BORDER_CONSTANT
-    value = (0, 0, 0, 0) if border is None else border
-    if premultiplied:
-        res = cv2.warpPerspective(sample, M, (cols, rows), flags=flags, borderMode=mode,
-                                  borderValue=value)
-        dst[...] = unpremultiply(res.reshape(dst.shape), dtype=dst.dtype)
-        return
-    # OpenCV writes straight into the output's view (strided, no copy)
-    res = cv2.warpPerspective(sample, M, (cols, rows), dst=dst, flags=flags, borderMode=mode,
-                              borderValue=value)
-    if res is not dst:  # OpenCV reallocated: copy the pixels in
-        dst[...] = res.reshape(dst.shape)
-
-
 def _fill_where(dst: np.ndarray, mask: np.ndarray, fill_block: np.ndarray) -> None:
-    """Set ``dst`` to the fill value where ``mask`` (2-D, bool) is true (OpenCV's masked
-    copy from ``fill_block``, the fill row repeated down a tile's rows without a copy)."""
+    """Set ``dst`` to the fill where ``mask`` (OpenCV's masked copy from ``fill_block``)."""
     rows, cols = mask.shape
     res = cv2.copyTo(fill_block[:rows, :cols], mask.view(np.uint8), dst)
     if res is not dst:  # OpenCV reallocated: copy the masked pixels in
-        np.copyto(dst, res.reshape(dst.shape), where=mask.reshape(mask.shape + (1,) * (
-            dst.ndim - 2)))
+        np.copyto(dst, res.reshape(dst.shape),
+                  where=mask.reshape(mask.shape + (1,) * (dst.ndim - 2)))
+
+
+def _fill_outside(block: np.ndarray, lo: np.ndarray, hi: np.ndarray, rects,
+                  fill_block: np.ndarray) -> None:
+    """Fill the pixels of ``rects`` outside each row's span ``lo … hi``."""
+    for r0, r1, c0, c1 in rects:
+        j = np.arange(c0, c1 + 1)
+        _fill_where(block[r0:r1, c0:c1 + 1], (j < lo[r0:r1, None]) | (j > hi[r0:r1, None]),
+                    fill_block)
 
 
 def _cover(first: np.ndarray, last: np.ndarray) -> list[tuple[int, int, int, int]]:
     """Rectangles ``(r0, r1, c0, c1)`` (rows ``r0 ≤ i < r1``, columns ``c0 ≤ j ≤ c1``)
-    covering the runs ``first[i] … last[i]`` of each row (none where ``first > last``).
+    covering the runs ``first[i] … last[i]`` of each row.
 
-    Rows go in strips of :data:`_STRIP`; a strip whose bounding rectangle holds more than
-    :data:`_WASTE` pixels, and more than its runs, outside its runs is halved, down to
-    :data:`_MIN_STRIP` rows: a steep or nearly horizontal edge gets short strips, a
-    nearly vertical one long strips, and few pixels are sampled twice.
+    Strips of :data:`_STRIP` rows are halved, down to :data:`_MIN_STRIP`, while their
+    rectangle holds more than :data:`_WASTE` pixels, and more than the runs, outside them.
     """
     rects = []
     todo = [(a, min(len(first), a + _STRIP)) for a in range(0, len(first), _STRIP)][::-1]
@@ -574,8 +373,7 @@ def _cover(first: np.ndarray, last: np.ndarray) -> list[tuple[int, int, int, int
         seen = starts <= ends
         c0, c1 = int(starts[seen].min()), int(ends[seen].max())
         used = int((ends[seen] - starts[seen] + 1).sum())
-        waste = (b - a) * (c1 - c0 + 1) - used
-        if waste > max(_WASTE, used) and b - a > _MIN_STRIP:
+        if (b - a) * (c1 - c0 + 1) - used > max(_WASTE, used) and b - a > _MIN_STRIP:
             m = (a + b) // 2
             todo += [(m, b), (a, m)]
         else:
@@ -583,59 +381,13 @@ def _cover(first: np.ndarray, last: np.ndarray) -> list[tuple[int, int, int, int
     return rects
 
 
-def _sample_edge_tile(block: np.ndarray, sample: np.ndarray, M: np.ndarray, spans, outer,
-                      inner, horizon, fill_block: np.ndarray, border: tuple, flags: int,
-                      premultiplied: bool) -> None:
-    """Fill a tile that the footprint's edge (or the horizon) crosses.
-
-    ``spans``, ``outer`` and ``inner`` are the row spans (:func:`_row_spans`) of the
-    footprint and of the source rectangle grown and shrunk by the kernel radius, on the
-    valid side; ``horizon`` the spans of the valid side, or None when the whole tile is
-    on it. One warp with a constant border gives every pixel whose kernel lies wholly
-    inside the source (``inner``) or wholly outside it (beyond ``outer``: the border
-    value, which is the fill) its final value; beyond the horizon pixels are filled.
-    Only the band between ``inner`` and ``outer``, along the edge, is warped again with
-    replicated edge pixels and cut to the footprint, in rectangles that :func:`_cover`
-    fits to the band's runs on the left and on the right of each row.
-    """
-    _sample_into(block, sample, M, flags, premultiplied, border)
-    lo, hi = spans
-    if horizon is not None:  # beyond it OpenCV samples mirrored content
-        v_lo, v_hi = horizon
-        j_last = block.shape[1] - 1
-        for r0, r1, c0, c1 in (_cover(np.zeros_like(v_lo), np.minimum(v_lo - 1, j_last))
-                               + _cover(np.maximum(v_hi + 1, 0), np.full_like(v_hi, j_last))):
-            j = np.arange(c0, c1 + 1)
-            _fill_where(block[r0:r1, c0:c1 + 1],
-                        (j < v_lo[r0:r1, None]) | (j > v_hi[r0:r1, None]), fill_block)
-    (o_lo, o_hi), (i_lo, i_hi) = outer, inner
-    has_inner = i_lo <= i_hi
-    # the band in each row: left of the inner span and right of it, or the whole outer
-    # span where the row misses the inner rectangle
-    left_last = np.where(has_inner, np.minimum(i_lo - 1, o_hi), o_hi)
-    right_first = np.where(has_inner, np.maximum(i_hi + 1, o_lo), o_hi + 1)
-    for r0, r1, c0, c1 in _cover(o_lo, left_last) + _cover(right_first, o_hi):
-        sub = block[r0:r1, c0:c1 + 1]
-        _sample_into(sub, sample, M @ translation(c0, r0), flags, premultiplied)
-        j = np.arange(c0, c1 + 1)
-        _fill_where(sub, (j < lo[r0:r1, None]) | (j > hi[r0:r1, None]), fill_block)
-
-
-# --------------------------------------------------------------------------- warping
-
-#: Output rows whose spans :func:`sees_source` computes at a time.
-_SPAN_ROWS = 65536
+# --------------------------------------------------------------------------- footprint queries
 
 
 def image_extent(mapping: ProjectiveMapping, image_size: tuple[int, int], valid_sign: float,
                  limit: tuple[float, float, float, float]) -> tuple[float, float, float, float]:
-    """Object extent of the whole source footprint, clipped where it nears the horizon.
-
-    The image border (pixel edges, 64 points a side) is mapped to the object plane; only
-    points on the control points' side of the horizon count, and the result is clipped
-    to ``limit`` (the control points' box grown 4 times its size each way), because
-    towards the horizon the footprint grows without bound.
-    """
+    """Object extent of the source footprint (border points on the valid side), clipped to
+    ``limit``: towards the horizon the footprint grows without bound."""
     obj, _ = _border_on_object(mapping.matrix, image_size, valid_sign)
     if not len(obj):
         raise DegenerateError("the whole image lies beyond the mapping's horizon")
@@ -649,16 +401,14 @@ def image_extent(mapping: ProjectiveMapping, image_size: tuple[int, int], valid_
 
 def footprint_meets(mapping: ProjectiveMapping, image_size: tuple[int, int],
                     extent: tuple[float, float, float, float], samples: int = 65) -> bool:
-    """Whether the image's footprint reaches the object ``extent``: a point of the
-    extent's border or interior (a ``samples`` x ``samples`` lattice) maps into the image
-    in front of the camera, or a point of the image border maps into the extent."""
+    """Whether a point of a ``samples``² lattice of ``extent`` maps into the image in front
+    of the camera, or a point of the image border maps into the extent."""
     xmin, ymin, xmax, ymax = extent
     gx, gy = np.meshgrid(np.linspace(xmin, xmax, samples), np.linspace(ymin, ymax, samples))
     im = mapping(np.column_stack([gx.ravel(), gy.ravel()]))  # NaN beyond the horizon
     w, h = image_size
-    inside = ((im[:, 0] >= -0.5) & (im[:, 0] <= w - 0.5)
-              & (im[:, 1] >= -0.5) & (im[:, 1] <= h - 0.5))
-    if inside.any():
+    if np.any((im[:, 0] >= -0.5) & (im[:, 0] <= w - 0.5)
+              & (im[:, 1] >= -0.5) & (im[:, 1] <= h - 0.5)):
         return True
     obj, _ = _border_on_object(mapping.matrix, image_size, mapping.front_sign)
     return bool(np.any((obj[:, 0] >= xmin) & (obj[:, 0] <= xmax)
@@ -667,24 +417,21 @@ def footprint_meets(mapping: ProjectiveMapping, image_size: tuple[int, int],
 
 def _border_on_object(H: np.ndarray, image_size: tuple[int, int],
                       valid_sign: float) -> tuple[np.ndarray, bool]:
-    """The image border (pixel edges, 64 points a side) on the object plane of the
-    object-to-image homography ``H``: the points on the valid side of the horizon
-    (``valid_sign``), and whether that is all of them."""
+    """The image border (65 points a side) on the object plane of the object-to-image
+    homography ``H``: the points on the valid side, and whether that is all of them."""
     H = np.asarray(H, dtype=np.float64)
-    border = image_border(*image_size, 65)
     try:
         Hinv = np.linalg.inv(H)
     except np.linalg.LinAlgError:
         return np.empty((0, 2)), False
-    h = border @ Hinv[:, :2].T + Hinv[:, 2]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        obj = h[:, :2] / h[:, 2:3]
+    obj, _ = apply_homography(Hinv, image_border(*image_size, 65))
     w = obj @ H[2, :2] + H[2, 2]
     ok = (w * valid_sign > 0) & np.all(np.isfinite(obj), axis=1)
     return obj[ok], bool(ok.all())
 
 
 def footprint_text(H: np.ndarray, image_size: tuple[int, int], valid_sign: float) -> str:
+    """The footprint's bounds for a message, ``" (x … to …, y … to …)"``."""
     obj, whole = _border_on_object(H, image_size, valid_sign)
     if not len(obj):
         return " (the whole image lies beyond the horizon)"
@@ -698,13 +445,8 @@ def footprint_text(H: np.ndarray, image_size: tuple[int, int], valid_sign: float
 
 def sees_source(image_from_grid: np.ndarray, shape: tuple[int, int], *, bounds,
                 valid_sign: float = 1.0) -> bool:
-    """Whether any output pixel of :func:`warp_array` would show the source.
-
-    Exactly the pixels whose centre maps into ``bounds`` (left, top, right, bottom: the
-    source's pixel edges) on the valid side of the horizon: the footprint polygon is
-    clipped to the output rectangle and its rows are scanned for a pixel centre, without
-    allocating the output. Cost: the rows the footprint spans, a few numbers each.
-    """
+    """Whether any output pixel of :func:`warp_array` would show the source (whose pixel
+    edges are ``bounds``: left, top, right, bottom), without allocating the output."""
     H = np.asarray(image_from_grid, dtype=np.float64)
     out_h, out_w = (int(v) for v in shape)
     g = _footprint_constraints(H, tuple(float(v) for v in bounds), float(valid_sign))
@@ -717,163 +459,161 @@ def sees_source(image_from_grid: np.ndarray, shape: tuple[int, int], *, bounds,
     first = max(0, math.floor(poly[:, 1].min()))
     last = min(out_h - 1, math.ceil(poly[:, 1].max()))
     for r0 in range(first, last + 1, _SPAN_ROWS):
-        rows = min(_SPAN_ROWS, last + 1 - r0)
-        lo, hi = _row_spans(g @ translation(0, r0), rows, out_w)
+        lo, hi = _row_spans(g @ translation(0, r0), min(_SPAN_ROWS, last + 1 - r0), out_w)
         if np.any(lo <= hi):
             return True
     return False
 
 
+# --------------------------------------------------------------------------- warping
 
-def warp_array(
-    src: np.ndarray,
-    image_from_grid: np.ndarray,
-    shape: tuple[int, int],
-    *,
-    interp: str = "linear",
-    background=None,
-    valid_sign: float = 1.0,
-    tile: int = DEFAULT_TILE,
-    source_bounds: tuple[float, float, float, float] | None = None,
-) -> np.ndarray:
-    """Sample ``src`` at ``image_from_grid @ [j, i, 1]`` for every output pixel.
 
-    An output pixel shows the source where the point its centre maps to lies inside the
-    source's pixel-edge rectangle ``[-0.5, W - 0.5] × [-0.5, H - 0.5]`` (edges included)
-    on the valid side of the horizon, and is background elsewhere: a hard edge. Inside,
-    the interpolation kernel reads replicated edge pixels where it reaches past the
-    source, so the footprint keeps the source's values up to its edge (a uniform source
-    stays uniform) and never fades into the background.
-
-    Parameters
-    ----------
-    src : (H, W) or (H, W, C) array
-        uint8, uint16 or float32; C in 1, 3, 4 (BGR(A)).
-    image_from_grid : (3, 3) array
-        Homography from output pixel (col, row) to source (col, row).
-    shape : (height, width)
-        Of the output.
-    interp : ``"nearest"``, ``"linear"``, ``"cubic"`` or ``"lanczos"``
-    background : None, "transparent" or R, G, B values (:func:`parse_background`)
-        The value outside the footprint. ``None``: zeros (on a BGRA source: transparent).
-        ``"transparent"``: a grey or BGR source gains an alpha channel, full inside the
-        footprint and 0 outside. A colour: on a BGRA source it is opaque (full alpha)
-        outside the footprint, while the source's own transparent pixels stay
-        transparent; a component outside the dtype's range is an :class:`InputError`.
-        BGRA sources are sampled premultiplied, so no colour bleeds from transparent
-        pixels.
-    valid_sign : float
-        Sign of the homogeneous weight ``w`` on the valid side of the horizon; output
-        pixels with ``w * valid_sign <= 0`` are background.
-    tile : int
-        Output tile edge in pixels; at most 1024 when the sampled array is prepared per
-        tile (BGRA sources, ``"transparent"``), which bounds its work buffers.
-    source_bounds : (left, top, right, bottom), optional
-        The rectangle in ``src``'s (col, row) that counts as source, in place of its
-        pixel edges ``(-0.5, -0.5, W - 0.5, H - 0.5)``: e.g. the full image's edges in a
-        reduced decode whose size was rounded up.
-
-    Returns
-    -------
-    (height, width[, C']) array
-        Of the source's dtype; C' = C, or 4 when an alpha channel was added. Peak memory
-        is the source, the output and one tile's work arrays.
-    """
-    if interp not in INTERPOLATIONS:
-        raise InputError(f"interpolation: expected one of {', '.join(INTERPOLATIONS)}, "
-                         f"got {interp!r}")
+def _check_warp(image_from_grid, src: np.ndarray, source_bounds, tile) -> tuple:
     H = np.asarray(image_from_grid, dtype=np.float64)
     if H.shape != (3, 3) or not np.all(np.isfinite(H)):
         raise InputError(f"expected a finite (3, 3) homography, got {H.tolist()}")
     if abs(np.linalg.det(H)) < 1e-300:
         raise DegenerateError("the output-to-image homography is singular")
-    src, mode, out_channels, border = _source_plan(src, background)
-    src_h, src_w = src.shape[:2]
     if source_bounds is None:
-        bounds = (-0.5, -0.5, src_w - 0.5, src_h - 0.5)
+        bounds = (-0.5, -0.5, src.shape[1] - 0.5, src.shape[0] - 0.5)
     else:
         bounds = tuple(float(v) for v in source_bounds)
         if (len(bounds) != 4 or not all(math.isfinite(v) for v in bounds)
                 or not (bounds[0] < bounds[2] and bounds[1] < bounds[3])):
             raise InputError(f"source bounds: expected finite LEFT < RIGHT, TOP < BOTTOM, "
                              f"got {source_bounds!r}")
-    out_h, out_w = (int(v) for v in shape)
-    tile = int(tile)
-    if tile < 1:
+    if int(tile) < 1:
         raise InputError(f"tile: expected a positive number of pixels, got {tile}")
-    out = np.empty((out_h, out_w) if out_channels == 1 else (out_h, out_w, out_channels),
-                   dtype=src.dtype)
-    if mode != _AS_IS:
-        tile = min(tile, _PREPARED_TILE)
-    fill_row = _fill_row(_fill(border, out_channels, src.dtype), min(tile, out_w), src.dtype)
-    fill_block = np.broadcast_to(fill_row, (min(tile, out_h),) + fill_row.shape)
-    flags = INTERPOLATIONS[interp] | cv2.WARP_INVERSE_MAP
-    margin = _KERNEL_RADIUS[interp]
-    constraints = _footprint_constraints(H, bounds, float(valid_sign))
-    left, top, right, bottom = bounds
-    # the pixels the bounds reach into: no crop extends past them, so a kernel wholly
-    # outside the bounds reads only OpenCV's border
-    xa, ya = max(0, math.floor(left + 0.5)), max(0, math.floor(top + 0.5))
-    xb = min(src_w, math.ceil(right - 0.5) + 1)
-    yb = min(src_h, math.ceil(bottom - 0.5) + 1)
-    grown = _footprint_constraints(H, (left - margin, top - margin, right + margin,
-                                       bottom + margin), float(valid_sign))
-    shrunk = _footprint_constraints(H, (left + margin, top + margin, right - margin,
-                                        bottom - margin), float(valid_sign))
+    return H, bounds, int(tile)
 
-    # tiles still to do, as (r0, r1, c0, c1); one whose source footprint would exceed
-    # OpenCV's 16-bit limit is split in four (only near a horizon or far downsampling)
-    todo = [(r0, min(out_h, r0 + tile), c0, min(out_w, c0 + tile))
-            for r0 in range(0, out_h, tile) for c0 in range(0, out_w, tile)]
-    todo.reverse()
-    while todo:
-        r0, r1, c0, c1 = todo.pop()
+
+class _HomographyPlan:
+    """The footprint of one warp, cut tile by tile: crops, row spans, and the sampling."""
+
+    def __init__(self, H, source: Source, bounds, valid_sign: float, interp: str, tile: int):
+        self.H, self.source, self.sign = H, source, float(valid_sign)
+        self.flags = interpolation_flags(interp)
+        self.margin = m = KERNEL_RADIUS[interp]
+        left, top, right, bottom = bounds
+        self.g = _footprint_constraints(H, bounds, self.sign)
+        self.grown = _footprint_constraints(H, (left - m, top - m, right + m, bottom + m),
+                                            self.sign)
+        self.shrunk = _footprint_constraints(H, (left + m, top + m, right - m, bottom - m),
+                                             self.sign)
+        # the pixels the bounds reach into: a kernel wholly outside reads only the border
+        src_w, src_h = source.size
+        self.box = (max(0, math.floor(left + 0.5)), max(0, math.floor(top + 0.5)),
+                    min(src_w, math.ceil(right - 0.5) + 1), min(src_h, math.ceil(bottom - 0.5) + 1))
+        self.fill_row = source.fill_row(tile)
+        self.fill_block = np.broadcast_to(self.fill_row, (tile,) + self.fill_row.shape)
+
+    def crop_of(self, t) -> tuple:
+        """The tile's crop (None: background only), and its row spans (None: all inside)
+        with whether it lies wholly on the valid side."""
+        r0, r1, c0, c1 = t
         rows, cols = r1 - r0, c1 - c0
-        block = out[r0:r1, c0:c1]
-        H_tile = H @ translation(c0, r0)
-        g = constraints @ translation(c0, r0)
+        g = self.g @ translation(c0, r0)
         corners = np.array([[0, 0], [cols - 1, 0], [cols - 1, rows - 1], [0, rows - 1]],
                            dtype=np.float64)
         # the footprint is convex: with all four corners inside, so is the whole tile
         whole = bool(_inside(corners @ g[:, :2].T + g[:, 2]).all())
         poly = corners
-        if not whole:
-            for row in g:
-                poly = _clip_polygon(poly, row)
+        for row in () if whole else g:
+            poly = _clip_polygon(poly, row)
         if len(poly) == 0:
-            block[...] = fill_row[:cols]
-            continue
-        # with all four corners on the valid side, so is the whole tile
-        valid = bool(np.all(corners @ g[4, :2] + g[4, 2] > 0))
-        pts, w = apply_homography(H_tile, poly)
-        if np.all(w * valid_sign > 0) and np.all(np.isfinite(pts)):
-            first = np.floor(pts.min(axis=0)) - margin
-            last = np.ceil(pts.max(axis=0)) + margin
-            x0, y0 = int(max(xa, first[0])), int(max(ya, first[1]))
-            x1, y1 = int(min(xb, last[0] + 1)), int(min(yb, last[1] + 1))
+            return None, None
+        pts, w = apply_homography(self.H @ translation(c0, r0), poly)
+        xa, ya, xb, yb = self.box
+        if np.all(w * self.sign > 0) and np.all(np.isfinite(pts)):
+            first = np.floor(pts.min(axis=0)) - self.margin
+            last = np.ceil(pts.max(axis=0)) + self.margin
+            crop = (int(max(xa, first[0])), int(max(ya, first[1])),
+                    int(min(xb, last[0] + 1)), int(min(yb, last[1] + 1)))
         else:  # a vertex numerically on the horizon
-            x0, y0, x1, y1 = xa, ya, xb, yb
-        if x1 <= x0 or y1 <= y0:
-            block[...] = fill_row[:cols]
-            continue
+            crop = self.box
+        if crop[2] <= crop[0] or crop[3] <= crop[1]:
+            return None, None
         spans = None if whole else _row_spans(g, rows, cols)
         if spans is not None and np.all(spans[0] > spans[1]):
-            block[...] = fill_row[:cols]
-            continue
-        if max(x1 - x0, y1 - y0) >= _SHRT_MAX and max(rows, cols) > 1:
-            rm, cm = (r0 + r1 + 1) // 2, (c0 + c1 + 1) // 2
-            todo.extend(t for t in ((r0, rm, c0, cm), (r0, rm, cm, c1), (rm, r1, c0, cm),
-                                    (rm, r1, cm, c1)) if t[0] < t[1] and t[2] < t[3])
-            continue
-        sample = _prepare(src[y0:y1, x0:x1], mode)
-        M = translation(-x0, -y0) @ H_tile
-        premultiplied = mode == _PREMULTIPLIED
+            return None, None
+        return crop, (spans, bool(np.all(corners @ g[4, :2] + g[4, 2] > 0)))
+
+    def sample(self, block: np.ndarray, t, crop, item) -> None:
+        r0, r1, c0, c1 = t
+        spans, valid = item
+        sample = self.source.crop(crop)
+        M = translation(-crop[0], -crop[1]) @ self.H @ translation(c0, r0)
+        pre = self.source.premultiplied
         if spans is None:
-            _sample_into(block, sample, M, flags, premultiplied)
+            sample_homography(block, sample, M, self.flags, pre)
+            return
+        # one warp with a constant border is final wherever the kernel lies wholly inside
+        # or wholly outside the source; beyond the horizon OpenCV samples mirrored content
+        sample_homography(block, sample, M, self.flags, pre, self.source.border)
+        rows, cols = r1 - r0, c1 - c0
+        T = translation(c0, r0)
+        if not valid:
+            v_lo, v_hi = _row_spans(_ALWAYS + [self.g[4] @ T], rows, cols)
+            beyond = (_cover(np.zeros_like(v_lo), np.minimum(v_lo - 1, cols - 1))
+                      + _cover(np.maximum(v_hi + 1, 0), np.full_like(v_hi, cols - 1)))
+            _fill_outside(block, v_lo, v_hi, beyond, self.fill_block)
+        self._resample_band(block, sample, M, spans, _row_spans(self.grown @ T, rows, cols),
+                            _row_spans(self.shrunk @ T, rows, cols))
+
+    def _resample_band(self, block, sample, M, spans, outer, inner) -> None:
+        """Warp the band between the source rectangle grown and shrunk by the kernel radius
+        again with replicated edge pixels, cut to the footprint."""
+        (o_lo, o_hi), (i_lo, i_hi) = outer, inner
+        has_inner = i_lo <= i_hi
+        # per row: left of the inner span and right of it, or the whole outer span
+        left_last = np.where(has_inner, np.minimum(i_lo - 1, o_hi), o_hi)
+        right_first = np.where(has_inner, np.maximum(i_hi + 1, o_lo), o_hi + 1)
+        rects = _cover(o_lo, left_last) + _cover(right_first, o_hi)
+        for r0, r1, c0, c1 in rects:
+            sample_homography(block[r0:r1, c0:c1 + 1], sample, M @ translation(c0, r0),
+                              self.flags, self.source.premultiplied)
+        _fill_outside(block, *spans, rects, self.fill_block)
+
+
+def warp_array(src: np.ndarray, image_from_grid: np.ndarray, shape: tuple[int, int], *,
+               interp: str = "linear", background=None, valid_sign: float = 1.0,
+               tile: int = DEFAULT_TILE,
+               source_bounds: tuple[float, float, float, float] | None = None) -> np.ndarray:
+    """Sample ``src`` at ``image_from_grid @ [j, i, 1]`` for every output pixel.
+
+    Parameters
+    ----------
+    src : (H, W) or (H, W, C) array
+        uint8, uint16 or float32; C in 1, 3, 4 (BGR(A); BGRA is sampled premultiplied).
+    image_from_grid : (3, 3) array
+        Output pixel (col, row) → source (col, row).
+    shape : (height, width) of the output.
+    interp : ``"nearest"``, ``"linear"``, ``"cubic"`` or ``"lanczos"``
+    background : None, "transparent" or R, G, B values (:func:`parse_background`)
+    valid_sign : float
+        Sign of ``w`` on the valid side of the horizon; other pixels are background.
+    tile : int
+        Output tile edge; at most 1024 when crops are prepared (BGRA, ``"transparent"``).
+    source_bounds : (left, top, right, bottom), optional
+        What counts as source in ``src``'s (col, row), instead of its pixel edges (e.g.
+        the full image's edges in a reduced decode whose size was rounded up).
+
+    Returns
+    -------
+    (height, width[, C']) array of the source's dtype, C' = 4 when alpha was added.
+    """
+    interpolation_flags(interp)  # the name is checked first
+    H, bounds, tile = _check_warp(image_from_grid, src, source_bounds, tile)
+    source = Source.of(src, background)
+    out_h, out_w = (int(v) for v in shape)
+    if source.prepared:
+        tile = min(tile, PREPARED_TILE)
+    plan = _HomographyPlan(H, source, bounds, valid_sign, interp, min(tile, max(out_h, out_w)))
+    out = source.output((out_h, out_w))
+    for t, crop, item in plan_tiles((out_h, out_w), tile, plan.crop_of):
+        block = out[t[0]:t[1], t[2]:t[3]]
+        if crop is None:
+            block[...] = plan.fill_row[:t[3] - t[2]]
         else:
-            T = translation(c0, r0)
-            horizon = None if valid else _row_spans(_ALWAYS + [g[4]], rows, cols)
-            _sample_edge_tile(block, sample, M, spans, _row_spans(grown @ T, rows, cols),
-                              _row_spans(shrunk @ T, rows, cols), horizon, fill_block,
-                              border, flags, premultiplied)
+            plan.sample(block, t, crop, item)
     return out

@@ -1,4 +1,4 @@
-"""Synthetic scenes with known truth for ``rectify ortho``, and the seed's cube drawings.
+"""Synthetic scenes with known truth for ``rectify ortho``, and the sheet of cube drawings.
 
 Writes, deterministically (seeded), into the folder given (default: this folder)::
 
@@ -34,14 +34,18 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from rectify import ortho, raster
+from rectify.georef import write_world_file
 from rectify.warp import OutputGrid
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # also when loaded by file path
+from cube_drawings import cube_projections  # noqa: E402
 
 SAMPLES = Path(__file__).resolve().parent
 
@@ -461,84 +465,6 @@ def hill_scene(size: tuple[int, int] = (400, 300), dem_shape: tuple[int, int] = 
     return HillScene(image, cam, terrain, texture, tgrid, hits, names, obj, img)
 
 
-# --------------------------------------------------------------------------- cube
-
-CUBE_VERTICES = np.array([[x, y, z] for z in (0, 1) for y in (0, 1) for x in (0, 1)], float)
-# faces as vertex indices, counter-clockwise seen from outside, with their outward normal axis
-CUBE_FACES = [
-    ((0, 4, 6, 2), "x-"), ((1, 3, 7, 5), "x+"),
-    ((0, 1, 5, 4), "y-"), ((3, 2, 6, 7), "y+"),
-    ((0, 2, 3, 1), "z-"), ((4, 5, 7, 6), "z+"),
-]
-FACE_BGR = {"x": (90, 110, 230), "y": (110, 200, 110), "z": (230, 160, 90)}
-
-
-def draw_cube(mapping, size: int, title: str) -> np.ndarray:
-    """One panel: the unit cube drawn through ``mapping`` (object → drawing plane, t up).
-
-    Faces are shaded by their normal's axis (x red, y green, z blue), lighter on the +
-    side; a face is drawn when its outline keeps the counter-clockwise order seen from
-    outside, which is clockwise in pixels (y down). Hidden edges are dashed.
-    """
-    rt = mapping(CUBE_VERTICES)
-    lo, hi = rt.min(axis=0), rt.max(axis=0)
-    pad = 0.18 * float((hi - lo).max())
-    window = (lo[0] - pad, lo[1] - pad, hi[0] + pad, hi[1] + pad)
-    px = ortho.in_viewport(mapping, window, (size, size))(CUBE_VERTICES)
-    panel = np.full((size, size, 3), 255, np.uint8)
-    visible_edges, hidden_edges = set(), set()
-    for face, axis in CUBE_FACES:
-        q = px[list(face)]
-        area = 0.5 * np.sum(q[:, 0] * np.roll(q[:, 1], -1) - np.roll(q[:, 0], -1) * q[:, 1])
-        edges = {tuple(sorted((face[i], face[(i + 1) % 4]))) for i in range(4)}
-        if area < 0:
-            colour = np.array(FACE_BGR[axis[0]], float)
-            if axis[1] == "+":
-                colour = 255 - 0.6 * (255 - colour)
-            pts = np.round(q * 16).astype(np.int32)
-            cv2.fillConvexPoly(panel, pts, tuple(int(c) for c in colour), cv2.LINE_AA, 4)
-            visible_edges |= edges
-        else:
-            hidden_edges |= edges
-    for a, b in hidden_edges - visible_edges:
-        p, q = px[a], px[b]
-        n = max(2, int(np.hypot(*(q - p)) / 6))
-        for s in range(0, n, 2):
-            u, v = p + (q - p) * s / n, p + (q - p) * (s + 1) / n
-            cv2.line(panel, tuple(int(round(c)) for c in u), tuple(int(round(c)) for c in v),
-                     (150, 150, 150), 1, cv2.LINE_AA)
-    for a, b in visible_edges:
-        cv2.line(panel, tuple(int(round(c)) for c in px[a]), tuple(int(round(c)) for c in px[b]),
-                 (30, 30, 30), 2, cv2.LINE_AA)
-    cv2.putText(panel, title, (12, 28), cv2.FONT_HERSHEY_SIMPLEX, 0.8, (0, 0, 0), 2, cv2.LINE_AA)
-    return panel
-
-
-def cube_projections(panel: int = 400) -> np.ndarray:
-    """The four drawings of the seed's *Projective Mapping*, 2 x 2 panels.
-
-    Perspective and parallel (orthogonal) projection through the same camera, from the
-    south-west above the cube (:func:`rectify.ortho.camera_mapping`), the isometric
-    preset (:func:`rectify.ortho.isometric`) and the cabinet drawing
-    (:func:`rectify.ortho.cabinet`).
-    """
-    from rectify.camera import Camera
-
-    cam = Camera.look_at((-1.6, -2.4, 2.3), (0.5, 0.5, 0.45))
-    drawings = [
-        ("perspective", ortho.camera_mapping(cam)),
-        ("parallel", ortho.camera_mapping(cam, parallel=True)),
-        ("isometric", ortho.isometric()),
-        ("cabinet", ortho.cabinet()),
-    ]
-    panels = [draw_cube(m, panel, title) for title, m in drawings]
-    top, bottom = np.hstack(panels[:2]), np.hstack(panels[2:])
-    sheet = np.vstack([top, bottom])
-    sheet[panel - 1 : panel + 1, :] = 180
-    sheet[:, panel - 1 : panel + 1] = 180
-    return sheet
-
-
 # --------------------------------------------------------------------------- files
 
 
@@ -566,7 +492,7 @@ def main(argv: list[str] | None = None) -> None:
     write_points_csv(out / "ortho_hill.csv", hill.names, hill.object_points, hill.image_points)
     dem_path = out / "ortho_hill_dem.tif"
     cv2.imwrite(str(dem_path), hill.terrain.Z)
-    raster.write_world_file(dem_path, hill.terrain.world, overwrite=True)
+    write_world_file(dem_path, hill.terrain.world, overwrite=True)
 
     cv2.imwrite(str(out / "cube_projections.png"), cube_projections())
     for name in ("ortho_building.jpg", "ortho_building.csv", "ortho_hill.jpg", "ortho_hill.csv",

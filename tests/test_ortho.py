@@ -13,6 +13,7 @@ from __future__ import annotations
 import importlib.util
 import math
 import sys
+import tracemalloc
 from pathlib import Path
 
 import cv2
@@ -21,7 +22,7 @@ import pytest
 from scipy.interpolate import RegularGridInterpolator
 from scipy.spatial.transform import Rotation
 
-from rectify import ortho, raster
+from rectify import ortho, raster, resection, sampler
 from rectify.camera import Camera, PixelFrame
 from rectify.errors import DegenerateError, InputError
 from rectify.projective import ProjectiveMapping
@@ -32,6 +33,7 @@ _spec = importlib.util.spec_from_file_location(
 scenes = importlib.util.module_from_spec(_spec)
 sys.modules[_spec.name] = scenes
 _spec.loader.exec_module(scenes)
+import cube_drawings  # noqa: E402 - on the path once the scenes are loaded
 
 # OpenCV's camera axes in the seed's camera frame, typed from the relation
 # x_cv = u, y_cv = -w, z_cv = v
@@ -114,7 +116,7 @@ def test_plane_view_front_behind_edge_on(building):
     assert math.sin(angle) == pytest.approx(11 / math.hypot(15, 11, 2.3), abs=2e-3)
     with pytest.raises(DegenerateError, match="seen from behind"):
         ortho.check_plane_view(mapping, ortho.Plane.parse("0,0,0:-1,0,0:0,0,1"), (-6.0, 4.0))
-    height = ortho.recover_camera(mapping).position[2]
+    height = resection.recover_camera(mapping).position[2]
     with pytest.raises(DegenerateError, match="edge-on"):
         ortho.check_plane_view(mapping, ortho.Plane.axis("z", height), (6.0, -5.0))
     with pytest.raises(InputError, match=r"expected a finite point \(u, v\), got \[nan, 1.0\]"):
@@ -186,7 +188,7 @@ def test_camera_recovered_from_synthetic_cameras(case):
     h = np.column_stack([X, np.ones(10)]) @ P.T
     assert np.all(h[:, 2] > 0)
     mapping = ProjectiveMapping.fit(X, h[:, :2] / h[:, 2:])
-    est = ortho.recover_camera(mapping)
+    est = resection.recover_camera(mapping)
     scene = 20.0
     assert np.abs(est.position - position).max() < 1e-6 * scene
     assert est.alpha == pytest.approx(alpha, abs=1e-8)
@@ -206,7 +208,7 @@ def test_camera_of_a_level_look_at_photograph(building):
     """The scene's camera was built in OpenCV's axes by a look-at of its own: recovered,
     its angles are those of the seed's Camera.look_at, roll 0."""
     mapping = ProjectiveMapping.from_matrix(building.camera.P)
-    est = ortho.recover_camera(mapping)
+    est = resection.recover_camera(mapping)
     seed = Camera.look_at((21.0, -11.0, 1.7), (8.3, 3.2, 4.3))
     assert est.position == pytest.approx(seed.position, abs=1e-9)
     assert (est.alpha, est.beta, est.gamma) == pytest.approx(
@@ -218,7 +220,7 @@ def test_camera_of_a_level_look_at_photograph(building):
 
 
 def test_camera_recovery_with_noisy_points(building):
-    est = ortho.recover_camera(ProjectiveMapping.fit(building.object_points,
+    est = resection.recover_camera(ProjectiveMapping.fit(building.object_points,
                                                      building.image_points))
     assert np.linalg.norm(est.position - (21.0, -11.0, 1.7)) < 0.1  # 0.5% of the distance
     assert est.focal_px == pytest.approx(456, rel=0.01)
@@ -233,15 +235,15 @@ def test_recover_camera_refuses_what_has_no_camera():
     X = np.random.default_rng(2).uniform(-1, 1, (8, 3))
     cam = Camera.look_at((0, -10, 2), (0, 0, 0), roll=0.1)
     with pytest.raises(DegenerateError, match="affine"):
-        ortho.recover_camera(ortho.camera_mapping(cam, parallel=True))
-    central = ortho.camera_mapping(Camera(cam.position, cam.alpha, cam.beta, cam.gamma, 800.0),
+        resection.recover_camera(resection.camera_mapping(cam, parallel=True))
+    central = resection.camera_mapping(Camera(cam.position, cam.alpha, cam.beta, cam.gamma, 800.0),
                                    frame=PixelFrame(640, 480, 800.0))
     mirrored = ProjectiveMapping.fit(X, np.column_stack([640 - central(X)[:, 0],
                                                          central(X)[:, 1]]))
     with pytest.raises(DegenerateError, match="mirrors the image"):
-        ortho.recover_camera(mirrored)
+        resection.recover_camera(mirrored)
     with pytest.raises(InputError, match="11-parameter"):
-        ortho.recover_camera(ProjectiveMapping.from_matrix(np.eye(3)))
+        resection.recover_camera(ProjectiveMapping.from_matrix(np.eye(3)))
 
 
 # --------------------------------------------------------------------------- drawings
@@ -249,12 +251,12 @@ def test_recover_camera_refuses_what_has_no_camera():
 
 def test_perspective_by_hand():
     # looking north from (0, -10, 0): u = x, v = y + 10, w = z; r = d u / v, t = d w / v
-    m = ortho.camera_mapping(Camera((0, -10, 0), 0.0, 0.0, 0.0, 2.0))
+    m = resection.camera_mapping(Camera((0, -10, 0), 0.0, 0.0, 0.0, 2.0))
     assert m([[1.0, 0.0, 0.5]])[0] == pytest.approx((0.2, 0.1))
     assert m([[0.0, 10.0, 0.0]])[0] == pytest.approx((0.0, 0.0))
     assert m([[3.0, 5.0, -3.0]])[0] == pytest.approx((2 * 3 / 15, 2 * -3 / 15))
     assert m.beyond_horizon([[0.0, -11.0, 0.0]])[0]  # behind the camera
-    par = ortho.camera_mapping(Camera((0, -10, 0), 0.0, 0.0, 0.0, 2.0), parallel=True)
+    par = resection.camera_mapping(Camera((0, -10, 0), 0.0, 0.0, 0.0, 2.0), parallel=True)
     assert par([[3.0, 5.0, -3.0]])[0] == pytest.approx((3.0, -3.0))
 
 
@@ -266,21 +268,21 @@ def test_camera_mapping_matches_camera_project_and_opencv():
         cam = Camera(cam.position, cam.alpha, cam.beta, cam.gamma, 700.0)
         X = rng.uniform(-3, 3, (15, 3))
         for parallel in (False, True):
-            assert ortho.camera_mapping(cam, parallel=parallel)(X) == pytest.approx(
+            assert resection.camera_mapping(cam, parallel=parallel)(X) == pytest.approx(
                 cam.project(X, parallel=parallel), rel=1e-9, abs=1e-9)
         frame = PixelFrame(800, 600, 700.0, (410.0, 290.0))
-        px = ortho.camera_mapping(cam, frame=frame)(X)
+        px = resection.camera_mapping(cam, frame=frame)(X)
         R_cv = S @ cam.matrix
         K = np.array([[700.0, 0, 410.0], [0, 700.0, 290.0], [0, 0, 1]])
         rvec, _ = cv2.Rodrigues(R_cv)
         ref, _ = cv2.projectPoints(X, rvec, -R_cv @ np.asarray(cam.position), K, None)
         assert px == pytest.approx(ref[:, 0], abs=1e-7)
     with pytest.raises(InputError, match="focal length"):
-        ortho.camera_mapping(cam, frame=PixelFrame(800, 600, 500.0))
+        resection.camera_mapping(cam, frame=PixelFrame(800, 600, 500.0))
 
 
 def test_isometric_by_hand():
-    m = ortho.isometric()
+    m = cube_drawings.isometric()
     r2, r6 = 1 / math.sqrt(2), 1 / math.sqrt(6)
     axes = m(np.eye(3))
     assert axes[0] == pytest.approx((r2, r6))  # x: right, rising 30°
@@ -297,19 +299,19 @@ def test_isometric_by_hand():
 
 def test_cabinet_and_cavalier_by_hand():
     k = math.sqrt(0.5)
-    cab = ortho.cabinet()
+    cab = cube_drawings.cabinet()
     assert cab([[1.0, 1.0, 1.0]])[0] == pytest.approx((1 + 0.5 * k, 1 + 0.5 * k))
     front = np.array([[0.3, 0.0, 0.7], [2.0, 0.0, -1.0]])
     assert cab(front) == pytest.approx(front[:, [0, 2]])  # the front plane in true shape
-    assert ortho.cavalier()([[0.0, 2.0, 0.0]])[0] == pytest.approx((2 * k, 2 * k))
-    steep = ortho.cabinet(math.atan(2.0))
+    assert cube_drawings.cavalier()([[0.0, 2.0, 0.0]])[0] == pytest.approx((2 * k, 2 * k))
+    steep = cube_drawings.cabinet(math.atan(2.0))
     assert steep([[0.0, 1.0, 0.0]])[0] == pytest.approx((0.5 / math.sqrt(5), 1 / math.sqrt(5)))
     with pytest.raises(InputError):
-        ortho.oblique(0.5, 0.0)
+        cube_drawings.oblique(0.5, 0.0)
 
 
 def test_in_viewport_workstation_transformation():
-    m = ortho.in_viewport(ortho.cabinet(), (-1.0, 0.0, 3.0, 2.0), (400, 300))
+    m = cube_drawings.in_viewport(cube_drawings.cabinet(), (-1.0, 0.0, 3.0, 2.0), (400, 300))
     # the window 4 x 2 fills the width (100 px per unit), centred in height; t up → row down
     drawing = np.array([[-1.0, 0.0, 0.0], [3.0, 0.0, 2.0], [1.0, 0.0, 1.0]])  # y = 0: r, t = x, z
     assert m(drawing) == pytest.approx(np.array([[-0.5, 249.5], [399.5, 49.5], [199.5, 149.5]]))
@@ -317,7 +319,7 @@ def test_in_viewport_workstation_transformation():
 
 
 def test_cube_sheet_shows_four_drawings():
-    sheet = scenes.cube_projections(panel=200)
+    sheet = cube_drawings.cube_projections(panel=200)
     assert sheet.shape == (400, 400, 3)
     for r in (0, 200):
         for c in (0, 200):
@@ -498,7 +500,7 @@ def test_visibility_of_a_camera_at_infinity():
     Z[(y_of_row > 23) & (y_of_row < 25)] = 10.0
     dem = ortho.Dem(Z, (1.0, 0.0, 0.0, -1.0, 0.5, 59.5))
     cam = Camera((30.0, -1000.0, 1000.0), -math.pi / 4, 0.0, 0.0, 1.0)
-    mapping = ortho.camera_mapping(cam, parallel=True, frame=PixelFrame(200, 200, 1.0))
+    mapping = resection.camera_mapping(cam, parallel=True, frame=PixelFrame(200, 200, 1.0))
     src = np.full((200, 200), 200, np.uint8)
     out, stats = ortho.orthorectify_array(src, mapping, dem, dem.grid())
     behind = (y_of_row > 25.0) & (y_of_row < 33.0)
@@ -508,6 +510,29 @@ def test_visibility_of_a_camera_at_infinity():
     assert (out[beyond, 5:55] == 200).all()
     assert (out[before, 5:55] == 200).all()
     assert stats.hidden >= behind.sum() * 60
+
+
+def test_bgra_orthophoto_needs_no_full_size_float_buffer(hill):
+    """A BGRA source is premultiplied one tile's crop at a time: its peak memory stays near
+    a BGR source's, not 4 float32 bytes x 4 channels x its pixels above it."""
+    mapping = ProjectiveMapping.fit(hill.object_points, hill.image_points)
+    dem = _hill_dem(hill)
+    h, w = hill.image.shape[:2]
+    bgr = cv2.resize(hill.image, (3 * w, 3 * h), interpolation=cv2.INTER_LINEAR)
+    bgra = np.dstack([bgr, np.full(bgr.shape[:2], 255, np.uint8)])
+    grid = OutputGrid.from_resolution(hill.texture_grid.extent, 0.25)  # crops of a tile: small
+    peaks = []
+    for src in (bgr, bgra):
+        tracemalloc.start()
+        try:
+            out, _ = ortho.orthorectify_array(src, mapping, dem, grid, tile=128,
+                                              source_from_image=np.diag([3.0, 3.0, 1.0]),
+                                              image_size=(w, h), visibility=False)
+            peaks.append(tracemalloc.get_traced_memory()[1] - out.nbytes)
+        finally:
+            tracemalloc.stop()
+    assert out.shape[2] == 4
+    assert peaks[1] < 2 * peaks[0] + bgra.nbytes, peaks  # not + 16 bytes per source pixel
 
 
 def test_tiles_and_split_footprints_do_not_change_the_result(hill, monkeypatch):
@@ -523,8 +548,8 @@ def test_tiles_and_split_footprints_do_not_change_the_result(hill, monkeypatch):
         calls.append(src.shape)
         return remap(src, *args, **kwargs)
 
-    monkeypatch.setattr(ortho, "_SHRT_MAX", 60)  # footprints of 60 px and more are split
-    monkeypatch.setattr(ortho.cv2, "remap", counting_remap)
+    monkeypatch.setattr(sampler, "SHRT_MAX", 60)  # footprints of 60 px and more are split
+    monkeypatch.setattr(sampler.cv2, "remap", counting_remap)
     split, _ = ortho.orthorectify_array(hill.image, mapping, dem, grid, tile=50)
     assert len(calls) > 16 and max(max(shape[:2]) for shape in calls) < 60
     for other in (tiled, split):

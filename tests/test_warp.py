@@ -11,12 +11,12 @@ from skimage.transform import warp as sk_warp
 
 from rectify.errors import InputError, OutputError
 from rectify.raster import premultiply, unpremultiply
+from rectify.sampler import Source
 from rectify.warp import (
     INTERPOLATIONS,
     OutputGrid,
     local_scale,
     parse_background,
-    prepare_source,
     reduction_factor,
     translation,
     warp_array,
@@ -188,6 +188,14 @@ def test_parse_background_errors():
     with pytest.raises(InputError, match="outside 0..255"):
         warp_array(np.zeros((4, 4, 3), np.uint8), np.eye(3), (4, 4),
                    background=parse_background("300,0,0"))
+
+
+@pytest.mark.parametrize("text", ["none", "None", " alpha "])
+def test_background_none_is_refused_not_transparent(text):
+    """To a GDAL user "none" means no background given: refused, naming both choices."""
+    with pytest.raises(InputError, match=r"'transparent'.*leave --background out"):
+        parse_background(text)
+    assert parse_background("Transparent") == "transparent"
 
 
 def test_wide_output_beyond_shrt_max():
@@ -421,22 +429,25 @@ def test_background_range_is_checked_for_every_channel_count(channels):
     assert (out[..., :3] == 1000).all()
 
 
-def test_prepare_source_prepares_the_whole_image():
-    """The whole-image form (used by the DEM remap): premultiplied float32 for BGRA, an
-    added alpha plane for "transparent", and the checked background as border and fill."""
+def test_source_prepares_crops_and_checks_the_background():
+    """A crop as sampled: premultiplied float32 for BGRA, an added alpha plane for
+    "transparent"; the checked background as border and fill."""
     bgra = bgra_texture(20, 30)
-    work, border, fill, premultiplied = prepare_source(bgra, (10, 20, 30))
-    assert premultiplied and work.dtype == np.float32
+    source = Source.of(bgra, (10, 20, 30))
+    work = source.crop((0, 0, 30, 20))
+    assert source.premultiplied and work.dtype == np.float32
     np.testing.assert_array_equal(work, premultiply(bgra))
-    assert border == (30, 20, 10, 255.0) and fill.tolist() == [30, 20, 10, 255]
+    assert source.border == (30, 20, 10, 255.0) and source.fill.tolist() == [30, 20, 10, 255]
     grey = texture(20, 30, 1)
-    work, border, fill, premultiplied = prepare_source(grey, "transparent")
-    assert not premultiplied and work.shape == (20, 30, 4) and (work[..., 3] == 255).all()
-    assert (work[..., 0] == grey).all() and fill.tolist() == [0, 0, 0, 0]
-    work, border, fill, premultiplied = prepare_source(grey, (10, 20, 30))
-    assert work is grey and fill == round(0.299 * 10 + 0.587 * 20 + 0.114 * 30)
+    source = Source.of(grey, "transparent")
+    work = source.crop((5, 2, 30, 20))
+    assert not source.premultiplied and work.shape == (18, 25, 4) and (work[..., 3] == 255).all()
+    assert (work[..., 0] == grey[2:, 5:]).all() and source.fill.tolist() == [0, 0, 0, 0]
+    source = Source.of(grey, (10, 20, 30))
+    assert source.crop((0, 0, 30, 20)) is not None and not source.prepared
+    assert source.fill == round(0.299 * 10 + 0.587 * 20 + 0.114 * 30)
     with pytest.raises(InputError, match="outside"):
-        prepare_source(grey, (300,))
+        Source.of(grey, (300,))
 
 
 # --- memory ---------------------------------------------------------------------------

@@ -1,0 +1,234 @@
+"""The one tiled sampler: output tiles, each sampled from its own crop of the source.
+
+Conventions
+-----------
+- Image coordinates are ``(col, row)``, pixel centres at integers, origin at the centre of
+  the top-left pixel (OpenCV's, so no half-pixel shifts are needed).
+- A tile is ``(r0, r1, c0, c1)``: output rows ``r0 <= i < r1``, columns ``c0 <= j < c1``; a
+  crop is ``(x0, y0, x1, y1)``: source columns ``x0 <= x < x1``, rows ``y0 <= y < y1``.
+- Sampling is inverse mapping: each output pixel centre is mapped into the source, by a
+  homography (``cv2.warpPerspective`` with ``WARP_INVERSE_MAP``) or by per-pixel
+  coordinates (``cv2.remap`` on fixed-point maps, coordinates rounded to 1/32 pixel).
+
+OpenCV's ``remap`` asserts sizes below ``SHRT_MAX`` (opencv/opencv#26860) and its
+fixed-point maps hold 16-bit coordinates, so a tile whose crop reaches :data:`SHRT_MAX`
+is split in four. A source that needs preparing (BGRA premultiplied as float32, an alpha
+plane for ``"transparent"``) is prepared one crop at a time: peak memory is source +
+output + one tile's work arrays.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from rectify.errors import InputError
+from rectify.image.alpha import full_scale, premultiply, unpremultiply
+
+__all__ = ["INTERPOLATIONS", "SHRT_MAX", "Source", "plan_tiles", "interpolation_flags",
+           "crop_around", "sample_homography", "sample_points", "translation"]
+
+SHRT_MAX = 32767
+INTERPOLATIONS = {
+    "nearest": cv2.INTER_NEAREST,
+    "linear": cv2.INTER_LINEAR,
+    "cubic": cv2.INTER_CUBIC,
+    "lanczos": cv2.INTER_LANCZOS4,
+}
+#: Kernel half-widths in source pixels (crop margins; the band along a footprint's edge).
+KERNEL_RADIUS = {"nearest": 1, "linear": 2, "cubic": 3, "lanczos": 5}
+#: Tile edge when crops are prepared (16 MB of float32 BGRA per tile buffer).
+PREPARED_TILE = 1024
+#: Map coordinate of output pixels not to be sampled: outside any crop, within 16 bits.
+_OUTSIDE = -1.0e4
+
+_AS_IS, _ADD_ALPHA, _PREMULTIPLIED = "as is", "add alpha", "premultiplied"
+
+Tile = tuple[int, int, int, int]
+Crop = tuple[int, int, int, int]
+
+
+def interpolation_flags(interp: str) -> int:
+    """OpenCV's flag for ``"nearest"``, ``"linear"``, ``"cubic"`` or ``"lanczos"``."""
+    if interp not in INTERPOLATIONS:
+        raise InputError(f"interpolation: expected one of {', '.join(INTERPOLATIONS)}, "
+                         f"got {interp!r}")
+    return INTERPOLATIONS[interp]
+
+
+def translation(dx: float, dy: float) -> np.ndarray:
+    """3x3 matrix adding ``(dx, dy)``."""
+    return np.array([[1.0, 0.0, dx], [0.0, 1.0, dy], [0.0, 0.0, 1.0]])
+
+
+def _border_value(background, channels: int, dtype) -> tuple:
+    """The background as OpenCV's ``borderValue`` (B, G, R, A).
+
+    ``None`` and ``"transparent"`` are zeros. A colour (R, G, B or one value) must lie in the
+    dtype's range (0 … 255, 0 … 65535; float32: 0 or more); a grey array takes its Rec. 601
+    luma, a BGRA array the colour with full alpha (the same premultiplied).
+    """
+    if background is None or background == "transparent":
+        return (0, 0, 0, 0)
+    rgb = background * 3 if len(background) == 1 else background
+    full = full_scale(dtype)
+    limit = full if np.issubdtype(dtype, np.integer) else math.inf
+    for v in rgb:
+        if not 0 <= v <= limit:
+            raise InputError(f"background: {v:g} is outside 0..{limit:g} for {np.dtype(dtype)}")
+    if channels == 1:
+        return (0.299 * rgb[0] + 0.587 * rgb[1] + 0.114 * rgb[2], 0, 0, 0)
+    return (rgb[2], rgb[1], rgb[0], full)
+
+
+@dataclass(frozen=True, eq=False)
+class Source:
+    """A source image checked for sampling, with its background.
+
+    ``mode`` says how a crop is sampled: as it is, with a full alpha plane added
+    (``"transparent"`` on grey or BGR), or premultiplied by its own alpha (BGRA, float32, so
+    no colour bleeds from transparent pixels). ``border`` is OpenCV's ``borderValue``;
+    ``fill`` the value of output pixels that show no source, in the source's dtype.
+    """
+
+    pixels: np.ndarray
+    mode: str
+    channels: int
+    border: tuple
+    fill: np.ndarray
+
+    @classmethod
+    def of(cls, src: np.ndarray, background) -> Source:
+        """``src`` (uint8, uint16 or float32; (H, W) or (H, W, 1|3|4)) and a background
+        from :func:`rectify.warp.parse_background`."""
+        if src.dtype not in (np.uint8, np.uint16, np.float32):
+            raise InputError(f"image dtype {src.dtype} is not supported (uint8, uint16, "
+                             "float32)")
+        if not (src.ndim == 2 or (src.ndim == 3 and src.shape[2] in (1, 3, 4))):
+            raise InputError(f"expected an (H, W) or (H, W, 1|3|4) image, got shape "
+                             f"{src.shape}")
+        if src.ndim == 3 and src.shape[2] == 1:
+            src = src[..., 0]
+        channels = 1 if src.ndim == 2 else src.shape[2]
+        if channels == 4:
+            mode = _PREMULTIPLIED
+        elif background == "transparent":
+            mode, channels = _ADD_ALPHA, 4
+        else:
+            mode = _AS_IS
+        border = _border_value(background, channels, src.dtype)
+        fill = np.asarray(border[:channels], dtype=np.float64)
+        if np.issubdtype(src.dtype, np.integer):
+            fill = np.clip(np.round(fill), 0, np.iinfo(src.dtype).max)
+        fill = fill.astype(src.dtype)
+        return cls(src, mode, channels, border, fill[0] if channels == 1 else fill)
+
+    @property
+    def premultiplied(self) -> bool:
+        return self.mode == _PREMULTIPLIED
+
+    @property
+    def prepared(self) -> bool:
+        return self.mode != _AS_IS
+
+    @property
+    def size(self) -> tuple[int, int]:
+        """``(width, height)``."""
+        return self.pixels.shape[1], self.pixels.shape[0]
+
+    def output(self, shape: tuple[int, int]) -> np.ndarray:
+        """An uninitialised output of ``shape`` (rows, cols) in the source's dtype."""
+        return np.empty(shape if self.channels == 1 else (*shape, self.channels),
+                        dtype=self.pixels.dtype)
+
+    def fill_row(self, cols: int) -> np.ndarray:
+        """``cols`` fill pixels, contiguous: assigning slices of it copies at memory speed,
+        where broadcasting a multi-channel value runs pixel by pixel."""
+        row = np.empty((cols,) + self.fill.shape, dtype=self.pixels.dtype)
+        row[...] = self.fill
+        return row
+
+    def crop(self, crop: Crop) -> np.ndarray:
+        """The array sampled for a crop of the source."""
+        x0, y0, x1, y1 = crop
+        pixels = self.pixels[y0:y1, x0:x1]
+        if self.mode == _ADD_ALPHA:
+            alpha = np.full(pixels.shape[:2], full_scale(pixels.dtype), dtype=pixels.dtype)
+            return np.dstack([*([pixels] * 3 if pixels.ndim == 2 else [pixels]), alpha])
+        if self.mode == _PREMULTIPLIED:
+            return premultiply(pixels)
+        return pixels
+
+
+def plan_tiles(shape: tuple[int, int], tile: int,
+               crop_of: Callable[[Tile], tuple[Crop | None, object]]
+               ) -> Iterator[tuple[Tile, Crop | None, object]]:
+    """Tiles of a ``shape`` (rows, cols) output, row by row, with their crops.
+
+    ``crop_of(tile)`` gives the tile's source crop (None when it samples nothing) and what
+    else its caller needs; a tile whose crop reaches :data:`SHRT_MAX` is split in four
+    (near a horizon, or far downsampling), down to single pixels.
+    """
+    rows, cols = shape
+    todo = [(r0, min(rows, r0 + tile), c0, min(cols, c0 + tile))
+            for r0 in range(0, rows, tile) for c0 in range(0, cols, tile)][::-1]
+    while todo:
+        t = r0, r1, c0, c1 = todo.pop()
+        crop, item = crop_of(t)
+        if (crop is not None and max(crop[2] - crop[0], crop[3] - crop[1]) >= SHRT_MAX
+                and max(r1 - r0, c1 - c0) > 1):
+            rm, cm = (r0 + r1 + 1) // 2, (c0 + c1 + 1) // 2
+            todo.extend(q for q in ((rm, r1, cm, c1), (rm, r1, c0, cm), (r0, rm, cm, c1),
+                                    (r0, rm, c0, cm)) if q[0] < q[1] and q[2] < q[3])
+            continue
+        yield t, crop, item
+
+
+def crop_around(xs: np.ndarray, ys: np.ndarray, margin: int, size: tuple[int, int]) -> Crop:
+    """The crop of a ``size`` (width, height) source holding points ``(xs, ys)`` and
+    ``margin`` pixels around them."""
+    x0 = max(0, int(np.floor(xs.min())) - margin)
+    y0 = max(0, int(np.floor(ys.min())) - margin)
+    x1 = min(size[0], int(np.ceil(xs.max())) + margin + 1)
+    y1 = min(size[1], int(np.ceil(ys.max())) + margin + 1)
+    return x0, y0, x1, y1
+
+
+def _into(dst: np.ndarray, res: np.ndarray, premultiplied: bool) -> None:
+    if premultiplied:
+        dst[...] = unpremultiply(res.reshape(dst.shape), dtype=dst.dtype)
+    elif res is not dst:  # OpenCV reallocated: copy the pixels in
+        dst[...] = res.reshape(dst.shape)
+
+
+def sample_homography(dst: np.ndarray, sample: np.ndarray, M: np.ndarray, flags: int,
+                      premultiplied: bool, border: tuple | None = None) -> None:
+    """Warp ``sample`` through ``M`` (dst pixel → sample pixel) into ``dst``.
+
+    Past the sample's edge its edge pixels are replicated, or, given ``border``, that
+    constant is used. OpenCV writes into ``dst``'s (strided) view without a copy.
+    """
+    rows, cols = dst.shape[:2]
+    mode = cv2.BORDER_REPLICATE if border is None else cv2.BORDER_CONSTANT
+    res = cv2.warpPerspective(sample, M, (cols, rows), dst=None if premultiplied else dst,
+                              flags=flags | cv2.WARP_INVERSE_MAP, borderMode=mode,
+                              borderValue=border or (0, 0, 0, 0))
+    _into(dst, res, premultiplied)
+
+
+def sample_points(dst: np.ndarray, source: Source, crop: Crop, src_x: np.ndarray,
+                  src_y: np.ndarray, keep: np.ndarray, interp: str) -> None:
+    """Sample ``source`` at ``(src_x, src_y)`` (one per ``dst`` pixel) where ``keep``, the
+    fill elsewhere; edge pixels replicated past the crop."""
+    x0, y0 = crop[:2]
+    mapx = np.where(keep, src_x - x0, _OUTSIDE).astype(np.float32)
+    mapy = np.where(keep, src_y - y0, _OUTSIDE).astype(np.float32)
+    map1, map2 = cv2.convertMaps(mapx, mapy, cv2.CV_16SC2, nninterpolation=interp == "nearest")
+    res = cv2.remap(source.crop(crop), map1, map2, interpolation_flags(interp),
+                    dst=None if source.premultiplied else dst, borderMode=cv2.BORDER_REPLICATE)
+    _into(dst, res, source.premultiplied)
+    dst[~keep] = source.fill
