@@ -1,63 +1,35 @@
 """Control-point sets and their three file formats: CSV, JSON and QGIS ``.points``.
 
-Conventions (those of the whole package):
+Conventions
+-----------
+- Image coordinates ``(col, row)``: x right, y **down**, pixel centres at integer
+  coordinates, origin at the centre of the top-left pixel (its corner is ``(-0.5, -0.5)``).
+- Object coordinates: x right or east, y **up** or north, z up (3D).
+- QGIS ``.points`` files count from the top-left pixel **corner**, y negative downwards
+  (QGIS 3): ``col = sourceX - 0.5``, ``row = -sourceY - 0.5`` (all sourceY <= 0,
+  ``qgis_rows="negative"``) or ``row = sourceY - 0.5`` (all >= 0, ``"positive"``); a file
+  with both signs is refused, and files are written in the QGIS 3 convention.
 
-- Image coordinates are ``(col, row)``: x to the right, y **down**, **pixel centres at
-  integer coordinates**, origin at the centre of the top-left pixel (OpenCV and
-  scikit-image). The top-left corner of the image is ``(-0.5, -0.5)``.
-- Object coordinates are x right or east, y **up** or north, z up (3D): metres on a
-  façade's plane, map units on a map.
-- QGIS Georeferencer ``.points`` files put the pixel origin at the top-left pixel
-  **corner** and, in QGIS 3, count y negative downwards. On input::
-
-      col = sourceX - 0.5
-      row = -sourceY - 0.5      (QGIS 3: all sourceY <= 0, ``qgis_rows="negative"``)
-      row = sourceY - 0.5       (writers with positive rows: all sourceY >= 0,
-                                 ``qgis_rows="positive"``)
-
-  The convention is decided by the sign of ``sourceY`` over the whole file; a file with
-  both signs is refused. Files are written in the QGIS 3 convention.
-
-File formats, chosen by the extension (case-insensitive). Each is UTF-8 text (a
-byte-order mark is allowed) in a regular file (after links) of at most
-:data:`rectify.files.MAX_TEXT_BYTES` (64 MiB); FIFOs, devices and folders are refused
-before anything is read. Numbers in ``.csv`` and ``.points`` files are plain decimals
-(``-12.5``, ``1e-3``); ``nan``, ``inf``, ``1_000`` and non-ASCII digits are refused.
+Formats, by extension (case-insensitive), UTF-8 text of at most
+:data:`rectify.files.MAX_TEXT_BYTES` read by :func:`rectify.files.read_text`:
 
 ``.csv``
-    A header row naming the columns, case-insensitive, surrounding whitespace ignored:
-    ``col``, ``row`` (image), ``x``, ``y`` and optionally ``z`` (object), ``name`` and
-    ``enabled`` (or QGIS's spelling ``enable``; ``1``/``0``, ``true``/``false``,
-    ``yes``/``no``). Other columns are ignored. ``#`` outside double quotes starts a
-    comment, on a line of its own or after the values. An optional first line
-    ``#CRS: <text>`` carries the coordinate reference system, as in ``.points`` files
-    (to other CSV readers it is a comment).
-
-    Columns are separated by ``,``, with ``.`` as the decimal point. As spreadsheets in
-    decimal-comma locales write CSV (and QGIS and GDAL read it), a header that holds
-    ``;`` and no ``,`` (outside double quotes) makes the whole file ``;``-separated;
-    its numbers then take ``,`` or ``.`` as the decimal point (``12,5`` is 12.5), one
-    of the two throughout the file. Thousands separators are never read (``1.234,5``
-    is refused). Tabs, spaces and ``|`` are not separators; a file that uses them, or
-    that has no header, is refused with a message saying so.
+    A header row naming ``col``, ``row``, ``x``, ``y`` and optionally ``z``, ``name``,
+    ``enabled`` (``enable``), case-insensitive; ``#`` outside quotes starts a comment; an
+    optional first line ``#CRS: <text>``. ``,``-separated with ``.`` as the decimal point,
+    or, when the header has ``;`` and no ``,``, ``;``-separated with ``,`` or ``.``.
 ``.json``
     ``{"crs": "...", "points": [{"name": "P1", "image": [col, row],
-    "object": [x, y(, z)], "enabled": true}, ...]}``; ``crs``, ``name`` and ``enabled``
-    are optional.
+    "object": [x, y(, z)], "enabled": true}, ...]}``; ``crs``, ``name``, ``enabled``
+    optional.
 ``.points``
-    QGIS Georeferencer: an optional first line ``#CRS: <WKT>`` (the WKT contains commas;
-    its text is kept verbatim), then the header ``mapX,mapY,sourceX,sourceY,enable,dX,dY,
-    residual``. QGIS 2 wrote ``pixelX,pixelY`` for ``sourceX,sourceY`` and no ``dX,dY,
-    residual``; both are read. As QGIS writes them, columns are always separated by ``,``
-    and numbers take ``.``. Rows with ``enable=0`` are kept, disabled. The format has no
-    names: points are named ``P1``, ``P2``, ... by row. ``dX, dY, residual`` are ignored on
-    input; on output they are zero, or image residuals ``observed - fitted`` in pixels
-    turned into the file's y-up pixel frame: ``dX = residual col``, ``dY = -residual row``,
-    ``residual = hypot(dX, dY)``.
+    QGIS Georeferencer: optional ``#CRS: <WKT>``, then ``mapX,mapY,sourceX,sourceY,enable,
+    dX,dY,residual`` (QGIS 2: ``pixelX,pixelY``); points named ``P1``, ``P2``, ... by row.
+    On output ``dX = residual col``, ``dY = -residual row``, ``residual = hypot(dX, dY)``.
 
-Every value written is the shortest decimal string that reads back as the same float64
-(``repr``); the half-pixel shift of ``.points`` files is applied in exact decimal
-arithmetic, so every format reads back the float64 values that were written.
+Numbers are plain decimals (no ``nan``, ``inf``, ``1_000``, thousands separators).
+Values are written as ``repr`` and the half-pixel shift is exact decimal arithmetic, so
+every format reads back the float64 values written. Details: ``docs/points.md``.
 """
 
 from __future__ import annotations
@@ -101,32 +73,23 @@ class ControlPoints:
 
     Parameters
     ----------
-    image : array_like, shape (N, 2)
-        Image coordinates ``(col, row)``, pixel centres at integers, y down.
-    object : array_like, shape (N, 2) or (N, 3)
-        Object coordinates ``(x, y)`` or ``(x, y, z)``, x right/east, y up/north, z up.
+    image : array_like, (N, 2)
+        ``(col, row)``, pixel centres at integers, y down.
+    object : array_like, (N, 2) or (N, 3)
+        ``(x, y)`` or ``(x, y, z)``.
     names : sequence of str, optional
-        One unique, non-empty, printable name per point, without surrounding whitespace.
-        Default ``P1``, ``P2``, ..., ``PN``.
-    enabled : array_like of bool, shape (N,), optional
-        Which points take part in a fit (default all). ``0``/``1`` are accepted.
+        Unique, non-empty, printable, without surrounding whitespace; default ``P1``...
+    enabled : array_like of bool (or 0/1), (N,), optional
+        Which points take part in a fit (default all).
     crs : str, optional
-        Coordinate reference system of the object coordinates (WKT or any CRS string),
-        carried through unchanged. Surrounding whitespace is dropped; empty means None.
+        CRS of the object coordinates, carried unchanged (stripped; empty means None).
     source : path, optional
-        The file the points were read from, named in error messages.
+        The file read, named in messages.
     qgis_rows : {"negative", "positive"}, optional
-        The ``sourceY`` convention found in a QGIS ``.points`` file.
+        The ``sourceY`` convention of a QGIS ``.points`` file.
 
-    Raises
-    ------
-    InputError
-        On wrong shapes, non-finite coordinates, or bad or duplicate names.
-
-    Notes
-    -----
-    The arrays are float64 (``enabled`` bool) copies, marked read-only. Two sets compare
-    equal when every field is equal, arrays element by element.
+    The arrays are read-only float64 (``enabled`` bool) copies; sets are equal when all
+    fields are. Bad shapes, coordinates or names raise :class:`InputError`.
     """
 
     image: np.ndarray
@@ -138,44 +101,9 @@ class ControlPoints:
     qgis_rows: str | None = None
 
     def __post_init__(self) -> None:
-        image = _float_array(self.image, "image points")
-        obj = _float_array(self.object, "object points")
-        if image.ndim != 2 or image.shape[1] != 2:
-            raise InputError(f"expected (N, 2) image points, got {image.shape}")
-        n = image.shape[0]
-        if obj.ndim != 2 or obj.shape[1] not in (2, 3):
-            raise InputError(f"expected (N, 2) or (N, 3) object points, got {obj.shape}")
-        if obj.shape[0] != n:
-            raise InputError(
-                f"expected {n} object points like the image points, got {obj.shape[0]}"
-            )
-        for label, values in (("image", image), ("object", obj)):
-            bad = np.flatnonzero(~np.isfinite(values).all(axis=1))
-            if bad.size:
-                raise InputError(
-                    f"expected finite {label} coordinates, got {values[bad[0]].tolist()} "
-                    f"at point {bad[0]}"
-                )
-
-        if isinstance(self.names, str):
-            raise InputError(f"expected a sequence of names, got the str {self.names!r}")
-        names = tuple(f"P{i + 1}" for i in range(n)) if self.names is None else tuple(self.names)
-        if not all(isinstance(name, str) for name in names):
-            raise InputError(f"expected str names, got {names!r}")
-        if len(names) != n:
-            raise InputError(f"expected {n} names, got {len(names)}")
-        for name in names:
-            problem = _name_problem(name)
-            if problem:
-                raise InputError(problem)
-        seen: dict[str, int] = {}
-        for i, name in enumerate(names):
-            if name in seen:
-                raise InputError(f"duplicate name {name!r} at points {seen[name]} and {i}")
-            seen[name] = i
-
-        enabled = _enabled_array(self.enabled, n)
-
+        image, obj = _coordinates(self.image, self.object)
+        names = _names(self.names, image.shape[0])
+        enabled = _enabled_array(self.enabled, image.shape[0])
         crs = self.crs
         if crs is not None:
             if not isinstance(crs, str):
@@ -186,17 +114,10 @@ class ControlPoints:
                 f"expected qgis_rows 'negative', 'positive' or None, got {self.qgis_rows!r}"
             )
         source = None if self.source is None else Path(self.source)
-
         for array in (image, obj, enabled):
             array.setflags(write=False)
-        for field, value in (
-            ("image", image),
-            ("object", obj),
-            ("names", names),
-            ("enabled", enabled),
-            ("crs", crs),
-            ("source", source),
-        ):
+        for field, value in (("image", image), ("object", obj), ("names", names),
+                             ("enabled", enabled), ("crs", crs), ("source", source)):
             object.__setattr__(self, field, value)
 
     @property
@@ -210,14 +131,7 @@ class ControlPoints:
         return self.object.shape[1]
 
     def used(self) -> ControlPoints:
-        """Return the enabled points only.
-
-        Returns
-        -------
-        ControlPoints
-            A set with the enabled points in their order, all enabled, with the same
-            ``crs``, ``source`` and ``qgis_rows``.
-        """
+        """The enabled points, in their order, with the same ``crs``, ``source``, ``qgis_rows``."""
         keep = self.enabled
         return dataclasses.replace(
             self,
@@ -228,27 +142,9 @@ class ControlPoints:
         )
 
     def require(self, minimum: int, purpose: str | None = None) -> ControlPoints:
-        """Raise unless at least ``minimum`` points are enabled.
-
-        Parameters
-        ----------
-        minimum : int
-            Smallest acceptable number of enabled points.
-        purpose : str, optional
-            What needs them, for the message. Default "the 8-parameter mapping" for 2D
-            object points and "the 11-parameter mapping" for 3D.
-
-        Returns
-        -------
-        ControlPoints
-            ``self``, so that calls chain: ``read(path).require(4).used()``.
-
-        Raises
-        ------
-        InputError
-            ``"points.csv: 3 enabled control points, the 8-parameter mapping needs at
-            least 4"``.
-        """
+        """``self`` if at least ``minimum`` points are enabled, so that calls chain
+        (``read(path).require(4).used()``); else an :class:`InputError` naming ``purpose``
+        (default the 8- or 11-parameter mapping)."""
         count = int(self.enabled.sum())
         if count < minimum:
             if purpose is None:
@@ -290,29 +186,15 @@ class ControlPoints:
 
 
 def read(path: str | os.PathLike) -> ControlPoints:
-    """Read a control-point file, choosing the format by its extension.
-
-    Parameters
-    ----------
-    path : path
-        A ``.csv``, ``.json`` or QGIS ``.points`` file (UTF-8, a byte-order mark is
-        allowed). See the module docstring for the formats.
-
-    Returns
-    -------
-    ControlPoints
-        All points, enabled or not, with ``source=path``; ``crs`` from the file if it
-        has one; ``qgis_rows`` set for ``.points`` files.
+    """Read a ``.csv``, ``.json`` or ``.points`` file, all points enabled or not, with
+    ``source=path``, the file's ``crs`` and (``.points``) ``qgis_rows``.
 
     Raises
     ------
     InputError
-        Unknown extension; no such file; a folder, FIFO, device or socket rather than a
-        regular file; larger than :data:`rectify.files.MAX_TEXT_BYTES`; or the file
-        cannot be read.
+        Unknown extension, or a file :func:`rectify.files.read_text` refuses.
     FileFormatError
-        The content is malformed; the message names the file, the line and the column
-        (the point and the key for JSON).
+        Malformed content; the message names the file, line and column (JSON: point, key).
     """
     path = Path(path)
     suffix = path.suffix.lower()
@@ -383,27 +265,7 @@ def _read_points(path: Path, text: str) -> ControlPoints:
 
 
 def _read_json(path: Path, text: str) -> ControlPoints:
-    try:
-        doc = json.loads(text)
-    except json.JSONDecodeError as e:
-        raise FileFormatError(
-            f"{path}, line {e.lineno}, column {e.colno}: invalid JSON: {e.msg}"
-        ) from None
-    except RecursionError:
-        raise FileFormatError(f"{path}: invalid JSON: nested too deeply") from None
-    except ValueError:
-        # json reads integers with int(), which refuses more digits than the interpreter's
-        # limit (sys.get_int_max_str_digits()).
-        limit = sys.get_int_max_str_digits()
-        found = re.search(rf"\d{{{limit + 1},}}", text)
-        where = str(path)
-        if found is not None:
-            line = text.count("\n", 0, found.start()) + 1
-            where += f", line {line}"
-        raise FileFormatError(
-            f"{where}: an integer of more than {limit} digits, expected coordinates as "
-            "numbers of ordinary size"
-        ) from None
+    doc = _json_document(path, text)
     if not isinstance(doc, dict) or "points" not in doc:
         raise FileFormatError(
             f'{path}: expected a JSON object with a "points" list, got {_json_kind(doc)}'
@@ -418,28 +280,10 @@ def _read_json(path: Path, text: str) -> ControlPoints:
         raise FileFormatError(f"{path}, key 'points': expected a list, got {_json_kind(items)}")
     if not items:
         raise FileFormatError(f"{path}, key 'points': no control points, the list is empty")
-
     image, obj, names, enabled = [], [], [], []
     first_index: dict[str, int] = {}
     for i, item in enumerate(items):
-        if not isinstance(item, dict):
-            raise FileFormatError(
-                f"{path}, points[{i}]: expected an object, got {_json_kind(item)}"
-            )
-        name = item.get("name", f"P{i + 1}")
-        label = f"{path}, points[{i}]"
-        if not isinstance(name, str):
-            raise FileFormatError(f"{label}, key 'name': expected a string, got {_json_kind(name)}")
-        problem = _name_problem(name)
-        if problem:
-            raise FileFormatError(f"{label}, key 'name': {problem}")
-        label = f"{label} ({name!r})"
-        if name in first_index:
-            raise FileFormatError(
-                f"{label}, key 'name': duplicate name {name!r} "
-                f"(first at points[{first_index[name]}])"
-            )
-        first_index[name] = i
+        name, label = _json_name(path, i, item, first_index)
         names.append(name)
         image.append(_json_numbers(item, "image", (2,), label, "[col, row]"))
         if obj:
@@ -453,14 +297,51 @@ def _read_json(path: Path, text: str) -> ControlPoints:
                 f"{label}, key 'enabled': expected true or false, got {_json_kind(flag)}"
             )
         enabled.append(flag)
-    return ControlPoints(
-        image=np.array(image),
-        object=np.array(obj),
-        names=tuple(names),
-        enabled=np.array(enabled, dtype=bool),
-        crs=crs,
-        source=path,
-    )
+    return ControlPoints(image=np.array(image), object=np.array(obj), names=tuple(names),
+                         enabled=np.array(enabled, dtype=bool), crs=crs, source=path)
+
+
+def _json_document(path: Path, text: str) -> Any:
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as e:
+        raise FileFormatError(
+            f"{path}, line {e.lineno}, column {e.colno}: invalid JSON: {e.msg}"
+        ) from None
+    except RecursionError:
+        raise FileFormatError(f"{path}: invalid JSON: nested too deeply") from None
+    except ValueError:
+        # json reads integers with int(), which refuses more digits than the interpreter's
+        # limit (sys.get_int_max_str_digits())
+        limit = sys.get_int_max_str_digits()
+        found = re.search(rf"\d{{{limit + 1},}}", text)
+        where = str(path)
+        if found is not None:
+            where += f", line {text.count(chr(10), 0, found.start()) + 1}"
+        raise FileFormatError(
+            f"{where}: an integer of more than {limit} digits, expected coordinates as "
+            "numbers of ordinary size"
+        ) from None
+
+
+def _json_name(path: Path, i: int, item: Any, first_index: dict[str, int]) -> tuple[str, str]:
+    """The checked name of ``points[i]`` and the label of the point for messages."""
+    if not isinstance(item, dict):
+        raise FileFormatError(f"{path}, points[{i}]: expected an object, got {_json_kind(item)}")
+    name = item.get("name", f"P{i + 1}")
+    label = f"{path}, points[{i}]"
+    if not isinstance(name, str):
+        raise FileFormatError(f"{label}, key 'name': expected a string, got {_json_kind(name)}")
+    problem = _name_problem(name)
+    if problem:
+        raise FileFormatError(f"{label}, key 'name': {problem}")
+    label = f"{label} ({name!r})"
+    if name in first_index:
+        raise FileFormatError(
+            f"{label}, key 'name': duplicate name {name!r} (first at points[{first_index[name]}])"
+        )
+    first_index[name] = i
+    return name, label
 
 
 # --------------------------------------------------------------------------- writing
@@ -473,35 +354,20 @@ def write(
     *,
     residuals: ArrayLike | None = None,
 ) -> Path:
-    """Write a control-point file atomically, choosing the format by its extension.
+    """Write a ``.csv``, ``.json`` or ``.points`` file atomically; returns the path.
 
-    Parameters
-    ----------
-    points : ControlPoints
-        The points, enabled and disabled. ``.points`` files hold 2D object points only,
-        rows at or below the image's top edge (``row >= -0.5``), and no names.
-    path : path
-        Target ``.csv``, ``.json`` or ``.points`` file.
-    overwrite : bool
-        Replace an existing file.
-    residuals : array_like, shape (N, 2), optional
-        For ``.points`` files only: image residuals ``observed - fitted`` in pixels,
-        ``(col, row)``, one per point (disabled ones included), written as QGIS's
-        ``dX = col``, ``dY = -row`` and ``residual = hypot(dX, dY)``. Default zeros.
-
-    Returns
-    -------
-    Path
-        The path written.
+    ``.points`` files hold 2D object points only, rows at or below the image's top edge
+    (``row >= -0.5``) and no names; only they take ``residuals`` (N, 2), image residuals
+    ``observed - fitted`` in pixels, written as ``dX = col``, ``dY = -row``,
+    ``residual = hypot(dX, dY)`` (default zeros).
 
     Raises
     ------
     OutputError
         Unknown extension, the file exists without ``overwrite``, or its folder does not.
     InputError
-        The points cannot be held by the format (see above, and a CRS with line breaks
-        in a CSV or ``.points`` file), or ``residuals`` are malformed or given for a
-        CSV or JSON file.
+        Points the format cannot hold (also a CRS with line breaks in CSV or ``.points``),
+        or bad ``residuals``.
     """
     if not isinstance(points, ControlPoints):
         raise InputError(f"expected ControlPoints, got {type(points).__name__}")
@@ -603,11 +469,8 @@ def _crs_line(points: ControlPoints, path: Path) -> list[str]:
 
 @dataclass(frozen=True)
 class _Columns:
-    """The columns of a line-based format: what is read, and what messages expect.
-
-    ``numbers`` are the columns read as numbers. ``semicolons``: a header with ``;`` and
-    no ``,`` makes the file ``;``-separated, with ``,`` (or ``.``) as the decimal point.
-    """
+    """The columns of a line-based format; ``semicolons``: a header with ``;`` and no ``,``
+    makes the file ``;``-separated, with ``,`` (or ``.``) as the decimal point."""
 
     required: tuple[str, ...]
     optional: tuple[str, ...]
@@ -623,9 +486,8 @@ class _Columns:
     @property
     def layout(self) -> str:
         """``"col,row,x,y[,z][,name][,enabled]"``."""
-        return ",".join(_case(k) for k in self.required) + "".join(
-            f"[,{_case(k)}]" for k in self.optional
-        )
+        optional = "".join(f"[,{_case(k)}]" for k in self.optional)
+        return ",".join(_case(k) for k in self.required) + optional
 
     @property
     def expected(self) -> str:
@@ -636,20 +498,13 @@ class _Columns:
         return text + ", as QGIS writes them"
 
 
-_CSV_COLUMNS = _Columns(
-    required=("col", "row", "x", "y"),
-    optional=("z", "name", "enabled"),
-    aliases={"enable": "enabled"},  # QGIS's spelling
-    numbers=("col", "row", "x", "y", "z"),
-    semicolons=True,
-)
+_CSV_COLUMNS = _Columns(required=("col", "row", "x", "y"), optional=("z", "name", "enabled"),
+                        aliases={"enable": "enabled"},  # QGIS's spelling
+                        numbers=("col", "row", "x", "y", "z"), semicolons=True)
 _POINTS_COLUMNS = _Columns(
-    required=("mapx", "mapy", "sourcex", "sourcey"),
-    optional=("enable", "dx", "dy", "residual"),
+    required=("mapx", "mapy", "sourcex", "sourcey"), optional=("enable", "dx", "dy", "residual"),
     aliases={"pixelx": "sourcex", "pixely": "sourcey", "enabled": "enable"},  # QGIS 2
-    numbers=("mapx", "mapy", "sourcex", "sourcey", "dx", "dy", "residual"),
-    semicolons=False,
-)
+    numbers=("mapx", "mapy", "sourcex", "sourcey", "dx", "dy", "residual"), semicolons=False)
 
 # Separators other than the file's own, tried to explain a header or row that does not
 # split as expected; None stands for runs of whitespace.
@@ -663,13 +518,8 @@ _NUMBER_ANY_MARK = re.compile(r"[+-]?(?:\d+[.,]?\d*|[.,]\d+)(?:[eE][+-]?\d+)?", 
 
 @dataclass(frozen=True)
 class _Table:
-    """Lines of a comma- (or semicolon-) separated file: an optional ``#CRS:`` line, a
-    header, rows.
-
-    ``rows`` holds the data rows, their cells stripped, line numbers counted from 1;
-    ``index`` maps canonical column names to cell positions; ``separator`` is ``,`` or
-    ``;`` and ``decimal`` the decimal point of the file's numbers.
-    """
+    """A ``,``- or ``;``-separated file: optional ``#CRS:`` line, header, rows (cells
+    stripped, lines from 1); ``index`` maps canonical column names to cell positions."""
 
     path: Path
     crs: str | None
@@ -682,16 +532,8 @@ class _Table:
 
     @classmethod
     def parse(cls, path: Path, text: str, columns: _Columns) -> _Table:
-        """Split ``text`` into a checked header and rows of as many cells.
-
-        Raises
-        ------
-        FileFormatError
-            Naming the file and the line: no header, a header that is not one (numbers,
-            another separator, missing or repeated columns), rows of another length,
-            no rows, and in a ``;``-separated file numbers with more than one decimal
-            mark or decimal points of both kinds.
-        """
+        """Split ``text`` into a checked header and rows of as many cells, or raise a
+        :class:`FileFormatError` naming the file and the line."""
         lines = text.split("\n")
         crs = None
         if lines[0].strip().lower().startswith(_CRS_PREFIX):
@@ -783,7 +625,6 @@ def _header_index(
     path: Path, number: int, content: str, header: list[str], separator: str, columns: _Columns
 ) -> dict[str, int]:
     """Positions of the known columns in the header, or the reason it is not one."""
-    where = f"{path}, line {number}"
     index: dict[str, int] = {}
     for i, cell in enumerate(header):
         key = columns.key(cell)
@@ -792,42 +633,39 @@ def _header_index(
         if key in index:
             j = index[key]
             raise FileFormatError(
-                f"{where}: column {_case(key)!r} appears twice (as {header[j]!r} in column "
-                f"{j + 1} and {cell!r} in column {i + 1}), expected each column once"
+                f"{path}, line {number}: column {_case(key)!r} appears twice (as {header[j]!r} "
+                f"in column {j + 1} and {cell!r} in column {i + 1}), expected each column once"
             )
         index[key] = i
     missing = [key for key in columns.required if key not in index]
-    if not missing:
-        return index
+    if missing:
+        raise FileFormatError(_header_problem(f"{path}, line {number}", content, header, index,
+                                              separator, columns, missing))
+    return index
 
+
+def _header_problem(where: str, content: str, header: list[str], index: dict[str, int],
+                    separator: str, columns: _Columns, missing: list[str]) -> str:
+    """Why a header lacks required columns: numbers, another separator, or just missing."""
     shown = _shown(content)
     for other, _ in _OTHER_SEPARATORS:
         if all(_NUMBER_ANY_MARK.fullmatch(c) for c in _split_other(content, other)):
-            raise FileFormatError(
-                f"{where}: the first row {shown} holds numbers, not column names; expected "
-                f"a header row first, naming the columns {columns.layout}"
-            )
-    found = len(index)
+            return (f"{where}: the first row {shown} holds numbers, not column names; expected "
+                    f"a header row first, naming the columns {columns.layout}")
     for other, label in _OTHER_SEPARATORS:
         if other == separator:
             continue
         cells = _split_other(content, other)
         keys = {columns.key(c) for c in cells} - {None}
-        if len(cells) > 1 and len(keys & set(columns.required)) > found:
+        if len(cells) > 1 and len(keys & set(columns.required)) > len(index):
             if other == ";" and columns.semicolons:
-                raise FileFormatError(
-                    f"{where}: the header {shown} holds both ';' and ',', expected "
-                    f"{columns.expected} (a ';'-separated file has no ',' in its header)"
-                )
-            hint = {
-                ";": " (a spreadsheet's decimal-comma export?)",
-                "\t": " (a spreadsheet's tab-separated export?)",
-            }.get(other, "")
-            raise FileFormatError(
-                f"{where}: the header {shown} is separated by {label}, expected "
-                f"{columns.expected}{hint}"
-            )
-    raise FileFormatError(
+                return (f"{where}: the header {shown} holds both ';' and ',', expected "
+                        f"{columns.expected} (a ';'-separated file has no ',' in its header)")
+            hint = {";": " (a spreadsheet's decimal-comma export?)",
+                    "\t": " (a spreadsheet's tab-separated export?)"}.get(other, "")
+            return (f"{where}: the header {shown} is separated by {label}, expected "
+                    f"{columns.expected}{hint}")
+    return (
         f"{where}: missing column(s) {', '.join(repr(_case(k)) for k in missing)} (found "
         f"{', '.join(repr(c) for c in header)}); expected {', '.join(map(_case, columns.required))}"
         f" and optionally {', '.join(map(_case, columns.optional))}"
@@ -878,11 +716,8 @@ def _count_problem(
 def _split_decimal_commas(
     cells: list[str], index: dict[str, int], size: int, columns: _Columns
 ) -> bool:
-    """Whether ``cells`` read as the header's ``size`` columns when split at decimal commas.
-
-    That is, whether joining some neighbours ``integer`` and ``digits`` back with a comma
-    gives ``size`` cells with a plain number in every number column.
-    """
+    """Whether joining some neighbours ``integer``, ``digits`` of ``cells`` back with a comma
+    gives the header's ``size`` cells with a plain number in every number column."""
     n = len(cells)
     if not size < n <= 2 * size:
         return False
@@ -962,14 +797,8 @@ class _Row:
         )
 
 
-_CANONICAL = {
-    "mapx": "mapX",
-    "mapy": "mapY",
-    "sourcex": "sourceX",
-    "sourcey": "sourceY",
-    "dx": "dX",
-    "dy": "dY",
-}
+_CANONICAL = {"mapx": "mapX", "mapy": "mapY", "sourcex": "sourceX", "sourcey": "sourceY",
+              "dx": "dX", "dy": "dY"}
 
 
 def _case(key: str) -> str:
@@ -994,11 +823,7 @@ def _from_qgis(text: str, negate: bool = False) -> float:
 
 
 def _to_qgis(value: float, negate: bool = False) -> str:
-    """``±(value + 0.5)`` as a decimal string that :func:`_from_qgis` maps back to ``value``.
-
-    The shift is applied to ``repr(value)``, the shortest decimal that rounds to
-    ``value``, in exact decimal arithmetic.
-    """
+    """``±(value + 0.5)`` applied exactly to ``repr(value)``: :func:`_from_qgis` reads it back."""
     shifted = _EXACT.add(decimal.Decimal(repr(float(value))), _HALF)
     return format(shifted.copy_negate() if negate else shifted, "f")
 
@@ -1034,6 +859,44 @@ def _float_array(values: ArrayLike, what: str) -> np.ndarray:
         return np.array(values, dtype=np.float64)
     except (TypeError, ValueError):
         raise InputError(f"expected numbers as {what}, got {values!r}") from None
+
+
+def _coordinates(image: ArrayLike, obj: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+    image = _float_array(image, "image points")
+    obj = _float_array(obj, "object points")
+    if image.ndim != 2 or image.shape[1] != 2:
+        raise InputError(f"expected (N, 2) image points, got {image.shape}")
+    n = image.shape[0]
+    if obj.ndim != 2 or obj.shape[1] not in (2, 3):
+        raise InputError(f"expected (N, 2) or (N, 3) object points, got {obj.shape}")
+    if obj.shape[0] != n:
+        raise InputError(f"expected {n} object points like the image points, got {obj.shape[0]}")
+    for label, values in (("image", image), ("object", obj)):
+        bad = np.flatnonzero(~np.isfinite(values).all(axis=1))
+        if bad.size:
+            raise InputError(f"expected finite {label} coordinates, got "
+                             f"{values[bad[0]].tolist()} at point {bad[0]}")
+    return image, obj
+
+
+def _names(names, n: int) -> tuple[str, ...]:
+    if isinstance(names, str):
+        raise InputError(f"expected a sequence of names, got the str {names!r}")
+    names = tuple(f"P{i + 1}" for i in range(n)) if names is None else tuple(names)
+    if not all(isinstance(name, str) for name in names):
+        raise InputError(f"expected str names, got {names!r}")
+    if len(names) != n:
+        raise InputError(f"expected {n} names, got {len(names)}")
+    for name in names:
+        problem = _name_problem(name)
+        if problem:
+            raise InputError(problem)
+    seen: dict[str, int] = {}
+    for i, name in enumerate(names):
+        if name in seen:
+            raise InputError(f"duplicate name {name!r} at points {seen[name]} and {i}")
+        seen[name] = i
+    return names
 
 
 def _enabled_array(values: ArrayLike | None, n: int) -> np.ndarray:
@@ -1073,15 +936,9 @@ def _json_numbers(
 
 
 def _json_kind(value: object) -> str:
-    kinds: dict[type, str] = {
-        dict: "an object",
-        list: "a list",
-        str: "a string",
-        bool: "a boolean",
-        int: "a number",
-        float: "a number",
-        type(None): "null",
-    }
+    kinds: dict[type, str] = {dict: "an object", list: "a list", str: "a string",
+                              bool: "a boolean", int: "a number", float: "a number",
+                              type(None): "null"}
     return kinds.get(type(value), type(value).__name__)
 
 
