@@ -37,8 +37,7 @@ _random = random.SystemRandom()
 TEMPORARY_EXTRA = len(_TMP) + 9
 _LEFTOVER = re.compile(r"\.rectify-tmp\..*\.[a-z0-9_]{8}(\.[^.]*)?", re.DOTALL)
 
-#: When this process started writing, as far as this module knows: the time it was
-#: imported. Temporary files newer than this may be another live run's.
+#: When this module was imported: temporary files newer than this may be a live run's.
 RUN_START = time.time()
 
 #: Largest text input (control points, sidecars, world files) read into memory, in bytes.
@@ -157,9 +156,8 @@ def _lstat(path: Path) -> os.stat_result | None:
 
 
 def write_error(path: str | os.PathLike, exc: OSError) -> OutputError:
-    """The one-line error for an OS error while writing ``path`` (the target's name,
-    never a temporary one): ``PATH: cannot write: REASON``, the folder for a permission
-    error, the name for one too long."""
+    """``PATH: cannot write: REASON`` for an OS error writing ``path`` (the target, never a
+    temporary name); the folder for a permission error."""
     path = Path(path)
     if exc.errno in (errno.EACCES, errno.EPERM):
         return OutputError(f"{path}: cannot write in folder {path.parent} (permission denied)")
@@ -169,12 +167,9 @@ def write_error(path: str | os.PathLike, exc: OSError) -> OutputError:
 
 
 def check_writable(path: str | os.PathLike, overwrite: bool = False) -> Path:
-    """Raise :class:`OutputError` unless ``path`` may be written; return it as a Path.
-
-    Checked, in this order: the name's length (with the :data:`TEMPORARY_EXTRA` bytes its
-    temporary name adds, against the folder's ``NAME_MAX``), that the folder exists and
-    may be written, that ``path`` is no folder and exists only with ``overwrite``.
-    """
+    """``path`` as a Path, or :class:`OutputError`: a name too long with its temporary
+    name's :data:`TEMPORARY_EXTRA` bytes, no writable folder, a folder, or an existing file
+    without ``overwrite`` (checked in this order)."""
     path = Path(path)
     folder = path.parent
     folder_st = _folder_stat(path)
@@ -212,10 +207,7 @@ def _folder_stat(path: Path) -> os.stat_result:
 
 
 def check_distinct(inputs: Iterable, outputs: Iterable) -> None:
-    """Refuse an output that is one of the inputs or another of the outputs.
-
-    Paths are compared after resolving links and ``..``; ``None`` entries are ignored.
-    """
+    """Refuse an output that is an input or another output (resolved; None ignored)."""
     seen: dict[Path, Path] = {}
     for p in inputs:
         if p is not None:
@@ -240,9 +232,8 @@ def temporary_name(path: str | os.PathLike) -> Path:
 
 
 def try_lock(fd: int) -> bool | None:
-    """Take an exclusive advisory lock (``flock``) on ``fd`` without waiting: True if
-    taken, False if another process holds it, None where the platform or the file system
-    has no ``flock``. It lasts until ``fd`` is closed (or its process ends)."""
+    """An exclusive ``flock`` on ``fd`` without waiting, held until it is closed: True,
+    False if another process holds it, None where there is no ``flock``."""
     if fcntl is None:
         return None
     try:
@@ -268,10 +259,9 @@ _NO_LINKS = {errno.EPERM, errno.EXDEV, errno.EMLINK, errno.ENOSYS,
 
 
 def _place(tmp: Path, path: Path, overwrite: bool) -> None:
-    """Move ``tmp`` onto ``path``. Without ``overwrite`` a file that appeared at ``path``
-    meanwhile is never replaced: the new file is linked there, which fails if the name is
-    taken, then its temporary name is removed (``os.replace`` would replace it silently).
-    Where the file system has no hard links, the check and the rename are two steps."""
+    """Move ``tmp`` onto ``path``; without ``overwrite`` by a hard link, which fails if a
+    file appeared there meanwhile (``os.replace`` would replace it); where there are no
+    hard links, a check and a rename."""
     if overwrite:
         os.replace(tmp, path)
         return
@@ -294,19 +284,11 @@ def _place(tmp: Path, path: Path, overwrite: bool) -> None:
 class OutputSet:
     """Files that appear together or not at all.
 
-    :meth:`new` creates (and locks) a temporary file for each target, which the caller
-    fills; :meth:`commit` renames them onto their targets in the order they were added
-    (put the main file last: once it is there, so are the others) and then removes the
-    files given to :meth:`remove` (stale sidecars). Any exception before the commit
-    ends, ``KeyboardInterrupt`` included, removes all temporary files; a rename that
-    fails midway undoes the renames already done whose target did not exist before (a
-    replaced file cannot be brought back). As a context manager it commits on success
-    and cleans up on any exception.
-
-    Parameters
-    ----------
-    overwrite : bool
-        Replace existing targets.
+    :meth:`new` makes (and locks) a temporary file per target; :meth:`commit` renames them
+    in the order added (put the main file last) and removes the files given to
+    :meth:`remove`. Any exception before that, ``KeyboardInterrupt`` included, removes the
+    temporary files, and a failed rename undoes the renames of new targets. As a context
+    manager it commits on success.
     """
 
     def __init__(self, overwrite: bool = False):
@@ -324,8 +306,7 @@ class OutputSet:
             self.abort()
 
     def new(self, path: str | os.PathLike) -> Path:
-        """Create the temporary file for ``path`` (checked by :func:`check_writable`)
-        and return its path; it keeps the target's suffix."""
+        """The temporary file for ``path`` (:func:`check_writable`), with its suffix."""
         path = check_writable(path, self.overwrite)
         for _ in range(100):
             tmp = temporary_name(path)
@@ -407,12 +388,8 @@ class OutputSet:
 
 @contextlib.contextmanager
 def atomic_output(path: str | os.PathLike, overwrite: bool = False) -> Iterator[Path]:
-    """Yield a temporary path beside ``path``; rename it onto ``path`` on success.
-
-    The temporary name keeps the target's suffix. On any exception, including
-    ``KeyboardInterrupt``, the temporary file is removed and the target is untouched.
-    An :class:`OutputSet` of one file.
-    """
+    """A temporary path beside ``path``, renamed onto it on success (an :class:`OutputSet`
+    of one file)."""
     with OutputSet(overwrite) as outputs:
         yield outputs.new(path)
 
@@ -428,8 +405,8 @@ def _is_leftover(name: str, path: Path | None) -> bool:
 
 
 def _remove_if_abandoned(leftover: Path, since: float | None) -> bool:
-    """Remove ``leftover`` unless it is no regular file, newer than ``since`` or locked
-    by a live writer (the lock is taken here, so no writer can start meanwhile)."""
+    """Remove ``leftover`` unless it is no regular file, newer than ``since`` or locked by a
+    live writer (taking the lock here, so no writer starts meanwhile)."""
     st = _lstat(leftover)
     if st is None or not stat.S_ISREG(st.st_mode):
         return False
@@ -455,23 +432,9 @@ def _remove_if_abandoned(leftover: Path, since: float | None) -> bool:
 
 def remove_leftovers(path: str | os.PathLike, *, since: float | None = None,
                      folder: bool = False) -> int:
-    """Remove temporary files that a process killed while writing (SIGKILL, power loss)
-    left behind; returns how many.
-
-    Parameters
-    ----------
-    path : path
-        The target whose temporary files (``.rectify-tmp.STEM.`` + 8 characters of
-        ``[a-z0-9_]`` + ``SUFFIX``, beside it) are looked for.
-    since : float, optional
-        A time (``time.time()``, e.g. :data:`RUN_START`): only files last modified before
-        it are removed. Without it, age is no protection.
-    folder : bool
-        Every temporary file of that shape in ``path``'s folder, whatever its target.
-
-    A file locked by a live writer is never removed (where ``fcntl`` exists); nor is
-    anything else than a regular file of that name shape.
-    """
+    """Remove, and count, the unlocked temporary files of ``path`` (with ``folder``: of any
+    target in its folder) that a killed process left; with ``since`` (e.g.
+    :data:`RUN_START`) only those last modified before it."""
     path = Path(path)
     removed = 0
     try:
