@@ -1,13 +1,7 @@
-"""The one exception hierarchy of rectify.
-
-Every error the library raises on purpose is a :class:`RectifyError`. It derives from
-``ValueError`` so that callers who only know the standard library still catch it. The
-command line turns these (and only these) into one ``error: …`` line and exit code 1.
-
-Messages say what was expected and what was got, and name the file, line, point or value
-involved. A file name that is not valid UTF-8 is shown with each such byte as ``\\xNN``
-(:func:`shown`), in messages and on the command line's streams alike.
-"""
+"""The one exception hierarchy: every error raised on purpose is a :class:`RectifyError`
+(a ``ValueError``), which the command line turns into one ``error: …`` line and exit 1.
+Messages say what was expected and what was got, naming file, line, point or value; bytes
+of a name that are not UTF-8 are shown as ``\\xNN`` (:func:`shown`)."""
 
 from __future__ import annotations
 
@@ -24,11 +18,8 @@ class InputError(RectifyError):
 
 
 class DegenerateError(RectifyError):
-    """The input is well formed but its geometry determines no unique answer.
-
-    Examples: collinear control points, coplanar 3D points for the 11-parameter mapping,
-    a rotation at gimbal lock asked for a unique angle, a singular normal-equation matrix.
-    """
+    """Well-formed input whose geometry determines no unique answer (collinear control
+    points, a singular normal matrix, gimbal lock)."""
 
 
 class HorizonError(DegenerateError):
@@ -67,9 +58,9 @@ def _escape(char: str) -> str:
 
 
 def shown(text) -> str:
-    """``text`` (or a path) as it is printed: the bytes of a name that is not UTF-8, which
-    Python carries as surrogate escapes (``\\udce9``) that no stream can encode, as
-    ``\\xNN`` (``caf\\xe9.jpg``); any other lone surrogate as ``\\uNNNN``."""
+    """``text`` (or a path) as printed: a non-UTF-8 byte, carried as a surrogate escape that
+    no stream can encode, as ``\\xNN`` (``caf\\xe9.jpg``), other lone surrogates as
+    ``\\uNNNN``."""
     text = os.fspath(text) if isinstance(text, os.PathLike) else str(text)
     if not any("\ud800" <= c <= "\udfff" for c in text):
         return text
@@ -90,20 +81,9 @@ codecs.register_error("rectify.shown", _shown_errors)
 
 
 def error_text(exc: BaseException) -> str:
-    """One line naming what went wrong, as the summary and the command line show it.
-
-    Parameters
-    ----------
-    exc : BaseException
-
-    Returns
-    -------
-    str
-        A :class:`RectifyError`: the first line of its message (its class
-        name if it has none). An ``OSError`` naming a file: ``FILE: STRERROR``, or
-        ``FILE -> FILE2: STRERROR`` for a rename. Anything else: ``TYPE: first line``,
-        or ``TYPE`` alone. Names that are not UTF-8 as :func:`shown` writes them.
-    """
+    """One line naming what went wrong: a :class:`RectifyError`'s first message line (or
+    class name); ``FILE: STRERROR`` (``FILE -> FILE2: …``) for an ``OSError`` with a file;
+    else ``TYPE: first line`` or ``TYPE``; names as :func:`shown` writes them."""
     text = str(exc).splitlines()[0] if str(exc) else ""
     if isinstance(exc, RectifyError):
         return shown(text or type(exc).__name__)

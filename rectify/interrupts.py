@@ -1,16 +1,11 @@
-"""SIGTERM and SIGHUP handled as Ctrl-C is: as an exception that unwinds the stack.
+"""SIGTERM and SIGHUP as Ctrl-C: an exception that unwinds the stack.
 
-Python's default for SIGTERM and SIGHUP is to end the process at once, which leaves the
-temporary files of atomic writes (:mod:`rectify.files`) behind. With
-:func:`raise_on_termination` installed, either signal raises :class:`Terminated` (a
-``KeyboardInterrupt``) in the main thread instead, so that every ``finally`` and
-``except BaseException`` runs, and the command line exits with ``128 + signal``
-(143 for SIGTERM, 129 for SIGHUP), as a shell reports a process killed by it. A signal
-that is ignored (``nohup`` ignores SIGHUP) stays ignored. As for Ctrl-C, Python runs the
-handler between bytecodes: a signal that arrives during a long OpenCV call (encoding a
-large output) takes effect when that call returns.
-
-This module imports only the standard library.
+Python's default ends the process at once and leaves the temporary files of
+:mod:`rectify.files` behind; with :func:`raise_on_termination` either signal raises
+:class:`Terminated` (a ``KeyboardInterrupt``) in the main thread, every ``finally`` runs,
+and the command line exits with ``128 + signal`` as a shell reports it. Ignored signals
+stay ignored (``nohup``); as for Ctrl-C, a signal during a long OpenCV call takes effect
+when it returns. Standard library only.
 """
 
 from __future__ import annotations
@@ -52,6 +47,5 @@ def raise_on_termination() -> None:
 
 
 def is_default(handler) -> bool:
-    """Whether ``handler`` is Python's default for a terminating signal or this module's:
-    one that code wishing to take the signal over for a while may replace."""
+    """Whether ``handler`` is Python's default or this module's: one that may be replaced."""
     return handler in (signal.SIG_DFL, _raise)
