@@ -265,6 +265,16 @@ def _jpeg_marker(f: io.BufferedIOBase) -> int | None:
     return marker
 
 
+def _ends(f: io.BufferedIOBase, scan_start: int, size: int) -> bool:
+    """Whether an end-of-image marker follows the scan in the file's last MiB."""
+    # from the end: entropy-coded data has 0xFF bytes everywhere, the marker comes last
+    for tail in (4096, _JPEG_TAIL_BYTES):
+        f.seek(max(scan_start, size - tail))
+        if f.read().rfind(b"\xff\xd9") >= 0:
+            return True
+    return False
+
+
 def _scan_jpeg(f: io.BufferedIOBase, size: int) -> _Probe:
     """Walk the marker segments up to the first scan: EXIF, frame header, EOI."""
     exif_block, frame, scan_start, pos = None, None, None, 2
@@ -297,11 +307,8 @@ def _scan_jpeg(f: io.BufferedIOBase, size: int) -> _Probe:
             scan_start = pos + length
             break
         pos += length
-    truncated = None
-    if scan_start is not None:
-        f.seek(max(scan_start, size - _JPEG_TAIL_BYTES))
-        if b"\xff\xd9" not in f.read():
-            truncated = _JPEG_NO_EOI
+    ended = scan_start is None or _ends(f, scan_start, size)
+    truncated = None if ended else _JPEG_NO_EOI
     dims = (frame.width, frame.height) if frame and frame.width and frame.height else None
     return _Probe("jpeg", _parse_exif_block(exif_block), dims, frame, truncated)
 
