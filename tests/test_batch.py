@@ -1128,6 +1128,7 @@ def test_a_job_sweeps_no_folder_and_a_run_each_folder_once(tmp_path, monkeypatch
     batch.run_job(plan.jobs[0])
     by_job = len(listings)
     listings.clear()
+    (tmp_path / "one").mkdir()
     rectify_file(src / "a.png", src / "a.csv", tmp_path / "one" / "a.png", size=(80, None))
     assert by_job == len(listings)
     listings.clear()

@@ -116,11 +116,13 @@ def batch_cli(
 
         start_fork_server()
     from rectify.batch import BatchSpec
+    from rectify.jobs import WarpOptions
 
-    options = opt.warp_options(
-        interp=interp, background=background, max_pixels=max_pixels, ignore_exif=ignore_exif,
-        quality=quality, overwrite=overwrite, no_antialias=no_antialias, world_file=world_file)
     with _usage_errors():
+        options = WarpOptions(
+            interp=interp, background=background, max_pixels=max_pixels, quality=quality,
+            ignore_exif=ignore_exif, overwrite=overwrite, antialias=not no_antialias,
+            world_file=world_file)
         spec = BatchSpec(
             points=points, verticals=verticals, extent=extent or "points",
             resolution=resolution, size=size, refine=refine, robust=robust,
