@@ -103,9 +103,7 @@ _REFIT_BELOW = 1e-3
 _LOO_TOL = 1e-10
 
 
-# --------------------------------------------------------------------------------------
-# Linear algebra: Cholesky factorisation and triangular solves (numpy only)
-# --------------------------------------------------------------------------------------
+# -- Linear algebra: Cholesky factorisation and triangular solves (numpy only) ---------
 
 
 class _SingularError(Exception):
@@ -201,9 +199,7 @@ def _nonsingular(H: np.ndarray) -> np.ndarray:
     return ok
 
 
-# --------------------------------------------------------------------------------------
-# The paper's equations
-# --------------------------------------------------------------------------------------
+# -- The paper's equations -------------------------------------------------------------
 
 
 def _matrix_from_params(p: np.ndarray, d: int, last: float = 1.0) -> np.ndarray:
@@ -270,18 +266,17 @@ class _Frame(NamedTuple):
 
     def matrix(self) -> np.ndarray:
         """``T`` with ``[x'ᵀ, 1]ᵀ = T [xᵀ, 1]ᵀ``."""
-        d = self.centroid.shape[0]
-        T = np.eye(d + 1)
-        T[:d, :d] *= self.scale
-        T[:d, d] = -self.scale * self.centroid
-        return T
+        return self._affine(self.scale, -self.scale * self.centroid)
 
     def inverse_matrix(self) -> np.ndarray:
         """``T⁻¹`` with ``[xᵀ, 1]ᵀ = T⁻¹ [x'ᵀ, 1]ᵀ``."""
+        return self._affine(1.0 / self.scale, self.centroid)
+
+    def _affine(self, scale: float, shift: np.ndarray) -> np.ndarray:
         d = self.centroid.shape[0]
         T = np.eye(d + 1)
-        T[:d, :d] /= self.scale
-        T[:d, d] = self.centroid
+        T[:d, :d] *= scale
+        T[:d, d] = shift
         return T
 
 
@@ -296,9 +291,7 @@ class _Solution(NamedTuple):
     normal: _Cholesky  # the factorised normal matrix of the (last) linear step
 
 
-# --------------------------------------------------------------------------------------
-# Input checks
-# --------------------------------------------------------------------------------------
+# -- Input checks ----------------------------------------------------------------------
 
 
 class _Labels:
@@ -439,9 +432,7 @@ def _check_geometry(xn: np.ndarray, fn: np.ndarray, labels: _Labels) -> None:
                 )
 
 
-# --------------------------------------------------------------------------------------
-# Fitting
-# --------------------------------------------------------------------------------------
+# -- Fitting ---------------------------------------------------------------------------
 
 
 def _solve_linear(xn: np.ndarray, fn: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, _Cholesky]:
@@ -618,9 +609,7 @@ def _evaluate(matrix: np.ndarray, front_sign: int, points: np.ndarray) -> np.nda
     return fh
 
 
-# --------------------------------------------------------------------------------------
-# The adjustment report
-# --------------------------------------------------------------------------------------
+# -- The adjustment report -------------------------------------------------------------
 
 
 def _readonly(a: np.ndarray | None) -> np.ndarray | None:
@@ -774,45 +763,26 @@ class AdjustmentReport:
     def to_dict(self) -> dict[str, Any]:
         """The report as plain Python data for JSON (NaN and missing values are None)."""
         n = len(self.image_points)
-        columns = zip(
-            range(n),
-            self.names if self.names is not None else [None] * n,
-            _rows(self.object_points),
-            _rows(self.image_points),
-            _rows(self.weights),
-            _rows(self.fitted),
-            _rows(self.residuals),
-            _rows(self.standardized, n),
-            _rows(self.redundancy_numbers, n),
-            _rows(self.leave_one_out),
-            (~self.inliers).tolist(),
-        )
-        points = [
-            {"index": i, "name": name, "object": obj, "image": img, "weight": weight,
-             "fitted": fit, "residual": res, "standardized": std, "redundancy_number": red,
-             "leave_one_out": loo, "rejected": rejected}
-            for i, name, obj, img, weight, fit, res, std, red, loo, rejected in columns
-        ]
+        columns = {
+            "object": _rows(self.object_points), "image": _rows(self.image_points),
+            "weight": _rows(self.weights), "fitted": _rows(self.fitted),
+            "residual": _rows(self.residuals), "standardized": _rows(self.standardized, n),
+            "redundancy_number": _rows(self.redundancy_numbers, n),
+            "leave_one_out": _rows(self.leave_one_out), "rejected": (~self.inliers).tolist(),
+        }
+        points = [{"index": i, "name": None if self.names is None else self.names[i],
+                   **{key: column[i] for key, column in columns.items()}} for i in range(n)]
         worst = self.worst
         data = {
-            "n_points": int(self.inliers.sum()),
-            "n_params": self.n_params,
-            "redundancy": self.redundancy,
-            "rms": self.rms,
-            "sigma0": self.sigma0,
-            "leave_one_out_rms": self.leave_one_out_rms,
-            "condition": self.condition,
-            "refined": self.refined,
-            "robust": self.robust,
+            "n_points": int(self.inliers.sum()), "n_params": self.n_params,
+            "redundancy": self.redundancy, "rms": self.rms, "sigma0": self.sigma0,
+            "leave_one_out_rms": self.leave_one_out_rms, "condition": self.condition,
+            "refined": self.refined, "robust": self.robust,
             "rejected": [self.name(i) for i in self.rejected],
-            "worst": None
-            if worst is None
-            else {
-                "index": worst,
-                "name": self.name(worst),
+            "worst": None if worst is None else {
+                "index": worst, "name": self.name(worst),
                 "standardized": float(np.nanmax(np.abs(self.standardized[worst]))),
-                "critical": self.critical,
-                "exceeds": self.worst_exceeds,
+                "critical": self.critical, "exceeds": self.worst_exceeds,
             },
             "covariance": self.covariance,
         }
@@ -1060,9 +1030,7 @@ def _readonly_bool(a: np.ndarray) -> np.ndarray:
     return a
 
 
-# --------------------------------------------------------------------------------------
-# The mapping
-# --------------------------------------------------------------------------------------
+# -- The mapping -----------------------------------------------------------------------
 
 
 @dataclass(frozen=True, eq=False)
@@ -1093,10 +1061,7 @@ class ProjectiveMapping:
     report: AdjustmentReport | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
-        H = np.array(self.matrix, dtype=float)
-        if H.shape not in ((3, 3), (3, 4)):
-            raise InputError(f"expected a (3, 3) or (3, 4) matrix, got shape {H.shape}")
-        _check_matrix_finite(H)
+        H = _checked_matrix(self.matrix)
         if H[2, -1] != 1.0:
             raise InputError(
                 f"matrix[2, -1] must be 1 (use ProjectiveMapping.from_matrix), got {H[2, -1]!r}"
@@ -1175,10 +1140,7 @@ class ProjectiveMapping:
         the front is where its third row is positive (in front of the camera for
         ``P = K[R|t]``, ``det(KR) > 0``). DegenerateError for ``matrix[2, -1] = 0`` or rank < 3.
         """
-        H = np.array(matrix, dtype=float)
-        if H.shape not in ((3, 3), (3, 4)):
-            raise InputError(f"expected a (3, 3) or (3, 4) matrix, got shape {H.shape}")
-        _check_matrix_finite(H)
+        H = _checked_matrix(matrix)
         last = H[2, -1]
         with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
             scaled = H / last
@@ -1370,11 +1332,15 @@ def _snoop(sol: _Solution, x, f, w, inliers: np.ndarray, names, refine: bool):
     return sol, inliers
 
 
-def _check_matrix_finite(H: np.ndarray) -> None:
+def _checked_matrix(matrix: Any) -> np.ndarray:
+    H = np.array(matrix, dtype=float)
+    if H.shape not in ((3, 3), (3, 4)):
+        raise InputError(f"expected a (3, 3) or (3, 4) matrix, got shape {H.shape}")
     bad = np.argwhere(~np.isfinite(H))
     if bad.size:
         i, j = (int(v) for v in bad[0])
         raise InputError(f"expected a finite mapping matrix, element [{i}, {j}] is {H[i, j]}")
+    return H
 
 
 def _weights(weights: Any, n: int, labels: _Labels) -> np.ndarray:
