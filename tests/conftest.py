@@ -2,18 +2,12 @@
 
 from __future__ import annotations
 
-import os
-
-# help as the installed command prints it (plain text: see rectify.cli), whatever imports
-# typer first; typer reads this once, on its import
-os.environ.setdefault("TYPER_USE_RICH", "0")
-
-import cv2  # noqa: E402
+import cv2
 import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from rectify.cli import app
+from rectify.cli.app import app
 
 
 def smooth_texture(height: int, width: int, channels: int = 3, seed: int = 0,

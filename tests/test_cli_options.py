@@ -4,6 +4,8 @@ work, for every command that takes them."""
 
 from __future__ import annotations
 
+import math
+
 import pytest
 import typer
 from conftest import invoke
@@ -89,33 +91,34 @@ def test_verticals_refuses_bad_shared_option_values(tmp_path, runner, good, args
                                    "--focal-px", "700", *args], option)
 
 
-def test_good_values_pass_the_checks():
-    assert opt.parse_extent("0,-1,2.5,3") == (0.0, -1.0, 2.5, 3.0)
-    assert opt.parse_extent(None) == "points" and opt.parse_extent(" Image ") == "image"
-    assert opt.check_positive(None, "--x") is None and opt.check_positive(1e-9, "--x") == 1e-9
-    assert opt.check_angle(-89.9, "--tilt") == -89.9
-    assert opt.check_fraction(0.0, "--strength") == 0.0
-    assert opt.check_interp("lanczos") == "lanczos"
-    for bg in (None, "transparent", "0", "255,0,10", "65535"):
-        assert opt.check_background(bg) == bg
-    assert opt.check_max_pixels(0.1) == 100_000 and opt.check_max_pixels(1e-6) == 1
-    options = opt.warp_options(interp="cubic", background="1,2,3", max_pixels=2.5,
-                               ignore_exif=False, quality=None, overwrite=False,
-                               no_antialias=False)
-    assert (options.interp, options.background, options.max_pixels) == \
-        ("cubic", "1,2,3", 2_500_000)
+def test_the_parsers_convert_units():
+    assert opt.radians("90") == pytest.approx(math.pi / 2) and opt.pan(" Auto ") == "auto"
+    assert opt.pan("-45") == pytest.approx(-math.pi / 4)
+    assert opt.megapixels("0.1") == 100_000 and opt.megapixels(1e-6) == 1
+    assert opt.robust("ransac") == "ransac"
 
 
-@pytest.mark.parametrize(("check", "value"), [
-    (opt.check_positive, 0.0), (opt.check_positive, float("nan")),
-    (opt.check_finite, float("inf")), (opt.check_angle, 90.0), (opt.check_angle, -95.0),
-    (opt.check_angle, float("nan")), (opt.check_fraction, float("nan")),
-    (opt.check_fraction, -0.1),
+@pytest.mark.parametrize(("parse", "text"), [
+    (opt.radians, "abc"), (opt.pan, "left"), (opt.megapixels, "0"), (opt.megapixels, "nan"),
+    (opt.megapixels, "1e-9"), (opt.megapixels, "many"), (opt.robust, "foo"),
 ])
-def test_checks_raise_usage_errors_naming_the_option(check, value):
-    with pytest.raises(typer.BadParameter) as info:
-        check(value, "--opt")
-    assert info.value.param_hint == "--opt"
+def test_parsers_raise_usage_errors(parse, text):
+    with pytest.raises(typer.BadParameter, match=f"got '?{text}"):
+        parse(text)
+
+
+def test_a_library_option_error_names_the_commands_flag(tmp_path, runner, good, monkeypatch):
+    from rectify.errors import OptionError
+
+    def refuse(*args, **kwargs):
+        raise OptionError(("max_pixels", "tile"), "too few")
+
+    monkeypatch.setattr("rectify.jobs.rectify_file", refuse)
+    img, pts, *_ = good
+    line = usage_error(runner, tmp_path, ["warp", img, pts, "-o", tmp_path / "o.png"],
+                       "--max-pixels")
+    assert line == ("error: Invalid value for --max-pixels / tile: too few (see 'rectify warp "
+                    "--help')")
 
 
 def test_the_hosts_own_debug_flag_does_not_matter(tmp_path, monkeypatch, capsys):

@@ -1,23 +1,20 @@
-"""The ``rectify`` command line: one thin module per command over the library.
+"""The ``rectify`` command line (:mod:`rectify.cli.app`), one module per command.
 
-``rectify.cli.app`` holds the typer app and the error handling; importing this package
-registers every command on it.
-
-Help is plain text unless ``TYPER_USE_RICH=1`` is set: typer's rich help imports rich's
-Markdown and traceback modules, about 130 ms on every ``--help``. Tables and progress
-bars use rich directly.
+The typer app is ``rectify.cli.app.app``. Importing this package imports neither typer
+nor a command.
 """
 
-import os
 import sys
 
-os.environ.setdefault("TYPER_USE_RICH", "0")  # read by typer when it is first imported
 
-try:
-    from rectify.cli import batch, ortho, solve, verticals, warp  # noqa: F401  (register)
-    from rectify.cli.app import app, main
-except KeyboardInterrupt:  # Ctrl-C while the command starts: one line, as at any later time
-    sys.stderr.write("error: interrupted\n")
-    raise SystemExit(130) from None
+def main(argv: list[str] | None = None) -> None:
+    """Entry point of the console script and of ``python -m rectify``."""
+    try:
+        from rectify.cli.app import main as run
+    except KeyboardInterrupt:  # Ctrl-C while the command starts: one line, as at any later time
+        sys.stderr.write("error: interrupted\n")
+        raise SystemExit(130) from None
+    run(argv)
 
-__all__ = ["app", "main"]
+
+__all__ = ["main"]

@@ -1,34 +1,34 @@
 """The typer app and its error handling.
 
-Every error is one line on stderr starting ``error:``: library errors
-(:class:`rectify.errors.RectifyError`) and OS errors exit with code 1, usage errors
-(bad options, typer's checks) with code 2, Ctrl-C with 130, SIGTERM and SIGHUP with 143
-and 129 (:mod:`rectify.interrupts`: they unwind as Ctrl-C does, so no temporary file is
-left), and anything unexpected is reported as an internal error (exit 1). Warnings of
-numpy and OpenCV are not printed. A traceback and warnings are shown only with
-``--debug``. Names that are not UTF-8 are printed as :func:`rectify.errors.shown` writes
-them, on stdout and stderr alike. Commands import the library inside their functions so
-that ``rectify --help`` starts fast (see :mod:`rectify.cli` for plain help).
+Every error is one line on stderr starting ``error:``. Exit codes: 2 for usage errors
+(typer's, and the library's :class:`~rectify.errors.OptionError`, its names shown as the
+command's flags); 1 for other library errors, OS errors, MemoryError and defects; 130
+after Ctrl-C, 143 and 129 after SIGTERM and SIGHUP (:mod:`rectify.interrupts`). Only
+``--debug`` shows tracebacks and warnings. A command's module is imported when the
+command runs, and imports the library inside its function, so that start-up stays fast.
 """
 
 from __future__ import annotations
 
+import importlib
 import sys
 import warnings
 
 import typer
 from typer.core import TyperGroup
+from typer.main import get_command_from_info
 
 try:  # typer 0.28 vendors click
-    from typer._click.exceptions import ClickException, NoArgsIsHelpError, UsageError
+    from typer._click.exceptions import BadParameter, ClickException, NoArgsIsHelpError, UsageError
 except ImportError:  # pragma: no cover - older typer uses click itself
-    from click.exceptions import ClickException, NoArgsIsHelpError, UsageError
+    from click.exceptions import BadParameter, ClickException, NoArgsIsHelpError, UsageError
 
 from rectify import __version__
-from rectify.errors import RectifyError, error_text, shown
+from rectify.errors import OptionError, RectifyError, error_text, shown
 from rectify.interrupts import Terminated, raise_on_termination
 
-_state = {"debug": False}
+#: The commands, each in the module ``rectify.cli.<name>``.
+COMMANDS = ("batch", "ortho", "solve", "verticals", "warp")
 
 #: What ``error: not enough memory`` suggests, by command: only that command's options.
 _MEMORY_HINTS = {
@@ -46,29 +46,41 @@ def _interrupted(exc: BaseException) -> tuple[str, int]:
     return "error: interrupted", 130
 
 
+def _usage_line(message: str, command_path: str) -> str:
+    return f"error: {shown(message)} (see '{command_path} --help')"
+
+
 class _Group(TyperGroup):
-    """Turns every error into one ``error:`` line and its exit code."""
+    """Loads commands when they are named; turns every error into one ``error:`` line."""
+
+    def list_commands(self, ctx) -> list[str]:
+        return list(COMMANDS)
+
+    def get_command(self, ctx, name: str):
+        if name in COMMANDS and name not in self.commands:
+            importlib.import_module(f"rectify.cli.{name}")
+            info = next(c for c in app.registered_commands if c.name == name)
+            self.commands[name] = get_command_from_info(
+                info, pretty_exceptions_short=False, rich_markup_mode=None)
+        return super().get_command(ctx, name)
 
     def main(self, *args, standalone_mode: bool = True, **kwargs):
         try:
             rv = super().main(*args, standalone_mode=False, **kwargs)
-        except NoArgsIsHelpError as exc:  # `rectify` alone: the help, as click shows it
+        except (ClickException, typer.Abort) as exc:
             if not standalone_mode:
                 raise
-            typer.echo(exc.format_message(), err=True)
-            sys.exit(exc.exit_code)
-        except ClickException as exc:  # usage errors: exit code 2
-            if not standalone_mode:
-                raise
-            hint = ""
-            if isinstance(exc, UsageError) and exc.ctx is not None:
-                hint = f" (see '{exc.ctx.command_path} --help')"
-            typer.echo(f"error: {shown(exc.format_message())}{hint}", err=True)
-            sys.exit(exc.exit_code)
-        except typer.Abort as exc:  # click's form of a KeyboardInterrupt while parsing
-            if not standalone_mode:
-                raise
-            text, code = _interrupted(exc.__cause__ or exc.__context__ or exc)
+            if isinstance(exc, BadParameter) and exc.param_hint is None and \
+                    getattr(exc.param, "param_type_name", "") == "option":
+                exc.param_hint = max(exc.param.opts, key=len)  # --size, not '--size'
+            if isinstance(exc, NoArgsIsHelpError):  # `rectify` alone: the help
+                text, code = exc.format_message(), exc.exit_code
+            elif isinstance(exc, typer.Abort):  # click's form of a Ctrl-C while parsing
+                text, code = _interrupted(exc.__cause__ or exc.__context__ or exc)
+            elif isinstance(exc, UsageError) and exc.ctx is not None:
+                text, code = _usage_line(exc.format_message(), exc.ctx.command_path), exc.exit_code
+            else:
+                text, code = f"error: {shown(exc.format_message())}", exc.exit_code
             typer.echo(text, err=True)
             sys.exit(code)
         if standalone_mode:
@@ -76,7 +88,7 @@ class _Group(TyperGroup):
         return rv
 
     def invoke(self, ctx):
-        debug = bool(ctx.params.get("debug")) or _state["debug"]  # parsed, not sys.argv
+        debug = bool(ctx.params.get("debug"))  # this call's flag, never the host's argv
         with warnings.catch_warnings():
             if not debug:
                 warnings.simplefilter("ignore")
@@ -84,29 +96,29 @@ class _Group(TyperGroup):
                 return super().invoke(ctx)
             except (ClickException, typer.Exit, typer.Abort):
                 raise
-            except (RectifyError, OSError) as exc:
-                if _state["debug"]:
+            except BaseException as exc:
+                if debug or not isinstance(exc, Exception | KeyboardInterrupt):
                     raise
-                typer.echo(f"error: {error_text(exc)}", err=True)
-                ctx.exit(1)
-            except KeyboardInterrupt as exc:
-                if _state["debug"]:
-                    raise
-                text, code = _interrupted(exc)
+                text, code = self._error(ctx, exc)
                 typer.echo(text, err=True)
                 ctx.exit(code)
-            except MemoryError:
-                if _state["debug"]:
-                    raise
-                hint = _MEMORY_HINTS.get(ctx.invoked_subcommand or "", "")
-                typer.echo(f"error: not enough memory for this job{hint}", err=True)
-                ctx.exit(1)
-            except Exception as exc:  # a defect of rectify: still one line, no traceback
-                if _state["debug"]:
-                    raise
-                typer.echo(f"error: internal error: {error_text(exc)} (run with --debug for "
-                           "the traceback)", err=True)
-                ctx.exit(1)
+
+    def _error(self, ctx, exc: BaseException) -> tuple[str, int]:
+        """The ``error:`` line and exit code of an exception of a command."""
+        name = ctx.invoked_subcommand or ""
+        if isinstance(exc, OptionError):
+            params = {p.name: p for p in self.get_command(ctx, name).params} if name else {}
+            flags = [max(params[n].opts, key=len) if n in params else n for n in exc.names]
+            return _usage_line(f"Invalid value for {' / '.join(flags)}: {exc.reason}",
+                               f"{ctx.command_path} {name}"), 2
+        if isinstance(exc, RectifyError | OSError):
+            return f"error: {error_text(exc)}", 1
+        if isinstance(exc, KeyboardInterrupt):
+            return _interrupted(exc)
+        if isinstance(exc, MemoryError):
+            return f"error: not enough memory for this job{_MEMORY_HINTS.get(name, '')}", 1
+        return (f"error: internal error: {error_text(exc)} (run with --debug for the "
+                "traceback)"), 1
 
 
 app = typer.Typer(
@@ -115,6 +127,7 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    rich_markup_mode=None,  # plain help: rich's would import rich on every --help
     context_settings={"help_option_names": ["-h", "--help"]},
 )
 
@@ -134,11 +147,17 @@ def _root(
 ) -> None:
     """Photogrammetric rectification: façades and maps from control points,
     converging verticals, whole folders."""
-    _state["debug"] = debug
+
+
+def wrote(result) -> None:
+    """The line a command prints for the image it wrote."""
+    g = result.grid
+    typer.echo(f"wrote {result.output} ({g.width} x {g.height} px, {g.res:.6g} units/px)",
+               err=True)
 
 
 def main(argv: list[str] | None = None) -> None:
-    """Entry point of the console script and of ``python -m rectify``."""
+    """Run the command line (``argv`` as after the program name; default ``sys.argv``)."""
     raise_on_termination()
     for stream in (sys.stdout, sys.stderr):
         if hasattr(stream, "reconfigure"):  # a name that is not UTF-8 never fails a print

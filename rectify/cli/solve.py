@@ -1,7 +1,5 @@
 """``rectify solve``: fit the mapping to a control-point file and print the adjustment."""
 
-from __future__ import annotations
-
 import json
 import math
 from typing import Annotated
@@ -37,7 +35,7 @@ def solve_cli(
     from rectify.jobs import fit_points, solve_report
 
     pts = points_io.read(points)
-    mapping = fit_points(pts, refine=refine, robust=opt.check_robust(robust))
+    mapping = fit_points(pts, refine=refine, robust=robust)
     report = solve_report(pts, mapping)
     if pts.dim == 3:
         from rectify.errors import DegenerateError
