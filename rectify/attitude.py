@@ -339,10 +339,8 @@ class Simulator:
                 "command yaw instead of roll"
             )
         if yaw is not None and self._controller == "roll-pitch":
-            raise InputError(
-                "command: the roll-pitch controller does not hold a heading; "
-                "use controller='pitch-yaw' to command yaw"
-            )
+            raise InputError("command: the roll-pitch controller does not hold a heading; "
+                             "use controller='pitch-yaw' to command yaw")
         for name, value in (("roll", roll), ("pitch", pitch), ("yaw", yaw)):
             if value is not None:
                 setattr(self, f"_{name}_c", number(value, f"command {name}"))

@@ -129,10 +129,8 @@ class Camera:
         diff = a - a_v
         d = float(np.linalg.norm(diff))
         if d == 0.0:
-            raise DegenerateError(
-                f"camera position and viewpoint coincide at {a.tolist()}; "
-                "expected two distinct points to define the viewline"
-            )
+            raise DegenerateError(f"camera position and viewpoint coincide at {a.tolist()}; "
+                                  "expected two distinct points to define the viewline")
         horizontal = float(np.hypot(diff[0], diff[1]))
         gamma = float(np.arctan2(diff[0], -diff[1])) if horizontal > 0.0 else 0.0
         alpha = float(np.arctan2(-diff[2], horizontal))
