@@ -157,29 +157,19 @@ class ControlPoints:
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, ControlPoints):
             return NotImplemented
-        return (
-            self.names == other.names
-            and self.image.shape == other.image.shape
-            and self.object.shape == other.object.shape
-            and bool(np.array_equal(self.image, other.image))
-            and bool(np.array_equal(self.object, other.object))
-            and bool(np.array_equal(self.enabled, other.enabled))
-            and self.crs == other.crs
-            and self.source == other.source
-            and self.qgis_rows == other.qgis_rows
-        )
+        arrays = ("image", "object", "enabled")
+        return all(getattr(self, k) == getattr(other, k)
+                   for k in ("names", "crs", "source", "qgis_rows")) and all(
+            getattr(self, k).shape == getattr(other, k).shape
+            and bool(np.array_equal(getattr(self, k), getattr(other, k))) for k in arrays)
 
     __hash__ = None  # type: ignore[assignment]
 
     def __repr__(self) -> str:
-        crs = (
-            None if self.crs is None else (self.crs[:40] + "…" if len(self.crs) > 40 else self.crs)
-        )
-        return (
-            f"ControlPoints(n={self.n}, dim={self.dim}, enabled={int(self.enabled.sum())}, "
-            f"names={self.names!r}, crs={crs!r}, source={self.source!r}, "
-            f"qgis_rows={self.qgis_rows!r})"
-        )
+        crs = self.crs if self.crs is None or len(self.crs) <= 40 else self.crs[:40] + "…"
+        return (f"ControlPoints(n={self.n}, dim={self.dim}, enabled={int(self.enabled.sum())}, "
+                f"names={self.names!r}, crs={crs!r}, source={self.source!r}, "
+                f"qgis_rows={self.qgis_rows!r})")
 
 
 # --------------------------------------------------------------------------- reading
@@ -197,14 +187,18 @@ def read(path: str | os.PathLike) -> ControlPoints:
         Malformed content; the message names the file, line and column (JSON: point, key).
     """
     path = Path(path)
+    reader = {".csv": _read_csv, ".json": _read_json, ".points": _read_points}
+    return reader[_suffix(path, InputError)](path, read_text(path, "control-point file"))
+
+
+def _suffix(path: Path, error: type[Exception]) -> str:
+    """The lower-case suffix of a control-point file, or ``error`` naming the others."""
     suffix = path.suffix.lower()
-    reader = {".csv": _read_csv, ".json": _read_json, ".points": _read_points}.get(suffix)
-    if reader is None:
+    if suffix not in SUFFIXES:
         got = f"extension {path.suffix!r}" if path.suffix else "no extension"
-        raise InputError(
-            f"{path}: control-point file with {got}, expected one of {', '.join(SUFFIXES)}"
-        )
-    return reader(path, read_text(path, "control-point file"))
+        raise error(f"{path}: control-point file with {got}, expected one of "
+                    f"{', '.join(SUFFIXES)}")
+    return suffix
 
 
 def _read_csv(path: Path, text: str) -> ControlPoints:
@@ -372,12 +366,7 @@ def write(
     if not isinstance(points, ControlPoints):
         raise InputError(f"expected ControlPoints, got {type(points).__name__}")
     path = Path(path)
-    suffix = path.suffix.lower()
-    if suffix not in SUFFIXES:
-        got = f"extension {path.suffix!r}" if path.suffix else "no extension"
-        raise OutputError(
-            f"{path}: control-point file with {got}, expected one of {', '.join(SUFFIXES)}"
-        )
+    suffix = _suffix(path, OutputError)
     if points.n == 0:
         raise InputError(f"{path}: no control points to write")
     if residuals is not None and suffix != ".points":
@@ -563,9 +552,8 @@ class _Table:
         if not header_line:
             raise FileFormatError(f"{path}: empty file, expected a header row naming the columns")
         if not cells_of:
-            raise FileFormatError(
-                f"{path}: no control points, only the header on line {header_line}"
-            )
+            raise FileFormatError(f"{path}: no control points, only the header on line "
+                                  f"{header_line}")
         rows: list[_Row] = []
         table = cls(path, crs, header_line, header, index, separator, ".", rows)
         rows.extend(_Row(table, number, cells) for number, _, cells in cells_of)
@@ -665,57 +653,38 @@ def _header_problem(where: str, content: str, header: list[str], index: dict[str
                     "\t": " (a spreadsheet's tab-separated export?)"}.get(other, "")
             return (f"{where}: the header {shown} is separated by {label}, expected "
                     f"{columns.expected}{hint}")
-    return (
-        f"{where}: missing column(s) {', '.join(repr(_case(k)) for k in missing)} (found "
-        f"{', '.join(repr(c) for c in header)}); expected {', '.join(map(_case, columns.required))}"
-        f" and optionally {', '.join(map(_case, columns.optional))}"
-    )
+    return (f"{where}: missing column(s) {', '.join(repr(_case(k)) for k in missing)} (found "
+            f"{', '.join(repr(c) for c in header)}); expected "
+            f"{', '.join(map(_case, columns.required))} and optionally "
+            f"{', '.join(map(_case, columns.optional))}")
 
 
-def _count_problem(
-    path: Path,
-    number: int,
-    content: str,
-    cells: list[str],
-    header_line: int,
-    header: list[str],
-    index: dict[str, int],
-    separator: str,
-    columns: _Columns,
-) -> str:
+def _count_problem(path: Path, number: int, content: str, cells: list[str], header_line: int,
+                   header: list[str], index: dict[str, int], separator: str,
+                   columns: _Columns) -> str:
     """Why a row has another number of cells than the header, as well as can be told."""
     where = f"{path}, line {number}"
     size = len(header)
     if separator == ",":
         if _split_decimal_commas(cells, index, size, columns):
-            other = (
-                "or a ';'-separated file, header included"
-                if columns.semicolons
-                else "as QGIS writes it"
-            )
-            return (
-                f"{where}: {len(cells)} fields where the header on line {header_line} has "
-                f"{size} ({_shown(content)}); numbers with decimal commas? expected '.' as the "
-                f"decimal point ({other})"
-            )
+            other = ("or a ';'-separated file, header included" if columns.semicolons
+                     else "as QGIS writes it")
+            return (f"{where}: {len(cells)} fields where the header on line {header_line} has "
+                    f"{size} ({_shown(content)}); numbers with decimal commas? expected '.' as "
+                    f"the decimal point ({other})")
     for other, label in _OTHER_SEPARATORS:
         if other == separator or (other is None and len(cells) > 1):
             continue
         if other is None or other in content:
             if len(_split_other(content, other)) == size:
-                return (
-                    f"{where}: separated by {label} unlike the header on line {header_line}, "
-                    f"expected {size} {separator!r}-separated fields as in the header"
-                )
-    return (
-        f"{where}: expected {size} fields as in the header on line {header_line}, "
-        f"got {len(cells)}"
-    )
+                return (f"{where}: separated by {label} unlike the header on line {header_line}, "
+                        f"expected {size} {separator!r}-separated fields as in the header")
+    return (f"{where}: expected {size} fields as in the header on line {header_line}, "
+            f"got {len(cells)}")
 
 
-def _split_decimal_commas(
-    cells: list[str], index: dict[str, int], size: int, columns: _Columns
-) -> bool:
+def _split_decimal_commas(cells: list[str], index: dict[str, int], size: int,
+                          columns: _Columns) -> bool:
     """Whether joining some neighbours ``integer``, ``digits`` of ``cells`` back with a comma
     gives the header's ``size`` cells with a plain number in every number column."""
     n = len(cells)
@@ -775,10 +744,8 @@ class _Row:
             if _NON_FINITE.fullmatch(plain):
                 raise FileFormatError(f"{self.where(key)}: expected a finite number, got {text!r}")
             if "," in text and self.table.separator == ",":
-                raise FileFormatError(
-                    f"{self.where(key)}: expected a number with '.' as the decimal point, "
-                    f"got {text!r}"
-                )
+                raise FileFormatError(f"{self.where(key)}: expected a number with '.' as the "
+                                      f"decimal point, got {text!r}")
             raise FileFormatError(f"{self.where(key)}: expected a number, got {text!r}")
         value = float(plain)
         if not math.isfinite(value):
@@ -792,9 +759,8 @@ class _Row:
             return True
         if text in _FALSE:
             return False
-        raise FileFormatError(
-            f"{self.where(key)}: expected 1 or 0 (true/false, yes/no), got {self.text(key)!r}"
-        )
+        raise FileFormatError(f"{self.where(key)}: expected 1 or 0 (true/false, yes/no), got "
+                              f"{self.text(key)!r}")
 
 
 _CANONICAL = {"mapx": "mapX", "mapy": "mapY", "sourcex": "sourceX", "sourcey": "sourceY",
