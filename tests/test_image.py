@@ -804,6 +804,16 @@ NON_UTF8_SCRIPT = textwrap.dedent("""
 """)
 
 
+def test_reading_an_image_imports_no_pillow_scipy_or_scikit_image(tmp_path):
+    # the warp path's start-up: EXIF is read by rectify's own parser (benchmarks/bench_exif.py)
+    path = write_image(tmp_path / "a.jpg", np.zeros((8, 8, 3), np.uint8))
+    code = ("import sys; from rectify.image.codecs import read_image; read_image(sys.argv[1]);"
+            "print(sorted({m.split('.')[0] for m in sys.modules} & {'PIL', 'scipy', 'skimage'}))")
+    p = subprocess.run([sys.executable, "-c", code, str(path)], capture_output=True, text=True,
+                       timeout=120)
+    assert (p.returncode, p.stdout.strip()) == (0, "[]"), p.stderr
+
+
 def test_names_that_are_not_utf8_are_read_and_written(tmp_path):
     # in a child process: OpenCV crashes the process when it is handed such a name
     p = subprocess.run([sys.executable, "-c", NON_UTF8_SCRIPT, str(tmp_path)],

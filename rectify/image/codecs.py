@@ -361,9 +361,5 @@ def _opencv(path: Path, function, *args):
 
 def _utf8(path: Path) -> bool:
     """Whether OpenCV can be given ``path``: its file functions crash on names that are not
-    UTF-8 (which Python carries as surrogate escapes)."""
-    try:
-        os.fspath(path).encode("utf-8")
-    except UnicodeEncodeError:
-        return False
-    return True
+    UTF-8, which Python carries as surrogate escapes (the only text UTF-8 cannot encode)."""
+    return not any("\ud800" <= c <= "\udfff" for c in os.fspath(path))
