@@ -46,26 +46,17 @@ from typing import Any
 
 import numpy as np
 
+from rectify import sampler
 from rectify.errors import DegenerateError, FileFormatError, InputError
 from rectify.georef import GeoTransform, read_world_file
 from rectify.image.codecs import DEFAULT_MAX_PIXELS, read_image
 from rectify.projective import ProjectiveMapping
-from rectify.resection import (  # noqa: F401 - CameraEstimate, recover_camera: old home
+from rectify.resection import (  # noqa: F401 - their old home
     CameraEstimate,
     LineOfSight,
-    camera_mapping,
     image_from_object,
     recover_camera,
     vector3,
-)
-from rectify.sampler import (
-    SHRT_MAX,
-    Source,
-    crop_around,
-    interpolation_flags,
-    plan_tiles,
-    sample_points,
-    translation,
 )
 from rectify.warp import (
     OutputGrid,
@@ -74,14 +65,11 @@ from rectify.warp import (
     local_scale,
     parse_background,
     power_of_two,
+    translation,
 )
 
-__all__ = [
-    "Plane", "parse_plane_spec", "plane_homography", "check_plane_view", "plan_plane_grid",
-    "check_plane_seen", "near_plane", "Dem", "OrthoStats", "orthorectify_array",
-    "plan_dem_grid", "dem_reduction", "check_dem_seen", "EDGE_ON_SINE", "NEAR_PLANE",
-    "DEFAULT_ORTHO_TILE",
-]
+__all__ = ["Plane", "plane_homography", "check_plane_view", "plan_plane_grid", "Dem",
+           "OrthoStats", "orthorectify_array", "plan_dem_grid", "dem_reduction"]
 
 #: A plane is seen edge-on below this sine (0.57°): the image would stretch 100 times.
 EDGE_ON_SINE = 0.01
@@ -278,13 +266,10 @@ def plane_homography(mapping: ProjectiveMapping, plane: Plane) -> np.ndarray:
 
 
 def check_plane_view(mapping: ProjectiveMapping, plane: Plane, at: Sequence[float]) -> float:
-    """The angle (radians, in (0, π/2]) at which the camera sees the plane at ``(u, v)``.
-
-    Edge-on: with ``g`` toward the camera, the sine ``|n·g| / ‖g‖`` is below
-    :data:`EDGE_ON_SINE`. From behind: seen from the front col grows with u and row falls
-    with v, so ``det H / w³`` is negative; ``front_sign · det H > 0`` would mirror the image.
-    Both, and ``at`` behind the camera, are a :class:`DegenerateError`.
-    """
+    """The angle (radians, in (0, π/2]) at which the camera sees the plane at ``(u, v)``;
+    a :class:`DegenerateError` edge-on (``|n·g| / ‖g‖ <`` :data:`EDGE_ON_SINE`, ``g`` toward
+    the camera), from behind (``front_sign · det H > 0``: seen from the front, col grows
+    with u and row falls with v) or behind the camera."""
     H = plane_homography(mapping, plane)
     at = np.asarray(at, dtype=np.float64)
     if at.shape != (2,) or not np.all(np.isfinite(at)):
@@ -324,14 +309,13 @@ def plan_plane_grid(mapping: ProjectiveMapping, plane: Plane, object_points: Any
                     extent: Any = "points", resolution: float | None = None,
                     size: tuple[int, int | None] | None = None,
                     image_size: tuple[int, int] | None = None) -> tuple[OutputGrid, dict]:
-    """The output grid of a plane rectification, in plane coordinates (x = u, y = v).
+    """The output grid of a plane rectification (x = u, y = v), and
+    ``{"extent_from": …, "points_on_plane": n}``.
 
-    ``extent``: ``"points"``, the box of the control points on the plane (within
-    :data:`NEAR_PLANE`; all points projected when fewer than three span an area there);
-    ``"image"``, the image's footprint on the plane clipped to that box grown 4 times its
-    size each way (needs ``image_size``); or pixel edges. Without ``resolution`` or
-    ``size``, the source's sampling: the reciprocal of the median local scale at the box's
-    points. Returns the grid and ``{"extent_from": …, "points_on_plane": n}``.
+    ``extent``: ``"points"``, the box of the control points on the plane (all points when
+    fewer than three span an area there); ``"image"``, the image's footprint clipped to that
+    box grown 4 times each way; or pixel edges. The default resolution keeps the source's
+    sampling: the reciprocal of the median local scale at the box's points.
     """
     obj = _points3(object_points, "object points")
     H = plane_homography(mapping, plane)
@@ -422,16 +406,13 @@ def check_plane_seen(H: np.ndarray, sign: int, grid: OutputGrid, image_size, nam
 
 @dataclass(frozen=True, eq=False)
 class Dem:
-    """A gridded elevation model: posts ``Z[row, col]`` placed by a world file.
-
-    Post ``(col, row)`` is at ``transform(col, row)`` (``world = (A, D, B, E, C, F)``, ESRI,
-    ``(C, F)`` the upper-left post). Between posts the terrain is bilinear: with
-    ``(col, row) = (j + a, i + b)``, ``0 <= a, b < 1``::
+    """A gridded elevation model: posts ``Z[row, col]`` (read-only float32, NaN: no data) at
+    ``transform(col, row)`` (``world`` = A, D, B, E, C, F). Between posts the terrain is
+    bilinear, with ``(col, row) = (j + a, i + b)``, ``0 <= a, b < 1``::
 
         Z = (1 − a)(1 − b) Z[i, j] + a (1 − b) Z[i, j+1] + (1 − a) b Z[i+1, j] + a b Z[i+1, j+1]
 
-    Outside the posts' hull, or next to a post without data (NaN), there is no terrain.
-    ``elevation`` is stored as read-only float32; ``source`` names the file in messages.
+    and there is none outside the posts' hull or next to a post without data.
     """
 
     elevation: np.ndarray
@@ -597,11 +578,9 @@ class _Horizon:
 
     a running minimum along each radial line. ``Δ`` (one post spacing) keeps a point's own
     patch from hiding it; ``k(p)`` must exceed the minimum by ``τ / r_p``,
-    ``τ = 10⁻⁶ (Δ + z_max − z_min)``. The polar grid samples the DEM's bilinear surface at
-    half the post spacing (coarser beyond :data:`_HORIZON_SAMPLES`), over the full circle
-    when the nadir is inside the DEM's box, else the sector the box subtends; a point
-    interpolates the two radial lines beside it. A camera at infinity is put 1000 DEM
-    extents away. Why not ray marching or a z-buffer: see docs/ortho.md.
+    ``τ = 10⁻⁶ (Δ + z_max − z_min)``. The polar grid (full circle, or the sector of the DEM's
+    box) samples the terrain at half the post spacing; a point interpolates the two radial
+    lines beside it; a camera at infinity is put 1000 DEM extents away. See docs/ortho.md.
     """
 
     def __init__(self, dem: Dem, sight: LineOfSight):
@@ -696,7 +675,8 @@ class _DemLookup:
         sr = S[1, 0] * col + S[1, 1] * row + S[1, 2]
         crop = None
         if inside.any():
-            crop = crop_around(sc[inside], sr[inside], _REMAP_MARGIN, self.source_size)
+            crop = sampler.crop_around(sc[inside], sr[inside], _REMAP_MARGIN,
+                                       self.source_size)
         return crop, (np.stack([x, y, z], axis=-1), terrain, inside, sc, sr)
 
 
@@ -718,47 +698,35 @@ def orthorectify_array(src: np.ndarray, mapping: ProjectiveMapping, dem: Dem, gr
                        image_size: tuple[int, int] | None = None, interp: str = "linear",
                        background: Any = None, visibility: bool = True,
                        tile: int = DEFAULT_ORTHO_TILE) -> tuple[np.ndarray, OrthoStats]:
-    """Orthophoto of ``src`` over ``dem`` on ``grid``: a per-pixel lookup through the DLT.
+    """Orthophoto of ``src`` over ``dem`` on ``grid``, and its :class:`OrthoStats`.
 
     Output pixel ``(i, j)`` at ``(x, y) = grid.transform(j, i)`` is lifted to
     ``X = (x, y, Z(x, y))`` and sampled at the paper's ``col = (a0 + aᵀX) / D``,
-    ``row = (b0 + bᵀX) / D``, ``D = 1 + cᵀX``, valid where ``front_sign · D > 0``, by
-    :func:`rectify.sampler.sample_points` tile by tile. Pixels without terrain, behind the
-    camera, outside the image's pixel edges (a hard edge) or hidden by the terrain
-    (``visibility``, :class:`_Horizon`) are background.
-
-    Parameters
-    ----------
-    src : (H, W[, C]) array, uint8, uint16 or float32, C in 1, 3, 4 (BGR(A)).
-    mapping : the 11-parameter mapping, object → full-image ``(col, row)``.
-    source_from_image : (3, 3) affine, optional
-        Full image → ``src`` (a reduced decode); default identity.
-    image_size : (width, height) of the full image; default ``src``'s.
-    background : None, "transparent" or colour values (:func:`rectify.warp.parse_background`)
-
-    Returns
-    -------
-    The orthophoto (height, width[, C']) in the source's dtype, and :class:`OrthoStats`.
+    ``row = (b0 + bᵀX) / D``, ``D = 1 + cᵀX``, valid where ``front_sign · D > 0``. Pixels
+    without terrain, behind the camera, outside the image's pixel edges or hidden by the
+    terrain (``visibility``) are background. ``source_from_image`` maps the full image
+    (``image_size``, default ``src``'s) to ``src`` (a reduced decode).
     """
-    interpolation_flags(interp)
+    sampler.interpolation_flags(interp)
     if isinstance(background, str):
         background = parse_background(background)
     P = image_from_object(mapping)
     S = np.eye(3) if source_from_image is None else np.asarray(source_from_image, float)
     if S.shape != (3, 3) or np.any(S[2] != (0.0, 0.0, 1.0)):
         raise InputError("source_from_image must be a (3, 3) affine matrix")
-    if not 1 <= int(tile) < SHRT_MAX:
-        raise InputError(f"tile: expected 1 to {SHRT_MAX - 1} pixels, got {tile}")
-    source = Source.of(src, background)
+    if not 1 <= int(tile) < sampler.SHRT_MAX:
+        raise InputError(f"tile: expected 1 to {sampler.SHRT_MAX - 1} pixels, got {tile}")
+    source = sampler.Source.of(src, background)
     lookup = _DemLookup(P, S, dem, grid, tuple(image_size or source.size), source.size)
     horizon = _Horizon(dem, LineOfSight.of(mapping)) if visibility else None
     out = source.output((grid.height, grid.width))
     stats = OrthoStats(pixels=grid.pixels)
-    for (r0, r1, c0, c1), crop, points in plan_tiles(out.shape[:2], int(tile), lookup.crop_of):
+    tiles = sampler.plan_tiles(out.shape[:2], int(tile), lookup.crop_of)
+    for (r0, r1, c0, c1), crop, points in tiles:
         block = out[r0:r1, c0:c1]
         keep = _visible(points, horizon, stats)
         if keep.any():
-            sample_points(block, source, crop, points[3], points[4], keep, interp)
+            sampler.sample_points(block, source, crop, points[3], points[4], keep, interp)
         else:
             block[...] = source.fill
     return out, stats
@@ -768,13 +736,8 @@ def plan_dem_grid(dem: Dem, mapping: ProjectiveMapping, object_points: Any, *,
                   extent: Any = None, resolution: float | None = None,
                   size: tuple[int, int | None] | None = None,
                   image_size: tuple[int, int] | None = None) -> OutputGrid:
-    """The orthophoto grid, in the object's (x, y).
-
-    ``extent``: ``None``/``"dem"``, the DEM's own grid (:meth:`Dem.grid`) or its extent at
-    the resolution or size given; ``"points"``, the control points' (x, y) box;
-    ``"image"``, the box of the posts seen in the image (:func:`_dem_footprint`); or pixel
-    edges. The resolution defaults to the DEM's post spacing.
-    """
+    """The orthophoto grid in (x, y) over ``extent``: ``None``/``"dem"`` (the DEM's own grid
+    without resolution or size), ``"points"``, ``"image"`` (posts seen) or pixel edges."""
     if resolution is not None and size is not None:
         raise InputError("give either a resolution or a size, not both")
     if extent is None or (isinstance(extent, str) and extent == "dem"):

@@ -97,13 +97,9 @@ class LineOfSight:
 
 @dataclass(frozen=True, eq=False)
 class CameraEstimate:
-    """The camera behind an 11-parameter mapping (:func:`recover_camera`).
-
-    ``position`` is the centre ``a`` (read-only); ``alpha, beta, gamma`` the paper's angles
-    of ``C41`` in radians (at gimbal lock β = 0 and γ carries the turn, as in
-    :func:`rectify.rotation.angles`); ``fx, fy`` focal lengths in pixels along columns and
-    rows; ``K = [[fx, skew, cx], [0, fy, cy], [0, 0, 1]]``, ``principal_point = (cx, cy)``.
-    """
+    """The camera behind an 11-parameter mapping (:func:`recover_camera`): its centre
+    ``position`` (read-only), the paper's angles of ``C41`` (radians; at gimbal lock β = 0),
+    and ``K = [[fx, skew, cx], [0, fy, cy], [0, 0, 1]]``, ``principal_point = (cx, cy)``."""
 
     position: np.ndarray
     alpha: float
@@ -172,13 +168,8 @@ class CameraEstimate:
 
 
 def _rq(M: np.ndarray) -> tuple[np.ndarray, float, float, float, float, float]:
-    """RQ of ``M = λ K R_cv`` by Gram-Schmidt from the last row: ``(R_cv, fx, fy, cx, cy, s)``.
-
-    With rows ``m1 = λ(fx r1 + s r2 + cx r3)``, ``m2 = λ(fy r2 + cy r3)``, ``m3 = λ r3``::
-
-        λ = ‖m3‖, r3 = m3/λ;  cy = m2·r3/λ, fy = ‖m2/λ − cy r3‖, r2 = (m2/λ − cy r3)/fy;
-        cx = m1·r3/λ, s = m1·r2/λ, fx = ‖m1/λ − s r2 − cx r3‖, r1 = (m1/λ − s r2 − cx r3)/fx
-    """
+    """RQ of ``M = λ K R_cv`` by Gram-Schmidt from the last row, ``(R_cv, fx, fy, cx, cy, s)``:
+    rows ``m1 = λ(fx r1 + s r2 + cx r3)``, ``m2 = λ(fy r2 + cy r3)``, ``m3 = λ r3``."""
     m1, m2, m3 = M
     lam = float(np.linalg.norm(m3))
     r3 = m3 / lam
@@ -199,20 +190,9 @@ def _rq(M: np.ndarray) -> tuple[np.ndarray, float, float, float, float, float]:
 def recover_camera(mapping: ProjectiveMapping) -> CameraEstimate:
     """Decompose the 11-parameter mapping into the camera that took the photograph.
 
-    ``P = front_sign · matrix = [M | p4]``, ``M = λ K R_cv`` with λ > 0 (Hartley and
-    Zisserman 2004, 6.2.4): the position is the null vector, ``a = −M⁻¹ p4``; ``K`` and
-    ``R_cv`` come from an RQ decomposition with positive focal lengths (:func:`_rq`); and
-    ``C41 = Sᵀ R_cv = [r1; r3; −r2]``, ``(γ, α, β) = rotation.angles("zxy", C41)``. With
-    ``fx = fy = d`` and ``s = 0`` the pixels are the paper's ``r = d u / v``, ``t = d w / v``
-    in a :class:`~rectify.camera.PixelFrame` (``col = cx + r``, ``row = cy − t``).
-
-    Raises
-    ------
-    InputError
-        An 8-parameter mapping.
-    DegenerateError
-        An affine mapping (the camera at infinity), a singular one, or one that mirrors
-        the image (``det R_cv = −1``).
+    ``P = front_sign · matrix = [M | p4]``, ``M = λ K R_cv``: ``a = −M⁻¹ p4``, ``K`` and
+    ``R_cv`` by RQ (:func:`_rq`), ``C41 = Sᵀ R_cv = [r1; r3; −r2]`` (derivation:
+    docs/ortho.md). An affine, singular or mirroring mapping is a :class:`DegenerateError`.
     """
     P = image_from_object(mapping)
     M, p4 = P[:, :3], P[:, 3]
@@ -247,16 +227,9 @@ def camera_mapping(camera: Camera, *, parallel: bool = False,
         central:  [d·r, d·t, v]ᵀ ∝ [[d c0ᵀ, −d c0·a], [d c2ᵀ, −d c2·a], [c1ᵀ, −c1·a]] [xᵀ, 1]ᵀ
         parallel: [[c0ᵀ, −c0·a], [c2ᵀ, −c2·a], [0ᵀ, 1]]
 
-    Without ``frame`` the result is viewplane ``(r, t)``, t up; with a
-    :class:`~rectify.camera.PixelFrame` (whose ``focal_px`` must equal ``camera.d`` for a
-    central projection) image pixels. Its front is ``v > 0``.
-
-    Raises
-    ------
-    InputError
-        ``frame.focal_px`` differs from ``camera.d`` for a central projection.
-    DegenerateError
-        Central projection with the object origin on the camera's plane ``v = 0``.
+    Without ``frame`` it gives the viewplane ``(r, t)``, t up; with a
+    :class:`~rectify.camera.PixelFrame` (``focal_px == camera.d`` for a central projection)
+    image pixels. Its front is ``v > 0``.
     """
     if not isinstance(camera, Camera):
         raise InputError(f"expected a Camera, got {type(camera).__name__}")

@@ -12,19 +12,10 @@ Conventions
   map: ``image_from_grid @ [j, i, 1]ᵀ ∝ [col, row, 1]ᵀ``. A warp evaluates the mapping at
   every output pixel centre and samples the source there: nothing is inverted to rectify.
 
-The footprint has a hard edge: an output pixel shows the source where its centre maps into
-the source's pixel-edge rectangle ``[-0.5, W - 0.5] × [-0.5, H - 0.5]`` on the valid side of
-the horizon (homogeneous weight ``w`` of the valid sign), and is background elsewhere.
-Multiplied by ``w``, each bound is a linear inequality in ``(j, i)``: the footprint is a
-convex polygon, met by each output row in one run. Inside, the kernel reads replicated edge
-pixels, so values do not fade towards the background. A tile the edge crosses is sampled
-once with a constant border, and only the band along the edge again with replicated pixels
-(see docs/warp.md).
-
-Backgrounds (:func:`parse_background`): ``None`` is zeros; ``"transparent"`` gives a grey or
-BGR source an alpha channel; a colour is opaque, on a BGRA source too (gdalwarp's one
-``-dstnodata`` value per band, alpha included). The source's own transparent pixels stay
-transparent.
+The footprint has a hard edge: an output pixel shows the source where its centre maps
+into the source's pixel-edge rectangle ``[-0.5, W - 0.5] × [-0.5, H - 0.5]`` on the valid
+side of the horizon, the kernel reading replicated edge pixels; elsewhere the background
+(:func:`parse_background`). How tiles cut along that edge: docs/warp.md.
 """
 
 from __future__ import annotations
@@ -35,27 +26,15 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from rectify import sampler
 from rectify.errors import DegenerateError, InputError, OutputError
 from rectify.georef import GeoTransform
 from rectify.image.codecs import DEFAULT_MAX_PIXELS, megapixels
 from rectify.projective import ProjectiveMapping
-from rectify.sampler import (
-    INTERPOLATIONS,
-    KERNEL_RADIUS,
-    PREPARED_TILE,
-    Source,
-    interpolation_flags,
-    plan_tiles,
-    sample_homography,
-    translation,
-)
+from rectify.sampler import INTERPOLATIONS, Source, interpolation_flags, translation  # noqa: F401
 
-__all__ = [
-    "image_extent", "footprint_meets", "footprint_text", "OutputGrid", "INTERPOLATIONS",
-    "DEFAULT_MAX_PIXELS", "warp_array", "sees_source", "parse_background", "local_scale",
-    "reduction_factor", "power_of_two", "translation", "image_border", "apply_homography",
-    "megapixels",
-]
+__all__ = ["OutputGrid", "warp_array", "sees_source", "parse_background", "reduction_factor",
+           "local_scale", "image_extent", "footprint_meets", "footprint_text"]
 
 DEFAULT_TILE = 8192
 #: Grids beyond this many pixels are refused before their size is even counted exactly.
@@ -69,11 +48,7 @@ _STRIP, _MIN_STRIP, _WASTE = 128, 4, 16384
 
 @dataclass(frozen=True)
 class OutputGrid:
-    """A north-up raster grid in object coordinates, square pixels.
-
-    ``xmin, ymax`` are the upper-left pixel **edges**; ``width * res == xmax - xmin`` and
-    ``height * res == ymax - ymin`` by construction.
-    """
+    """A north-up grid of square pixels; ``xmin, ymax``: the upper-left pixel **edges**."""
 
     xmin: float
     ymax: float
@@ -138,17 +113,15 @@ class OutputGrid:
 
     @property
     def transform(self) -> GeoTransform:
-        """Pixel ``(col, row)`` → object ``(x, y)``."""
+        """Pixel ``(col, row)`` → object ``(x, y)``; ``.matrix`` is ``object_from_grid``."""
         return GeoTransform.from_grid(self.xmin, self.ymax, self.res)
 
     @property
     def object_from_grid(self) -> np.ndarray:
-        """3x3: ``[x, y, 1]ᵀ = object_from_grid @ [col, row, 1]ᵀ``."""
         return self.transform.matrix
 
     @property
     def world_file(self) -> tuple[float, float, float, float, float, float]:
-        """ESRI world file lines A, D, B, E, C, F."""
         return self.transform.to_world_file()
 
     def check_size(self, max_pixels: int = DEFAULT_MAX_PIXELS) -> None:
@@ -224,14 +197,10 @@ def power_of_two(limit: float, max_factor: int = 8) -> int:
 
 def reduction_factor(image_from_grid: np.ndarray, shape: tuple[int, int], max_factor: int = 8,
                      valid_sign: float = 1.0) -> int:
-    """Power-of-two source reduction that avoids aliasing without blurring any output part.
-
-    ``s_min`` is the smallest singular value of the Jacobian ``J = (A - p cᵀ) / w``
-    (``H = [[A, b], [cᵀ, d]]``, ``p`` the image point) over a 9x9 lattice of output points
-    on the valid side: the source pixels per output pixel along the finest-sampled
-    direction. The factor is the largest power of two ``<= s_min``; where the scale varies
-    (steep perspective) the finer parts set it, so coarser ones may still alias.
-    """
+    """Power-of-two source reduction that avoids aliasing without blurring any output part:
+    the largest power of two ``<= s_min``, the smallest singular value of the Jacobian
+    ``J = (A - p cᵀ) / w`` (``H = [[A, b], [cᵀ, d]]``, ``p`` the image point) over a 9x9
+    lattice of output points on the valid side. The finest-sampled parts set it."""
     h, w = shape
     jj, ii = np.meshgrid(np.linspace(0, w - 1, 9), np.linspace(0, h - 1, 9))
     img, weight = apply_homography(image_from_grid, np.column_stack([jj.ravel(), ii.ravel()]))
@@ -468,23 +437,24 @@ def sees_source(image_from_grid: np.ndarray, shape: tuple[int, int], *, bounds,
 # --------------------------------------------------------------------------- warping
 
 
-def _check_warp(image_from_grid, src: np.ndarray, source_bounds, tile) -> tuple:
+def _check_homography(image_from_grid) -> np.ndarray:
     H = np.asarray(image_from_grid, dtype=np.float64)
     if H.shape != (3, 3) or not np.all(np.isfinite(H)):
         raise InputError(f"expected a finite (3, 3) homography, got {H.tolist()}")
     if abs(np.linalg.det(H)) < 1e-300:
         raise DegenerateError("the output-to-image homography is singular")
+    return H
+
+
+def _check_bounds(source_bounds, size: tuple[int, int]) -> tuple[float, ...]:
     if source_bounds is None:
-        bounds = (-0.5, -0.5, src.shape[1] - 0.5, src.shape[0] - 0.5)
-    else:
-        bounds = tuple(float(v) for v in source_bounds)
-        if (len(bounds) != 4 or not all(math.isfinite(v) for v in bounds)
-                or not (bounds[0] < bounds[2] and bounds[1] < bounds[3])):
-            raise InputError(f"source bounds: expected finite LEFT < RIGHT, TOP < BOTTOM, "
-                             f"got {source_bounds!r}")
-    if int(tile) < 1:
-        raise InputError(f"tile: expected a positive number of pixels, got {tile}")
-    return H, bounds, int(tile)
+        return (-0.5, -0.5, size[0] - 0.5, size[1] - 0.5)
+    bounds = tuple(float(v) for v in source_bounds)
+    if (len(bounds) != 4 or not all(math.isfinite(v) for v in bounds)
+            or not (bounds[0] < bounds[2] and bounds[1] < bounds[3])):
+        raise InputError(f"source bounds: expected finite LEFT < RIGHT, TOP < BOTTOM, "
+                         f"got {source_bounds!r}")
+    return bounds
 
 
 class _HomographyPlan:
@@ -493,7 +463,7 @@ class _HomographyPlan:
     def __init__(self, H, source: Source, bounds, valid_sign: float, interp: str, tile: int):
         self.H, self.source, self.sign = H, source, float(valid_sign)
         self.flags = interpolation_flags(interp)
-        self.margin = m = KERNEL_RADIUS[interp]
+        self.margin = m = sampler.KERNEL_RADIUS[interp]
         left, top, right, bottom = bounds
         self.g = _footprint_constraints(H, bounds, self.sign)
         self.grown = _footprint_constraints(H, (left - m, top - m, right + m, bottom + m),
@@ -545,11 +515,11 @@ class _HomographyPlan:
         M = translation(-crop[0], -crop[1]) @ self.H @ translation(c0, r0)
         pre = self.source.premultiplied
         if spans is None:
-            sample_homography(block, sample, M, self.flags, pre)
+            sampler.sample_homography(block, sample, M, self.flags, pre)
             return
         # one warp with a constant border is final wherever the kernel lies wholly inside
         # or wholly outside the source; beyond the horizon OpenCV samples mirrored content
-        sample_homography(block, sample, M, self.flags, pre, self.source.border)
+        sampler.sample_homography(block, sample, M, self.flags, pre, self.source.border)
         rows, cols = r1 - r0, c1 - c0
         T = translation(c0, r0)
         if not valid:
@@ -570,8 +540,9 @@ class _HomographyPlan:
         right_first = np.where(has_inner, np.maximum(i_hi + 1, o_lo), o_hi + 1)
         rects = _cover(o_lo, left_last) + _cover(right_first, o_hi)
         for r0, r1, c0, c1 in rects:
-            sample_homography(block[r0:r1, c0:c1 + 1], sample, M @ translation(c0, r0),
-                              self.flags, self.source.premultiplied)
+            sampler.sample_homography(block[r0:r1, c0:c1 + 1], sample,
+                                      M @ translation(c0, r0), self.flags,
+                                      self.source.premultiplied)
         _fill_outside(block, *spans, rects, self.fill_block)
 
 
@@ -603,14 +574,17 @@ def warp_array(src: np.ndarray, image_from_grid: np.ndarray, shape: tuple[int, i
     (height, width[, C']) array of the source's dtype, C' = 4 when alpha was added.
     """
     interpolation_flags(interp)  # the name is checked first
-    H, bounds, tile = _check_warp(image_from_grid, src, source_bounds, tile)
+    H = _check_homography(image_from_grid)
     source = Source.of(src, background)
-    out_h, out_w = (int(v) for v in shape)
+    bounds = _check_bounds(source_bounds, source.size)
+    out_h, out_w, tile = int(shape[0]), int(shape[1]), int(tile)
+    if tile < 1:
+        raise InputError(f"tile: expected a positive number of pixels, got {tile}")
     if source.prepared:
-        tile = min(tile, PREPARED_TILE)
+        tile = min(tile, sampler.PREPARED_TILE)
     plan = _HomographyPlan(H, source, bounds, valid_sign, interp, min(tile, max(out_h, out_w)))
     out = source.output((out_h, out_w))
-    for t, crop, item in plan_tiles((out_h, out_w), tile, plan.crop_of):
+    for t, crop, item in sampler.plan_tiles((out_h, out_w), tile, plan.crop_of):
         block = out[t[0]:t[1], t[2]:t[3]]
         if crop is None:
             block[...] = plan.fill_row[:t[3] - t[2]]
