@@ -78,10 +78,8 @@ def _trig(angles, sequence: str, lock: str | None = None):
     arr = _angles3(angles, f"{sequence} angles")
     sin, cos = tuple(math.sin(v) for v in arr), tuple(math.cos(v) for v in arr)
     if lock is not None and abs(cos[1]) < _LOCK_COSINE:
-        raise DegenerateError(
-            f"gimbal lock of sequence {sequence} ({lock}): the Euler-angle rates are "
-            f"undefined (cosine of the middle angle {cos[1]:.3g})"
-        )
+        raise DegenerateError(f"gimbal lock of sequence {sequence} ({lock}): the Euler-angle rates "
+                              f"are undefined (cosine of the middle angle {cos[1]:.3g})")
     return sin, cos
 
 
@@ -247,15 +245,12 @@ class Simulator:
         J = _triple(inertia, "inertia", positive=True)
         for i in range(3):
             if J[i] > J[(i + 1) % 3] + J[(i + 2) % 3]:
-                raise InputError(
-                    f"inertia: principal moments of a rigid body satisfy Jx + Jy ≥ Jz and "
-                    f"its permutations, got {J.tolist()}"
-                )
+                raise InputError("inertia: principal moments of a rigid body satisfy Jx + Jy ≥ Jz "
+                                 f"and its permutations, got {J.tolist()}")
         self._inertia = J
         if controller not in CONTROLLERS:
-            raise InputError(
-                f"controller: expected None, 'roll-pitch' or 'pitch-yaw', got {controller!r}"
-            )
+            raise InputError("controller: expected None, 'roll-pitch' or 'pitch-yaw', got "
+                             f"{controller!r}")
         self._controller = controller
         self._damping = _triple(damping, "damping", nonnegative=True)
         self._gains = _triple(gains, "gains", nonnegative=True)
@@ -334,10 +329,8 @@ class Simulator:
         if self._controller is None:
             raise InputError("command: this Simulator has no controller (controller=None)")
         if roll is not None and self._controller == "pitch-yaw":
-            raise InputError(
-                "command: the pitch-yaw controller derives the roll from the heading error; "
-                "command yaw instead of roll"
-            )
+            raise InputError("command: the pitch-yaw controller derives the roll from the heading "
+                             "error; command yaw instead of roll")
         if yaw is not None and self._controller == "roll-pitch":
             raise InputError("command: the roll-pitch controller does not hold a heading; "
                              "use controller='pitch-yaw' to command yaw")
@@ -352,10 +345,9 @@ class Simulator:
         mode_a = abs(math.sin(self._a[1])) < SWITCH_SINE
         w_new, integrated = self._integrate(self._torque(tau, mode_a), mode_a)
         if not (np.all(np.isfinite(w_new)) and np.all(np.isfinite(integrated))):
-            raise DegenerateError(
-                f"the integration diverged at t = {self.time + self._dt:.6g} s "
-                f"(dt = {self._dt}, torque = {tau.tolist()}); reduce dt or the torques"
-            )
+            raise DegenerateError(f"the integration diverged at t = {self.time + self._dt:.6g} s "
+                                  f"(dt = {self._dt}, torque = {tau.tolist()}); reduce dt or the "
+                                  "torques")
         if mode_a:
             R41 = rotation.aircraft_a(*integrated)  # MatObj3Da is its transpose
             a_new = integrated
@@ -416,9 +408,7 @@ class Simulator:
 
     def __repr__(self) -> str:
         deg = np.degrees
-        return (
-            f"Simulator(t={self.time:.3f}, mode={self._mode!r}, "
-            f"angles_a_deg={np.round(deg(self._a), 3).tolist()}, "
-            f"angles_b_deg={np.round(deg(self._b), 3).tolist()}, "
-            f"rates={np.round(self._w, 4).tolist()}, controller={self._controller!r})"
-        )
+        return (f"Simulator(t={self.time:.3f}, mode={self._mode!r}, "
+                f"angles_a_deg={np.round(deg(self._a), 3).tolist()}, "
+                f"angles_b_deg={np.round(deg(self._b), 3).tolist()}, "
+                f"rates={np.round(self._w, 4).tolist()}, controller={self._controller!r})")

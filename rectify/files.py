@@ -126,10 +126,9 @@ def _decode(name: str, data: bytes) -> str:
         text = data[skip:].decode("utf-8")
     except UnicodeDecodeError as e:
         at = skip + e.start
-        raise FileFormatError(
-            f"{name}, line {_line_at(data, at)}: not UTF-8 text ({e.reason} at byte {at}), "
-            "expected UTF-8 (a Latin-1 or Windows-1252 export? save the file as UTF-8)"
-        ) from None
+        raise FileFormatError(f"{name}, line {_line_at(data, at)}: not UTF-8 text ({e.reason} at "
+                              f"byte {at}), expected UTF-8 (a Latin-1 or Windows-1252 export? save "
+                              "the file as UTF-8)") from None
     # some writers put a second mark after the first
     return text.lstrip("\ufeff").replace("\r\n", "\n").replace("\r", "\n")
 

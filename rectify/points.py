@@ -110,9 +110,8 @@ class ControlPoints:
                 raise InputError(f"expected the CRS as a str, got {type(crs).__name__}")
             crs = crs.strip() or None
         if self.qgis_rows not in (None, *_QGIS_ROWS):
-            raise InputError(
-                f"expected qgis_rows 'negative', 'positive' or None, got {self.qgis_rows!r}"
-            )
+            raise InputError("expected qgis_rows 'negative', 'positive' or None, got "
+                             f"{self.qgis_rows!r}")
         source = None if self.source is None else Path(self.source)
         for array in (image, obj, enabled):
             array.setflags(write=False)
@@ -213,9 +212,8 @@ def _read_csv(path: Path, text: str) -> ControlPoints:
         if problem:
             raise FileFormatError(f"{row.where('name')}: {problem}")
         if name in first_line:
-            raise FileFormatError(
-                f"{row.where('name')}: duplicate name {name!r} (first on line {first_line[name]})"
-            )
+            raise FileFormatError(f"{row.where('name')}: duplicate name {name!r} (first on line "
+                                  f"{first_line[name]})")
         first_line[name] = row.line
         names.append(name)
     return ControlPoints(
@@ -237,12 +235,10 @@ def _read_points(path: Path, text: str) -> ControlPoints:
     if (sign < 0).any() and (sign > 0).any():
         below = [row.line for row, s in zip(rows, sign) if s < 0]
         above = [row.line for row, s in zip(rows, sign) if s > 0]
-        raise FileFormatError(
-            f"{path}: column {rows[0].header('sourcey')!r} has both signs (negative on "
-            f"{_lines(below)}, positive on {_lines(above)}); expected all <= 0 (QGIS 3, rows "
-            "counted negative downwards) or all >= 0 (positive rows), every point inside "
-            "the image"
-        )
+        raise FileFormatError(f"{path}: column {rows[0].header('sourcey')!r} has both signs "
+                              f"(negative on {_lines(below)}, positive on {_lines(above)}); "
+                              "expected all <= 0 (QGIS 3, rows counted negative downwards) or all "
+                              ">= 0 (positive rows), every point inside the image")
     positive = bool((sign > 0).any())
     image = [
         [_from_qgis(row.text("sourcex")), _from_qgis(row.text("sourcey"), negate=not positive)]
@@ -287,9 +283,8 @@ def _read_json(path: Path, text: str) -> ControlPoints:
         obj.append(_json_numbers(item, "object", dims, label, expected))
         flag = item.get("enabled", True)
         if not isinstance(flag, bool):
-            raise FileFormatError(
-                f"{label}, key 'enabled': expected true or false, got {_json_kind(flag)}"
-            )
+            raise FileFormatError(f"{label}, key 'enabled': expected true or false, got "
+                                  f"{_json_kind(flag)}")
         enabled.append(flag)
     return ControlPoints(image=np.array(image), object=np.array(obj), names=tuple(names),
                          enabled=np.array(enabled, dtype=bool), crs=crs, source=path)
@@ -312,10 +307,8 @@ def _json_document(path: Path, text: str) -> Any:
         where = str(path)
         if found is not None:
             where += f", line {text.count(chr(10), 0, found.start()) + 1}"
-        raise FileFormatError(
-            f"{where}: an integer of more than {limit} digits, expected coordinates as "
-            "numbers of ordinary size"
-        ) from None
+        raise FileFormatError(f"{where}: an integer of more than {limit} digits, expected "
+                              "coordinates as numbers of ordinary size") from None
 
 
 def _json_name(path: Path, i: int, item: Any, first_index: dict[str, int]) -> tuple[str, str]:
@@ -331,9 +324,8 @@ def _json_name(path: Path, i: int, item: Any, first_index: dict[str, int]) -> tu
         raise FileFormatError(f"{label}, key 'name': {problem}")
     label = f"{label} ({name!r})"
     if name in first_index:
-        raise FileFormatError(
-            f"{label}, key 'name': duplicate name {name!r} (first at points[{first_index[name]}])"
-        )
+        raise FileFormatError(f"{label}, key 'name': duplicate name {name!r} (first at "
+                              f"points[{first_index[name]}])")
     first_index[name] = i
     return name, label
 
@@ -415,10 +407,9 @@ def _points_text(points: ControlPoints, path: Path, residuals: ArrayLike | None)
     above = np.flatnonzero(points.image[:, 1] < -0.5)
     if above.size:
         i = above[0]
-        raise InputError(
-            f"{path}: point {points.names[i]!r} has row {float(points.image[i, 1])!r}, above the "
-            "image's top edge (row -0.5); a .points file cannot hold it unambiguously"
-        )
+        raise InputError(f"{path}: point {points.names[i]!r} has row "
+                         f"{float(points.image[i, 1])!r}, above the image's top edge (row -0.5); a "
+                         ".points file cannot hold it unambiguously")
     if residuals is None:
         res = None
     else:
@@ -446,10 +437,8 @@ def _crs_line(points: ControlPoints, path: Path) -> list[str]:
     if points.crs is None:
         return []
     if "\n" in points.crs or "\r" in points.crs:
-        raise InputError(
-            f"{path}: the CRS has line breaks, a {path.suffix} file holds it on one line "
-            "(write JSON, or pass the WKT on one line)"
-        )
+        raise InputError(f"{path}: the CRS has line breaks, a {path.suffix} file holds it on one "
+                         "line (write JSON, or pass the WKT on one line)")
     return [f"#CRS: {points.crs}"]
 
 
@@ -571,22 +560,20 @@ class _Table:
                 text = row.text(key)
                 marks = [ch for ch in text if ch in ".,"]
                 if len(marks) > 1:
-                    raise FileFormatError(
-                        f"{row.where(key)}: expected a number with at most one decimal mark, "
-                        f"got {text!r} (thousands separators are not read)"
-                    )
+                    raise FileFormatError(f"{row.where(key)}: expected a number with at most one "
+                                          f"decimal mark, got {text!r} (thousands separators are "
+                                          "not read)")
                 if not marks:
                     continue
                 if first is None:
                     first = (marks[0], row, key)
                 elif marks[0] != first[0]:
                     mark, row0, key0 = first
-                    raise FileFormatError(
-                        f"{row.where(key)}: {marks[0]!r} as the decimal point in {text!r}, but "
-                        f"line {row0.line}, column {row0.header(key0)!r} has {mark!r} "
-                        f"({row0.text(key0)!r}); expected one decimal point throughout a "
-                        "';'-separated file"
-                    )
+                    raise FileFormatError(f"{row.where(key)}: {marks[0]!r} as the decimal point in "
+                                          f"{text!r}, but line {row0.line}, column "
+                                          f"{row0.header(key0)!r} has {mark!r} "
+                                          f"({row0.text(key0)!r}); expected one decimal point "
+                                          "throughout a ';'-separated file")
         return first[0] if first else "."
 
 
@@ -620,10 +607,9 @@ def _header_index(
             continue
         if key in index:
             j = index[key]
-            raise FileFormatError(
-                f"{path}, line {number}: column {_case(key)!r} appears twice (as {header[j]!r} "
-                f"in column {j + 1} and {cell!r} in column {i + 1}), expected each column once"
-            )
+            raise FileFormatError(f"{path}, line {number}: column {_case(key)!r} appears twice (as "
+                                  f"{header[j]!r} in column {j + 1} and {cell!r} in column "
+                                  f"{i + 1}), expected each column once")
         index[key] = i
     missing = [key for key in columns.required if key not in index]
     if missing:

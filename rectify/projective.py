@@ -347,18 +347,14 @@ def _check_range(arr: np.ndarray, what: str) -> None:
     the fit and its report do not depend on the units."""
     magnitude = float(np.abs(arr).max())
     if magnitude > _COORD_MAX:
-        raise InputError(
-            f"{what} coordinates of magnitude {magnitude:.3g} overflow float64 in the fit "
-            f"(above {_COORD_MAX:.3g} the squares of their differences exceed its range): "
-            "express them in larger units"
-        )
+        raise InputError(f"{what} coordinates of magnitude {magnitude:.3g} overflow float64 in the "
+                         f"fit (above {_COORD_MAX:.3g} the squares of their differences exceed its "
+                         "range): express them in larger units")
     span = float(np.ptp(arr, axis=0).max())
     if span < _SPAN_MIN:
-        raise InputError(
-            f"{what} points span {span:.3g} units: too small to fit (below {_SPAN_MIN:.3g} "
-            "the squares of their differences underflow float64): express them in smaller "
-            "units"
-        )
+        raise InputError(f"{what} points span {span:.3g} units: too small to fit (below "
+                         f"{_SPAN_MIN:.3g} the squares of their differences underflow float64): "
+                         "express them in smaller units")
 
 
 def _flatness(centred: np.ndarray) -> np.ndarray:
@@ -405,31 +401,25 @@ def _check_geometry(xn: np.ndarray, fn: np.ndarray, labels: _Labels) -> None:
         if k == 2 and n == 4:
             triple = _collinear_triple(pts)
             if triple is not None:
-                raise DegenerateError(
-                    f"{what} {labels(triple)} are collinear: the 8-parameter mapping needs "
-                    "4 points of which no 3 lie on one line"
-                )
+                raise DegenerateError(f"{what} {labels(triple)} are collinear: the 8-parameter "
+                                      "mapping needs 4 points of which no 3 lie on one line")
         flat = _flatness(pts)
         if flat[1] <= _FLAT_TOL:
-            raise DegenerateError(
-                f"{what} points are all collinear ({labels(range(n))}): the mapping needs "
-                f"at least {minimum} points spread over a {'plane' if k == 2 else 'volume'}"
-            )
+            raise DegenerateError(f"{what} points are all collinear ({labels(range(n))}): the "
+                                  f"mapping needs at least {minimum} points spread over a "
+                                  f"{'plane' if k == 2 else 'volume'}")
         if k == 3 and flat[2] <= _FLAT_TOL:
-            raise DegenerateError(
-                f"the 3D object points are all coplanar ({labels(range(n))}): they do not "
-                "determine the 11-parameter mapping; for a plane use the 8-parameter mapping "
-                "(`rectify warp` with 2D points in the plane)"
-            )
+            raise DegenerateError(f"the 3D object points are all coplanar ({labels(range(n))}): "
+                                  "they do not determine the 11-parameter mapping; for a plane "
+                                  "use the 8-parameter mapping (`rectify warp` with 2D points in "
+                                  "the plane)")
         if n > 4:
             i = _all_but_one_flat(pts)
             if i is not None:
                 shape, locus = ("collinear", "line") if k == 2 else ("coplanar", "plane")
-                raise DegenerateError(
-                    f"{what} {labels(np.delete(np.arange(n), i))} are {shape} and only "
-                    f"{labels([i])} lies off their {locus}: the points do not determine "
-                    "the mapping"
-                )
+                raise DegenerateError(f"{what} {labels(np.delete(np.arange(n), i))} are {shape} "
+                                      f"and only {labels([i])} lies off their {locus}: the points "
+                                      "do not determine the mapping")
 
 
 # -- Fitting ---------------------------------------------------------------------------
@@ -502,10 +492,9 @@ def _fit(x: np.ndarray, f: np.ndarray, w: np.ndarray, labels: _Labels, refine: b
     try:
         p, chol = _solve_linear(xn, fn, w)
     except _SingularError as exc:
-        raise DegenerateError(
-            f"the normal equations are singular to working precision (Cholesky pivot "
-            f"{exc.index}): {labels(range(len(x)))} do not determine the mapping"
-        ) from None
+        raise DegenerateError("the normal equations are singular to working precision (Cholesky "
+                              f"pivot {exc.index}): {labels(range(len(x)))} do not determine the "
+                              "mapping") from None
     if refine:
         p = _refine(p, xn, fn, w)
 
@@ -513,19 +502,15 @@ def _fit(x: np.ndarray, f: np.ndarray, w: np.ndarray, labels: _Labels, refine: b
     _, D = _model(p, xn)
     on = np.flatnonzero(np.abs(D) <= _HORIZON_TOL)
     if on.size:
-        raise HorizonError(
-            f"control {labels(on)} {_lie(on)} on the horizon (1 + cᵀx = 0) of the fitted "
-            "mapping: check that the points correspond"
-        )
+        raise HorizonError(f"control {labels(on)} {_lie(on)} on the horizon (1 + cᵀx = 0) of the "
+                           "fitted mapping: check that the points correspond")
     behind = np.flatnonzero(D < 0)
     if behind.size:
         front = np.flatnonzero(D > 0)
         few, many = (behind, front) if behind.size <= front.size else (front, behind)
-        raise HorizonError(
-            f"control {labels(few)} {_lie(few)} on the other side of the horizon (1 + cᵀx = 0) "
-            f"from {labels(many)}: the fitted mapping folds; check the order and "
-            "correspondence of the points"
-        )
+        raise HorizonError(f"control {labels(few)} {_lie(few)} on the other side of the horizon (1 "
+                           f"+ cᵀx = 0) from {labels(many)}: the fitted mapping folds; check the "
+                           "order and correspondence of the points")
 
     # Back from the normalised frames: image_from_object = T_img⁻¹ H' T_obj, scaled so that
     # its last element is 1.
@@ -533,17 +518,14 @@ def _fit(x: np.ndarray, f: np.ndarray, w: np.ndarray, labels: _Labels, refine: b
     origin = image_from_object[2, -1]  # D at the object origin, relative to the centroid's
     tilt = float(np.abs(image_from_object[2, :-1] @ obj.centroid))
     if abs(origin) <= _HORIZON_TOL * max(1.0, tilt):
-        raise DegenerateError(
-            "the origin of the object coordinates lies on the horizon of the mapping, where "
-            "the paper's form 1 + cᵀx cannot be normalised: shift the object coordinates"
-        )
+        raise DegenerateError("the origin of the object coordinates lies on the horizon of the "
+                              "mapping, where the paper's form 1 + cᵀx cannot be normalised: shift "
+                              "the object coordinates")
     matrix = image_from_object / origin
     matrix[2, -1] = 1.0
     if _equilibrated_singular_ratio(matrix) <= _SINGULAR_TOL:
-        raise DegenerateError(
-            f"the mapping fitted to {labels(range(len(x)))} is singular: it maps the object "
-            "onto a line; check the image points"
-        )
+        raise DegenerateError(f"the mapping fitted to {labels(range(len(x)))} is singular: it maps "
+                              "the object onto a line; check the image points")
     return _Solution(matrix, 1 if origin > 0 else -1, p, obj, img, chol)
 
 
@@ -592,10 +574,9 @@ def _ransac(x: np.ndarray, f: np.ndarray, w: np.ndarray, threshold: float, seed:
             needed = min(2000, math.ceil(math.log(1e-3) / math.log1p(-(ratio**k))))
     if best is None or best.sum() <= min(k, n - 1):
         found = 0 if best is None else int(best.sum())
-        raise DegenerateError(
-            f"RANSAC found no consensus: at most {found} of {n} control points agree with a "
-            f"mapping to within {threshold:g} image units (a sample of {k} always does)"
-        )
+        raise DegenerateError(f"RANSAC found no consensus: at most {found} of {n} control points "
+                              f"agree with a mapping to within {threshold:g} image units (a sample "
+                              f"of {k} always does)")
     return best
 
 
@@ -1063,9 +1044,8 @@ class ProjectiveMapping:
     def __post_init__(self) -> None:
         H = _checked_matrix(self.matrix)
         if H[2, -1] != 1.0:
-            raise InputError(
-                f"matrix[2, -1] must be 1 (use ProjectiveMapping.from_matrix), got {H[2, -1]!r}"
-            )
+            raise InputError("matrix[2, -1] must be 1 (use ProjectiveMapping.from_matrix), got "
+                             f"{H[2, -1]!r}")
         if self.front_sign not in (1, -1):
             raise InputError(f"front_sign must be 1 or -1, got {self.front_sign!r}")
         H.setflags(write=False)
@@ -1145,10 +1125,9 @@ class ProjectiveMapping:
         with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
             scaled = H / last
         if last == 0 or not np.all(np.isfinite(scaled)):
-            raise DegenerateError(
-                "matrix[2, -1] is 0: the object origin lies on the horizon and the paper's "
-                "form 1 + cᵀx does not exist; shift the object coordinates"
-            )
+            raise DegenerateError("matrix[2, -1] is 0: the object origin lies on the horizon and "
+                                  "the paper's form 1 + cᵀx does not exist; shift the object "
+                                  "coordinates")
         if _equilibrated_singular_ratio(scaled) <= _SINGULAR_TOL:
             raise DegenerateError(f"the {H.shape[0]}x{H.shape[1]} matrix is singular (rank < 3)")
         scaled[2, -1] = 1.0
@@ -1225,10 +1204,9 @@ class ProjectiveMapping:
         """Object points of image points (..., 2): ``[xᵀ, 1]ᵀ / D = matrix⁻¹ [f, h, 1]ᵀ``, NaN
         where ``1/D`` is beyond the horizon; DegenerateError for the 11-parameter mapping."""
         if self.ndim == 3:
-            raise DegenerateError(
-                "the 11-parameter mapping has no inverse: an image point fixes a ray in "
-                "space, not a point (intersect the ray with a surface, as `rectify ortho` does)"
-            )
+            raise DegenerateError("the 11-parameter mapping has no inverse: an image point fixes a "
+                                  "ray in space, not a point (intersect the ray with a surface, as "
+                                  "`rectify ortho` does)")
         fh = self._query(image_points, 2, "image")
         inv = np.linalg.inv(self.matrix)
         xw = fh @ inv[:, :2].T + inv[:, 2]
@@ -1251,10 +1229,8 @@ class ProjectiveMapping:
 
     def __repr__(self) -> str:
         fitted = "" if self.report is None else f", rms={self.report.rms:.4g}"
-        return (
-            f"ProjectiveMapping({3 * self.ndim + 2} parameters, "
-            f"matrix={self.matrix.tolist()!r}, front_sign={self.front_sign}{fitted})"
-        )
+        return (f"ProjectiveMapping({3 * self.ndim + 2} parameters, "
+                f"matrix={self.matrix.tolist()!r}, front_sign={self.front_sign}{fitted})")
 
     def to_dict(self) -> dict[str, Any]:
         """Parameters, matrix and report as plain Python data for JSON."""
@@ -1285,10 +1261,8 @@ def _fit_input(object_points: Any, image_points: Any, weights: Any,
     _check_finite(x, "object", labels)
     _check_finite(f, "image", labels)
     if n < _MIN_POINTS[d]:
-        raise DegenerateError(
-            f"the {3 * d + 2}-parameter mapping needs at least {_MIN_POINTS[d]} control "
-            f"points with {d}D object coordinates, got {n}"
-        )
+        raise DegenerateError(f"the {3 * d + 2}-parameter mapping needs at least {_MIN_POINTS[d]} "
+                              f"control points with {d}D object coordinates, got {n}")
     for what, arr in (("object", x), ("image", f)):
         _check_duplicates(arr, what, labels)
     for what, arr in (("object", x), ("image", f)):
