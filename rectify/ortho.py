@@ -36,6 +36,7 @@ References
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import re
@@ -46,27 +47,12 @@ from typing import Any
 
 import numpy as np
 
-from rectify import sampler
+from rectify import resection, sampler, warp
 from rectify.errors import DegenerateError, FileFormatError, InputError
 from rectify.georef import GeoTransform, read_world_file
 from rectify.image.codecs import DEFAULT_MAX_PIXELS, read_image
 from rectify.projective import ProjectiveMapping
-from rectify.resection import (  # noqa: F401 - their old home
-    CameraEstimate,
-    LineOfSight,
-    image_from_object,
-    recover_camera,
-    vector3,
-)
-from rectify.warp import (
-    OutputGrid,
-    image_border,
-    image_extent,
-    local_scale,
-    parse_background,
-    power_of_two,
-    translation,
-)
+from rectify.warp import OutputGrid
 
 __all__ = ["Plane", "plane_homography", "check_plane_view", "plan_plane_grid", "Dem",
            "OrthoStats", "orthorectify_array", "plan_dem_grid", "dem_reduction"]
@@ -84,6 +70,9 @@ _REMAP_MARGIN = 5
 _HORIZON_SAMPLES = 8_000_000
 
 
+CameraEstimate, recover_camera = resection.CameraEstimate, resection.recover_camera  # old home
+
+
 def _points3(value: Any, name: str) -> np.ndarray:
     try:
         arr = np.array(value, dtype=np.float64)
@@ -99,12 +88,6 @@ def _points3(value: Any, name: str) -> np.ndarray:
 def _box(uv: np.ndarray) -> tuple[float, float, float, float]:
     lo, hi = uv.min(axis=0), uv.max(axis=0)
     return (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
-
-
-def _in_image(col: np.ndarray, row: np.ndarray, image_size) -> np.ndarray:
-    """Which image points fall inside the pixel edges of a ``(width, height)`` image."""
-    width, height = image_size
-    return (col >= -0.5) & (col <= width - 0.5) & (row >= -0.5) & (row <= height - 0.5)
 
 
 # --------------------------------------------------------------------------- planes
@@ -159,9 +142,9 @@ class Plane:
     name: str = ""
 
     def __post_init__(self) -> None:
-        o = vector3(self.origin, "plane origin")
-        eu = vector3(self.u_axis, "plane u axis")
-        ev = vector3(self.v_axis, "plane v axis")
+        o = resection.vector3(self.origin, "plane origin")
+        eu = resection.vector3(self.u_axis, "plane u axis")
+        ev = resection.vector3(self.v_axis, "plane v axis")
         if (abs(np.linalg.norm(eu) - 1) > 1e-9 or abs(np.linalg.norm(ev) - 1) > 1e-9
                 or abs(eu @ ev) > 1e-9):
             raise InputError(f"plane axes must be orthonormal, got {eu.tolist()}, {ev.tolist()}")
@@ -185,7 +168,7 @@ class Plane:
     def through(cls, p0: Any, p1: Any, p2: Any, name: str | None = None) -> Plane:
         """The plane through ``p0`` (origin), ``p1`` (on +u), ``p2`` (+v side), by
         Gram-Schmidt; collinear points are a :class:`DegenerateError`."""
-        a, b, c = (vector3(p, f"plane point {i}") for i, p in enumerate((p0, p1, p2)))
+        a, b, c = (resection.vector3(p, f"plane point {i}") for i, p in enumerate((p0, p1, p2)))
         du, dv = b - a, c - a
         lu = float(np.linalg.norm(du))
         scale = max(lu, float(np.linalg.norm(dv)))
@@ -261,7 +244,7 @@ class Plane:
 def plane_homography(mapping: ProjectiveMapping, plane: Plane) -> np.ndarray:
     """``image_from_plane = P B`` (3, 3): the 11-parameter mapping restricted to a plane
     (``[Xᵀ, 1]ᵀ = B [u, v, 1]ᵀ``); ``mapping.front_sign`` is its valid sign."""
-    image_from_object(mapping)
+    resection.image_from_object(mapping)
     return mapping.matrix @ plane.object_from_plane
 
 
@@ -281,7 +264,7 @@ def check_plane_view(mapping: ProjectiveMapping, plane: Plane, at: Sequence[floa
             f"plane {plane.name}: the point (u, v) = ({u:g}, {v:g}) is behind the camera, "
             "outside what the camera saw"
         )
-    g = LineOfSight.of(mapping).toward(X)[0]
+    g = resection.LineOfSight.of(mapping).toward(X)[0]
     sine = abs(float(plane.normal @ g)) / float(np.linalg.norm(g))
     if not sine >= EDGE_ON_SINE:
         raise DegenerateError(
@@ -328,13 +311,18 @@ def plan_plane_grid(mapping: ProjectiveMapping, plane: Plane, object_points: Any
             box_uv, source = uv[near], "points on the plane"
     if resolution is not None and size is not None:
         raise InputError("give either a resolution or a size, not both")
-    ext, source = _plane_extent(extent, H, mapping.front_sign, box_uv, plane, image_size, source)
-    info = {"extent_from": source, "points_on_plane": int(near.sum())}
+    ext = _named_extent(extent, {
+        "points": lambda: _area_box(box_uv, f"on plane {plane.name}"),
+        "image": lambda: _plane_footprint(H, mapping.front_sign, box_uv, _box(box_uv),
+                                          _needs(image_size))})
+    kind = extent if isinstance(extent, str) else "given"
+    info = {"extent_from": source if kind == "points" else kind,
+            "points_on_plane": int(near.sum())}
     if size is not None:
         return OutputGrid.from_size(ext, size[0], size[1]), info
     if resolution is None:
         front = (box_uv @ H[2, :2] + H[2, 2]) * mapping.front_sign > 0
-        scale = local_scale(H, box_uv[front]) if front.any() else np.array([])
+        scale = warp.local_scale(H, box_uv[front]) if front.any() else np.array([])
         resolution = 1.0 / float(np.median(scale)) if scale.size else math.nan
         if not (math.isfinite(resolution) and resolution > 0):
             raise DegenerateError(
@@ -344,21 +332,27 @@ def plan_plane_grid(mapping: ProjectiveMapping, plane: Plane, object_points: Any
     return OutputGrid.from_resolution(ext, resolution), info
 
 
-def _plane_extent(extent, H, sign, box_uv, plane, image_size, source) -> tuple:
-    box = _box(box_uv)
-    if isinstance(extent, str) and extent == "points":
-        if not (box[2] > box[0] and box[3] > box[1]):
-            raise DegenerateError(
-                f"the control points span no area on plane {plane.name}; give --extent"
-            )
-        return box, source
-    if isinstance(extent, str) and extent == "image":
-        if image_size is None:
-            raise InputError("extent 'image' needs the image size")
-        return _plane_footprint(H, sign, box_uv, box, image_size), "image"
-    if isinstance(extent, str):
-        raise InputError(f"extent: expected 'points', 'image' or 4 numbers, got {extent!r}")
-    return tuple(float(v) for v in extent), "given"
+def _named_extent(extent, choices: dict) -> tuple:
+    """4 numbers, or the extent of a name in ``choices`` (name → function)."""
+    if not isinstance(extent, str):
+        return tuple(float(v) for v in extent)
+    if extent not in choices:
+        names = ", ".join(f"'{c}'" for c in choices)
+        raise InputError(f"extent: expected {names} or 4 numbers, got {extent!r}")
+    return choices[extent]()
+
+
+def _area_box(xy: np.ndarray, where: str) -> tuple[float, float, float, float]:
+    box = _box(xy)
+    if not (box[2] > box[0] and box[3] > box[1]):
+        raise DegenerateError(f"the control points span no area {where}; give --extent")
+    return box
+
+
+def _needs(image_size):
+    if image_size is None:
+        raise InputError("extent 'image' needs the image size")
+    return image_size
 
 
 def _plane_footprint(H: np.ndarray, sign: int, box_uv: np.ndarray, box, image_size):
@@ -366,11 +360,11 @@ def _plane_footprint(H: np.ndarray, sign: int, box_uv: np.ndarray, box, image_si
     plane coordinates shifted to the points' centroid ``m`` (where ``w`` has the valid
     sign), since the paper's form ``1 + cᵀx`` needs an origin off the horizon."""
     m = box_uv.mean(axis=0)
-    shifted = ProjectiveMapping.from_matrix(sign * (H @ translation(m[0], m[1])))
+    shifted = ProjectiveMapping.from_matrix(sign * (H @ warp.translation(m[0], m[1])))
     dx, dy = box[2] - box[0], box[3] - box[1]
     limit = (box[0] - 4 * dx - m[0], box[1] - 4 * dy - m[1],
              box[2] + 4 * dx - m[0], box[3] + 4 * dy - m[1])
-    e = image_extent(shifted, image_size, float(shifted.front_sign), limit)
+    e = warp.image_extent(shifted, image_size, float(shifted.front_sign), limit)
     return (e[0] + m[0], e[1] + m[1], e[2] + m[0], e[3] + m[1])
 
 
@@ -379,17 +373,13 @@ def check_plane_seen(H: np.ndarray, sign: int, grid: OutputGrid, image_size, nam
     centres maps into the image, or the image's border and centre map into the grid."""
     width, height = image_size
     jj, ii = np.meshgrid(np.linspace(0, grid.width - 1, 65), np.linspace(0, grid.height - 1, 65))
-    h = np.column_stack([jj.ravel(), ii.ravel(), np.ones(jj.size)]) @ (
-        H @ grid.object_from_grid).T
-    with np.errstate(divide="ignore", invalid="ignore"):
-        col, row = h[:, 0] / h[:, 2], h[:, 1] / h[:, 2]
-    if np.any((h[:, 2] * sign > 0) & _in_image(col, row, image_size)):
+    im, w = warp.apply_homography(H @ grid.object_from_grid, np.column_stack([jj.ravel(),
+                                                                             ii.ravel()]))
+    if np.any((w * sign > 0) & warp.in_image(im[:, 0], im[:, 1], image_size)):
         return
-    border = np.concatenate([image_border(width, height, 33),
+    border = np.concatenate([warp.image_border(width, height, 33),
                              [[(width - 1) / 2, (height - 1) / 2]]])
-    back = np.column_stack([border, np.ones(len(border))]) @ np.linalg.inv(H).T
-    with np.errstate(divide="ignore", invalid="ignore"):
-        uv = back[:, :2] / back[:, 2:3]
+    uv, _ = warp.apply_homography(np.linalg.inv(H), border)
     w = uv @ H[2, :2] + H[2, 2]
     xmin, ymin, xmax, ymax = grid.extent
     if not np.any((w * sign > 0) & (uv[:, 0] >= xmin) & (uv[:, 0] <= xmax)
@@ -560,8 +550,7 @@ class OrthoStats:
     hidden: int = 0
 
     def to_dict(self) -> dict[str, int]:
-        return {"pixels": self.pixels, "seen": self.seen, "no_terrain": self.no_terrain,
-                "outside": self.outside, "hidden": self.hidden}
+        return dataclasses.asdict(self)
 
 
 def _wrap(a):
@@ -583,7 +572,7 @@ class _Horizon:
     lines beside it; a camera at infinity is put 1000 DEM extents away. See docs/ortho.md.
     """
 
-    def __init__(self, dem: Dem, sight: LineOfSight):
+    def __init__(self, dem: Dem, sight: resection.LineOfSight):
         zmin, zmax = dem.z_range
         xmin, ymin, xmax, ymax = dem.bounds
         self.step = dem.spacing
@@ -649,7 +638,7 @@ class _Horizon:
 class _DemLookup:
     """Output pixels of a tile → terrain points → image and source coordinates."""
 
-    P: np.ndarray  # image_from_object, third row positive in front
+    P: np.ndarray  # image_from_object: third row positive in front
     S: np.ndarray  # source_from_image
     dem: Dem
     grid: OutputGrid
@@ -670,7 +659,7 @@ class _DemLookup:
             col = (P[0, 0] * x + P[0, 1] * y + P[0, 2] * zz + P[0, 3]) / w
             row = (P[1, 0] * x + P[1, 1] * y + P[1, 2] * zz + P[1, 3]) / w
         # a hard image edge, as in warp_array: only points inside the pixel edges sample
-        inside = terrain & (w > 0) & _in_image(col, row, self.image_size)
+        inside = terrain & (w > 0) & warp.in_image(col, row, self.image_size)
         sc = S[0, 0] * col + S[0, 1] * row + S[0, 2]
         sr = S[1, 0] * col + S[1, 1] * row + S[1, 2]
         crop = None
@@ -709,8 +698,8 @@ def orthorectify_array(src: np.ndarray, mapping: ProjectiveMapping, dem: Dem, gr
     """
     sampler.interpolation_flags(interp)
     if isinstance(background, str):
-        background = parse_background(background)
-    P = image_from_object(mapping)
+        background = warp.parse_background(background)
+    P = resection.image_from_object(mapping)
     S = np.eye(3) if source_from_image is None else np.asarray(source_from_image, float)
     if S.shape != (3, 3) or np.any(S[2] != (0.0, 0.0, 1.0)):
         raise InputError("source_from_image must be a (3, 3) affine matrix")
@@ -718,7 +707,7 @@ def orthorectify_array(src: np.ndarray, mapping: ProjectiveMapping, dem: Dem, gr
         raise InputError(f"tile: expected 1 to {sampler.SHRT_MAX - 1} pixels, got {tile}")
     source = sampler.Source.of(src, background)
     lookup = _DemLookup(P, S, dem, grid, tuple(image_size or source.size), source.size)
-    horizon = _Horizon(dem, LineOfSight.of(mapping)) if visibility else None
+    horizon = _Horizon(dem, resection.LineOfSight.of(mapping)) if visibility else None
     out = source.output((grid.height, grid.width))
     stats = OrthoStats(pixels=grid.pixels)
     tiles = sampler.plan_tiles(out.shape[:2], int(tile), lookup.crop_of)
@@ -740,23 +729,13 @@ def plan_dem_grid(dem: Dem, mapping: ProjectiveMapping, object_points: Any, *,
     without resolution or size), ``"points"``, ``"image"`` (posts seen) or pixel edges."""
     if resolution is not None and size is not None:
         raise InputError("give either a resolution or a size, not both")
-    if extent is None or (isinstance(extent, str) and extent == "dem"):
-        if resolution is None and size is None:
-            return dem.grid()
-        ext = dem.extent()
-    elif isinstance(extent, str) and extent == "points":
-        ext = _box(_points3(object_points, "object points")[:, :2])
-        if not (ext[2] > ext[0] and ext[3] > ext[1]):
-            raise DegenerateError("the control points span no area in (x, y); give --extent")
-    elif isinstance(extent, str) and extent == "image":
-        if image_size is None:
-            raise InputError("extent 'image' needs the image size")
-        ext = _dem_footprint(dem, mapping, image_size)
-    elif isinstance(extent, str):
-        raise InputError(f"extent: expected 'dem', 'points', 'image' or 4 numbers, got "
-                         f"{extent!r}")
-    else:
-        ext = tuple(float(v) for v in extent)
+    extent = "dem" if extent is None else extent
+    if isinstance(extent, str) and extent == "dem" and resolution is None and size is None:
+        return dem.grid()
+    ext = _named_extent(extent, {
+        "dem": dem.extent,
+        "points": lambda: _area_box(_points3(object_points, "object points")[:, :2], "in (x, y)"),
+        "image": lambda: _dem_footprint(dem, mapping, _needs(image_size))})
     if size is not None:
         return OutputGrid.from_size(ext, size[0], size[1])
     return OutputGrid.from_resolution(ext, dem.spacing if resolution is None else resolution)
@@ -774,7 +753,7 @@ def _dem_footprint(dem: Dem, mapping: ProjectiveMapping, image_size) -> tuple:
     ok = np.isfinite(z)
     X = np.column_stack([x[ok], y[ok], z[ok]])
     fh = mapping(X)
-    seen = _in_image(fh[:, 0], fh[:, 1], image_size)
+    seen = warp.in_image(fh[:, 0], fh[:, 1], image_size)
     if not seen.any():
         raise DegenerateError("the DEM lies outside what the camera saw: no post is in the image")
     pad = dem.spacing
@@ -800,7 +779,7 @@ def dem_reduction(mapping: ProjectiveMapping, dem: Dem, grid: OutputGrid) -> int
     a, b = _lifted(mapping, dem, grid, j + 1, i) - p0, _lifted(mapping, dem, grid, j, i + 1) - p0
     s = np.sqrt(np.abs(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]))
     s = s[np.isfinite(s)]
-    return power_of_two(float(s.min()) / 1.5) if s.size else 1
+    return warp.power_of_two(float(s.min()) / 1.5) if s.size else 1
 
 
 def check_dem_seen(dem: Dem, mapping: ProjectiveMapping, grid: OutputGrid, image_size):
@@ -809,7 +788,7 @@ def check_dem_seen(dem: Dem, mapping: ProjectiveMapping, grid: OutputGrid, image
     image, and the box of the posts seen (grown by the lattice step) misses the grid."""
     jj, ii = np.meshgrid(np.linspace(0, grid.width - 1, 65), np.linspace(0, grid.height - 1, 65))
     fh = _lifted(mapping, dem, grid, jj.ravel(), ii.ravel())
-    if np.any(_in_image(fh[:, 0], fh[:, 1], image_size)):
+    if np.any(warp.in_image(fh[:, 0], fh[:, 1], image_size)):
         return
     step = max(1.0, (max(dem.shape) - 1) / 256)
     try:

@@ -1,20 +1,11 @@
 """The one tiled sampler: output tiles, each sampled from its own crop of the source.
 
-Conventions
------------
-- Image coordinates are ``(col, row)``, pixel centres at integers, origin at the centre of
-  the top-left pixel (OpenCV's, so no half-pixel shifts are needed).
-- A tile is ``(r0, r1, c0, c1)``: output rows ``r0 <= i < r1``, columns ``c0 <= j < c1``; a
-  crop is ``(x0, y0, x1, y1)``: source columns ``x0 <= x < x1``, rows ``y0 <= y < y1``.
-- Sampling is inverse mapping: each output pixel centre is mapped into the source, by a
-  homography (``cv2.warpPerspective`` with ``WARP_INVERSE_MAP``) or by per-pixel
-  coordinates (``cv2.remap`` on fixed-point maps, coordinates rounded to 1/32 pixel).
-
-OpenCV's ``remap`` asserts sizes below ``SHRT_MAX`` (opencv/opencv#26860) and its
-fixed-point maps hold 16-bit coordinates, so a tile whose crop reaches :data:`SHRT_MAX`
-is split in four. A source that needs preparing (BGRA premultiplied as float32, an alpha
-plane for ``"transparent"``) is prepared one crop at a time: peak memory is source +
-output + one tile's work arrays.
+Image coordinates are ``(col, row)``, pixel centres at integers (OpenCV's). A tile is
+``(r0, r1, c0, c1)``, output rows ``r0 <= i < r1`` and columns ``c0 <= j < c1``; a crop
+``(x0, y0, x1, y1)``, source columns ``x0 <= x < x1`` and rows ``y0 <= y < y1``. Sampling is
+inverse mapping, by a homography (``cv2.warpPerspective``) or per-pixel coordinates
+(``cv2.remap`` on 1/32-pixel fixed-point maps). A crop reaching ``SHRT_MAX`` splits its tile
+(opencv/opencv#26860); sources are prepared one crop at a time (docs/warp.md).
 """
 
 from __future__ import annotations
@@ -66,12 +57,8 @@ def translation(dx: float, dy: float) -> np.ndarray:
 
 
 def _border_value(background, channels: int, dtype) -> tuple:
-    """The background as OpenCV's ``borderValue`` (B, G, R, A).
-
-    ``None`` and ``"transparent"`` are zeros. A colour (R, G, B or one value) must lie in the
-    dtype's range (0 … 255, 0 … 65535; float32: 0 or more); a grey array takes its Rec. 601
-    luma, a BGRA array the colour with full alpha (the same premultiplied).
-    """
+    """The background as OpenCV's ``borderValue`` (B, G, R, A): zeros, or a colour in the
+    dtype's range as Rec. 601 luma on grey and with full alpha on BGRA."""
     if background is None or background == "transparent":
         return (0, 0, 0, 0)
     rgb = background * 3 if len(background) == 1 else background
@@ -87,13 +74,9 @@ def _border_value(background, channels: int, dtype) -> tuple:
 
 @dataclass(frozen=True, eq=False)
 class Source:
-    """A source image checked for sampling, with its background.
-
-    ``mode`` says how a crop is sampled: as it is, with a full alpha plane added
-    (``"transparent"`` on grey or BGR), or premultiplied by its own alpha (BGRA, float32, so
-    no colour bleeds from transparent pixels). ``border`` is OpenCV's ``borderValue``;
-    ``fill`` the value of output pixels that show no source, in the source's dtype.
-    """
+    """A source checked for sampling: a crop is sampled as it is, with an alpha plane added
+    (``"transparent"``), or premultiplied (BGRA, float32: no colour bleeds from transparent
+    pixels); ``fill`` is the value of pixels that show no source, in the source's dtype."""
 
     pixels: np.ndarray
     mode: str

@@ -170,6 +170,12 @@ def image_border(width: int, height: int, per_side: int) -> np.ndarray:
     ])
 
 
+def in_image(col: np.ndarray, row: np.ndarray, image_size) -> np.ndarray:
+    """Which points fall inside the pixel edges of a ``(width, height)`` image."""
+    width, height = image_size
+    return (col >= -0.5) & (col <= width - 0.5) & (row >= -0.5) & (row <= height - 0.5)
+
+
 def apply_homography(H: np.ndarray, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Apply a 3x3 homography to (N, 2) points; returns the points and their weights ``w``."""
     h = pts @ H[:, :2].T + H[:, 2]
@@ -242,13 +248,9 @@ def parse_background(text: str | None):
 
 
 def _footprint_constraints(H: np.ndarray, bounds, valid_sign: float) -> np.ndarray:
-    """(5, 3) rows ``g``: the output points that see the source are ``g · [j, i, 1] >= 0``
-    (the last row strictly).
-
-    With ``[u, v, w]ᵀ = H p`` and ``s`` the valid sign, ``(u / w, v / w)`` lies in
-    ``[left, right] × [top, bottom]`` with ``s w > 0`` exactly where ``s (u - left w)``,
-    ``s (right w - u)``, ``s (v - top w)``, ``s (bottom w - v)`` are ``>= 0`` and ``s w > 0``.
-    """
+    """(5, 3) rows ``g``: output points ``p`` that see the source have ``g · p >= 0`` (the
+    last strictly): ``s (u - left w)``, ``s (right w - u)``, ``s (v - top w)``,
+    ``s (bottom w - v)``, ``s w`` with ``[u, v, w]ᵀ = H p``, ``s`` the valid sign."""
     left, top, right, bottom = bounds
     h0, h1, h2 = H
     return valid_sign * np.array([h0 - left * h2, right * h2 - h0, h1 - top * h2,
@@ -282,11 +284,8 @@ _ALWAYS = [np.array([0.0, 0.0, 1.0])] * 4
 
 def _row_spans(g: np.ndarray, rows: int, cols: int) -> tuple[np.ndarray, np.ndarray]:
     """First and last column of each row of a ``rows × cols`` tile inside the footprint
-    (``g`` in tile coordinates); an empty row has ``lo = cols, hi = cols - 1``.
-
-    In row ``i`` a constraint ``a j + (b i + c) >= 0`` bounds ``j`` from below (``a > 0``),
-    from above (``a < 0``), or holds for the whole row or none (``a = 0``).
-    """
+    (``g`` in tile coordinates; ``a j + (b i + c) >= 0`` bounds ``j`` by the sign of ``a``);
+    an empty row has ``lo = cols, hi = cols - 1``."""
     i = np.arange(rows, dtype=np.float64)
     lo = np.zeros(rows)
     hi = np.full(rows, cols - 1.0)
@@ -325,11 +324,7 @@ def _fill_outside(block: np.ndarray, lo: np.ndarray, hi: np.ndarray, rects,
 
 def _cover(first: np.ndarray, last: np.ndarray) -> list[tuple[int, int, int, int]]:
     """Rectangles ``(r0, r1, c0, c1)`` (rows ``r0 ≤ i < r1``, columns ``c0 ≤ j ≤ c1``)
-    covering the runs ``first[i] … last[i]`` of each row.
-
-    Strips of :data:`_STRIP` rows are halved, down to :data:`_MIN_STRIP`, while their
-    rectangle holds more than :data:`_WASTE` pixels, and more than the runs, outside them.
-    """
+    covering the runs ``first[i] … last[i]`` of each row, in strips halved while wasteful."""
     rects = []
     todo = [(a, min(len(first), a + _STRIP)) for a in range(0, len(first), _STRIP)][::-1]
     while todo:
@@ -375,9 +370,7 @@ def footprint_meets(mapping: ProjectiveMapping, image_size: tuple[int, int],
     xmin, ymin, xmax, ymax = extent
     gx, gy = np.meshgrid(np.linspace(xmin, xmax, samples), np.linspace(ymin, ymax, samples))
     im = mapping(np.column_stack([gx.ravel(), gy.ravel()]))  # NaN beyond the horizon
-    w, h = image_size
-    if np.any((im[:, 0] >= -0.5) & (im[:, 0] <= w - 0.5)
-              & (im[:, 1] >= -0.5) & (im[:, 1] <= h - 0.5)):
+    if np.any(in_image(im[:, 0], im[:, 1], image_size)):
         return True
     obj, _ = _border_on_object(mapping.matrix, image_size, mapping.front_sign)
     return bool(np.any((obj[:, 0] >= xmin) & (obj[:, 0] <= xmax)
