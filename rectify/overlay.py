@@ -1,9 +1,9 @@
 """The check picture: the source image with control points, residuals and output outline.
 
-Conventions: image ``(col, row)``, pixel centres at integers, y down (OpenCV drawing
-uses the same frame; coordinates are drawn with 4 fractional bits of sub-pixel
-precision). Residuals are ``observed - fitted`` in image pixels and are drawn from the
-fitted position to the observed one, exaggerated by a factor written on the picture.
+Conventions: image ``(col, row)``, pixel centres at integers, y down (OpenCV drawing uses
+the same frame, here with 4 fractional bits). Residuals are ``observed - fitted`` in image
+pixels, drawn from the fitted position to the observed one, exaggerated by a factor
+written on the picture.
 """
 
 from __future__ import annotations
@@ -14,12 +14,12 @@ import os
 import cv2
 import numpy as np
 
-from rectify import raster
+from rectify.image.codecs import DEFAULT_MAX_PIXELS, image_size, read_image
 from rectify.points import ControlPoints
 from rectify.projective import ProjectiveMapping
 from rectify.warp import OutputGrid
 
-__all__ = ["draw_overlay", "overlay_pixels", "residual_exaggeration"]
+__all__ = ["overlay_pixels", "residual_exaggeration"]
 
 _SHIFT = 4  # sub-pixel bits for cv2 drawing
 _MAX_SIDE = 3000  # the picture is reduced to at most this many pixels on its long side
@@ -49,26 +49,6 @@ def _pt(p: np.ndarray, s: float) -> tuple[int, int]:
     return int(round(q[0] * (1 << _SHIFT))), int(round(q[1] * (1 << _SHIFT)))
 
 
-def draw_overlay(
-    image_path: str | os.PathLike,
-    pts: ControlPoints,
-    mapping: ProjectiveMapping,
-    grid: OutputGrid,
-    out: str | os.PathLike,
-    *,
-    ignore_exif: bool = False,
-    overwrite: bool = False,
-    valid_sign: float = 1.0,
-    max_pixels: int | None = raster.DEFAULT_MAX_PIXELS,
-) -> float:
-    """Write the check picture (:func:`overlay_pixels`) to ``out`` (PNG or JPEG); returns
-    the exaggeration used."""
-    canvas, scale = overlay_pixels(image_path, pts, mapping, grid, ignore_exif=ignore_exif,
-                                   valid_sign=valid_sign, max_pixels=max_pixels)
-    raster.write_image(out, canvas, overwrite=overwrite)
-    return scale
-
-
 def overlay_pixels(
     image_path: str | os.PathLike,
     pts: ControlPoints,
@@ -77,26 +57,28 @@ def overlay_pixels(
     *,
     ignore_exif: bool = False,
     valid_sign: float = 1.0,
-    max_pixels: int | None = raster.DEFAULT_MAX_PIXELS,
+    max_pixels: int | None = DEFAULT_MAX_PIXELS,
 ) -> tuple[np.ndarray, float]:
-    """The check picture: the source, reduced to at most 3000 pixels on its long side
-    (by 8 at most), as 8-bit BGR, with the control points, their residuals exaggerated,
-    and the outline of ``grid``; and the exaggeration used.
-
-    ``max_pixels`` limits the pixels decoded (:func:`rectify.raster.read_image`).
-    """
-    probe = raster.image_size(image_path, ignore_exif=ignore_exif)
+    """The check picture and the exaggeration used: the source as 8-bit BGR, reduced to at
+    most 3000 pixels on its long side (by 8 at most), with the control points, their
+    residuals and the outline of ``grid``. ``max_pixels`` limits the pixels decoded."""
+    probe = image_size(image_path, ignore_exif=ignore_exif)
     factor = 1
     while max(probe) / factor > _MAX_SIDE and factor < 8:
         factor *= 2
-    img = raster.read_image(image_path, ignore_exif=ignore_exif, reduce=factor,
-                            max_pixels=max_pixels)
+    img = read_image(image_path, ignore_exif=ignore_exif, reduce=factor, max_pixels=max_pixels)
     canvas = _to_bgr8(img.pixels)
     s = float(img.scale)
-    h, w = canvas.shape[:2]
-    thick = max(1, round(max(h, w) / 800))
+    thick = max(1, round(max(canvas.shape[:2]) / 800))
+    _draw_outline(canvas, mapping.matrix, grid, valid_sign, s, thick)
+    scale = _draw_points(canvas, pts, mapping, s, thick,
+                         math.hypot(*img.pixels.shape[:2]) * s)
+    return canvas, scale
 
-    # outline of the output grid, edges sampled so the horizon cut stays visible
+
+def _draw_outline(canvas: np.ndarray, H: np.ndarray, grid: OutputGrid, valid_sign: float,
+                  s: float, thick: int) -> None:
+    """The grid's outline, its edges sampled so that a cut at the horizon stays visible."""
     t = np.linspace(0.0, 1.0, 200)
     x0, y0, x1, y1 = grid.extent
     ring = np.concatenate([
@@ -105,7 +87,6 @@ def overlay_pixels(
         np.column_stack([x1 - t * (x1 - x0), np.full_like(t, y0)]),
         np.column_stack([np.full_like(t, x0), y0 + t * (y1 - y0)]),
     ])
-    H = mapping.matrix
     hom = ring @ H[:, :2].T + H[:, 2]
     ok = hom[:, 2] * valid_sign > 0
     img_ring = hom[:, :2] / np.where(ok, hom[:, 2], 1.0)[:, None]
@@ -114,15 +95,17 @@ def overlay_pixels(
         cv2.polylines(canvas, [np.array(poly, dtype=np.int32)], True, OUTLINE, thick,
                       cv2.LINE_AA, _SHIFT)
 
-    enabled = pts.enabled
+
+def _draw_points(canvas: np.ndarray, pts: ControlPoints, mapping: ProjectiveMapping,
+                 s: float, thick: int, diagonal: float) -> float:
+    """The points, their names and residuals, and the legend; returns the exaggeration."""
     fitted = mapping(pts.object)
     residuals = pts.image - fitted
     finite = np.all(np.isfinite(residuals), axis=1)
-    scale = residual_exaggeration(residuals[enabled & finite], math.hypot(*img.pixels.shape[:2])
-                                  * s)
+    scale = residual_exaggeration(residuals[pts.enabled & finite], diagonal)
     radius = max(3, 2 * thick + 2) << _SHIFT
-    font = 0.4 + max(h, w) / 2500
-    for name, obs, fit, on, good in zip(pts.names, pts.image, fitted, enabled, finite):
+    font = 0.4 + max(canvas.shape[:2]) / 2500
+    for name, obs, fit, on, good in zip(pts.names, pts.image, fitted, pts.enabled, finite):
         colour = ENABLED if on else DISABLED
         cv2.circle(canvas, _pt(obs, s), radius, colour, thick, cv2.LINE_AA, _SHIFT)
         if good:
@@ -133,11 +116,10 @@ def overlay_pixels(
         cv2.putText(canvas, name, (int(label[0]), int(label[1])), cv2.FONT_HERSHEY_SIMPLEX,
                     font, colour, thick, cv2.LINE_AA)
     text = f"residuals x{scale:g}   rms {mapping.rms:.3g} px"
-    cv2.putText(canvas, text, (10, int(30 * font + 10)), cv2.FONT_HERSHEY_SIMPLEX, font,
-                (0, 0, 0), thick + 2, cv2.LINE_AA)
-    cv2.putText(canvas, text, (10, int(30 * font + 10)), cv2.FONT_HERSHEY_SIMPLEX, font,
-                (255, 255, 255), thick, cv2.LINE_AA)
-    return canvas, scale
+    for colour, width in (((0, 0, 0), thick + 2), ((255, 255, 255), thick)):
+        cv2.putText(canvas, text, (10, int(30 * font + 10)), cv2.FONT_HERSHEY_SIMPLEX, font,
+                    colour, width, cv2.LINE_AA)
+    return scale
 
 
 def _to_bgr8(pixels: np.ndarray) -> np.ndarray:
