@@ -218,12 +218,9 @@ def _read_csv(path: Path, text: str) -> ControlPoints:
         names.append(name)
     return ControlPoints(
         image=np.array([[row.number("col"), row.number("row")] for row in rows]),
-        object=np.array([[row.number(key) for key in xyz] for row in rows]),
-        names=tuple(names),
+        object=np.array([[row.number(key) for key in xyz] for row in rows]), names=tuple(names),
         enabled=np.array([row.flag("enabled") if row.has("enabled") else True for row in rows]),
-        crs=table.crs,
-        source=path,
-    )
+        crs=table.crs, source=path)
 
 
 def _read_points(path: Path, text: str) -> ControlPoints:

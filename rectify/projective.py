@@ -593,9 +593,9 @@ def _evaluate(matrix: np.ndarray, front_sign: int, points: np.ndarray) -> np.nda
 # -- The adjustment report -------------------------------------------------------------
 
 
-def _readonly(a: np.ndarray | None) -> np.ndarray | None:
+def _readonly(a: np.ndarray | None, dtype: type = float) -> np.ndarray | None:
     if a is not None:
-        a = np.array(a, dtype=float)
+        a = np.array(a, dtype=dtype)
         a.setflags(write=False)
     return a
 
@@ -644,25 +644,15 @@ def _critical(df: int) -> float:
 class AdjustmentReport:
     """How well a projective mapping fits its control points (least-squares adjustment).
 
-    Point arrays have one row per control point given to :meth:`ProjectiveMapping.fit`,
-    rejected ones included; image quantities are in image units, ``(col, row)``. The
-    formulas are derived in ``docs/adjustment.md``.
+    Point arrays have one row per control point given to :meth:`ProjectiveMapping.fit`
+    (``object_points``, ``image_points`` the observations, ``weights`` per coordinate,
+    ``fitted``, ``residuals`` ``v = f_obs − f(x)``), rejected ones included (``inliers``
+    False); image units, ``(col, row)``. ``n_params`` is ``u`` (8 or 11), ``redundancy``
+    ``r = 2n − u`` and ``rms`` ``√(Σ ‖v_i‖² / n)`` for the ``n`` inliers. Derivations:
+    ``docs/adjustment.md``.
 
     Attributes
     ----------
-    names : tuple of str or None
-    object_points, image_points : ndarray, (N, d) and (N, 2)
-        The control points; ``image_points`` are the observations.
-    weights : ndarray, (N, 2)
-        Weights of the image coordinates (inverse variances up to a common factor).
-    fitted, residuals : ndarray, (N, 2)
-        The mapping at the object points; ``v = f_obs − f(x)``.
-    inliers : ndarray of bool, (N,)
-        Points used; the others were rejected by the robust fit.
-    n_params, redundancy : int
-        ``u`` (8 or 11) and ``r = 2n − u`` for the ``n`` inliers.
-    rms : float
-        ``√(Σ ‖v_i‖² / n)`` over the inliers.
     sigma0 : float or None
         ``σ0 = √(vᵀWv / r)`` of the geometric adjustment (for a linear solution ``v`` one
         Gauss–Newton step on, ``v − J N⁻¹ JᵀWv``); None when ``r = 0``.
@@ -770,17 +760,9 @@ class AdjustmentReport:
         return {**jsonable(data), "points": points}
 
 
-def _report(
-    sol: _Solution,
-    x: np.ndarray,
-    f: np.ndarray,
-    w: np.ndarray,
-    inliers: np.ndarray,
-    names: tuple[str, ...] | None,
-    refine: bool,
-    robust: str | None,
-    leave_one_out: bool = True,
-) -> AdjustmentReport:
+def _report(sol: _Solution, x: np.ndarray, f: np.ndarray, w: np.ndarray, inliers: np.ndarray,
+            names: tuple[str, ...] | None, refine: bool, robust: str | None,
+            leave_one_out: bool = True) -> AdjustmentReport:
     """The report of a fit, all from the one fit in O(n); sums of squares in the normalised
     image frame, where they cannot under- or overflow whatever the image units."""
     n_all, d = x.shape
@@ -801,24 +783,15 @@ def _report(
         elif stats.Qii is not None:
             loo[idx] = _leave_one_out_geometric(stats.Qii[idx], stats.vi[idx], w[idx]) / t
     return AdjustmentReport(
-        names=names,
-        object_points=_readonly(x),
-        image_points=_readonly(f),
-        weights=_readonly(w),
-        fitted=_readonly(fitted),
-        residuals=_readonly(v),
-        inliers=_readonly_bool(inliers),
-        n_params=u,
-        redundancy=r,
+        names=names, object_points=_readonly(x), image_points=_readonly(f),
+        weights=_readonly(w), fitted=_readonly(fitted), residuals=_readonly(v),
+        inliers=_readonly(inliers, bool), n_params=u, redundancy=r,
         rms=float(np.sqrt((vn[inliers] ** 2).sum(axis=1).mean())) / t,
         sigma0=None if stats.sigma0_n is None else stats.sigma0_n / t,
         covariance=_readonly(stats.covariance),
         redundancy_numbers=_readonly(stats.redundancy_numbers),
-        standardized=_readonly(stats.standardized),
-        leave_one_out=_readonly(loo),
-        condition=sol.normal.condition(),
-        refined=refine,
-        robust=robust,
+        standardized=_readonly(stats.standardized), leave_one_out=_readonly(loo),
+        condition=sol.normal.condition(), refined=refine, robust=robust,
         critical=_critical(r - 2),
     )
 
@@ -1003,12 +976,6 @@ def _paper_form_exists(hp: np.ndarray, hc: np.ndarray, sol: _Solution,
     ok = np.abs(origin) > _HORIZON_TOL * np.maximum(1.0, tilt)
     ok[ok] = _nonsingular(G[ok] / origin[ok, None, None])
     return ok
-
-
-def _readonly_bool(a: np.ndarray) -> np.ndarray:
-    a = np.array(a, dtype=bool)
-    a.setflags(write=False)
-    return a
 
 
 # -- The mapping -----------------------------------------------------------------------
