@@ -1,19 +1,12 @@
 """The camera behind an 11-parameter mapping, and the mapping of a camera.
 
-Conventions
------------
-- Object frame x east, y north, z up; image ``(col, row)``, y down, pixel centres at
-  integers. Rotations are passive, ``x2 = R21 @ x1`` (:mod:`rectify.rotation`).
-- The paper's camera (section *Camera Angles*): ``u = C41 (x − a)`` for a camera at ``a``,
-  ``C41 = Y(β) X(α) Z(γ)``, camera axes u right, v forward (optical axis), w up.
-- The 11-parameter mapping (the paper's *Projective Mapping*) runs object → image,
-  ``[f, h, 1]ᵀ ∝ P [xᵀ, 1]ᵀ``, ``P = mapping.matrix`` (3, 4); ``front_sign · (1 + cᵀx) > 0``
-  in front of the camera.
-- OpenCV's camera axes (x right, y down, z forward) are ``x_cv = S u`` with
-  ``S = [[1, 0, 0], [0, 0, −1], [0, 1, 0]]``: ``R_cv = S C41``.
-
-References: R. Hartley, A. Zisserman (2004), *Multiple View Geometry in Computer Vision*,
-2nd ed., section 6.2.4, doi:10.1017/CBO9780511811685.
+Object frame x east, y north, z up; image ``(col, row)``, y down, pixel centres at integers.
+The paper's camera (section *Camera Angles*): ``u = C41 (x − a)``, ``C41 = Y(β) X(α) Z(γ)``
+(passive, :mod:`rectify.rotation`), axes u right, v forward, w up; OpenCV's camera axes are
+``x_cv = S u``, ``S = [[1, 0, 0], [0, 0, −1], [0, 1, 0]]``. The 11-parameter mapping
+(*Projective Mapping*) is ``[f, h, 1]ᵀ ∝ P [xᵀ, 1]ᵀ``, ``P = mapping.matrix`` (3, 4),
+``front_sign · (1 + cᵀx) > 0`` in front. Reference: R. Hartley, A. Zisserman (2004), *Multiple
+View Geometry in Computer Vision*, 2nd ed., 6.2.4, doi:10.1017/CBO9780511811685.
 """
 
 from __future__ import annotations
@@ -32,7 +25,7 @@ from rectify.projective import ProjectiveMapping
 __all__ = ["CameraEstimate", "recover_camera", "camera_mapping", "LineOfSight",
            "image_from_object", "vector3"]
 
-_CV_FROM_SEED = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+_CV_FROM_PAPER = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
 
 
 def image_from_object(mapping: ProjectiveMapping) -> np.ndarray:
@@ -60,12 +53,8 @@ def vector3(value: Any, name: str) -> np.ndarray:
 
 @dataclass(frozen=True)
 class LineOfSight:
-    """Where the camera of an 11-parameter mapping is, seen from object points.
-
-    A finite camera has its centre ``C`` (``P [Cᵀ, 1]ᵀ = 0``); an affine mapping (``c = 0``,
-    parallel projection) has it at infinity in the direction ``−(m1 × m2)`` (``m1 × m2 =
-    fx fy r3`` for camera rows r1 right, r2 down, r3 = r1 × r2 forward).
-    """
+    """Where the camera is: its centre ``C`` (``P [Cᵀ, 1]ᵀ = 0``), or for an affine mapping
+    (parallel projection) the direction ``−(m1 × m2)`` (``= −fx fy r3``) to it at infinity."""
 
     centre: np.ndarray | None
     direction: np.ndarray | None
@@ -145,7 +134,7 @@ class CameraEstimate:
     @property
     def rotation_cv(self) -> np.ndarray:
         """``R_cv = S C41`` (rows: OpenCV's camera axes), for ``cv2.projectPoints``."""
-        return _CV_FROM_SEED @ self.rotation
+        return _CV_FROM_PAPER @ self.rotation
 
     @property
     def projection(self) -> np.ndarray:

@@ -86,8 +86,7 @@ class Source:
 
     @classmethod
     def of(cls, src: np.ndarray, background) -> Source:
-        """``src`` (uint8, uint16 or float32; (H, W) or (H, W, 1|3|4)) and a background
-        from :func:`rectify.warp.parse_background`."""
+        """``src`` (uint8, uint16, float32; (H, W[, 1|3|4])), background as parse_background's."""
         if src.dtype not in (np.uint8, np.uint16, np.float32):
             raise InputError(f"image dtype {src.dtype} is not supported (uint8, uint16, "
                              "float32)")
@@ -97,12 +96,9 @@ class Source:
         if src.ndim == 3 and src.shape[2] == 1:
             src = src[..., 0]
         channels = 1 if src.ndim == 2 else src.shape[2]
-        if channels == 4:
-            mode = _PREMULTIPLIED
-        elif background == "transparent":
-            mode, channels = _ADD_ALPHA, 4
-        else:
-            mode = _AS_IS
+        mode = (_PREMULTIPLIED if channels == 4 else _ADD_ALPHA if background == "transparent"
+                else _AS_IS)
+        channels = 4 if mode != _AS_IS else channels
         border = _border_value(background, channels, src.dtype)
         fill = np.asarray(border[:channels], dtype=np.float64)
         if np.issubdtype(src.dtype, np.integer):
@@ -119,8 +115,7 @@ class Source:
         return self.mode != _AS_IS
 
     @property
-    def size(self) -> tuple[int, int]:
-        """``(width, height)``."""
+    def size(self) -> tuple[int, int]:  # (width, height)
         return self.pixels.shape[1], self.pixels.shape[0]
 
     def output(self, shape: tuple[int, int]) -> np.ndarray:
@@ -129,8 +124,7 @@ class Source:
                         dtype=self.pixels.dtype)
 
     def fill_row(self, cols: int) -> np.ndarray:
-        """``cols`` fill pixels, contiguous: assigning slices of it copies at memory speed,
-        where broadcasting a multi-channel value runs pixel by pixel."""
+        """``cols`` fill pixels, contiguous: copying slices of it beats broadcasting a value."""
         row = np.empty((cols,) + self.fill.shape, dtype=self.pixels.dtype)
         row[...] = self.fill
         return row

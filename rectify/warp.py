@@ -41,8 +41,7 @@ DEFAULT_TILE = 8192
 _ABSURD_PIXELS = 1e15
 #: Output rows whose spans :func:`sees_source` computes at a time.
 _SPAN_ROWS = 65536
-#: Strips along a footprint edge (:func:`_cover`): rows per strip, fewest rows, and the
-#: pixels outside the runs above which a strip is halved.
+#: Strips along a footprint edge (:func:`_cover`): rows, fewest rows, pixels wasted at most.
 _STRIP, _MIN_STRIP, _WASTE = 128, 4, 16384
 
 
@@ -547,20 +546,14 @@ def warp_array(src: np.ndarray, image_from_grid: np.ndarray, shape: tuple[int, i
 
     Parameters
     ----------
-    src : (H, W) or (H, W, C) array
-        uint8, uint16 or float32; C in 1, 3, 4 (BGR(A); BGRA is sampled premultiplied).
-    image_from_grid : (3, 3) array
-        Output pixel (col, row) → source (col, row).
-    shape : (height, width) of the output.
+    src : (H, W[, C]) uint8, uint16 or float32 array, C in 1, 3, 4 (BGR(A))
+    shape : (height, width) of the output
     interp : ``"nearest"``, ``"linear"``, ``"cubic"`` or ``"lanczos"``
     background : None, "transparent" or R, G, B values (:func:`parse_background`)
-    valid_sign : float
-        Sign of ``w`` on the valid side of the horizon; other pixels are background.
-    tile : int
-        Output tile edge; at most 1024 when crops are prepared (BGRA, ``"transparent"``).
-    source_bounds : (left, top, right, bottom), optional
-        What counts as source in ``src``'s (col, row), instead of its pixel edges (e.g.
-        the full image's edges in a reduced decode whose size was rounded up).
+    valid_sign : the sign of ``w`` on the valid side of the horizon
+    tile : output tile edge (at most 1024 when crops are prepared)
+    source_bounds : (left, top, right, bottom), what counts as source instead of the
+        pixel edges (e.g. the full image's edges in a reduced decode)
 
     Returns
     -------

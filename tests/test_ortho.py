@@ -1,11 +1,11 @@
-"""Tests of rectify.ortho: planes, camera recovery, the seed's drawings, DEM orthophotos.
+"""Tests of rectify.ortho: planes, camera recovery, the paper's drawings, DEM orthophotos.
 
 Independent references: the scenes of ``samples/make_ortho_samples.py`` (cameras built in
 OpenCV's axes by a look-at of their own, façades rendered through their exact homography,
 the hill ray cast against its DEM), OpenCV's ``projectPoints`` and
 ``decomposeProjectionMatrix``, SciPy's ``Rotation`` for C41 (passive = transposed
 intrinsic active) and ``RegularGridInterpolator`` for the DEM, and projections worked out
-by hand from the seed's formulas.
+by hand from the paper's formulas.
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ sys.modules[_spec.name] = scenes
 _spec.loader.exec_module(scenes)
 import cube_drawings  # noqa: E402 - on the path once the scenes are loaded
 
-# OpenCV's camera axes in the seed's camera frame, typed from the relation
+# OpenCV's camera axes in the paper's camera frame, typed from the relation
 # x_cv = u, y_cv = -w, z_cv = v
 S = np.array([[1, 0, 0], [0, 0, -1], [0, 1, 0]], dtype=float)
 
@@ -206,7 +206,7 @@ def test_camera_recovered_from_synthetic_cameras(case):
 
 def test_camera_of_a_level_look_at_photograph(building):
     """The scene's camera was built in OpenCV's axes by a look-at of its own: recovered,
-    its angles are those of the seed's Camera.look_at, roll 0."""
+    its angles are those of the paper's Camera.look_at, roll 0."""
     mapping = ProjectiveMapping.from_matrix(building.camera.P)
     est = resection.recover_camera(mapping)
     seed = Camera.look_at((21.0, -11.0, 1.7), (8.3, 3.2, 4.3))
@@ -559,7 +559,7 @@ def test_tiles_and_split_footprints_do_not_change_the_result(hill, monkeypatch):
 
 
 def test_remap_samples_at_fixed_point_coordinates(hill):
-    """Against one cv2.remap of the whole grid with float maps built here from the seed's
+    """Against one cv2.remap of the whole grid with float maps built here from the paper's
     formulas and rounded to OpenCV's fixed-point 1/32 pixel (visibility off)."""
     mapping = ProjectiveMapping.fit(hill.object_points, hill.image_points)
     dem = _hill_dem(hill)
