@@ -295,6 +295,10 @@ class PixelFrame:
 
     so a :class:`Camera` with ``d = focal_px`` projects straight into this frame. In
     OpenCV's terms ``K = [[f, 0, cx], [0, f, cy], [0, 0, 1]]`` for the axes (u, -w, v).
+
+    >>> frame = PixelFrame(640, 480, 500.0)
+    >>> frame.principal_point, frame.to_viewplane([319.5, 0.0]).tolist()
+    ((319.5, 239.5), [0.0, 239.5])
     """
 
     width: int

@@ -367,7 +367,11 @@ def align_axis(n) -> tuple[float, float]:
 
 def angle_between(a, b) -> np.ndarray | float:
     """``atan2(|a × b|, a · b)`` in [0, π] (the paper's ``Angle2``), accurate also where
-    arccos is not; broadcasts over (..., 3)."""
+    arccos is not; broadcasts over (..., 3).
+
+    >>> round(angle_between((1, 0, 0), (1, 1, 0)) * 4 / np.pi, 12)
+    1.0
+    """
     a = _finite(a, "vector a")
     b = _finite(b, "vector b")
     if a.shape[-1:] != (3,) or b.shape[-1:] != (3,):
