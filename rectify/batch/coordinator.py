@@ -68,11 +68,6 @@ class BatchResult:
     def failed(self) -> list[Record]:
         return [r for r in self.records if r.status == "failed"]
 
-    def to_dict(self) -> dict:
-        return {"summary": str(self.summary), "interrupted": self.interrupted,
-                "seconds": self.seconds, "executor": self.executor, "counts": self.counts,
-                "images": [r.to_dict() for r in self.records]}
-
 
 class BatchInterrupted(KeyboardInterrupt):
     """Ctrl-C, SIGTERM or SIGHUP stopped a batch once its summary was written; ``signum``
@@ -115,7 +110,8 @@ class FolderLock:
             me = {"pid": os.getpid(), "host": socket.gethostname(),
                   "started": datetime.now(timezone.utc).isoformat(timespec="seconds")}
             os.ftruncate(fd, 0)
-            os.pwrite(fd, (json.dumps(me) + "\n").encode(), 0)
+            os.lseek(fd, 0, os.SEEK_SET)  # not os.pwrite: Windows has none
+            os.write(fd, (json.dumps(me) + "\n").encode())
             self._fd = fd
             return
         raise OutputError(f"{self.path}: cannot take the batch lock of {self.path.parent}")
@@ -139,7 +135,8 @@ class FolderLock:
 
 def _lock_owner(fd: int) -> dict:
     try:
-        owner = json.loads(os.pread(fd, 4096, 0).decode("utf-8"))
+        os.lseek(fd, 0, os.SEEK_SET)
+        owner = json.loads(os.read(fd, 4096).decode("utf-8"))
     except (OSError, ValueError):
         return {}
     return owner if isinstance(owner, dict) else {}
@@ -161,14 +158,10 @@ def _owner_alive(owner: dict) -> bool:
 
 
 class _CtrlC:
-    """Ctrl-C held back while the coordinator updates its records, raised where it waits.
-
-    A ``KeyboardInterrupt`` between a finished job and its record would lose the record of
-    an output written, and one inside :func:`concurrent.futures.wait` can leave a future's
-    lock held (the pool then hangs). In the main thread, while SIGINT has Python's default
-    handler, each Ctrl-C is only counted, and raised by :meth:`deliver`, one per Ctrl-C.
-    SIGTERM and SIGHUP with their default handlers count as two.
-    """
+    """Ctrl-C held back while the coordinator updates its records, raised where it waits
+    (one inside :func:`concurrent.futures.wait` can leave a future's lock held, or lose
+    the record of an output written). In the main thread, with Python's default handlers,
+    each Ctrl-C is counted and raised by :meth:`deliver`; SIGTERM and SIGHUP count two."""
 
     def __init__(self):
         self.requested = self.delivered = 0
@@ -363,20 +356,11 @@ class Coordinator:
 
 def run_batch(plan: BatchPlan, *, workers: int | None = None, scheduler: str | None = None,
               progress: Callable[[BatchProgress], None] | None = None) -> BatchResult:
-    """Run the jobs of a plan, locally or on a Dask cluster, and write the summary.
-
-    Parameters
-    ----------
-    plan : BatchPlan
-        From :func:`rectify.batch.plan_batch`.
-    workers : int, optional
-        Local worker processes (default :func:`default_workers`, at most one per job).
-    scheduler : str, optional
-        Address of a running ``dask.distributed`` scheduler (``tcp://HOST:PORT``), whose
-        workers import ``rectify`` and see both folders at the same paths.
-    progress : callable, optional
-        Called with a :class:`BatchProgress` at the start, after every image, and when a
-        Ctrl-C starts the stop.
+    """Run the jobs of a plan on ``workers`` local processes (default: one per core, at
+    most one per job) or on the ``dask.distributed`` scheduler at ``scheduler``
+    (``tcp://HOST:PORT``; its workers see both folders at the same paths), and write the
+    summary. ``progress`` is called with a :class:`BatchProgress` at the start, after
+    every image, and when a Ctrl-C starts the stop.
 
     Raises
     ------
@@ -385,8 +369,8 @@ def run_batch(plan: BatchPlan, *, workers: int | None = None, scheduler: str | N
     OptionError
         ``workers`` < 1, or both ``workers`` and ``scheduler``.
     InputError
-        No scheduler answered within 10 s or no worker joined it within 30 s, or no dask;
-        nothing is written then.
+        No scheduler answer within 10 s, no worker within 30 s, or no dask (nothing is
+        written then).
     OutputError
         Another batch holds the output folder, or its summary changed since planning.
     """

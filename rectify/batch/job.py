@@ -44,33 +44,17 @@ _SCRATCH_LOCK = "lock"
 class Job:
     """One image of a batch, complete enough to run on any worker that sees the files.
 
-    Attributes
-    ----------
-    input, output : pathlib.Path
-        Absolute paths of the source image and the output file.
-    relative, output_relative : str
-        The same relative to the input and output folders (POSIX), as in the summary.
-    points, points_label : pathlib.Path, str or None
-        The control-point file (None in verticals mode), and as the summary names it.
-    spec_digest : str
-        :meth:`BatchSpec.digest` for the output's format.
-    previous : str or None
-        Fingerprint of the finished record of the same output in the previous summary.
-    previous_files : tuple of pathlib.Path
-        The files that record lists (output, world file, ``.prj``).
-    resume : bool
-        Skip the job when its fingerprint is ``previous`` and ``previous_files`` exist.
-    replaceable : tuple of (pathlib.Path, tuple)
-        Stale world file and ``.prj`` of a finished output gone at planning, with their
-        :func:`file_states` then: removed without ``overwrite`` while still those files.
-    owned : bool
-        Each of the job's files that existed at planning is this folder's batch's own.
-    adopt : bool
-        Files at its paths may be this folder's batch's own work that no record lists;
-        kept when they hold the bytes the job makes again, else "exists already".
-    sweep : bool
-        Remove the temporary files beside its outputs that no live writer holds, of any
-        age (a retry after its worker died); else the run swept the folder at its start.
+    ``input`` and ``output`` are absolute, ``relative`` and ``output_relative`` POSIX paths
+    as the summary names them, ``points`` the control-point file (None in verticals mode)
+    and ``points_label`` its name in the summary; ``spec_digest`` is
+    :meth:`BatchSpec.digest` for the output's format. ``previous`` is the fingerprint of a
+    finished record of the output, listing ``previous_files``; with ``resume`` an
+    unchanged job is skipped. ``replaceable``: its stale world file and ``.prj`` (of an
+    output gone at planning) with their :func:`file_states`, removed while still those
+    files. ``owned``: every file at its paths at planning is this folder's batch's own.
+    ``adopt``: files there may be its own unrecorded work, kept when they hold the bytes
+    it makes again. ``sweep``: remove its targets' temporary files that no live writer
+    holds, of any age (a retry after its worker died).
     """
 
     input: Path
@@ -150,15 +134,10 @@ def file_states(paths) -> tuple:
 
 
 def run_job(job: Job) -> Record:
-    """Run one image and return its record; never raises for bad input.
-
-    Skips the image (``job.resume``) when its fingerprint is ``job.previous`` and the
-    recorded files exist; else writes it through :func:`rectify.jobs.rectify_file` or
-    :func:`rectify.jobs.correct_file`. Any ``Exception`` fails the image with a one-line
-    message, and a failed attempt that left the finished output of ``job.previous``
-    untouched keeps its ``fingerprint`` and ``files``. ``KeyboardInterrupt`` and
-    ``SystemExit`` pass through once the atomic writes are unwound.
-    """
+    """Run one image and return its record, ``failed`` with a one-line message for any
+    ``Exception`` (a failed attempt that left the finished output of ``job.previous``
+    untouched keeps its ``fingerprint`` and ``files``); ``KeyboardInterrupt`` and
+    ``SystemExit`` pass through once the atomic writes are unwound."""
     t0 = time.perf_counter()
     record = job.record()
     before = file_states(job.previous_files) if job.previous is not None else None

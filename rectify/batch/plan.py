@@ -1,8 +1,5 @@
-"""Discovery and planning: one :class:`~rectify.batch.job.Job` per image of a folder tree.
-
-Paths in records and jobs are POSIX paths relative to the input or output folder; the
-rules of discovery, output paths and what a rerun replaces: ``docs/batch.md``.
-"""
+"""Discovery and planning: one :class:`~rectify.batch.job.Job` per image of a folder tree
+(the rules: ``docs/batch.md``). Relative paths are POSIX, to the input or output folder."""
 
 from __future__ import annotations
 
@@ -29,22 +26,10 @@ IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".tif", ".tiff", ".webp")
 
 
 def discover(input_dir: str | os.PathLike, *, glob: str | None = None) -> list[Path]:
-    """The images of a folder tree, relative to it, sorted by path components.
-
-    Parameters
-    ----------
-    input_dir : path
-        Walked recursively; hidden files and folders skipped; links to folders followed
-        after the real folders, each folder once.
-    glob : str, optional
-        Keep only images matching this pattern (case-insensitive): without ``/`` the
-        file name, with ``/`` the relative POSIX path (``*`` also matches ``/``).
-
-    Raises
-    ------
-    InputError
-        ``input_dir`` is not a folder.
-    """
+    """The images of a folder tree, relative to it, sorted by path components; hidden
+    files and folders skipped, links to folders followed after the real folders, each
+    folder once. ``glob`` keeps the images matching it (case-insensitive): without ``/``
+    the file name, with ``/`` the relative POSIX path (``*`` also matches ``/``)."""
     root = Path(input_dir)
     if not root.is_dir():
         raise InputError(f"{root}: expected a folder of images")
@@ -101,25 +86,10 @@ def _walk(root: Path, glob: str | None, output_dir: Path | None = None) -> list[
 
 @dataclass
 class BatchPlan:
-    """The jobs of a batch and the records that exist before it runs.
-
-    Attributes
-    ----------
-    input_dir, output_dir : pathlib.Path
-        Absolute folders.
-    spec : BatchSpec
-    jobs : list of Job
-        The images to run, in discovery order.
-    records : list of Record
-        One per discovered image, in discovery order, as it stands before the run.
-    kept : list of Record
-        Records of the previous summary for images of the input folder that are not in
-        this run (another glob), kept as they were.
-    previous : dict
-        Records of the previous summary by input path (resume or overwrite).
-    summary_state : tuple or None
-        ``(device, inode, size, mtime_ns)`` of the summary at planning (None: none).
-    """
+    """The jobs of a batch (absolute folders) and the records before it runs: one per
+    discovered image (``records``), those of the previous summary for images of the input
+    folder not in this run (``kept``) and all of them by input path (``previous``), and
+    ``summary_state``, the summary's :func:`file_states` at planning (None: none)."""
 
     input_dir: Path
     output_dir: Path
@@ -145,17 +115,10 @@ def plan_batch(input_dir: str | os.PathLike, output_dir: str | os.PathLike,
     """Discover the images and prepare one job per image; write nothing (but a probe of
     whether the output folder ignores case, removed at once).
 
-    Parameters
-    ----------
-    input_dir, output_dir : path
-        The output folder (created by :func:`rectify.batch.run_batch`) may not be the
-        input folder, inside it or contain it.
-    glob : str, optional
-        Narrow the images, as in :func:`discover`.
-    resume : bool
-        Skip finished, unchanged images of the previous summary. With
-        ``spec.options.overwrite`` the summary is read too (one that cannot be read is
-        then replaced), but nothing is skipped.
+    The output folder may not be the input folder, inside it or contain it. ``glob``
+    narrows the images as in :func:`discover`. ``resume`` skips finished, unchanged
+    images of the previous summary; with ``spec.options.overwrite`` it is read too (one
+    that cannot be read is replaced), but nothing is skipped.
 
     Raises
     ------
@@ -274,8 +237,8 @@ class _Planner:
                           f"{source.stem}.json or {source.stem}.points beside it "
                           "(or give one file for all)")
         if len(found) > 1:
-            return None, f"several control-point files: {', '.join(p.name for p in found)}; " \
-                         "keep one"
+            names = ", ".join(p.name for p in found)
+            return None, f"several control-point files: {names}; keep one"
         return found[0], None
 
     def _sidecars(self, folder: Path) -> dict[str, list[Path]]:
@@ -306,8 +269,7 @@ class _Planner:
                    previous_files=files if finished else (), resume=self.resume)
 
     def _ownership(self, job: Job, earlier: Record | None, files: tuple[Path, ...]) -> Job:
-        """The job with the files at its paths that this folder's batch wrote for the
-        image (``owned``), those a rerun may replace (``replaceable``) or adopt."""
+        """The job with ``owned``, ``replaceable`` and ``adopt`` set from what is there."""
         own, replaceable, adopt = set(), set(), False
         if job.previous is not None:  # its world file and .prj are stale once it is gone
             own = set(files)
@@ -335,8 +297,7 @@ def _not_regular(path: Path) -> str | None:
 
 def _ignores_case(folder: Path) -> bool:
     """Whether the file system of ``folder`` (or its nearest existing ancestor) ignores the
-    case of names: a temporary file made there is found under its upper-case name. True
-    when that cannot be tried: refusing two outputs as one is safe, writing both is not."""
+    case of names; True when that cannot be tried (refusing two outputs as one is safe)."""
     probe_in = folder
     while not probe_in.exists():
         if probe_in.parent == probe_in:

@@ -1,9 +1,6 @@
-"""Where jobs run: a local process pool (:mod:`rectify.batch.workers`) or a Dask scheduler.
-
-Both runners take :class:`~rectify.batch.job.Job` objects and give
-:class:`concurrent.futures.Future` objects of :class:`~rectify.batch.records.Record`.
-Only public API of :mod:`concurrent.futures` and :mod:`multiprocessing` is used.
-"""
+"""Where jobs run: a local process pool (:mod:`rectify.batch.workers`) or a Dask
+scheduler; each gives :class:`concurrent.futures.Future` objects of records. Only the
+public API of :mod:`concurrent.futures` and :mod:`multiprocessing` is used."""
 
 from __future__ import annotations
 
@@ -47,8 +44,8 @@ _running = False  # a local worker runs a job (see _on_sigterm)
 
 
 def _init_worker(alive) -> None:
-    """Local worker start-up: OpenCV single-threaded, Ctrl-C and hang-ups left to the
-    coordinator, and a thread that stops the worker once the coordinator is gone."""
+    """OpenCV single-threaded, Ctrl-C and hang-ups left to the coordinator, and a thread
+    that stops the worker once the coordinator is gone."""
     import cv2
 
     cv2.setNumThreads(1)
@@ -96,12 +93,9 @@ def _dask_job(job: Job):
 
 
 class LocalRunner:
-    """A ``forkserver`` (else ``spawn``) process pool, replaced after a worker dies.
-
-    Pools are shut down by :meth:`concurrent.futures.Executor.shutdown` in a thread of
-    their own, which :meth:`close` joins; workers are found as
-    :func:`multiprocessing.active_children` started since the runner was made.
-    """
+    """A ``forkserver`` (else ``spawn``) process pool, replaced after a worker dies. Pools
+    are shut down in a thread of their own (which :meth:`close` joins); its workers are
+    the :func:`multiprocessing.active_children` started since the runner was made."""
 
     local = True  # worker deaths are retried here; the worker processes are ours
 
@@ -217,8 +211,7 @@ class DaskRunner:
 
     @property
     def capacity(self) -> int:
-        """Jobs to keep submitted: per worker thread, counted again every few seconds
-        so that workers joining during the run get work."""
+        """Jobs to keep submitted, per worker thread (counted again every few seconds)."""
         now = time.monotonic()
         if now - self._counted > _DASK_RECOUNT:
             self._threads = sum(self._client.nthreads().values())

@@ -27,30 +27,21 @@ _VERTICALS_OPTIONS = (("focal_px", None), ("focal_mm", None), ("sensor_width_mm"
 class BatchSpec:
     """What to do with every image of a batch.
 
-    Parameters
-    ----------
-    points : path, optional
-        One control-point file for every image; else, without ``verticals``, each image
-        ``NAME.ext`` uses the sidecar ``NAME.csv``, ``NAME.json`` or ``NAME.points``.
-    verticals : "auto" or float, optional
-        Correct converging verticals instead: ``"auto"`` estimates the tilt from each
-        image, a float is the camera's tilt in radians (``|tilt| < π/2``).
-    extent, resolution, size, refine, robust
-        As for :func:`rectify.jobs.rectify_file` (control-point modes only); checked as
-        :class:`rectify.jobs.GridOptions`, which is :attr:`grid`.
-    focal_px, focal_mm, sensor_width_mm, strength, aspect, crop
-        As for :func:`rectify.jobs.correct_file` (verticals mode only); with ``verticals``
-        checked as :class:`rectify.jobs.VerticalsOptions`, which is :attr:`corrections`.
-    options : WarpOptions
-        ``quality`` applies to JPEG and WebP outputs only; a world file needs control
-        points.
-    format : {"png", "jpg", "tif"}, optional
-        Output format for every image (any case); default the input's own.
+    ``points``: one control-point file for every image; without it and ``verticals``,
+    each ``NAME.ext`` uses its sidecar ``NAME.csv``, ``NAME.json`` or ``NAME.points``.
+    ``verticals``: correct converging verticals instead, ``"auto"`` (estimated) or the
+    camera's tilt in radians. ``extent``, ``resolution``, ``size``, ``refine``, ``robust``
+    are those of :func:`rectify.jobs.rectify_file`, checked as :attr:`grid`
+    (:class:`~rectify.jobs.GridOptions`); the focal length, ``strength``, ``aspect`` and
+    ``crop`` those of :func:`rectify.jobs.correct_file`, checked as :attr:`corrections`
+    (:class:`~rectify.jobs.VerticalsOptions`). ``options.quality`` applies to JPEG and
+    WebP outputs only. ``format`` (png, jpg, tif; any case): every output's, default the
+    input's own.
 
     Raises
     ------
     OptionError
-        Options that conflict or do not apply to the mode, or a bad value.
+        A bad value, options that conflict or do not apply to the mode.
     """
 
     points: Path | None = None
@@ -74,8 +65,7 @@ class BatchSpec:
                                                              compare=False)
 
     def __post_init__(self):
-        """Batch's own rules (mode, format); the values are checked by the option
-        objects of :mod:`rectify.jobs`, which the jobs are given."""
+        """Batch's own rules (mode, format); the values are the option objects'."""
         if self.points is not None:
             self._put("points", Path(self.points))
             if self.verticals is not None:

@@ -18,98 +18,70 @@ from rectify.errors import shown as _shown
 _MAX_FAILURES_SHOWN = 10
 
 
+InputDir = Annotated[Path, typer.Argument(
+    show_default=False, help="Folder of images (.jpg .jpeg .png .tif .tiff .webp), walked "
+    "recursively, following links to folders (each folder once), hidden files skipped.")]
+OutputDir = Annotated[Path, typer.Option(
+    "--output", "-o", show_default=False, help="Output folder; mirrors the input's "
+    "sub-folders. Not inside INPUT_DIR, also not through a link.")]
+Points = Annotated[Path | None, typer.Option(
+    "--points", show_default=False, help="One control-point file (.csv, .json, .points) for "
+    "every image. Default: the sidecar NAME.csv, NAME.json or NAME.points of each NAME.jpg.")]
 Verticals = Annotated[str | None, typer.Option(
     "--verticals", parser=opt.pan, metavar="auto|DEG", show_default=False,
     help="Correct converging verticals instead: 'auto' (tilt estimated from each image) or "
     "the camera tilt in degrees.")]
+Glob = Annotated[str | None, typer.Option(
+    "--glob", show_default=False, help="Only images matching PATTERN (case-insensitive): "
+    "the file name, or with '/' the path relative to INPUT_DIR ('*' matches across folders).")]
+Format = Annotated[str | None, typer.Option(
+    "--format", show_default=False, help="Output format png, jpg or tif. Default: the input's.")]
 Workers = Annotated[int | None, typer.Option(
-    "--workers", "-j", help="Local worker processes. Default: the number of cores.",
-    show_default=False)]
+    "--workers", "-j", show_default=False, help="Local worker processes. Default: the cores.")]
 Scheduler = Annotated[str | None, typer.Option(
-    "--scheduler", help="Run on a dask.distributed scheduler at tcp://HOST:PORT instead of "
-    "local processes. It must answer within 10 s and have a worker within 30 s.",
-    show_default=False)]
+    "--scheduler", show_default=False, help="Run on a dask.distributed scheduler at "
+    "tcp://HOST:PORT. It must answer within 10 s and have a worker within 30 s.")]
+Resume = Annotated[bool, typer.Option(
+    "--resume", help="Skip images whose output exists and whose input, points and options "
+    "are unchanged since the last run; redo the others, replacing without --overwrite only "
+    "what this folder's batch wrote for images it left unfinished (also after a kill).")]
+Quiet = Annotated[bool, typer.Option(
+    "--quiet", "-q", help="No progress and no table; failures still set the exit code and "
+    "get one error line.")]
 
 
 @app.command("batch")
 def batch_cli(
-    input_dir: Annotated[Path, typer.Argument(
-        help="Folder of images (.jpg .jpeg .png .tif .tiff .webp), walked recursively, "
-        "following symbolic links to folders (each folder once); hidden files and folders "
-        "are skipped.", show_default=False)],
-    output: Annotated[Path, typer.Option(
-        "--output", "-o", help="Output folder; mirrors the input's sub-folders. Not inside "
-        "INPUT_DIR, also not through a link.", show_default=False)],
-    points: Annotated[Path | None, typer.Option(
-        "--points", help="One control-point file (.csv, .json, .points) for every image. "
-        "Default: the sidecar NAME.csv, NAME.json or NAME.points beside each NAME.jpg.",
-        show_default=False)] = None,
-    verticals: Verticals = None,
-    focal_px: opt.FocalPx = None,
-    focal_mm: opt.FocalMm = None,
-    sensor_width_mm: opt.SensorWidth = None,
-    strength: opt.Strength = 1.0,
-    aspect: opt.Aspect = 1.0,
-    crop: opt.Crop = False,
-    glob: Annotated[str | None, typer.Option(
-        "--glob", help="Only images matching PATTERN (case-insensitive): the file name, or "
-        "with '/' the path relative to INPUT_DIR ('*' matches across folders).",
-        show_default=False)] = None,
-    format_: Annotated[str | None, typer.Option(
-        "--format", help="Output format png, jpg or tif. Default: that of each input.",
-        show_default=False)] = None,
-    resolution: opt.Resolution = None,
-    size: opt.Size = None,
-    extent: opt.Extent = None,
-    interp: opt.Interp = "linear",
-    background: opt.Background = None,
-    world_file: opt.WorldFile = False,
-    refine: opt.Refine = False,
-    robust: opt.Robust = None,
-    quality: opt.Quality = None,
-    max_pixels: opt.MaxPixels = 500.0,
-    ignore_exif: opt.IgnoreExif = False,
-    no_antialias: opt.NoAntialias = False,
-    workers: Workers = None,
-    scheduler: Scheduler = None,
-    resume: Annotated[bool, typer.Option(
-        "--resume", help="Skip images whose output exists and whose input, points and "
-        "options are unchanged since the last run (see rectify-batch.json); redo the "
-        "others, replacing without --overwrite only what this folder's batch wrote for "
-        "images it left unfinished (pending, interrupted; also after it was killed).")
-    ] = False,
-    quiet: Annotated[bool, typer.Option(
-        "--quiet", "-q", help="No progress and no table; failures still set the exit "
-        "code and get one error line.")] = False,
+    input_dir: InputDir, output: OutputDir, points: Points = None, verticals: Verticals = None,
+    focal_px: opt.FocalPx = None, focal_mm: opt.FocalMm = None,
+    sensor_width_mm: opt.SensorWidth = None, strength: opt.Strength = 1.0,
+    aspect: opt.Aspect = 1.0, crop: opt.Crop = False, glob: Glob = None,
+    format_: Format = None, resolution: opt.Resolution = None, size: opt.Size = None,
+    extent: opt.Extent = None, interp: opt.Interp = "linear",
+    background: opt.Background = None, world_file: opt.WorldFile = False,
+    refine: opt.Refine = False, robust: opt.Robust = None, quality: opt.Quality = None,
+    max_pixels: opt.MaxPixels = 500.0, ignore_exif: opt.IgnoreExif = False,
+    no_antialias: opt.NoAntialias = False, workers: Workers = None,
+    scheduler: Scheduler = None, resume: Resume = False, quiet: Quiet = False,
     overwrite: opt.Overwrite = False,
 ) -> None:
     """Rectify every image of INPUT_DIR into OUTPUT_DIR, in parallel.
 
-    Each image is one job, done by the same functions as rectify warp (control points:
-    --points for all, or a sidecar per image) or rectify verticals (--verticals), with
-    the same options. One bad image, sidecar or point set fails alone; the others go on.
-    OUTPUT_DIR/rectify-batch.json lists every image with its status (done, skipped,
-    failed; interrupted or pending after Ctrl-C), output, RMS, error, seconds and a
-    fingerprint (SHA-256 of the input, the points file and the options) for --resume;
-    images that a narrower --glob left out keep the records of earlier runs (also with
-    --overwrite), so does a failed image whose earlier output is still there untouched,
-    and its counts cover every image it lists. Exit code 1 if any image failed.
-
-    Ctrl-C stops cleanly: running images finish, the rest stay pending, the summary is
-    written; a second Ctrl-C abandons the running ones. No partial file is left, and
-    --resume redoes the pending and interrupted images, as after a crash.
+    Each image is one job, done as rectify warp (control points: --points for all, or a
+    sidecar per image) or rectify verticals (--verticals) does it; a bad image fails
+    alone. OUTPUT_DIR/rectify-batch.json lists every image with its status (done,
+    skipped, failed; pending or interrupted after Ctrl-C), output, RMS, error, seconds
+    and a fingerprint of its input, points and options for --resume. Exit code 1 if any
+    image failed. Ctrl-C stops cleanly (running images finish, the summary is written); a
+    second one abandons the running images. No partial file is ever left.
 
     On a Dask cluster (pip install 'rectify[dask]'), start a scheduler and workers, one
-    thread each so that OpenCV gets one core per worker, then pass the scheduler:
+    thread each, on storage every worker sees at the same paths:
 
     \b
       dask scheduler                                         # prints tcp://HOST:8786
       dask worker tcp://HOST:8786 --nworkers 4 --nthreads 1  # on each machine
       rectify batch IN -o OUT --scheduler tcp://HOST:8786
-
-    Workers need rectify installed, and INPUT_DIR and OUTPUT_DIR must be on storage every
-    worker sees at the same paths (NFS, SMB, a cluster file system); outputs are byte for
-    byte those of a local run.
     """
     if scheduler is None:  # the fork server imports the library on another core meanwhile
         from rectify.batch.workers import start_fork_server
@@ -185,21 +157,12 @@ def _stopping(n: int) -> str:
 
 
 class _Display:
-    """Progress on stderr (a rich bar on a terminal, plain lines otherwise) and the table.
-
-    Parameters
-    ----------
-    quiet : bool
-        Show nothing.
-    terminal : bool
-        stderr is a terminal: a live bar instead of one line per image.
-    """
+    """Progress on stderr (a rich bar on a terminal, else a line per image) and the table
+    on stdout; nothing when ``quiet``."""
 
     def __init__(self, *, quiet: bool, terminal: bool):
-        self.quiet = quiet
-        self.terminal = terminal
-        self._bar = None
-        self._task = None
+        self.quiet, self.terminal = quiet, terminal
+        self._bar = self._task = None
 
     def __enter__(self) -> _Display:
         return self
@@ -209,8 +172,7 @@ class _Display:
             self._bar.stop()
 
     def _start_bar(self) -> None:
-        """The live bar, started by the first event: nothing shows before the workers
-        are ready (a scheduler that does not answer, refused options)."""
+        """Started by the first event: nothing shows before the workers are ready."""
         if self._bar is None:
             from rich.console import Console
             from rich.progress import (
@@ -263,24 +225,21 @@ class _Display:
         if self.quiet:
             return
         from rich.console import Console
-        from rich.table import Table
+        from rich.table import Column, Table
         from rich.text import Text
 
-        counts = {k: v for k, v in result.counts.items() if v}
-        table = Table(title=f"rectify batch: {len(result.records)} images in "
-                            f"{result.seconds:.1f} s ({result.executor})",
-                      title_justify="left")
-        table.add_column("status")
-        table.add_column("images", justify="right")
-        for status, n in counts.items():
-            table.add_row(status, str(n))
+        table = Table("status", Column("images", justify="right"), title_justify="left",
+                      title=f"rectify batch: {len(result.records)} images in "
+                      f"{result.seconds:.1f} s ({result.executor})")
+        for status, n in result.counts.items():
+            if n:
+                table.add_row(status, str(n))
         console = Console(soft_wrap=True)
         console.print(table)
-        failed = result.failed
-        if failed:
-            fails = Table("failed image", "error", title_justify="left")
-            for e in failed[:_MAX_FAILURES_SHOWN]:
-                fails.add_row(Text(_shown(e.input)), Text(_shown(e.error)))
+        if failed := result.failed:
+            fails = Table("failed image", "error")
+            for r in failed[:_MAX_FAILURES_SHOWN]:
+                fails.add_row(Text(_shown(r.input)), Text(_shown(r.error)))
             if len(failed) > _MAX_FAILURES_SHOWN:
                 fails.add_row(f"… {len(failed) - _MAX_FAILURES_SHOWN} more", "see the summary")
             console.print(fails)
