@@ -103,7 +103,7 @@ def test_the_parsers_convert_units():
     (opt.megapixels, "1e-9"), (opt.megapixels, "many"), (opt.robust, "foo"),
 ])
 def test_parsers_raise_usage_errors(parse, text):
-    with pytest.raises(typer.BadParameter, match=f"got '?{text}"):
+    with pytest.raises(typer.BadParameter, match=f"'?{text}'? is not|got '?{text}"):
         parse(text)
 
 

@@ -70,7 +70,7 @@ class _Group(TyperGroup):
         except (ClickException, typer.Abort) as exc:
             if not standalone_mode:
                 raise
-            if isinstance(exc, BadParameter) and exc.param_hint is None and \
+            if type(exc) is BadParameter and exc.param_hint is None and \
                     getattr(exc.param, "param_type_name", "") == "option":
                 exc.param_hint = max(exc.param.opts, key=len)  # --size, not '--size'
             if isinstance(exc, NoArgsIsHelpError):  # `rectify` alone: the help

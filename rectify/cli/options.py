@@ -39,12 +39,16 @@ def _fail(what: str, text) -> typer.BadParameter:
     return typer.BadParameter(f"expected {what}, got {text!r}")
 
 
+def _float(text) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        raise typer.BadParameter(f"{text!r} is not a valid float.") from None
+
+
 def radians(text) -> float:
     """An angle in degrees, as radians."""
-    try:
-        return math.radians(float(text))
-    except ValueError:
-        raise _fail("an angle in degrees", text) from None
+    return math.radians(_float(text))
 
 
 def pan(text) -> float | str:
@@ -59,11 +63,10 @@ def pan(text) -> float | str:
 
 def megapixels(text) -> int:
     """A number of megapixels, as pixels: at least one."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise _fail("a number of megapixels", text) from None
-    if not (math.isfinite(value) and value * 1e6 >= 1):
+    value = _float(text)
+    if not (math.isfinite(value) and value > 0):
+        raise typer.BadParameter(f"expected a positive number of megapixels, got {text}")
+    if value * 1e6 < 1:
         raise typer.BadParameter(f"expected at least one pixel (1e-06 megapixels), got {text}")
     return int(value * 1e6)
 
