@@ -64,11 +64,7 @@ HISTORY_DTYPE = np.dtype([("t", "f8"), ("mode", "U1")] + [
 
 
 def _angles3(angles, name: str) -> tuple[float, float, float]:
-    arr = np.asarray(angles, dtype=np.float64)
-    if arr.shape != (3,):
-        raise InputError(f"{name}: expected 3 angles, got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise InputError(f"{name}: expected finite angles, got {arr.tolist()}")
+    arr = _triple(angles, name, "angles")
     return float(arr[0]), float(arr[1]), float(arr[2])
 
 
@@ -176,12 +172,13 @@ def _consistent(
 # --------------------------------------------------------------------------- simulator
 
 
-def _triple(value, name: str, *, positive: bool = False, nonnegative: bool = False):
+def _triple(value, name: str, noun: str = "values", *, positive: bool = False,
+            nonnegative: bool = False) -> np.ndarray:
     arr = np.asarray(value, dtype=np.float64)
     if arr.shape != (3,):
-        raise InputError(f"{name}: expected 3 values, got {value!r}")
+        raise InputError(f"{name}: expected 3 {noun}, got {value!r}")
     if not np.all(np.isfinite(arr)):
-        raise InputError(f"{name}: expected finite values, got {arr.tolist()}")
+        raise InputError(f"{name}: expected finite {noun}, got {arr.tolist()}")
     if positive and np.any(arr <= 0):
         raise InputError(f"{name}: expected positive values, got {arr.tolist()}")
     if nonnegative and np.any(arr < 0):

@@ -257,6 +257,10 @@ _NO_LINKS = {errno.EPERM, errno.EXDEV, errno.EMLINK, errno.ENOSYS,
              getattr(errno, "ENOTSUP", errno.EOPNOTSUPP), errno.EOPNOTSUPP}
 
 
+def _appeared(path: Path) -> OutputError:
+    return OutputError(f"{path}: appeared while writing (use --overwrite to replace it)")
+
+
 def _place(tmp: Path, path: Path, overwrite: bool) -> None:
     """Move ``tmp`` onto ``path``; without ``overwrite`` by a hard link, which fails if a
     file appeared there meanwhile (``os.replace`` would replace it); where there are no
@@ -267,14 +271,12 @@ def _place(tmp: Path, path: Path, overwrite: bool) -> None:
     try:
         os.link(tmp, path, follow_symlinks=False)
     except FileExistsError:
-        raise OutputError(f"{path}: appeared while writing (use --overwrite to replace it)"
-                          ) from None
+        raise _appeared(path) from None
     except OSError as exc:
         if exc.errno not in _NO_LINKS:
             raise
         if _lstat(path) is not None:
-            raise OutputError(f"{path}: appeared while writing (use --overwrite to replace "
-                              "it)") from None
+            raise _appeared(path) from None
         os.replace(tmp, path)
         return
     os.unlink(tmp)
@@ -346,8 +348,7 @@ class OutputSet:
         try:
             for path, _, _ in self._entries:
                 if not self.overwrite and _lstat(path) is not None:
-                    raise OutputError(
-                        f"{path}: appeared while writing (use --overwrite to replace it)")
+                    raise _appeared(path)
             for path, tmp, _ in self._entries:
                 st = _lstat(path)
                 if st is not None and not stat.S_ISLNK(st.st_mode):
