@@ -322,43 +322,44 @@ class PointsResult(WarpResult):
 
 
 @dataclass(kw_only=True)
-class PlaneResult(WarpResult):
-    """What :func:`rectify_plane` did. ``view_angle``: radians between the line of sight
-    and the plane's normal; ``extent_from``, ``points_on_plane`` as in
-    :func:`rectify.ortho.plan_plane_grid`; ``camera`` None when not recoverable."""
+class _SceneResult(WarpResult):
+    """A result of 3D control points: also the camera, None when not recoverable."""
 
     points: Path
+    camera: CameraEstimate | None = None
+
+    def _fields(self) -> dict:
+        camera = {} if self.camera is None else {"camera": self.camera.to_dict()}
+        return {"points": str(self.points), **self._scene(), **camera}
+
+
+@dataclass(kw_only=True)
+class PlaneResult(_SceneResult):
+    """What :func:`rectify_plane` did. ``view_angle``: radians between the line of sight
+    and the plane's normal; ``extent_from``, ``points_on_plane`` as in
+    :func:`rectify.ortho.plan_plane_grid`."""
+
     plane: Plane
     view_angle: float
     extent_from: str
     points_on_plane: int
-    camera: CameraEstimate | None = None
 
-    def _fields(self) -> dict:
-        return {"points": str(self.points), "plane": self.plane.to_dict(),
-                "view_angle_deg": math.degrees(self.view_angle),
-                "extent_from": self.extent_from, "points_on_plane": self.points_on_plane,
-                **_camera_field(self.camera)}
+    def _scene(self) -> dict:
+        return {"plane": self.plane.to_dict(), "view_angle_deg": math.degrees(self.view_angle),
+                "extent_from": self.extent_from, "points_on_plane": self.points_on_plane}
 
 
 @dataclass(kw_only=True)
-class OrthoResult(WarpResult):
+class OrthoResult(_SceneResult):
     """What :func:`orthorectify` did: the DEM, the count of pixels seen, hidden, outside."""
 
-    points: Path
     dem: Dem
     pixels: OrthoStats
     visibility: bool
-    camera: CameraEstimate | None = None
 
-    def _fields(self) -> dict:
-        return {"points": str(self.points), "dem": self.dem.to_dict(),
-                "pixels": self.pixels.to_dict(), "visibility": self.visibility,
-                **_camera_field(self.camera)}
-
-
-def _camera_field(camera) -> dict:
-    return {} if camera is None else {"camera": camera.to_dict()}
+    def _scene(self) -> dict:
+        return {"dem": self.dem.to_dict(), "pixels": self.pixels.to_dict(),
+                "visibility": self.visibility}
 
 
 # --------------------------------------------------------------------------- fitting

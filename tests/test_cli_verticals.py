@@ -27,10 +27,11 @@ from test_verticals import (
 )
 
 import rectify.cli.verticals  # noqa: F401  (registers the command on the app)
-from rectify import camera, raster
+from rectify import camera
 from rectify import verticals as vt
 from rectify.camera import PixelFrame
-from rectify.jobs import WarpOptions
+from rectify.image.exif import Exif
+from rectify.jobs import WarpOptions, correct_file
 
 
 def plain(text: str) -> str:
@@ -51,7 +52,7 @@ def test_manual_command_equals_the_library(tmp_path, runner, facade):
     assert "tilt 20.000° (given), roll 3.000° (given); focal length 700.0 px (focal_px)" \
         in r.stderr
     assert "pan" not in r.stderr
-    lib = vt.correct_file(facade, tmp_path / "lib.png", tilt=math.radians(20),
+    lib = correct_file(facade, tmp_path / "lib.png", tilt=math.radians(20),
                           roll=math.radians(3), focal_px=F,
                           options=WarpOptions(background="transparent"))
     got = read(out)
@@ -302,7 +303,7 @@ def test_35mm_equivalent_focal_length_is_the_same_on_both_paths(tmp_path, runner
     hypot(36, 24) = 43.2666 mm: 28 mm on a 1600 x 1200 image is 1294.30 px both ways
     (not 1294.20 px with 43.27 mm on one of them)."""
     assert camera.DIAGONAL_35MM == math.hypot(36.0, 24.0)
-    exif = raster.Exif(focal_length_35mm=28.0)
+    exif = Exif(focal_length_35mm=28.0)
     expected = 28.0 * 2000.0 / math.hypot(36.0, 24.0)
     assert expected == pytest.approx(1294.30, abs=0.005)
     assert exif.focal_length_px(1600, 1200) == pytest.approx(expected, rel=1e-12)

@@ -23,7 +23,7 @@ from rectify import rotation
 from rectify import verticals as vt
 from rectify.camera import Camera, PixelFrame, TiltedViewplane, unroll_matrix
 from rectify.errors import DegenerateError, HorizonError, InputError, OutputError
-from rectify.jobs import WarpOptions
+from rectify.jobs import WarpOptions, correct_file
 
 # --------------------------------------------------------------------------- the scene
 
@@ -318,9 +318,9 @@ def test_largest_rectangle_beats_random_inscribed_rectangles():
 def test_crop_keeps_only_valid_pixels(tmp_path):
     img = write(tmp_path / "f.png", render(800, 600, F, 20, 3))
     opts = WarpOptions(background="transparent")
-    full = vt.correct_file(img, tmp_path / "full.png", tilt=math.radians(20),
+    full = correct_file(img, tmp_path / "full.png", tilt=math.radians(20),
                            roll=math.radians(3), focal_px=F, options=opts)
-    crop = vt.correct_file(img, tmp_path / "crop.png", tilt=math.radians(20),
+    crop = correct_file(img, tmp_path / "crop.png", tilt=math.radians(20),
                            roll=math.radians(3), focal_px=F, crop=True, options=opts)
     alpha_full = read(tmp_path / "full.png")[..., 3]
     alpha_crop = read(tmp_path / "crop.png")[..., 3]
@@ -348,11 +348,11 @@ def test_manual_and_automatic_correction_accuracy(tmp_path, tilt, roll):
     before = p90(vertical_deviations(read(img)))
     assert before > 3.0  # the photograph's verticals converge by several degrees
     opts = WarpOptions(background="transparent")
-    manual = vt.correct_file(img, tmp_path / "manual.png", tilt=math.radians(tilt),
+    manual = correct_file(img, tmp_path / "manual.png", tilt=math.radians(tilt),
                              roll=math.radians(roll), focal_px=F, options=opts)
     out = read(manual.warp.output)
     assert p90(vertical_deviations(out, out[..., 3])) <= 0.25
-    auto = vt.correct_file(img, tmp_path / "auto.png", auto=True, focal_px=F, options=opts)
+    auto = correct_file(img, tmp_path / "auto.png", auto=True, focal_px=F, options=opts)
     assert auto.tilt_deg == pytest.approx(tilt, abs=0.5)
     assert auto.roll_deg == pytest.approx(roll, abs=0.5)
     assert auto.estimated == ("tilt", "roll")
@@ -619,18 +619,18 @@ def test_focal_length_from_exif(tmp_path):
     # 7 mm at 100 px/mm (resolution unit 4: mm) = 700 px
     direct = pillow_jpeg(tmp_path / "direct.jpg", pixels, focal=(7, 1), plane_res=(100, 1),
                          unit=4)
-    res = vt.correct_file(direct, tmp_path / "direct_out.png", auto=True)
+    res = correct_file(direct, tmp_path / "direct_out.png", auto=True)
     assert res.focal_source == "exif FocalLength"
     assert res.focal_px == pytest.approx(700.0)
     assert res.tilt_deg == pytest.approx(20.0, abs=0.5)
     # 35 mm equivalent over the 43.27 mm diagonal: 700 px ↔ 700 · 43.27 / 1000 mm
     f35 = 30
     equiv = pillow_jpeg(tmp_path / "f35.jpg", pixels, f35=f35)
-    res = vt.correct_file(equiv, None, tilt=0.2, dry_run=True)
+    res = correct_file(equiv, None, tilt=0.2, dry_run=True)
     assert res.focal_source == "exif FocalLengthIn35mmFilm"
     assert res.focal_px == pytest.approx(f35 * 1000.0 / math.hypot(36, 24))
     # given values win over the EXIF
-    res = vt.correct_file(direct, None, tilt=0.2, focal_mm=10.0, sensor_width_mm=20.0,
+    res = correct_file(direct, None, tilt=0.2, focal_mm=10.0, sensor_width_mm=20.0,
                           dry_run=True)
     assert (res.focal_px, res.focal_source) == (400.0, "focal_mm")
 
@@ -661,11 +661,11 @@ def test_errors_leave_no_output(tmp_path):
     ]
     for kwargs, error, message in cases:
         with pytest.raises(error, match=message):
-            vt.correct_file(img, out, **kwargs)
+            correct_file(img, out, **kwargs)
         assert files(tmp_path) == ["f.png"], kwargs
     blank = write(tmp_path / "blank.png", np.full((600, 800, 3), 128, np.uint8))
     with pytest.raises(DegenerateError, match="near-vertical line segments"):
-        vt.correct_file(blank, out, auto=True, focal_px=F, report=tmp_path / "r.json")
+        correct_file(blank, out, auto=True, focal_px=F, report=tmp_path / "r.json")
     assert files(tmp_path) == ["blank.png", "f.png"]
 
 
@@ -673,18 +673,18 @@ def test_existing_output_is_not_overwritten(tmp_path):
     img = write(tmp_path / "f.png", render(800, 600, F, 20, 3))
     out = write(tmp_path / "out.png", np.zeros((5, 5), np.uint8))
     with pytest.raises(OutputError, match="exists already"):
-        vt.correct_file(img, out, tilt=0.3, focal_px=F)
+        correct_file(img, out, tilt=0.3, focal_px=F)
     assert read(out).shape == (5, 5)
-    vt.correct_file(img, out, tilt=0.3, focal_px=F, options=WarpOptions(overwrite=True))
+    correct_file(img, out, tilt=0.3, focal_px=F, options=WarpOptions(overwrite=True))
     assert read(out).shape[:2] != (5, 5)
 
 
 def test_dry_run_writes_nothing_but_a_requested_report(tmp_path):
     img = write(tmp_path / "f.png", render(800, 600, F, 20, 3))
-    res = vt.correct_file(img, tmp_path / "out.png", auto=True, focal_px=F, dry_run=True)
+    res = correct_file(img, tmp_path / "out.png", auto=True, focal_px=F, dry_run=True)
     assert files(tmp_path) == ["f.png"]
     assert res.warp is None and res.tilt_deg == pytest.approx(20, abs=0.5)
-    res = vt.correct_file(img, None, auto=True, focal_px=F, dry_run=True,
+    res = correct_file(img, None, auto=True, focal_px=F, dry_run=True,
                           report=tmp_path / "r.json")
     assert files(tmp_path) == ["f.png", "r.json"]
     doc = json.loads((tmp_path / "r.json").read_text())
@@ -702,7 +702,7 @@ def test_dtype_and_alpha_are_kept(tmp_path):
     pixels = render(400, 300, F / 2, 20, 3).astype(np.uint16) * 257
     rgba = np.dstack([pixels, np.full(pixels.shape[:2], 65535, np.uint16)])
     img = write(tmp_path / "f16.png", rgba)
-    res = vt.correct_file(img, tmp_path / "o16.png", tilt=math.radians(20),
+    res = correct_file(img, tmp_path / "o16.png", tilt=math.radians(20),
                           roll=math.radians(3), focal_px=F / 2)
     out = read(res.warp.output)
     assert out.dtype == np.uint16 and out.shape == (res.grid.height, res.grid.width, 4)
@@ -721,13 +721,13 @@ def test_sample_facade_looking_up(tmp_path):
     image = SAMPLES / "facade_up.jpg"
     assert p90(vertical_deviations(read(image))) > 3.0
     opts = WarpOptions(background="transparent")
-    manual = vt.correct_file(image, tmp_path / "manual.png", tilt=cam["alpha_rad"],
+    manual = correct_file(image, tmp_path / "manual.png", tilt=cam["alpha_rad"],
                              roll=cam["beta_rad"], options=opts)
     assert manual.focal_source == "exif FocalLength"
     assert manual.focal_px == pytest.approx(cam["focal_px"])
     out = read(manual.warp.output)
     assert p90(vertical_deviations(out, out[..., 3])) <= 0.25
-    auto = vt.correct_file(image, tmp_path / "auto.png", auto=True, options=opts)
+    auto = correct_file(image, tmp_path / "auto.png", auto=True, options=opts)
     assert auto.tilt_deg == pytest.approx(cam["alpha_deg"], abs=0.5)
     assert auto.roll_deg == pytest.approx(cam["beta_deg"], abs=0.5)
     out = read(auto.warp.output)
