@@ -12,11 +12,9 @@ Conventions
   axis of ``n`` pixels becomes ``ceil(n / s)``. :attr:`Image.reduced_from_full` is the
   exact matrix in the displayed frame.
 
-Inputs are read by Python and decoded from memory (``cv2.imdecode``): OpenCV never opens
-an input file. Outputs go to a temporary file of a :class:`rectify.files.OutputSet`,
-written by ``cv2.imwrite`` given that file's name when it is UTF-8; otherwise, or when
-``imwrite`` fails without saying why, encoded by ``cv2.imencode`` and written by Python
-(OpenCV crashes on names that are not UTF-8). Details: docs/image.md.
+OpenCV never opens an input (it is decoded from memory); an output is written by
+``cv2.imwrite`` into a temporary file whose name is UTF-8, else encoded in memory and
+written by Python (docs/image.md).
 """
 
 from __future__ import annotations
