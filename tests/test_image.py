@@ -305,6 +305,22 @@ def test_orientation_matrix_agrees_with_apply_orientation(orientation):
     np.testing.assert_array_equal(shown[row_d.astype(int), col_d.astype(int)], stored.ravel())
 
 
+ORIENTATION_TABLE = {  # displayed (col, row) of stored (c, r), typed in from the EXIF table
+    1: lambda c, r, w, h: (c, r), 2: lambda c, r, w, h: (w - 1 - c, r),
+    3: lambda c, r, w, h: (w - 1 - c, h - 1 - r), 4: lambda c, r, w, h: (c, h - 1 - r),
+    5: lambda c, r, w, h: (r, c), 6: lambda c, r, w, h: (h - 1 - r, c),
+    7: lambda c, r, w, h: (h - 1 - r, w - 1 - c), 8: lambda c, r, w, h: (r, w - 1 - c),
+}
+
+
+@pytest.mark.parametrize("orientation", range(1, 9))
+def test_orientation_matrix_is_the_exif_table(orientation):
+    width, height, c, r = 7, 4, 2.0, 1.0
+    m = orientation_matrix(orientation, width, height)
+    expected = ORIENTATION_TABLE[orientation](c, r, width, height)
+    np.testing.assert_array_equal(m @ [c, r, 1.0], [*expected, 1.0])
+
+
 def test_orientation_six_is_a_quarter_turn_with_stored_row_zero_on_the_right():
     stored = np.array([[1, 2, 3], [4, 5, 6]])
     np.testing.assert_array_equal(apply_orientation(stored, 6), [[4, 1], [5, 2], [6, 3]])

@@ -407,24 +407,11 @@ def read_exif(path: str | os.PathLike) -> Exif:
 
 # --- orientation ----------------------------------------------------------------------
 
-_ORIENTATION_AFFINE = {
-    # displayed (col, row), each as [a, b, k_w, k_h]: a·col + b·row + k_w·(W-1) + k_h·(H-1)
-    # for a stored image W wide and H high
-    1: ((1, 0, 0, 0), (0, 1, 0, 0)),
-    2: ((-1, 0, 1, 0), (0, 1, 0, 0)),
-    3: ((-1, 0, 1, 0), (0, -1, 0, 1)),
-    4: ((1, 0, 0, 0), (0, -1, 0, 1)),
-    5: ((0, 1, 0, 0), (1, 0, 0, 0)),
-    6: ((0, -1, 0, 1), (1, 0, 0, 0)),
-    7: ((0, -1, 0, 1), (-1, 0, 1, 0)),
-    8: ((0, 1, 0, 0), (-1, 0, 1, 0)),
-}
-
-
-def _check_orientation(orientation: int) -> int:
-    if orientation not in _ORIENTATION_AFFINE:
+def _flips(orientation: int) -> tuple[bool, bool, bool]:
+    """``(transpose, flip rows, flip cols)`` that show stored pixels as a viewer does."""
+    if orientation not in range(1, 9):
         raise InputError(f"expected an EXIF orientation 1 to 8, got {orientation!r}")
-    return int(orientation)
+    return orientation >= 5, orientation in (3, 4, 7, 8), orientation in (2, 3, 6, 7)
 
 
 def orientation_matrix(orientation: int, width: int, height: int) -> np.ndarray:
@@ -449,18 +436,18 @@ def orientation_matrix(orientation: int, width: int, height: int) -> np.ndarray:
     6 is a camera held with its grip up: the viewer turns the stored image a quarter turn
     clockwise on the screen (x right, y down); 8 a quarter turn anticlockwise.
     """
-    rows = _ORIENTATION_AFFINE[_check_orientation(orientation)]
-    m = np.eye(3)
-    for i, (a, b, k_w, k_h) in enumerate(rows):
-        m[i] = (a, b, k_w * (width - 1) + k_h * (height - 1))
+    transpose, flip_rows, flip_cols = _flips(orientation)
+    m = np.eye(3)[[1, 0, 2]] if transpose else np.eye(3)
+    shown_w, shown_h = (height, width) if transpose else (width, height)
+    for row, flip, size in ((0, flip_cols, shown_w), (1, flip_rows, shown_h)):
+        if flip:  # 0.0 - x: no negative zeros
+            m[row, :2], m[row, 2] = 0.0 - m[row, :2], size - 1
     return m
 
 
 def apply_orientation(pixels: np.ndarray, orientation: int) -> np.ndarray:
     """The stored ``(H, W[, C])`` pixels as a viewer shows them, C-contiguous (a copy
     unless ``orientation`` is 1)."""
-    orientation = _check_orientation(orientation)
-    a = pixels.swapaxes(0, 1) if orientation >= 5 else pixels
-    flip_cols = orientation in (2, 3, 6, 7)
-    flip_rows = orientation in (3, 4, 7, 8)
+    transpose, flip_rows, flip_cols = _flips(orientation)
+    a = pixels.swapaxes(0, 1) if transpose else pixels
     return np.ascontiguousarray(a[::-1 if flip_rows else 1, ::-1 if flip_cols else 1])
