@@ -1,7 +1,7 @@
 """`rectify batch` end to end: real folders, real worker processes, a real Dask cluster.
 
 Every output is compared with the single-image library call on the same image
-(:func:`rectify.pipeline.rectify_file`, :func:`rectify.verticals.correct_file`).
+(:func:`rectify.jobs.rectify_file`, :func:`rectify.jobs.correct_file`).
 """
 
 from __future__ import annotations
@@ -39,7 +39,7 @@ from rectify.batch import plan as batch_plan
 from rectify.batch import records as batch_records
 from rectify.batch import runners as batch_runners
 from rectify.errors import DegenerateError, InputError, OptionError, error_text
-from rectify.pipeline import WarpOptions, rectify_file
+from rectify.jobs import WarpOptions, rectify_file
 
 # A 6 m x 4 m façade (4 cm texels) seen obliquely in a 300 x 200 image.
 H_SMALL = np.array([[95.0 / 3, -8.0 / 3, 50.0], [4.0 / 3, -70.0 / 3, 230.0],
@@ -517,7 +517,7 @@ def test_leftover_of_a_killed_writer_is_removed(tmp_path, runner):
 
 
 def test_verticals_mode(tmp_path, runner):
-    from rectify.verticals import correct_file
+    from rectify.jobs import correct_file
 
     src, out, ref = tmp_path / "in", tmp_path / "out", tmp_path / "ref"
     # a façade of windows photographed looking up: its verticals converge upwards
@@ -1157,3 +1157,18 @@ def test_the_batch_reads_no_private_name_of_the_standard_library():
             if isinstance(node, ast.Constant) and node.value in privates:
                 found.append((path.name, node.value))
     assert found == []
+
+
+def test_option_digests_are_those_of_earlier_summaries():
+    """A summary written before the batch package (and its typed option objects) still
+    resumes: the digests of the options that enter the fingerprints are unchanged."""
+    for spec, suffix, digest in (
+        (BatchSpec(size=(80, None), options=WarpOptions(world_file=True)), ".png",
+         "2d9ecc016b614090296a5f84c4b161de7d4194ef99679bf1f7b6d902daf3854e"),
+        (BatchSpec(verticals="auto", focal_px=350.0), ".jpg",
+         "a3555300cd828f94533d55db257090f48443ead1ed647fa62d0bcacd65a196af"),
+        (BatchSpec(resolution=0.02, extent=(0, 0, 6, 4), options=WarpOptions(
+            quality=80, interp="cubic", background="transparent")), ".webp",
+         "197429c448ce464bfd5ef279eabef32d4ed2ff60c59f20d749cd7e279ce9795c"),
+    ):
+        assert spec.digest(suffix) == digest

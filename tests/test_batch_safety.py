@@ -33,7 +33,7 @@ from test_batch import (
 
 from rectify.batch import LOCK_NAME, BatchSpec, plan_batch, run_batch
 from rectify.errors import OptionError, OutputError
-from rectify.pipeline import WarpOptions
+from rectify.jobs import WarpOptions
 
 HOLD_LOCK = (  # holds an output folder's lock until its standard input closes
     "import sys; from pathlib import Path; from rectify.batch.coordinator import FolderLock\n"

@@ -215,28 +215,22 @@ class Coordinator:
 
     def run(self) -> BatchResult:
         t0 = time.perf_counter()
-        try:
+        with contextlib.ExitStack() as failed:
+            failed.callback(self.lock.release)
+            failed.callback(self.runner.close)
             self._take_folder()
-        except BaseException:
-            self.lock.release()
-            self.runner.close()
-            raise
+            failed.pop_all()  # taken: released below
         interrupted = False
-        with self.ctrl_c:
+        with self.ctrl_c, contextlib.ExitStack() as finish:  # last to first, each one
+            finish.callback(self.lock.release)
+            finish.callback(lambda: self.summary.write(self.records, final=True,
+                                                       interrupted=interrupted))
+            finish.callback(self.runner.close)
             try:
-                try:
-                    self._run()
-                except KeyboardInterrupt:
-                    interrupted = True
-                    self._stop()
-            finally:
-                try:
-                    self.runner.close()
-                finally:
-                    try:
-                        self.summary.write(self.records, final=True, interrupted=interrupted)
-                    finally:
-                        self.lock.release()
+                self._run()
+            except KeyboardInterrupt:
+                interrupted = True
+                self._stop()
         result = BatchResult(self.plan.summary_path, self.records, interrupted,
                              round(time.perf_counter() - t0, 3), self.runner.description)
         if interrupted:

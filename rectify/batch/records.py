@@ -1,9 +1,6 @@
-"""The summary of an output folder, ``rectify-batch.json``: one typed record per image.
-
-The file is strict JSON in ASCII with one image per line; a name that is not valid UTF-8
-is written as Python carries it (:func:`os.fsdecode`'s lone surrogates, as escapes). The
-status of records and what a rerun does with each: ``docs/batch.md``.
-"""
+"""The summary of an output folder, ``rectify-batch.json``, one typed record per image:
+strict JSON in ASCII, an image per line, names that are not UTF-8 as :func:`os.fsdecode`'s
+surrogates (escaped). The status of records: ``docs/batch.md``."""
 
 from __future__ import annotations
 
@@ -74,10 +71,8 @@ class Record:
 
     def listed_files(self) -> list[str]:
         """The files of the record, or its output alone where it lists none usable."""
-        if (isinstance(self.files, list) and self.files
-                and all(isinstance(f, str) for f in self.files)):
-            return self.files
-        return [self.output]
+        usable = isinstance(self.files, list) and all(isinstance(f, str) for f in self.files)
+        return self.files if usable and self.files else [self.output]
 
     def keep(self, earlier: Record) -> Record:
         """This record with the :attr:`KEPT` fields of ``earlier``."""
@@ -106,8 +101,7 @@ def read_summary(path: Path) -> dict[str, Record]:
 
 
 def _json(value, *, indent: int | None = None) -> str:
-    """Strict JSON in ASCII: non-finite floats null, every other character an escape
-    (also the lone surrogates of names that are not UTF-8, which UTF-8 cannot hold)."""
+    # ASCII: the lone surrogates of names that are not UTF-8 cannot be written as UTF-8
     return json.dumps(jsonable(value), indent=indent, allow_nan=False, ensure_ascii=True)
 
 
@@ -135,8 +129,8 @@ class Summary:
         self.last = -math.inf
 
     def write(self, records: list[Record], *, final: bool, interrupted: bool = False) -> None:
-        """Write the run's ``records`` and those kept from before; ``final`` writes now and
-        lets ``complete`` be true (no record ``pending`` or ``interrupted``)."""
+        """Write the run's ``records`` and the kept ones; ``final`` writes now, and may be
+        ``complete``."""
         now = time.perf_counter()
         if not final and now - self.last < _INTERVAL:
             return

@@ -40,7 +40,7 @@ class _Abandoned(SystemExit):
     """Raised in a local worker by SIGTERM: unwinds atomic writes, then the worker exits."""
 
 
-_running = False  # a local worker runs a job (see _on_sigterm)
+_running = False  # a local worker runs a job: SIGTERM unwinds it (else exits at once)
 
 
 def _init_worker(alive) -> None:
@@ -58,9 +58,8 @@ def _init_worker(alive) -> None:
 
 
 def _watch_coordinator(alive) -> None:
-    """Stop this worker as SIGTERM does once the coordinator's pipe ends (nothing is ever
-    sent on it): a coordinator killed outright would leave workers writing outputs that
-    no summary records, then waiting forever with the fork server."""
+    """Stop this worker as SIGTERM does once the coordinator's pipe ends (nothing is sent on
+    it): else a coordinator killed outright leaves workers writing unrecorded outputs."""
     with contextlib.suppress(EOFError, OSError):
         while True:
             alive.recv_bytes()
@@ -68,7 +67,7 @@ def _watch_coordinator(alive) -> None:
 
 
 def _on_sigterm(signum, frame):
-    if not _running:  # starting up or between jobs: nothing to unwind, nothing to print
+    if not _running:
         os._exit(128 + signum)
     raise _Abandoned(128 + signum)
 

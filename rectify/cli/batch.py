@@ -174,25 +174,18 @@ class _Display:
     def _start_bar(self) -> None:
         """Started by the first event: nothing shows before the workers are ready."""
         if self._bar is None:
+            from rich import progress as rp
             from rich.console import Console
-            from rich.progress import (
-                BarColumn,
-                MofNCompleteColumn,
-                Progress,
-                TextColumn,
-                TimeElapsedColumn,
-                TimeRemainingColumn,
-            )
 
             console = Console(stderr=True)
-            count, failed = MofNCompleteColumn(), TextColumn("[red]{task.fields[failed]}")
+            count, failed = rp.MofNCompleteColumn(), rp.TextColumn("[red]{task.fields[failed]}")
             if console.width >= _WIDE_BAR:
-                columns = (TextColumn("rectify batch"), BarColumn(), count,
-                           TextColumn("{task.fields[rate]}"), TimeElapsedColumn(),
-                           TextColumn("ETA"), TimeRemainingColumn(), failed)
+                columns = (rp.TextColumn("rectify batch"), rp.BarColumn(), count,
+                           rp.TextColumn("{task.fields[rate]}"), rp.TimeElapsedColumn(),
+                           rp.TextColumn("ETA"), rp.TimeRemainingColumn(), failed)
             else:  # a narrow terminal: the count and the failures still fit on one line
-                columns = (BarColumn(bar_width=max(4, console.width - 24)), count, failed)
-            self._bar = Progress(*columns, console=console, transient=False)
+                columns = (rp.BarColumn(bar_width=max(4, console.width - 24)), count, failed)
+            self._bar = rp.Progress(*columns, console=console, transient=False)
             self._bar.start()
 
     def update(self, event) -> None:
