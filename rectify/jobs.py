@@ -1,17 +1,15 @@
-"""Whole jobs on files: control points → mapping → output grid → warp → image file.
+"""Whole jobs on files: points file → mapping → output grid → warp → image file.
 
-Every warp of the project ends in :func:`warp_pixels` and :func:`write_output`:
-``rectify warp`` (:func:`rectify_file`), ``ortho`` (:func:`rectify_plane`,
-:func:`orthorectify`, which samples through :func:`rectify.ortho.orthorectify_array`),
-``verticals`` (:func:`correct_file`) and ``batch``. The options of a job
-(:class:`WarpOptions`, :class:`GridOptions`, :class:`VerticalsOptions`) check themselves
-and raise :class:`~rectify.errors.OptionError` naming their parameters.
+Every job checks its outputs once (:func:`check_output`) and writes them together
+(:func:`write_output`); the plane warps (:func:`rectify_file`, :func:`rectify_plane`,
+:func:`correct_file`) sample through :func:`warp_pixels`, :func:`orthorectify` through
+:func:`rectify.ortho.orthorectify_array`. Options check themselves, raising
+:class:`~rectify.errors.OptionError` with the parameters' names.
 
-Conventions are those of :mod:`rectify.warp`: image ``(col, row)``, pixel centres at
-integers, y down; object x right/east, y up/north; an extent bounds pixel edges. Control
-points refer to the image as a viewer shows it (EXIF orientation applied) unless
-``WarpOptions.ignore_exif``, except those of a QGIS ``.points`` file, whose pixel
-coordinates are those of the stored image (GDAL ignores the orientation).
+Conventions of :mod:`rectify.warp`: image ``(col, row)``, pixel centres at integers, y down;
+object x right/east, y up/north; an extent bounds pixel edges. Control points refer to the
+image as shown (EXIF orientation applied) unless ``WarpOptions.ignore_exif``; those of a
+QGIS ``.points`` file to the stored pixels (GDAL ignores the orientation).
 """
 
 from __future__ import annotations
@@ -63,10 +61,9 @@ if TYPE_CHECKING:  # ortho, verticals and camera load only for the jobs that use
 __all__ = [
     "WarpOptions", "GridOptions", "VerticalsOptions",
     "WarpResult", "PointsResult", "PlaneResult", "OrthoResult", "VerticalsResult",
-    "fit_points", "solve_report", "report_text", "write_report", "default_resolution",
-    "plan_grid", "check_output", "check_background_format", "georeference_files",
-    "warp_pixels", "write_output", "warp_file", "rectify_file", "rectify_plane",
-    "orthorectify", "focal_length", "correct_file",
+    "fit_points", "solve_report", "report_text", "check_output", "check_background_format",
+    "georeference_files", "warp_pixels", "write_output", "warp_file", "rectify_file",
+    "rectify_plane", "orthorectify", "correct_file",
 ]
 
 _ALPHA_FORMATS = (".png", ".tif", ".tiff", ".webp")
@@ -79,8 +76,6 @@ def _checked(check, value, name: str):
     """``check(value, name)`` of :mod:`rectify.checks`, its refusal as an OptionError."""
     try:
         return check(value, name)
-    except OptionError:
-        raise
     except InputError as exc:
         raise OptionError((name,), str(exc).removeprefix(f"{name}: ")) from None
 
@@ -428,15 +423,7 @@ def report_text(pts: points_io.ControlPoints, mapping: ProjectiveMapping,
     return json.dumps(doc, indent=2) + "\n"
 
 
-def write_report(path: str | os.PathLike, pts: points_io.ControlPoints,
-                 mapping: ProjectiveMapping, result: WarpResult, *, overwrite: bool = False
-                 ) -> None:
-    """Write ``--report`` (:func:`report_text`) atomically."""
-    with OutputSet(overwrite) as outputs:
-        outputs.write_text(path, report_text(pts, mapping, result))
-
-
-def default_resolution(mapping: ProjectiveMapping, object_points: np.ndarray) -> float:
+def _default_resolution(mapping: ProjectiveMapping, object_points: np.ndarray) -> float:
     """Object units per pixel that keep the source's sampling at the control points: the
     reciprocal of the median local scale ``sqrt(|det H| / w(x)³)`` (image pixels per object
     unit, :func:`rectify.warp.local_scale`) over the points."""
@@ -446,28 +433,23 @@ def default_resolution(mapping: ProjectiveMapping, object_points: np.ndarray) ->
     return res
 
 
-def plan_grid(mapping: ProjectiveMapping, pts: points_io.ControlPoints,
-              spec: GridOptions = GridOptions(), *,
-              image_size: tuple[int, int] | None = None) -> OutputGrid:
+def _plan_grid(mapping: ProjectiveMapping, pts: points_io.ControlPoints, spec: GridOptions,
+               image_size: tuple[int, int] | None) -> OutputGrid:
     """The output grid of ``rectify warp``. ``"image"`` is the image's footprint clipped to
-    the points' box grown 4 times its size each way; with the ``image_size``, numbers that
-    the footprint does not reach are refused. Default resolution:
-    :func:`default_resolution`."""
-    spec = spec.without_dem()
+    the points' box grown 4 times its size each way; numbers that the footprint does not
+    reach are refused. Default resolution: :func:`_default_resolution`."""
     obj = pts.used().object[:, :2]
     lo, hi = obj.min(axis=0), obj.max(axis=0)
     box = (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
     if spec.extent == "points":
         ext = box
     elif spec.extent == "image":
-        if image_size is None:
-            raise InputError("--extent image needs the image size")
         dx, dy = box[2] - box[0], box[3] - box[1]
         limit = (box[0] - 4 * dx, box[1] - 4 * dy, box[2] + 4 * dx, box[3] + 4 * dy)
         ext = image_extent(mapping, image_size, float(mapping.front_sign), limit)
     else:
         ext = spec.extent
-        if image_size is not None and not footprint_meets(mapping, image_size, ext):
+        if not footprint_meets(mapping, image_size, ext):
             raise InputError(
                 f"--extent {','.join(f'{v:g}' for v in ext)} lies outside the image's "
                 f"footprint on the object plane"
@@ -475,7 +457,7 @@ def plan_grid(mapping: ProjectiveMapping, pts: points_io.ControlPoints,
                 "output would be background only")
     if spec.size is not None:
         return OutputGrid.from_size(ext, *spec.size)
-    return OutputGrid.from_resolution(ext, spec.resolution or default_resolution(mapping, obj))
+    return OutputGrid.from_resolution(ext, spec.resolution or _default_resolution(mapping, obj))
 
 
 # --------------------------------------------------------------------------- outputs
@@ -754,7 +736,7 @@ def rectify_file(image_path: str | os.PathLike, points_path: str | os.PathLike,
     sign = float(mapping.front_sign)
     size = image_size(image_path, ignore_exif=options.ignore_exif) if (
         grid.needs_image_size()) else None
-    out_grid = plan_grid(mapping, pts, grid, image_size=size)
+    out_grid = _plan_grid(mapping, pts, grid, size)
     pixels, warped = warp_pixels(image_path, mapping.matrix, out_grid, out, options,
                                  valid_sign=sign, crs=pts.crs)
     result = PointsResult(**vars(warped), points=Path(points_path), rms=float(mapping.rms),
@@ -983,7 +965,7 @@ class VerticalsResult:
         return json.dumps(self.to_dict(), indent=2) + "\n"
 
 
-def focal_length(image_path: str | os.PathLike, width: int, height: int,
+def _focal_length(image_path: str | os.PathLike, width: int, height: int,
                  verticals: VerticalsOptions) -> tuple[float, str]:
     """The focal length in pixels and its source: ``focal_px``; ``focal_mm · width /
     sensor_width_mm`` (``"focal_mm"``); else the EXIF FocalLength with
@@ -1045,7 +1027,7 @@ def correct_file(image_path: str | os.PathLike, out: str | os.PathLike | None,
         raise InputError("expected an output image (or a dry run)")
     check_output(image_path, None if dry_run else out, options, extras=(report,))
     width, height = image_size(image_path, ignore_exif=options.ignore_exif)
-    f_px, f_source = focal_length(image_path, width, height, v)
+    f_px, f_source = _focal_length(image_path, width, height, v)
     frame = PixelFrame(width, height, f_px)
     image = found = None
     if v.auto or v.auto_pan:
