@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import contextlib
 import signal
 import sys
 import threading
@@ -56,7 +55,7 @@ def batch_cli(
     focal_px: opt.FocalPx = None, focal_mm: opt.FocalMm = None,
     sensor_width_mm: opt.SensorWidth = None, strength: opt.Strength = 1.0,
     aspect: opt.Aspect = 1.0, crop: opt.Crop = False, glob: Glob = None,
-    format_: Format = None, resolution: opt.Resolution = None, size: opt.Size = None,
+    format: Format = None, resolution: opt.Resolution = None, size: opt.Size = None,
     extent: opt.Extent = None, interp: opt.Interp = "linear",
     background: opt.Background = None, world_file: opt.WorldFile = False,
     refine: opt.Refine = False, robust: opt.Robust = None, quality: opt.Quality = None,
@@ -90,31 +89,18 @@ def batch_cli(
     from rectify.batch import BatchSpec
     from rectify.jobs import WarpOptions
 
-    with _usage_errors():
-        options = WarpOptions(
-            interp=interp, background=background, max_pixels=max_pixels, quality=quality,
-            ignore_exif=ignore_exif, overwrite=overwrite, antialias=not no_antialias,
-            world_file=world_file)
-        spec = BatchSpec(
-            points=points, verticals=verticals, extent=extent or "points",
-            resolution=resolution, size=size, refine=refine, robust=robust,
-            focal_px=focal_px, focal_mm=focal_mm, sensor_width_mm=sensor_width_mm,
-            strength=strength, aspect=aspect, crop=crop, options=options, format=format_)
-        _run(input_dir, output, spec, glob=glob, resume=resume, workers=workers,
-             scheduler=scheduler, quiet=quiet)
-
-
-@contextlib.contextmanager
-def _usage_errors():
-    """Refused or conflicting options as usage errors naming their flags."""
-    from rectify.errors import OptionError
-
-    try:
-        yield
-    except OptionError as exc:
-        raise typer.BadParameter(
-            exc.reason, param_hint=["--" + name.replace("_", "-") for name in exc.names]
-        ) from None
+    # the library refuses bad values (OptionError), which the app shows as usage errors
+    options = WarpOptions(
+        interp=interp, background=background, max_pixels=max_pixels, quality=quality,
+        ignore_exif=ignore_exif, overwrite=overwrite, antialias=not no_antialias,
+        world_file=world_file)
+    spec = BatchSpec(
+        points=points, verticals=verticals, extent=extent or "points", resolution=resolution,
+        size=size, refine=refine, robust=robust, focal_px=focal_px, focal_mm=focal_mm,
+        sensor_width_mm=sensor_width_mm, strength=strength, aspect=aspect, crop=crop,
+        options=options, format=format)
+    _run(input_dir, output, spec, glob=glob, resume=resume, workers=workers,
+         scheduler=scheduler, quiet=quiet)
 
 
 def _run(input_dir, output, spec, *, glob, resume, workers, scheduler, quiet) -> None:
