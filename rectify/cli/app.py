@@ -30,24 +30,32 @@ from rectify.interrupts import Terminated, raise_on_termination
 #: The commands, each in the module ``rectify.cli.<name>``.
 COMMANDS = ("batch", "ortho", "solve", "verticals", "warp")
 
+_GRID_HINT = " (try a coarser --resolution, a smaller --size or --extent)"
 #: What ``error: not enough memory`` suggests, by command: only that command's options.
-_MEMORY_HINTS = {
-    "warp": " (try a coarser --resolution, a smaller --size or --extent)",
-    "ortho": " (try a coarser --resolution, a smaller --size or --extent)",
-    "verticals": " (try --crop, a smaller --aspect or a lower --max-pixels)",
-    "batch": " (try fewer --workers)",
-}
-
-
-def _interrupted(exc: BaseException) -> tuple[str, int]:
-    """The ``error:`` line and exit code of a Ctrl-C, SIGTERM or SIGHUP."""
-    if isinstance(exc, Terminated):
-        return f"error: terminated ({exc})", exc.exit_code
-    return "error: interrupted", 130
+_MEMORY_HINTS = {"warp": _GRID_HINT, "ortho": _GRID_HINT, "batch": " (try fewer --workers)",
+                 "verticals": " (try --crop, a smaller --aspect or a lower --max-pixels)"}
 
 
 def _usage_line(message: str, command_path: str) -> str:
     return f"error: {shown(message)} (see '{command_path} --help')"
+
+
+def _error(exc: BaseException, command=None, path: str = "rectify") -> tuple[str, int]:
+    """The ``error:`` line and exit code of an exception raised by ``command``."""
+    if isinstance(exc, OptionError):
+        params = {p.name: p for p in (command.params if command else ())}
+        flags = [max(params[n].opts, key=len) if n in params else n for n in exc.names]
+        return _usage_line(f"Invalid value for {' / '.join(flags)}: {exc.reason}", path), 2
+    if isinstance(exc, RectifyError | OSError):
+        return f"error: {error_text(exc)}", 1
+    if isinstance(exc, Terminated):
+        return f"error: terminated ({exc})", exc.exit_code
+    if isinstance(exc, KeyboardInterrupt):
+        return "error: interrupted", 130
+    if isinstance(exc, MemoryError):
+        hint = _MEMORY_HINTS.get(command.name if command else "", "")
+        return f"error: not enough memory for this job{hint}", 1
+    return f"error: internal error: {error_text(exc)} (run with --debug for the traceback)", 1
 
 
 class _Group(TyperGroup):
@@ -76,9 +84,10 @@ class _Group(TyperGroup):
             if isinstance(exc, NoArgsIsHelpError):  # `rectify` alone: the help
                 text, code = exc.format_message(), exc.exit_code
             elif isinstance(exc, typer.Abort):  # click's form of a Ctrl-C while parsing
-                text, code = _interrupted(exc.__cause__ or exc.__context__ or exc)
+                signal = [e for e in (exc.__cause__, exc.__context__) if isinstance(e, Terminated)]
+                text, code = _error((signal or [KeyboardInterrupt()])[0])
             elif isinstance(exc, UsageError) and exc.ctx is not None:
-                text, code = _usage_line(exc.format_message(), exc.ctx.command_path), exc.exit_code
+                text, code = _usage_line(exc.format_message(), exc.ctx.command_path), 2
             else:
                 text, code = f"error: {shown(exc.format_message())}", exc.exit_code
             typer.echo(text, err=True)
@@ -96,29 +105,14 @@ class _Group(TyperGroup):
                 return super().invoke(ctx)
             except (ClickException, typer.Exit, typer.Abort):
                 raise
-            except BaseException as exc:
-                if debug or not isinstance(exc, Exception | KeyboardInterrupt):
+            except (Exception, KeyboardInterrupt) as exc:
+                if debug:
                     raise
-                text, code = self._error(ctx, exc)
+                name = ctx.invoked_subcommand
+                command = self.get_command(ctx, name) if name else None
+                text, code = _error(exc, command, f"{ctx.command_path} {name}")
                 typer.echo(text, err=True)
                 ctx.exit(code)
-
-    def _error(self, ctx, exc: BaseException) -> tuple[str, int]:
-        """The ``error:`` line and exit code of an exception of a command."""
-        name = ctx.invoked_subcommand or ""
-        if isinstance(exc, OptionError):
-            params = {p.name: p for p in self.get_command(ctx, name).params} if name else {}
-            flags = [max(params[n].opts, key=len) if n in params else n for n in exc.names]
-            return _usage_line(f"Invalid value for {' / '.join(flags)}: {exc.reason}",
-                               f"{ctx.command_path} {name}"), 2
-        if isinstance(exc, RectifyError | OSError):
-            return f"error: {error_text(exc)}", 1
-        if isinstance(exc, KeyboardInterrupt):
-            return _interrupted(exc)
-        if isinstance(exc, MemoryError):
-            return f"error: not enough memory for this job{_MEMORY_HINTS.get(name, '')}", 1
-        return (f"error: internal error: {error_text(exc)} (run with --debug for the "
-                "traceback)"), 1
 
 
 app = typer.Typer(
@@ -139,12 +133,9 @@ def _version(value: bool) -> None:
 
 
 @app.callback()
-def _root(
-    debug: bool = typer.Option(False, "--debug", help="Show a traceback on errors."),
-    version: bool = typer.Option(
-        False, "--version", callback=_version, is_eager=True, help="Print the version."
-    ),
-) -> None:
+def _root(debug: bool = typer.Option(False, "--debug", help="Show a traceback on errors."),
+          version: bool = typer.Option(False, "--version", callback=_version, is_eager=True,
+                                       help="Print the version.")) -> None:
     """Photogrammetric rectification: façades and maps from control points,
     converging verticals, whole folders."""
 

@@ -89,74 +89,59 @@ def robust(text: str) -> str:
     return text
 
 
+def _option(kind, *decls: str, help: str, **kw):
+    return Annotated[kind, typer.Option(*decls, help=help, **kw)]
+
+
 InputImage = Annotated[Path, typer.Argument(help="Source image.", show_default=False)]
 PointsFile = Annotated[Path, typer.Argument(
     show_default=False, help="Control points: .csv (col,row,x,y[,name][,enabled]), .json or "
     "QGIS .points.")]
-Output = Annotated[Path, typer.Option(
-    "--output", "-o", help="Output image (.png, .jpg, .tif).", show_default=False)]
-Report = Annotated[Path | None, typer.Option(
-    "--report", help="Write the adjustment or the angles found, and the output grid, as JSON.",
-    show_default=False)]
-
-Resolution = Annotated[float | None, typer.Option(
-    "--resolution", "-r", help="Object units (metres, map units) per output pixel. Default: "
-    "the source's sampling at the control points (ortho --dem: the DEM's spacing).",
-    show_default=False)]
-Size = Annotated[str | None, typer.Option(
-    "--size", metavar="W[xH]", help="Output width W, or WxH, in pixels (square pixels; the "
-    "extent is fitted inside).", show_default=False)]
-Extent = Annotated[str | None, typer.Option(
-    "--extent", help="'points' (the control points' box, default), 'image' (the source's "
-    "footprint, clipped near the horizon), 'dem' (ortho --dem: the DEM's grid, its default) or "
-    "XMIN,YMIN,XMAX,YMAX of the pixel edges in object units.", show_default=False)]
-Refine = Annotated[bool, typer.Option(
-    "--refine", help="Refine the linear fit on the geometric image error.")]
-Robust = Annotated[str | None, typer.Option(
-    "--robust", parser=robust, metavar="METHOD", show_default=False,
-    help="Reject blunders among many control points: 'snooping' (Baarda's data snooping, one "
-    "point at a time) or 'ransac'. Rejected points are listed in the report.")]
-
-Interp = Annotated[str, typer.Option(
-    "--interp", help="Interpolation: nearest, linear, cubic or lanczos.")]
-Background = Annotated[str | None, typer.Option(
-    "--background", parser=background, metavar="V|R,G,B|transparent", show_default=False,
-    help="Outside the source: 'transparent' (adds alpha; "
-    "PNG/TIFF), a grey value V or a colour R,G,B. Default black.")]
-Quality = Annotated[int | None, typer.Option(
-    "--quality", help="JPEG/WebP quality, 1..100 (default 95).", show_default=False)]
-MaxPixels = Annotated[int, typer.Option(
-    "--max-pixels", parser=megapixels, metavar="MP", help="Refuse outputs larger than this "
-    "many megapixels, and source images (DEMs too) that would decode to more (a JPEG counts "
-    "as decoded reduced).")]
-IgnoreExif = Annotated[bool, typer.Option(
-    "--ignore-exif", help="Use the stored pixel order. By default the EXIF orientation is "
-    "applied: control points refer to the image as a viewer shows it; those of QGIS .points "
-    "files always refer to the stored pixels (QGIS reads images through GDAL, which ignores "
-    "the orientation).")]
-NoAntialias = Annotated[bool, typer.Option(
-    "--no-antialias", help="Do not pre-reduce the source when the output is much coarser.")]
-Overwrite = Annotated[bool, typer.Option("--overwrite", help="Replace existing output files.")]
-WorldFile = Annotated[bool, typer.Option(
-    "--world-file", help="Write an ESRI world file beside the output (.pgw/.jgw/.tfw), and a "
-    ".prj when the points carry a CRS.")]
-
-FocalPx = Annotated[float | None, typer.Option(
-    "--focal-px", help="Focal length in pixels (default: from the EXIF).", show_default=False)]
-FocalMm = Annotated[float | None, typer.Option(
-    "--focal-mm", help="Focal length in mm (with --sensor-width-mm).", show_default=False)]
-SensorWidth = Annotated[float | None, typer.Option(
-    "--sensor-width-mm", help="Sensor width in mm along the image's width.",
-    show_default=False)]
-Strength = Annotated[float, typer.Option(
-    "--strength", help="Fraction of the tilt (and pan) correction, 0..1; the roll is always "
-    "removed in full.")]
-Aspect = Annotated[float, typer.Option(
-    "--aspect", help="Scale of the output's vertical axis (> 0); below 1 compensates the "
-    "apparent stretch of tall façades, cos(tilt) restores the vertical scale at the centre.")]
-Crop = Annotated[bool, typer.Option(
-    "--crop", help="Keep the largest axis-aligned rectangle of valid pixels.")]
-
+Output = _option(Path, "--output", "-o", help="Output image (.png, .jpg, .tif).")
+Report = _option(Path | None, "--report", help="Write the adjustment or the angles found, "
+                 "and the output grid, as JSON.")
+Resolution = _option(float | None, "--resolution", "-r", help="Object units (metres, map "
+                     "units) per output pixel. Default: the source's sampling at the control "
+                     "points (ortho --dem: the DEM's spacing).")
+Size = _option(str | None, "--size", metavar="W[xH]", help="Output width W, or WxH, in pixels "
+               "(square pixels; the extent is fitted inside).")
+Extent = _option(str | None, "--extent", help="'points' (the control points' box, default), "
+                 "'image' (the source's footprint, clipped near the horizon), 'dem' (ortho "
+                 "--dem: the DEM's grid, its default) or XMIN,YMIN,XMAX,YMAX of the pixel "
+                 "edges in object units.")
+Refine = _option(bool, "--refine", help="Refine the linear fit on the geometric image error.")
+Robust = _option(str | None, "--robust", parser=robust, metavar="METHOD", help="Reject "
+                 "blunders among many control points: 'snooping' (Baarda's data snooping, one "
+                 "point at a time) or 'ransac'. Rejected points are listed in the report.")
+Interp = _option(str, "--interp", help="Interpolation: nearest, linear, cubic or lanczos.")
+Background = _option(str | None, "--background", parser=background, metavar="V|R,G,B",
+                     help="Outside the source: 'transparent' (adds alpha; PNG/TIFF), a grey "
+                     "value V or a colour R,G,B. Default black.")
+Quality = _option(int | None, "--quality", help="JPEG/WebP quality, 1..100 (default 95).")
+MaxPixels = _option(int, "--max-pixels", parser=megapixels, metavar="MP", help="Refuse "
+                    "outputs larger than this many megapixels, and source images (DEMs too) "
+                    "that would decode to more (a JPEG counts as decoded reduced).")
+IgnoreExif = _option(bool, "--ignore-exif", help="Use the stored pixel order. By default the "
+                     "EXIF orientation is applied: control points refer to the image as a "
+                     "viewer shows it; those of QGIS .points files always refer to the stored "
+                     "pixels (QGIS reads images through GDAL, which ignores the orientation).")
+NoAntialias = _option(bool, "--no-antialias", help="Do not pre-reduce the source when the "
+                      "output is much coarser.")
+Overwrite = _option(bool, "--overwrite", help="Replace existing output files.")
+WorldFile = _option(bool, "--world-file", help="Write an ESRI world file beside the output "
+                    "(.pgw/.jgw/.tfw), and a .prj when the points carry a CRS.")
+FocalPx = _option(float | None, "--focal-px", help="Focal length in pixels (default: from "
+                  "the EXIF).")
+FocalMm = _option(float | None, "--focal-mm", help="Focal length in mm (with "
+                  "--sensor-width-mm).")
+SensorWidth = _option(float | None, "--sensor-width-mm", help="Sensor width in mm along the "
+                      "image's width.")
+Strength = _option(float, "--strength", help="Fraction of the tilt (and pan) correction, "
+                   "0..1; the roll is always removed in full.")
+Aspect = _option(float, "--aspect", help="Scale of the output's vertical axis (> 0); below 1 "
+                 "compensates the apparent stretch of tall façades, cos(tilt) restores the "
+                 "vertical scale at the centre.")
+Crop = _option(bool, "--crop", help="Keep the largest axis-aligned rectangle of valid pixels.")
 
 
 def _collect(into: str, build, params):

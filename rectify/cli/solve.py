@@ -57,55 +57,46 @@ _COLUMNS = (("point", "<"), ("use", "^"), ("v col", ">"), ("v row", ">"), ("|v| 
 
 
 def _point_row(p: dict, worst: str | None) -> tuple[str, ...]:
-    v = p["residual"]
-    length = None if v is None else math.hypot(*v)
-    std = p.get("standardized")
-    std_max = None if std is None or None in std else max(abs(s) for s in std)
-    loo = p.get("leave_one_out")
-    loo_len = None if loo is None or None in loo else math.hypot(*loo)
+    v, std, loo = p["residual"], p.get("standardized"), p.get("leave_one_out")
     if not p["enabled"]:
         use, flag = "check", "disabled"
     elif p.get("rejected"):
         use, flag = "no", "rejected"
     else:
         use, flag = "yes", "blunder?" if p["name"] == worst else ""
-    return (p["name"], use, _fmt(None if v is None else v[0]), _fmt(None if v is None else v[1]),
-            _fmt(length), _fmt(std_max, ".2f"), _fmt(loo_len), flag)
+    return (p["name"], use, *(_fmt(None if v is None else x) for x in (v or (0, 0))),
+            _fmt(None if v is None else math.hypot(*v)),
+            _fmt(None if std is None or None in std else max(map(abs, std)), ".2f"),
+            _fmt(None if loo is None or None in loo else math.hypot(*loo)), flag)
+
+
+def _camera_lines(cam: dict) -> list[str]:
+    if "error" in cam:
+        return [f"camera: {cam['error']}"]
+    (x, y, z), (cx, cy) = cam["position"], cam["principal_point"]
+    return [f"camera at ({x:.4f}, {y:.4f}, {z:.4f}); elevation α {cam['alpha_deg']:.3f}°, "
+            f"roll β {cam['beta_deg']:.3f}°, azimuth γ {cam['gamma_deg']:.3f}°",
+            f"focal length {cam['focal_px']:.2f} px (aspect {cam['aspect']:.5f}), "
+            f"principal point ({cx:.2f}, {cy:.2f}), skew {cam['skew']:.3g}"]
 
 
 def _print_table(rep: dict) -> None:
     # plain text, columns as wide as their widest cell: thousands of points print at once
-    # (a rich table takes seconds per thousand rows), and names are printed as written
+    # (a rich table takes seconds per thousand rows); the title is never wrapped
     worst = rep["worst"]["name"] if rep["worst"] and rep["worst"]["exceeds"] else None
-    rows = [tuple(head for head, _ in _COLUMNS)]
-    rows += [_point_row(p, worst) for p in rep["points"]]
+    rows = [tuple(head for head, _ in _COLUMNS)] + [_point_row(p, worst) for p in rep["points"]]
     widths = [max(len(r[i]) for r in rows) for i in range(len(_COLUMNS))]
     lines = ["  ".join(format(cell, f"{align}{w}") for cell, (_, align), w
                        in zip(row, _COLUMNS, widths)).rstrip() for row in rows]
     lines.insert(1, "  ".join("-" * w for w in widths).rstrip())
-    # the title on a line of its own, never wrapped: a file name stays whole to copy
-    typer.echo(f"{rep['model']} mapping, {rep['points_file']}")
-    typer.echo("\n".join(lines))
     critical = f", critical |std| {rep['worst']['critical']:.2f}" if rep["worst"] else ""
-    typer.echo(
-        f"points {rep['n_points']}, unknowns {rep['n_params']}, redundancy {rep['redundancy']}"
-        f"{critical}"
-    )
-    typer.echo(
-        f"RMS {_fmt(rep['rms'], '.4g')} px, σ0 {_fmt(rep['sigma0'], '.4g')}, "
-        f"leave-one-out RMS {_fmt(rep['leave_one_out_rms'], '.4g')} px"
-    )
+    lines = [f"{rep['model']} mapping, {rep['points_file']}", *lines,
+             f"points {rep['n_points']}, unknowns {rep['n_params']}, redundancy "
+             f"{rep['redundancy']}{critical}",
+             f"RMS {_fmt(rep['rms'], '.4g')} px, σ0 {_fmt(rep['sigma0'], '.4g')}, "
+             f"leave-one-out RMS {_fmt(rep['leave_one_out_rms'], '.4g')} px"]
     if rep["qgis_rows"]:
-        typer.echo(f"QGIS file with {rep['qgis_rows']} source rows")
-    cam = rep.get("camera")
-    if cam is not None and "error" in cam:
-        typer.echo(f"camera: {cam['error']}")
-    elif cam is not None:
-        x, y, z = cam["position"]
-        cx, cy = cam["principal_point"]
-        typer.echo(
-            f"camera at ({x:.4f}, {y:.4f}, {z:.4f}); elevation α {cam['alpha_deg']:.3f}°, "
-            f"roll β {cam['beta_deg']:.3f}°, azimuth γ {cam['gamma_deg']:.3f}°"
-        )
-        typer.echo(f"focal length {cam['focal_px']:.2f} px (aspect {cam['aspect']:.5f}), "
-                   f"principal point ({cx:.2f}, {cy:.2f}), skew {cam['skew']:.3g}")
+        lines.append(f"QGIS file with {rep['qgis_rows']} source rows")
+    if rep.get("camera") is not None:
+        lines += _camera_lines(rep["camera"])
+    typer.echo("\n".join(lines))
