@@ -31,7 +31,7 @@ from test_batch import (
     wait_for_first_output,
 )
 
-from rectify.batch import LOCK_NAME, BatchSpec, plan_batch, run_batch
+from rectify.batch import LOCK_NAME, BatchSpec, plan_batch, run_batch, run_job
 from rectify.errors import OptionError, OutputError
 from rectify.jobs import WarpOptions
 
@@ -85,12 +85,19 @@ def test_a_file_that_appears_during_the_run_is_never_replaced(tmp_path):
 
 def test_a_new_job_without_files_does_not_overwrite(tmp_path):
     """A job none of whose files existed at planning may replace nothing (``all([])``
-    once made it an overwriting one)."""
+    once made it an overwriting one). ``owned`` is then vacuously true, so that a resume
+    after a kill may adopt what it wrote: only files of the very bytes it makes again."""
     src, out = tmp_path / "in", tmp_path / "out"
     add_image(src, "a.png", 1)
     plan = plan_batch(src, out, BatchSpec(resolution=float(RES)))
-    assert plan.jobs[0].replaceable == ()
-    assert plan.jobs[0].warp_options().overwrite is False
+    [job] = plan.jobs
+    assert job.replaceable == () and job.adopt is False and job.owned is True
+    assert job.warp_options().overwrite is False
+    out.mkdir()
+    (out / "a.png").write_text("appeared after planning")
+    record = run_job(job)
+    assert record.status == "failed" and "exists already" in record.error
+    assert (out / "a.png").read_text() == "appeared after planning"
 
 
 # --- one owner per output folder ------------------------------------------------------------
@@ -283,8 +290,6 @@ def test_a_retried_job_keeps_what_its_dead_worker_wrote_and_nothing_else(tmp_pat
     that output: the same bytes as its own are kept (done); other bytes are refused."""
     import dataclasses
 
-    from rectify.batch import run_job
-
     src, out = tmp_path / "in", tmp_path / "out"
     add_image(src, "a.png", 1)
     add_image(src, "b.png", 2)
@@ -309,8 +314,6 @@ def test_a_retried_job_keeps_what_its_dead_worker_wrote_and_nothing_else(tmp_pat
 
 def test_a_retry_with_overwrite_replaces_without_comparing(tmp_path):
     import dataclasses
-
-    from rectify.batch import run_job
 
     src, out = tmp_path / "in", tmp_path / "out"
     add_image(src, "a.png", 1)

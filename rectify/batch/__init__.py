@@ -11,12 +11,10 @@ only) starts the fork server before numpy and OpenCV are imported.
 import importlib
 
 _EXPORTS = {
-    "BatchSpec": "spec", "FORMATS": "spec",
-    "BatchPlan": "plan", "IMAGE_SUFFIXES": "plan", "discover": "plan", "plan_batch": "plan",
-    "Job": "job", "fingerprint": "job", "run_job": "job",
-    "Record": "records", "STATUSES": "records", "SUMMARY_NAME": "records",
-    "IN_FLIGHT_PER_WORKER": "runners", "default_workers": "runners",
-    "LOCK_NAME": "coordinator", "BatchProgress": "coordinator", "BatchResult": "coordinator",
+    "BatchSpec": "spec", "BatchPlan": "plan", "IMAGE_SUFFIXES": "plan", "discover": "plan",
+    "plan_batch": "plan", "Job": "job", "run_job": "job", "Record": "records",
+    "SUMMARY_NAME": "records", "default_workers": "runners", "LOCK_NAME": "coordinator",
+    "BatchProgress": "coordinator", "BatchResult": "coordinator",
     "BatchInterrupted": "coordinator", "run_batch": "coordinator",
 }
 __all__ = list(_EXPORTS)

@@ -1,9 +1,6 @@
-"""One image of a batch: what it is (:class:`Job`), its fingerprint, and running it.
-
-A job calls the single-image functions of :mod:`rectify.jobs`, so its output is byte for
-byte that of ``rectify warp`` or ``rectify verticals`` with the same options. What a job
-replaces, removes or adopts at its paths: ``docs/batch.md``.
-"""
+"""One image of a batch (:class:`Job`), its fingerprint, and running it through the
+single-image functions of :mod:`rectify.jobs` (so its output is byte for byte theirs).
+What a job replaces, removes or adopts at its paths: ``docs/batch.md``."""
 
 from __future__ import annotations
 
@@ -17,7 +14,6 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from rectify import raster
 from rectify.batch.records import Record
 from rectify.batch.spec import BatchSpec
 from rectify.checks import jsonable
@@ -30,6 +26,7 @@ from rectify.files import (
     temporary_name,
     try_lock,
 )
+from rectify.georef import world_file_path
 from rectify.jobs import WarpOptions, correct_file, georeference_files, rectify_file
 
 __all__ = ["Job", "fingerprint", "run_job", "file_states", "remove_leftovers_of",
@@ -187,7 +184,7 @@ def remove_leftovers_of(job: Job) -> None:
     """Remove the temporary files beside the job's outputs that no live writer holds."""
     paths = [job.output]
     if job.spec.options.world_file:
-        paths += [raster.world_file_path(job.output), job.output.with_suffix(".prj")]
+        paths += [world_file_path(job.output), job.output.with_suffix(".prj")]
     for path in paths:
         remove_leftovers(path)
 

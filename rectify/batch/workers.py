@@ -48,9 +48,7 @@ def _short_socket_folder() -> None:
 
 
 def pool_context() -> multiprocessing.context.BaseContext:
-    """``forkserver`` with :data:`PRELOAD` preloaded where the platform has it, else
-    ``spawn``. The preload applies only if this process has not started its fork server
-    yet."""
+    """``forkserver`` preloading :data:`PRELOAD` (unless started already), else ``spawn``."""
     if "forkserver" not in multiprocessing.get_all_start_methods():
         return multiprocessing.get_context("spawn")
     context = multiprocessing.get_context("forkserver")
@@ -60,18 +58,9 @@ def pool_context() -> multiprocessing.context.BaseContext:
 
 
 def start_fork_server() -> bool:
-    """Start this process's fork server now, if the platform has one and it is not running.
-
-    Returns at once: the fork server imports :data:`PRELOAD` in the background, and the
-    first worker forked from it waits until it has.
-
-    Returns
-    -------
-    bool
-        True if this process's workers will be forked from its fork server; False where
-        they are spawned (no fork server on the platform) and in a process that
-        multiprocessing started, which starts nothing here.
-    """
+    """Start this process's fork server now (it imports :data:`PRELOAD` in the background)
+    if the platform has one and it is not running. False where workers are spawned, and
+    in a process that multiprocessing started, which starts nothing."""
     if pool_context().get_start_method() != "forkserver":
         return False
     if (multiprocessing.parent_process() is not None
@@ -81,10 +70,8 @@ def start_fork_server() -> bool:
         return False
     from multiprocessing import forkserver
 
-    # The fork server ignores SIGINT on its own only once its imports are done; a Ctrl-C
-    # before that would print its traceback. A signal ignored stays ignored across exec,
-    # and Python then leaves it so. Handlers can only be set in the main thread, and None
-    # (a handler set outside Python) could not be put back.
+    # Started with SIGINT ignored (kept across exec), a Ctrl-C during its imports prints no
+    # traceback; handlers are set in the main thread only, and None could not be put back.
     main = threading.current_thread() is threading.main_thread()
     previous = signal.getsignal(signal.SIGINT) if main else None
     if previous is not None:
