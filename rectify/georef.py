@@ -67,9 +67,13 @@ class GeoTransform:
 
     def __post_init__(self):
         for name in "abcdef":
-            value = float(getattr(self, name))
+            raw = getattr(self, name)
+            try:
+                value = float(raw)
+            except (TypeError, ValueError):
+                value = math.nan
             if not math.isfinite(value):
-                raise InputError(f"GeoTransform: {name} must be finite, got {value!r}")
+                raise InputError(f"GeoTransform: {name} must be a finite number, got {raw!r}")
             object.__setattr__(self, name, value)
 
     @classmethod

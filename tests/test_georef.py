@@ -99,8 +99,10 @@ def test_singular_transform_has_no_inverse():
 def test_fields_are_finite_floats_and_frozen():
     t = GeoTransform(1, 0, 0, 0, -1, 0)
     assert all(type(v) is float for v in (t.a, t.b, t.c, t.d, t.e, t.f))
-    with pytest.raises(InputError, match="c must be finite"):
+    with pytest.raises(InputError, match="c must be a finite number, got nan"):
         GeoTransform(1, 0, math.nan, 0, -1, 0)
+    with pytest.raises(InputError, match="f must be a finite number, got 'north'"):
+        GeoTransform(1, 0, 0, 0, -1, "north")
     with pytest.raises(AttributeError):
         t.a = 2.0
     assert not GeoTransform(1, 0, 0, 0, 1, 0).is_north_up  # y up: not a north-up raster
