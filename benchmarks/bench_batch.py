@@ -160,7 +160,7 @@ def run_batch_child(src: Path, points: Path, out: Path, workers: int) -> None:
     result = run_batch(plan_batch(src, out, spec), workers=workers, progress=watch)
     wall = time.perf_counter() - t0
     if result.failed:
-        raise SystemExit(f"batch failed: {result.failed[0]['error']}")
+        raise SystemExit(f"batch failed: {result.failed[0].error}")
     print(json.dumps({
         "wall": wall,
         "startup": first[0] - t0,
