@@ -234,15 +234,13 @@ class VerticalsOptions:
 
     def _check_angles(self) -> None:
         if self.auto and self.tilt is not None:
-            raise OptionError(("tilt", "auto"),
-                              "give the tilt or ask for its estimate (auto), not both")
+            raise OptionError(("tilt", "auto"), "give --tilt or --auto, not both")
         roll = _checked(number, self.roll, "roll")
         if self.auto and roll != 0.0:
             raise OptionError(("roll", "auto"),
-                              "the roll is estimated with the tilt (auto); give no roll")
+                              "--auto estimates the roll; give --roll only with --tilt")
         if not self.auto and self.tilt is None:
-            raise OptionError(("tilt", "auto"), "expected the camera's tilt (--tilt DEG) or "
-                              "its estimate (--auto)")
+            raise OptionError(("tilt", "auto"), "give the camera's tilt (--tilt DEG) or --auto")
         if isinstance(self.pan, str):
             if self.pan != "auto":
                 raise OptionError(("pan",), f"expected an angle or 'auto', got {self.pan!r}")
@@ -256,11 +254,12 @@ class VerticalsOptions:
         given = [n for n in ("focal_px", "focal_mm", "sensor_width_mm")
                  if getattr(self, n) is not None]
         if self.focal_px is not None and len(given) > 1:
-            raise OptionError(given, "give the focal length in pixels, or in mm with the "
-                              "sensor width, not both")
+            raise OptionError(given, "give --focal-px or --focal-mm with --sensor-width-mm, "
+                              "not both")
         if (self.focal_mm is None) != (self.sensor_width_mm is None):
-            raise OptionError(("focal_mm", "sensor_width_mm"), "a focal length in mm needs "
-                              "the sensor width in mm along the image's width, and the reverse")
+            raise OptionError(("focal_mm", "sensor_width_mm"), "--focal-mm and "
+                              "--sensor-width-mm go together (a focal length in mm needs the "
+                              "sensor width in mm along the image's width)")
         for name in given:
             _put(self, name, _checked(positive, getattr(self, name), name))
 

@@ -112,7 +112,7 @@ def test_dry_run_writes_nothing(tmp_path, runner, facade):
         (("--tilt", "20", "--focal-px", "700", "--focal-mm", "24", "--sensor-width-mm", "36"),
          "give --focal-px or --focal-mm with --sensor-width-mm, not both"),
         (("--tilt", "20", "--pan", "left"), "expected an angle in degrees or 'auto', got 'left'"),
-        (("--tilt", "20", "--strength", "1.5"), "1.5 is not in the range 0.0<=x<=1.0"),
+        (("--tilt", "20", "--strength", "1.5"), "expected a value in 0..1, got 1.5"),
         (("--tilt", "twenty"), "'twenty' is not a valid float"),
     ],
 )
@@ -128,15 +128,15 @@ def test_usage_errors_exit_2(tmp_path, runner, facade, args, message):
     [
         (("--aspect", "0"), "Invalid value for --aspect: expected a positive number, got 0"),
         (("--aspect", "-1"), "Invalid value for --aspect: expected a positive number, got -1"),
-        (("--aspect", "nan"), "Invalid value for --aspect: expected a positive number, got nan"),
-        (("--tilt", "95"), "Invalid value for --tilt: expected an angle in degrees with "
-         "|angle| < 90, got 95"),
-        (("--tilt", "90"), "Invalid value for --tilt: expected an angle in degrees with "
-         "|angle| < 90, got 90"),
+        (("--aspect", "nan"), "Invalid value for --aspect: expected a finite number, got nan"),
+        (("--tilt", "95"), "Invalid value for --tilt: expected an angle with |tilt| < 90°, "
+         "got 95°"),
+        (("--tilt", "90"), "Invalid value for --tilt: expected an angle with |tilt| < 90°, "
+         "got 90°"),
         (("--tilt", "-90"), "Invalid value for --tilt"),
         (("--tilt", "nan"), "Invalid value for --tilt"),
-        (("--pan", "90"), "Invalid value for --pan: expected an angle in degrees with "
-         "|angle| < 90, got 90"),
+        (("--pan", "90"), "Invalid value for --pan: expected an angle with |pan| < 90°, got "
+         "90°"),
         (("--pan", "-120"), "Invalid value for --pan"),
         (("--pan", "inf"), "Invalid value for --pan"),
         (("--roll", "nan"), "Invalid value for --roll: expected a finite number, got nan"),
@@ -145,8 +145,8 @@ def test_usage_errors_exit_2(tmp_path, runner, facade, args, message):
         (("--focal-px", "0"), "Invalid value for --focal-px"),
         (("--focal-mm", "0", "--sensor-width-mm", "36"), "Invalid value for --focal-mm"),
         (("--focal-mm", "24", "--sensor-width-mm", "-36"), "Invalid value for --sensor-width-mm"),
-        (("--strength", "-1"), "-1.0 is not in the range 0.0<=x<=1.0"),
-        (("--strength", "nan"), "Invalid value for --strength: expected a value in 0..1, got nan"),
+        (("--strength", "-1"), "Invalid value for --strength: expected a value in 0..1, got -1"),
+        (("--strength", "nan"), "Invalid value for --strength: expected a finite number, got nan"),
         (("--max-pixels", "0"), "Invalid value for --max-pixels"),
         (("--interp", "bicubic"), "Invalid value for --interp"),
         (("--background", "red"), "Invalid value for --background"),
