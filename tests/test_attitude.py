@@ -1,4 +1,4 @@
-"""Tests of rectify.attitude: the seed's rigid-body simulation (Aircraft Simulation 1-3)."""
+"""Tests of rectify.attitude: the paper's rigid-body simulation (Aircraft Simulation 1-3)."""
 
 from __future__ import annotations
 
@@ -38,7 +38,7 @@ def _skew(w) -> np.ndarray:
     ids=["roll-x", "pitch-y", "yaw-z"],
 )
 def test_torque_pulse_moves_only_its_axis(axis, a_index, b_index):
-    """The seed's essential test: a one-step torque about one body axis, from rest and
+    """The paper's essential test: a one-step torque about one body axis, from rest and
     without controller, turns the body about that axis only."""
     sim = Simulator()
     torque = np.zeros(3)
@@ -116,7 +116,7 @@ def test_sustained_pitch_torque_through_the_vertical(case, monkeypatch):
     B41 = rotation.aircraft_b(history["psi_b"], history["Phi_b"], history["theta_b"])
     assert np.abs(A41 - B41).max() < 1e-6
     assert np.abs(np.where((history["mode"] == "A")[:, None, None], A41, B41) - R).max() == 0.0
-    # ... by the seed's Atan3 chain alone: the consistency check never had to intervene.
+    # ... by the paper's Atan3 chain alone: the consistency check never had to intervene.
     assert len(repaired) == len(history) - 1 and not any(repaired)
 
 
@@ -193,7 +193,7 @@ def test_roll_pitch_controller_holds_30_degrees_of_pitch():
 
 
 def test_roll_pitch_controller_banks_and_the_bank_turns_the_heading():
-    """The seed's yaw coupling Tz = -ratePsi sin φ cos θ: a positive bank turns to
+    """The paper's yaw coupling Tz = -ratePsi sin φ cos θ: a positive bank turns to
     negative yaw rates (z4 up, right-screw angles)."""
     sim = Simulator(controller="roll-pitch")
     sim.command(roll=20.0 * DEG, pitch=0.0)
@@ -252,7 +252,7 @@ def test_rate_matrices_are_singular_at_their_gimbal_lock():
 
 
 def test_atan3_chains_recover_the_other_sequence():
-    """The seed's Atan3 argument choices (MatObj3Da/b), from previous values up to 0.5 rad
+    """The paper's Atan3 argument choices (MatObj3Da/b), from previous values up to 0.5 rad
     off, recover the other sequence's angles exactly."""
     rng = np.random.default_rng(3)
     for _ in range(50):

@@ -69,7 +69,7 @@ def test_look_at_angles_of_known_directions(viewpoint, alpha, gamma):
 
 def test_look_at_optical_axis_points_at_viewpoint():
     """Row 2 of C41 (the v axis in object coordinates) is the unit vector to the viewpoint:
-    the literal atan2 reading of the seed's tan formulas has the right signs."""
+    the literal atan2 reading of the paper's tan formulas has the right signs."""
     rng = np.random.default_rng(1)
     for _ in range(200):
         position = rng.uniform(-100, 100, 3)

@@ -1,7 +1,7 @@
-"""Tests of the projective mapping (seed section *Projective Mapping*).
+"""Tests of the projective mapping (the paper's section *Projective Mapping*).
 
 References used as independent implementations: exact rational arithmetic
-(``fractions.Fraction``) on the seed's 8x8 system, OpenCV (``getPerspectiveTransform``,
+(``fractions.Fraction``) on the paper's 8x8 system, OpenCV (``getPerspectiveTransform``,
 ``findHomography``), scikit-image (``ProjectiveTransform.from_estimate``) and a synthetic
 pinhole camera ``P = K[R|t]`` for the 11-parameter mapping.
 """
@@ -46,7 +46,7 @@ PHOTO = [(100.0, 900.0), (1900.0, 950.0), (1800.0, 80.0), (150.0, 60.0)]
 
 
 def exact_params(object_points, image_points) -> list[Fraction]:
-    """The seed's 8x8 system ``M p = q`` for 4 points, solved exactly in rationals.
+    """The paper's 8x8 system ``M p = q`` for 4 points, solved exactly in rationals.
 
     Rows ``[x, y, 0, 0, -f x, -f y, 1, 0] p = f`` and ``[0, 0, x, y, -h x, -h y, 0, 1] p = h``
     with ``p = (a1, a2, b1, b2, c1, c2, a0, b0)``; every float converts to a Fraction
@@ -96,7 +96,7 @@ def quad_grid(quad, n: int = 5) -> np.ndarray:
 
 
 def rotation(alpha: float, beta: float, gamma: float) -> np.ndarray:
-    """The seed's camera rotation ``Y(β) X(α) Z(γ)`` (coordinate transformations)."""
+    """The paper's camera rotation ``Y(β) X(α) Z(γ)`` (coordinate transformations)."""
     ca, sa, cb, sb, cg, sg = (f(v) for v in (alpha, beta, gamma) for f in (np.cos, np.sin))
     X = np.array([[1, 0, 0], [0, ca, sa], [0, -sa, ca]])
     Y = np.array([[cb, 0, -sb], [0, 1, 0], [sb, 0, cb]])
@@ -389,7 +389,7 @@ def test_inverse_undoes_the_mapping(seed, offset, perspective):
 # --------------------------------------------------------------------------------------
 
 
-def test_parameters_are_in_the_seed_order_and_the_matrix_acts_on_columns():
+def test_parameters_are_in_the_paper_order_and_the_matrix_acts_on_columns():
     """An asymmetric mapping: swapping x and y, or a and b, or col and row, would fail.
 
     ``f = (3 + 2x + 0.5y) / D``, ``h = (-7 + 0.25x + 5y) / D``, ``D = 1 + 0.01x + 0.002y``.
@@ -415,7 +415,7 @@ def test_parameters_are_in_the_seed_order_and_the_matrix_acts_on_columns():
     np.testing.assert_allclose(ProjectiveMapping.from_params(p).matrix, m.matrix, rtol=1e-12)
 
 
-def test_eleven_parameters_are_in_the_seed_order():
+def test_eleven_parameters_are_in_the_paper_order():
     """``p = (a1, a2, a3, b1, b2, b3, c1, c2, c3, a0, b0)``, matrix (3, 4)."""
     p = np.array([2.0, 0.5, -0.3, 0.25, 5.0, 0.7, 0.01, 0.002, 0.004, 3.0, -7.0])
     truth = ProjectiveMapping.from_params(p)
@@ -730,7 +730,7 @@ def _noisy_scene(n: int, sigma: float, seed: int):
 def test_report_statistics_follow_their_formulas():
     """Residuals observed − fitted; RMS; r = 2N − u; σ0² = vᵀWv / r; covariance, redundancy
     numbers and (externally) studentized residuals from the geometric model, without each
-    point in turn, recomputed here in the seed's own parameters from the equations."""
+    point in turn, recomputed here in the paper's own parameters from the equations."""
     x, f, _ = _noisy_scene(15, 0.4, seed=1)
     w = np.random.default_rng(2).uniform(0.5, 2.0, 15)
     m = ProjectiveMapping.fit(x, f, weights=w, refine=True)
@@ -744,7 +744,7 @@ def test_report_statistics_follow_their_formulas():
     sigma0 = np.sqrt(W @ v.reshape(-1) ** 2 / 22)
     assert m.sigma0 == pytest.approx(sigma0, rel=1e-12)
 
-    # J = ∂(f, h)/∂p in the seed's parameters: [xᵀ, 0, −f xᵀ, 1, 0] / D and so on
+    # J = ∂(f, h)/∂p in the paper's parameters: [xᵀ, 0, −f xᵀ, 1, 0] / D and so on
     fit = m(x)
     D = x @ m.matrix[2, :2] + 1
     J = np.zeros((30, 8))

@@ -1,4 +1,4 @@
-"""Tests of rectify.rotation against the seed's printed matrices, SciPy and properties."""
+"""Tests of rectify.rotation against the paper's printed matrices, SciPy and properties."""
 
 import itertools
 
@@ -21,10 +21,10 @@ def random_angles(n, k, seed=RNG_SEED):
     return np.random.default_rng(seed).uniform(-np.pi, np.pi, size=(n, k))
 
 
-# --- the seed's closed forms, typed in from the printed text --------------------------
+# --- the paper's closed forms, typed in from the printed text --------------------------
 
 
-def seed_c41(alpha, beta, gamma):
+def paper_c41(alpha, beta, gamma):
     return np.array(
         [
             [
@@ -42,7 +42,7 @@ def seed_c41(alpha, beta, gamma):
     )
 
 
-def seed_d41(alpha, gamma):
+def paper_d41(alpha, gamma):
     return np.array(
         [
             [cos(gamma), sin(gamma), 0.0],
@@ -52,7 +52,7 @@ def seed_d41(alpha, gamma):
     )
 
 
-def seed_t41(delta, eps):
+def paper_t41(delta, eps):
     return np.array(
         [
             [cos(eps), cos(delta) * sin(eps), sin(delta) * sin(eps)],
@@ -62,7 +62,7 @@ def seed_t41(delta, eps):
     )
 
 
-def seed_a41(psi, theta, phi):
+def paper_a41(psi, theta, phi):
     return np.array(
         [
             [cos(theta) * cos(psi), cos(theta) * sin(psi), -sin(theta)],
@@ -80,7 +80,7 @@ def seed_a41(psi, theta, phi):
     )
 
 
-def seed_g41_printed(alpha, beta, gamma):
+def paper_g41_printed(alpha, beta, gamma):
     """G41 exactly as printed, including the misprinted element (2, 1)."""
     return np.array(
         [
@@ -99,14 +99,14 @@ def seed_g41_printed(alpha, beta, gamma):
     )
 
 
-def seed_g41_corrected(alpha, beta, gamma):
-    g = seed_g41_printed(alpha, beta, gamma)
+def paper_g41_corrected(alpha, beta, gamma):
+    g = paper_g41_printed(alpha, beta, gamma)
     g[1, 0] = -cos(beta) * sin(gamma)
     return g
 
 
-def seed_b41_from_matobj3db(psi, Phi, theta):
-    """B41 as the transpose of the seed's MatObj3Db (object rotation, o_ik)."""
+def paper_b41_from_matobj3db(psi, Phi, theta):
+    """B41 as the transpose of the paper's MatObj3Db (object rotation, o_ik)."""
     sPh2, cPh2, sTh2, cTh2 = sin(Phi), cos(Phi), sin(theta), cos(theta)
     sPs2, cPs2 = sin(psi), cos(psi)
     o = np.array(
@@ -119,7 +119,7 @@ def seed_b41_from_matobj3db(psi, Phi, theta):
     return o.T
 
 
-def test_elementary_matrices_are_the_seeds():
+def test_elementary_matrices_are_the_papers():
     a = 0.3
     c, s = cos(a), sin(a)
     np.testing.assert_array_equal(rotation.x(a), [[1, 0, 0], [0, c, s], [0, -s, c]])
@@ -144,20 +144,20 @@ def test_sequence_order_is_order_of_application():
 @pytest.mark.parametrize("k", range(50))
 def test_printed_closed_forms_equal_products(k):
     a, b, c = random_angles(50, 3)[k]
-    np.testing.assert_allclose(rotation.camera_matrix(a, b, c), seed_c41(a, b, c), atol=1e-14)
-    np.testing.assert_allclose(rotation.camera_matrix(a, 0.0, c), seed_d41(a, c), atol=1e-14)
-    np.testing.assert_allclose(rotation.tilted_matrix(a, b), seed_t41(a, b), atol=1e-14)
-    np.testing.assert_allclose(rotation.aircraft_a(a, b, c), seed_a41(a, b, c), atol=1e-14)
-    np.testing.assert_allclose(rotation.gyro(a, b, c), seed_g41_corrected(a, b, c), atol=1e-14)
+    np.testing.assert_allclose(rotation.camera_matrix(a, b, c), paper_c41(a, b, c), atol=1e-14)
+    np.testing.assert_allclose(rotation.camera_matrix(a, 0.0, c), paper_d41(a, c), atol=1e-14)
+    np.testing.assert_allclose(rotation.tilted_matrix(a, b), paper_t41(a, b), atol=1e-14)
+    np.testing.assert_allclose(rotation.aircraft_a(a, b, c), paper_a41(a, b, c), atol=1e-14)
+    np.testing.assert_allclose(rotation.gyro(a, b, c), paper_g41_corrected(a, b, c), atol=1e-14)
     np.testing.assert_allclose(
-        rotation.aircraft_b(a, b, c), seed_b41_from_matobj3db(a, b, c), atol=1e-14
+        rotation.aircraft_b(a, b, c), paper_b41_from_matobj3db(a, b, c), atol=1e-14
     )
 
 
-def test_seed_gyro_matrix_misprint_is_element_2_1():
+def test_paper_gyro_matrix_misprint_is_element_2_1():
     """The printed G41 differs from Z(γ) Y(β) X(α) in element (2, 1) only, by its sign."""
     a, b, c = 0.3, -0.7, 1.1
-    diff = seed_g41_printed(a, b, c) - rotation.gyro(a, b, c)
+    diff = paper_g41_printed(a, b, c) - rotation.gyro(a, b, c)
     wrong = np.abs(diff) > 1e-12
     assert wrong.sum() == 1 and wrong[1, 0]
     assert diff[1, 0] == pytest.approx(2 * cos(b) * sin(c))
@@ -260,7 +260,7 @@ def test_axis_angle_of_identity_and_scipy():
 
 
 def test_axis_angle_is_passive_like_the_elementary_rotations():
-    """x(a) turns the frame by +a about +x: the axis is +x, not -x (the seed's formula is
+    """x(a) turns the frame by +a about +x: the axis is +x, not -x (the paper's formula is
     for the transposed, object-rotation matrix)."""
     n, eta = rotation.axis_angle(rotation.x(0.3))
     np.testing.assert_allclose(n, [1, 0, 0], atol=1e-15)
