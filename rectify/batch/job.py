@@ -202,7 +202,7 @@ def _rectify(job: Job) -> dict:
     else:
         warp = rectify_file(job.input, job.points, job.output, spec.grid, options=options,
                             refine=spec.refine, robust=spec.robust)
-        fields = {"rms": jsonable(warp.extra["rms"])}
+        fields = {"rms": jsonable(warp.rms)}
     folder = Path(job.output_relative).parent
     files = [job.output_relative] + [(folder / Path(p).name).as_posix()
                                      for p in (warp.world_file, warp.prj) if p is not None]

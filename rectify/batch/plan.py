@@ -25,20 +25,17 @@ __all__ = ["IMAGE_SUFFIXES", "BatchPlan", "discover", "plan_batch"]
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".tif", ".tiff", ".webp")
 
 
-def discover(input_dir: str | os.PathLike, *, glob: str | None = None) -> list[Path]:
+def discover(input_dir: str | os.PathLike, *, glob: str | None = None,
+             output_dir: Path | None = None) -> list[Path]:
     """The images of a folder tree, relative to it, sorted by path components; hidden
     files and folders skipped, links to folders followed after the real folders, each
     folder once. ``glob`` keeps the images matching it (case-insensitive): without ``/``
-    the file name, with ``/`` the relative POSIX path (``*`` also matches ``/``)."""
+    the file name, with ``/`` the relative POSIX path (``*`` also matches ``/``). A
+    followed link to a folder that holds ``output_dir`` (resolved) or lies inside it is
+    an :class:`OutputError`."""
     root = Path(input_dir)
     if not root.is_dir():
         raise InputError(f"{root}: expected a folder of images")
-    return _walk(root, glob)
-
-
-def _walk(root: Path, glob: str | None, output_dir: Path | None = None) -> list[Path]:
-    """:func:`discover`; with ``output_dir`` (resolved), an :class:`OutputError` for a
-    followed link whose folder holds ``output_dir`` or lies inside it."""
     pattern = None if glob is None else glob.lower()
     visited = {os.path.realpath(root)}
     links: deque[str] = deque()  # linked folders, followed after the real ones
@@ -135,7 +132,7 @@ def plan_batch(input_dir: str | os.PathLike, output_dir: str | os.PathLike,
     summary = output_dir / SUMMARY_NAME
     summary_state = file_states([summary])[0]
     previous = _previous_records(summary, spec.options.overwrite, resume)
-    images = _walk(input_dir, glob, output_dir)
+    images = discover(input_dir, glob=glob, output_dir=output_dir)
     if not images:
         what = f" matching {glob!r}" if glob is not None else ""
         raise InputError(f"{input_dir}: no images{what} "
