@@ -36,6 +36,7 @@ References
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import os
@@ -438,9 +439,8 @@ class Dem:
     @classmethod
     def read(cls, path: str | os.PathLike, *, nodata: float | None = None,
              max_pixels: int | None = DEFAULT_MAX_PIXELS) -> Dem:
-        """A single-band elevation raster and its world file (``.tfw``, ``.tifw``, ``.wld``);
-        ``nodata`` marks posts without data (as NaN does); ``max_pixels`` is checked on
-        the header."""
+        """A single-band elevation raster and its world file; ``nodata`` marks posts without
+        data (as NaN does); ``max_pixels`` is checked on the header."""
         path = Path(path)
         img = read_image(path, ignore_exif=True, max_pixels=max_pixels)
         if img.channels != 1:
@@ -466,12 +466,6 @@ class Dem:
     @property
     def z_range(self) -> tuple[float, float]:
         return float(np.nanmin(self.elevation)), float(np.nanmax(self.elevation))
-
-    def object_from_post(self, col, row) -> tuple[np.ndarray, np.ndarray]:
-        return self.transform(col, row)
-
-    def post_from_object(self, x, y) -> tuple[np.ndarray, np.ndarray]:
-        return (~self.transform)(x, y)
 
     def _box(self, lo: float, far: float) -> tuple[float, float, float, float]:
         h, w = self.shape
@@ -511,8 +505,7 @@ class Dem:
         Post coordinates within 1e-9 of a whole number count as on it, so the DEM's own grid
         samples its posts exactly; only neighbours of weight above zero contribute.
         """
-        col, row = self.post_from_object(np.asarray(x, dtype=np.float64),
-                                         np.asarray(y, dtype=np.float64))
+        col, row = (~self.transform)(x, y)
         h, w = self.shape
         eps = 1e-9
         ok = (col >= -eps) & (col <= w - 1 + eps) & (row >= -eps) & (row <= h - 1 + eps)
@@ -579,9 +572,8 @@ class _Horizon:
         self.tol = 1e-6 * (self.step + zmax - zmin)
         C = sight.centre
         if C is None:
-            far = 1000.0 * math.hypot(xmax - xmin, ymax - ymin)
-            C = np.array([(xmin + xmax) / 2, (ymin + ymax) / 2, (zmin + zmax) / 2]) + (
-                far * sight.direction)
+            mid = np.array([(xmin + xmax) / 2, (ymin + ymax) / 2, (zmin + zmax) / 2])
+            C = mid + 1000.0 * math.hypot(xmax - xmin, ymax - ymin) * sight.direction
         self.nadir, self.height = C[:2].copy(), float(C[2])
         lo, hi, r0, r1 = self._sector(dem.bounds)
         ds = max(0.5 * self.step, math.sqrt((hi - lo) * r1 * (r1 - r0) / _HORIZON_SAMPLES))
@@ -749,7 +741,7 @@ def _dem_footprint(dem: Dem, mapping: ProjectiveMapping, image_size) -> tuple:
     rows = np.unique(np.linspace(0, h - 1, min(h, 257)).round())
     cc, rr = np.meshgrid(cols, rows)
     z = dem.elevation[rr.astype(np.intp), cc.astype(np.intp)].astype(np.float64)
-    x, y = dem.object_from_post(cc, rr)
+    x, y = dem.transform(cc, rr)
     ok = np.isfinite(z)
     X = np.column_stack([x[ok], y[ok], z[ok]])
     fh = mapping(X)
@@ -790,13 +782,9 @@ def check_dem_seen(dem: Dem, mapping: ProjectiveMapping, grid: OutputGrid, image
     fh = _lifted(mapping, dem, grid, jj.ravel(), ii.ravel())
     if np.any(warp.in_image(fh[:, 0], fh[:, 1], image_size)):
         return
-    step = max(1.0, (max(dem.shape) - 1) / 256)
-    try:
+    with contextlib.suppress(DegenerateError):  # no post in the image
         seen = _dem_footprint(dem, mapping, image_size)
-    except DegenerateError:
-        seen = None
-    if seen is not None:
-        pad = step * dem.spacing
+        pad = max(1.0, (max(dem.shape) - 1) / 256) * dem.spacing  # the lattice step
         if (seen[0] - pad < grid.xmax and seen[2] + pad > grid.xmin
                 and seen[1] - pad < grid.ymax and seen[3] + pad > grid.ymin):
             return

@@ -113,7 +113,6 @@ class CameraEstimate:
 
     @property
     def aspect(self) -> float:
-        """Pixel aspect ``fy / fx``."""
         return self.fy / self.fx
 
     @property

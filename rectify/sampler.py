@@ -37,8 +37,6 @@ PREPARED_TILE = 1024
 #: Map coordinate of output pixels not to be sampled: outside any crop, within 16 bits.
 _OUTSIDE = -1.0e4
 
-_AS_IS, _ADD_ALPHA, _PREMULTIPLIED = "as is", "add alpha", "premultiplied"
-
 Tile = tuple[int, int, int, int]
 Crop = tuple[int, int, int, int]
 
@@ -79,7 +77,8 @@ class Source:
     pixels); ``fill`` is the value of pixels that show no source, in the source's dtype."""
 
     pixels: np.ndarray
-    mode: str
+    premultiplied: bool
+    add_alpha: bool
     channels: int
     border: tuple
     fill: np.ndarray
@@ -96,23 +95,19 @@ class Source:
         if src.ndim == 3 and src.shape[2] == 1:
             src = src[..., 0]
         channels = 1 if src.ndim == 2 else src.shape[2]
-        mode = (_PREMULTIPLIED if channels == 4 else _ADD_ALPHA if background == "transparent"
-                else _AS_IS)
-        channels = 4 if mode != _AS_IS else channels
+        add_alpha = channels != 4 and background == "transparent"
+        channels = 4 if add_alpha else channels
         border = _border_value(background, channels, src.dtype)
         fill = np.asarray(border[:channels], dtype=np.float64)
         if np.issubdtype(src.dtype, np.integer):
             fill = np.clip(np.round(fill), 0, np.iinfo(src.dtype).max)
         fill = fill.astype(src.dtype)
-        return cls(src, mode, channels, border, fill[0] if channels == 1 else fill)
-
-    @property
-    def premultiplied(self) -> bool:
-        return self.mode == _PREMULTIPLIED
+        return cls(src, src.ndim == 3 and src.shape[2] == 4, add_alpha, channels, border,
+                   fill[0] if channels == 1 else fill)
 
     @property
     def prepared(self) -> bool:
-        return self.mode != _AS_IS
+        return self.premultiplied or self.add_alpha
 
     @property
     def size(self) -> tuple[int, int]:  # (width, height)
@@ -133,12 +128,10 @@ class Source:
         """The array sampled for a crop of the source."""
         x0, y0, x1, y1 = crop
         pixels = self.pixels[y0:y1, x0:x1]
-        if self.mode == _ADD_ALPHA:
+        if self.add_alpha:
             alpha = np.full(pixels.shape[:2], full_scale(pixels.dtype), dtype=pixels.dtype)
             return np.dstack([*([pixels] * 3 if pixels.ndim == 2 else [pixels]), alpha])
-        if self.mode == _PREMULTIPLIED:
-            return _premultiply(pixels)
-        return pixels
+        return _premultiply(pixels) if self.premultiplied else pixels
 
 
 def _premultiply(bgra: np.ndarray) -> np.ndarray:

@@ -303,22 +303,17 @@ def _row_spans(g: np.ndarray, rows: int, cols: int) -> tuple[np.ndarray, np.ndar
     return lo, hi
 
 
-def _fill_where(dst: np.ndarray, mask: np.ndarray, fill_block: np.ndarray) -> None:
-    """Set ``dst`` to the fill where ``mask`` (OpenCV's masked copy from ``fill_block``)."""
-    rows, cols = mask.shape
-    res = cv2.copyTo(fill_block[:rows, :cols], mask.view(np.uint8), dst)
-    if res is not dst:  # OpenCV reallocated: copy the masked pixels in
-        np.copyto(dst, res.reshape(dst.shape),
-                  where=mask.reshape(mask.shape + (1,) * (dst.ndim - 2)))
-
-
 def _fill_outside(block: np.ndarray, lo: np.ndarray, hi: np.ndarray, rects,
                   fill_block: np.ndarray) -> None:
-    """Fill the pixels of ``rects`` outside each row's span ``lo … hi``."""
+    """Fill the pixels of ``rects`` outside each row's span ``lo … hi`` (OpenCV's masked
+    copy from ``fill_block``, the fill row repeated down a tile's rows)."""
     for r0, r1, c0, c1 in rects:
         j = np.arange(c0, c1 + 1)
-        _fill_where(block[r0:r1, c0:c1 + 1], (j < lo[r0:r1, None]) | (j > hi[r0:r1, None]),
-                    fill_block)
+        mask = (j < lo[r0:r1, None]) | (j > hi[r0:r1, None])
+        dst = block[r0:r1, c0:c1 + 1]
+        res = cv2.copyTo(fill_block[:r1 - r0, :c1 + 1 - c0], mask.view(np.uint8), dst)
+        if res is not dst:  # OpenCV reallocated: copy the masked pixels in
+            dst[mask] = res.reshape(dst.shape)[mask]
 
 
 def _cover(first: np.ndarray, last: np.ndarray) -> list[tuple[int, int, int, int]]:

@@ -357,27 +357,27 @@ def test_dem_sample_on_posts_ignores_no_data_neighbours_of_weight_zero():
     world = (2.0, 0.0, 0.0, -3.0, 100.0, 500.0)  # posts at x = 100 + 2j, y = 500 - 3i
     dem = ortho.Dem(Z, world)
     cols, rows = np.meshgrid(np.arange(6.0), np.arange(5.0))
-    x, y = dem.object_from_post(cols, rows)
+    x, y = dem.transform(cols, rows)
     got = dem.sample(x, y)
     np.testing.assert_array_equal(np.isnan(got), np.isnan(Z))
     np.testing.assert_allclose(got[~np.isnan(Z)], Z[~np.isnan(Z)], rtol=1e-12)
     # the posts left of and above the hole: their cells' far corners are the hole
-    assert dem.sample(*dem.object_from_post(2.0, 2.0)) == pytest.approx(Z[2, 2])
-    assert dem.sample(*dem.object_from_post(3.0, 1.0)) == pytest.approx(Z[1, 3])
-    assert dem.sample(*dem.object_from_post(2.0, 1.0)) == pytest.approx(Z[1, 2])
+    assert dem.sample(*dem.transform(2.0, 2.0)) == pytest.approx(Z[2, 2])
+    assert dem.sample(*dem.transform(3.0, 1.0)) == pytest.approx(Z[1, 3])
+    assert dem.sample(*dem.transform(2.0, 1.0)) == pytest.approx(Z[1, 2])
     # on a line between two posts: NaN towards the hole, linear between two valid posts
-    assert np.isnan(dem.sample(*dem.object_from_post(2.5, 2.0)))
-    assert dem.sample(*dem.object_from_post(3.5, 1.0)) == pytest.approx((Z[1, 3] + Z[1, 4]) / 2)
-    assert dem.sample(*dem.object_from_post(2.0, 1.5)) == pytest.approx((Z[1, 2] + Z[2, 2]) / 2)
-    assert dem.sample(*dem.object_from_post(4.0, 2.5)) == pytest.approx((Z[2, 4] + Z[3, 4]) / 2)
+    assert np.isnan(dem.sample(*dem.transform(2.5, 2.0)))
+    assert dem.sample(*dem.transform(3.5, 1.0)) == pytest.approx((Z[1, 3] + Z[1, 4]) / 2)
+    assert dem.sample(*dem.transform(2.0, 1.5)) == pytest.approx((Z[1, 2] + Z[2, 2]) / 2)
+    assert dem.sample(*dem.transform(4.0, 2.5)) == pytest.approx((Z[2, 4] + Z[3, 4]) / 2)
     # off-post points in the four cells around the hole are NaN; the others are not
     for dc in (-0.5, 0.5):
         for dr in (-0.5, 0.5):
-            assert np.isnan(dem.sample(*dem.object_from_post(3 + dc, 2 + dr)))
-            assert np.isnan(dem.sample(*dem.object_from_post(3 + 0.9 * dc, 2 + 0.1 * dr)))
-    assert np.isfinite(dem.sample(*dem.object_from_post(1.5, 0.5)))
+            assert np.isnan(dem.sample(*dem.transform(3 + dc, 2 + dr)))
+            assert np.isnan(dem.sample(*dem.transform(3 + 0.9 * dc, 2 + 0.1 * dr)))
+    assert np.isfinite(dem.sample(*dem.transform(1.5, 0.5)))
     # a coordinate a rounding error off a post counts as on it
-    assert dem.sample(*dem.object_from_post(2.0 + 1e-12, 2.0 - 1e-12)) == pytest.approx(Z[2, 2])
+    assert dem.sample(*dem.transform(2.0 + 1e-12, 2.0 - 1e-12)) == pytest.approx(Z[2, 2])
 
 
 def test_dem_hole_voids_only_its_own_posts_in_an_orthophoto(tmp_path, hill):
