@@ -1,14 +1,11 @@
-"""The typer app and its error handling.
+"""The typer app and its error handling: every error is one line on stderr, ``error: …``.
 
-Every error is one line on stderr starting ``error:``. Exit codes: 2 for usage errors
-(typer's, and the library's :class:`~rectify.errors.OptionError`, its names shown as the
-command's flags); 1 for other library errors, OS errors, MemoryError and defects; 130
-after Ctrl-C, 143 and 129 after SIGTERM and SIGHUP (:mod:`rectify.interrupts`). Only
-``--debug`` shows tracebacks and warnings. A command's module is imported when the
-command runs, and imports the library inside its function, so that start-up stays fast.
+Exit codes: 2 for usage errors (typer's, and the library's :class:`~rectify.errors.OptionError`
+shown with the command's flags); 1 for other library errors, OS errors, MemoryError and
+defects; 130 after Ctrl-C, 143 and 129 after SIGTERM and SIGHUP (:mod:`rectify.interrupts`).
+Only ``--debug`` shows tracebacks and warnings. Commands are imported when named, and
+import the library inside their functions, so that start-up stays fast.
 """
-
-from __future__ import annotations
 
 import importlib
 import sys

@@ -1,30 +1,23 @@
 """Options shared by two or more commands, each declared once (rasterio's ``rio/options.py``).
 
-=====================================  ===========================================
-option                                 commands
-=====================================  ===========================================
-IMAGE                                  warp, ortho, verticals
-POINTS                                 solve, warp
---output/-o (an image)                 warp, ortho, verticals
---resolution/-r, --size, --extent      warp, ortho, batch
---refine, --robust                     solve, warp, ortho, batch
---interp, --background, --quality      warp, ortho, verticals, batch
---max-pixels, --ignore-exif            warp, ortho, verticals, batch
---no-antialias, --overwrite            warp, ortho, verticals, batch
---world-file                           warp, ortho, batch
---report                               warp, ortho, verticals
---focal-px, --focal-mm                 verticals, batch
---sensor-width-mm                      verticals, batch
---strength, --aspect, --crop           verticals, batch
-=====================================  ===========================================
+=================================================  ==============================
+option                                             commands
+=================================================  ==============================
+POINTS                                             solve, warp
+IMAGE, --output/-o (an image), --report            warp, ortho, verticals
+--resolution/-r, --size, --extent, --world-file    warp, ortho, batch
+--refine, --robust                                 solve, warp, ortho, batch
+--interp, --background, --quality, --max-pixels,   warp, ortho, verticals, batch
+--ignore-exif, --no-antialias, --overwrite
+--focal-px, --focal-mm, --sensor-width-mm,         verticals, batch
+--strength, --aspect, --crop
+=================================================  ==============================
 
 The library checks every value (:class:`rectify.errors.OptionError`, which the app shows
 as a usage error naming the flag); the parsers here convert units only: degrees to
 radians, megapixels to pixels. ``--robust``, ``--plane`` and negative ``--background``
 values are refused here too, before any file is read (the library checks them later).
 """
-
-from __future__ import annotations
 
 import functools
 import inspect
@@ -182,11 +175,10 @@ _WARP = (("interp", Interp, "linear"), ("background", Background, None),
          ("overwrite", Overwrite, False))
 
 
-def warp_options(world_file: bool = True):
-    """The flags of the library's ``WarpOptions`` (``--world-file`` if asked for), passed
-    to the command as ``options``."""
-    return _collect("options", _warp_options,
-                    _WARP + ((("world_file", WorldFile, False),) if world_file else ()))
+#: The flags of the library's ``WarpOptions``, passed as ``options``; ``image_options``
+#: without ``--world-file``.
+warp_options = _collect("options", _warp_options, _WARP + (("world_file", WorldFile, False),))
+image_options = _collect("options", _warp_options, _WARP)
 
 
 #: ``--resolution``, ``--size``, ``--extent``, passed as ``grid`` (a ``GridOptions``).

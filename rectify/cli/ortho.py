@@ -24,7 +24,7 @@ def _plane(text: str) -> str:
 
 @app.command("ortho")
 @opt.grid_options
-@opt.warp_options()
+@opt.warp_options
 def ortho_cli(
     image: opt.InputImage,
     points: Annotated[Path, typer.Argument(

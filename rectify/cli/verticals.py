@@ -21,7 +21,7 @@ def _support(kind: str, vp) -> str:
 
 @app.command("verticals")
 @opt.correction_options
-@opt.warp_options(world_file=False)
+@opt.image_options
 def verticals_cli(
     image: opt.InputImage,
     output: Annotated[Path | None, typer.Option(
@@ -69,13 +69,9 @@ def verticals_cli(
     angles = ", ".join(f"{name} {_deg(getattr(result, name))} "
                        f"({'estimated' if name in result.estimated else 'given'})"
                        for name in names)
-    typer.echo(f"{angles}; focal length {result.focal_px:.1f} px ({result.focal_source})",
-               err=True)
-    for kind, vp in (("vertical", result.vertical), ("horizontal", result.horizontal)):
-        if vp is not None:
-            typer.echo(_support(kind, vp), err=True)
-    g = result.grid
-    if result.warp is None:
-        typer.echo(f"dry run: the output would be {g.width} x {g.height} px", err=True)
-    else:
-        typer.echo(f"wrote {result.warp.output} ({g.width} x {g.height} px)", err=True)
+    g, found = result.grid, (("vertical", result.vertical), ("horizontal", result.horizontal))
+    lines = [f"{angles}; focal length {result.focal_px:.1f} px ({result.focal_source})",
+             *(_support(kind, vp) for kind, vp in found if vp is not None),
+             f"dry run: the output would be {g.width} x {g.height} px" if result.warp is None
+             else f"wrote {result.warp.output} ({g.width} x {g.height} px)"]
+    typer.echo("\n".join(lines), err=True)

@@ -11,7 +11,7 @@ from rectify.cli.app import app, wrote
 
 @app.command("warp")
 @opt.grid_options
-@opt.warp_options()
+@opt.warp_options
 def warp_cli(
     image: opt.InputImage,
     points: opt.PointsFile,
