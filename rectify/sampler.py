@@ -37,8 +37,7 @@ PREPARED_TILE = 1024
 #: Map coordinate of output pixels not to be sampled: outside any crop, within 16 bits.
 _OUTSIDE = -1.0e4
 
-Tile = tuple[int, int, int, int]
-Crop = tuple[int, int, int, int]
+Tile = Crop = tuple[int, int, int, int]
 
 
 def interpolation_flags(interp: str) -> int:
@@ -50,7 +49,6 @@ def interpolation_flags(interp: str) -> int:
 
 
 def translation(dx: float, dy: float) -> np.ndarray:
-    """3x3 matrix adding ``(dx, dy)``."""
     return np.array([[1.0, 0.0, dx], [0.0, 1.0, dy], [0.0, 0.0, 1.0]])
 
 

@@ -47,7 +47,12 @@ _STRIP, _MIN_STRIP, _WASTE = 128, 4, 16384
 
 @dataclass(frozen=True)
 class OutputGrid:
-    """A north-up grid of square pixels; ``xmin, ymax``: the upper-left pixel **edges**."""
+    """A north-up grid of square pixels; ``xmin, ymax``: the upper-left pixel **edges**.
+
+    >>> g = OutputGrid.from_resolution((10.0, 20.0, 14.0, 23.0), 0.5)
+    >>> g.width, g.height, g.transform(0, 0), g.transform(-0.5, -0.5)
+    (8, 6, (10.25, 22.75), (10.0, 23.0))
+    """
 
     xmin: float
     ymax: float
