@@ -442,7 +442,15 @@ def hill_scene(size: tuple[int, int] = (400, 300), dem_shape: tuple[int, int] = 
         jj1, ii1 = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
         hits = ray_cast(cam, terrain, jj1.ravel(), ii1.ravel()).reshape(h, w, 3)
 
-    # control points: terrain points the camera sees, spread over the image
+    names, obj, img = _ground_points(rng, cam, terrain, hits, extent_m, n_points, 3 * spacing)
+    img = img + rng.normal(0.0, noise, (len(obj), 2))
+    return HillScene(image, cam, terrain, texture, tgrid, hits, names, obj, img)
+
+
+def _ground_points(rng, cam, terrain, hits, extent_m, n_points: int, near: float):
+    """Control points: terrain points the camera sees (the ray cast hits them within
+    ``near``), spread over the image."""
+    h, w = hits.shape[:2]
     names, obj, img = [], [], []
     tries = 0
     while len(obj) < n_points and tries < 10000:
@@ -453,16 +461,14 @@ def hill_scene(size: tuple[int, int] = (400, 300), dem_shape: tuple[int, int] = 
         if not (15 <= c <= w - 16 and 15 <= r <= h - 16):
             continue
         hit = hits[int(round(r)), int(round(c))]
-        if not np.all(np.isfinite(hit)) or np.linalg.norm(hit - X) > 3 * spacing:
+        if not np.all(np.isfinite(hit)) or np.linalg.norm(hit - X) > near:
             continue
         if any(np.hypot(*(np.array([c, r]) - q)) < 0.12 * w for q in img):
             continue
         names.append(f"G{len(obj) + 1}")
         obj.append(X)
         img.append(np.array([c, r]))
-    obj = np.array(obj)
-    img = np.array(img) + rng.normal(0.0, noise, (len(obj), 2))
-    return HillScene(image, cam, terrain, texture, tgrid, hits, names, obj, img)
+    return names, np.array(obj), np.array(img)
 
 
 # --------------------------------------------------------------------------- files
