@@ -22,9 +22,10 @@ import pytest
 from scipy.interpolate import RegularGridInterpolator
 from scipy.spatial.transform import Rotation
 
-from rectify import ortho, raster, resection, sampler
+from rectify import ortho, resection, sampler
 from rectify.camera import Camera, PixelFrame
 from rectify.errors import DegenerateError, InputError
+from rectify.georef import write_world_file
 from rectify.projective import ProjectiveMapping
 from rectify.warp import OutputGrid, warp_array
 
@@ -389,7 +390,7 @@ def test_dem_hole_voids_only_its_own_posts_in_an_orthophoto(tmp_path, hill):
     Z[40:45, 50:55] = -9999
     path = tmp_path / "dem.tif"
     cv2.imwrite(str(path), Z)
-    raster.write_world_file(path, full.world)
+    write_world_file(path, full.world)
     dem = ortho.Dem.read(path, nodata=-9999)
     assert int(np.isnan(dem.elevation).sum()) == 25
     _, base = ortho.orthorectify_array(hill.image, mapping, full, full.grid())
@@ -415,13 +416,13 @@ def test_dem_read_and_its_errors(tmp_path):
     cv2.imwrite(str(path), Z)
     with pytest.raises(InputError, match="the DEM has no georeferencing: no world file"):
         ortho.Dem.read(path)
-    raster.write_world_file(path, (1.0, 0.0, 0.0, -1.0, 0.5, 2.5))
+    write_world_file(path, (1.0, 0.0, 0.0, -1.0, 0.5, 2.5))
     dem = ortho.Dem.read(path, nodata=-9999)
     assert np.isnan(dem.elevation[0, 0]) and dem.elevation[2, 3] == 11
     assert dem.z_range == (1.0, 11.0)
     rgb = tmp_path / "rgb.tif"
     cv2.imwrite(str(rgb), np.zeros((3, 4, 3), np.uint8))
-    raster.write_world_file(rgb, (1.0, 0.0, 0.0, -1.0, 0.5, 2.5))
+    write_world_file(rgb, (1.0, 0.0, 0.0, -1.0, 0.5, 2.5))
     with pytest.raises(InputError, match="single-band"):
         ortho.Dem.read(rgb)
 

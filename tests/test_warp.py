@@ -10,7 +10,7 @@ from skimage.transform import ProjectiveTransform
 from skimage.transform import warp as sk_warp
 
 from rectify.errors import InputError, OutputError
-from rectify.raster import premultiply, unpremultiply
+from rectify.image.alpha import premultiply, unpremultiply
 from rectify.sampler import Source
 from rectify.warp import (
     INTERPOLATIONS,
