@@ -658,15 +658,15 @@ class _DemLookup:
         if inside.any():
             crop = sampler.crop_around(sc[inside], sr[inside], _REMAP_MARGIN,
                                        self.source_size)
-        return crop, (np.stack([x, y, z], axis=-1), terrain, inside, sc, sr)
+        return crop, ((x, y, z), terrain, inside, sc, sr)
 
 
 def _visible(points, horizon: _Horizon | None, stats: OrthoStats) -> np.ndarray:
     """The pixels of a tile to sample; counts all of them into ``stats``."""
-    X, terrain, inside, _, _ = points
+    xyz, terrain, inside, _, _ = points
     keep = inside.copy()
     if horizon is not None and inside.any():
-        keep[inside] = ~horizon.hidden(X[inside])
+        keep[inside] = ~horizon.hidden(np.column_stack([v[inside] for v in xyz]))
         stats.hidden += int((inside & ~keep).sum())
     stats.no_terrain += int((~terrain).sum())
     stats.outside += int((terrain & ~inside).sum())
