@@ -160,3 +160,15 @@ def test_the_console_script_prints_plain_help():
     assert r.returncode == 0, r.stderr
     assert r.stdout.startswith("Usage: rectify warp") and "--resolution" in r.stdout
     assert not set("╭─╮│") & set(r.stdout), "rich help boxes"
+
+
+def test_a_mistyped_command_gets_a_suggestion():
+    import subprocess
+    import sys
+
+    # in a new process: no command module is imported before the name is looked up
+    r = subprocess.run([sys.executable, "-m", "rectify", "wrap"], capture_output=True,
+                       text=True, timeout=60)
+    assert r.returncode == 2
+    assert r.stderr.strip() == "error: No such command 'wrap'. Did you mean 'warp'? (see " \
+        "'rectify --help')"

@@ -58,11 +58,12 @@ def _error(exc: BaseException, command=None, path: str = "rectify") -> tuple[str
 class _Group(TyperGroup):
     """Loads commands when they are named; turns every error into one ``error:`` line."""
 
-    def list_commands(self, ctx) -> list[str]:
-        return list(COMMANDS)
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.commands = {**dict.fromkeys(COMMANDS), **self.commands}  # None: not loaded yet
 
     def get_command(self, ctx, name: str):
-        if name in COMMANDS and name not in self.commands:
+        if name in COMMANDS and self.commands[name] is None:
             importlib.import_module(f"rectify.cli.{name}")
             info = next(c for c in app.registered_commands if c.name == name)
             self.commands[name] = get_command_from_info(
