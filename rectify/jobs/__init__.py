@@ -1,10 +1,12 @@
 """Whole jobs on files: points file → mapping → output grid → warp → image file.
 
 Every job checks its outputs once (:func:`check_output`) and writes them together
-(:func:`write_output`); the plane warps (:func:`rectify_file`, :func:`rectify_plane`,
-:func:`correct_file`) sample through :func:`warp_pixels`, :func:`orthorectify` through
+(:func:`write_output`); the plane warps (:func:`rectify_file`, ``rectify_plane``,
+``correct_file``) sample through :func:`warp_pixels`, ``orthorectify`` through
 :func:`rectify.ortho.orthorectify_array`. Options check themselves, raising
-:class:`~rectify.errors.OptionError` with the parameters' names.
+:class:`~rectify.errors.OptionError` with the parameters' names. The jobs of ``ortho``
+(:mod:`.ortho`) and ``verticals`` (:mod:`.verticals`) load on first use, so that a plain
+warp imports neither their maths nor their classes.
 
 Conventions of :mod:`rectify.warp`: image ``(col, row)``, pixel centres at integers, y down;
 object x right/east, y up/north; an extent bounds pixel edges. Control points refer to the
@@ -14,27 +16,20 @@ QGIS ``.points`` file to the stored pixels (GDAL ignores the orientation).
 
 from __future__ import annotations
 
-import dataclasses
+import importlib
 import json
 import math
 import os
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
 from rectify import points as points_io
-from rectify.checks import below_right_angle, number, positive
+from rectify.checks import positive
 from rectify.errors import DegenerateError, InputError, OptionError, OutputError
-from rectify.files import (
-    RUN_START,
-    OutputSet,
-    check_distinct,
-    check_writable,
-    remove_leftovers,
-    write_text,
-)
+from rectify.files import RUN_START, OutputSet, check_distinct, check_writable, remove_leftovers
 from rectify.georef import georeferencing_files, world_file_path, write_prj, write_world_file
 from rectify.image.codecs import DEFAULT_MAX_PIXELS, Image, image_size, read_image, write_image
 from rectify.image.formats import check_writable_format
@@ -53,11 +48,6 @@ from rectify.warp import (
     warp_array,
 )
 
-if TYPE_CHECKING:  # ortho, verticals and camera load only for the jobs that use them
-    from rectify.ortho import Dem, OrthoStats, Plane
-    from rectify.resection import CameraEstimate
-    from rectify.verticals import Estimate, VanishingPoint
-
 __all__ = [
     "WarpOptions", "GridOptions", "VerticalsOptions",
     "WarpResult", "PointsResult", "PlaneResult", "OrthoResult", "VerticalsResult",
@@ -67,6 +57,17 @@ __all__ = [
 ]
 
 _ALPHA_FORMATS = (".png", ".tif", ".tiff", ".webp")
+
+#: The names of the lazily loaded jobs, by module.
+_LAZY = {name: module for module, names in (
+    ("ortho", ("PlaneResult", "OrthoResult", "rectify_plane", "orthorectify")),
+    ("verticals", ("VerticalsOptions", "VerticalsResult", "correct_file"))) for name in names}
+
+
+def __getattr__(name):
+    if name in _LAZY:
+        return getattr(importlib.import_module(f"{__name__}.{_LAZY[name]}"), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 # --------------------------------------------------------------------------- options
@@ -198,76 +199,6 @@ def _parse_size(size) -> tuple[int, int | None]:
     return values[0], values[1] if len(values) == 2 else None
 
 
-@dataclass(frozen=True)
-class VerticalsOptions:
-    """What :func:`correct_file` corrects. Angles in radians.
-
-    Manual: the camera's ``tilt`` α (positive looking up, |α| < π/2), ``roll`` β and
-    ``pan`` ε. ``auto``: tilt and roll estimated from the image. ``pan``: None (not
-    corrected), an angle, or ``"auto"`` (estimated from the horizontal vanishing point).
-    ``strength`` (0..1) is the fraction of the tilted-viewplane angles applied, ``aspect``
-    (> 0) scales the output's vertical axis, ``crop`` keeps the largest rectangle of valid
-    pixels. The focal length: ``focal_px``, or ``focal_mm`` with ``sensor_width_mm``
-    (along the image's width), or none (the EXIF).
-    """
-
-    tilt: float | None = None
-    roll: float = 0.0
-    pan: float | str | None = None
-    auto: bool = False
-    strength: float = 1.0
-    aspect: float = 1.0
-    crop: bool = False
-    focal_px: float | None = None
-    focal_mm: float | None = None
-    sensor_width_mm: float | None = None
-
-    def __post_init__(self):
-        self._check_angles()
-        strength = _checked(number, self.strength, "strength")
-        if not 0.0 <= strength <= 1.0:
-            raise OptionError(("strength",), f"expected a value in 0..1, got {strength:g}")
-        _put(self, "strength", strength)
-        _put(self, "aspect", _checked(positive, self.aspect, "aspect"))
-        _put(self, "crop", bool(self.crop))
-        self._check_focal()
-
-    def _check_angles(self) -> None:
-        if self.auto and self.tilt is not None:
-            raise OptionError(("tilt", "auto"), "give --tilt or --auto, not both")
-        roll = _checked(number, self.roll, "roll")
-        if self.auto and roll != 0.0:
-            raise OptionError(("roll", "auto"),
-                              "--auto estimates the roll; give --roll only with --tilt")
-        if not self.auto and self.tilt is None:
-            raise OptionError(("tilt", "auto"), "give the camera's tilt (--tilt DEG) or --auto")
-        if isinstance(self.pan, str):
-            if self.pan != "auto":
-                raise OptionError(("pan",), f"expected an angle or 'auto', got {self.pan!r}")
-        elif self.pan is not None:
-            _put(self, "pan", _checked(below_right_angle, self.pan, "pan"))
-        if self.tilt is not None:
-            _put(self, "tilt", _checked(below_right_angle, self.tilt, "tilt"))
-        _put(self, "roll", roll)
-
-    def _check_focal(self) -> None:
-        given = [n for n in ("focal_px", "focal_mm", "sensor_width_mm")
-                 if getattr(self, n) is not None]
-        if self.focal_px is not None and len(given) > 1:
-            raise OptionError(given, "give --focal-px or --focal-mm with --sensor-width-mm, "
-                              "not both")
-        if (self.focal_mm is None) != (self.sensor_width_mm is None):
-            raise OptionError(("focal_mm", "sensor_width_mm"), "--focal-mm and "
-                              "--sensor-width-mm go together (a focal length in mm needs the "
-                              "sensor width in mm along the image's width)")
-        for name in given:
-            _put(self, name, _checked(positive, getattr(self, name), name))
-
-    @property
-    def auto_pan(self) -> bool:
-        return self.pan == "auto"
-
-
 # --------------------------------------------------------------------------- results
 
 
@@ -313,47 +244,6 @@ class PointsResult(WarpResult):
     def _fields(self) -> dict:
         qgis = {} if self.qgis_rows is None else {"qgis_rows": self.qgis_rows}
         return {"points": str(self.points), "rms": self.rms, **qgis}
-
-
-@dataclass(kw_only=True)
-class _SceneResult(WarpResult):
-    """A result of 3D control points: also the camera, None when not recoverable."""
-
-    points: Path
-    camera: CameraEstimate | None = None
-
-    def _fields(self) -> dict:
-        camera = {} if self.camera is None else {"camera": self.camera.to_dict()}
-        return {"points": str(self.points), **self._scene(), **camera}
-
-
-@dataclass(kw_only=True)
-class PlaneResult(_SceneResult):
-    """What :func:`rectify_plane` did. ``view_angle``: radians between the line of sight
-    and the plane's normal; ``extent_from``, ``points_on_plane`` as in
-    :func:`rectify.ortho.plan_plane_grid`."""
-
-    plane: Plane
-    view_angle: float
-    extent_from: str
-    points_on_plane: int
-
-    def _scene(self) -> dict:
-        return {"plane": self.plane.to_dict(), "view_angle_deg": math.degrees(self.view_angle),
-                "extent_from": self.extent_from, "points_on_plane": self.points_on_plane}
-
-
-@dataclass(kw_only=True)
-class OrthoResult(_SceneResult):
-    """What :func:`orthorectify` did: the DEM, the count of pixels seen, hidden, outside."""
-
-    dem: Dem
-    pixels: OrthoStats
-    visibility: bool
-
-    def _scene(self) -> dict:
-        return {"dem": self.dem.to_dict(), "pixels": self.pixels.to_dict(),
-                "visibility": self.visibility}
 
 
 # --------------------------------------------------------------------------- fitting
@@ -749,310 +639,4 @@ def rectify_file(image_path: str | os.PathLike, points_path: str | os.PathLike,
                                     max_pixels=options.max_pixels)
         extras.append((overlay, picture))
     write_output(out, pixels, out_grid, options, crs=pts.crs, extras=extras)
-    return result
-
-
-# --------------------------------------------------------------------------- ortho
-
-
-def _read_3d_points(points_path: str | os.PathLike, refine: bool, robust: str | None):
-    pts = points_io.read(points_path)
-    if pts.dim != 3:
-        raise InputError(
-            f"{points_path}: the control points have 2D object coordinates; `rectify ortho` "
-            "needs 3D points (x, y, z columns); for one plane with 2D points use `rectify warp`"
-        )
-    return pts, fit_points(pts, refine=refine, robust=robust)
-
-
-def rectify_plane(image_path: str | os.PathLike, points_path: str | os.PathLike,
-                  out: str | os.PathLike, *, plane: Plane | str,
-                  grid: GridOptions | None = None, options: WarpOptions = WarpOptions(),
-                  refine: bool = False, robust: str | None = None,
-                  report: str | os.PathLike | None = None, **grid_args) -> PlaneResult:
-    """Rectify a photograph onto one plane of a 3D scene (``rectify ortho --plane``).
-
-    The 11-parameter mapping fitted to the 3D points, restricted to the plane
-    (:func:`rectify.ortho.plane_homography`), goes through :func:`warp_pixels` like
-    ``rectify warp``. The output is in plane coordinates (x = u, y = v); a ``.prj`` is
-    written only for planes ``z = C``, whose (u, v) are map coordinates. ``plane``: a
-    :class:`~rectify.ortho.Plane` or its text (:meth:`~rectify.ortho.Plane.parse`);
-    ``grid`` as :func:`rectify.ortho.plan_plane_grid`; ``refine``, ``robust`` as
-    :meth:`ProjectiveMapping.fit`; ``report`` the adjustment, camera, plane and grid.
-    """
-    from rectify import ortho
-
-    image_path = Path(image_path)
-    spec = _grid_options(grid, grid_args).without_dem()
-    pts, mapping = _read_3d_points(points_path, refine, robust)
-    used = pts.used().object
-    if isinstance(plane, str):
-        plane = ortho.Plane.parse(plane, used)
-    crs = pts.crs if plane.is_map else None
-    check_output(image_path, out, options, inputs=(points_path,), extras=(report,), crs=crs)
-    size = image_size(image_path, ignore_exif=options.ignore_exif)
-    # the plane is looked at where the control points show it: on it, or projected onto it
-    near = ortho.near_plane(plane, used)
-    angle = ortho.check_plane_view(
-        mapping, plane, plane.to_plane(used[near] if near.sum() >= 3 else used).mean(axis=0))
-    out_grid, info = ortho.plan_plane_grid(mapping, plane, used, extent=spec.extent,
-                                           resolution=spec.resolution, size=spec.size,
-                                           image_size=size)
-    H = ortho.plane_homography(mapping, plane)
-    ortho.check_plane_seen(H, mapping.front_sign, out_grid, size, plane.name)
-    pixels, warped = warp_pixels(image_path, H, out_grid, out, options,
-                                 valid_sign=float(mapping.front_sign), crs=crs)
-    result = PlaneResult(**vars(warped), points=Path(points_path), plane=plane,
-                         view_angle=angle, extent_from=info["extent_from"],
-                         points_on_plane=info["points_on_plane"],
-                         camera=_camera_or_none(mapping))
-    return _finish(result, pixels, pts, mapping, report, options, crs)
-
-
-def _finish(result, pixels: np.ndarray, pts, mapping: ProjectiveMapping, report,
-            options: WarpOptions, crs: str | None):
-    """Write the image, its world file and ``.prj``, and the report, together."""
-    extras = [] if report is None else [(report, report_text(pts, mapping, result))]
-    write_output(result.output, pixels, result.grid, options, crs=crs, extras=extras)
-    return result
-
-
-def _camera_or_none(mapping: ProjectiveMapping) -> CameraEstimate | None:
-    from rectify.resection import recover_camera
-
-    try:
-        return recover_camera(mapping)
-    except DegenerateError:
-        return None
-
-
-def orthorectify(image_path: str | os.PathLike, points_path: str | os.PathLike,
-                 dem_path: str | os.PathLike, out: str | os.PathLike,
-                 grid: GridOptions | None = None, *, options: WarpOptions = WarpOptions(),
-                 nodata: float | None = None, visibility: bool = True, refine: bool = False,
-                 robust: str | None = None, report: str | os.PathLike | None = None,
-                 tile: int | None = None, **grid_args) -> OrthoResult:
-    """Orthorectify a photograph over a DEM (``rectify ortho --dem``).
-
-    The 11-parameter mapping is fitted to the 3D points; the DEM (single band, with a world
-    file, :meth:`~rectify.ortho.Dem.read`; ``nodata`` its no-data value) lifts every output
-    pixel onto the terrain and :func:`~rectify.ortho.orthorectify_array` samples the image
-    there (``tile``: its output tile edge). ``grid`` as
-    :func:`~rectify.ortho.plan_dem_grid` (default the DEM's own grid); ``visibility`` makes
-    what the terrain hides from the camera background; the others as :func:`rectify_plane`.
-    """
-    from rectify import ortho
-
-    image_path = Path(image_path)
-    spec = _grid_options(grid, grid_args, extent=None)
-    pts, mapping = _read_3d_points(points_path, refine, robust)
-    check_output(image_path, out, options, extras=(report,), crs=pts.crs,
-                 inputs=(points_path, dem_path, world_file_path(dem_path)))
-    dem = ortho.Dem.read(dem_path, nodata=nodata, max_pixels=options.max_pixels)
-    size = image_size(image_path, ignore_exif=options.ignore_exif)
-    out_grid = ortho.plan_dem_grid(dem, mapping, pts.used().object, extent=spec.extent,
-                                   resolution=spec.resolution, size=spec.size, image_size=size)
-    out_grid.check_size(options.max_pixels)
-    ortho.check_dem_seen(dem, mapping, out_grid, size)
-    factor = 1
-    if options.antialias and options.interp != "nearest":
-        factor = ortho.dem_reduction(mapping, dem, out_grid)
-    img = read_image(image_path, ignore_exif=options.ignore_exif, reduce=factor,
-                     max_pixels=options.max_pixels)
-    pixels, stats = ortho.orthorectify_array(
-        img.pixels, mapping, dem, out_grid, source_from_image=img.reduced_from_full,
-        image_size=size, interp=options.interp, background=parse_background(options.background),
-        visibility=visibility, tile=ortho.DEFAULT_ORTHO_TILE if tile is None else tile,
-    )
-    if stats.seen == 0:
-        raise DegenerateError(
-            f"the orthophoto lies outside what the camera saw: of {stats.pixels} pixels, "
-            f"{stats.no_terrain} have no terrain, {stats.outside} are outside the image or "
-            f"behind the camera, {stats.hidden} are hidden by the terrain; the output would "
-            "be background only"
-        )
-    result = _result(OrthoResult, out, out_grid, img, options, pts.crs, points=Path(points_path),
-                     dem=dem, pixels=stats, visibility=visibility,
-                     camera=_camera_or_none(mapping))
-    return _finish(result, pixels, pts, mapping, report, options, pts.crs)
-
-
-# --------------------------------------------------------------------------- verticals
-
-
-@dataclass
-class VerticalsResult:
-    """What :func:`correct_file` did. Angles in radians (``*_deg`` in degrees).
-
-    ``image_size`` is (width, height) as shown; ``tilt``, ``roll``, ``pan`` the angles used
-    (pan 0 when not corrected), ``estimated`` those found in the image; ``homography`` is
-    ``image_from_corrected``; ``detected``, ``vertical``, ``horizontal`` and
-    ``horizontal_elevation`` come from the estimate (:class:`rectify.verticals.Estimate`);
-    ``warp`` is None for a dry run.
-    """
-
-    image: Path
-    image_size: tuple[int, int]
-    tilt: float
-    roll: float
-    pan: float
-    estimated: tuple[str, ...]
-    focal_px: float
-    focal_source: str
-    strength: float
-    aspect: float
-    crop: bool
-    homography: np.ndarray
-    grid: OutputGrid
-    detected: int | None = None
-    vertical: VanishingPoint | None = None
-    horizontal: VanishingPoint | None = None
-    horizontal_elevation: float | None = None
-    warp: WarpResult | None = None
-
-    @property
-    def tilt_deg(self) -> float:
-        return math.degrees(self.tilt)
-
-    @property
-    def roll_deg(self) -> float:
-        return math.degrees(self.roll)
-
-    @property
-    def pan_deg(self) -> float:
-        return math.degrees(self.pan)
-
-    @property
-    def segments(self) -> int | None:
-        """Segments supporting the vertical vanishing point (auto only)."""
-        return None if self.vertical is None else self.vertical.n_inliers
-
-    @property
-    def spread_deg(self) -> float | None:
-        """Residual spread of the supporting segments, degrees (auto only)."""
-        return None if self.vertical is None else math.degrees(self.vertical.spread)
-
-    def to_dict(self) -> dict:
-        angles = {name: {"rad": getattr(self, name), "deg": math.degrees(getattr(self, name)),
-                         "estimated": name in self.estimated}
-                  for name in ("tilt", "roll", "pan")}
-        return {
-            "image": str(self.image),
-            "image_size": list(self.image_size),
-            "mode": "auto" if self.estimated else "manual",
-            **angles,
-            "delta_deg": -math.degrees(self.strength * self.tilt),
-            "epsilon_deg": math.degrees(self.strength * self.pan),
-            "focal_px": self.focal_px,
-            "focal_source": self.focal_source,
-            "strength": self.strength,
-            "aspect": self.aspect,
-            "crop": self.crop,
-            "segments_detected": self.detected,
-            "vertical_vanishing_point": None if self.vertical is None else self.vertical.to_dict(),
-            "horizontal_vanishing_point": (None if self.horizontal is None
-                                           else self.horizontal.to_dict()),
-            "horizontal_elevation_deg": (None if self.horizontal_elevation is None
-                                         else math.degrees(self.horizontal_elevation)),
-            "image_from_corrected": self.homography.tolist(),
-            "grid": self.grid.to_dict(),
-            "dry_run": self.warp is None,
-            "output": None if self.warp is None else self.warp.to_dict(),
-        }
-
-    def to_json(self) -> str:
-        return json.dumps(self.to_dict(), indent=2) + "\n"
-
-
-def _focal_length(image_path: str | os.PathLike, width: int, height: int,
-                 verticals: VerticalsOptions) -> tuple[float, str]:
-    """The focal length in pixels and its source: ``focal_px``; ``focal_mm · width /
-    sensor_width_mm`` (``"focal_mm"``); else the EXIF FocalLength with
-    FocalPlaneXResolution, or FocalLengthIn35mmFilm over the 35 mm diagonal
-    (:meth:`rectify.image.exif.Exif.focal_length_px`)."""
-    from rectify.camera import PixelFrame
-    from rectify.image.exif import read_exif
-
-    v = verticals
-    if v.focal_px is not None:
-        return PixelFrame(width, height, v.focal_px).focal_px, "focal_px"
-    if v.focal_mm is not None:
-        frame = PixelFrame.from_focal_mm(width, height, v.focal_mm, v.sensor_width_mm)
-        return frame.focal_px, "focal_mm"
-    exif = read_exif(image_path)
-    found = exif.focal_length_px(width, height)
-    if found is None:
-        raise InputError(
-            f"{image_path}: no focal length: give it in pixels (--focal-px F), or in mm with "
-            "the sensor width (--focal-mm F --sensor-width-mm W), or use an image whose EXIF "
-            "has FocalLength with FocalPlaneXResolution, or FocalLengthIn35mmFilm"
-        )
-    direct = dataclasses.replace(exif, focal_length_35mm=None).focal_length_px(width, height)
-    return float(found), ("exif FocalLength" if direct is not None
-                          else "exif FocalLengthIn35mmFilm")
-
-
-def _estimate(pixels: np.ndarray, frame, v: VerticalsOptions) -> Estimate:
-    from rectify.verticals import estimate_angles
-
-    if v.auto:
-        return estimate_angles(pixels, frame, pan=v.auto_pan)
-    return estimate_angles(pixels, frame, pan=True, tilt=v.tilt, roll=v.roll)
-
-
-def correct_file(image_path: str | os.PathLike, out: str | os.PathLike | None,
-                 verticals: VerticalsOptions | None = None, *,
-                 options: WarpOptions = WarpOptions(),
-                 report: str | os.PathLike | None = None, dry_run: bool = False,
-                 **verticals_args) -> VerticalsResult:
-    """Correct the converging verticals of an image file (``rectify verticals``).
-
-    The angles are given or estimated (:func:`rectify.verticals.estimate_angles`, on the
-    image decoded once for the estimate and the warp); then one warp
-    (:func:`warp_pixels`) through :func:`rectify.verticals.correction_homography` onto
-    :func:`rectify.verticals.corrected_grid`, written with its ``report``
-    (:meth:`VerticalsResult.to_dict` as JSON, also on a ``dry_run``), both or neither.
-    ``verticals_args``: the fields of :class:`VerticalsOptions` in place of ``verticals``.
-    """
-    from rectify.camera import PixelFrame
-    from rectify.verticals import corrected_grid, correction_homography
-
-    if verticals is None:
-        verticals = VerticalsOptions(**verticals_args)
-    elif verticals_args:
-        raise TypeError(f"give verticals or {', '.join(verticals_args)}, not both")
-    v, image_path = verticals, Path(image_path)
-    if not dry_run and out is None:
-        raise InputError("expected an output image (or a dry run)")
-    check_output(image_path, None if dry_run else out, options, extras=(report,))
-    width, height = image_size(image_path, ignore_exif=options.ignore_exif)
-    f_px, f_source = _focal_length(image_path, width, height, v)
-    frame = PixelFrame(width, height, f_px)
-    image = found = None
-    if v.auto or v.auto_pan:
-        image = read_image(image_path, ignore_exif=options.ignore_exif,
-                           max_pixels=options.max_pixels)
-        found = _estimate(image.pixels, frame, v)
-    tilt, roll = (found.tilt, found.roll) if v.auto else (v.tilt, v.roll)
-    pan = found.pan if v.auto_pan else (v.pan or 0.0)
-    H = correction_homography(frame, tilt, roll, pan, v.strength, v.aspect)
-    grid = corrected_grid(H, frame, crop=v.crop, interp=options.interp,
-                          max_pixels=options.max_pixels)
-    estimated = ("tilt", "roll") * v.auto + ("pan",) * v.auto_pan
-    result = VerticalsResult(
-        image=image_path, image_size=(width, height), tilt=tilt, roll=roll, pan=pan,
-        estimated=estimated, focal_px=f_px, focal_source=f_source, strength=v.strength,
-        aspect=v.aspect, crop=v.crop, homography=H, grid=grid,
-        **({} if found is None else {
-            "detected": found.detected, "vertical": found.vertical,
-            "horizontal": found.horizontal, "horizontal_elevation": found.horizontal_elevation}),
-    )
-    if dry_run:
-        if report is not None:
-            write_text(report, result.to_json(), overwrite=options.overwrite)
-        return result
-    pixels, result.warp = warp_pixels(image or image_path, H, grid, out, options)
-    del image
-    extras = [] if report is None else [(report, result.to_json())]
-    write_output(out, pixels, grid, options, extras=extras)  # image and report together
     return result

@@ -1,0 +1,272 @@
+"""The job of ``rectify verticals``: :func:`correct_file`, its options and its result;
+conventions of :mod:`rectify.verticals` (angles in radians)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from rectify import jobs
+from rectify.camera import PixelFrame
+from rectify.checks import below_right_angle, number, positive
+from rectify.errors import InputError, OptionError
+from rectify.files import write_text
+from rectify.image.codecs import image_size, read_image
+from rectify.image.exif import read_exif
+from rectify.jobs import WarpOptions, WarpResult, _checked, _put
+from rectify.verticals import (
+    Estimate,
+    VanishingPoint,
+    corrected_grid,
+    correction_homography,
+    estimate_angles,
+)
+from rectify.warp import OutputGrid
+
+__all__ = ["VerticalsOptions", "VerticalsResult", "correct_file"]
+
+
+@dataclass(frozen=True)
+class VerticalsOptions:
+    """What :func:`correct_file` corrects. Angles in radians.
+
+    Manual: the camera's ``tilt`` α (positive looking up, |α| < π/2), ``roll`` β and
+    ``pan`` ε. ``auto``: tilt and roll estimated from the image. ``pan``: None (not
+    corrected), an angle, or ``"auto"`` (estimated from the horizontal vanishing point).
+    ``strength`` (0..1) is the fraction of the tilted-viewplane angles applied, ``aspect``
+    (> 0) scales the output's vertical axis, ``crop`` keeps the largest rectangle of valid
+    pixels. The focal length: ``focal_px``, or ``focal_mm`` with ``sensor_width_mm``
+    (along the image's width), or none (the EXIF).
+    """
+
+    tilt: float | None = None
+    roll: float = 0.0
+    pan: float | str | None = None
+    auto: bool = False
+    strength: float = 1.0
+    aspect: float = 1.0
+    crop: bool = False
+    focal_px: float | None = None
+    focal_mm: float | None = None
+    sensor_width_mm: float | None = None
+
+    def __post_init__(self):
+        self._check_angles()
+        strength = _checked(number, self.strength, "strength")
+        if not 0.0 <= strength <= 1.0:
+            raise OptionError(("strength",), f"expected a value in 0..1, got {strength:g}")
+        _put(self, "strength", strength)
+        _put(self, "aspect", _checked(positive, self.aspect, "aspect"))
+        _put(self, "crop", bool(self.crop))
+        self._check_focal()
+
+    def _check_angles(self) -> None:
+        if self.auto and self.tilt is not None:
+            raise OptionError(("tilt", "auto"), "give --tilt or --auto, not both")
+        roll = _checked(number, self.roll, "roll")
+        if self.auto and roll != 0.0:
+            raise OptionError(("roll", "auto"),
+                              "--auto estimates the roll; give --roll only with --tilt")
+        if not self.auto and self.tilt is None:
+            raise OptionError(("tilt", "auto"), "give the camera's tilt (--tilt DEG) or --auto")
+        if isinstance(self.pan, str):
+            if self.pan != "auto":
+                raise OptionError(("pan",), f"expected an angle or 'auto', got {self.pan!r}")
+        elif self.pan is not None:
+            _put(self, "pan", _checked(below_right_angle, self.pan, "pan"))
+        if self.tilt is not None:
+            _put(self, "tilt", _checked(below_right_angle, self.tilt, "tilt"))
+        _put(self, "roll", roll)
+
+    def _check_focal(self) -> None:
+        given = [n for n in ("focal_px", "focal_mm", "sensor_width_mm")
+                 if getattr(self, n) is not None]
+        if self.focal_px is not None and len(given) > 1:
+            raise OptionError(given, "give --focal-px or --focal-mm with --sensor-width-mm, "
+                              "not both")
+        if (self.focal_mm is None) != (self.sensor_width_mm is None):
+            raise OptionError(("focal_mm", "sensor_width_mm"), "--focal-mm and "
+                              "--sensor-width-mm go together (a focal length in mm needs the "
+                              "sensor width in mm along the image's width)")
+        for name in given:
+            _put(self, name, _checked(positive, getattr(self, name), name))
+
+    @property
+    def auto_pan(self) -> bool:
+        return self.pan == "auto"
+
+
+@dataclass
+class VerticalsResult:
+    """What :func:`correct_file` did. Angles in radians (``*_deg`` in degrees).
+
+    ``image_size`` is (width, height) as shown; ``tilt``, ``roll``, ``pan`` the angles used
+    (pan 0 when not corrected), ``estimated`` those found in the image; ``homography`` is
+    ``image_from_corrected``; ``detected``, ``vertical``, ``horizontal`` and
+    ``horizontal_elevation`` come from the estimate (:class:`rectify.verticals.Estimate`);
+    ``warp`` is None for a dry run.
+    """
+
+    image: Path
+    image_size: tuple[int, int]
+    tilt: float
+    roll: float
+    pan: float
+    estimated: tuple[str, ...]
+    focal_px: float
+    focal_source: str
+    strength: float
+    aspect: float
+    crop: bool
+    homography: np.ndarray
+    grid: OutputGrid
+    detected: int | None = None
+    vertical: VanishingPoint | None = None
+    horizontal: VanishingPoint | None = None
+    horizontal_elevation: float | None = None
+    warp: WarpResult | None = None
+
+    @property
+    def tilt_deg(self) -> float:
+        return math.degrees(self.tilt)
+
+    @property
+    def roll_deg(self) -> float:
+        return math.degrees(self.roll)
+
+    @property
+    def pan_deg(self) -> float:
+        return math.degrees(self.pan)
+
+    @property
+    def segments(self) -> int | None:
+        """Segments supporting the vertical vanishing point (auto only)."""
+        return None if self.vertical is None else self.vertical.n_inliers
+
+    @property
+    def spread_deg(self) -> float | None:
+        """Residual spread of the supporting segments, degrees (auto only)."""
+        return None if self.vertical is None else math.degrees(self.vertical.spread)
+
+    def to_dict(self) -> dict:
+        angles = {name: {"rad": getattr(self, name), "deg": math.degrees(getattr(self, name)),
+                         "estimated": name in self.estimated}
+                  for name in ("tilt", "roll", "pan")}
+        return {
+            "image": str(self.image),
+            "image_size": list(self.image_size),
+            "mode": "auto" if self.estimated else "manual",
+            **angles,
+            "delta_deg": -math.degrees(self.strength * self.tilt),
+            "epsilon_deg": math.degrees(self.strength * self.pan),
+            "focal_px": self.focal_px,
+            "focal_source": self.focal_source,
+            "strength": self.strength,
+            "aspect": self.aspect,
+            "crop": self.crop,
+            "segments_detected": self.detected,
+            "vertical_vanishing_point": None if self.vertical is None else self.vertical.to_dict(),
+            "horizontal_vanishing_point": (None if self.horizontal is None
+                                           else self.horizontal.to_dict()),
+            "horizontal_elevation_deg": (None if self.horizontal_elevation is None
+                                         else math.degrees(self.horizontal_elevation)),
+            "image_from_corrected": self.homography.tolist(),
+            "grid": self.grid.to_dict(),
+            "dry_run": self.warp is None,
+            "output": None if self.warp is None else self.warp.to_dict(),
+        }
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=2) + "\n"
+
+
+def _focal_length(image_path: str | os.PathLike, width: int, height: int,
+                 verticals: VerticalsOptions) -> tuple[float, str]:
+    """The focal length in pixels and its source: ``focal_px``; ``focal_mm · width /
+    sensor_width_mm`` (``"focal_mm"``); else the EXIF FocalLength with
+    FocalPlaneXResolution, or FocalLengthIn35mmFilm over the 35 mm diagonal
+    (:meth:`rectify.image.exif.Exif.focal_length_px`)."""
+    v = verticals
+    if v.focal_px is not None:
+        return PixelFrame(width, height, v.focal_px).focal_px, "focal_px"
+    if v.focal_mm is not None:
+        frame = PixelFrame.from_focal_mm(width, height, v.focal_mm, v.sensor_width_mm)
+        return frame.focal_px, "focal_mm"
+    exif = read_exif(image_path)
+    found = exif.focal_length_px(width, height)
+    if found is None:
+        raise InputError(
+            f"{image_path}: no focal length: give it in pixels (--focal-px F), or in mm with "
+            "the sensor width (--focal-mm F --sensor-width-mm W), or use an image whose EXIF "
+            "has FocalLength with FocalPlaneXResolution, or FocalLengthIn35mmFilm"
+        )
+    direct = dataclasses.replace(exif, focal_length_35mm=None).focal_length_px(width, height)
+    return float(found), ("exif FocalLength" if direct is not None
+                          else "exif FocalLengthIn35mmFilm")
+
+
+def _estimate(pixels: np.ndarray, frame: PixelFrame, v: VerticalsOptions) -> Estimate:
+    if v.auto:
+        return estimate_angles(pixels, frame, pan=v.auto_pan)
+    return estimate_angles(pixels, frame, pan=True, tilt=v.tilt, roll=v.roll)
+
+
+def correct_file(image_path: str | os.PathLike, out: str | os.PathLike | None,
+                 verticals: VerticalsOptions | None = None, *,
+                 options: WarpOptions = WarpOptions(),
+                 report: str | os.PathLike | None = None, dry_run: bool = False,
+                 **verticals_args) -> VerticalsResult:
+    """Correct the converging verticals of an image file (``rectify verticals``).
+
+    The angles are given or estimated (:func:`rectify.verticals.estimate_angles`, on the
+    image decoded once for the estimate and the warp); then one warp
+    (:func:`warp_pixels`) through :func:`rectify.verticals.correction_homography` onto
+    :func:`rectify.verticals.corrected_grid`, written with its ``report``
+    (:meth:`VerticalsResult.to_dict` as JSON, also on a ``dry_run``), both or neither.
+    ``verticals_args``: the fields of :class:`VerticalsOptions` in place of ``verticals``.
+    """
+    if verticals is None:
+        verticals = VerticalsOptions(**verticals_args)
+    elif verticals_args:
+        raise TypeError(f"give verticals or {', '.join(verticals_args)}, not both")
+    v, image_path = verticals, Path(image_path)
+    if not dry_run and out is None:
+        raise InputError("expected an output image (or a dry run)")
+    jobs.check_output(image_path, None if dry_run else out, options, extras=(report,))
+    width, height = image_size(image_path, ignore_exif=options.ignore_exif)
+    f_px, f_source = _focal_length(image_path, width, height, v)
+    frame = PixelFrame(width, height, f_px)
+    image = found = None
+    if v.auto or v.auto_pan:
+        image = read_image(image_path, ignore_exif=options.ignore_exif,
+                           max_pixels=options.max_pixels)
+        found = _estimate(image.pixels, frame, v)
+    tilt, roll = (found.tilt, found.roll) if v.auto else (v.tilt, v.roll)
+    pan = found.pan if v.auto_pan else (v.pan or 0.0)
+    H = correction_homography(frame, tilt, roll, pan, v.strength, v.aspect)
+    grid = corrected_grid(H, frame, crop=v.crop, interp=options.interp,
+                          max_pixels=options.max_pixels)
+    estimated = ("tilt", "roll") * v.auto + ("pan",) * v.auto_pan
+    result = VerticalsResult(
+        image=image_path, image_size=(width, height), tilt=tilt, roll=roll, pan=pan,
+        estimated=estimated, focal_px=f_px, focal_source=f_source, strength=v.strength,
+        aspect=v.aspect, crop=v.crop, homography=H, grid=grid,
+        **({} if found is None else {
+            "detected": found.detected, "vertical": found.vertical,
+            "horizontal": found.horizontal, "horizontal_elevation": found.horizontal_elevation}),
+    )
+    if dry_run:
+        if report is not None:
+            write_text(report, result.to_json(), overwrite=options.overwrite)
+        return result
+    pixels, result.warp = jobs.warp_pixels(image or image_path, H, grid, out, options)
+    del image
+    extras = [] if report is None else [(report, result.to_json())]
+    jobs.write_output(out, pixels, grid, options, extras=extras)  # image and report together
+    return result
