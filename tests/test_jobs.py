@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
 
 import cv2
 import pytest
@@ -89,3 +91,14 @@ def test_the_old_keywords_build_the_options(tmp_path, good):
     assert a.grid == b.grid
     with pytest.raises(TypeError):
         jobs.rectify_file(img, pts, tmp_path / "c.png", GridOptions(), resolution=0.02)
+
+
+def test_a_plain_warp_loads_neither_ortho_nor_verticals():
+    """``rectify warp`` imports only what it uses: the jobs of ortho and verticals (and
+    their maths) load when first named."""
+    code = ("import sys, rectify.jobs as j; before = set(sys.modules); j.correct_file, "
+            "j.rectify_plane; print(sorted({'rectify.ortho', 'rectify.verticals'} & before),"
+            " sorted({'rectify.ortho', 'rectify.verticals'} - set(sys.modules)))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.split()
+    assert out == ["[]", "[]"]
