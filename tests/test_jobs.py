@@ -41,6 +41,13 @@ def test_a_warp_checks_its_outputs_once(tmp_path, monkeypatch, good):
     assert [str(p) for p in writable].count(str(out)) == 2
 
 
+def test_a_correction_checks_its_outputs_once(tmp_path, monkeypatch):
+    img = write(tmp_path / "f.png", render(800, 600, F, 20, 3))
+    outputs = _count(monkeypatch, jobs, "check_output")
+    jobs.correct_file(img, tmp_path / "o.png", tilt=math.radians(20), focal_px=F)
+    assert len(outputs) == 1
+
+
 def test_verticals_auto_decodes_the_image_once(tmp_path, monkeypatch):
     img = write(tmp_path / "f.png", render(800, 600, F, 20, 3))
     decodes = _count(monkeypatch, cv2, "imdecode")
