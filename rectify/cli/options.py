@@ -4,7 +4,8 @@
 option                                             commands
 =================================================  ==============================
 POINTS                                             solve, warp
-IMAGE, --output/-o (an image), --report            warp, ortho, verticals
+IMAGE, --report                                    warp, ortho, verticals
+--output/-o (an image)                             warp, ortho
 --resolution/-r, --size, --extent, --world-file    warp, ortho, batch
 --refine, --robust                                 solve, warp, ortho, batch
 --interp, --background, --quality, --max-pixels,   warp, ortho, verticals, batch
@@ -65,13 +66,8 @@ def megapixels(text) -> int:
 
 
 def background(text: str) -> str:
-    """Negative values refused before any file is read (the library refuses them with the
-    image's dtype, after reading it)."""
-    try:
-        negative = any(float(v) < 0 for v in text.split(","))
-    except ValueError:
-        negative = False  # 'transparent', or the library's to refuse
-    if negative:
+    """Negative values refused before any file is read (the library checks the rest)."""
+    if any(v.strip().startswith("-") for v in text.split(",")):
         raise _fail("values of 0 or more", text)
     return text
 

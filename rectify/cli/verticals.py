@@ -20,8 +20,8 @@ def _support(kind: str, vp) -> str:
 
 
 @app.command("verticals")
-@opt.correction_options
 @opt.image_options
+@opt.correction_options
 def verticals_cli(
     image: opt.InputImage,
     output: Annotated[Path | None, typer.Option(
