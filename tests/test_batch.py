@@ -684,6 +684,18 @@ def wait_for_first_output(out: Path, proc: subprocess.Popen) -> None:
         time.sleep(0.005)
 
 
+def wait_for_a_recorded_image(proc: subprocess.Popen) -> str:
+    """Read the batch's progress lines (stderr) until one says an image is done: the
+    coordinator has recorded it, so a summary written from now on lists it as done. An
+    output file on disk says less: its result may still be on its way from the worker."""
+    seen = []
+    for line in proc.stderr:
+        seen.append(line)
+        if line.startswith("[") and "] done " in line:
+            return "".join(seen)
+    pytest.fail(f"the batch ended before an image was done: {''.join(seen)[-400:]}")
+
+
 def test_ctrl_c_stops_cleanly_and_resume_finishes(tmp_path):
     pts = slow_folder(tmp_path, 16)
     src, out = tmp_path / "in", tmp_path / "out"
@@ -691,9 +703,10 @@ def test_ctrl_c_stops_cleanly_and_resume_finishes(tmp_path):
            "--workers", "1"]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)
-    wait_for_first_output(out, proc)
+    progress = wait_for_a_recorded_image(proc)
     os.killpg(proc.pid, signal.SIGINT)  # as a terminal's Ctrl-C: the whole process group
     stdout, stderr = proc.communicate(timeout=60)
+    stderr = progress + stderr
     assert proc.returncode == 130, stderr
     assert "Traceback" not in stderr
     assert "error: interrupted" in stderr

@@ -28,6 +28,7 @@ from test_batch import (
     files_under,
     slow_folder,
     summary_of,
+    wait_for_a_recorded_image,
     wait_for_first_output,
 )
 
@@ -264,11 +265,12 @@ def test_a_terminated_batch_writes_its_summary_and_leaves_no_temporary_file(tmp_
     pts = slow_folder(tmp_path, 16)
     out = tmp_path / "out"
     proc = subprocess.Popen([*CLI, "batch", str(tmp_path / "in"), "-o", str(out), "--points",
-                             str(pts), "--size", "2000", "--workers", "2", "--quiet"],
+                             str(pts), "--size", "2000", "--workers", "2"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    wait_for_first_output(out, proc)
+    progress = wait_for_a_recorded_image(proc)
     proc.send_signal(signum)  # to the coordinator alone, as `kill PID` sends it
     _, stderr = proc.communicate(timeout=60)
+    stderr = progress + stderr
     assert proc.returncode == code, stderr
     assert "Traceback" not in stderr
     assert stderr.splitlines()[-1].startswith(f"error: terminated ({name}): ")
