@@ -33,10 +33,9 @@ the paper's inversion denominator ``E = 1 + (f/d) cos δ sin ε - (h/d) sin δ``
 ``E > 0``); a source pixel reaches the plane through ``D = 1 - (r0/d) tan ε / cos δ +
 (t0/d) tan δ``, and ``D <= 0`` at a source corner would fold the image.
 
-Estimation: LSD segments (von Gioi et al., IPOL 2012, doi:10.5201/ipol.2012.gjmr-lsd)
-refined at full resolution, a RANSAC vanishing point (Fischler and Bolles 1981,
-doi:10.1145/358669.358692) on the Gaussian sphere, least squares on its inliers, then
-``α = atan2(V_v, √(V_u² + V_w²))``, ``β = atan2(-V_u, V_w)`` (third column of C41).
+Estimation: LSD segments (von Gioi et al., IPOL 2012, doi:10.5201/ipol.2012.gjmr-lsd), a
+RANSAC vanishing point (Fischler and Bolles 1981, doi:10.1145/358669.358692) on the Gaussian
+sphere, then the angles from the third column of C41.
 """
 
 from __future__ import annotations
@@ -698,17 +697,10 @@ def vertical_vanishing_point(segments, frame: PixelFrame, *, max_angle: float = 
                              min_segments: int = 8, min_support: float = MIN_SUPPORT,
                              max_spread: float = MAX_SPREAD, seed: int = 0) -> VanishingPoint:
     """The vanishing point of the segments within ``max_angle`` of the image's vertical
-    (``direction[2] >= 0``: pointing up).
-
-    1. RANSAC over ``iterations`` pairs drawn by length (seeded): the hypothesis
-       ``V = n_i × n_j`` of their interpretation-plane normals, scored by the summed length
-       of the candidates whose image angle to it is below ``inlier_angle``.
-    2. Least squares on the inliers: the eigenvector of the smallest eigenvalue of
-       ``Σ w_i n_i n_iᵀ``, repeated until the inliers no longer change.
-    3. Consensus: the inliers carry at least ``min_support`` of the candidates' length, and
-       their RMS residual (:attr:`VanishingPoint.spread`) is at most
-       ``max_spread · inlier_angle``.
-
+    (``direction[2] >= 0``: pointing up), by RANSAC over ``iterations`` length-weighted
+    pairs (seeded), least squares on the inliers (residual below ``inlier_angle``) and a
+    consensus test: the inliers carry at least ``min_support`` of the candidates' length
+    with an RMS residual at most ``max_spread · inlier_angle`` (``docs/verticals.md``).
     Raises DegenerateError with fewer than ``min_segments`` candidates or inliers, inliers
     on nearly one line, or no consensus.
     """
