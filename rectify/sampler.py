@@ -18,7 +18,7 @@ import cv2
 import numpy as np
 
 from rectify.errors import InputError
-from rectify.image.alpha import full_scale
+from rectify.image.alpha import full_scale, premultiply, unpremultiply
 
 __all__ = ["INTERPOLATIONS", "SHRT_MAX", "Source", "plan_tiles", "interpolation_flags",
            "crop_around", "sample_homography", "sample_points", "translation"]
@@ -129,30 +129,7 @@ class Source:
         if self.add_alpha:
             alpha = np.full(pixels.shape[:2], full_scale(pixels.dtype), dtype=pixels.dtype)
             return np.dstack([*([pixels] * 3 if pixels.ndim == 2 else [pixels]), alpha])
-        return _premultiply(pixels) if self.premultiplied else pixels
-
-
-def _premultiply(bgra: np.ndarray) -> np.ndarray:
-    """:func:`rectify.image.alpha.premultiply`, the same floats, in contiguous OpenCV passes."""
-    out = bgra.astype(np.float32)
-    a = out[..., 3] * np.float32(1.0 / full_scale(bgra.dtype))
-    return cv2.multiply(out, cv2.merge([a, a, a, np.ones_like(a)]), dst=out)
-
-
-def _unpremultiply(res: np.ndarray, dtype) -> np.ndarray:
-    """:func:`rectify.image.alpha.unpremultiply` of a float32 tile (overwritten), the same
-    values: alpha clipped to ``0 … m``, colour ``· m / α`` where α > 0 and 0 elsewhere."""
-    full = np.float32(full_scale(dtype))
-    a = np.clip(res[..., 3], 0.0, full)
-    d = np.where(a > 0, a, np.float32(np.inf))  # colour / inf = 0
-    res *= full
-    cv2.divide(res, cv2.merge([d, d, d, np.full_like(a, full)]), dst=res)
-    res[..., 3] = a
-    if np.dtype(dtype).kind == "u":
-        np.clip(np.rint(res, out=res), 0.0, full, out=res)
-    else:
-        res += np.float32(0.0)  # -0.0 to 0.0
-    return res.astype(dtype, copy=False)
+        return premultiply(pixels) if self.premultiplied else pixels
 
 
 def plan_tiles(shape: tuple[int, int], tile: int,
@@ -191,7 +168,7 @@ def crop_around(xs: np.ndarray, ys: np.ndarray, margin: int, size: tuple[int, in
 
 def _into(dst: np.ndarray, res: np.ndarray, premultiplied: bool) -> None:
     if premultiplied:
-        dst[...] = _unpremultiply(res.reshape(dst.shape), dst.dtype)
+        dst[...] = unpremultiply(res.reshape(dst.shape), dtype=dst.dtype, overwrite=True)
     elif res is not dst:  # OpenCV reallocated: copy the pixels in
         dst[...] = res.reshape(dst.shape)
 

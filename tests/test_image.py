@@ -1010,3 +1010,29 @@ def test_a_header_declaring_no_pixels_cannot_be_decoded(tmp_path):
     with pytest.raises(InputError, match=r"empty\.png as an image \(its header declares 0 x 0 "
                                          r"pixels\)"):
         image_size(path)
+
+
+@pytest.mark.parametrize("dtype", [np.uint8, np.uint16, np.float32])
+def test_premultiplied_alpha_matches_the_numpy_formula(dtype):
+    """OpenCV's passes give the values of the formula written with numpy: colour · α/m,
+    and back colour · m/α where α > 0 (0 elsewhere), alpha clipped to 0…m."""
+    rng = np.random.default_rng(7)
+    m = full_scale(dtype)
+    bgra = (rng.random((37, 53, 4)) * m).astype(dtype)
+    bgra[::5, ::3, 3] = 0
+    ref = bgra.astype(np.float32)
+    ref[..., :3] *= ref[..., 3:4] * np.float32(1.0 / m)
+    pre = premultiply(bgra)
+    np.testing.assert_allclose(pre, ref, rtol=2e-7, atol=0)
+    over = pre * np.float32(1.02)  # interpolation overshoot
+    alpha = np.clip(over[..., 3:4], 0.0, m)
+    colour = np.divide(over[..., :3] * np.float32(m), alpha, out=np.zeros_like(over[..., :3]),
+                       where=alpha > 0)
+    want = np.concatenate([colour, alpha], axis=2)
+    if np.dtype(dtype).kind == "u":
+        want = np.clip(np.rint(want), 0, m)
+    got = unpremultiply(over, dtype=dtype)
+    assert got.dtype == dtype
+    np.testing.assert_allclose(got.astype(np.float64), want.astype(dtype).astype(np.float64),
+                               rtol=1e-6, atol=1 if np.dtype(dtype).kind == "u" else 0)
+    assert unpremultiply(over, dtype=dtype, overwrite=False) is not over

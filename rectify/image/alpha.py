@@ -7,6 +7,7 @@ that no colour of transparent pixels bleeds into their neighbours.
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
 from rectify.errors import InputError
@@ -37,35 +38,41 @@ def premultiply(pixels: np.ndarray) -> np.ndarray:
     """``(H, W, 4)`` BGRA pixels with colour times ``α/m``, as float32 in the input's scale.
 
     float32 holds every uint8 and uint16 value, so :func:`unpremultiply` restores them
-    exactly where alpha > 0.
+    exactly where alpha > 0. One contiguous OpenCV pass (numpy's strided channel
+    slices are several times slower on large images).
     """
     pixels = np.asarray(pixels)
     _check_bgra(pixels, "premultiply")
     if pixels.dtype not in _FULL_SCALE:
         raise InputError(f"premultiply: expected {_DTYPE_NAMES} pixels, got {pixels.dtype}")
     out = pixels.astype(np.float32)
-    out[..., :3] *= out[..., 3:4] * np.float32(1.0 / full_scale(pixels.dtype))
-    return out
+    a = out[..., 3] * np.float32(1.0 / full_scale(pixels.dtype))
+    return cv2.multiply(out, cv2.merge([a, a, a, np.ones_like(a)]), dst=out)
 
 
-def unpremultiply(pixels: np.ndarray, *, dtype: np.dtype | type) -> np.ndarray:
+def unpremultiply(pixels: np.ndarray, *, dtype: np.dtype | type,
+                  overwrite: bool = False) -> np.ndarray:
     """The inverse of :func:`premultiply`, as ``dtype`` (which fixes ``m``).
 
     Alpha is clipped to ``0 … m`` first (interpolation overshoots); colour is ``·m/α``
     where alpha > 0 and 0 elsewhere, rounded and clipped for integer types. float32
-    comes back to the rounding of one float32 product (relative 6e-8).
+    comes back to the rounding of one float32 product (relative 6e-8). ``overwrite``
+    lets a float32 input serve as the work array.
     """
     pixels = np.asarray(pixels)
     _check_bgra(pixels, "unpremultiply")
     dtype = np.dtype(dtype)
     if dtype not in _FULL_SCALE:
         raise InputError(f"unpremultiply: expected dtype {_DTYPE_NAMES}, got {dtype}")
-    full = full_scale(dtype)
-    work = pixels.astype(np.float32, copy=True)
-    alpha = np.clip(work[..., 3:4], 0.0, full, out=work[..., 3:4])
-    colour = work[..., :3]
-    np.divide(colour * np.float32(full), alpha, out=colour, where=alpha > 0)
-    colour[np.broadcast_to(alpha <= 0, colour.shape)] = 0.0
+    full = np.float32(full_scale(dtype))
+    work = pixels.astype(np.float32, copy=not overwrite)
+    a = np.clip(work[..., 3], 0.0, full)
+    d = np.where(a > 0, a, np.float32(np.inf))  # colour / inf = 0
+    work *= full
+    cv2.divide(work, cv2.merge([d, d, d, np.full_like(a, full)]), dst=work)
+    work[..., 3] = a
     if dtype.kind == "u":
         np.clip(np.rint(work, out=work), 0.0, full, out=work)
+    else:
+        work += np.float32(0.0)  # -0.0 to 0.0
     return work.astype(dtype, copy=False)
