@@ -133,6 +133,28 @@ def test_the_hosts_own_debug_flag_does_not_matter(tmp_path, monkeypatch, capsys)
     assert len(err.splitlines()) == 1 and err.startswith("error: ") and "Traceback" not in err
 
 
+def test_a_debug_run_leaves_no_state_for_the_next(tmp_path, monkeypatch):
+    # a host that called main(["--debug", ...]) once: the next call silences warnings again
+    import warnings
+
+    from rectify.cli import main
+    from rectify.errors import InputError
+
+    with pytest.raises(InputError):  # with --debug, the library's own exception
+        main(["--debug", "solve", str(tmp_path / "nope.csv")])
+
+    def noisy(path):
+        warnings.warn("a warning of numpy", RuntimeWarning, stacklevel=2)
+        raise InputError("bad points")
+
+    monkeypatch.setattr("rectify.points.read", noisy)
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+        with pytest.raises(SystemExit):
+            main(["solve", str(tmp_path / "p.csv")])
+    assert seen == []
+
+
 def _clean_env() -> dict:
     import os
 
