@@ -95,13 +95,6 @@ MAX_SPREAD = 0.4
 chance agreement fills the window (RMS ``1/√3 ≈ 0.58``), façades give 0.1 to 0.3."""
 
 
-def _check_strength(strength) -> float:
-    s = number(strength, "strength")
-    if not 0.0 <= s <= 1.0:
-        raise InputError(f"strength: expected a value in 0..1, got {s:g}")
-    return s
-
-
 def _check_segments(segments) -> np.ndarray:
     seg = np.asarray(segments, dtype=np.float64)
     if seg.ndim != 2 or seg.shape[1] != 4:
@@ -132,7 +125,9 @@ def correction_homography(frame: PixelFrame, tilt: float, roll: float = 0.0, pan
     tilt = below_right_angle(tilt, "tilt")
     roll = number(roll, "roll")
     pan = below_right_angle(pan, "pan")
-    s = _check_strength(strength)
+    s = number(strength, "strength")
+    if not 0.0 <= s <= 1.0:
+        raise InputError(f"strength: expected a value in 0..1, got {s:g}")
     a = positive(aspect, "aspect")
     tilted = TiltedViewplane(-s * tilt, s * pan, frame.d)
     scale = np.diag([1.0, 1.0 / a, 1.0])

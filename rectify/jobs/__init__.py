@@ -111,8 +111,7 @@ class WarpOptions:
             raise OptionError(("quality",), f"expected 1..100, got {self.quality}")
 
 
-#: Named extents of :class:`GridOptions`.
-EXTENTS = ("points", "image", "dem")
+_EXTENTS = ("points", "image", "dem")
 
 
 @dataclass(frozen=True)
@@ -140,10 +139,6 @@ class GridOptions:
             _put(self, "size", _parse_size(self.size))
         _put(self, "extent", _parse_extent(self.extent))
 
-    def needs_image_size(self) -> bool:
-        """Whether planning the grid reads the image's size (``"image"`` or numbers)."""
-        return self.extent not in ("points", "dem", None)
-
     def without_dem(self) -> GridOptions:
         """These options for a job without a DEM: None is ``"points"``, ``"dem"`` refused."""
         if self.extent == "dem":
@@ -167,7 +162,7 @@ def _parse_extent(extent):
     parts = extent
     if isinstance(extent, str):
         text = extent.strip().lower()
-        if text in EXTENTS:
+        if text in _EXTENTS:
             return text
         parts = text.split(",")
     try:
@@ -623,8 +618,9 @@ def rectify_file(image_path: str | os.PathLike, points_path: str | os.PathLike,
                  images=(overlay,), crs=pts.crs)
     mapping = fit_points(pts, refine=refine, robust=robust)
     sign = float(mapping.front_sign)
-    size = image_size(image_path, ignore_exif=options.ignore_exif) if (
-        grid.needs_image_size()) else None
+    size = None
+    if grid.extent != "points":  # "image" and numbers are planned with the image's size
+        size = image_size(image_path, ignore_exif=options.ignore_exif)
     out_grid = _plan_grid(mapping, pts, grid, size)
     pixels, warped = warp_pixels(image_path, mapping.matrix, out_grid, out, options,
                                  valid_sign=sign, crs=pts.crs)
