@@ -123,3 +123,18 @@ def test_out_of_memory_names_only_the_commands_own_options(tmp_path, runner, mon
     r = invoke(runner, *args)
     assert r.exit_code == 1
     assert r.stderr.splitlines() == [f"error: not enough memory for this job{hint}"]
+
+
+def test_ctrl_c_while_a_command_is_loaded_is_one_line():
+    # commands are imported when named: a Ctrl-C then is reported as at any other time
+    script = ("import sys\n"
+              "class CtrlC:\n"
+              "    def find_spec(self, name, path=None, target=None):\n"
+              "        if name == 'rectify.cli.warp':\n"
+              "            raise KeyboardInterrupt\n"
+              "sys.meta_path.insert(0, CtrlC())\n"
+              "from rectify.cli import main\n"
+              "main()\n")
+    r = subprocess.run([sys.executable, "-c", script, "warp", "--help"], capture_output=True,
+                       text=True, timeout=60)
+    assert (r.returncode, r.stderr, r.stdout) == (130, "error: interrupted\n", "")
