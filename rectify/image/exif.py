@@ -21,7 +21,6 @@ from typing import NamedTuple
 
 import numpy as np
 
-from rectify.camera import DIAGONAL_35MM
 from rectify.errors import InputError
 from rectify.files import check_regular_file
 
@@ -71,8 +70,10 @@ class Exif:
             if self.pixel_x_dimension and self.pixel_y_dimension:
                 f_px *= max(width, height) / max(self.pixel_x_dimension, self.pixel_y_dimension)
             return f_px
-        if self.focal_length_35mm:
-            return self.focal_length_35mm / DIAGONAL_35MM * math.hypot(width, height)
+        if self.focal_length_35mm:  # camera (and rotation) only load when this is needed
+            from rectify.camera import PixelFrame
+
+            return PixelFrame.from_focal_35mm(width, height, self.focal_length_35mm).focal_px
         return None
 
 

@@ -223,10 +223,6 @@ class WarpResult:
     def _fields(self) -> dict:
         return {}
 
-    @property
-    def extra(self) -> dict:  # temporary, while batch moves to the typed fields
-        return self._fields()
-
 
 @dataclass(kw_only=True)
 class PointsResult(WarpResult):
