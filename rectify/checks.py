@@ -7,7 +7,7 @@ from __future__ import annotations
 import math
 import os
 
-from rectify.errors import InputError
+from rectify.errors import InputError, OptionError
 
 __all__ = ["number", "positive", "non_negative", "below_right_angle", "jsonable"]
 
@@ -46,6 +46,14 @@ def below_right_angle(value, name: str) -> float:
         raise InputError(f"{name}: expected an angle with |{name}| < 90°, got "
                          f"{math.degrees(out):.6g}°")
     return out
+
+
+def as_option(check, value, name: str):
+    """``check(value, name)``, its refusal as an :class:`OptionError` of ``name``."""
+    try:
+        return check(value, name)
+    except InputError as exc:
+        raise OptionError((name,), str(exc).removeprefix(f"{name}: ")) from None
 
 
 def jsonable(value):

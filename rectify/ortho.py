@@ -53,7 +53,7 @@ from rectify.errors import DegenerateError, FileFormatError, InputError
 from rectify.georef import GeoTransform, read_world_file
 from rectify.image.codecs import DEFAULT_MAX_PIXELS, read_image
 from rectify.projective import ProjectiveMapping
-from rectify.warp import OutputGrid
+from rectify.warp import GridOptions, OutputGrid
 
 __all__ = ["Plane", "plane_homography", "check_plane_view", "plan_plane_grid", "Dem",
            "OrthoStats", "orthorectify_array", "plan_dem_grid", "dem_reduction"]
@@ -289,9 +289,8 @@ def near_plane(plane: Plane, obj: np.ndarray) -> np.ndarray:
     return np.abs(plane.distance(obj)) <= NEAR_PLANE * span
 
 
-def plan_plane_grid(mapping: ProjectiveMapping, plane: Plane, object_points: Any, *,
-                    extent: Any = "points", resolution: float | None = None,
-                    size: tuple[int, int | None] | None = None,
+def plan_plane_grid(mapping: ProjectiveMapping, plane: Plane, object_points: Any,
+                    grid: GridOptions = GridOptions(), *,
                     image_size: tuple[int, int] | None = None) -> tuple[OutputGrid, dict]:
     """The output grid of a plane rectification (x = u, y = v), and
     ``{"extent_from": …, "points_on_plane": n}``.
@@ -310,8 +309,7 @@ def plan_plane_grid(mapping: ProjectiveMapping, plane: Plane, object_points: Any
         b = _box(uv[near])
         if b[2] > b[0] and b[3] > b[1]:
             box_uv, source = uv[near], "points on the plane"
-    if resolution is not None and size is not None:
-        raise InputError("give either a resolution or a size, not both")
+    extent, resolution, size = grid.extent, grid.resolution, grid.size
     ext = _named_extent(extent, {
         "points": lambda: _area_box(box_uv, f"on plane {plane.name}"),
         "image": lambda: _plane_footprint(H, mapping.front_sign, box_uv, _box(box_uv),
@@ -713,15 +711,13 @@ def orthorectify_array(src: np.ndarray, mapping: ProjectiveMapping, dem: Dem, gr
     return out, stats
 
 
-def plan_dem_grid(dem: Dem, mapping: ProjectiveMapping, object_points: Any, *,
-                  extent: Any = None, resolution: float | None = None,
-                  size: tuple[int, int | None] | None = None,
+def plan_dem_grid(dem: Dem, mapping: ProjectiveMapping, object_points: Any,
+                  grid: GridOptions = GridOptions(extent=None), *,
                   image_size: tuple[int, int] | None = None) -> OutputGrid:
     """The orthophoto grid in (x, y) over ``extent``: ``None``/``"dem"`` (the DEM's own grid
     without resolution or size), ``"points"``, ``"image"`` (posts seen) or pixel edges."""
-    if resolution is not None and size is not None:
-        raise InputError("give either a resolution or a size, not both")
-    extent = "dem" if extent is None else extent
+    resolution, size = grid.resolution, grid.size
+    extent = "dem" if grid.extent is None else grid.extent
     if isinstance(extent, str) and extent == "dem" and resolution is None and size is None:
         return dem.grid()
     ext = _named_extent(extent, {

@@ -21,20 +21,22 @@ side of the horizon, the kernel reading replicated edge pixels; elsewhere the ba
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from typing import Any
 
 import cv2
 import numpy as np
 
 from rectify import sampler
-from rectify.errors import DegenerateError, InputError, OutputError
+from rectify.checks import as_option, positive
+from rectify.errors import DegenerateError, InputError, OptionError, OutputError
 from rectify.georef import GeoTransform
 from rectify.image.codecs import DEFAULT_MAX_PIXELS, megapixels
 from rectify.projective import ProjectiveMapping
 from rectify.sampler import INTERPOLATIONS, Source, interpolation_flags, translation  # noqa: F401
 
-__all__ = ["OutputGrid", "warp_array", "sees_source", "parse_background", "reduction_factor",
-           "local_scale", "image_extent", "footprint_meets", "footprint_text"]
+__all__ = ["GridOptions", "OutputGrid", "warp_array", "sees_source", "parse_background",
+           "reduction_factor", "local_scale", "image_extent", "footprint_meets", "footprint_text"]
 
 DEFAULT_TILE = 8192
 #: Grids beyond this many pixels are refused before their size is even counted exactly.
@@ -43,6 +45,80 @@ _ABSURD_PIXELS = 1e15
 _SPAN_ROWS = 65536
 #: Strips along a footprint edge (:func:`_cover`): rows, fewest rows, pixels wasted at most.
 _STRIP, _MIN_STRIP, _WASTE = 128, 4, 16384
+
+
+_EXTENTS = ("points", "image", "dem")
+
+
+@dataclass(frozen=True)
+class GridOptions:
+    """The output grid asked for: an ``extent`` and a ``resolution`` or a ``size``.
+
+    ``extent``: ``"points"`` (the control points' box), ``"image"`` (the image's
+    footprint), ``"dem"`` or None (the DEM's grid; None is ``"points"`` without a DEM), or
+    the pixel edges ``(xmin, ymin, xmax, ymax)`` (a tuple or ``"XMIN,YMIN,XMAX,YMAX"``).
+    ``resolution`` in object units per pixel, or ``size`` ``(width, height | None)`` in
+    pixels (or ``"W"``, ``"WxH"``); with neither, the job's default.
+    """
+
+    extent: Any = "points"
+    resolution: float | None = None
+    size: tuple[int, int | None] | None = None
+
+    def __post_init__(self):
+        if self.resolution is not None and self.size is not None:
+            raise OptionError(("resolution", "size"),
+                              "give either a resolution or a size, not both")
+        if self.resolution is not None:
+            res = as_option(positive, self.resolution, "resolution")
+            object.__setattr__(self, "resolution", res)
+        if self.size is not None:
+            object.__setattr__(self, "size", _parse_size(self.size))
+        object.__setattr__(self, "extent", _parse_extent(self.extent))
+
+    def without_dem(self) -> GridOptions:
+        """These options for a job without a DEM: None is ``"points"``, ``"dem"`` refused."""
+        if self.extent == "dem":
+            raise OptionError(("extent",), "'dem' needs a DEM (--dem)")
+        return self if self.extent is not None else replace(self, extent="points")
+
+
+def _parse_extent(extent):
+    if extent is None:
+        return None
+    parts = extent
+    if isinstance(extent, str):
+        text = extent.strip().lower()
+        if text in _EXTENTS:
+            return text
+        parts = text.split(",")
+    try:
+        values = tuple(float(v) for v in parts)
+    except (TypeError, ValueError):
+        values = ()
+    if len(values) != 4:
+        raise OptionError(("extent",), "expected 'points', 'image', 'dem' or 4 numbers "
+                          f"XMIN,YMIN,XMAX,YMAX, got {extent!r}")
+    xmin, ymin, xmax, ymax = values
+    if not all(math.isfinite(v) for v in values):
+        raise OptionError(("extent",), f"expected 4 finite numbers, got {extent!r}")
+    if not (xmin < xmax and ymin < ymax):
+        raise OptionError(("extent",), f"expected XMIN < XMAX and YMIN < YMAX, got {extent!r}")
+    return values
+
+
+def _parse_size(size) -> tuple[int, int | None]:
+    given = size
+    if isinstance(size, str):
+        size = size.lower().split("x")
+    try:
+        values = [int(v) for v in size if v is not None]
+        whole = all(v is None or float(v) == int(v) for v in size)
+    except (TypeError, ValueError):
+        raise OptionError(("size",), f"expected W or WxH in pixels, got {given!r}") from None
+    if not whole or len(values) not in (1, 2) or len(size) > 2 or min(values) < 1:
+        raise OptionError(("size",), f"expected W or WxH in positive pixels, got {given!r}")
+    return values[0], values[1] if len(values) == 2 else None
 
 
 @dataclass(frozen=True)

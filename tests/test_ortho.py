@@ -27,7 +27,7 @@ from rectify.camera import Camera, PixelFrame
 from rectify.errors import DegenerateError, InputError
 from rectify.georef import write_world_file
 from rectify.projective import ProjectiveMapping
-from rectify.warp import OutputGrid, warp_array
+from rectify.warp import GridOptions, OutputGrid, warp_array
 
 _spec = importlib.util.spec_from_file_location(
     "make_ortho_samples", Path(__file__).parents[1] / "samples" / "make_ortho_samples.py")
@@ -158,8 +158,9 @@ def test_default_plane_extent_is_the_points_on_the_plane(building):
     assert grid.ymax == pytest.approx(south[:, 2].max())
     # about 0.04 m per pixel on the south façade in this 480 x 360 image
     assert 0.02 < grid.res < 0.08
-    wide, info = ortho.plan_plane_grid(mapping, plane, building.object_points, extent="image",
-                                       resolution=0.1, image_size=(480, 360))
+    wide, info = ortho.plan_plane_grid(
+        mapping, plane, building.object_points, GridOptions(extent="image", resolution=0.1),
+        image_size=(480, 360))
     assert info["extent_from"] == "image"
     assert wide.xmin < grid.xmin and wide.xmax > 12
 
@@ -591,12 +592,13 @@ def test_dem_grid_planning(hill):
     mapping = ProjectiveMapping.fit(hill.object_points, hill.image_points)
     dem = _hill_dem(hill)
     assert ortho.plan_dem_grid(dem, mapping, hill.object_points) == dem.grid()
-    fine = ortho.plan_dem_grid(dem, mapping, hill.object_points, resolution=0.5)
+    fine = ortho.plan_dem_grid(dem, mapping, hill.object_points,
+                                GridOptions(extent=None, resolution=0.5))
     assert (fine.width, fine.height, fine.extent) == (400, 400, (0.0, 0.0, 200.0, 200.0))
-    pts = ortho.plan_dem_grid(dem, mapping, hill.object_points, extent="points")
+    pts = ortho.plan_dem_grid(dem, mapping, hill.object_points, GridOptions())
     assert pts.xmin == pytest.approx(hill.object_points[:, 0].min())
-    seen = ortho.plan_dem_grid(dem, mapping, hill.object_points, extent="image",
-                               image_size=(400, 300))
+    seen = ortho.plan_dem_grid(dem, mapping, hill.object_points,
+                               GridOptions(extent="image"), image_size=(400, 300))
     assert 0 <= seen.xmin < 40 and seen.ymax == pytest.approx(200.0)
     far = OutputGrid.from_resolution((1000, 1000, 1100, 1100), 5.0)
     out, stats = ortho.orthorectify_array(hill.image, mapping, dem, far)

@@ -22,12 +22,11 @@ import math
 import os
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from rectify import points as points_io
-from rectify.checks import positive
+from rectify.checks import as_option
 from rectify.errors import DegenerateError, InputError, OptionError, OutputError
 from rectify.files import RUN_START, OutputSet, check_distinct, check_writable, remove_leftovers
 from rectify.georef import georeferencing_files, world_file_path, write_prj, write_world_file
@@ -37,6 +36,7 @@ from rectify.projective import ProjectiveMapping
 from rectify.warp import (
     DEFAULT_TILE,
     INTERPOLATIONS,
+    GridOptions,
     OutputGrid,
     footprint_meets,
     footprint_text,
@@ -73,14 +73,6 @@ def __getattr__(name):
 # --------------------------------------------------------------------------- options
 
 
-def _checked(check, value, name: str):
-    """``check(value, name)`` of :mod:`rectify.checks`, its refusal as an OptionError."""
-    try:
-        return check(value, name)
-    except InputError as exc:
-        raise OptionError((name,), str(exc).removeprefix(f"{name}: ")) from None
-
-
 def _put(obj, name: str, value) -> None:
     object.__setattr__(obj, name, value)
 
@@ -103,47 +95,12 @@ class WarpOptions:
         if self.interp not in INTERPOLATIONS:
             raise OptionError(("interp",), f"expected one of {', '.join(INTERPOLATIONS)}, "
                               f"got {self.interp!r}")
-        _checked(lambda v, _: parse_background(v), self.background, "background")
+        as_option(lambda v, _: parse_background(v), self.background, "background")
         if self.max_pixels < 1:
             raise OptionError(("max_pixels",),
                               f"expected a positive number, got {self.max_pixels}")
         if self.quality is not None and not 1 <= self.quality <= 100:
             raise OptionError(("quality",), f"expected 1..100, got {self.quality}")
-
-
-_EXTENTS = ("points", "image", "dem")
-
-
-@dataclass(frozen=True)
-class GridOptions:
-    """The output grid asked for: an ``extent`` and a ``resolution`` or a ``size``.
-
-    ``extent``: ``"points"`` (the control points' box), ``"image"`` (the image's
-    footprint), ``"dem"`` or None (the DEM's grid; None is ``"points"`` without a DEM), or
-    the pixel edges ``(xmin, ymin, xmax, ymax)`` (a tuple or ``"XMIN,YMIN,XMAX,YMAX"``).
-    ``resolution`` in object units per pixel, or ``size`` ``(width, height | None)`` in
-    pixels (or ``"W"``, ``"WxH"``); with neither, the job's default.
-    """
-
-    extent: Any = "points"
-    resolution: float | None = None
-    size: tuple[int, int | None] | None = None
-
-    def __post_init__(self):
-        if self.resolution is not None and self.size is not None:
-            raise OptionError(("resolution", "size"),
-                              "give either a resolution or a size, not both")
-        if self.resolution is not None:
-            _put(self, "resolution", _checked(positive, self.resolution, "resolution"))
-        if self.size is not None:
-            _put(self, "size", _parse_size(self.size))
-        _put(self, "extent", _parse_extent(self.extent))
-
-    def without_dem(self) -> GridOptions:
-        """These options for a job without a DEM: None is ``"points"``, ``"dem"`` refused."""
-        if self.extent == "dem":
-            raise OptionError(("extent",), "'dem' needs a DEM (--dem)")
-        return self if self.extent is not None else replace(self, extent="points")
 
 
 def _grid_options(grid: GridOptions | None, args: dict, extent="points") -> GridOptions:
@@ -154,44 +111,6 @@ def _grid_options(grid: GridOptions | None, args: dict, extent="points") -> Grid
     if args:
         raise TypeError(f"give grid or {', '.join(args)}, not both")
     return grid
-
-
-def _parse_extent(extent):
-    if extent is None:
-        return None
-    parts = extent
-    if isinstance(extent, str):
-        text = extent.strip().lower()
-        if text in _EXTENTS:
-            return text
-        parts = text.split(",")
-    try:
-        values = tuple(float(v) for v in parts)
-    except (TypeError, ValueError):
-        values = ()
-    if len(values) != 4:
-        raise OptionError(("extent",), "expected 'points', 'image', 'dem' or 4 numbers "
-                          f"XMIN,YMIN,XMAX,YMAX, got {extent!r}")
-    xmin, ymin, xmax, ymax = values
-    if not all(math.isfinite(v) for v in values):
-        raise OptionError(("extent",), f"expected 4 finite numbers, got {extent!r}")
-    if not (xmin < xmax and ymin < ymax):
-        raise OptionError(("extent",), f"expected XMIN < XMAX and YMIN < YMAX, got {extent!r}")
-    return values
-
-
-def _parse_size(size) -> tuple[int, int | None]:
-    given = size
-    if isinstance(size, str):
-        size = size.lower().split("x")
-    try:
-        values = [int(v) for v in size if v is not None]
-        whole = all(v is None or float(v) == int(v) for v in size)
-    except (TypeError, ValueError):
-        raise OptionError(("size",), f"expected W or WxH in pixels, got {given!r}") from None
-    if not whole or len(values) not in (1, 2) or len(size) > 2 or min(values) < 1:
-        raise OptionError(("size",), f"expected W or WxH in positive pixels, got {given!r}")
-    return values[0], values[1] if len(values) == 2 else None
 
 
 # --------------------------------------------------------------------------- results

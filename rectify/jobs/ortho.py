@@ -114,9 +114,7 @@ def rectify_plane(image_path: str | os.PathLike, points_path: str | os.PathLike,
     near = ortho.near_plane(plane, used)
     angle = ortho.check_plane_view(
         mapping, plane, plane.to_plane(used[near] if near.sum() >= 3 else used).mean(axis=0))
-    out_grid, info = ortho.plan_plane_grid(mapping, plane, used, extent=spec.extent,
-                                           resolution=spec.resolution, size=spec.size,
-                                           image_size=size)
+    out_grid, info = ortho.plan_plane_grid(mapping, plane, used, spec, image_size=size)
     H = ortho.plane_homography(mapping, plane)
     ortho.check_plane_seen(H, mapping.front_sign, out_grid, size, plane.name)
     pixels, warped = jobs.warp_pixels(image_path, H, out_grid, out, options,
@@ -165,8 +163,7 @@ def orthorectify(image_path: str | os.PathLike, points_path: str | os.PathLike,
                  inputs=(points_path, dem_path, world_file_path(dem_path)))
     dem = ortho.Dem.read(dem_path, nodata=nodata, max_pixels=options.max_pixels)
     size = image_size(image_path, ignore_exif=options.ignore_exif)
-    out_grid = ortho.plan_dem_grid(dem, mapping, pts.used().object, extent=spec.extent,
-                                   resolution=spec.resolution, size=spec.size, image_size=size)
+    out_grid = ortho.plan_dem_grid(dem, mapping, pts.used().object, spec, image_size=size)
     out_grid.check_size(options.max_pixels)
     ortho.check_dem_seen(dem, mapping, out_grid, size)
     factor = 1

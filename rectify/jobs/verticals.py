@@ -14,12 +14,12 @@ import numpy as np
 
 from rectify import jobs
 from rectify.camera import PixelFrame
-from rectify.checks import below_right_angle, number, positive
+from rectify.checks import as_option, below_right_angle, number, positive
 from rectify.errors import InputError, OptionError
 from rectify.files import write_text
 from rectify.image.codecs import image_size, read_image
 from rectify.image.exif import read_exif
-from rectify.jobs import WarpOptions, WarpResult, _checked, _put
+from rectify.jobs import WarpOptions, WarpResult, _put
 from rectify.verticals import (
     Estimate,
     VanishingPoint,
@@ -58,18 +58,18 @@ class VerticalsOptions:
 
     def __post_init__(self):
         self._check_angles()
-        strength = _checked(number, self.strength, "strength")
+        strength = as_option(number, self.strength, "strength")
         if not 0.0 <= strength <= 1.0:
             raise OptionError(("strength",), f"expected a value in 0..1, got {strength:g}")
         _put(self, "strength", strength)
-        _put(self, "aspect", _checked(positive, self.aspect, "aspect"))
+        _put(self, "aspect", as_option(positive, self.aspect, "aspect"))
         _put(self, "crop", bool(self.crop))
         self._check_focal()
 
     def _check_angles(self) -> None:
         if self.auto and self.tilt is not None:
             raise OptionError(("tilt", "auto"), "give --tilt or --auto, not both")
-        roll = _checked(number, self.roll, "roll")
+        roll = as_option(number, self.roll, "roll")
         if self.auto and roll != 0.0:
             raise OptionError(("roll", "auto"),
                               "--auto estimates the roll; give --roll only with --tilt")
@@ -79,9 +79,9 @@ class VerticalsOptions:
             if self.pan != "auto":
                 raise OptionError(("pan",), f"expected an angle or 'auto', got {self.pan!r}")
         elif self.pan is not None:
-            _put(self, "pan", _checked(below_right_angle, self.pan, "pan"))
+            _put(self, "pan", as_option(below_right_angle, self.pan, "pan"))
         if self.tilt is not None:
-            _put(self, "tilt", _checked(below_right_angle, self.tilt, "tilt"))
+            _put(self, "tilt", as_option(below_right_angle, self.tilt, "tilt"))
         _put(self, "roll", roll)
 
     def _check_focal(self) -> None:
@@ -95,7 +95,7 @@ class VerticalsOptions:
                               "--sensor-width-mm go together (a focal length in mm needs the "
                               "sensor width in mm along the image's width)")
         for name in given:
-            _put(self, name, _checked(positive, getattr(self, name), name))
+            _put(self, name, as_option(positive, getattr(self, name), name))
 
     @property
     def auto_pan(self) -> bool:
