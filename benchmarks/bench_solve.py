@@ -2,7 +2,7 @@
 
 Times, for 2,000, 4,000 and 10,000 seeded points (a tilted façade photographed with
 0.5 px noise, 2D object points: 8 parameters), what ``rectify solve`` does in the
-library: ``ProjectiveMapping.fit`` and :func:`rectify.pipeline.solve_report` (residuals,
+library: ``ProjectiveMapping.fit`` and :func:`rectify.jobs.solve_report` (residuals,
 standardized and leave-one-out residuals of every point); optionally also with 3D object
 points (11 parameters), refinement and data snooping. Then the whole command,
 ``python -m rectify solve POINTS.csv`` (table and ``--json``), on a 10,000-point CSV, as a
@@ -48,7 +48,7 @@ def write_csv(path: Path, x: np.ndarray, f: np.ndarray) -> None:
 
 def time_library(n: int, dim: int, repeat: int, **fit_args) -> float:
     """Median time of fit + report as ``rectify solve`` runs them."""
-    from rectify.pipeline import solve_report
+    from rectify.jobs import solve_report
     from rectify.points import ControlPoints
     from rectify.projective import ProjectiveMapping
 

@@ -788,10 +788,3 @@ def check_dem_seen(dem: Dem, mapping: ProjectiveMapping, grid: OutputGrid, image
     raise DegenerateError(
         f"the orthophoto (x {x0:.6g} to {x1:.6g}, y {y0:.6g} to {y1:.6g}) lies outside what "
         "the camera saw: no part of it is in the image, the output would be background only")
-
-
-def __getattr__(name):  # temporary, while callers move to rectify.jobs
-    if name in ('rectify_plane', 'orthorectify'):
-        from rectify import jobs
-        return getattr(jobs, name)
-    raise AttributeError("module {__name__!r} has no attribute {name!r}")

@@ -829,10 +829,3 @@ def estimate_angles(pixels: np.ndarray, frame: PixelFrame, *, pan: bool = False,
         seed=seed)
     eps, elevation = pan_from_vanishing_point(horizontal, frame, tilt, roll)
     return Estimate(tilt, roll, vertical, len(seg), eps, horizontal, elevation)
-
-
-def __getattr__(name):  # temporary, while callers move to rectify.jobs
-    if name in ('correct_file', 'VerticalsResult'):
-        from rectify import jobs
-        return getattr(jobs, name)
-    raise AttributeError("module {__name__!r} has no attribute {name!r}")

@@ -16,7 +16,7 @@ import pytest
 from conftest import invoke, psnr
 
 import rectify.cli.ortho  # noqa: F401  (registers the command)
-from rectify import raster
+from rectify import georef
 from rectify.warp import warp_array
 
 ROOT = Path(__file__).parents[1]
@@ -48,7 +48,7 @@ def hill(tmp_path_factory):
     pts.write_text(f"#CRS: {CRS}\n" + pts.read_text())
     dem = d / "dem.tif"
     cv2.imwrite(str(dem), scene.terrain.Z)
-    raster.write_world_file(dem, scene.terrain.world)
+    georef.write_world_file(dem, scene.terrain.world)
     return scene, d / "h.png", pts, dem
 
 
@@ -117,7 +117,8 @@ def test_world_file_in_plane_coordinates(tmp_path, runner, building):
               "--resolution", "0.05", "--world-file")
     assert r.exit_code == 0, r.stderr
     # u = x, v = z: the centre of the upper-left pixel at (2.025, 6.975)
-    assert raster.read_world_file(out) == pytest.approx((0.05, 0, 0, -0.05, 2.025, 6.975))
+    assert georef.read_world_file(out).to_world_file() == pytest.approx(
+        (0.05, 0, 0, -0.05, 2.025, 6.975))
     assert not out.with_suffix(".prj").exists()
 
 
@@ -163,7 +164,7 @@ def test_dem_default_grid_world_file_and_prj(tmp_path, runner, hill):
     r = ortho(runner, img, pts, "-o", out, "--dem", dem, "--world-file", "--report", report)
     assert r.exit_code == 0, r.stderr
     assert "100 x 100 px" in r.stderr
-    assert raster.read_world_file(out) == raster.read_world_file(dem)  # pixels on posts
+    assert georef.read_world_file(out) == georef.read_world_file(dem)  # pixels on posts
     assert out.with_suffix(".prj").read_text().strip() == CRS
     doc = json.loads(report.read_text())
     assert doc["pixels"]["hidden"] > 500 and doc["pixels"]["seen"] > 5000
@@ -229,7 +230,7 @@ def test_dem_outside_what_the_camera_saw(tmp_path, runner, hill):
     far = tmp_path / "far.tif"
     cv2.imwrite(str(far), scene.terrain.Z)
     A, D, B, E, C, F = scene.terrain.world
-    raster.write_world_file(far, (A, D, B, E, C + 10_000, F))
+    georef.write_world_file(far, (A, D, B, E, C + 10_000, F))
     out = tmp_path / "o.png"
     failed(ortho(runner, img, pts, "-o", out, "--dem", far), out,
            "outside what the camera saw")

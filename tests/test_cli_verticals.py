@@ -299,7 +299,7 @@ def test_pixel_limit_shown_with_its_digits(tmp_path, runner, facade, limit, show
 
 
 def test_35mm_equivalent_focal_length_is_the_same_on_both_paths(tmp_path, runner):
-    """The EXIF path (rectify.raster) and PixelFrame.from_focal_35mm use one diagonal,
+    """The EXIF path (rectify.image.exif) and PixelFrame.from_focal_35mm use one diagonal,
     hypot(36, 24) = 43.2666 mm: 28 mm on a 1600 x 1200 image is 1294.30 px both ways
     (not 1294.20 px with 43.27 mm on one of them)."""
     assert camera.DIAGONAL_35MM == math.hypot(36.0, 24.0)

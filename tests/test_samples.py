@@ -19,8 +19,8 @@ from PIL import Image
 from skimage import data, transform
 
 from rectify.camera import DIAGONAL_35MM, Camera, PixelFrame
+from rectify.image.exif import read_exif
 from rectify.points import read
-from rectify.raster import read_exif
 
 SAMPLES = Path(__file__).resolve().parent.parent / "samples"
 GENERATED = [
