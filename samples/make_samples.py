@@ -31,7 +31,7 @@ Conventions (those of the package)
 - Object coordinates: x right or east, y up or north. World frame: X east, Y north, Z up.
 - Homographies run object → image, ``[col, row, 1]ᵀ ∝ H [x, y, 1]ᵀ``, and are stored with
   ``H[2][2] = 1``.
-- The camera is the seed's (:mod:`rectify.camera`): ``u = C41 (X - a)`` with
+- The camera is the paper's (:mod:`rectify.camera`): ``u = C41 (X - a)`` with
   ``C41 = Y(β) X(α) Z(γ)``, axes u right, v along the optical axis, w up; viewplane
   ``r = d u / v``, ``t = d w / v`` with ``d`` the focal length in pixels, and pixels
   ``col = cx + r``, ``row = cy - t`` (:class:`rectify.camera.PixelFrame`, principal point
@@ -154,7 +154,7 @@ Colour = tuple[float, float, float]
 
 
 def make_camera(position, viewpoint, roll: float, focal_px: float) -> Camera:
-    """The seed's look-at camera with its viewplane at the focal length (in pixels)."""
+    """The paper's look-at camera with its viewplane at the focal length (in pixels)."""
     aimed = Camera.look_at(position, viewpoint, roll)
     return Camera(aimed.position, aimed.alpha, aimed.beta, aimed.gamma, focal_px)
 
@@ -172,7 +172,7 @@ def plane_homography(camera: Camera, frame: PixelFrame, origin, ex, ey,
     cx, cy = frame.principal_point
     d = frame.focal_px
     raw = np.array([[d, cx, 0.0], [0.0, cy, -d], [0.0, 1.0, 0.0]]) @ A
-    # Check against the seed's projection on a grid of plane points in front of the camera.
+    # Check against the paper's projection on a grid of plane points in front of the camera.
     grid = np.linspace(-span, span, 9)
     gx, gy = np.meshgrid(near[0] + grid, near[1] + grid)
     plane = np.column_stack([gx.ravel(), gy.ravel()])

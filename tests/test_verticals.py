@@ -1,4 +1,4 @@
-"""Converging verticals: façades rendered through the seed's camera at known tilt and roll,
+"""Converging verticals: façades rendered through the paper's camera at known tilt and roll,
 corrected from the given angles and from the angles found in the image.
 
 Accuracy is measured on the output as a viewer would judge it: the angle from vertical of
@@ -92,7 +92,7 @@ def facade_texture(seed: int = 0) -> np.ndarray:
 
 
 def image_from_facade(cam: Camera, frame: PixelFrame) -> np.ndarray:
-    """Homography façade ``(x, z)`` → pixels through the seed's camera (*Orthogonal
+    """Homography façade ``(x, z)`` → pixels through the paper's camera (*Orthogonal
     Projection*): ``u = C (X - a)`` is linear in ``(x, z, 1)`` for ``X = (x, Y, z)``,
     ``[r, t, 1] ∝ [d u, d w, v]``, then the pixel frame."""
     C, a = cam.matrix, np.asarray(cam.position)
@@ -168,7 +168,7 @@ F = 700.0  # focal length of the 800 x 600 scenes, pixels (a 31 mm lens on 36 mm
 
 
 def test_scene_is_the_seed_camera():
-    """The rendering homography is the seed's projection: compare with Camera.project."""
+    """The rendering homography is the paper's projection: compare with Camera.project."""
     rng = np.random.default_rng(1)
     frame = PixelFrame(800, 600, F)
     for tilt, roll, gamma in ((20, 3, 0), (-15, -4, 8), (30, 1.5, -12)):
@@ -202,7 +202,7 @@ def test_homography_is_the_seed_chain():
     H = vt.correction_homography(frame, tilt, roll, pan, s, a)
     rng = np.random.default_rng(2)
     xy = rng.uniform(-300, 300, (20, 2))
-    # by hand: aspect, tilted viewplane inverse (seed's E formula), roll back, pixels
+    # by hand: aspect, tilted viewplane inverse (the paper's E formula), roll back, pixels
     fh = xy / [1.0, a]
     rt0 = TiltedViewplane(-s * tilt, s * pan, frame.d).inverse(fh)
     c, sn = math.cos(roll), math.sin(roll)
