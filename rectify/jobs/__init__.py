@@ -1,12 +1,7 @@
 """Whole jobs on files: points file → mapping → output grid → warp → image file.
 
 Every job checks its outputs once (:func:`check_output`) and writes them together
-(:func:`write_output`); the plane warps (:func:`rectify_file`, ``rectify_plane``,
-``correct_file``) sample through :func:`warp_pixels`, ``orthorectify`` through
-:func:`rectify.ortho.orthorectify_array`. Options check themselves, raising
-:class:`~rectify.errors.OptionError` with the parameters' names. The jobs of ``ortho``
-(:mod:`.ortho`) and ``verticals`` (:mod:`.verticals`) load on first use, so that a plain
-warp imports neither their maths nor their classes.
+(:func:`write_output`). The jobs of :mod:`.ortho` and :mod:`.verticals` load on first use.
 
 Conventions of :mod:`rectify.warp`: image ``(col, row)``, pixel centres at integers, y down;
 object x right/east, y up/north; an extent bounds pixel edges. Control points refer to the
@@ -104,8 +99,7 @@ class WarpOptions:
 
 
 def _grid_options(grid: GridOptions | None, args: dict, extent="points") -> GridOptions:
-    """``grid``, or one built from the keyword arguments ``extent``, ``resolution``,
-    ``size`` (``extent`` defaulting to the job's own)."""
+    """``grid``, or one of the keyword arguments (``extent`` defaulting to the job's)."""
     if grid is None:
         return GridOptions(**{"extent": extent, **args})
     if args:
@@ -161,8 +155,8 @@ class PointsResult(WarpResult):
 
 def fit_points(pts: points_io.ControlPoints, *, refine: bool = False,
                robust: str | None = None) -> ProjectiveMapping:
-    """Fit the 8- or 11-parameter mapping to the enabled control points (``robust``:
-    None, ``"snooping"`` or ``"ransac"``, as :meth:`ProjectiveMapping.fit`)."""
+    """Fit the 8- or 11-parameter mapping to the enabled control points
+    (:meth:`ProjectiveMapping.fit`)."""
     used = pts.used()
     used.require(4 if pts.dim == 2 else 6)
     return ProjectiveMapping.fit(
@@ -171,12 +165,8 @@ def fit_points(pts: points_io.ControlPoints, *, refine: bool = False,
 
 
 def solve_report(pts: points_io.ControlPoints, mapping: ProjectiveMapping) -> dict:
-    """The adjustment of ``mapping`` to ``pts`` as plain data (``rectify solve --json``).
-
-    ``points`` has one entry per point of the file, in file order, with the file's
-    ``index``; disabled points are independent check points (``"enabled": false``) with
-    the residual ``observed - fitted``.
-    """
+    """The adjustment of ``mapping`` to ``pts`` as plain data (``rectify solve --json``):
+    ``points`` in file order with the file's ``index``, disabled ones as check points."""
     doc = mapping.to_dict()
     rep = doc["report"]
     by_name = {p["name"]: p for p in rep["points"]}
@@ -223,9 +213,7 @@ def report_text(pts: points_io.ControlPoints, mapping: ProjectiveMapping,
 
 
 def _default_resolution(mapping: ProjectiveMapping, object_points: np.ndarray) -> float:
-    """Object units per pixel that keep the source's sampling at the control points: the
-    reciprocal of the median local scale ``sqrt(|det H| / w(x)³)`` (image pixels per object
-    unit, :func:`rectify.warp.local_scale`) over the points."""
+    """Object units per pixel: 1 / the median :func:`rectify.warp.local_scale` at the points."""
     res = 1.0 / float(np.median(local_scale(mapping.matrix, object_points)))
     if not (math.isfinite(res) and res > 0):
         raise DegenerateError("cannot derive a resolution from the control points")
@@ -234,9 +222,8 @@ def _default_resolution(mapping: ProjectiveMapping, object_points: np.ndarray) -
 
 def _plan_grid(mapping: ProjectiveMapping, pts: points_io.ControlPoints, spec: GridOptions,
                image_size: tuple[int, int] | None) -> OutputGrid:
-    """The output grid of ``rectify warp``. ``"image"`` is the image's footprint clipped to
-    the points' box grown 4 times its size each way; numbers that the footprint does not
-    reach are refused. Default resolution: :func:`_default_resolution`."""
+    """The output grid of ``rectify warp``; ``"image"``: the footprint clipped to the
+    points' box grown 4 times its size each way."""
     obj = pts.used().object[:, :2]
     lo, hi = obj.min(axis=0), obj.max(axis=0)
     box = (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
@@ -265,16 +252,9 @@ def _plan_grid(mapping: ProjectiveMapping, pts: points_io.ControlPoints, spec: G
 def check_output(image_path: str | os.PathLike, out: str | os.PathLike | None,
                  options: WarpOptions, *, inputs=(), extras=(), images=(),
                  crs: str | None = None, shape: tuple[int, int] | None = None) -> None:
-    """Refuse the outputs of a job before any work; each job calls it once.
-
-    ``out`` (None for a dry run), the ``extras`` (report, overlay; None ignored), and with
-    ``options.world_file`` its world file and (with a ``crs``) ``.prj``: distinct from the
-    image, the other ``inputs`` and each other, existing only with ``overwrite``, in
-    writable folders. Files that would georeference ``out`` wrongly
-    (:func:`georeference_files`) are refused without ``overwrite``. The formats of ``out``
-    (with ``options.quality`` and, if known, its ``shape`` (height, width)) and of the
-    other ``images`` must hold them; ``--background transparent`` needs alpha.
-    """
+    """Refuse the outputs of a job before any work: ``out`` (None for a dry run), the
+    ``extras`` and the georeferencing files must be distinct from the inputs and each
+    other, new unless ``overwrite``, writable, and in formats that hold them."""
     image_path = Path(image_path)
     extras = [Path(p) for p in extras if p is not None]
     for path in ([] if out is None else [Path(out)]) + extras:
@@ -306,8 +286,8 @@ def check_background_format(out: str | os.PathLike, options: WarpOptions) -> Non
 
 
 def _check_not_the_inputs_own(image_path: Path, out, paths) -> None:
-    """Refuse to replace or remove the input's own world file or ``.prj`` (``scan.jpg`` →
-    ``scan.prj`` for ``-o scan.png``, ``a.tif`` → ``a.tfw`` for ``-o a.tiff``)."""
+    """Refuse to replace or remove the input's own world file or ``.prj`` (``scan.prj`` of
+    ``scan.jpg`` for ``-o scan.png``)."""
     own = {p.resolve() for p in (*georeferencing_files(image_path),
                                  image_path.with_suffix(".prj"))}
     for path in paths:
@@ -341,13 +321,9 @@ def georeference_files(out: str | os.PathLike, options: WarpOptions, crs: str | 
                        ) -> tuple[list[Path], list[Path]]:
     """The files beside an output image that georeference it: ``(written, stale)``.
 
-    ``written``: with ``options.world_file`` the world file (``x.png`` → ``x.pgw``) and,
-    with a ``crs``, ``x.prj``. ``stale`` (whether they exist is not looked at): the other
-    files readers would take for the new image's: world files in GDAL's search order
-    (``x.pgw`` and its upper case, ``x.pngw``, ``x.wld``; none when one is written, as
-    readers take the first found) and ``x.prj`` (read by ArcGIS, GeoTools, MapServer).
-    ``x.wld`` and ``x.prj`` carry the base name alone: while another image ``x.EXT``
-    exists beside, they are its, not stale.
+    ``written``: the world file and, with a ``crs``, ``x.prj`` (with ``options.world_file``).
+    ``stale``: the other files readers would take for the new image's (existing or not),
+    but ``x.wld`` and ``x.prj`` while another image ``x.EXT`` beside owns them.
     """
     out = Path(out)
     prjs = [out.with_suffix(".prj"), out.with_suffix(".PRJ")]
@@ -385,14 +361,8 @@ def write_output(out: str | os.PathLike, pixels: np.ndarray, grid: OutputGrid,
                  options: WarpOptions, *, crs: str | None = None, extras=()
                  ) -> tuple[Path | None, Path | None]:
     """Write a warped image, its world file and ``.prj`` if asked for, and the ``extras``
-    (``(path, content)``: text, bytes or pixels), all or none of them.
-
-    All go to temporary files renamed into place once complete, the image last
-    (:class:`rectify.files.OutputSet`). Leftovers of killed runs in the folders written to
-    are removed first; stale georeferencing files (:func:`georeference_files`) are removed
-    once the new files are in place (with ``overwrite``; refused without). Returns the
-    world file and ``.prj`` written (None where not).
-    """
+    (``(path, content)``: text, bytes or pixels), all or none of them (the image last),
+    removing stale georeferencing files; returns the world file and ``.prj`` written."""
     out = Path(out)
     _, stale = _georeferencing(out, options, crs)
     _refuse_stale(stale, out, options)
@@ -448,15 +418,9 @@ def warp_pixels(source: str | os.PathLike | Image, object_to_image: np.ndarray,
                 grid: OutputGrid, out: str | os.PathLike, options: WarpOptions = WarpOptions(),
                 *, valid_sign: float = 1.0, crs: str | None = None
                 ) -> tuple[np.ndarray, WarpResult]:
-    """Warp an image onto ``grid``, for :func:`write_output` to write to ``out``.
-
-    ``source`` is an image file or an :class:`~rectify.image.codecs.Image` already decoded
-    (used when its scale is the one needed); the outputs are the caller's to check
-    (:func:`check_output`). Before decoding, the output's size and format and that some
-    output pixel falls inside the image are checked. When the output is more than about 2x
-    coarser than the source everywhere, the source is decoded reduced by a power of two.
-    Other parameters as :func:`warp_file`.
-    """
+    """Warp an image file or decoded :class:`~rectify.image.codecs.Image` onto ``grid``,
+    for :func:`write_output` to write to ``out``; the source is decoded reduced by a power
+    of two where the output is coarser. Parameters as :func:`warp_file`."""
     out = Path(out)
     image = source if isinstance(source, Image) else None
     image_path = Path(source.path) if image is not None else Path(source)
@@ -513,12 +477,8 @@ def rectify_file(image_path: str | os.PathLike, points_path: str | os.PathLike,
                  options: WarpOptions = WarpOptions(), refine: bool = False,
                  robust: str | None = None, report: str | os.PathLike | None = None,
                  overlay: str | os.PathLike | None = None, **grid_args) -> PointsResult:
-    """Rectify an image onto the object plane of its 2D control points (``rectify warp``).
-
-    The image, its world file and ``.prj``, the ``report`` and the ``overlay`` appear
-    together or not at all. A QGIS ``.points`` file sets ``options.ignore_exif``.
-    ``grid_args``: ``extent``, ``resolution``, ``size`` in place of ``grid``.
-    """
+    """Rectify an image onto the object plane of its 2D control points (``rectify warp``);
+    a QGIS ``.points`` file sets ``options.ignore_exif``."""
     image_path = Path(image_path)
     grid = _grid_options(grid, grid_args).without_dem()
     pts = points_io.read(points_path)

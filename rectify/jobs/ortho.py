@@ -16,14 +16,7 @@ from rectify import points as points_io
 from rectify.errors import DegenerateError, InputError
 from rectify.georef import world_file_path
 from rectify.image.codecs import image_size, read_image
-from rectify.jobs import (
-    GridOptions,
-    WarpOptions,
-    WarpResult,
-    _grid_options,
-    _result,
-    fit_points,
-)
+from rectify.jobs import GridOptions, WarpOptions, WarpResult, _grid_options, _result, fit_points
 from rectify.ortho import Dem, OrthoStats, Plane
 from rectify.projective import ProjectiveMapping
 from rectify.resection import CameraEstimate, recover_camera
@@ -31,8 +24,7 @@ from rectify.warp import parse_background
 
 __all__ = ["PlaneResult", "OrthoResult", "rectify_plane", "orthorectify"]
 
-# The shared steps are called through the package (jobs.check_output, ...): one name for
-# each, which is the one tests replace to interrupt or count a step.
+# the shared steps are called as jobs.NAME: the one name tests replace to count a step
 
 
 @dataclass(kw_only=True)
@@ -49,9 +41,8 @@ class _SceneResult(WarpResult):
 
 @dataclass(kw_only=True)
 class PlaneResult(_SceneResult):
-    """What :func:`rectify_plane` did. ``view_angle``: radians between the line of sight
-    and the plane's normal; ``extent_from``, ``points_on_plane`` as in
-    :func:`rectify.ortho.plan_plane_grid`."""
+    """What :func:`rectify_plane` did; ``view_angle``: radians between the line of sight
+    and the plane's normal."""
 
     plane: Plane
     view_angle: float
@@ -93,13 +84,9 @@ def rectify_plane(image_path: str | os.PathLike, points_path: str | os.PathLike,
                   report: str | os.PathLike | None = None, **grid_args) -> PlaneResult:
     """Rectify a photograph onto one plane of a 3D scene (``rectify ortho --plane``).
 
-    The 11-parameter mapping fitted to the 3D points, restricted to the plane
-    (:func:`rectify.ortho.plane_homography`), goes through :func:`warp_pixels` like
-    ``rectify warp``. The output is in plane coordinates (x = u, y = v); a ``.prj`` is
-    written only for planes ``z = C``, whose (u, v) are map coordinates. ``plane``: a
-    :class:`~rectify.ortho.Plane` or its text (:meth:`~rectify.ortho.Plane.parse`);
-    ``grid`` as :func:`rectify.ortho.plan_plane_grid`; ``refine``, ``robust`` as
-    :meth:`ProjectiveMapping.fit`; ``report`` the adjustment, camera, plane and grid.
+    The output is in plane coordinates (x = u, y = v); a ``.prj`` is written only for
+    planes ``z = C``, whose (u, v) are map coordinates. ``plane``: a
+    :class:`~rectify.ortho.Plane` or its text (:meth:`~rectify.ortho.Plane.parse`).
     """
     image_path = Path(image_path)
     spec = _grid_options(grid, grid_args).without_dem()
@@ -128,7 +115,6 @@ def rectify_plane(image_path: str | os.PathLike, points_path: str | os.PathLike,
 
 def _finish(result, pixels: np.ndarray, pts, mapping: ProjectiveMapping, report,
             options: WarpOptions, crs: str | None):
-    """Write the image, its world file and ``.prj``, and the report, together."""
     extras = [] if report is None else [(report, jobs.report_text(pts, mapping, result))]
     jobs.write_output(result.output, pixels, result.grid, options, crs=crs, extras=extras)
     return result
@@ -147,15 +133,9 @@ def orthorectify(image_path: str | os.PathLike, points_path: str | os.PathLike,
                  nodata: float | None = None, visibility: bool = True, refine: bool = False,
                  robust: str | None = None, report: str | os.PathLike | None = None,
                  tile: int | None = None, **grid_args) -> OrthoResult:
-    """Orthorectify a photograph over a DEM (``rectify ortho --dem``).
-
-    The 11-parameter mapping is fitted to the 3D points; the DEM (single band, with a world
-    file, :meth:`~rectify.ortho.Dem.read`; ``nodata`` its no-data value) lifts every output
-    pixel onto the terrain and :func:`~rectify.ortho.orthorectify_array` samples the image
-    there (``tile``: its output tile edge). ``grid`` as
-    :func:`~rectify.ortho.plan_dem_grid` (default the DEM's own grid); ``visibility`` makes
-    what the terrain hides from the camera background; the others as :func:`rectify_plane`.
-    """
+    """Orthorectify a photograph over a DEM (``rectify ortho --dem``, read by
+    :meth:`~rectify.ortho.Dem.read`); ``visibility`` makes what the terrain hides from the
+    camera background; the others as :func:`rectify_plane`."""
     image_path = Path(image_path)
     spec = _grid_options(grid, grid_args, extent=None)
     pts, mapping = _read_3d_points(points_path, refine, robust)

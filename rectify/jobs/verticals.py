@@ -20,13 +20,7 @@ from rectify.files import write_text
 from rectify.image.codecs import image_size, read_image
 from rectify.image.exif import read_exif
 from rectify.jobs import WarpOptions, WarpResult, _put
-from rectify.verticals import (
-    Estimate,
-    VanishingPoint,
-    corrected_grid,
-    correction_homography,
-    estimate_angles,
-)
+from rectify.verticals import VanishingPoint, corrected_grid, correction_homography, estimate_angles
 from rectify.warp import OutputGrid
 
 __all__ = ["VerticalsOptions", "VerticalsResult", "correct_file"]
@@ -36,12 +30,10 @@ __all__ = ["VerticalsOptions", "VerticalsResult", "correct_file"]
 class VerticalsOptions:
     """What :func:`correct_file` corrects. Angles in radians.
 
-    Manual: the camera's ``tilt`` α (positive looking up, |α| < π/2), ``roll`` β and
-    ``pan`` ε. ``auto``: tilt and roll estimated from the image. ``pan``: None (not
-    corrected), an angle, or ``"auto"`` (estimated from the horizontal vanishing point).
-    ``strength`` (0..1) is the fraction of the tilted-viewplane angles applied, ``aspect``
-    (> 0) scales the output's vertical axis, ``crop`` keeps the largest rectangle of valid
-    pixels. The focal length: ``focal_px``, or ``focal_mm`` with ``sensor_width_mm``
+    The camera's ``tilt`` α (positive looking up, |α| < π/2) and ``roll`` β, or ``auto``;
+    ``pan`` ε: None (not corrected), an angle, or ``"auto"``. ``strength`` (0..1): the
+    fraction of the tilted-viewplane angles applied; ``aspect`` (> 0) scales the output's
+    vertical axis. The focal length: ``focal_px``, or ``focal_mm`` with ``sensor_width_mm``
     (along the image's width), or none (the EXIF).
     """
 
@@ -104,14 +96,10 @@ class VerticalsOptions:
 
 @dataclass
 class VerticalsResult:
-    """What :func:`correct_file` did. Angles in radians (``*_deg`` in degrees).
-
-    ``image_size`` is (width, height) as shown; ``tilt``, ``roll``, ``pan`` the angles used
-    (pan 0 when not corrected), ``estimated`` those found in the image; ``homography`` is
-    ``image_from_corrected``; ``detected``, ``vertical``, ``horizontal`` and
-    ``horizontal_elevation`` come from the estimate (:class:`rectify.verticals.Estimate`);
-    ``warp`` is None for a dry run.
-    """
+    """What :func:`correct_file` did, angles in radians: ``image_size`` (width, height) as
+    shown, the angles used (pan 0 when not corrected) and ``estimated`` their names found in
+    the image, ``homography`` ``image_from_corrected``, the fields of the
+    :class:`rectify.verticals.Estimate`; ``warp`` None for a dry run."""
 
     image: Path
     image_size: tuple[int, int]
@@ -139,10 +127,6 @@ class VerticalsResult:
     @property
     def roll_deg(self) -> float:
         return math.degrees(self.roll)
-
-    @property
-    def pan_deg(self) -> float:
-        return math.degrees(self.pan)
 
     @property
     def segments(self) -> int | None:
@@ -188,9 +172,7 @@ class VerticalsResult:
 
 def _focal_length(image_path: str | os.PathLike, width: int, height: int,
                  verticals: VerticalsOptions) -> tuple[float, str]:
-    """The focal length in pixels and its source: ``focal_px``; ``focal_mm · width /
-    sensor_width_mm`` (``"focal_mm"``); else the EXIF FocalLength with
-    FocalPlaneXResolution, or FocalLengthIn35mmFilm over the 35 mm diagonal
+    """The focal length in pixels and its source: ``focal_px``, ``focal_mm``, else the EXIF
     (:meth:`rectify.image.exif.Exif.focal_length_px`)."""
     v = verticals
     if v.focal_px is not None:
@@ -211,12 +193,6 @@ def _focal_length(image_path: str | os.PathLike, width: int, height: int,
                           else "exif FocalLengthIn35mmFilm")
 
 
-def _estimate(pixels: np.ndarray, frame: PixelFrame, v: VerticalsOptions) -> Estimate:
-    if v.auto:
-        return estimate_angles(pixels, frame, pan=v.auto_pan)
-    return estimate_angles(pixels, frame, pan=True, tilt=v.tilt, roll=v.roll)
-
-
 def correct_file(image_path: str | os.PathLike, out: str | os.PathLike | None,
                  verticals: VerticalsOptions | None = None, *,
                  options: WarpOptions = WarpOptions(),
@@ -224,11 +200,9 @@ def correct_file(image_path: str | os.PathLike, out: str | os.PathLike | None,
                  **verticals_args) -> VerticalsResult:
     """Correct the converging verticals of an image file (``rectify verticals``).
 
-    The angles are given or estimated (:func:`rectify.verticals.estimate_angles`, on the
-    image decoded once for the estimate and the warp); then one warp
-    (:func:`warp_pixels`) through :func:`rectify.verticals.correction_homography` onto
-    :func:`rectify.verticals.corrected_grid`, written with its ``report``
-    (:meth:`VerticalsResult.to_dict` as JSON, also on a ``dry_run``), both or neither.
+    The angles are given or estimated (:func:`rectify.verticals.estimate_angles`) on the
+    image decoded once for the estimate and the warp; the image and its ``report``
+    (:meth:`VerticalsResult.to_dict`, also on a ``dry_run``) are written both or neither.
     ``verticals_args``: the fields of :class:`VerticalsOptions` in place of ``verticals``.
     """
     if verticals is None:
@@ -246,7 +220,8 @@ def correct_file(image_path: str | os.PathLike, out: str | os.PathLike | None,
     if v.auto or v.auto_pan:
         image = read_image(image_path, ignore_exif=options.ignore_exif,
                            max_pixels=options.max_pixels)
-        found = _estimate(image.pixels, frame, v)
+        given = {} if v.auto else {"tilt": v.tilt, "roll": v.roll}
+        found = estimate_angles(image.pixels, frame, pan=v.auto_pan, **given)
     tilt, roll = (found.tilt, found.roll) if v.auto else (v.tilt, v.roll)
     pan = found.pan if v.auto_pan else (v.pan or 0.0)
     H = correction_homography(frame, tilt, roll, pan, v.strength, v.aspect)
