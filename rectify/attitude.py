@@ -60,18 +60,10 @@ HISTORY_DTYPE = np.dtype([("t", "f8"), ("mode", "U1")] + [
                               "wx", "wy", "wz")])
 
 
-# --------------------------------------------------------------------------- kinematics
-
-
-def _angles3(angles, name: str) -> tuple[float, float, float]:
-    arr = _triple(angles, name, "angles")
-    return float(arr[0]), float(arr[1]), float(arr[2])
-
-
 def _trig(angles, sequence: str, lock: str | None = None):
     """Sines and cosines of three angles; at a gimbal lock (``lock`` names it: the cosine
     of the middle angle below ``_LOCK_COSINE``) a DegenerateError."""
-    arr = _angles3(angles, f"{sequence} angles")
+    arr = _triple(angles, f"{sequence} angles", "angles").tolist()
     sin, cos = tuple(math.sin(v) for v in arr), tuple(math.cos(v) for v in arr)
     if lock is not None and abs(cos[1]) < _LOCK_COSINE:
         raise DegenerateError(f"gimbal lock of sequence {sequence} ({lock}): the Euler-angle rates "
@@ -128,9 +120,6 @@ def rate_matrix_b(psi: float, Phi: float, theta: float) -> np.ndarray:
                      [st * sP / cP, 1.0, -ct * sP / cP]])
 
 
-# --------------------------------------------------------------------------- conversion
-
-
 def _b_from_o(o: np.ndarray, previous: Sequence[float]) -> tuple[float, float, float]:
     """B angles (ψ, Φ, θ) from ``o = A41ᵀ`` by the paper's ``Atan3`` chain (mode A):
     ``tan θ = -o31 / o33``, ``tan Φ = o32 cos θ / o33``, ``tan ψ = -o12 / o22``."""
@@ -167,9 +156,6 @@ def _consistent(
         if dist < best_dist:
             best, best_dist = (float(cand[0]), float(cand[1]), float(cand[2])), dist
     return best
-
-
-# --------------------------------------------------------------------------- simulator
 
 
 def _triple(value, name: str, noun: str = "values", *, positive: bool = False,
@@ -253,8 +239,7 @@ class Simulator:
         self._gains = _triple(gains, "gains", nonnegative=True)
         self._yaw_rate = non_negative(yaw_rate, "yaw_rate")
         self._w = _triple(rates, "rates").copy()
-        a = _angles3(angles_a, "angles_a")
-        self._a = a
+        self._a = a = tuple(_triple(angles_a, "angles_a", "angles").tolist())
         self._b = rotation.angles(rotation.AIRCRAFT_B, rotation.aircraft_a(*a))
         self._mode = "A" if abs(math.sin(a[1])) < SWITCH_SINE else "B"
         self._steps = 0
@@ -262,12 +247,10 @@ class Simulator:
 
     @property
     def dt(self) -> float:
-        """Time step (s)."""
         return self._dt
 
     @property
     def controller(self) -> str | None:
-        """Controller mode: None, "roll-pitch" or "pitch-yaw"."""
         return self._controller
 
     @property
@@ -360,7 +343,6 @@ class Simulator:
         self._steps += 1
 
     def _torque(self, tau: np.ndarray, mode_a: bool) -> np.ndarray:
-        """Dampers, applied torque and controller laws, on the active sequence's angles."""
         T = -self._damping * self._w + tau
         if self._controller is not None:
             con_phi, con_theta, con_psi = self._gains
@@ -374,7 +356,6 @@ class Simulator:
         return T
 
     def _integrate(self, T: np.ndarray, mode_a: bool) -> tuple[np.ndarray, np.ndarray]:
-        """New rates by Euler's equations, then the active angles from the new rates."""
         jx, jy, jz = self._inertia
         w = self._w
         wx, wy, wz = (float(v) for v in w)

@@ -53,9 +53,6 @@ __all__ = ["Camera", "TiltedViewplane", "PixelFrame", "implicit_matrix", "unroll
 DIAGONAL_35MM = math.hypot(36.0, 24.0)
 
 
-# --------------------------------------------------------------------------- validation
-
-
 def _vector(value, size: int, name: str) -> np.ndarray:
     arr = np.asarray(value, dtype=np.float64)
     if arr.shape != (size,):
@@ -88,9 +85,6 @@ def _size(value, name: str) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value <= 0:
         raise InputError(f"{name}: expected a positive integer, got {value!r}")
     return int(value)
-
-
-# --------------------------------------------------------------------------- camera
 
 
 @dataclass(frozen=True)
@@ -197,9 +191,6 @@ def unroll_matrix(beta: float) -> np.ndarray:
     return np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
-# --------------------------------------------------------------------------- tilted viewplane
-
-
 @dataclass(frozen=True)
 class TiltedViewplane:
     """The paper's tilted viewplane (*Tilted Image Angles*, *Non-Orthogonal Projection*):
@@ -280,9 +271,6 @@ def _quotient(first: np.ndarray, second: np.ndarray, den: np.ndarray,
     out[ok, 0] = first[ok] / den[ok]
     out[ok, 1] = second[ok] / den[ok]
     return out[0] if single else out
-
-
-# --------------------------------------------------------------------------- pixel frame
 
 
 @dataclass(frozen=True)

@@ -65,9 +65,6 @@ _AXES = {"x": 0, "y": 1, "z": 2}
 GIMBAL_TOLERANCE = 1e-12
 
 
-# --------------------------------------------------------------------------- elementary
-
-
 def _finite(value, name: str) -> np.ndarray:
     arr = np.asarray(value, dtype=np.float64)
     if not np.all(np.isfinite(arr)):
@@ -76,9 +73,7 @@ def _finite(value, name: str) -> np.ndarray:
 
 
 def _elementary(axis: int, angle) -> np.ndarray:
-    """Passive rotation about ``axis`` (0, 1, 2), (..., 3, 3): with ``(axis, j, k)`` cyclic,
-    ``R[j, j] = R[k, k] = cos``, ``R[j, k] = sin``, ``R[k, j] = -sin`` (y's sign pattern
-    comes out of the cyclic order)."""
+    """Passive rotation about ``axis``, (..., 3, 3); ``(axis, j, k)`` cyclic gives y's signs."""
     a = np.asarray(angle, dtype=np.float64)
     c, s = np.cos(a), np.sin(a)
     out = np.zeros(a.shape + (3, 3))
@@ -110,9 +105,6 @@ def z(c) -> np.ndarray:
     return _elementary(2, _finite(c, "z angle"))
 
 
-# --------------------------------------------------------------------------- sequences
-
-
 def _parse(sequence: str, max_len: int | None = None) -> list[int]:
     if not isinstance(sequence, str) or not sequence:
         raise InputError(f"expected a sequence of axis letters such as 'zxy', got {sequence!r}")
@@ -131,7 +123,6 @@ def _parse(sequence: str, max_len: int | None = None) -> list[int]:
 
 
 def _parse_with_angles(sequence: str, angles) -> list[int]:
-    """The axes of ``sequence``, checking that ``angles`` has one angle per axis."""
     axes = _parse(sequence)
     try:
         n_angles = len(angles)
@@ -194,7 +185,7 @@ def _check_rotation(R, name: str = "R") -> np.ndarray:
 
 
 def _active_angle(Q: np.ndarray, axis: int) -> float:
-    """Angle of an active rotation ``Q`` about ``axis``, from its skew and trace parts."""
+    """Angle of an active rotation ``Q`` about ``axis``."""
     j, k = (axis + 1) % 3, (axis + 2) % 3
     return float(np.arctan2(Q[k, j] - Q[j, k], Q[j, j] + Q[k, k]))
 
@@ -274,12 +265,8 @@ def linearized(sequence: str, angles: Sequence[float]) -> np.ndarray:
     return np.eye(3) - _skew(w)
 
 
-def _skew(v: np.ndarray) -> np.ndarray:
-    """Cross-product matrix: ``_skew(v) @ u == np.cross(v, u)``."""
+def _skew(v: np.ndarray) -> np.ndarray:  # _skew(v) @ u == np.cross(v, u)
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
-
-
-# --------------------------------------------------------------------------- single axis
 
 
 def axis_angle(R) -> tuple[np.ndarray, float]:
@@ -332,10 +319,9 @@ def _unit(v, name: str) -> np.ndarray:
 
 
 def rotate_about_axis(points, p, n, eta: float) -> np.ndarray:
-    """Points (3,) or (N, 3) turned by ``eta`` (right screw) about the axis through ``p``
-    along ``n`` (the paper, *Body Rotation about an Axis*): ``r = x1 - p``,
-    ``u = (rᵀn) n``, ``a = r - u``, ``x2 = p + u + a cos(eta) + (n × a) sin(eta)``, an
-    active rotation (for ``p = 0``, ``from_axis_angle(n, eta).T @ x1``)."""
+    """Points (3,) or (N, 3) turned by ``eta`` about the axis through ``p`` along ``n`` (the
+    paper, *Body Rotation about an Axis*): with ``r = x1 - p``, ``u = (rᵀn) n``, ``a = r - u``,
+    ``x2 = p + u + a cos(eta) + (n × a) sin(eta)`` (active: ``from_axis_angle(n, eta).T``)."""
     pts = _finite(points, "points")
     single = pts.ndim == 1
     pts = np.atleast_2d(pts)
@@ -383,9 +369,6 @@ def angle_between(a, b) -> np.ndarray | float:
     return float(ang) if np.ndim(ang) == 0 else ang
 
 
-# --------------------------------------------------------------------------- atan helpers
-
-
 def atangens(n, d):
     """The paper's ``Atangens``: ``atan2(n, d)``; InputError where it sets ``flag = 1``
     (``|n|, |d| <= 1e-16``)."""
@@ -412,11 +395,10 @@ def acosinus(value):
 
 
 def atan3(n: float, d: float, previous: float) -> float:
-    """The paper's ``Atan3`` (*Aircraft Simulation*): the root of ``tan a = n / d`` that
-    continues ``previous``, by Newton from it, ``a ← a - (d sin a - n cos a) / (d cos a +
-    n sin a)``, to convergence (at most 8 steps; the paper takes 3); the branch
-    ``atan2(n, d) + kπ`` nearest ``previous`` where Newton settles elsewhere; ``previous``
-    for ``n = d = 0``. No 2π jumps at ±π (``docs/attitude.md``).
+    """The paper's ``Atan3`` (*Aircraft Simulation*): the root of ``tan a = n / d`` nearest
+    ``previous``, by Newton ``a ← a - (d sin a - n cos a) / (d cos a + n sin a)`` (at most 8
+    steps), else the branch ``atan2(n, d) + kπ`` nearest it; ``previous`` for ``n = d = 0``
+    (``docs/attitude.md``).
 
     >>> round(atan3(0.0, -1.0, 3.0), 6), round(atan3(0.0, -1.0, -3.0), 6)
     (3.141593, -3.141593)

@@ -105,8 +105,6 @@ class Image:
                 @ np.linalg.inv(orientation_matrix(self.orientation, *stored_full)))
 
 
-# --- decoding -------------------------------------------------------------------------
-
 #: What OpenCV's allocator and libpng say when memory runs out.
 _OUT_OF_MEMORY = ("Insufficient memory", "Failed to allocate", "Out of memory",
                   "out of memory")
@@ -290,9 +288,6 @@ def image_size(path: str | os.PathLike, *, ignore_exif: bool = False) -> tuple[i
     if _applied_orientation(probe, ignore_exif) >= 5:
         width, height = height, width
     return int(width), int(height)
-
-
-# --- encoding -------------------------------------------------------------------------
 
 
 def write_image(path: str | os.PathLike, pixels: np.ndarray, *, overwrite: bool = False,

@@ -77,9 +77,6 @@ class Exif:
         return None
 
 
-# --- TIFF structure -------------------------------------------------------------------
-
-
 class _Bad(Exception):
     """A header structure is truncated or makes no sense."""
 
@@ -227,9 +224,6 @@ def _parse_exif_block(data: bytes | None) -> Exif:
         return _parse_tiff(_reader(io.BytesIO(data.removeprefix(b"Exif\0\0"))))[0]
     except _PARSE_ERRORS:
         return Exif()
-
-
-# --- file headers ---------------------------------------------------------------------
 
 
 class _JpegFrame(NamedTuple):
@@ -405,8 +399,6 @@ def read_exif(path: str | os.PathLike) -> Exif:
     """
     return _probe(Path(path)).exif
 
-
-# --- orientation ----------------------------------------------------------------------
 
 def _flips(orientation: int) -> tuple[bool, bool, bool]:
     """``(transpose, flip rows, flip cols)`` that show stored pixels as a viewer does."""
