@@ -93,7 +93,7 @@ def test_a_new_job_without_files_does_not_overwrite(tmp_path):
     plan = plan_batch(src, out, BatchSpec(resolution=float(RES)))
     [job] = plan.jobs
     assert job.replaceable == () and job.adopt is False and job.owned is True
-    assert job.warp_options().overwrite is False
+    assert job.spec.options_for(job.output).overwrite is False
     out.mkdir()
     (out / "a.png").write_text("appeared after planning")
     record = run_job(job)

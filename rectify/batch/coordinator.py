@@ -37,9 +37,8 @@ _CTRL_C_POLL = 0.1  # seconds between looks for a Ctrl-C while the coordinator w
 
 @dataclass(frozen=True)
 class BatchProgress:
-    """One step of a batch: ``finished`` (done, skipped or failed) and ``failed`` of
-    ``total`` images; ``record`` of the image that just finished (None at the start and
-    for ``stopping``); ``stopping``, after Ctrl-C, the running images waited for."""
+    """One step of a batch: ``record`` of the image that just finished (None at the start
+    and for ``stopping``, the running images waited for after Ctrl-C)."""
 
     total: int
     finished: int
@@ -50,8 +49,7 @@ class BatchProgress:
 
 @dataclass
 class BatchResult:
-    """What a batch did: ``records`` of the images of the run in discovery order, whether
-    Ctrl-C ``interrupted`` it, its wall time in ``seconds`` and where it ran."""
+    """What a batch did: ``records`` of the images of the run in discovery order."""
 
     summary: Path
     records: list[Record]
@@ -81,8 +79,7 @@ class BatchInterrupted(KeyboardInterrupt):
 
 class FolderLock:
     """One batch at a time writes into a folder: :data:`LOCK_NAME` holds the owner's pid,
-    host and start, and the owner a ``flock`` on it, which the kernel drops however the
-    owner ends. Without ``flock``, a lock of this host whose pid no longer runs is stale."""
+    host and start, and the owner a ``flock`` on it (without ``flock``: the pid alive)."""
 
     def __init__(self, folder: Path):
         self.path = folder / LOCK_NAME
@@ -159,9 +156,8 @@ def _owner_alive(owner: dict) -> bool:
 
 class _CtrlC:
     """Ctrl-C held back while the coordinator updates its records, raised where it waits
-    (one inside :func:`concurrent.futures.wait` can leave a future's lock held, or lose
-    the record of an output written). In the main thread, with Python's default handlers,
-    each Ctrl-C is counted and raised by :meth:`deliver`; SIGTERM and SIGHUP count two."""
+    (one inside :func:`concurrent.futures.wait` can leave a future's lock held); with the
+    default handlers of the main thread, SIGTERM and SIGHUP count two."""
 
     def __init__(self):
         self.requested = self.delivered = 0
@@ -238,8 +234,7 @@ class Coordinator:
         return result
 
     def _take_folder(self) -> None:
-        """Create and lock the output folder; remove what killed runs left in its folders
-        (once per folder: temporary files older than the run that no writer holds)."""
+        """Create and lock the output folder; remove what killed runs left in its folders."""
         plan = self.plan
         started = time.time()
         plan.output_dir.mkdir(parents=True, exist_ok=True)
@@ -350,11 +345,9 @@ class Coordinator:
 
 def run_batch(plan: BatchPlan, *, workers: int | None = None, scheduler: str | None = None,
               progress: Callable[[BatchProgress], None] | None = None) -> BatchResult:
-    """Run the jobs of a plan on ``workers`` local processes (default: one per core, at
-    most one per job) or on the ``dask.distributed`` scheduler at ``scheduler``
-    (``tcp://HOST:PORT``; its workers see both folders at the same paths), and write the
-    summary. ``progress`` is called with a :class:`BatchProgress` at the start, after
-    every image, and when a Ctrl-C starts the stop.
+    """Run the jobs of a plan on ``workers`` local processes (default: one per core) or on
+    the ``dask.distributed`` scheduler at ``scheduler`` (``tcp://HOST:PORT``), and write the
+    summary; ``progress`` gets a :class:`BatchProgress` at the start and after every image.
 
     Raises
     ------

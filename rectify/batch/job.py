@@ -27,7 +27,7 @@ from rectify.files import (
     try_lock,
 )
 from rectify.georef import world_file_path
-from rectify.jobs import WarpOptions, correct_file, georeference_files, rectify_file
+from rectify.jobs import correct_file, georeference_files, rectify_file
 
 __all__ = ["Job", "fingerprint", "run_job", "file_states", "remove_leftovers_of",
            "remove_scratch_leftovers"]
@@ -42,16 +42,9 @@ class Job:
     """One image of a batch, complete enough to run on any worker that sees the files.
 
     ``input`` and ``output`` are absolute, ``relative`` and ``output_relative`` POSIX paths
-    as the summary names them, ``points`` the control-point file (None in verticals mode)
-    and ``points_label`` its name in the summary; ``spec_digest`` is
-    :meth:`BatchSpec.digest` for the output's format. ``previous`` is the fingerprint of a
-    finished record of the output, listing ``previous_files``; with ``resume`` an
-    unchanged job is skipped. ``replaceable``: its stale world file and ``.prj`` (of an
-    output gone at planning) with their :func:`file_states`, removed while still those
-    files. ``owned``: every file at its paths at planning is this folder's batch's own.
-    ``adopt``: files there may be its own unrecorded work, kept when they hold the bytes
-    it makes again. ``sweep``: remove its targets' temporary files that no live writer
-    holds, of any age (a retry after its worker died).
+    as the summary names them; ``previous`` is the fingerprint of a finished record of the
+    output, listing ``previous_files``. ``replaceable``, ``owned``, ``adopt`` and
+    ``sweep``: what the job may replace, keep or remove at its paths (``docs/batch.md``).
     """
 
     input: Path
@@ -72,14 +65,9 @@ class Job:
 
     @property
     def writes(self) -> tuple[Path, ...]:
-        """Every file the job may write or remove: the output, and the world file and
-        ``.prj`` it writes or removes (:func:`rectify.jobs.georeference_files`)."""
+        """Every file the job may write or remove (:func:`rectify.jobs.georeference_files`)."""
         written, removed = georeference_files(self.output, self.spec.options)
         return (self.output, *written, *removed)
-
-    def warp_options(self) -> WarpOptions:
-        """The warp options of this output (:meth:`BatchSpec.options_for`)."""
-        return self.spec.options_for(self.output)
 
     def record(self, **fields) -> Record:
         """A record of this job's image."""
@@ -132,9 +120,7 @@ def file_states(paths) -> tuple:
 
 def run_job(job: Job) -> Record:
     """Run one image and return its record, ``failed`` with a one-line message for any
-    ``Exception`` (a failed attempt that left the finished output of ``job.previous``
-    untouched keeps its ``fingerprint`` and ``files``); ``KeyboardInterrupt`` and
-    ``SystemExit`` pass through once the atomic writes are unwound."""
+    ``Exception``; ``KeyboardInterrupt`` and ``SystemExit`` pass through."""
     t0 = time.perf_counter()
     record = job.record()
     before = file_states(job.previous_files) if job.previous is not None else None
@@ -191,7 +177,7 @@ def remove_leftovers_of(job: Job) -> None:
 
 def _rectify(job: Job) -> dict:
     """The single-image library call of a job; the record fields it sets."""
-    spec, options = job.spec, job.warp_options()
+    spec, options = job.spec, job.spec.options_for(job.output)
     if spec.mode == "verticals":
         result = correct_file(job.input, job.output, spec.corrections, options=options)
         fields = {"verticals": jsonable({
@@ -211,9 +197,8 @@ def _rectify(job: Job) -> dict:
 
 
 def _rectify_adopting(job: Job) -> dict:
-    """:func:`_rectify` for a job that may find its own files in place: written into a
-    scratch folder beside the output, then each file already at its path must hold the
-    same bytes (kept), the others are moved into place together."""
+    """:func:`_rectify` into a scratch folder beside the output; a file already at its
+    path must hold the same bytes (kept), the others are moved into place together."""
     if job.spec.options.overwrite or not any(p.exists() for p in job.writes):
         return _rectify(job)
     remove_scratch_leftovers(job.output.parent)
@@ -237,8 +222,7 @@ def _rectify_adopting(job: Job) -> dict:
 
 
 def remove_scratch_leftovers(folder: Path) -> None:
-    """Remove the scratch folders in ``folder`` that jobs killed outright left: those
-    whose lock nobody holds."""
+    """Remove the scratch folders in ``folder`` whose lock nobody holds (of killed jobs)."""
     try:
         found = [p for p in folder.iterdir() if p.name.startswith(_SCRATCH) and p.is_dir()]
     except OSError:

@@ -27,12 +27,9 @@ IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".tif", ".tiff", ".webp")
 
 def discover(input_dir: str | os.PathLike, *, glob: str | None = None,
              output_dir: Path | None = None) -> list[Path]:
-    """The images of a folder tree, relative to it, sorted by path components; hidden
-    files and folders skipped, links to folders followed after the real folders, each
-    folder once. ``glob`` keeps the images matching it (case-insensitive): without ``/``
-    the file name, with ``/`` the relative POSIX path (``*`` also matches ``/``). A
-    followed link to a folder that holds ``output_dir`` (resolved) or lies inside it is
-    an :class:`OutputError`."""
+    """The images of a folder tree, relative to it, sorted by path components (the rules of
+    hidden files, links and ``glob``: ``docs/batch.md``); a followed link to a folder that
+    holds ``output_dir`` (resolved) or lies inside it is an :class:`OutputError`."""
     root = Path(input_dir)
     if not root.is_dir():
         raise InputError(f"{root}: expected a folder of images")
@@ -84,9 +81,8 @@ def discover(input_dir: str | os.PathLike, *, glob: str | None = None,
 @dataclass
 class BatchPlan:
     """The jobs of a batch (absolute folders) and the records before it runs: one per
-    discovered image (``records``), those of the previous summary for images of the input
-    folder not in this run (``kept``) and all of them by input path (``previous``), and
-    ``summary_state``, the summary's :func:`file_states` at planning (None: none)."""
+    discovered image, the previous summary's ``kept`` (images not in this run) and all of
+    them by input path (``previous``); ``summary_state``: its :func:`file_states`."""
 
     input_dir: Path
     output_dir: Path
@@ -109,13 +105,10 @@ def _is_within(inner: Path, outer: Path) -> bool:
 def plan_batch(input_dir: str | os.PathLike, output_dir: str | os.PathLike,
                spec: BatchSpec = BatchSpec(), *, glob: str | None = None,
                resume: bool = False) -> BatchPlan:
-    """Discover the images and prepare one job per image; write nothing (but a probe of
-    whether the output folder ignores case, removed at once).
+    """Discover the images and prepare one job per image, writing nothing.
 
-    The output folder may not be the input folder, inside it or contain it. ``glob``
-    narrows the images as in :func:`discover`. ``resume`` skips finished, unchanged
-    images of the previous summary; with ``spec.options.overwrite`` it is read too (one
-    that cannot be read is replaced), but nothing is skipped.
+    ``resume`` skips finished, unchanged images of the previous summary; with
+    ``spec.options.overwrite`` it is read too (one that cannot be read is replaced).
 
     Raises
     ------
@@ -225,9 +218,12 @@ class _Planner:
 
     def _points_of(self, source: Path) -> tuple[Path | None, str | None]:
         """The control-point file of an image, or why there is none usable."""
-        problem = _not_regular(source)
-        if problem is not None or self.spec.mode != "sidecar":
-            return self.points, problem
+        try:
+            check_regular_file(source, "image file")  # a FIFO or a device never ends
+        except InputError as exc:
+            return self.points, str(exc)
+        if self.spec.mode != "sidecar":
+            return self.points, None
         found = self._sidecars(source.parent).get(source.stem, [])
         if not found:
             return None, (f"no control points: expected {source.stem}.csv, "
@@ -281,15 +277,6 @@ class _Planner:
             job, owned=all(p in own for p in there), adopt=adopt and bool(there),
             replaceable=tuple((p, st) for p, st in zip(there, file_states(there))
                               if p in replaceable and st is not None))
-
-
-def _not_regular(path: Path) -> str | None:
-    """Why an image cannot be read whole (a FIFO, a device), or None."""
-    try:
-        check_regular_file(path, "image file")
-    except InputError as exc:
-        return str(exc)
-    return None
 
 
 def _ignores_case(folder: Path) -> bool:

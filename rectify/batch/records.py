@@ -106,9 +106,8 @@ def _json(value, *, indent: int | None = None) -> str:
 
 
 def summary_text(head: dict, images: list[dict]) -> str:
-    """``{**head, "images": images}`` as JSON, one member of ``head`` per line and one
-    image per line. Each value is serialised whole by :func:`json.dumps` and only joined
-    (a nested value's newlines, never inside a string, widened), so it always parses."""
+    """``{**head, "images": images}`` as JSON, one member of ``head`` and one image per
+    line; each value is serialised whole by :func:`json.dumps`, so it always parses."""
     if "images" in head:
         raise ValueError("head: 'images' is written from the image list")
     members = [f" {json.dumps(str(k), ensure_ascii=True)}: "
@@ -129,8 +128,7 @@ class Summary:
         self.last = -math.inf
 
     def write(self, records: list[Record], *, final: bool, interrupted: bool = False) -> None:
-        """Write the run's ``records`` and the kept ones; ``final`` writes now, and may be
-        ``complete``."""
+        """Write the run's ``records`` and the kept ones; ``final`` writes now."""
         now = time.perf_counter()
         if not final and now - self.last < _INTERVAL:
             return

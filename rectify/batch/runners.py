@@ -92,9 +92,8 @@ def _dask_job(job: Job):
 
 
 class LocalRunner:
-    """A ``forkserver`` (else ``spawn``) process pool, replaced after a worker dies. Pools
-    are shut down in a thread of their own (which :meth:`close` joins); its workers are
-    the :func:`multiprocessing.active_children` started since the runner was made."""
+    """A ``forkserver`` (else ``spawn``) process pool, replaced after a worker dies, and
+    shut down in a thread of its own (which :meth:`close` joins)."""
 
     local = True  # worker deaths are retried here; the worker processes are ours
 
@@ -136,8 +135,7 @@ class LocalRunner:
             self._stopping.append(thread)
 
     def cancel_waiting(self, futures) -> None:
-        """Drop the jobs no worker has started; wait until the pool has (at most
-        ``_CANCEL_WAIT`` s): none of ``futures`` is pending then."""
+        """Drop the jobs no worker has started, waiting (at most ``_CANCEL_WAIT`` s) for it."""
         self._shut_down()
         deadline = time.monotonic() + _CANCEL_WAIT
         while (any(not (f.running() or f.done()) for f in futures)
@@ -168,8 +166,7 @@ class LocalRunner:
 
 
 def connect_timeout() -> float:
-    """Seconds to wait for a Dask scheduler: 10 s, or Dask's
-    ``distributed.comm.timeouts.connect`` when that is shorter."""
+    """Seconds to wait for a Dask scheduler: 10, or Dask's connect timeout if shorter."""
     import dask
     from dask.utils import parse_timedelta
 

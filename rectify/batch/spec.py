@@ -9,7 +9,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from rectify.errors import OptionError, OutputError
-from rectify.jobs import GridOptions, VerticalsOptions, WarpOptions, check_background_format
+from rectify.jobs import GridOptions, VerticalsOptions, WarpOptions, _put, check_background_format
 from rectify.warp import parse_background
 
 __all__ = ["FORMATS", "BatchSpec", "check_alpha"]
@@ -29,14 +29,9 @@ class BatchSpec:
 
     ``points``: one control-point file for every image; without it and ``verticals``,
     each ``NAME.ext`` uses its sidecar ``NAME.csv``, ``NAME.json`` or ``NAME.points``.
-    ``verticals``: correct converging verticals instead, ``"auto"`` (estimated) or the
-    camera's tilt in radians. ``extent``, ``resolution``, ``size``, ``refine``, ``robust``
-    are those of :func:`rectify.jobs.rectify_file`, checked as :attr:`grid`
-    (:class:`~rectify.jobs.GridOptions`); the focal length, ``strength``, ``aspect`` and
-    ``crop`` those of :func:`rectify.jobs.correct_file`, checked as :attr:`corrections`
-    (:class:`~rectify.jobs.VerticalsOptions`). ``options.quality`` applies to JPEG and
-    WebP outputs only. ``format`` (png, jpg, tif; any case): every output's, default the
-    input's own.
+    ``verticals``: correct converging verticals instead, ``"auto"`` or the camera's tilt in
+    radians. The grid options are checked as :attr:`grid`, the corrections' as
+    :attr:`corrections`. ``format`` (png, jpg, tif; any case): default the input's own.
 
     Raises
     ------
@@ -65,9 +60,8 @@ class BatchSpec:
                                                              compare=False)
 
     def __post_init__(self):
-        """Batch's own rules (mode, format); the values are the option objects'."""
         if self.points is not None:
-            self._put("points", Path(self.points))
+            _put(self, "points", Path(self.points))
             if self.verticals is not None:
                 raise OptionError(("points", "verticals"),
                                   "give control points or verticals, not both")
@@ -75,14 +69,14 @@ class BatchSpec:
             if str(self.format).lower() not in FORMATS:
                 raise OptionError(("format",), f"expected one of {', '.join(FORMATS)}, "
                                   f"got {self.format!r}")
-            self._put("format", str(self.format).lower())
+            _put(self, "format", str(self.format).lower())
             check_alpha(self.options, FORMATS[self.format], ("format", "background"))
         grid = GridOptions(self.extent, self.resolution, self.size)
-        self._put("grid", grid)
-        self._put("extent", grid.extent)
-        self._put("resolution", grid.resolution)
-        self._put("size", grid.size)
-        self._put("corrections", None)
+        _put(self, "grid", grid)
+        _put(self, "extent", grid.extent)
+        _put(self, "resolution", grid.resolution)
+        _put(self, "size", grid.size)
+        _put(self, "corrections", None)
         if self.verticals is None:
             if given := self._given(_VERTICALS_OPTIONS):
                 raise OptionError(given, "verticals options do not apply to control points")
@@ -92,7 +86,7 @@ class BatchSpec:
         if self.options.world_file:
             raise OptionError(("world_file",), "verticals mode writes no world file: its "
                               "outputs are not georeferenced")
-        self._put("corrections", self._corrections())
+        _put(self, "corrections", self._corrections())
 
     def _corrections(self) -> VerticalsOptions:
         if isinstance(self.verticals, str) and self.verticals != "auto":
@@ -107,13 +101,10 @@ class BatchSpec:
             names = ["verticals" if n == "tilt" else n for n in exc.names]
             raise OptionError(names, exc.reason) from None
         if not auto:
-            self._put("verticals", corrections.tilt)
+            _put(self, "verticals", corrections.tilt)
         for name in fields:
-            self._put(name, getattr(corrections, name))
+            _put(self, name, getattr(corrections, name))
         return corrections
-
-    def _put(self, name: str, value) -> None:
-        object.__setattr__(self, name, value)
 
     def _given(self, defaults) -> list[str]:
         return [name for name, default in defaults if getattr(self, name) != default]

@@ -1,8 +1,5 @@
-"""The ``rectify`` command line (:mod:`rectify.cli.app`), one module per command.
-
-The typer app is ``rectify.cli.app.app``. Importing this package imports neither typer
-nor a command.
-"""
+"""The ``rectify`` command line (the typer app ``rectify.cli.app.app``), one module per
+command; importing this package imports neither typer nor a command."""
 
 import sys
 

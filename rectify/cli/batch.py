@@ -50,19 +50,17 @@ Quiet = Annotated[bool, typer.Option(
 
 
 @app.command("batch")
+@opt.correction_options
 def batch_cli(
     input_dir: InputDir, output: OutputDir, points: Points = None, verticals: Verticals = None,
-    focal_px: opt.FocalPx = None, focal_mm: opt.FocalMm = None,
-    sensor_width_mm: opt.SensorWidth = None, strength: opt.Strength = 1.0,
-    aspect: opt.Aspect = 1.0, crop: opt.Crop = False, glob: Glob = None,
-    format: Format = None, resolution: opt.Resolution = None, size: opt.Size = None,
-    extent: opt.Extent = None, interp: opt.Interp = "linear",
+    glob: Glob = None, format: Format = None, resolution: opt.Resolution = None,
+    size: opt.Size = None, extent: opt.Extent = None, interp: opt.Interp = "linear",
     background: opt.Background = None, world_file: opt.WorldFile = False,
     refine: opt.Refine = False, robust: opt.Robust = None, quality: opt.Quality = None,
     max_pixels: opt.MaxPixels = 500.0, ignore_exif: opt.IgnoreExif = False,
     no_antialias: opt.NoAntialias = False, workers: Workers = None,
     scheduler: Scheduler = None, resume: Resume = False, quiet: Quiet = False,
-    overwrite: opt.Overwrite = False,
+    overwrite: opt.Overwrite = False, *, correction,
 ) -> None:
     """Rectify every image of INPUT_DIR into OUTPUT_DIR, in parallel.
 
@@ -96,9 +94,7 @@ def batch_cli(
         world_file=world_file)
     spec = BatchSpec(
         points=points, verticals=verticals, extent=extent or "points", resolution=resolution,
-        size=size, refine=refine, robust=robust, focal_px=focal_px, focal_mm=focal_mm,
-        sensor_width_mm=sensor_width_mm, strength=strength, aspect=aspect, crop=crop,
-        options=options, format=format)
+        size=size, refine=refine, robust=robust, options=options, format=format, **correction)
     _run(input_dir, output, spec, glob=glob, resume=resume, workers=workers,
          scheduler=scheduler, quiet=quiet)
 
