@@ -224,25 +224,17 @@ class TiltedViewplane:
     def matrix(self) -> np.ndarray:
         """``[f, h, 1] ∝ matrix @ [r, t, 1]``."""
         de, ep, d = self.delta, self.epsilon, self.d
-        return np.array(
-            [
-                [1.0 / math.cos(ep), 0.0, 0.0],
-                [-math.tan(ep) * math.tan(de), 1.0 / math.cos(de), 0.0],
-                [-math.tan(ep) / (d * math.cos(de)), math.tan(de) / d, 1.0],
-            ]
-        )
+        return np.array([[1.0 / math.cos(ep), 0.0, 0.0],
+                         [-math.tan(ep) * math.tan(de), 1.0 / math.cos(de), 0.0],
+                         [-math.tan(ep) / (d * math.cos(de)), math.tan(de) / d, 1.0]])
 
     @property
     def inverse_matrix(self) -> np.ndarray:
         """``[r, t, 1] ∝ inverse_matrix @ [f, h, 1]``."""
         de, ep, d = self.delta, self.epsilon, self.d
-        return np.array(
-            [
-                [math.cos(ep), 0.0, 0.0],
-                [math.sin(ep) * math.sin(de), math.cos(de), 0.0],
-                [math.cos(de) * math.sin(ep) / d, -math.sin(de) / d, 1.0],
-            ]
-        )
+        return np.array([[math.cos(ep), 0.0, 0.0],
+                         [math.sin(ep) * math.sin(de), math.cos(de), 0.0],
+                         [math.cos(de) * math.sin(ep) / d, -math.sin(de) / d, 1.0]])
 
     def forward(self, rt) -> np.ndarray:
         """Viewplane ``(r, t)`` → tilted plane ``(f, h)`` by the paper's D formula."""
@@ -305,14 +297,8 @@ class PixelFrame:
         object.__setattr__(self, "principal_point", pp)
 
     @classmethod
-    def from_focal_mm(
-        cls,
-        width: int,
-        height: int,
-        focal_mm: float,
-        sensor_width_mm: float,
-        principal_point=None,
-    ) -> PixelFrame:
+    def from_focal_mm(cls, width: int, height: int, focal_mm: float, sensor_width_mm: float,
+                      principal_point=None) -> PixelFrame:
         """``focal_px = focal_mm · width / sensor_width_mm``."""
         focal_mm = positive(focal_mm, "focal_mm")
         sensor = positive(sensor_width_mm, "sensor_width_mm")
@@ -320,15 +306,14 @@ class PixelFrame:
         return cls(width, height, focal_mm * width / sensor, principal_point)
 
     @classmethod
-    def from_focal_35mm(
-        cls, width: int, height: int, focal_35mm: float, principal_point=None
-    ) -> PixelFrame:
+    def from_focal_35mm(cls, width: int, height: int, focal_35mm: float,
+                        principal_point=None) -> PixelFrame:
         """``focal_px = focal_35mm · √(width² + height²) / DIAGONAL_35MM`` (EXIF
         ``FocalLengthIn35mmFilm`` refers to the diagonal)."""
         focal_35mm = positive(focal_35mm, "focal_35mm")
         width, height = _size(width, "width"), _size(height, "height")
-        diagonal_px = math.hypot(width, height)
-        return cls(width, height, focal_35mm * diagonal_px / DIAGONAL_35MM, principal_point)
+        return cls(width, height, focal_35mm * math.hypot(width, height) / DIAGONAL_35MM,
+                   principal_point)
 
     @property
     def d(self) -> float:

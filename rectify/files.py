@@ -46,12 +46,9 @@ MAX_TEXT_BYTES = 64 << 20
 
 def check_regular_file(path: str | os.PathLike, what: str, *,
                        max_bytes: int | None = None) -> int:
-    """Refuse ``path`` unless it is a regular file (after links) of at most ``max_bytes``.
-
-    A FIFO, a device (``/dev/zero``), a socket or a folder would block a read or never end
-    it. ``what`` names the file's role in the message ("control-point file"). Returns the
-    size in bytes; raises :class:`InputError`.
-    """
+    """The size of ``path``; :class:`InputError` unless it is a regular file (after links)
+    of at most ``max_bytes``, as a FIFO, a device or a folder would block a read or never
+    end it. ``what`` names the file's role ("control-point file")."""
     try:
         st = os.stat(path)
     except FileNotFoundError:
@@ -71,17 +68,11 @@ def check_regular_file(path: str | os.PathLike, what: str, *,
 
 
 def read_text(path: str | os.PathLike, what: str = "text file") -> str:
-    """The UTF-8 text of a regular file of at most :data:`MAX_TEXT_BYTES`.
+    """The UTF-8 text of a regular file of at most :data:`MAX_TEXT_BYTES`, byte-order marks
+    dropped and line ends made ``\\n``; :class:`InputError` for a file that is no regular
+    file, too large or unreadable, :class:`FileFormatError` (naming the line) if not UTF-8.
 
-    The read stops after ``MAX_TEXT_BYTES + 1`` bytes, as the file may grow or be replaced
-    after the check. Byte-order marks are dropped and line ends made ``\\n``.
-
-    Raises
-    ------
-    InputError
-        Not a regular file (:func:`check_regular_file`), too large, or unreadable.
-    FileFormatError
-        Not UTF-8 text (UTF-16, a NUL byte, a Latin-1 export), naming the line.
+    The read stops after ``MAX_TEXT_BYTES + 1`` bytes: the file may grow after the check.
     """
     limit = MAX_TEXT_BYTES
     check_regular_file(path, what, max_bytes=limit)
@@ -138,18 +129,10 @@ def _line_at(data: bytes, offset: int) -> int:
     return data[:offset].replace(b"\r\n", b"\n").replace(b"\r", b"\n").count(b"\n") + 1
 
 
-def name_max(folder: str | os.PathLike) -> int:
-    """The longest file name, in bytes, that ``folder`` holds (255 where not known)."""
+def _stat(path: Path, how=os.lstat) -> os.stat_result | None:
+    """``os.lstat`` (or ``how``), None for a path that is missing or cannot be looked at."""
     try:
-        return int(os.pathconf(folder, "PC_NAME_MAX"))
-    except (OSError, ValueError, AttributeError):
-        return 255
-
-
-def _lstat(path: Path) -> os.stat_result | None:
-    """``os.lstat``, or None for a path that is missing or cannot be looked at."""
-    try:
-        return os.lstat(path)
+        return how(path)
     except (OSError, ValueError):
         return None
 
@@ -173,7 +156,10 @@ def check_writable(path: str | os.PathLike, overwrite: bool = False) -> Path:
     folder = path.parent
     folder_st = _folder_stat(path)
     size = len(os.fsencode(path.name))
-    limit = name_max(folder) - TEMPORARY_EXTRA
+    try:
+        limit = int(os.pathconf(folder, "PC_NAME_MAX")) - TEMPORARY_EXTRA
+    except (OSError, ValueError, AttributeError):
+        limit = 255 - TEMPORARY_EXTRA
     if size > limit:
         raise OutputError(f"{path}: file name too long ({size} bytes; at most {limit} in "
                           f"{folder}, as its temporary file adds {TEMPORARY_EXTRA})")
@@ -181,13 +167,10 @@ def check_writable(path: str | os.PathLike, overwrite: bool = False) -> Path:
         raise OutputError(f"{path}: {folder} is not a folder")
     if not os.access(folder, os.W_OK | os.X_OK):
         raise OutputError(f"{path}: cannot write in folder {folder} (permission denied)")
-    try:
-        is_dir = stat.S_ISDIR(os.stat(path).st_mode)
-    except (OSError, ValueError):
-        is_dir = False
-    if is_dir:
+    target = _stat(path, os.stat)
+    if target is not None and stat.S_ISDIR(target.st_mode):
         raise OutputError(f"{path}: is a folder, expected a file path")
-    if _lstat(path) is not None and not overwrite:
+    if _stat(path) is not None and not overwrite:
         raise OutputError(f"{path}: exists already (use --overwrite to replace it)")
     return path
 
@@ -246,12 +229,6 @@ def try_lock(fd: int) -> bool | None:
     return True
 
 
-def _lock(fd: int) -> None:
-    """Hold an exclusive advisory lock on ``fd`` (a file system without locks: none)."""
-    with contextlib.suppress(OSError):
-        try_lock(fd)
-
-
 #: Errors of ``os.link`` where a file system has no hard links (FAT, some network shares).
 _NO_LINKS = {errno.EPERM, errno.EXDEV, errno.EMLINK, errno.ENOSYS,
              getattr(errno, "ENOTSUP", errno.EOPNOTSUPP), errno.EOPNOTSUPP}
@@ -275,7 +252,7 @@ def _place(tmp: Path, path: Path, overwrite: bool) -> None:
     except OSError as exc:
         if exc.errno not in _NO_LINKS:
             raise
-        if _lstat(path) is not None:
+        if _stat(path) is not None:
             raise _appeared(path) from None
         os.replace(tmp, path)
         return
@@ -317,10 +294,9 @@ class OutputSet:
                 continue
             except OSError as exc:
                 raise write_error(path, exc) from None
-            try:
-                _lock(fd)
-            finally:
-                self._entries.append((path, tmp, fd))
+            self._entries.append((path, tmp, fd))
+            with contextlib.suppress(OSError):  # a file system without locks: unlocked
+                try_lock(fd)
             return tmp
         raise OutputError(f"{path}: no free temporary name in {path.parent}")
 
@@ -347,10 +323,10 @@ class OutputSet:
         done: list[tuple[Path, bool]] = []
         try:
             for path, _, _ in self._entries:
-                if not self.overwrite and _lstat(path) is not None:
+                if not self.overwrite and _stat(path) is not None:
                     raise _appeared(path)
             for path, tmp, _ in self._entries:
-                st = _lstat(path)
+                st = _stat(path)
                 if st is not None and not stat.S_ISLNK(st.st_mode):
                     os.chmod(tmp, stat.S_IMODE(st.st_mode))
                 try:
@@ -388,8 +364,7 @@ class OutputSet:
 
 @contextlib.contextmanager
 def atomic_output(path: str | os.PathLike, overwrite: bool = False) -> Iterator[Path]:
-    """A temporary path beside ``path``, renamed onto it on success (an :class:`OutputSet`
-    of one file)."""
+    """A temporary path beside ``path``, renamed onto it on success."""
     with OutputSet(overwrite) as outputs:
         yield outputs.new(path)
 
@@ -407,7 +382,7 @@ def _is_leftover(name: str, path: Path | None) -> bool:
 def _remove_if_abandoned(leftover: Path, since: float | None) -> bool:
     """Remove ``leftover`` unless it is no regular file, newer than ``since`` or locked by a
     live writer (taking the lock here, so no writer starts meanwhile)."""
-    st = _lstat(leftover)
+    st = _stat(leftover)
     if st is None or not stat.S_ISREG(st.st_mode):
         return False
     if since is not None and st.st_mtime >= since:
@@ -447,8 +422,8 @@ def remove_leftovers(path: str | os.PathLike, *, since: float | None = None,
     return removed
 
 
-def write_text(path: str | os.PathLike, text: str, overwrite: bool = False) -> Path:
-    """Write ``text`` (UTF-8) atomically to ``path``."""
-    with OutputSet(overwrite) as outputs:
-        outputs.write_text(path, text)
-    return Path(path)
+def write_text(path: str | os.PathLike, text: str, overwrite: bool = False,
+               outputs: OutputSet | None = None) -> Path:
+    """Write ``text`` (UTF-8) atomically to ``path``, or into ``outputs`` if given."""
+    with OutputSet(overwrite) if outputs is None else contextlib.nullcontext(outputs) as into:
+        return into.write_text(path, text)

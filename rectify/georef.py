@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from rectify.errors import DegenerateError, FileFormatError, InputError
-from rectify.files import MAX_TEXT_BYTES, OutputSet, check_regular_file
+from rectify.files import OutputSet, read_text, write_text
 
 __all__ = ["GeoTransform", "world_file_path", "georeferencing_files", "write_world_file",
            "read_world_file", "write_prj"]
@@ -205,13 +205,11 @@ def georeferencing_files(image_path: str | os.PathLike) -> list[Path]:
 def write_world_file(image_path: str | os.PathLike,
                      transform: GeoTransform | Sequence[float], *,
                      overwrite: bool = False, outputs: OutputSet | None = None) -> Path:
-    """Write the world file beside an image (at :func:`world_file_path`), into ``outputs``
-    (a :class:`rectify.files.OutputSet`) if given.
+    """Write the world file at :func:`world_file_path`, into ``outputs`` if given.
 
     ``transform`` is a :class:`GeoTransform` or the six numbers ``A, D, B, E, C, F``,
-    written with ``repr`` precision so that :func:`read_world_file` gives the same floats.
-    ``InputError`` unless six finite numbers; ``DegenerateError`` when ``A·E - B·D == 0``;
-    ``OutputError`` when the file exists without ``overwrite``.
+    written with ``repr`` precision so that :func:`read_world_file` gives the same floats;
+    ``DegenerateError`` when ``A·E - B·D == 0``.
     """
     if not isinstance(transform, GeoTransform):
         transform = GeoTransform.from_world_file(transform)
@@ -220,14 +218,7 @@ def write_world_file(image_path: str | os.PathLike,
         raise DegenerateError(f"world file: A·E - B·D is 0 for (A, D, B, E) = "
                               f"{(a, d, b, e)}: the pixel grid collapses")
     text = "".join(f"{v!r}\n" for v in transform.to_world_file())
-    return _write_text(world_file_path(image_path), text, overwrite, outputs)
-
-
-def _write_text(path: Path, text: str, overwrite: bool, outputs: OutputSet | None) -> Path:
-    if outputs is not None:
-        return outputs.write_text(path, text)
-    with OutputSet(overwrite) as own:
-        return own.write_text(path, text)
+    return write_text(world_file_path(image_path), text, overwrite, outputs)
 
 
 def _find_world_file(path: Path) -> Path:
@@ -248,24 +239,10 @@ def _find_world_file(path: Path) -> Path:
 def read_world_file(path: str | os.PathLike) -> GeoTransform:
     """Read a world file, given itself (``.wld`` or an extension ending in ``w``) or its
     image, beside which :func:`world_file_path`, the image name plus ``w`` and ``.wld`` are
-    looked for in this order.
-
-    Raises
-    ------
-    InputError
-        No world file found.
-    FileFormatError
-        Not six lines of one finite number each (blank lines at the end are allowed).
+    looked for in this order; six lines of a number each, blank lines after them allowed.
     """
     found = _find_world_file(Path(path))
-    check_regular_file(found, "world file", max_bytes=MAX_TEXT_BYTES)
-    try:
-        text = found.read_text(encoding="utf-8")
-    except UnicodeDecodeError:
-        raise FileFormatError(f"{found}: not a text file, expected a world file") from None
-    except OSError as e:
-        raise InputError(f"{found}: cannot read ({e.strerror})") from None
-    lines = text.splitlines()
+    lines = read_text(found, "world file").splitlines()
     while lines and not lines[-1].strip():
         lines.pop()
     if len(lines) != 6:
@@ -291,5 +268,5 @@ def write_prj(image_path: str | os.PathLike, wkt: str, *, overwrite: bool = Fals
     for empty text, ``OutputError`` when it exists without ``overwrite``."""
     if not isinstance(wkt, str) or not wkt.strip():
         raise InputError(f"prj: expected WKT text, got {wkt!r}")
-    return _write_text(Path(image_path).with_suffix(".prj"), wkt.strip() + "\n", overwrite,
-                       outputs)
+    return write_text(Path(image_path).with_suffix(".prj"), wkt.strip() + "\n", overwrite,
+                      outputs)
