@@ -31,14 +31,11 @@ Each control point gives two rows of the paper's design matrix ``M``::
     [x_iᵀ, 0ᵀ, −f_i x_iᵀ, 1, 0] p = f_i
     [0ᵀ, x_iᵀ, −h_i x_iᵀ, 0, 1] p = h_i
 
-and the normal equations ``MᵀWM p = MᵀWq`` are solved by Cholesky, after Hartley's
-normalisation of both point sets and with corrected semi-normal equations; optionally
-refined by Levenberg-Marquardt on the image error, with blunders rejected by data
-snooping or RANSAC. The adjustment report comes from the one fit, in O(n). Degenerate
-configurations raise :class:`~rectify.errors.DegenerateError` or
-:class:`~rectify.errors.HorizonError` naming the points, bad input
-:class:`~rectify.errors.InputError`; no fit returns a NaN or identity matrix. The
-derivations: ``docs/adjustment.md``.
+``MᵀWM p = MᵀWq`` is solved by Cholesky in Hartley-normalised frames with corrected
+semi-normal equations, optionally refined by Levenberg-Marquardt and made robust by data
+snooping or RANSAC. No fit returns a NaN or identity matrix: degenerate configurations
+raise :class:`~rectify.errors.DegenerateError` or :class:`~rectify.errors.HorizonError`
+naming the points. Derivations: ``docs/adjustment.md``.
 
 References
 ----------
@@ -160,8 +157,7 @@ class _Cholesky:
 
     def condition(self) -> float:
         """The 1-norm condition number of the equilibrated matrix, ``‖S A S‖₁ ‖(S A S)⁻¹‖₁``."""
-        n = self.L.shape[0]
-        inv_scaled = self.solve(np.eye(n)) / (self.scale[:, None] * self.scale[None, :])
+        inv_scaled = self.inverse() / np.outer(self.scale, self.scale)
         return float(np.abs(self._As).sum(axis=0).max() * np.abs(inv_scaled).sum(axis=0).max())
 
 
@@ -178,16 +174,10 @@ def _equilibrate(H: np.ndarray) -> np.ndarray:
     return G
 
 
-def _equilibrated_singular_ratio(H: np.ndarray) -> float:
-    """Smallest over largest singular value of ``H`` equilibrated: how near singular a
-    mapping is, whatever the magnitudes of its coordinates (pixels and UTM metres)."""
-    s = np.linalg.svd(_equilibrate(H), compute_uv=False)
-    return float(s[-1] / s[0]) if s[0] > 0 else 0.0
-
-
 def _nonsingular(H: np.ndarray) -> np.ndarray:
-    """``_equilibrated_singular_ratio(H_i) > _SINGULAR_TOL`` for a stack of (3, k)
-    matrices; ``σ3/σ1 ≥ √det(GGᵀ)/‖G‖_F³`` settles most without an SVD."""
+    """Whether ``σ3/σ1 > _SINGULAR_TOL`` for each of a stack of (3, k) matrices equilibrated
+    (whatever the magnitudes of the coordinates, pixels or UTM metres);
+    ``σ3/σ1 ≥ √det(GGᵀ)/‖G‖_F³`` settles most without an SVD."""
     G = _equilibrate(H)
     gram = np.linalg.det(G @ np.swapaxes(G, -1, -2))
     frobenius = (G**2).sum(axis=(-1, -2))
@@ -202,18 +192,20 @@ def _nonsingular(H: np.ndarray) -> np.ndarray:
 # -- The paper's equations -------------------------------------------------------------
 
 
-def _matrix_from_params(p: np.ndarray, d: int, last: float = 1.0) -> np.ndarray:
-    """The homogeneous (3, d+1) matrix of ``p = (aᵀ, bᵀ, cᵀ, a0, b0)``; ``last`` is the 1."""
-    H = np.empty((3, d + 1))
-    H[0, :d], H[1, :d], H[2, :d] = p[:d], p[d : 2 * d], p[2 * d : 3 * d]
-    H[0, d], H[1, d], H[2, d] = p[3 * d], p[3 * d + 1], last
+def _matrix_from_params(p: np.ndarray, d: int, last: Any = 1.0) -> np.ndarray:
+    """The homogeneous (..., 3, d+1) matrices of ``p = (aᵀ, bᵀ, cᵀ, a0, b0)`` (..., u);
+    ``last`` is the 1."""
+    H = np.empty((*p.shape[:-1], 3, d + 1))
+    H[..., :, :d] = p[..., : 3 * d].reshape(*p.shape[:-1], 3, d)
+    H[..., 0, d], H[..., 1, d], H[..., 2, d] = p[..., 3 * d], p[..., 3 * d + 1], last
     return H
 
 
 def _params_from_matrix(H: np.ndarray) -> np.ndarray:
-    """``p = (aᵀ, bᵀ, cᵀ, a0, b0)`` read off a (3, d+1) matrix (its last element is not in p)."""
-    d = H.shape[1] - 1
-    return np.concatenate([H[0, :d], H[1, :d], H[2, :d], H[:2, d]])
+    """``p = (aᵀ, bᵀ, cᵀ, a0, b0)`` read off (..., 3, d+1) matrices (the last element is not
+    in p)."""
+    d = H.shape[-1] - 1
+    return np.concatenate([H[..., :, :d].reshape(*H.shape[:-2], 3 * d), H[..., :2, d]], axis=-1)
 
 
 def _design(x: np.ndarray, fh: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -523,7 +515,7 @@ def _fit(x: np.ndarray, f: np.ndarray, w: np.ndarray, labels: _Labels, refine: b
                               "the object coordinates")
     matrix = image_from_object / origin
     matrix[2, -1] = 1.0
-    if _equilibrated_singular_ratio(matrix) <= _SINGULAR_TOL:
+    if not _nonsingular(matrix[None])[0]:
         raise DegenerateError(f"the mapping fitted to {labels(range(len(x)))} is singular: it maps "
                               "the object onto a line; check the image points")
     return _Solution(matrix, 1 if origin > 0 else -1, p, obj, img, chol)
@@ -538,10 +530,8 @@ def _covariance_to_params(sol: _Solution, cov_n: np.ndarray) -> np.ndarray:
     Ti, To = sol.image_frame.inverse_matrix(), sol.object_frame.matrix()
     G = Ti @ _matrix_from_params(sol.params_n, d) @ To
     p = _params_from_matrix(G) / G[2, -1]
-    jac = np.empty((u, u))
-    for j in range(u):
-        dG = Ti @ _matrix_from_params(np.eye(u)[j], d, last=0.0) @ To
-        jac[:, j] = (_params_from_matrix(dG) - p * dG[2, -1]) / G[2, -1]
+    dG = Ti @ _matrix_from_params(np.eye(u), d, last=0.0) @ To  # ∂G/∂p'_j, stacked over j
+    jac = ((_params_from_matrix(dG) - dG[:, 2, -1, None] * p) / G[2, -1]).T
     return jac @ cov_n @ jac.T
 
 
@@ -965,9 +955,7 @@ def _paper_form_exists(hp: np.ndarray, hc: np.ndarray, sol: _Solution,
     """Whether each leave-one-out mapping passes :func:`_fit`'s last checks (the object
     origin off its horizon, a mapping not singular)."""
     n, d = x.shape
-    H = np.empty((n, 3, d + 1))
-    H[:, 0, :d], H[:, 1, :d], H[:, 2, :d] = hp[:, :d], hp[:, d : 2 * d], hp[:, 2 * d : 3 * d]
-    H[:, 0, d], H[:, 1, d], H[:, 2, d] = hp[:, 3 * d], hp[:, 3 * d + 1], hc
+    H = _matrix_from_params(hp, d, last=hc)
     G = sol.image_frame.inverse_matrix() @ H @ sol.object_frame.matrix()
     centroid = x.mean(axis=0)
     others = centroid + (centroid - x) / (n - 1)
@@ -1095,7 +1083,7 @@ class ProjectiveMapping:
             raise DegenerateError("matrix[2, -1] is 0: the object origin lies on the horizon and "
                                   "the paper's form 1 + cᵀx does not exist; shift the object "
                                   "coordinates")
-        if _equilibrated_singular_ratio(scaled) <= _SINGULAR_TOL:
+        if not _nonsingular(scaled[None])[0]:
             raise DegenerateError(f"the {H.shape[0]}x{H.shape[1]} matrix is singular (rank < 3)")
         scaled[2, -1] = 1.0
         return cls(scaled, 1 if last > 0 else -1)
