@@ -62,8 +62,7 @@ __all__ = ["Plane", "plane_homography", "check_plane_view", "plan_plane_grid", "
 EDGE_ON_SINE = 0.01
 #: Control points within this fraction of their box's diagonal of a plane lie on it.
 NEAR_PLANE = 0.02
-#: Output tile edge of the orthophoto remap: a tile's coordinates and maps take about 120
-#: bytes per pixel, 200 with the visibility test (30 and 50 MB at 512 x 512).
+#: Output tile edge of the orthophoto remap: 30 MB a tile, 50 MB with the visibility test.
 DEFAULT_ORTHO_TILE = 512
 #: Source pixels kept around a tile's footprint: more than Lanczos-4's radius.
 _REMAP_MARGIN = 5
@@ -71,7 +70,7 @@ _REMAP_MARGIN = 5
 _HORIZON_SAMPLES = 8_000_000
 
 
-CameraEstimate, recover_camera = resection.CameraEstimate, resection.recover_camera  # old home
+recover_camera = resection.recover_camera  # cli/solve.py imports it from here
 
 
 def _points3(value: Any, name: str) -> np.ndarray:
@@ -104,8 +103,7 @@ _PLANE_SYNTAX = ("expected x=C, y=C or z=C (C a number or 'mean'), or three poin
 
 
 def parse_plane_spec(text: str) -> tuple:
-    """``(axis, C)`` for ``x=C``, ``y=C``, ``z=C`` (C a float or ``"mean"``), or three
-    points ``(p0, p1, p2)`` for ``X,Y,Z:X,Y,Z:X,Y,Z``."""
+    """``(axis, C)`` for ``x=C`` (C a float or ``"mean"``), or ``(p0, p1, p2)``."""
     if isinstance(text, str):
         m = _AXIS_SPEC.match(text)
         if m:
@@ -131,11 +129,8 @@ def parse_plane_spec(text: str) -> tuple:
 
 @dataclass(frozen=True)
 class Plane:
-    """A plane of the object with its own frame, ``X(u, v) = o + u e_u + v e_v``.
-
-    ``name`` is how it was given (``"y=2"``), for messages. Build one with :meth:`axis`,
-    :meth:`through` or :meth:`parse`.
-    """
+    """A plane of the object with its own frame, ``X(u, v) = o + u e_u + v e_v``; ``name``
+    is how it was given (``"y=2"``), for messages."""
 
     origin: tuple[float, float, float]
     u_axis: tuple[float, float, float]
@@ -167,8 +162,7 @@ class Plane:
 
     @classmethod
     def through(cls, p0: Any, p1: Any, p2: Any, name: str | None = None) -> Plane:
-        """The plane through ``p0`` (origin), ``p1`` (on +u), ``p2`` (+v side), by
-        Gram-Schmidt; collinear points are a :class:`DegenerateError`."""
+        """The plane through ``p0`` (origin), ``p1`` (on +u), ``p2`` (+v side), by Gram-Schmidt."""
         a, b, c = (resection.vector3(p, f"plane point {i}") for i, p in enumerate((p0, p1, p2)))
         du, dv = b - a, c - a
         lu = float(np.linalg.norm(du))
@@ -188,8 +182,7 @@ class Plane:
 
     @classmethod
     def parse(cls, text: str, object_points: Any = None) -> Plane:
-        """The plane of :func:`parse_plane_spec`; ``C = mean`` is the mean of that
-        coordinate over ``object_points`` (N, 3)."""
+        """The plane of :func:`parse_plane_spec`; ``C = mean`` averages ``object_points``."""
         spec = parse_plane_spec(text)
         if len(spec) == 3:
             return cls.through(*spec, name=text.strip())
@@ -250,10 +243,11 @@ def plane_homography(mapping: ProjectiveMapping, plane: Plane) -> np.ndarray:
 
 
 def check_plane_view(mapping: ProjectiveMapping, plane: Plane, at: Sequence[float]) -> float:
-    """The angle (radians, in (0, π/2]) at which the camera sees the plane at ``(u, v)``;
-    a :class:`DegenerateError` edge-on (``|n·g| / ‖g‖ <`` :data:`EDGE_ON_SINE`, ``g`` toward
-    the camera), from behind (``front_sign · det H > 0``: seen from the front, col grows
-    with u and row falls with v) or behind the camera."""
+    """The angle (radians, in (0, π/2]) at which the camera sees the plane at ``(u, v)``.
+
+    DegenerateError edge-on (``|n·g| / ‖g‖ <`` :data:`EDGE_ON_SINE`, ``g`` toward the
+    camera), from behind (``front_sign · det H > 0``) or behind the camera.
+    """
     H = plane_homography(mapping, plane)
     at = np.asarray(at, dtype=np.float64)
     if at.shape != (2,) or not np.all(np.isfinite(at)):
@@ -295,10 +289,9 @@ def plan_plane_grid(mapping: ProjectiveMapping, plane: Plane, object_points: Any
     """The output grid of a plane rectification (x = u, y = v), and
     ``{"extent_from": …, "points_on_plane": n}``.
 
-    ``extent``: ``"points"``, the box of the control points on the plane (all points when
-    fewer than three span an area there); ``"image"``, the image's footprint clipped to that
-    box grown 4 times each way; or pixel edges. The default resolution keeps the source's
-    sampling: the reciprocal of the median local scale at the box's points.
+    ``"points"``: the box of the control points on the plane (all points when fewer than
+    three span an area there); ``"image"``: the footprint clipped to that box grown 4 times
+    each way. The default resolution is 1 / the median local scale at the box's points.
     """
     obj = _points3(object_points, "object points")
     H = plane_homography(mapping, plane)
@@ -355,9 +348,8 @@ def _needs(image_size):
 
 
 def _plane_footprint(H: np.ndarray, sign: int, box_uv: np.ndarray, box, image_size):
-    """The image's footprint on the plane (:func:`rectify.warp.image_extent`), computed in
-    plane coordinates shifted to the points' centroid ``m`` (where ``w`` has the valid
-    sign), since the paper's form ``1 + cᵀx`` needs an origin off the horizon."""
+    """The image's footprint on the plane (:func:`rectify.warp.image_extent`), about the
+    points' centroid: the paper's form ``1 + cᵀx`` needs an origin off the horizon."""
     m = box_uv.mean(axis=0)
     shifted = ProjectiveMapping.from_matrix(sign * (H @ warp.translation(m[0], m[1])))
     dx, dy = box[2] - box[0], box[3] - box[1]
@@ -368,8 +360,8 @@ def _plane_footprint(H: np.ndarray, sign: int, box_uv: np.ndarray, box, image_si
 
 
 def check_plane_seen(H: np.ndarray, sign: int, grid: OutputGrid, image_size, name: str):
-    """Raise unless some of ``grid`` is in the image: a 65 x 65 lattice of its pixel
-    centres maps into the image, or the image's border and centre map into the grid."""
+    """Raise unless a 65 x 65 lattice of ``grid``'s pixel centres meets the image, or the
+    image's border and centre meet the grid."""
     width, height = image_size
     jj, ii = np.meshgrid(np.linspace(0, grid.width - 1, 65), np.linspace(0, grid.height - 1, 65))
     im, w = warp.apply_homography(H @ grid.object_from_grid, np.column_stack([jj.ravel(),
@@ -458,7 +450,6 @@ class Dem:
 
     @property
     def shape(self) -> tuple[int, int]:
-        """``(rows, cols)`` of posts."""
         return self.elevation.shape
 
     @property
@@ -499,10 +490,8 @@ class Dem:
 
     def sample(self, x: Any, y: Any) -> np.ndarray:
         """Bilinear elevations at object points ``(x, y)`` (any shape); NaN without terrain.
-
-        Post coordinates within 1e-9 of a whole number count as on it, so the DEM's own grid
-        samples its posts exactly; only neighbours of weight above zero contribute.
-        """
+        Post coordinates within 1e-9 of a whole number snap to it (the DEM's own grid samples
+        its posts exactly)."""
         col, row = (~self.transform)(x, y)
         h, w = self.shape
         eps = 1e-9
@@ -530,9 +519,8 @@ class Dem:
 
 @dataclass
 class OrthoStats:
-    """Output pixels of an orthophoto: ``seen`` (sampled), ``no_terrain`` (outside the DEM
-    or next to no-data), ``outside`` (behind the camera or outside the image), ``hidden``
-    (by the terrain)."""
+    """Output pixels of an orthophoto: ``seen``, ``no_terrain`` (outside the DEM or next to
+    no-data), ``outside`` (behind the camera or the image), ``hidden`` (by the terrain)."""
 
     pixels: int = 0
     seen: int = 0
@@ -681,10 +669,9 @@ def orthorectify_array(src: np.ndarray, mapping: ProjectiveMapping, dem: Dem, gr
 
     Output pixel ``(i, j)`` at ``(x, y) = grid.transform(j, i)`` is lifted to
     ``X = (x, y, Z(x, y))`` and sampled at the paper's ``col = (a0 + aᵀX) / D``,
-    ``row = (b0 + bᵀX) / D``, ``D = 1 + cᵀX``, valid where ``front_sign · D > 0``. Pixels
-    without terrain, behind the camera, outside the image's pixel edges or hidden by the
-    terrain (``visibility``) are background. ``source_from_image`` maps the full image
-    (``image_size``, default ``src``'s) to ``src`` (a reduced decode).
+    ``row = (b0 + bᵀX) / D``, ``D = 1 + cᵀX``, valid where ``front_sign · D > 0``; other
+    pixels, and with ``visibility`` those the terrain hides, are background.
+    ``source_from_image`` maps the full image (``image_size``) to ``src`` (a reduced decode).
     """
     sampler.interpolation_flags(interp)
     if isinstance(background, str):
@@ -730,8 +717,8 @@ def plan_dem_grid(dem: Dem, mapping: ProjectiveMapping, object_points: Any,
 
 
 def _dem_footprint(dem: Dem, mapping: ProjectiveMapping, image_size) -> tuple:
-    """The box of the posts seen inside the image (a lattice of at most 257 x 257 posts),
-    grown by a post and clipped to the DEM's extent."""
+    """The box of the posts seen in the image (at most 257 x 257), grown by a post, clipped
+    to the DEM's extent."""
     h, w = dem.shape
     cols = np.unique(np.linspace(0, w - 1, min(w, 257)).round())
     rows = np.unique(np.linspace(0, h - 1, min(h, 257)).round())
@@ -757,9 +744,8 @@ def _lifted(mapping: ProjectiveMapping, dem: Dem, grid: OutputGrid, j, i) -> np.
 
 
 def dem_reduction(mapping: ProjectiveMapping, dem: Dem, grid: OutputGrid) -> int:
-    """Power-of-two source reduction for an orthophoto much coarser than the image: the
-    rule of :func:`rectify.warp.reduction_factor` with the local scale ``√|det J|`` by
-    one-pixel differences over the terrain (9 x 9 lattice), factor ``<= s_min / 1.5``."""
+    """Power-of-two source reduction, ``<= s_min / 1.5`` with the local scale ``√|det J|`` by
+    one-pixel differences over the terrain (9 x 9 lattice)."""
     jj, ii = np.meshgrid(np.linspace(0, max(grid.width - 2, 0), 9),
                          np.linspace(0, max(grid.height - 2, 0), 9))
     j, i = jj.ravel(), ii.ravel()
@@ -771,9 +757,8 @@ def dem_reduction(mapping: ProjectiveMapping, dem: Dem, grid: OutputGrid) -> int
 
 
 def check_dem_seen(dem: Dem, mapping: ProjectiveMapping, grid: OutputGrid, image_size):
-    """Refuse, before allocating, an orthophoto grid that surely sees nothing of the image:
-    no point of a 65 x 65 lattice of its pixel centres lifted onto the terrain maps into the
-    image, and the box of the posts seen (grown by the lattice step) misses the grid."""
+    """Refuse an orthophoto grid none of whose 65 x 65 lattice points, lifted onto the
+    terrain, maps into the image and which the box of the posts seen misses."""
     jj, ii = np.meshgrid(np.linspace(0, grid.width - 1, 65), np.linspace(0, grid.height - 1, 65))
     fh = _lifted(mapping, dem, grid, jj.ravel(), ii.ravel())
     if np.any(warp.in_image(fh[:, 0], fh[:, 1], image_size)):

@@ -41,7 +41,7 @@ def image_from_object(mapping: ProjectiveMapping) -> np.ndarray:
 
 
 def vector3(value: Any, name: str) -> np.ndarray:
-    """Three finite numbers as a float64 array, or an :class:`InputError` naming ``name``."""
+    """Three finite numbers as a float64 array."""
     try:
         arr = np.array(value, dtype=np.float64)
     except (TypeError, ValueError):
@@ -135,13 +135,8 @@ class CameraEstimate:
         """``R_cv = S C41`` (rows: OpenCV's camera axes), for ``cv2.projectPoints``."""
         return _CV_FROM_PAPER @ self.rotation
 
-    @property
-    def projection(self) -> np.ndarray:
-        """``K R_cv [I | −a]`` (3, 4)."""
-        return self.intrinsic @ self.rotation_cv @ np.hstack([np.eye(3), -self.position[:, None]])
-
     def camera(self) -> Camera:
-        """The paper's :class:`~rectify.camera.Camera` here with ``d = focal_px`` (pixels)."""
+        """The paper's :class:`~rectify.camera.Camera` here, ``d = focal_px``."""
         return Camera(tuple(self.position), self.alpha, self.beta, self.gamma, self.focal_px)
 
     def to_dict(self) -> dict[str, Any]:
@@ -179,23 +174,15 @@ def recover_camera(mapping: ProjectiveMapping) -> CameraEstimate:
     """Decompose the 11-parameter mapping into the camera that took the photograph.
 
     ``P = front_sign · matrix = [M | p4]``, ``M = λ K R_cv``: ``a = −M⁻¹ p4``, ``K`` and
-    ``R_cv`` by RQ (:func:`_rq`), ``C41 = Sᵀ R_cv = [r1; r3; −r2]`` (derivation:
-    docs/ortho.md). An affine, singular or mirroring mapping is a :class:`DegenerateError`.
+    ``R_cv`` by RQ (:func:`_rq`), ``C41 = Sᵀ R_cv = [r1; r3; −r2]`` (docs/ortho.md).
     """
-    P = image_from_object(mapping)
-    M, p4 = P[:, :3], P[:, 3]
-    if float(np.linalg.norm(M[2])) == 0.0:
+    position = LineOfSight.of(mapping).centre
+    if position is None:
         raise DegenerateError(
             "the mapping is affine (c = 0): a parallel projection has its camera at "
             "infinity, with no position or focal length"
         )
-    try:
-        position = np.linalg.solve(M, -p4)
-    except np.linalg.LinAlgError:
-        raise DegenerateError(
-            "the left 3x3 block of the 11-parameter mapping is singular: no camera centre"
-        ) from None
-    (r1, r2, r3), fx, fy, cx, cy, skew = _rq(M)
+    (r1, r2, r3), fx, fy, cx, cy, skew = _rq(image_from_object(mapping)[:, :3])
     if float(r1 @ np.cross(r2, r3)) < 0.0:
         raise DegenerateError(
             "the 11-parameter mapping mirrors the image (det R = −1): no camera with positive "

@@ -54,26 +54,13 @@ from rectify.checks import below_right_angle, number, positive
 from rectify.errors import DegenerateError, HorizonError, InputError, OutputError
 from rectify.warp import DEFAULT_MAX_PIXELS, OutputGrid, apply_homography, megapixels
 
-__all__ = [
-    "VanishingPoint",
-    "Estimate",
-    "correction_homography",
-    "corrected_grid",
-    "largest_rectangle",
-    "detect_segments",
-    "refine_segments",
-    "vertical_vanishing_point",
-    "horizontal_vanishing_point",
-    "angles_from_vanishing_point",
-    "pan_from_vanishing_point",
-    "estimate_angles",
-    "DETECT_SIZE",
-    "MIN_SUPPORT",
-    "MAX_SPREAD",
-]
+__all__ = ["VanishingPoint", "Estimate", "correction_homography", "corrected_grid",
+           "largest_rectangle", "detect_segments", "vertical_vanishing_point",
+           "horizontal_vanishing_point", "angles_from_vanishing_point",
+           "pan_from_vanishing_point", "estimate_angles"]
 
+#: Longest side, in pixels, above which segments are detected on a reduced copy.
 DETECT_SIZE = 2048
-"""Longest side, in pixels, above which segments are detected on a reduced copy."""
 
 #: Inset of the source's pixel-centre rectangle for ``crop``, so that no interpolation
 #: kernel reaches the background (OpenCV's cubic and Lanczos-4 kernels span 4 and 8 taps).
@@ -85,14 +72,10 @@ _LSD_SCALE = 0.8
 #: Segments refined at a time (bounds the memory of the intensity profiles).
 _REFINE_CHUNK = 256
 
+#: Least share of the candidates' length supporting a vanishing point (docs/verticals.md).
 MIN_SUPPORT = 0.35
-"""Share of the candidate segments' length that must support a vanishing point: rendered
-façades keep 0.9 to 1.0, about 0.4 under as much clutter as lines; segments without a
-common vanishing point give 0.1 to 0.3 (``tests/test_verticals.py``)."""
-
+#: Largest RMS residual of the supporting segments, as a fraction of the inlier angle.
 MAX_SPREAD = 0.4
-"""Largest RMS residual of the supporting segments, as a fraction of the inlier angle:
-chance agreement fills the window (RMS ``1/√3 ≈ 0.58``), façades give 0.1 to 0.3."""
 
 
 def _check_segments(segments) -> np.ndarray:
@@ -118,9 +101,7 @@ def correction_homography(frame: PixelFrame, tilt: float, roll: float = 0.0, pan
                           strength: float = 1.0, aspect: float = 1.0) -> np.ndarray:
     """``image_from_corrected`` (3, 3), ``H[2, 2] == 1``: the module's formula.
 
-    ``tilt`` α and ``pan`` ε below π/2 in magnitude; ``roll`` β; ``strength`` 0..1;
-    ``aspect`` > 0. Its weight is the paper's ``E``, positive on the valid side
-    (``valid_sign = +1``).
+    ``|tilt|, |pan| < π/2``; its weight is the paper's ``E``, positive on the valid side.
     """
     tilt = below_right_angle(tilt, "tilt")
     roll = number(roll, "roll")
@@ -157,8 +138,7 @@ def _chords(poly: np.ndarray):
 
 
 def largest_rectangle(polygon) -> tuple[float, float, float, float]:
-    """``(x0, y0, x1, y1)``, the largest axis-aligned rectangle inside a convex polygon
-    (``(N, 2)`` vertices in order, N >= 3).
+    """``(x0, y0, x1, y1)``, the largest axis-aligned rectangle in a convex polygon (N, 2).
 
     With the chord ``[L(y), R(y)]`` at height y (L convex, R concave), the area
     ``(y1 - y0) · (min(R(y0), R(y1)) - max(L(y0), L(y1)))`` is log-concave in ``(y0, y1)``,
@@ -203,8 +183,7 @@ def _best_rows(chord, ylo: float, yhi: float) -> tuple[float, float, float]:
 
 
 def _refuse_size(size: tuple[int, int] | None, max_pixels: float) -> None:
-    """Refuse a corrected image of ``size`` (None: unbounded), naming the options of
-    ``rectify verticals`` that shrink it."""
+    """Refuse a corrected image of ``size`` (None: unbounded), naming the options to shrink it."""
     shown = ("unbounded" if size is None
              else f"{size[0]} x {size[1]} px ({megapixels(size[0] * size[1])} MP)")
     raise OutputError(
@@ -217,13 +196,10 @@ def _refuse_size(size: tuple[int, int] | None, max_pixels: float) -> None:
 def corrected_grid(image_from_corrected: np.ndarray, frame: PixelFrame, *, crop: bool = False,
                    interp: str = "linear", max_pixels: float = DEFAULT_MAX_PIXELS
                    ) -> OutputGrid:
-    """The output grid of a correction, one corrected-plane unit per pixel.
-
-    It covers the corrected source's bounding box; with ``crop``, the largest rectangle
-    whose pixel centres sample inside the source, clear of its border by the ``interp``
-    kernel. Raises HorizonError when the correction would fold the source (``D <= 0`` at a
-    corner) or the grid reaches the other horizon (``E <= 0``), OutputError above
-    ``max_pixels``.
+    """The output grid of a correction, one corrected-plane unit per pixel: the corrected
+    source's bounding box, or with ``crop`` the largest rectangle sampling inside the source
+    clear of the ``interp`` kernel. HorizonError where ``D <= 0`` at a corner (a fold) or
+    ``E <= 0`` in the grid; OutputError above ``max_pixels``.
     """
     H = np.asarray(image_from_corrected, dtype=np.float64)
     corrected_from_image = np.linalg.inv(H)
@@ -253,8 +229,7 @@ def corrected_grid(image_from_corrected: np.ndarray, frame: PixelFrame, *, crop:
 
 
 def _check_no_fold(corrected_from_image: np.ndarray, frame: PixelFrame) -> None:
-    """Refuse a correction whose horizon crosses the source: the forward weight of a
-    pixel-edge corner is ``1 / E``, so a corner beyond the horizon has weight <= 0."""
+    """Refuse a correction whose horizon crosses the source (a corner's weight ``1/E <= 0``)."""
     _, weight = apply_homography(corrected_from_image,
                                  _corners(frame.width, frame.height, 0.0, edges=True))
     if np.all(weight > 0.0):
@@ -271,8 +246,8 @@ def _check_no_fold(corrected_from_image: np.ndarray, frame: PixelFrame) -> None:
 
 def _cropped_box(corrected_from_image: np.ndarray, frame: PixelFrame, interp: str,
                  max_pixels: float) -> tuple[float, float, int, int]:
-    """``(left, top, nx, ny)`` of the crop: the largest rectangle inside the corrected
-    pixel-centre rectangle of the source, inset by the kernel, centred on whole pixels."""
+    """``(left, top, nx, ny)``: the largest rectangle in the corrected, kernel-inset
+    pixel-centre rectangle of the source, centred on whole pixels."""
     w_img, h_img = frame.width, frame.height
     inset = _CROP_INSET.get(interp, 0.0)
     if 2 * inset >= min(w_img, h_img) - 1:
@@ -291,7 +266,7 @@ def _cropped_box(corrected_from_image: np.ndarray, frame: PixelFrame, interp: st
 
 
 def _grey(pixels: np.ndarray) -> np.ndarray:
-    """Grey float32 image in 0..255 from a grey, BGR or BGRA image of any rectify dtype."""
+    """Grey float32 image in 0..255 from grey, BGR or BGRA uint8, uint16 or float32."""
     px = np.asarray(pixels)
     if px.ndim == 3 and px.shape[2] == 1:
         px = px[..., 0]
@@ -337,13 +312,12 @@ def _bilinear(img: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
 
 def detect_segments(pixels: np.ndarray, *, detect_size: int = DETECT_SIZE,
                     min_length: float = 0.02, refine: bool = True) -> np.ndarray:
-    """Line segments ``(N, 4)`` of an image, in full-resolution pixels.
+    """Line segments ``(N, 4)`` of a grey, BGR or BGRA image, in full-resolution pixels.
 
     LSD runs on a box-averaged copy reduced by the smallest power of two ``k`` that brings
-    the longest side to ``detect_size`` (>= 64) or below; its segments are mapped back
-    exactly, those shorter than ``min_length`` of the diagonal dropped, and with
-    ``refine`` moved onto the full-resolution edges (:func:`refine_segments`, search
-    ``1.5·k + 1`` px). ``pixels``: grey, BGR or BGRA; uint8, uint16 or float32.
+    the longest side to ``detect_size`` (>= 64) or below; segments shorter than
+    ``min_length`` of the diagonal are dropped, and with ``refine`` moved onto the
+    full-resolution edges (:func:`_refine`, search ``1.5·k + 1`` px).
     """
     if int(detect_size) < 64:
         raise InputError(f"detect_size: expected at least 64 pixels, got {detect_size}")
@@ -369,9 +343,8 @@ def detect_segments(pixels: np.ndarray, *, detect_size: int = DETECT_SIZE,
     return seg
 
 
-def refine_segments(pixels: np.ndarray, segments, *, search: float = 2.5,
-                    samples: int = 64) -> np.ndarray:
-    """Move segments onto the edges of a full-resolution image, to sub-pixel accuracy.
+def _refine(grey: np.ndarray, seg: np.ndarray, search: float, samples: int) -> np.ndarray:
+    """Move segments onto the edges of a grey image (float32, 0..255), to sub-pixel accuracy.
 
     ``samples`` (>= 4) profiles across the middle 80 % of each segment (±``search`` px,
     0.5 px steps, image smoothed with σ = 1 px) locate the edge at the derivative's
@@ -381,11 +354,6 @@ def refine_segments(pixels: np.ndarray, segments, *, search: float = 2.5,
     when fewer than a third of its profiles find an edge or the line turns it by more
     than ``2·search/length``.
     """
-    return _refine(_grey(pixels), _check_segments(segments), float(search), int(samples))
-
-
-def _refine(grey: np.ndarray, seg: np.ndarray, search: float, samples: int) -> np.ndarray:
-    """:func:`refine_segments` on a grey float32 image in 0..255."""
     samples = max(4, samples)
     img = cv2.GaussianBlur(grey, (0, 0), 1.0)
     out = seg.copy()
@@ -396,8 +364,7 @@ def _refine(grey: np.ndarray, seg: np.ndarray, search: float, samples: int) -> n
 
 
 class _Edges(NamedTuple):
-    """The edge points found across segments: ``points`` (N, K, 2), their ``strength``
-    (N, K) and which are ``valid``."""
+    """Edge points across segments (N, K, 2), their strength and validity (N, K)."""
 
     points: np.ndarray
     strength: np.ndarray
@@ -520,10 +487,6 @@ class VanishingPoint:
         w = self.lengths[self.inliers]
         r = self.residuals[self.inliers]
         return float(np.sqrt(np.sum(w * r**2) / np.sum(w))) if len(w) else math.nan
-
-    @property
-    def is_at_infinity(self) -> bool:
-        return bool(abs(self.point[2]) < 1e-12)
 
     def to_dict(self) -> dict:
         return {

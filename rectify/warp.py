@@ -84,27 +84,12 @@ class GridOptions:
 
 
 def _parse_extent(extent):
-    if extent is None:
-        return None
-    parts = extent
-    if isinstance(extent, str):
-        text = extent.strip().lower()
-        if text in _EXTENTS:
-            return text
-        parts = text.split(",")
-    try:
-        values = tuple(float(v) for v in parts)
-    except (TypeError, ValueError):
-        values = ()
-    if len(values) != 4:
-        raise OptionError(("extent",), "expected 'points', 'image', 'dem' or 4 numbers "
-                          f"XMIN,YMIN,XMAX,YMAX, got {extent!r}")
-    xmin, ymin, xmax, ymax = values
-    if not all(math.isfinite(v) for v in values):
-        raise OptionError(("extent",), f"expected 4 finite numbers, got {extent!r}")
-    if not (xmin < xmax and ymin < ymax):
-        raise OptionError(("extent",), f"expected XMIN < XMAX and YMIN < YMAX, got {extent!r}")
-    return values
+    if not isinstance(extent, str):
+        return None if extent is None else _check_extent(extent, "'points', 'image', 'dem' or ")
+    text = extent.strip().lower()
+    if text in _EXTENTS:
+        return text
+    return _check_extent(text.split(","), "'points', 'image', 'dem' or ", extent)
 
 
 def _parse_size(size) -> tuple[int, int | None]:
@@ -219,19 +204,21 @@ class OutputGrid:
                 "height": self.height, "world_file": list(self.world_file)}
 
 
-def _check_extent(extent) -> tuple[float, float, float, float]:
+def _check_extent(parts, names: str = "", given=None) -> tuple[float, float, float, float]:
+    """4 finite numbers with XMIN < XMAX and YMIN < YMAX, or an OptionError on ``extent``."""
+    given = parts if given is None else given
     try:
-        xmin, ymin, xmax, ymax = (float(v) for v in extent)
+        values = tuple(float(v) for v in parts)
     except (TypeError, ValueError):
-        raise InputError(f"extent: expected XMIN,YMIN,XMAX,YMAX, got {extent!r}") from None
-    if not all(math.isfinite(v) for v in (xmin, ymin, xmax, ymax)):
-        raise InputError(f"extent: expected finite numbers, got {extent!r}")
-    if not (xmax > xmin and ymax > ymin):
-        raise InputError(
-            f"extent: expected XMIN < XMAX and YMIN < YMAX, got {xmin:g},{ymin:g},{xmax:g},"
-            f"{ymax:g}"
-        )
-    return xmin, ymin, xmax, ymax
+        values = ()
+    if len(values) != 4:
+        raise OptionError(("extent",), f"expected {names}4 numbers XMIN,YMIN,XMAX,YMAX, got "
+                          f"{given!r}")
+    if not all(math.isfinite(v) for v in values):
+        raise OptionError(("extent",), f"expected 4 finite numbers, got {given!r}")
+    if not (values[0] < values[2] and values[1] < values[3]):
+        raise OptionError(("extent",), f"expected XMIN < XMAX and YMIN < YMAX, got {given!r}")
+    return values
 
 
 # --------------------------------------------------------------------------- matrices
