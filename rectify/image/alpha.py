@@ -35,17 +35,13 @@ def _check_bgra(pixels: np.ndarray, what: str) -> None:
 
 
 def premultiply(pixels: np.ndarray) -> np.ndarray:
-    """``(H, W, 4)`` BGRA pixels with colour times ``α/m``, as float32 in the input's scale.
-
-    float32 holds every uint8 and uint16 value, so :func:`unpremultiply` restores them
-    exactly where alpha > 0. One contiguous OpenCV pass (numpy's strided channel
-    slices are several times slower on large images).
-    """
+    """``(H, W, 4)`` BGRA pixels with colour times ``α/m``, as float32 in the input's scale
+    (which holds every uint8 and uint16 value, so :func:`unpremultiply` restores them)."""
     pixels = np.asarray(pixels)
     _check_bgra(pixels, "premultiply")
     if pixels.dtype not in _FULL_SCALE:
         raise InputError(f"premultiply: expected {_DTYPE_NAMES} pixels, got {pixels.dtype}")
-    out = pixels.astype(np.float32)
+    out = pixels.astype(np.float32)  # then one OpenCV pass: numpy's strided slices are slower
     a = out[..., 3] * np.float32(1.0 / full_scale(pixels.dtype))
     return cv2.multiply(out, cv2.merge([a, a, a, np.ones_like(a)]), dst=out)
 

@@ -76,12 +76,8 @@ _users = 0
 
 
 def _read_from(file: io.BufferedRandom, offset: int) -> bytes:
-    """The capture file from ``offset`` on (called with ``_lock`` held).
-
-    Descriptor 2 shares the file's position, at which the codecs write: ``os.pread``
-    leaves it alone. Where there is none (Windows), the position is put back at the end,
-    where the next write goes.
-    """
+    """The capture file from ``offset`` on (``_lock`` held), leaving the file position, at
+    which the codecs write, at the end."""
     fd = file.fileno()
     size = os.fstat(fd).st_size
     if size <= offset:
@@ -117,13 +113,8 @@ def _write_fd2(data: bytes) -> None:
 
 @contextlib.contextmanager
 def quiet_opencv() -> Iterator[list[str]]:
-    """Enclose one codec call (``cv2.imdecode``, ``cv2.imencode`` or ``cv2.imwrite``); the
-    list yielded receives, when the block ends, the codec messages printed meanwhile.
-
-    The first of nested or concurrent uses sets the capture up, the last undoes it;
-    with several threads decoding at once a message may reach another of them as well,
-    but is never missed. Only a crash inside the codec loses what it prints.
-    """
+    """Enclose one codec call; the list yielded receives, when the block ends, the codec
+    messages printed meanwhile (with several threads at once, maybe another's too)."""
     global _capture, _users
     with _lock:
         if _capture is None:

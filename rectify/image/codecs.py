@@ -19,6 +19,7 @@ written by Python (docs/image.md).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import os
 import struct
@@ -28,7 +29,7 @@ import cv2
 import numpy as np
 
 from rectify.errors import InputError, OutputError
-from rectify.files import OutputSet, check_writable, write_error
+from rectify.files import OutputSet, write_error
 from rectify.image.alpha import _DTYPE_NAMES, _FULL_SCALE, premultiply, unpremultiply
 from rectify.image.capture import CORRUPT, quiet_opencv
 from rectify.image.exif import Exif, _Probe, _probe, apply_orientation, orientation_matrix
@@ -230,7 +231,9 @@ def _header(path: Path) -> _Probe:
 
 def read_image(path: str | os.PathLike, *, ignore_exif: bool = False, reduce: int = 1,
                max_pixels: int | None = DEFAULT_MAX_PIXELS) -> Image:
-    """Read an image file (``cv2.IMREAD_UNCHANGED``: 16-bit, float32 and alpha kept).
+    """Read an image file (``cv2.IMREAD_UNCHANGED``: 16-bit, float32 and alpha kept);
+    :class:`InputError` for a file that cannot be decoded (unknown format, corrupt,
+    truncated, out of memory) or holds pixels rectify does not handle.
 
     Parameters
     ----------
@@ -243,13 +246,6 @@ def read_image(path: str | os.PathLike, *, ignore_exif: bool = False, reduce: in
         Refuse, before decoding, an image whose header declares more pixels (counted after
         a JPEG's reduction in the decoder); formats whose header is not parsed are checked
         once decoded. ``None``: no limit.
-
-    Raises
-    ------
-    InputError
-        No such file; cannot be decoded (unknown format, corrupt, truncated, out of
-        memory); a pixel type or channel count rectify does not handle; a bad ``reduce``;
-        more pixels than ``max_pixels``.
     """
     path = Path(path)
     if reduce not in REDUCTIONS or isinstance(reduce, bool):
@@ -292,19 +288,12 @@ def image_size(path: str | os.PathLike, *, ignore_exif: bool = False) -> tuple[i
 
 def write_image(path: str | os.PathLike, pixels: np.ndarray, *, overwrite: bool = False,
                 quality: int | None = None, outputs: OutputSet | None = None) -> Path:
-    """Write pixels to an image file atomically (nothing partial is left on failure).
+    """Write pixels to an image file atomically, or into ``outputs`` (its ``overwrite``
+    applies); :class:`OutputError` if it cannot be written.
 
     The format follows the extension; what each holds is checked first
     (:func:`rectify.image.formats.check_writable_format`). ``quality``: JPEG or WebP, 1 to
-    100 (default JPEG 95, lossless WebP). ``outputs``: write into that set of files,
-    renamed into place by its commit (its ``overwrite`` applies); by default the image is
-    a set of its own.
-
-    Raises
-    ------
-    OutputError
-        The file exists without ``overwrite``, or its folder does not; pixels the format
-        cannot hold; OpenCV fails to encode; ``PATH: cannot write: REASON``.
+    100 (default JPEG 95, lossless WebP).
     """
     path = Path(path)
     pixels = np.asarray(pixels)
@@ -314,17 +303,13 @@ def write_image(path: str | os.PathLike, pixels: np.ndarray, *, overwrite: bool 
     channels = 1 if pixels.ndim == 2 else pixels.shape[2]
     check_writable_format(path, shape=pixels.shape[:2], dtype=pixels.dtype, channels=channels,
                           quality=quality)
-    if outputs is None:
-        check_writable(path, overwrite)
-        with OutputSet(overwrite) as own:
-            return _encode_into(own, path, pixels, quality)
-    return _encode_into(outputs, path, pixels, quality)
-
-
-def _encode_into(outputs: OutputSet, path: Path, pixels: np.ndarray,
-                 quality: int | None) -> Path:
     params = encoder_params(path.suffix.lower(), quality)
-    tmp = outputs.new(path)
+    with OutputSet(overwrite) if outputs is None else contextlib.nullcontext(outputs) as into:
+        _encode(path, into.new(path), pixels, params)
+    return path
+
+
+def _encode(path: Path, tmp: Path, pixels: np.ndarray, params: list[int]) -> None:
     # OpenCV encodes into the file as it goes, where it can be given the name
     if not (_utf8(tmp) and _opencv(path, cv2.imwrite, os.fspath(tmp), pixels, params)):
         encoded = _opencv(path, cv2.imencode, path.suffix.lower(), pixels, params)
@@ -334,7 +319,6 @@ def _encode_into(outputs: OutputSet, path: Path, pixels: np.ndarray,
             tmp.write_bytes(encoded)
         except OSError as e:
             raise write_error(path, e) from None
-    return path
 
 
 def _opencv(path: Path, function, *args):

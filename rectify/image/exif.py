@@ -53,14 +53,11 @@ class Exif:
     model: str | None = None
 
     def focal_length_px(self, width: int, height: int) -> float | None:
-        """Focal length in pixels for an image of ``width × height``, or ``None``.
-
-        1. ``focal_length_mm × focal_plane_x_resolution`` (in pixels per mm), times
-           ``max(width, height) / max(pixel_x_dimension, pixel_y_dimension)`` when those
-           are recorded (a reduced copy gets its own value, whatever the orientation);
-        2. else ``focal_length_35mm / DIAGONAL_35MM × hypot(width, height)``, the 35 mm
-           equivalent referring to the frame diagonal hypot(36, 24) = 43.27 mm.
-        """
+        """Focal length in pixels for an image of ``width × height``, or ``None``:
+        ``focal_length_mm × focal_plane_x_resolution`` (pixels per mm) times
+        ``max(width, height) / max(pixel_x_dimension, pixel_y_dimension)`` where recorded
+        (so a reduced copy gets its own value), else ``focal_length_35mm / DIAGONAL_35MM ×
+        hypot(width, height)`` (:meth:`rectify.camera.PixelFrame.from_focal_35mm`)."""
         if width <= 0 or height <= 0:
             raise InputError(f"expected a positive image size, got {width} x {height}")
         unit = self.focal_plane_resolution_unit
@@ -70,15 +67,15 @@ class Exif:
             if self.pixel_x_dimension and self.pixel_y_dimension:
                 f_px *= max(width, height) / max(self.pixel_x_dimension, self.pixel_y_dimension)
             return f_px
-        if self.focal_length_35mm:  # camera (and rotation) only load when this is needed
+        if self.focal_length_35mm:  # imported here: most reads never need it
             from rectify.camera import PixelFrame
 
             return PixelFrame.from_focal_35mm(width, height, self.focal_length_35mm).focal_px
         return None
 
 
-class _Bad(Exception):
-    """A header structure is truncated or makes no sense."""
+class _Bad(Exception):  # a header structure is truncated or makes no sense
+    pass
 
 
 _TIFF_TYPE_SIZE = {1: 1, 2: 1, 3: 2, 4: 4, 5: 8, 6: 1, 7: 1, 8: 2, 9: 4, 10: 8, 11: 4, 12: 8,
@@ -181,11 +178,8 @@ def _positive_int(value: float | None) -> int | None:
 
 
 def _parse_tiff(read: _Reader) -> tuple[Exif, tuple[str, _Entry] | None, tuple[int, int] | None]:
-    """The :class:`Exif`, IFD0's ``(byte order, orientation entry)`` and IFD0's size.
-
-    Raises ``_Bad`` when the header or IFD0 cannot be read; a broken Exif sub-IFD only
-    leaves its values out.
-    """
+    """The :class:`Exif`, IFD0's ``(byte order, orientation entry)`` and IFD0's size;
+    ``_Bad`` if IFD0 cannot be read (a broken Exif sub-IFD only leaves its values out)."""
     head = read(0, 8)
     bo = {b"II": "<", b"MM": ">"}.get(head[:2])
     if bo is None:
@@ -392,11 +386,8 @@ def _probe(path: Path) -> _Probe:
 
 
 def read_exif(path: str | os.PathLike) -> Exif:
-    """The EXIF values of a JPEG, PNG, WebP or TIFF file, without decoding its pixels.
-
-    Other formats, no EXIF or EXIF that cannot be parsed give an empty ``Exif()``;
-    ``InputError`` when the file does not exist or cannot be read.
-    """
+    """The EXIF values of a JPEG, PNG, WebP or TIFF file, without decoding its pixels;
+    ``Exif()`` for other formats or EXIF that cannot be parsed."""
     return _probe(Path(path)).exif
 
 

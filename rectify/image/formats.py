@@ -145,18 +145,10 @@ def check_writable_format(
     channels: int | None = None,
     quality: int | None = None,
 ) -> Path:
-    """Refuse an image the format of ``path``'s extension cannot hold unchanged.
+    """``path``, or :class:`OutputError` saying what to use instead for an image the format
+    of its extension cannot hold unchanged (the module table; ``None``: acceptable).
 
-    The rules of the module table, as far as the values given allow (``None``: assumed
-    acceptable); ``shape`` is ``(height, width)``. The file system is not looked at
-    (:func:`rectify.files.check_writable` does). Returns ``path``.
-
-    Raises
-    ------
-    OutputError
-        What the format cannot hold (the message says what to use instead).
-    InputError
-        ``shape`` is not two non-negative integers, or ``channels`` no integer.
+    ``shape`` is ``(height, width)``; the file system is not looked at.
     """
     path = Path(path)
     ext = _check_extension(path)
