@@ -10,26 +10,15 @@ Conventions
   ``qgis_rows="negative"``) or ``row = sourceY - 0.5`` (all >= 0, ``"positive"``); a file
   with both signs is refused, and files are written in the QGIS 3 convention.
 
-Formats, by extension (case-insensitive), UTF-8 text of at most
-:data:`rectify.files.MAX_TEXT_BYTES` read by :func:`rectify.files.read_text`:
-
-``.csv``
-    A header row naming ``col``, ``row``, ``x``, ``y`` and optionally ``z``, ``name``,
-    ``enabled`` (``enable``), case-insensitive; ``#`` outside quotes starts a comment; an
-    optional first line ``#CRS: <text>``. ``,``-separated with ``.`` as the decimal point,
-    or, when the header has ``;`` and no ``,``, ``;``-separated with ``,`` or ``.``.
-``.json``
-    ``{"crs": "...", "points": [{"name": "P1", "image": [col, row],
-    "object": [x, y(, z)], "enabled": true}, ...]}``; ``crs``, ``name``, ``enabled``
-    optional.
-``.points``
-    QGIS Georeferencer: optional ``#CRS: <WKT>``, then ``mapX,mapY,sourceX,sourceY,enable,
-    dX,dY,residual`` (QGIS 2: ``pixelX,pixelY``); points named ``P1``, ``P2``, ... by row.
-    On output ``dX = residual col``, ``dY = -residual row``, ``residual = hypot(dX, dY)``.
-
-Numbers are plain decimals (no ``nan``, ``inf``, ``1_000``, thousands separators).
-Values are written as ``repr`` and the half-pixel shift is exact decimal arithmetic, so
-every format reads back the float64 values written. Details: ``docs/points.md``.
+Formats, by extension (case-insensitive), UTF-8 text read by :func:`rectify.files.read_text`:
+``.csv`` (a header naming ``col``, ``row``, ``x``, ``y`` and optionally ``z``, ``name``,
+``enabled``; ``,``-separated, or ``;``-separated with decimal commas), ``.json``
+(``{"crs": ..., "points": [{"name", "image", "object", "enabled"}, ...]}``) and ``.points``
+(QGIS Georeferencer, ``mapX,mapY,sourceX,sourceY,enable,dX,dY,residual``, points named
+``P1``, ``P2``, ... by row); an optional first line ``#CRS: <text>`` in the line-based
+formats. Values are written as ``repr`` and the half-pixel shift is exact decimal
+arithmetic, so every format reads back the float64 values written. Details:
+``docs/points.md``.
 """
 
 from __future__ import annotations
@@ -89,7 +78,7 @@ class ControlPoints:
         The ``sourceY`` convention of a QGIS ``.points`` file.
 
     The arrays are read-only float64 (``enabled`` bool) copies; sets are equal when all
-    fields are. Bad shapes, coordinates or names raise :class:`InputError`.
+    fields are.
     """
 
     image: np.ndarray
@@ -242,26 +231,20 @@ def _read_points(path: Path, text: str) -> ControlPoints:
         for row in rows
     ]
     return ControlPoints(
-        image=np.array(image),
-        object=obj,
+        image=np.array(image), object=obj, crs=table.crs, source=path,
         enabled=np.array([row.flag("enable") if row.has("enable") else True for row in rows]),
-        crs=table.crs,
-        source=path,
-        qgis_rows="positive" if positive else "negative",
-    )
+        qgis_rows="positive" if positive else "negative")
 
 
 def _read_json(path: Path, text: str) -> ControlPoints:
     doc = _json_document(path, text)
     if not isinstance(doc, dict) or "points" not in doc:
-        raise FileFormatError(
-            f'{path}: expected a JSON object with a "points" list, got {_json_kind(doc)}'
-        )
+        raise FileFormatError(f'{path}: expected a JSON object with a "points" list, got '
+                              f"{_json_kind(doc)}")
     crs = doc.get("crs")
     if crs is not None and not isinstance(crs, str):
-        raise FileFormatError(
-            f"{path}, key 'crs': expected a string or null, got {_json_kind(crs)}"
-        )
+        raise FileFormatError(f"{path}, key 'crs': expected a string or null, got "
+                              f"{_json_kind(crs)}")
     items = doc["points"]
     if not isinstance(items, list):
         raise FileFormatError(f"{path}, key 'points': expected a list, got {_json_kind(items)}")
@@ -291,9 +274,8 @@ def _json_document(path: Path, text: str) -> Any:
     try:
         return json.loads(text)
     except json.JSONDecodeError as e:
-        raise FileFormatError(
-            f"{path}, line {e.lineno}, column {e.colno}: invalid JSON: {e.msg}"
-        ) from None
+        raise FileFormatError(f"{path}, line {e.lineno}, column {e.colno}: invalid JSON: "
+                              f"{e.msg}") from None
     except RecursionError:
         raise FileFormatError(f"{path}: invalid JSON: nested too deeply") from None
     except ValueError:
@@ -330,13 +312,8 @@ def _json_name(path: Path, i: int, item: Any, first_index: dict[str, int]) -> tu
 # --------------------------------------------------------------------------- writing
 
 
-def write(
-    points: ControlPoints,
-    path: str | os.PathLike,
-    overwrite: bool = False,
-    *,
-    residuals: ArrayLike | None = None,
-) -> Path:
+def write(points: ControlPoints, path: str | os.PathLike, overwrite: bool = False, *,
+          residuals: ArrayLike | None = None) -> Path:
     """Write a ``.csv``, ``.json`` or ``.points`` file atomically; returns the path.
 
     ``.points`` files hold 2D object points only, rows at or below the image's top edge
@@ -374,24 +351,16 @@ def _csv_text(points: ControlPoints, path: Path) -> str:
     columns = ["name", "col", "row", "x", "y", "z"][: 5 + (points.dim == 3)] + ["enabled"]
     lines.append(",".join(columns))
     for name, ij, xyz, flag in zip(points.names, points.image, points.object, points.enabled):
-        fields = [_quote(name), *map(_float_text, ij), *map(_float_text, xyz), "1" if flag else "0"]
-        lines.append(",".join(fields))
+        values = map(repr, [*ij.tolist(), *xyz.tolist()])
+        lines.append(",".join([_quote(name), *values, "1" if flag else "0"]))
     return "\n".join(lines) + "\n"
 
 
 def _json_text(points: ControlPoints) -> str:
-    rows = [
-        json.dumps(
-            {
-                "name": name,
-                "image": [float(v) for v in ij],
-                "object": [float(v) for v in xyz],
-                "enabled": bool(flag),
-            },
-            ensure_ascii=False,
-        )
-        for name, ij, xyz, flag in zip(points.names, points.image, points.object, points.enabled)
-    ]
+    rows = [json.dumps({"name": name, "image": ij.tolist(), "object": xyz.tolist(),
+                        "enabled": bool(flag)}, ensure_ascii=False)
+            for name, ij, xyz, flag in zip(points.names, points.image, points.object,
+                                           points.enabled)]
     head = "{\n"
     if points.crs is not None:
         head += f'  "crs": {json.dumps(points.crs, ensure_ascii=False)},\n'
@@ -419,14 +388,14 @@ def _points_text(points: ControlPoints, path: Path, residuals: ArrayLike | None)
     lines.append("mapX,mapY,sourceX,sourceY,enable,dX,dY,residual")
     for i in range(points.n):
         col, row = (float(v) for v in points.image[i])
-        x, y = (_float_text(v) for v in points.object[i])
+        x, y = points.object[i].tolist()
         if res is None:
             dxy = "0,0,0"
         else:
             dx, dy = float(res[i, 0]), -float(res[i, 1])
             dxy = f"{dx!r},{dy!r},{math.hypot(dx, dy)!r}"
         source = f"{_to_qgis(col)},{_to_qgis(row, negate=True)}"
-        lines.append(f"{x},{y},{source},{int(points.enabled[i])},{dxy}")
+        lines.append(f"{x!r},{y!r},{source},{int(points.enabled[i])},{dxy}")
     return "\n".join(lines) + "\n"
 
 
@@ -521,7 +490,7 @@ class _Table:
             if not content:
                 continue
             if not header_line:
-                unquoted = _unquoted(content)
+                unquoted = "".join(content.split('"')[::2])  # outside double quotes
                 if columns.semicolons and ";" in unquoted and "," not in unquoted:
                     separator = ";"
                 header_line = number
@@ -588,14 +557,8 @@ def _split_other(content: str, separator: str | None) -> list[str]:
     return [c.strip() for c in content.split(separator)]
 
 
-def _unquoted(content: str) -> str:
-    """``content`` without the text in double quotes."""
-    return "".join(part for i, part in enumerate(content.split('"')) if i % 2 == 0)
-
-
-def _header_index(
-    path: Path, number: int, content: str, header: list[str], separator: str, columns: _Columns
-) -> dict[str, int]:
+def _header_index(path: Path, number: int, content: str, header: list[str], separator: str,
+                  columns: _Columns) -> dict[str, int]:
     """Positions of the known columns in the header, or the reason it is not one."""
     index: dict[str, int] = {}
     for i, cell in enumerate(header):
@@ -692,9 +655,13 @@ def _split_decimal_commas(cells: list[str], index: dict[str, int], size: int,
     return fits[0][0]
 
 
+def _clip(text: str) -> str:
+    """``text`` shortened to about 60 characters for a message."""
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
 def _shown(text: str) -> str:
-    """``text`` quoted for a message, shortened to about 60 characters."""
-    return repr(text if len(text) <= 60 else text[:57] + "...")
+    return repr(_clip(text))
 
 
 @dataclass(frozen=True)
@@ -777,10 +744,6 @@ def _to_qgis(value: float, negate: bool = False) -> str:
     return format(shifted.copy_negate() if negate else shifted, "f")
 
 
-def _float_text(value: float) -> str:
-    return repr(float(value))
-
-
 def _quote(name: str) -> str:
     """Quote a CSV name that holds a comma, a quote or a comment sign."""
     if any(ch in name for ch in ',"#'):
@@ -861,9 +824,8 @@ def _enabled_array(values: ArrayLike | None, n: int) -> np.ndarray:
     return array
 
 
-def _json_numbers(
-    item: dict[str, Any], key: str, sizes: tuple[int, ...], label: str, expected: str
-) -> list[float]:
+def _json_numbers(item: dict[str, Any], key: str, sizes: tuple[int, ...], label: str,
+                  expected: str) -> list[float]:
     if key not in item:
         raise FileFormatError(f"{label}: missing key {key!r}, expected {expected}")
     value = item[key]
@@ -892,5 +854,4 @@ def _json_kind(value: object) -> str:
 
 
 def _json_text_of(value: object) -> str:
-    text = json.dumps(value, ensure_ascii=False)
-    return text if len(text) <= 60 else text[:57] + "..."
+    return _clip(json.dumps(value, ensure_ascii=False))
