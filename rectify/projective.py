@@ -634,35 +634,28 @@ def _critical(df: int) -> float:
 class AdjustmentReport:
     """How well a projective mapping fits its control points (least-squares adjustment).
 
-    Point arrays have one row per control point given to :meth:`ProjectiveMapping.fit`
-    (``object_points``, ``image_points`` the observations, ``weights`` per coordinate,
-    ``fitted``, ``residuals`` ``v = f_obs − f(x)``), rejected ones included (``inliers``
-    False); image units, ``(col, row)``. ``n_params`` is ``u`` (8 or 11), ``redundancy``
-    ``r = 2n − u`` and ``rms`` ``√(Σ ‖v_i‖² / n)`` for the ``n`` inliers. Derivations:
-    ``docs/adjustment.md``.
+    Point arrays have one row per control point given to :meth:`ProjectiveMapping.fit`,
+    rejected ones included (``inliers`` False), in image units ``(col, row)``:
+    ``residuals`` are ``v = f_obs − f(x)``; ``n_params`` is ``u`` (8 or 11), ``redundancy``
+    ``r = 2n − u`` and ``rms`` ``√(Σ ‖v_i‖² / n)`` over the ``n`` inliers. The statistics
+    are those of the geometric adjustment (``docs/adjustment.md``); None when ``r = 0``.
 
     Attributes
     ----------
     sigma0 : float or None
-        ``σ0 = √(vᵀWv / r)`` of the geometric adjustment (for a linear solution ``v`` one
-        Gauss–Newton step on, ``v − J N⁻¹ JᵀWv``); None when ``r = 0``.
+        ``σ0 = √(vᵀWv / r)``, ``v`` of a linear solution carried one Gauss–Newton step on.
     covariance : ndarray, (u, u), or None
         ``σ0² N⁻¹`` of the paper's parameters, ``N = JᵀWJ``, ``J = ∂f/∂p``.
     redundancy_numbers : ndarray, (N, 2), or None
         Diagonal of ``Q_vv W``, ``Q_vv = W⁻¹ − J N⁻¹ Jᵀ`` (summing to ``r``); NaN if rejected.
     standardized : ndarray, (N, 2), or None
-        ``v_k / (σ0_(i) √q_kk)``, externally studentized with ``σ0_(i)`` without point ``i``
-        (both coordinates; Student's t, ``r − 2`` degrees of freedom); for rejected points
-        ``σ0`` and the prediction variance. NaN when ``r ≤ 2``.
+        ``v_k / (σ0_(i) √q_kk)``, externally studentized (``σ0_(i)`` without point ``i``,
+        Student's t with ``r − 2`` degrees of freedom); NaN when ``r ≤ 2``.
     leave_one_out : ndarray, (N, 2)
-        Observed minus the prediction by the other inliers' mapping (a refined fit: that
-        linearized at the fit, ``(I − H_ii)⁻¹ v_i``); NaN where they determine none or
-        predict beyond the horizon; for rejected points their residual.
+        Observed minus the prediction by the other inliers' mapping; NaN where they
+        determine none or predict beyond the horizon; for rejected points their residual.
     condition : float
         1-norm condition number of ``MᵀWM`` as solved (equilibrated, normalised).
-    refined : bool
-    robust : str or None
-        ``"snooping"`` or ``"ransac"``.
     critical : float
         Student's t quantile for ``r − 2`` degrees of freedom at :data:`SNOOPING_ALPHA`
         (5.96 for ``r = 8``, tending to :data:`BAARDA_CRITICAL`).
@@ -1022,8 +1015,7 @@ class ProjectiveMapping:
         threshold: float = 3.0,
         seed: int = 0,
     ) -> ProjectiveMapping:
-        """Fit the mapping to control points by least squares (the paper, *Projective
-        Mapping*; see the module docstring).
+        """Fit the mapping to control points by least squares (see the module docstring).
 
         Parameters
         ----------
@@ -1036,18 +1028,18 @@ class ProjectiveMapping:
         refine : bool
             Levenberg-Marquardt on the image error ``Σ w ‖f_obs − f(x)‖²``.
         robust : {None, "snooping", "ransac"}
-            ``"snooping"`` removes, one at a time, the point whose standardized residual is
-            largest while it exceeds :attr:`~AdjustmentReport.critical` (keeping one more
-            than the minimum); ``"ransac"`` keeps the largest set within ``threshold``
-            image units of a minimal-sample mapping (drawn with ``seed``), refitted until
-            stable. Rejected points are in ``report.rejected``.
+            ``"snooping"`` removes the point of largest standardized residual while it
+            exceeds :attr:`~AdjustmentReport.critical` (keeping one more than the minimum);
+            ``"ransac"`` keeps the largest set within ``threshold`` image units of a
+            minimal-sample mapping (drawn with ``seed``), refitted until stable. Rejected
+            points are in ``report.rejected``.
         names : sequence of str, optional
             Point names for messages and the report.
 
         Raises
         ------
         InputError
-            Wrong shapes, non-finite values, duplicate points, bad weights or names.
+            Bad shapes, values, weights or names; duplicate points.
         DegenerateError
             Too few, collinear or (3D) coplanar points; a singular normal matrix or mapping.
         HorizonError
