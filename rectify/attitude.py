@@ -184,10 +184,8 @@ class Simulator:
     controller : None, "roll-pitch" or "pitch-yaw"
         Rate dampers only; roll and pitch held at commanded angles; pitch and heading held
         (the roll command follows the heading error, the paper's ``CPsi``).
-    damping, gains, yaw_rate : keyword-only
-        ``(dampP, dampQ, dampR)``, ``(conPhi, conThe, conPsi)`` and ``ratePsi``.
-    angles_a, rates : (3,) floats, keyword-only
-        Initial A angles (ψ, θ, φ) and body rates.
+    damping, gains, yaw_rate
+        The paper's ``(dampP, dampQ, dampR)``, ``(conPhi, conThe, conPsi)``, ``ratePsi``.
 
     Notes
     -----
@@ -255,7 +253,7 @@ class Simulator:
 
     @property
     def time(self) -> float:
-        """Simulated time (s): number of steps times ``dt``."""
+        """Simulated time (s)."""
         return self._steps * self._dt
 
     @property

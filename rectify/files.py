@@ -372,11 +372,9 @@ def atomic_output(path: str | os.PathLike, overwrite: bool = False) -> Iterator[
 def _is_leftover(name: str, path: Path | None) -> bool:
     """Whether ``name`` has the shape of a temporary name: of ``path`` if given."""
     if path is None:
-        return name.startswith(_TMP) and _LEFTOVER.fullmatch(name) is not None
-    head, tail = f"{_TMP}{path.stem}.", path.suffix
-    middle = name[len(head):len(name) - len(tail)] if tail else name[len(head):]
-    return (name.startswith(head) and name.endswith(tail) and len(middle) == 8
-            and all(c in _ALPHABET for c in middle))
+        return _LEFTOVER.fullmatch(name) is not None
+    shape = re.escape(f"{_TMP}{path.stem}.") + "[a-z0-9_]{8}" + re.escape(path.suffix)
+    return re.fullmatch(shape, name, re.DOTALL) is not None
 
 
 def _remove_if_abandoned(leftover: Path, since: float | None) -> bool:
