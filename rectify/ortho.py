@@ -104,26 +104,15 @@ _PLANE_SYNTAX = ("expected x=C, y=C or z=C (C a number or 'mean'), or three poin
 
 def parse_plane_spec(text: str) -> tuple:
     """``(axis, C)`` for ``x=C`` (C a float or ``"mean"``), or ``(p0, p1, p2)``."""
-    if isinstance(text, str):
-        m = _AXIS_SPEC.match(text)
-        if m:
-            key, value = m.group(1).lower(), m.group(2)
-            if value.lower() == "mean":
-                return (key, "mean")
-            try:
-                number = float(value)
-            except ValueError:
-                number = math.nan
-            if math.isfinite(number):
-                return (key, number)
-        parts = text.split(":")
-        if len(parts) == 3:
-            try:
-                pts = tuple(tuple(float(v) for v in part.split(",")) for part in parts)
-            except ValueError:
-                pts = ()
-            if pts and all(len(p) == 3 and all(map(math.isfinite, p)) for p in pts):
-                return pts
+    m = _AXIS_SPEC.match(text) if isinstance(text, str) else None
+    if m and m.group(2).lower() == "mean":
+        return (m.group(1).lower(), "mean")
+    with contextlib.suppress(ValueError, AttributeError):
+        if m and math.isfinite(float(m.group(2))):
+            return (m.group(1).lower(), float(m.group(2)))
+        pts = tuple(tuple(float(v) for v in part.split(",")) for part in text.split(":"))
+        if len(pts) == 3 and all(len(p) == 3 and all(map(math.isfinite, p)) for p in pts):
+            return pts
     raise InputError(f"plane: {_PLANE_SYNTAX}, got {text!r}")
 
 

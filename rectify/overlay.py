@@ -49,19 +49,12 @@ def _pt(p: np.ndarray, s: float) -> tuple[int, int]:
     return int(round(q[0] * (1 << _SHIFT))), int(round(q[1] * (1 << _SHIFT)))
 
 
-def overlay_pixels(
-    image_path: str | os.PathLike,
-    pts: ControlPoints,
-    mapping: ProjectiveMapping,
-    grid: OutputGrid,
-    *,
-    ignore_exif: bool = False,
-    valid_sign: float = 1.0,
-    max_pixels: int | None = DEFAULT_MAX_PIXELS,
-) -> tuple[np.ndarray, float]:
+def overlay_pixels(image_path: str | os.PathLike, pts: ControlPoints, mapping: ProjectiveMapping,
+                   grid: OutputGrid, *, ignore_exif: bool = False, valid_sign: float = 1.0,
+                   max_pixels: int | None = DEFAULT_MAX_PIXELS) -> tuple[np.ndarray, float]:
     """The check picture and the exaggeration used: the source as 8-bit BGR, reduced to at
     most 3000 pixels on its long side (by 8 at most), with the control points, their
-    residuals and the outline of ``grid``. ``max_pixels`` limits the pixels decoded."""
+    residuals and the outline of ``grid``."""
     probe = image_size(image_path, ignore_exif=ignore_exif)
     factor = 1
     while max(probe) / factor > _MAX_SIDE and factor < 8:
@@ -79,14 +72,10 @@ def overlay_pixels(
 def _draw_outline(canvas: np.ndarray, H: np.ndarray, grid: OutputGrid, valid_sign: float,
                   s: float, thick: int) -> None:
     """The grid's outline, its edges sampled so that a cut at the horizon stays visible."""
-    t = np.linspace(0.0, 1.0, 200)
+    t = np.linspace(0.0, 1.0, 200)[:, None]
     x0, y0, x1, y1 = grid.extent
-    ring = np.concatenate([
-        np.column_stack([x0 + t * (x1 - x0), np.full_like(t, y1)]),
-        np.column_stack([np.full_like(t, x1), y1 - t * (y1 - y0)]),
-        np.column_stack([x1 - t * (x1 - x0), np.full_like(t, y0)]),
-        np.column_stack([np.full_like(t, x0), y0 + t * (y1 - y0)]),
-    ])
+    corners = np.array([[x0, y1], [x1, y1], [x1, y0], [x0, y0], [x0, y1]])
+    ring = np.concatenate([a + t * (b - a) for a, b in zip(corners[:-1], corners[1:])])
     hom = ring @ H[:, :2].T + H[:, 2]
     ok = hom[:, 2] * valid_sign > 0
     img_ring = hom[:, :2] / np.where(ok, hom[:, 2], 1.0)[:, None]

@@ -76,6 +76,8 @@ _REFINE_CHUNK = 256
 MIN_SUPPORT = 0.35
 #: Largest RMS residual of the supporting segments, as a fraction of the inlier angle.
 MAX_SPREAD = 0.4
+#: RANSAC: residual of an inlier, pairs drawn, fewest candidates and inliers.
+_INLIER_ANGLE, _ITERATIONS, _MIN_SEGMENTS = math.radians(1.0), 2000, 8
 
 
 def _check_segments(segments) -> np.ndarray:
@@ -115,8 +117,7 @@ def correction_homography(frame: PixelFrame, tilt: float, roll: float = 0.0, pan
     return frame.inverse_matrix @ unroll_matrix(roll).T @ tilted.inverse_matrix @ scale
 
 
-def _corners(width: float, height: float, inset: float, edges: bool) -> np.ndarray:
-    lo = -0.5 if edges else inset
+def _corners(width: float, height: float, lo: float) -> np.ndarray:
     return np.array([[lo, lo], [width - 1 - lo, lo], [width - 1 - lo, height - 1 - lo],
                      [lo, height - 1 - lo]])
 
@@ -203,12 +204,10 @@ def corrected_grid(image_from_corrected: np.ndarray, frame: PixelFrame, *, crop:
     """
     H = np.asarray(image_from_corrected, dtype=np.float64)
     corrected_from_image = np.linalg.inv(H)
-    _check_no_fold(corrected_from_image, frame)
+    quad = _unfolded_corners(corrected_from_image, frame)
     if crop:
         left, top, nx, ny = _cropped_box(corrected_from_image, frame, interp, max_pixels)
     else:
-        quad, _ = apply_homography(corrected_from_image,
-                                   _corners(frame.width, frame.height, 0.0, edges=True))
         if not np.all(np.isfinite(quad)):
             _refuse_size(None, max_pixels)
         lo, hi = quad.min(axis=0), quad.max(axis=0)
@@ -228,12 +227,13 @@ def corrected_grid(image_from_corrected: np.ndarray, frame: PixelFrame, *, crop:
     return OutputGrid(left, top, 1.0, nx, ny)
 
 
-def _check_no_fold(corrected_from_image: np.ndarray, frame: PixelFrame) -> None:
-    """Refuse a correction whose horizon crosses the source (a corner's weight ``1/E <= 0``)."""
-    _, weight = apply_homography(corrected_from_image,
-                                 _corners(frame.width, frame.height, 0.0, edges=True))
+def _unfolded_corners(corrected_from_image: np.ndarray, frame: PixelFrame) -> np.ndarray:
+    """The source's pixel-edge corners on the corrected plane, or a HorizonError when the
+    horizon crosses the source (a corner's weight ``1/E <= 0``)."""
+    quad, weight = apply_homography(corrected_from_image,
+                                    _corners(frame.width, frame.height, -0.5))
     if np.all(weight > 0.0):
-        return
+        return quad
     line = corrected_from_image[2]
     cx, cy = frame.principal_point
     dist = abs(line @ [cx, cy, 1.0]) / math.hypot(line[0], line[1])
@@ -252,7 +252,7 @@ def _cropped_box(corrected_from_image: np.ndarray, frame: PixelFrame, interp: st
     inset = _CROP_INSET.get(interp, 0.0)
     if 2 * inset >= min(w_img, h_img) - 1:
         raise DegenerateError(f"the image ({w_img} x {h_img} px) is too small to crop")
-    valid, _ = apply_homography(corrected_from_image, _corners(w_img, h_img, inset, False))
+    valid, _ = apply_homography(corrected_from_image, _corners(w_img, h_img, inset))
     if not np.all(np.isfinite(valid)):
         _refuse_size(None, max_pixels)
     x0, y0, x1, y1 = largest_rectangle(valid)
@@ -547,14 +547,13 @@ def _lines(seg: np.ndarray, frame: PixelFrame) -> _Lines:
                   length, normals / np.linalg.norm(normals, axis=1, keepdims=True))
 
 
-def _ransac(lines: _Lines, frame: PixelFrame, inlier_angle: float, iterations: int,
-            seed: int, what: str) -> np.ndarray:
+def _ransac(lines: _Lines, frame: PixelFrame, seed: int, what: str) -> np.ndarray:
     """The hypothesis ``V = n_i × n_j`` of pairs drawn by length that the most candidate
-    length supports (residual below ``inlier_angle``)."""
+    length supports (residual below the inlier angle)."""
     rng = np.random.default_rng(seed)
     prob = lines.length / lines.length.sum()
-    i = rng.choice(len(prob), size=iterations, p=prob)
-    j = rng.choice(len(prob), size=iterations, p=prob)
+    i = rng.choice(len(prob), size=_ITERATIONS, p=prob)
+    j = rng.choice(len(prob), size=_ITERATIONS, p=prob)
     hyp = np.cross(lines.normals[i], lines.normals[j])
     norm = np.linalg.norm(hyp, axis=1)
     keep = (i != j) & (norm > 1e-9)
@@ -565,19 +564,19 @@ def _ransac(lines: _Lines, frame: PixelFrame, inlier_angle: float, iterations: i
     best_score, best = -1.0, None
     for chunk in range(0, len(hyp), 256):
         res = lines.residuals(hyp[chunk:chunk + 256], frame)
-        score = ((res < inlier_angle) * lines.length[None, :]).sum(axis=1)
+        score = ((res < _INLIER_ANGLE) * lines.length[None, :]).sum(axis=1)
         k = int(np.argmax(score))
         if score[k] > best_score:
             best_score, best = float(score[k]), hyp[chunk + k]
     return best
 
 
-def _least_squares(direction: np.ndarray, lines: _Lines, frame: PixelFrame,
-                   inlier_angle: float, what: str) -> np.ndarray:
+def _least_squares(direction: np.ndarray, lines: _Lines, frame: PixelFrame, what: str
+                   ) -> np.ndarray:
     """Refine ``direction`` on its inliers until they no longer change: minimise
     ``Σ w (n · V)²``, ``|V| = 1``, ``w = length / sin²(arc from the midpoint's ray to V)``,
     which makes ``n · V`` an image angle to first order."""
-    inl = lines.residuals(direction[None], frame)[0] < inlier_angle
+    inl = lines.residuals(direction[None], frame)[0] < _INLIER_ANGLE
     for _ in range(10):
         if inl.sum() < 2:
             break
@@ -593,7 +592,7 @@ def _least_squares(direction: np.ndarray, lines: _Lines, frame: PixelFrame,
                 "nearly one line; their vanishing point is undetermined"
             )
         new = evecs[:, 0] if evecs[:, 0] @ direction >= 0 else -evecs[:, 0]
-        new_inl = lines.residuals(new[None], frame)[0] < inlier_angle
+        new_inl = lines.residuals(new[None], frame)[0] < _INLIER_ANGLE
         converged = np.array_equal(new_inl, inl) and float(new @ direction) > 1 - 1e-15
         direction, inl = new, new_inl
         if converged:
@@ -602,93 +601,83 @@ def _least_squares(direction: np.ndarray, lines: _Lines, frame: PixelFrame,
 
 
 def _vanishing_point(seg: np.ndarray, frame: PixelFrame, candidates: np.ndarray, axis: int,
-                     what: str, inlier_angle: float, iterations: int, min_segments: int,
-                     min_support: float, max_spread: float, seed: int) -> VanishingPoint:
+                     what: str, min_support: float, max_spread: float, seed: int
+                     ) -> VanishingPoint:
     """The vanishing point of the ``candidates``, with ``direction[axis] >= 0``."""
-    inlier_angle, min_segments = float(inlier_angle), int(min_segments)
     idx = np.flatnonzero(candidates)
-    if len(idx) < min_segments:
+    if len(idx) < _MIN_SEGMENTS:
         raise DegenerateError(
-            f"found {len(idx)} {what} line segments, expected at least {min_segments} to "
+            f"found {len(idx)} {what} line segments, expected at least {_MIN_SEGMENTS} to "
             "locate their vanishing point; give the angles instead"
         )
     lines = _lines(seg[idx], frame)
-    direction = _ransac(lines, frame, inlier_angle, int(iterations), seed, what)
-    direction = _least_squares(direction, lines, frame, inlier_angle, what)
+    direction = _least_squares(_ransac(lines, frame, seed, what), lines, frame, what)
     residuals = np.full(len(seg), np.nan)
     residuals[idx] = lines.residuals(direction[None], frame)[0]
     inliers = np.zeros(len(seg), dtype=bool)
-    inliers[idx] = residuals[idx] < inlier_angle
-    if inliers.sum() < min_segments:
+    inliers[idx] = residuals[idx] < _INLIER_ANGLE
+    if inliers.sum() < _MIN_SEGMENTS:
         raise DegenerateError(
             f"only {int(inliers.sum())} of {len(idx)} {what} line segments agree on a "
-            f"vanishing point, expected at least {min_segments}; give the angles instead"
+            f"vanishing point, expected at least {_MIN_SEGMENTS}; give the angles instead"
         )
     point = _pixel_point(direction, frame)
     point = point / np.linalg.norm(point)
     vp = VanishingPoint(direction=direction, point=point if point[2] >= 0 else -point,
                         candidates=candidates.copy(), inliers=inliers, residuals=residuals,
                         lengths=np.hypot(seg[:, 2] - seg[:, 0], seg[:, 3] - seg[:, 1]))
-    _check_consensus(vp, inlier_angle, float(min_support), float(max_spread), what)
+    _check_consensus(vp, float(min_support), float(max_spread), what)
     return vp if direction[axis] >= 0 else dataclasses.replace(vp, direction=-direction)
 
 
-def _check_consensus(vp: VanishingPoint, inlier_angle: float, min_support: float,
-                     max_spread: float, what: str) -> None:
+def _check_consensus(vp: VanishingPoint, min_support: float, max_spread: float,
+                     what: str) -> None:
     """Refuse a vanishing point that chance alignments could have produced: those carry a
     small share of the candidates' length, with residuals filling the inlier window (RMS
-    near ``inlier_angle/√3``) rather than at the segments' angle noise."""
+    near ``inlier angle/√3``) rather than at the segments' angle noise."""
     support, spread = vp.support, vp.spread
-    if support >= min_support and spread <= max_spread * inlier_angle:
+    if support >= min_support and spread <= max_spread * _INLIER_ANGLE:
         return
     raise DegenerateError(
         f"the {what} lines do not meet in one vanishing point: {vp.n_inliers} of "
         f"{vp.n_candidates} segments support it, {100 * support:.0f} % of their "
         f"length (expected at least {100 * min_support:.0f} %), with a spread of "
         f"{math.degrees(spread):.3f}° (expected at most "
-        f"{math.degrees(max_spread * inlier_angle):.3g}°); give the angles instead"
+        f"{math.degrees(max_spread * _INLIER_ANGLE):.3g}°); give the angles instead"
     )
 
 
-def vertical_vanishing_point(segments, frame: PixelFrame, *, max_angle: float = math.radians(30),
-                             inlier_angle: float = math.radians(1.0), iterations: int = 2000,
-                             min_segments: int = 8, min_support: float = MIN_SUPPORT,
+def vertical_vanishing_point(segments, frame: PixelFrame, *, min_support: float = MIN_SUPPORT,
                              max_spread: float = MAX_SPREAD, seed: int = 0) -> VanishingPoint:
-    """The vanishing point of the segments within ``max_angle`` of the image's vertical
-    (``direction[2] >= 0``: pointing up), by RANSAC over ``iterations`` length-weighted
-    pairs (seeded), least squares on the inliers (residual below ``inlier_angle``) and a
-    consensus test: the inliers carry at least ``min_support`` of the candidates' length
-    with an RMS residual at most ``max_spread · inlier_angle`` (``docs/verticals.md``).
-    Raises DegenerateError with fewer than ``min_segments`` candidates or inliers, inliers
-    on nearly one line, or no consensus.
+    """The vanishing point of the segments within 30° of the image's vertical
+    (``direction[2] >= 0``: pointing up), by RANSAC over length-weighted pairs (seeded),
+    least squares on the inliers (residual below 1°) and a consensus test: the inliers
+    carry at least ``min_support`` of the candidates' length with an RMS residual at most
+    ``max_spread`` · 1° (``docs/verticals.md``). Raises DegenerateError with fewer than 8
+    candidates or inliers, inliers on nearly one line, or no consensus.
     """
     seg = _check_segments(segments)
     vec = seg[:, 2:] - seg[:, :2]
     from_vertical = np.arctan2(np.abs(vec[:, 0]), np.abs(vec[:, 1]))
-    return _vanishing_point(seg, frame, from_vertical < max_angle, 2, "near-vertical",
-                            inlier_angle, iterations, min_segments, min_support, max_spread,
-                            seed)
+    return _vanishing_point(seg, frame, from_vertical < math.radians(30), 2, "near-vertical",
+                            min_support, max_spread, seed)
 
 
 def horizontal_vanishing_point(segments, frame: PixelFrame, *, roll: float = 0.0,
-                               exclude=None, max_angle: float = math.radians(40),
-                               inlier_angle: float = math.radians(1.0), iterations: int = 2000,
-                               min_segments: int = 8, min_support: float = MIN_SUPPORT,
-                               max_spread: float = MAX_SPREAD, seed: int = 0
-                               ) -> VanishingPoint:
-    """As :func:`vertical_vanishing_point`, for the segments within ``max_angle`` of the
-    horizon once the roll is removed (:func:`~rectify.camera.unroll_matrix`), less those
-    in ``exclude`` (e.g. the vertical one's inliers); ``direction[0] >= 0``."""
+                               exclude=None, seed: int = 0) -> VanishingPoint:
+    """As :func:`vertical_vanishing_point`, for the segments within 40° of the horizon once
+    the roll is removed (:func:`~rectify.camera.unroll_matrix`), less those in ``exclude``
+    (e.g. the vertical one's inliers); ``direction[0] >= 0``."""
     seg = _check_segments(segments)
     vec = seg[:, 2:] - seg[:, :2]
     c, s = math.cos(number(roll, "roll")), math.sin(roll)
     dr, dt = vec[:, 0], -vec[:, 1]
     r0, t0 = c * dr + s * dt, -s * dr + c * dt
-    candidates = np.arctan2(np.abs(t0), np.abs(r0)) < max_angle
+    candidates = np.arctan2(np.abs(t0), np.abs(r0)) < math.radians(40)
     if exclude is not None:
         candidates &= ~np.asarray(exclude, dtype=bool)
-    return _vanishing_point(seg, frame, candidates, 0, "near-horizontal", inlier_angle,
-                            iterations, min_segments, min_support, max_spread, seed)
+    return _vanishing_point(seg, frame, candidates, 0, "near-horizontal", MIN_SUPPORT,
+                            MAX_SPREAD, seed)
 
 
 def _direction(vp, frame: PixelFrame) -> np.ndarray:
