@@ -222,14 +222,17 @@ def _design(x: np.ndarray, fh: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return M, fh.reshape(-1)
 
 
-def _model(p: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Image points ``(f, h)`` and denominators ``D = 1 + cᵀx`` of the parameters ``p``."""
-    d = x.shape[1]
-    H = _matrix_from_params(p, d)
-    D = x @ H[2, :d] + 1.0
+def _project(H: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Image points ``(f, h)`` and denominators ``D = 1 + cᵀx`` of points (..., d)."""
+    d = H.shape[1] - 1
+    D = x @ H[2, :d] + H[2, d]
     with np.errstate(divide="ignore", invalid="ignore"):
-        fh = (x @ H[:2, :d].T + H[:2, d]) / D[:, None]
+        fh = (x @ H[:2, :d].T + H[:2, d]) / D[..., None]
     return fh, D
+
+
+def _model(p: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    return _project(_matrix_from_params(p, x.shape[1]), x)
 
 
 def _model_jacobian(p: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -572,10 +575,7 @@ def _ransac(x: np.ndarray, f: np.ndarray, w: np.ndarray, threshold: float, seed:
 
 def _evaluate(matrix: np.ndarray, front_sign: int, points: np.ndarray) -> np.ndarray:
     """``(f, h)`` of points (..., d); NaN on and beyond the horizon."""
-    d = matrix.shape[1] - 1
-    D = points @ matrix[2, :d] + matrix[2, d]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        fh = (points @ matrix[:2, :d].T + matrix[:2, d]) / D[..., None]
+    fh, D = _project(matrix, points)
     fh[~(front_sign * D > 0)] = np.nan
     return fh
 
@@ -868,15 +868,13 @@ def _leave_one_out_linear(sol: _Solution, x: np.ndarray, f: np.ndarray,
     xn = sol.object_frame.apply(x)
     hp, hc, smallest = _downdated_params(sol, xn, sol.image_frame.apply(f), w)
     img = sol.image_frame
-    c = hp[:, 2 * d : 3 * d]
+    H = _matrix_from_params(hp, d, last=hc)
     with np.errstate(divide="ignore", invalid="ignore"):
-        D = (c * xn).sum(axis=1) + hc
-        pred = np.stack([(hp[:, :d] * xn).sum(axis=1) + hp[:, 3 * d],
-                         (hp[:, d : 2 * d] * xn).sum(axis=1) + hp[:, 3 * d + 1]], -1)
-        loo = f - (img.centroid + pred / D[:, None] / img.scale)
-    ok = D > 0
-    ok &= _others_in_front(c, hc, xn, sol.params_n)
-    ok &= _paper_form_exists(hp, hc, sol, x)
+        fhd = np.einsum("iab,ib->ia", H[:, :, :d], xn) + H[:, :, d]
+        loo = f - (img.centroid + fhd[:, :2] / fhd[:, 2:] / img.scale)
+    ok = fhd[:, 2] > 0
+    ok &= _others_in_front(H[:, 2, :d], hc, xn, sol.params_n)
+    ok &= _paper_form_exists(H, sol, x)
     loo[~ok] = np.nan
     # near-singular I − H_ii loses digits in the downdate (1e-8 measured for the last point
     # but four on a plane); the leverages add up to u, so at most u points are refitted
@@ -943,12 +941,10 @@ def _others_in_front(c: np.ndarray, c0: np.ndarray, xn: np.ndarray, p: np.ndarra
     return ok
 
 
-def _paper_form_exists(hp: np.ndarray, hc: np.ndarray, sol: _Solution,
-                      x: np.ndarray) -> np.ndarray:
-    """Whether each leave-one-out mapping passes :func:`_fit`'s last checks (the object
-    origin off its horizon, a mapping not singular)."""
-    n, d = x.shape
-    H = _matrix_from_params(hp, d, last=hc)
+def _paper_form_exists(H: np.ndarray, sol: _Solution, x: np.ndarray) -> np.ndarray:
+    """Whether each leave-one-out mapping ``H`` (normalised) passes :func:`_fit`'s last
+    checks (the object origin off its horizon, a mapping not singular)."""
+    n = len(x)
     G = sol.image_frame.inverse_matrix() @ H @ sol.object_frame.matrix()
     centroid = x.mean(axis=0)
     others = centroid + (centroid - x) / (n - 1)
@@ -1143,9 +1139,7 @@ class ProjectiveMapping:
     def beyond_horizon(self, object_points: Any) -> np.ndarray:
         """Object points (..., d) with ``front_sign·(1 + cᵀx) <= 0`` (NaN points: False)."""
         x = self._query(object_points, self.ndim, "object")
-        d = self.ndim
-        D = x @ self.matrix[2, :d] + 1.0
-        return self.front_sign * D <= 0
+        return self.front_sign * (x @ self.matrix[2, :-1] + 1.0) <= 0
 
     def inverse(self, image_points: Any) -> np.ndarray:
         """Object points of image points (..., 2): ``[xᵀ, 1]ᵀ / D = matrix⁻¹ [f, h, 1]ᵀ``, NaN
