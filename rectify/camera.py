@@ -237,31 +237,21 @@ class TiltedViewplane:
                          [math.cos(de) * math.sin(ep) / d, -math.sin(de) / d, 1.0]])
 
     def forward(self, rt) -> np.ndarray:
-        """Viewplane ``(r, t)`` → tilted plane ``(f, h)`` by the paper's D formula."""
-        pts, single = _points(rt, 2, "rt", allow_nan=True)
-        de, ep, d = self.delta, self.epsilon, self.d
-        r, t = pts[:, 0], pts[:, 1]
-        D = 1.0 - (r / d) * math.tan(ep) / math.cos(de) + (t / d) * math.tan(de)
-        return _quotient(r / math.cos(ep), t / math.cos(de) - r * math.tan(ep) * math.tan(de),
-                         D, single)
+        """Viewplane ``(r, t)`` → tilted plane ``(f, h)`` (the D formula, :attr:`matrix`)."""
+        return _homography(self.matrix, rt, "rt")
 
     def inverse(self, fh) -> np.ndarray:
-        """Tilted plane ``(f, h)`` → viewplane ``(r, t)`` by the paper's E formula."""
-        pts, single = _points(fh, 2, "fh", allow_nan=True)
-        de, ep, d = self.delta, self.epsilon, self.d
-        f, h = pts[:, 0], pts[:, 1]
-        E = 1.0 + (f / d) * math.cos(de) * math.sin(ep) - (h / d) * math.sin(de)
-        return _quotient(f * math.cos(ep), h * math.cos(de) + f * math.sin(ep) * math.sin(de),
-                         E, single)
+        """Tilted plane ``(f, h)`` → viewplane ``(r, t)`` (the E formula)."""
+        return _homography(self.inverse_matrix, fh, "fh")
 
 
-def _quotient(first: np.ndarray, second: np.ndarray, den: np.ndarray,
-              single: bool) -> np.ndarray:
-    """``(first, second) / den`` where ``den > 0``, NaN elsewhere."""
-    ok = den > 0.0
-    out = np.full((len(den), 2), np.nan)
-    out[ok, 0] = first[ok] / den[ok]
-    out[ok, 1] = second[ok] / den[ok]
+def _homography(H: np.ndarray, points, name: str) -> np.ndarray:
+    """``H @ [p, 1]`` divided by its last element where that is > 0, NaN elsewhere."""
+    pts, single = _points(points, 2, name, allow_nan=True)
+    p = pts @ H[:, :2].T + H[:, 2]
+    ok = p[:, 2] > 0.0
+    out = np.full((len(pts), 2), np.nan)
+    out[ok] = p[ok, :2] / p[ok, 2:]
     return out[0] if single else out
 
 

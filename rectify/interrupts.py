@@ -1,11 +1,8 @@
-"""SIGTERM and SIGHUP as Ctrl-C: an exception that unwinds the stack.
-
-Python's default ends the process at once and leaves the temporary files of
-:mod:`rectify.files` behind; with :func:`raise_on_termination` either signal raises
-:class:`Terminated` (a ``KeyboardInterrupt``) in the main thread, every ``finally`` runs,
-and the command line exits with ``128 + signal`` as a shell reports it. Ignored signals
-stay ignored (``nohup``); as for Ctrl-C, a signal during a long OpenCV call takes effect
-when it returns. Standard library only.
+"""SIGTERM and SIGHUP as Ctrl-C: :class:`Terminated` (a ``KeyboardInterrupt``) raised in the
+main thread, so every ``finally`` runs and no temporary file of :mod:`rectify.files` stays
+(Python's default ends the process at once). The command line exits with ``128 + signal``;
+ignored signals stay ignored (``nohup``); during a long OpenCV call a signal takes effect
+when it returns.
 """
 
 from __future__ import annotations

@@ -19,7 +19,7 @@ from collections.abc import Iterator
 
 import cv2
 
-__all__ = ["quiet_opencv", "CODEC_MESSAGES", "CORRUPT"]
+__all__ = ["quiet_opencv", "CORRUPT"]
 
 #: The first words of libjpeg's warnings (``JWRN_*`` in its ``jerror.h``) and of libpng's
 #: warnings and errors.

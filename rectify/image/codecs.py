@@ -35,11 +35,9 @@ from rectify.image.capture import CORRUPT, quiet_opencv
 from rectify.image.exif import Exif, _Probe, _probe, apply_orientation, orientation_matrix
 from rectify.image.formats import check_writable_format, encoder_params
 
-__all__ = ["Image", "read_image", "image_size", "write_image", "REDUCTIONS",
-           "DEFAULT_MAX_PIXELS", "megapixels"]
+__all__ = ["Image", "read_image", "image_size", "write_image", "DEFAULT_MAX_PIXELS", "megapixels"]
 
-REDUCTIONS = (1, 2, 4, 8)
-"""The reduction factors :func:`read_image` accepts."""
+REDUCTIONS = (1, 2, 4, 8)  # the factors read_image accepts
 
 #: Images larger than this many pixels, decoded or written, are refused unless a larger
 #: limit is given (about 1.5 GB as 8-bit RGB).
@@ -55,12 +53,9 @@ def megapixels(pixels: int) -> str:
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class Image:
-    """A decoded image.
-
-    ``pixels`` as in the module conventions, C-contiguous; ``exif`` the file's values
-    (read also with ``ignore_exif``); ``orientation`` the one applied (1 when none or
-    ignored); ``scale`` the reduction 1, 2, 4 or 8; ``full_size`` the displayed
-    ``(width, height)`` at full resolution.
+    """A decoded image: ``pixels`` as in the module conventions, C-contiguous; ``exif`` the
+    file's values (also with ``ignore_exif``); ``orientation`` the one applied (1 when none
+    or ignored); ``scale`` the reduction; ``full_size`` the displayed full ``(width, height)``.
     """
 
     pixels: np.ndarray

@@ -31,14 +31,10 @@ _MM_PER_UNIT = {2: 25.4, 3: 10.0, 4: 1.0, 5: 0.001}  # EXIF resolution units: in
 
 @dataclasses.dataclass(frozen=True)
 class Exif:
-    """The EXIF values rectify uses; ``None`` where absent or unusable.
-
-    ``orientation`` is tag 0x0112 (1 to 8); ``focal_length_mm`` 0x920A;
-    ``focal_length_35mm`` 0xA405 (the focal length of a 36 × 24 mm frame with the same
-    angle of view); ``focal_plane_x/y_resolution`` 0xA20E/0xA20F, in pixels per
-    ``focal_plane_resolution_unit`` (0xA210: 2 inch, the default, 3 cm, 4 mm, 5 µm) for
-    an image of ``pixel_x/y_dimension`` (0xA002/0xA003) pixels; ``make``, ``model``
-    0x010F, 0x0110.
+    """The EXIF values rectify uses (tags in ``_IFD0_TAGS``, ``_SUB_TAGS``); ``None`` where
+    absent or unusable. ``focal_length_35mm`` is that of a 36 × 24 mm frame with the same
+    angle of view; the focal-plane resolutions are pixels per ``focal_plane_resolution_unit``
+    (2 inch, the default, 3 cm, 4 mm, 5 µm) for an image of ``pixel_x/y_dimension`` pixels.
     """
 
     orientation: int | None = None
