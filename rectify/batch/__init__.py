@@ -1,8 +1,7 @@
 """Folder jobs: every image of a folder tree, in local processes or on a Dask cluster.
 
-Conventions are those of :mod:`rectify.jobs`: image ``(col, row)``, pixel centres at
-integers, y down; object x right/east, y up/north; angles in radians. The rules of
-discovery, output paths, the summary, resuming and interruption: ``docs/batch.md``.
+Conventions of :mod:`rectify.jobs`. The rules of discovery, output paths, the summary,
+resuming and interruption: ``docs/batch.md``.
 
 Names are imported on first use, so that :mod:`rectify.batch.workers` (standard library
 only) starts the fork server before numpy and OpenCV are imported.
@@ -26,7 +25,3 @@ def __getattr__(name: str):
     value = getattr(importlib.import_module(f"rectify.batch.{_EXPORTS[name]}"), name)
     globals()[name] = value
     return value
-
-
-def __dir__():
-    return sorted([*globals(), *_EXPORTS])

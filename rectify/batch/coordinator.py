@@ -1,6 +1,5 @@
 """Running a plan: the folder lock, Ctrl-C and terminating signals, and the one
-coordinator that hands jobs to a runner and records what comes back (``docs/batch.md``).
-"""
+coordinator that hands jobs to a runner and records what comes back (``docs/batch.md``)."""
 
 from __future__ import annotations
 
@@ -356,8 +355,7 @@ def run_batch(plan: BatchPlan, *, workers: int | None = None, scheduler: str | N
     OptionError
         ``workers`` < 1, or both ``workers`` and ``scheduler``.
     InputError
-        No scheduler answer within 10 s, no worker within 30 s, or no dask (nothing is
-        written then).
+        No Dask scheduler, worker or package (nothing is written then).
     OutputError
         Another batch holds the output folder, or its summary changed since planning.
     """

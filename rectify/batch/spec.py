@@ -32,11 +32,7 @@ class BatchSpec:
     ``verticals``: correct converging verticals instead, ``"auto"`` or the camera's tilt in
     radians. The grid options are checked as :attr:`grid`, the corrections' as
     :attr:`corrections`. ``format`` (png, jpg, tif; any case): default the input's own.
-
-    Raises
-    ------
-    OptionError
-        A bad value, options that conflict or do not apply to the mode.
+    A bad value, or options that conflict or do not apply to the mode: :class:`OptionError`.
     """
 
     points: Path | None = None
@@ -73,9 +69,8 @@ class BatchSpec:
             check_alpha(self.options, FORMATS[self.format], ("format", "background"))
         grid = GridOptions(self.extent, self.resolution, self.size)
         _put(self, "grid", grid)
-        _put(self, "extent", grid.extent)
-        _put(self, "resolution", grid.resolution)
-        _put(self, "size", grid.size)
+        for name in ("extent", "resolution", "size"):  # in the forms the grid checked
+            _put(self, name, getattr(grid, name))
         _put(self, "corrections", None)
         if self.verticals is None:
             if given := self._given(_VERTICALS_OPTIONS):

@@ -1,9 +1,7 @@
 """Local batch worker processes: forked from a fork server that has imported the library
 but run no OpenCV operation (a fork after OpenCV's threads started can deadlock), spawned
 where there is none (Windows); starting it early, with SIGINT ignored (``docs/batch.md``).
-
-This module imports only the standard library.
-"""
+This module imports only the standard library."""
 
 from __future__ import annotations
 

@@ -153,7 +153,7 @@ class _Display:
         if self._bar is not None:
             self._bar.stop()
 
-    def _start_bar(self) -> None:
+    def _start_bar(self, total: int) -> None:
         """Started by the first event: nothing shows before the workers are ready."""
         if self._bar is None:
             from rich import progress as rp
@@ -169,6 +169,7 @@ class _Display:
                 columns = (rp.BarColumn(bar_width=max(4, console.width - 24)), count, failed)
             self._bar = rp.Progress(*columns, console=console, transient=False)
             self._bar.start()
+            self._task = self._bar.add_task("batch", total=total, rate="", failed="")
 
     def update(self, event) -> None:
         """Show one :class:`rectify.batch.BatchProgress` event."""
@@ -176,10 +177,7 @@ class _Display:
             return
         failed = f"{event.failed} failed" if event.failed else ""
         if self.terminal:
-            self._start_bar()
-            if self._task is None:
-                self._task = self._bar.add_task("batch", total=event.total, rate="",
-                                                failed=failed)
+            self._start_bar(event.total)
             task = self._bar.tasks[self._task]
             speed = task.finished_speed or task.speed
             rate = f"{speed:.2f} img/s" if speed else ""

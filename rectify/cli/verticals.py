@@ -14,11 +14,6 @@ def _deg(value: float | None) -> str:
     return "–" if value is None else f"{math.degrees(value):.3f}°"
 
 
-def _support(kind: str, vp) -> str:
-    return (f"{kind} lines: {vp.n_inliers} of {vp.n_candidates} near-{kind} segments support "
-            f"the vanishing point, spread {_deg(vp.spread)}")
-
-
 @app.command("verticals")
 @opt.image_options
 @opt.correction_options
@@ -71,7 +66,9 @@ def verticals_cli(
                        for name in names)
     g, found = result.grid, (("vertical", result.vertical), ("horizontal", result.horizontal))
     lines = [f"{angles}; focal length {result.focal_px:.1f} px ({result.focal_source})",
-             *(_support(kind, vp) for kind, vp in found if vp is not None),
+             *(f"{kind} lines: {vp.n_inliers} of {vp.n_candidates} near-{kind} segments "
+               f"support the vanishing point, spread {_deg(vp.spread)}"
+               for kind, vp in found if vp is not None),
              f"dry run: the output would be {g.width} x {g.height} px" if result.warp is None
              else f"wrote {result.warp.output} ({g.width} x {g.height} px)"]
     typer.echo("\n".join(lines), err=True)

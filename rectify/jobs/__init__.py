@@ -53,7 +53,6 @@ __all__ = [
 
 _ALPHA_FORMATS = (".png", ".tif", ".tiff", ".webp")
 
-#: The names of the lazily loaded jobs, by module.
 _LAZY = {name: module for module, names in (
     ("ortho", ("PlaneResult", "OrthoResult", "rectify_plane", "orthorectify")),
     ("verticals", ("VerticalsOptions", "VerticalsResult", "correct_file"))) for name in names}
@@ -63,9 +62,6 @@ def __getattr__(name):
     if name in _LAZY:
         return getattr(importlib.import_module(f"{__name__}.{_LAZY[name]}"), name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-# --------------------------------------------------------------------------- options
 
 
 def _put(obj, name: str, value) -> None:
@@ -98,16 +94,13 @@ class WarpOptions:
             raise OptionError(("quality",), f"expected 1..100, got {self.quality}")
 
 
-def _grid_options(grid: GridOptions | None, args: dict, extent="points") -> GridOptions:
-    """``grid``, or one of the keyword arguments (``extent`` defaulting to the job's)."""
-    if grid is None:
-        return GridOptions(**{"extent": extent, **args})
+def _given_or(kind: type, given, args: dict, name: str, **defaults):
+    """``given``, or a ``kind`` of the keyword arguments ``args`` over ``defaults``."""
+    if given is None:
+        return kind(**{**defaults, **args})
     if args:
-        raise TypeError(f"give grid or {', '.join(args)}, not both")
-    return grid
-
-
-# --------------------------------------------------------------------------- results
+        raise TypeError(f"give {name} or {', '.join(args)}, not both")
+    return given
 
 
 def _path_or_none(path) -> str | None:
@@ -148,9 +141,6 @@ class PointsResult(WarpResult):
     def _fields(self) -> dict:
         qgis = {} if self.qgis_rows is None else {"qgis_rows": self.qgis_rows}
         return {"points": str(self.points), "rms": self.rms, **qgis}
-
-
-# --------------------------------------------------------------------------- fitting
 
 
 def fit_points(pts: points_io.ControlPoints, *, refine: bool = False,
@@ -246,9 +236,6 @@ def _plan_grid(mapping: ProjectiveMapping, pts: points_io.ControlPoints, spec: G
     return OutputGrid.from_resolution(ext, spec.resolution or _default_resolution(mapping, obj))
 
 
-# --------------------------------------------------------------------------- outputs
-
-
 def check_output(image_path: str | os.PathLike, out: str | os.PathLike | None,
                  options: WarpOptions, *, inputs=(), extras=(), images=(),
                  crs: str | None = None, shape: tuple[int, int] | None = None) -> None:
@@ -323,8 +310,7 @@ def georeference_files(out: str | os.PathLike, options: WarpOptions, crs: str | 
 
     ``written``: the world file and, with a ``crs``, ``x.prj`` (with ``options.world_file``).
     ``stale``: the other files readers would take for the new image's (existing or not),
-    but ``x.wld`` and ``x.prj`` while another image ``x.EXT`` beside owns them.
-    """
+    but ``x.wld`` and ``x.prj`` while another image ``x.EXT`` beside owns them."""
     out = Path(out)
     prjs = [out.with_suffix(".prj"), out.with_suffix(".PRJ")]
     if options.world_file:
@@ -385,9 +371,6 @@ def write_output(out: str | os.PathLike, pixels: np.ndarray, grid: OutputGrid,
         for path in stale:
             outputs.remove(path)
     return world, prj
-
-
-# --------------------------------------------------------------------------- warping
 
 
 def _check_footprint(object_to_image: np.ndarray, grid: OutputGrid,
@@ -463,8 +446,7 @@ def warp_file(image_path: str | os.PathLike, object_to_image: np.ndarray, grid: 
 
     ``object_to_image``: the (3, 3) homography ``[col, row, 1]ᵀ ∝ H @ [x, y, 1]ᵀ``;
     ``valid_sign``: the sign of its weight on the valid side of its horizon; ``crs``: the
-    text of a ``.prj`` beside the world file.
-    """
+    text of a ``.prj`` beside the world file."""
     check_output(image_path, out, options, crs=crs, shape=(grid.height, grid.width))
     pixels, result = warp_pixels(image_path, object_to_image, grid, out, options,
                                  valid_sign=valid_sign, crs=crs)
@@ -479,8 +461,7 @@ def rectify_file(image_path: str | os.PathLike, points_path: str | os.PathLike,
                  overlay: str | os.PathLike | None = None, **grid_args) -> PointsResult:
     """Rectify an image onto the object plane of its 2D control points (``rectify warp``);
     a QGIS ``.points`` file sets ``options.ignore_exif``."""
-    image_path = Path(image_path)
-    grid = _grid_options(grid, grid_args).without_dem()
+    grid = _given_or(GridOptions, grid, grid_args, "grid", extent="points").without_dem()
     pts = points_io.read(points_path)
     if pts.dim != 2:
         raise InputError(

@@ -16,7 +16,7 @@ from rectify import points as points_io
 from rectify.errors import DegenerateError, InputError
 from rectify.georef import world_file_path
 from rectify.image.codecs import image_size, read_image
-from rectify.jobs import GridOptions, WarpOptions, WarpResult, _grid_options, _result, fit_points
+from rectify.jobs import GridOptions, WarpOptions, WarpResult, _given_or, _result, fit_points
 from rectify.ortho import Dem, OrthoStats, Plane
 from rectify.projective import ProjectiveMapping
 from rectify.resection import CameraEstimate, recover_camera
@@ -86,10 +86,8 @@ def rectify_plane(image_path: str | os.PathLike, points_path: str | os.PathLike,
 
     The output is in plane coordinates (x = u, y = v); a ``.prj`` is written only for
     planes ``z = C``, whose (u, v) are map coordinates. ``plane``: a
-    :class:`~rectify.ortho.Plane` or its text (:meth:`~rectify.ortho.Plane.parse`).
-    """
-    image_path = Path(image_path)
-    spec = _grid_options(grid, grid_args).without_dem()
+    :class:`~rectify.ortho.Plane` or its text (:meth:`~rectify.ortho.Plane.parse`)."""
+    spec = _given_or(GridOptions, grid, grid_args, "grid", extent="points").without_dem()
     pts, mapping = _read_3d_points(points_path, refine, robust)
     used = pts.used().object
     if isinstance(plane, str):
@@ -136,8 +134,7 @@ def orthorectify(image_path: str | os.PathLike, points_path: str | os.PathLike,
     """Orthorectify a photograph over a DEM (``rectify ortho --dem``, read by
     :meth:`~rectify.ortho.Dem.read`); ``visibility`` makes what the terrain hides from the
     camera background; the others as :func:`rectify_plane`."""
-    image_path = Path(image_path)
-    spec = _grid_options(grid, grid_args, extent=None)
+    spec = _given_or(GridOptions, grid, grid_args, "grid", extent=None)
     pts, mapping = _read_3d_points(points_path, refine, robust)
     jobs.check_output(image_path, out, options, extras=(report,), crs=pts.crs,
                  inputs=(points_path, dem_path, world_file_path(dem_path)))

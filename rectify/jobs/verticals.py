@@ -19,7 +19,7 @@ from rectify.errors import InputError, OptionError
 from rectify.files import write_text
 from rectify.image.codecs import image_size, read_image
 from rectify.image.exif import read_exif
-from rectify.jobs import WarpOptions, WarpResult, _put
+from rectify.jobs import WarpOptions, WarpResult, _given_or, _put
 from rectify.verticals import VanishingPoint, corrected_grid, correction_homography, estimate_angles
 from rectify.warp import OutputGrid
 
@@ -203,13 +203,9 @@ def correct_file(image_path: str | os.PathLike, out: str | os.PathLike | None,
     The angles are given or estimated (:func:`rectify.verticals.estimate_angles`) on the
     image decoded once for the estimate and the warp; the image and its ``report``
     (:meth:`VerticalsResult.to_dict`, also on a ``dry_run``) are written both or neither.
-    ``verticals_args``: the fields of :class:`VerticalsOptions` in place of ``verticals``.
-    """
-    if verticals is None:
-        verticals = VerticalsOptions(**verticals_args)
-    elif verticals_args:
-        raise TypeError(f"give verticals or {', '.join(verticals_args)}, not both")
-    v, image_path = verticals, Path(image_path)
+    ``verticals_args``: the fields of :class:`VerticalsOptions` in place of ``verticals``."""
+    v = _given_or(VerticalsOptions, verticals, verticals_args, "verticals")
+    image_path = Path(image_path)
     if not dry_run and out is None:
         raise InputError("expected an output image (or a dry run)")
     jobs.check_output(image_path, None if dry_run else out, options, extras=(report,))
