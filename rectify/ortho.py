@@ -349,21 +349,10 @@ def _plane_footprint(H: np.ndarray, sign: int, box_uv: np.ndarray, box, image_si
 
 
 def check_plane_seen(H: np.ndarray, sign: int, grid: OutputGrid, image_size, name: str):
-    """Raise unless a 65 x 65 lattice of ``grid``'s pixel centres meets the image, or the
-    image's border and centre meet the grid."""
+    """Raise unless some pixel of ``grid`` shows the image (:func:`rectify.warp.sees_source`)."""
     width, height = image_size
-    jj, ii = np.meshgrid(np.linspace(0, grid.width - 1, 65), np.linspace(0, grid.height - 1, 65))
-    im, w = warp.apply_homography(H @ grid.object_from_grid, np.column_stack([jj.ravel(),
-                                                                             ii.ravel()]))
-    if np.any((w * sign > 0) & warp.in_image(im[:, 0], im[:, 1], image_size)):
-        return
-    border = np.concatenate([warp.image_border(width, height, 33),
-                             [[(width - 1) / 2, (height - 1) / 2]]])
-    uv, _ = warp.apply_homography(np.linalg.inv(H), border)
-    w = uv @ H[2, :2] + H[2, 2]
-    xmin, ymin, xmax, ymax = grid.extent
-    if not np.any((w * sign > 0) & (uv[:, 0] >= xmin) & (uv[:, 0] <= xmax)
-                  & (uv[:, 1] >= ymin) & (uv[:, 1] <= ymax)):
+    if not warp.sees_source(H @ grid.object_from_grid, (grid.height, grid.width),
+                            bounds=(-0.5, -0.5, width - 0.5, height - 0.5), valid_sign=sign):
         raise DegenerateError(
             f"the output extent {', '.join(f'{v:g}' for v in grid.extent)} on plane {name} "
             "lies outside what the camera saw: no part of it is in the image, the output "

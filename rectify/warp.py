@@ -330,19 +330,21 @@ def _inside(values: np.ndarray) -> np.ndarray:
 
 
 def _clip_polygon(poly: np.ndarray, g: np.ndarray) -> np.ndarray:
-    """The convex polygon ``poly`` (N, 2) clipped to ``g · [x, y, 1] >= 0``
-    (Sutherland–Hodgman; degenerate polygons, down to a point, are allowed)."""
-    if len(poly) == 0:
-        return poly
-    v = poly @ g[:2] + g[2]
-    keep = []
-    for k in range(len(poly)):
-        a, b, va, vb = poly[k - 1], poly[k], v[k - 1], v[k]
-        if (va >= 0) != (vb >= 0):
-            keep.append(a + (b - a) * (va / (va - vb)))
-        if vb >= 0:
-            keep.append(b)
-    return np.array(keep).reshape(-1, 2)
+    """The convex polygon ``poly`` (N, 2) clipped to ``row · [x, y, 1] >= 0`` for each row of
+    ``g`` (Sutherland–Hodgman; degenerate polygons, down to a point, are allowed)."""
+    for row in g:
+        if len(poly) == 0:
+            break
+        v = poly @ row[:2] + row[2]
+        keep = []
+        for k in range(len(poly)):
+            a, b, va, vb = poly[k - 1], poly[k], v[k - 1], v[k]
+            if (va >= 0) != (vb >= 0):
+                keep.append(a + (b - a) * (va / (va - vb)))
+            if vb >= 0:
+                keep.append(b)
+        poly = np.array(keep).reshape(-1, 2)
+    return poly
 
 
 #: Four constraints every point meets: with a fifth, :func:`_row_spans` gives its spans alone.
@@ -426,17 +428,14 @@ def image_extent(mapping: ProjectiveMapping, image_size: tuple[int, int], valid_
 
 
 def footprint_meets(mapping: ProjectiveMapping, image_size: tuple[int, int],
-                    extent: tuple[float, float, float, float], samples: int = 65) -> bool:
-    """Whether a point of a ``samples``² lattice of ``extent`` maps into the image in front
-    of the camera, or a point of the image border maps into the extent."""
-    xmin, ymin, xmax, ymax = extent
-    gx, gy = np.meshgrid(np.linspace(xmin, xmax, samples), np.linspace(ymin, ymax, samples))
-    im = mapping(np.column_stack([gx.ravel(), gy.ravel()]))  # NaN beyond the horizon
-    if np.any(in_image(im[:, 0], im[:, 1], image_size)):
-        return True
-    obj, _ = _border_on_object(mapping.matrix, image_size, mapping.front_sign)
-    return bool(np.any((obj[:, 0] >= xmin) & (obj[:, 0] <= xmax)
-                       & (obj[:, 1] >= ymin) & (obj[:, 1] <= ymax)))
+                    extent: tuple[float, float, float, float]) -> bool:
+    """Whether ``extent`` overlaps the image's footprint, both convex in object coordinates."""
+    width, height = image_size
+    g = _footprint_constraints(np.asarray(mapping.matrix, dtype=np.float64),
+                               (-0.5, -0.5, width - 0.5, height - 0.5), mapping.front_sign)
+    xmin, ymin, xmax, ymax = (float(v) for v in extent)
+    box = np.array([[xmin, ymin], [xmax, ymin], [xmax, ymax], [xmin, ymax]])
+    return len(_clip_polygon(box, g)) > 0
 
 
 def _border_on_object(H: np.ndarray, image_size: tuple[int, int],
@@ -476,8 +475,7 @@ def sees_source(image_from_grid: np.ndarray, shape: tuple[int, int], *, bounds,
     g = _footprint_constraints(H, tuple(float(v) for v in bounds), float(valid_sign))
     poly = np.array([[0, 0], [out_w - 1, 0], [out_w - 1, out_h - 1], [0, out_h - 1]],
                     dtype=np.float64)
-    for row in g:
-        poly = _clip_polygon(poly, row)
+    poly = _clip_polygon(poly, g)
     if len(poly) == 0 or not np.all(np.isfinite(poly)):
         return len(poly) > 0
     first = max(0, math.floor(poly[:, 1].min()))
@@ -542,9 +540,7 @@ class _HomographyPlan:
                            dtype=np.float64)
         # the footprint is convex: with all four corners inside, so is the whole tile
         whole = bool(_inside(corners @ g[:, :2].T + g[:, 2]).all())
-        poly = corners
-        for row in () if whole else g:
-            poly = _clip_polygon(poly, row)
+        poly = corners if whole else _clip_polygon(corners, g)
         if len(poly) == 0:
             return None, None
         pts, w = apply_homography(self.H @ translation(c0, r0), poly)
