@@ -1,13 +1,8 @@
 """Files: bounded text input, and output written to a temporary file, then renamed.
 
-Output never leaves a partial file at a target path (a failure or Ctrl-C removes the
-temporary file) and replaces an existing file only with ``overwrite=True``. New files get
-``0666`` less the umask; a replaced file keeps its mode. Temporary files are named
-``.rectify-tmp.STEM.XXXXXXXX.SUFFIX`` beside their target (``X`` from ``[a-z0-9_]``) and
-are locked (``flock``, exclusive) by their writer from the instant they exist: an unlocked
-one was left by a killed process and :func:`remove_leftovers` removes it, unless it is
-newer than the run asking (where there is no ``flock`` only that age protects a writer).
-An :class:`OutputSet` makes several files appear together or not at all.
+Output never leaves a partial file at a target path and replaces an existing file only with
+``overwrite=True``. Temporary files, ``.rectify-tmp.STEM.XXXXXXXX.SUFFIX`` beside their
+target, are locked by their writer; an unlocked one is a leftover (``docs/files.md``).
 """
 
 from __future__ import annotations
@@ -190,20 +185,14 @@ def _folder_stat(path: Path) -> os.stat_result:
 
 def check_distinct(inputs: Iterable, outputs: Iterable) -> None:
     """Refuse an output that is an input or another output (resolved; None ignored)."""
-    seen: dict[Path, Path] = {}
-    for p in inputs:
-        if p is not None:
-            seen[Path(p).resolve()] = Path(p)
-    inputs_resolved = set(seen)
-    for p in outputs:
-        if p is None:
-            continue
+    seen = {Path(p).resolve(): "input" for p in inputs if p is not None}
+    for p in (p for p in outputs if p is not None):
         key = Path(p).resolve()
-        if key in inputs_resolved:
+        if seen.get(key) == "input":
             raise OutputError(f"{p}: is an input of this command; choose another output path")
         if key in seen:
             raise OutputError(f"{p}: is given for two outputs of this command")
-        seen[key] = Path(p)
+        seen[key] = "output"
 
 
 def temporary_name(path: str | os.PathLike) -> Path:
@@ -240,8 +229,7 @@ def _appeared(path: Path) -> OutputError:
 
 def _place(tmp: Path, path: Path, overwrite: bool) -> None:
     """Move ``tmp`` onto ``path``; without ``overwrite`` by a hard link, which fails if a
-    file appeared there meanwhile (``os.replace`` would replace it); where there are no
-    hard links, a check and a rename."""
+    file appeared there meanwhile (``os.replace`` would replace it)."""
     if overwrite:
         os.replace(tmp, path)
         return
@@ -260,14 +248,8 @@ def _place(tmp: Path, path: Path, overwrite: bool) -> None:
 
 
 class OutputSet:
-    """Files that appear together or not at all.
-
-    :meth:`new` makes (and locks) a temporary file per target; :meth:`commit` renames them
-    in the order added (put the main file last) and removes the files given to
-    :meth:`remove`. Any exception before that, ``KeyboardInterrupt`` included, removes the
-    temporary files, and a failed rename undoes the renames of new targets. As a context
-    manager it commits on success.
-    """
+    """Files that appear together or not at all, renamed in the order added (put the main
+    file last); a context manager that commits on success (``docs/files.md``)."""
 
     def __init__(self, overwrite: bool = False):
         self.overwrite = overwrite

@@ -54,8 +54,6 @@ class GeoTransform:
     (0.0, 0.0)
     >>> (GeoTransform.translation(10, 0) @ GeoTransform.scale(2, 3))(1, 1)
     (12.0, 3.0)
-    >>> t.is_north_up
-    True
     """
 
     a: float

@@ -1,10 +1,8 @@
 """Quiet codec calls: OpenCV's log off, and what libjpeg/libpng print on descriptor 2 caught.
 
-libjpeg and libpng print warnings (corrupt data, truncation) straight to file descriptor
-2, where no OpenCV function reports them; the command line promises one ``error:`` line.
 While a codec call runs, descriptor 2 points at an unnamed temporary file; the codec
-messages found there are handed to the caller, any other line is written to the real
-descriptor 2 afterwards. Nested and concurrent uses share one capture (docs/image.md).
+messages found there go to the caller, any other line to the real descriptor 2 afterwards
+(docs/image.md).
 """
 
 from __future__ import annotations
