@@ -145,11 +145,9 @@ class ControlPoints:
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, ControlPoints):
             return NotImplemented
-        arrays = ("image", "object", "enabled")
-        return all(getattr(self, k) == getattr(other, k)
-                   for k in ("names", "crs", "source", "qgis_rows")) and all(
-            getattr(self, k).shape == getattr(other, k).shape
-            and bool(np.array_equal(getattr(self, k), getattr(other, k))) for k in arrays)
+        scalars, arrays = ("names", "crs", "source", "qgis_rows"), ("image", "object", "enabled")
+        return (all(getattr(self, k) == getattr(other, k) for k in scalars)
+                and all(np.array_equal(getattr(self, k), getattr(other, k)) for k in arrays))
 
     __hash__ = None  # type: ignore[assignment]
 
@@ -317,17 +315,9 @@ def write(points: ControlPoints, path: str | os.PathLike, overwrite: bool = Fals
     """Write a ``.csv``, ``.json`` or ``.points`` file atomically; returns the path.
 
     ``.points`` files hold 2D object points only, rows at or below the image's top edge
-    (``row >= -0.5``) and no names; only they take ``residuals`` (N, 2), image residuals
-    ``observed - fitted`` in pixels, written as ``dX = col``, ``dY = -row``,
-    ``residual = hypot(dX, dY)`` (default zeros).
-
-    Raises
-    ------
-    OutputError
-        Unknown extension, the file exists without ``overwrite``, or its folder does not.
-    InputError
-        Points the format cannot hold (also a CRS with line breaks in CSV or ``.points``),
-        or bad ``residuals``.
+    (``row >= -0.5``) and no names; only they take ``residuals`` (N, 2), ``observed -
+    fitted`` in pixels (default zeros). OutputError for an unknown extension or a file that
+    exists without ``overwrite``; InputError for points the format cannot hold.
     """
     if not isinstance(points, ControlPoints):
         raise InputError(f"expected ControlPoints, got {type(points).__name__}")

@@ -106,10 +106,9 @@ _LOO_TOL = 1e-10
 class _SingularError(Exception):
     """The normal matrix is singular to working precision at pivot ``index``."""
 
-    def __init__(self, index: int, pivot: float):
-        super().__init__(f"pivot {index} is {pivot:.3g}")
+    def __init__(self, index: int):
+        super().__init__(f"pivot {index}")
         self.index = index
-        self.pivot = pivot
 
 
 class _Cholesky:
@@ -125,7 +124,7 @@ class _Cholesky:
         diag = np.diag(A).copy()
         if not np.all(diag > 0) or not np.all(np.isfinite(A)):
             k = int(np.argmin(np.where(np.isfinite(diag), diag, -np.inf)))
-            raise _SingularError(k, float(diag[k]))
+            raise _SingularError(k)
         self.scale = 1.0 / np.sqrt(diag)
         As = A * self.scale[:, None] * self.scale[None, :]
         n = As.shape[0]
@@ -133,7 +132,7 @@ class _Cholesky:
         for k in range(n):
             pivot = As[k, k] - L[k, :k] @ L[k, :k]
             if not pivot > _PIVOT_TOL:
-                raise _SingularError(k, float(pivot))
+                raise _SingularError(k)
             L[k, k] = math.sqrt(pivot)
             L[k + 1 :, k] = (As[k + 1 :, k] - L[k + 1 :, :k] @ L[k, :k]) / L[k, k]
         self.L = L
@@ -792,11 +791,9 @@ class _Statistics(NamedTuple):
     @classmethod
     def of(cls, sol: _Solution, x: np.ndarray, vn: np.ndarray, w: np.ndarray,
            inliers: np.ndarray, r: int) -> _Statistics:
-        """From the hat matrix of the geometric model's Jacobian in the normalised frames
-        (image units only scale ``J`` and cancel). Residuals of a linear solution are first
-        carried one Gauss–Newton step on, to those of the model linearized at the fit
-        (with them ``vᵀWv − v_k²/q_kk`` would go negative for the largest); rejected points
-        are predicted after the same step."""
+        """From the hat matrix of the geometric model's Jacobian in the normalised frames,
+        residuals of a linear solution first carried one Gauss–Newton step on
+        (``docs/adjustment.md``)."""
         n_all = len(x)
         _, _, J = _model_jacobian(sol.params_n, sol.object_frame.apply(x))
         win = np.repeat(inliers, 2)
@@ -972,13 +969,6 @@ class ProjectiveMapping:
         Sign of ``1 + cᵀx`` where the mapping is valid.
     report : AdjustmentReport or None
         The adjustment of a fitted mapping.
-
-    Examples
-    --------
-    >>> m = ProjectiveMapping.fit([[0, 0], [10, 0], [10, 5], [0, 5]],
-    ...                           [[100, 900], [1900, 950], [1800, 80], [150, 60]])
-    >>> m([[0, 0]]).round(6)
-    array([[100., 900.]])
     """
 
     matrix: np.ndarray
@@ -995,8 +985,6 @@ class ProjectiveMapping:
         H.setflags(write=False)
         object.__setattr__(self, "matrix", H)
         object.__setattr__(self, "front_sign", int(self.front_sign))
-
-    # -- construction ------------------------------------------------------------------
 
     @classmethod
     def fit(
@@ -1084,8 +1072,6 @@ class ProjectiveMapping:
             raise InputError(f"expected 8 or 11 parameters, got {p.size}")
         return cls.from_matrix(_matrix_from_params(p, (p.size - 2) // 3))
 
-    # -- properties ----------------------------------------------------------------------
-
     @property
     def ndim(self) -> int:
         """Dimension of the object points: 2 or 3."""
@@ -1123,8 +1109,6 @@ class ProjectiveMapping:
         """``r = 2N − u``: observations minus unknowns."""
         return self._fitted().redundancy
 
-    # -- evaluation ----------------------------------------------------------------------
-
     def _query(self, points: Any, d: int, what: str) -> np.ndarray:
         arr = np.asarray(points, dtype=float)
         if arr.ndim == 0 or arr.shape[-1] != d:
@@ -1156,8 +1140,6 @@ class ProjectiveMapping:
             x = xw[..., :2] / w[..., None]
         x[~(self.front_sign * w > 0)] = np.nan
         return x
-
-    # -- value object ----------------------------------------------------------------------
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, ProjectiveMapping):
