@@ -72,17 +72,14 @@ def read_text(path: str | os.PathLike, what: str = "text file") -> str:
     limit = MAX_TEXT_BYTES
     check_regular_file(path, what, max_bytes=limit)
     name = os.fsdecode(path)
+    chunks: list[bytes] = []
+    size = 0
     try:
         # O_NONBLOCK: a FIFO put in the file's place after the check opens at once (and is
         # refused below) instead of waiting for a writer
-        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
-    except OSError as e:
-        raise InputError(f"{name}: cannot read the {what}: {e.strerror or e}") from None
-    chunks: list[bytes] = []
-    size = 0
-    with open(fd, "rb", buffering=0) as f:
-        try:
-            if not stat.S_ISREG(os.fstat(fd).st_mode):
+        with open(os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0)), "rb",
+                  buffering=0) as f:
+            if not stat.S_ISREG(os.fstat(f.fileno()).st_mode):
                 raise InputError(f"{name}: is no longer a regular file, expected a regular "
                                  f"{what}")
             while size <= limit:
@@ -91,8 +88,8 @@ def read_text(path: str | os.PathLike, what: str = "text file") -> str:
                     break
                 chunks.append(chunk)
                 size += len(chunk)
-        except OSError as e:
-            raise InputError(f"{name}: cannot read the {what}: {e.strerror or e}") from None
+    except OSError as e:
+        raise InputError(f"{name}: cannot read the {what}: {e.strerror or e}") from None
     if size > limit:
         raise InputError(f"{name}: more than {limit / 2**20:g} MiB, larger than a {what} may be")
     return _decode(name, b"".join(chunks))

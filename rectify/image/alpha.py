@@ -48,12 +48,9 @@ def premultiply(pixels: np.ndarray) -> np.ndarray:
 
 def unpremultiply(pixels: np.ndarray, *, dtype: np.dtype | type,
                   overwrite: bool = False) -> np.ndarray:
-    """The inverse of :func:`premultiply`, as ``dtype`` (which fixes ``m``).
-
-    Alpha is clipped to ``0 … m`` first (interpolation overshoots); colour is ``·m/α``
-    where alpha > 0 and 0 elsewhere, rounded and clipped for integer types. float32
-    comes back to the rounding of one float32 product (relative 6e-8). ``overwrite``
-    lets a float32 input serve as the work array.
+    """The inverse of :func:`premultiply`, as ``dtype`` (which fixes ``m``): alpha clipped to
+    ``0 … m`` (interpolation overshoots), colour ``·m/α`` where alpha > 0, else 0, rounded
+    and clipped for integer types. ``overwrite`` lets a float32 input be the work array.
     """
     pixels = np.asarray(pixels)
     _check_bgra(pixels, "unpremultiply")

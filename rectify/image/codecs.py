@@ -12,9 +12,7 @@ Conventions
   axis of ``n`` pixels becomes ``ceil(n / s)``. :attr:`Image.reduced_from_full` is the
   exact matrix in the displayed frame.
 
-OpenCV never opens an input (it is decoded from memory); an output is written by
-``cv2.imwrite`` into a temporary file whose name is UTF-8, else encoded in memory and
-written by Python (docs/image.md).
+OpenCV never opens an input, nor an output whose name is not UTF-8 (docs/image.md).
 """
 
 from __future__ import annotations
