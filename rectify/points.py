@@ -457,7 +457,6 @@ class _Table:
 
     path: Path
     crs: str | None
-    header_line: int
     header: list[str]
     index: dict[str, int]
     separator: str
@@ -489,10 +488,8 @@ class _Table:
                 continue
             cells = _split(path, number, content, separator)
             if len(cells) != len(header):
-                raise FileFormatError(
-                    _count_problem(path, number, content, cells, header_line, header, index,
-                                   separator, columns)
-                )
+                raise FileFormatError(_count_problem(path, number, content, cells, header_line,
+                                                     header, index, separator, columns))
             cells_of.append((number, content, cells))
         if not header_line:
             raise FileFormatError(f"{path}: empty file, expected a header row naming the columns")
@@ -500,7 +497,7 @@ class _Table:
             raise FileFormatError(f"{path}: no control points, only the header on line "
                                   f"{header_line}")
         rows: list[_Row] = []
-        table = cls(path, crs, header_line, header, index, separator, ".", rows)
+        table = cls(path, crs, header, index, separator, ".", rows)
         rows.extend(_Row(table, number, cells) for number, _, cells in cells_of)
         if separator == ";":
             object.__setattr__(table, "decimal", table._decimal_mark(columns))
