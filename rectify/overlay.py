@@ -17,7 +17,7 @@ import numpy as np
 from rectify.image.codecs import DEFAULT_MAX_PIXELS, image_size, read_image
 from rectify.points import ControlPoints
 from rectify.projective import ProjectiveMapping
-from rectify.warp import OutputGrid
+from rectify.warp import OutputGrid, rectangle_ring
 
 __all__ = ["overlay_pixels", "residual_exaggeration"]
 
@@ -72,11 +72,7 @@ def overlay_pixels(image_path: str | os.PathLike, pts: ControlPoints, mapping: P
 def _draw_outline(canvas: np.ndarray, H: np.ndarray, grid: OutputGrid, valid_sign: float,
                   s: float, thick: int) -> None:
     """The grid's outline, its edges sampled so that a cut at the horizon stays visible."""
-    t = np.linspace(0.0, 1.0, 200)[:, None]
-    x0, y0, x1, y1 = grid.extent
-    corners = np.array([[x0, y1], [x1, y1], [x1, y0], [x0, y0], [x0, y1]])
-    ring = np.concatenate([a + t * (b - a) for a, b in zip(corners[:-1], corners[1:])])
-    hom = ring @ H[:, :2].T + H[:, 2]
+    hom = rectangle_ring(*grid.extent, 200) @ H[:, :2].T + H[:, 2]
     ok = hom[:, 2] * valid_sign > 0
     img_ring = hom[:, :2] / np.where(ok, hom[:, 2], 1.0)[:, None]
     poly = [_pt(p, s) for p, good in zip(img_ring, ok) if good and np.all(np.abs(p) < 1e7)]

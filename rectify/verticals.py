@@ -266,7 +266,7 @@ def _cropped_box(corrected_from_image: np.ndarray, frame: PixelFrame, interp: st
 
 
 def _grey(pixels: np.ndarray) -> np.ndarray:
-    """Grey float32 image in 0..255 from grey, BGR or BGRA uint8, uint16 or float32."""
+    """Grey float32 in 0..255, whatever the dtype."""
     px = np.asarray(pixels)
     if px.ndim == 3 and px.shape[2] == 1:
         px = px[..., 0]
@@ -290,9 +290,7 @@ def _reduce(grey: np.ndarray, factor: int) -> np.ndarray:
         return grey
     h, w = grey.shape
     ph, pw = -(-h // factor) * factor, -(-w // factor) * factor
-    padded = grey
-    if (ph, pw) != (h, w):
-        padded = cv2.copyMakeBorder(grey, 0, ph - h, 0, pw - w, cv2.BORDER_REPLICATE)
+    padded = cv2.copyMakeBorder(grey, 0, ph - h, 0, pw - w, cv2.BORDER_REPLICATE)
     return cv2.resize(padded, (pw // factor, ph // factor), interpolation=cv2.INTER_AREA)
 
 
@@ -314,10 +312,9 @@ def detect_segments(pixels: np.ndarray, *, detect_size: int = DETECT_SIZE,
                     min_length: float = 0.02, refine: bool = True) -> np.ndarray:
     """Line segments ``(N, 4)`` of a grey, BGR or BGRA image, in full-resolution pixels.
 
-    LSD runs on a box-averaged copy reduced by the smallest power of two ``k`` that brings
-    the longest side to ``detect_size`` (>= 64) or below; segments shorter than
-    ``min_length`` of the diagonal are dropped, and with ``refine`` moved onto the
-    full-resolution edges (:func:`_refine`, search ``1.5·k + 1`` px).
+    LSD runs on a copy box-averaged by the smallest power of two ``k`` that brings the
+    longest side to ``detect_size`` or below; segments shorter than ``min_length`` of the
+    diagonal are dropped, the others with ``refine`` moved onto the full-resolution edges.
     """
     if int(detect_size) < 64:
         raise InputError(f"detect_size: expected at least 64 pixels, got {detect_size}")
@@ -452,12 +449,10 @@ def _refine_chunk(img: np.ndarray, seg: np.ndarray, search: float, samples: int
 class VanishingPoint:
     """A vanishing point found from line segments.
 
-    ``direction``: unit vector in the camera frame ``(u, v, w)``, ``w >= 0`` for a
-    vertical and ``u >= 0`` for a horizontal one. ``point``: the same as homogeneous image
-    coordinates, unit norm, ``point[2] >= 0`` (0 at infinity). ``candidates`` and
-    ``inliers``: (N,) masks of the segments considered and supporting. ``residuals``: the
-    image angle, radians, between each candidate and the line from its midpoint to the
-    point (NaN for the others). ``lengths``: segment lengths, the least-squares weights.
+    ``direction``: unit vector in the camera frame ``(u, v, w)``, ``w >= 0`` for a vertical
+    and ``u >= 0`` for a horizontal one; ``point``: the same in homogeneous image
+    coordinates, unit norm, ``point[2] >= 0``. ``residuals``: the image angle, radians,
+    between each candidate and the line from its midpoint to the point (NaN for the others).
     """
 
     direction: np.ndarray
@@ -649,12 +644,10 @@ def _check_consensus(vp: VanishingPoint, min_support: float, max_spread: float,
 
 def vertical_vanishing_point(segments, frame: PixelFrame, *, min_support: float = MIN_SUPPORT,
                              max_spread: float = MAX_SPREAD, seed: int = 0) -> VanishingPoint:
-    """The vanishing point of the segments within 30° of the image's vertical
-    (``direction[2] >= 0``: pointing up), by RANSAC over length-weighted pairs (seeded),
-    least squares on the inliers (residual below 1°) and a consensus test: the inliers
-    carry at least ``min_support`` of the candidates' length with an RMS residual at most
-    ``max_spread`` · 1° (``docs/verticals.md``). Raises DegenerateError with fewer than 8
-    candidates or inliers, inliers on nearly one line, or no consensus.
+    """The vanishing point of the segments within 30° of the image's vertical, pointing up:
+    RANSAC over length-weighted pairs (seeded), least squares on the inliers (residual below
+    1°), and a consensus test: the inliers carry at least ``min_support`` of the candidates'
+    length with an RMS residual at most ``max_spread`` · 1° (docs/verticals.md).
     """
     seg = _check_segments(segments)
     vec = seg[:, 2:] - seg[:, :2]
@@ -735,10 +728,8 @@ def pan_from_vanishing_point(vp, frame: PixelFrame, tilt: float, roll: float
 
 @dataclass(frozen=True)
 class Estimate:
-    """Angles found by :func:`estimate_angles`, radians: ``tilt``, ``roll`` (the given
-    ones when only the pan was estimated), the ``vertical`` vanishing point (None when
-    given), the segments ``detected``, and when estimated the ``pan``, the ``horizontal``
-    vanishing point and the ``horizontal_elevation`` (0 when the two agree)."""
+    """Angles found by :func:`estimate_angles`, radians (``tilt`` and ``roll`` as given when
+    only the pan was estimated); ``horizontal_elevation`` is 0 when the two estimates agree."""
 
     tilt: float
     roll: float
@@ -752,14 +743,9 @@ class Estimate:
 def estimate_angles(pixels: np.ndarray, frame: PixelFrame, *, pan: bool = False,
                     tilt: float | None = None, roll: float | None = None,
                     detect_size: int = DETECT_SIZE, seed: int = 0) -> Estimate:
-    """Tilt and roll (and with ``pan`` the pan) of the camera that took ``pixels``.
-
-    :func:`detect_segments`, :func:`vertical_vanishing_point`,
-    :func:`angles_from_vanishing_point`; with ``pan``, :func:`horizontal_vanishing_point`
-    on the segments not supporting the vertical one and :func:`pan_from_vanishing_point`.
-    With ``tilt`` and ``roll`` given (both, and ``pan``), only the pan is estimated.
-    ``frame`` must match the image's size.
-    """
+    """Tilt and roll (and with ``pan`` the pan) of the camera that took ``pixels``; with
+    ``tilt`` and ``roll`` given (both, and ``pan``), only the pan is estimated, from the
+    segments that do not support the vertical vanishing point."""
     h, w = np.asarray(pixels).shape[:2]
     if (w, h) != (frame.width, frame.height):
         raise InputError(f"the image is {w} x {h} px but the frame is {frame.width} x "

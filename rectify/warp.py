@@ -54,11 +54,9 @@ _EXTENTS = ("points", "image", "dem")
 class GridOptions:
     """The output grid asked for: an ``extent`` and a ``resolution`` or a ``size``.
 
-    ``extent``: ``"points"`` (the control points' box), ``"image"`` (the image's
-    footprint), ``"dem"`` or None (the DEM's grid; None is ``"points"`` without a DEM), or
-    the pixel edges ``(xmin, ymin, xmax, ymax)`` (a tuple or ``"XMIN,YMIN,XMAX,YMAX"``).
-    ``resolution`` in object units per pixel, or ``size`` ``(width, height | None)`` in
-    pixels (or ``"W"``, ``"WxH"``); with neither, the job's default.
+    ``extent``: ``"points"``, ``"image"`` (the footprint), ``"dem"`` or None (the DEM's grid,
+    ``"points"`` without a DEM), or the pixel edges (a tuple or ``"XMIN,YMIN,XMAX,YMAX"``).
+    ``size``: ``(width, height | None)`` or ``"W"``, ``"WxH"``; with neither, the job's default.
     """
 
     extent: Any = "points"
@@ -224,17 +222,13 @@ def _check_extent(parts, names: str = "", given=None) -> tuple[float, float, flo
 # --------------------------------------------------------------------------- matrices
 
 
-def image_border(width: int, height: int, per_side: int) -> np.ndarray:
-    """(4 · per_side, 2) points ``(col, row)`` evenly along an image's outer pixel edges
-    (top, bottom, left, right; corners included)."""
-    t = np.linspace(0.0, 1.0, per_side)
-    xs, ys = -0.5 + t * width, -0.5 + t * height
-    return np.concatenate([
-        np.column_stack([xs, np.full_like(xs, -0.5)]),
-        np.column_stack([xs, np.full_like(xs, height - 0.5)]),
-        np.column_stack([np.full_like(ys, -0.5), ys]),
-        np.column_stack([np.full_like(ys, width - 0.5), ys]),
-    ])
+def rectangle_ring(xmin: float, ymin: float, xmax: float, ymax: float, per_side: int
+                   ) -> np.ndarray:
+    """(4 · per_side, 2) points evenly along a rectangle's edges, in order around it."""
+    t = np.linspace(0.0, 1.0, per_side)[:, None]
+    corners = np.array([[xmin, ymax], [xmax, ymax], [xmax, ymin], [xmin, ymin], [xmin, ymax]],
+                       dtype=np.float64)
+    return np.concatenate([a + t * (b - a) for a, b in zip(corners[:-1], corners[1:])])
 
 
 def in_image(col: np.ndarray, row: np.ndarray, image_size) -> np.ndarray:
@@ -287,9 +281,8 @@ def reduction_factor(image_from_grid: np.ndarray, shape: tuple[int, int], max_fa
 
 
 def parse_background(text: str | None):
-    """``None`` (black), ``"transparent"``, or a colour ``"R,G,B"`` / ``"V"``.
+    """``None`` (black), ``"transparent"``, or a colour ``"R,G,B"`` / ``"V"`` as floats.
 
-    Returns ``None``, ``"transparent"`` or a tuple of floats (R, G, B order).
     ``"none"``/``"alpha"`` are refused: to GDAL users "none" means no background given.
     """
     if text is None:
@@ -447,7 +440,8 @@ def _border_on_object(H: np.ndarray, image_size: tuple[int, int],
         Hinv = np.linalg.inv(H)
     except np.linalg.LinAlgError:
         return np.empty((0, 2)), False
-    obj, _ = apply_homography(Hinv, image_border(*image_size, 65))
+    width, height = image_size
+    obj, _ = apply_homography(Hinv, rectangle_ring(-0.5, -0.5, width - 0.5, height - 0.5, 65))
     w = obj @ H[2, :2] + H[2, 2]
     ok = (w * valid_sign > 0) & np.all(np.isfinite(obj), axis=1)
     return obj[ok], bool(ok.all())
@@ -601,22 +595,17 @@ def warp_array(src: np.ndarray, image_from_grid: np.ndarray, shape: tuple[int, i
                interp: str = "linear", background=None, valid_sign: float = 1.0,
                tile: int = DEFAULT_TILE,
                source_bounds: tuple[float, float, float, float] | None = None) -> np.ndarray:
-    """Sample ``src`` at ``image_from_grid @ [j, i, 1]`` for every output pixel.
+    """Sample ``src`` at ``image_from_grid @ [j, i, 1]`` for every output pixel of ``shape``
+    (rows, cols), in ``src``'s dtype (BGRA with a ``"transparent"`` background).
 
     Parameters
     ----------
     src : (H, W[, C]) uint8, uint16 or float32 array, C in 1, 3, 4 (BGR(A))
-    shape : (height, width) of the output
-    interp : ``"nearest"``, ``"linear"``, ``"cubic"`` or ``"lanczos"``
     background : None, "transparent" or R, G, B values (:func:`parse_background`)
     valid_sign : the sign of ``w`` on the valid side of the horizon
     tile : output tile edge (at most 1024 when crops are prepared)
     source_bounds : (left, top, right, bottom), what counts as source instead of the
         pixel edges (e.g. the full image's edges in a reduced decode)
-
-    Returns
-    -------
-    (height, width[, C']) array of the source's dtype, C' = 4 when alpha was added.
     """
     interpolation_flags(interp)  # the name is checked first
     H = _check_homography(image_from_grid)
