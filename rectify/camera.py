@@ -184,11 +184,9 @@ def implicit_matrix(rt, d: float) -> np.ndarray:
 
 def unroll_matrix(beta: float) -> np.ndarray:
     """Homography viewplane of roll β → viewplane of roll 0, ``[r0, t0, 1] = H [r, t, 1]``,
-    ``H = [[cos β, sin β, 0], [-sin β, cos β, 0], [0, 0, 1]]`` (``C41 = Y(β) D41``): what
-    lets :class:`TiltedViewplane` use δ = -α for a rolled camera."""
-    beta = number(beta, "beta")
-    c, s = math.cos(beta), math.sin(beta)
-    return np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])
+    ``H = Z21(β) = [[cos β, sin β, 0], [-sin β, cos β, 0], [0, 0, 1]]`` (``C41 = Y(β) D41``):
+    what lets :class:`TiltedViewplane` use δ = -α for a rolled camera."""
+    return rotation.z(number(beta, "beta"))
 
 
 @dataclass(frozen=True)

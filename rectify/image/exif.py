@@ -363,7 +363,6 @@ _SCANNERS = (  # (magic bytes at offset, scanner)
 
 def _probe(path: Path) -> _Probe:
     """Read the header of the image at ``path``; ``InputError`` when it cannot be read."""
-    # a FIFO or a device would block the open or never end the read: refused first
     check_regular_file(path, "image file")
     try:
         f = open(path, "rb")
