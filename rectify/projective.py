@@ -455,7 +455,6 @@ def _refine(p: np.ndarray, xn: np.ndarray, fn: np.ndarray, w: np.ndarray) -> np.
         JtW = J.T * sw
         A = JtW @ J
         g = JtW @ e
-        improved = False
         while lam < 1e16:
             try:
                 step = _Cholesky(A + lam * np.diag(np.diag(A))).solve(g)
@@ -465,11 +464,10 @@ def _refine(p: np.ndarray, xn: np.ndarray, fn: np.ndarray, w: np.ndarray) -> np.
             trial = p + step
             new = cost(trial)
             if new < current:
-                improved = True
                 lam = max(lam / 10.0, 1e-12)
                 break
             lam *= 10.0
-        if not improved:
+        else:  # no λ decreases the error
             break
         gain = current - new
         p, current = trial, new
@@ -694,10 +692,9 @@ class AdjustmentReport:
         """Index of the inlier with the largest standardized residual (None when ``r = 0``)."""
         if self.standardized is None:
             return None
-        # the larger |w| of the two coordinates; NaN (no estimate) counts as -1
+        # the larger |w| of the two coordinates; NaN (no estimate) counts as -1 (fmax skips it)
         score = np.fmax.reduce(np.abs(self.standardized), axis=1, initial=-1.0)
         score = np.where(self.inliers, score, -1.0)
-        score = np.nan_to_num(score, nan=-1.0)
         return int(np.argmax(score)) if np.any(score >= 0) else None
 
     @property
