@@ -18,10 +18,8 @@ B     ``zxy``   yaw ψ, roll Φ, pitch θ    B41 = Y(θ) X(Φ) Z(ψ)
 ====  ========  ========================  ======================
 
 Both describe one attitude, ``A41(angles_a) == B41(angles_b)``. Angles are radians and
-**continuous**: never reduced to (-π, π]. A is integrated while ``|sin θ| < 0.7``, B
-otherwise, so the cosine divided by is at least 0.7; the other sequence's angles follow
-by ``Atan3`` from their previous values, checked against the matrix
-(:data:`CONSISTENCY_TOLERANCE`). Why this works: ``docs/attitude.md``.
+**continuous**: never reduced to (-π, π]. One sequence is integrated (:data:`SWITCH_SINE`),
+the other's angles follow by ``Atan3`` from their previous values (``docs/attitude.md``).
 
 Reference: the paper, sections *Aircraft Angles* and *Aircraft Simulation (1)* to *(3)*,
 procedures ``Integ``, ``MatObj3Da``, ``MatObj3Db`` and ``ATan3``.
@@ -47,7 +45,7 @@ CONTROLLERS = (None, "roll-pitch", "pitch-yaw")
 #: The paper's toggle: A is integrated while ``|sin θ| < 0.7``, B otherwise.
 SWITCH_SINE = 0.7
 #: Largest ``max |A41(angles_a) - B41(angles_b)|`` kept; beyond it the derived angles are
-#: replaced by the matrix's angle triple nearest their previous values.
+#: the matrix's angle triple nearest their previous values.
 CONSISTENCY_TOLERANCE = 1e-9
 
 #: Below this ``|cos|`` of the middle angle the rate matrices raise DegenerateError.

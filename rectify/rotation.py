@@ -200,9 +200,8 @@ def angles(sequence: str, R) -> tuple[float, ...]:
     Middle angle in [-π/2, π/2] (Tait-Bryan) or [0, π] (proper Euler), the others in
     (-π, π]. At gimbal lock (cos, resp. sin, of the middle angle below
     :data:`GIMBAL_TOLERANCE`) the **last angle is 0** and the first carries the turn. The
-    last angle comes from the residual rotation ``R_j(b)ᵀ R_i(a)ᵀ Rᵀ``, so ``matrix``
-    reproduces ``R`` to rounding also near the lock. A matrix not of a one- or two-axis
-    form raises :class:`~rectify.errors.InputError` with the deviation.
+    last angle comes from the residual rotation, so ``matrix`` reproduces ``R`` to rounding
+    also near the lock; a matrix of no such form raises :class:`~rectify.errors.InputError`.
     """
     axes = _parse(sequence, max_len=3)
     R = _check_rotation(R)

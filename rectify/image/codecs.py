@@ -211,10 +211,6 @@ def _decode_full(path: Path, probe: _Probe, reduce: int,
     return (_reduce_area(pixels, reduce) if reduce > 1 else pixels), stored_full
 
 
-def _applied_orientation(probe: _Probe, ignore_exif: bool) -> int:
-    return 1 if ignore_exif or probe.exif.orientation is None else probe.exif.orientation
-
-
 def _header(path: Path) -> _Probe:
     probe = _probe(path)
     if probe.truncated:
@@ -252,7 +248,7 @@ def read_image(path: str | os.PathLike, *, ignore_exif: bool = False, reduce: in
         pixels, stored_full = _decode_reduced(path, probe, reduce), (frame.width, frame.height)
     else:
         pixels, stored_full = _decode_full(path, probe, reduce, max_pixels)
-    orientation = _applied_orientation(probe, ignore_exif)
+    orientation = 1 if ignore_exif else probe.exif.orientation or 1
     full_size = stored_full[::-1] if orientation >= 5 else stored_full
     return Image(pixels=apply_orientation(pixels, orientation), path=path, exif=probe.exif,
                  orientation=orientation, scale=reduce,
@@ -274,7 +270,7 @@ def image_size(path: str | os.PathLike, *, ignore_exif: bool = False) -> tuple[i
     else:
         height, width = _check_pixels(_decode(path, cv2.IMREAD_UNCHANGED, probe),
                                       path).shape[:2]
-    if _applied_orientation(probe, ignore_exif) >= 5:
+    if not ignore_exif and (probe.exif.orientation or 1) >= 5:
         width, height = height, width
     return int(width), int(height)
 
