@@ -121,13 +121,9 @@ class ControlPoints:
     def used(self) -> ControlPoints:
         """The enabled points, in their order, with the same ``crs``, ``source``, ``qgis_rows``."""
         keep = self.enabled
-        return dataclasses.replace(
-            self,
-            image=self.image[keep],
-            object=self.object[keep],
-            names=tuple(name for name, k in zip(self.names, keep) if k),
-            enabled=np.ones(int(keep.sum()), dtype=bool),
-        )
+        return dataclasses.replace(self, image=self.image[keep], object=self.object[keep],
+                                   names=tuple(name for name, k in zip(self.names, keep) if k),
+                                   enabled=np.ones(int(keep.sum()), dtype=bool))
 
     def require(self, minimum: int, purpose: str | None = None) -> ControlPoints:
         """``self`` if at least ``minimum`` points are enabled, so that calls chain
@@ -224,10 +220,8 @@ def _read_points(path: Path, text: str) -> ControlPoints:
                               "expected all <= 0 (QGIS 3, rows counted negative downwards) or all "
                               ">= 0 (positive rows), every point inside the image")
     positive = bool((sign > 0).any())
-    image = [
-        [_from_qgis(row.text("sourcex")), _from_qgis(row.text("sourcey"), negate=not positive)]
-        for row in rows
-    ]
+    image = [[_from_qgis(row.text("sourcex")), _from_qgis(row.text("sourcey"), negate=not positive)]
+             for row in rows]
     return ControlPoints(
         image=np.array(image), object=obj, crs=table.crs, source=path,
         enabled=np.array([row.flag("enable") if row.has("enable") else True for row in rows]),

@@ -542,14 +542,13 @@ def _ransac(x: np.ndarray, f: np.ndarray, w: np.ndarray, threshold: float, seed:
     n, d = x.shape
     k = _MIN_POINTS[d]
     rng = np.random.default_rng(seed)
-    labels = _Labels(None)
     best, best_score = None, (-1, -math.inf)
     needed, trials = 2000, 0
     while trials < needed:
         trials += 1
         sample = rng.choice(n, size=k, replace=False)
         try:
-            sol = _fit(x[sample], f[sample], w[sample], labels, refine=False)
+            sol = _fit(x[sample], f[sample], w[sample], _Labels(None), refine=False)
         except RectifyError:
             continue
         err2 = ((f - _evaluate(sol.matrix, sol.front_sign, x)) ** 2).sum(axis=1)
@@ -984,18 +983,9 @@ class ProjectiveMapping:
         object.__setattr__(self, "front_sign", int(self.front_sign))
 
     @classmethod
-    def fit(
-        cls,
-        object_points: Any,
-        image_points: Any,
-        weights: Any = None,
-        *,
-        refine: bool = False,
-        robust: str | None = None,
-        names: Sequence[str] | None = None,
-        threshold: float = 3.0,
-        seed: int = 0,
-    ) -> ProjectiveMapping:
+    def fit(cls, object_points: Any, image_points: Any, weights: Any = None, *,
+            refine: bool = False, robust: str | None = None, names: Sequence[str] | None = None,
+            threshold: float = 3.0, seed: int = 0) -> ProjectiveMapping:
         """Fit the mapping to control points by least squares (see the module docstring).
 
         Parameters
@@ -1154,13 +1144,9 @@ class ProjectiveMapping:
 
     def to_dict(self) -> dict[str, Any]:
         """Parameters, matrix and report as plain Python data for JSON."""
-        return {
-            "n_params": 3 * self.ndim + 2,
-            "params": self.params.tolist(),
-            "matrix": self.matrix.tolist(),
-            "front_sign": self.front_sign,
-            "report": None if self.report is None else self.report.to_dict(),
-        }
+        return {"n_params": 3 * self.ndim + 2, "params": self.params.tolist(),
+                "matrix": self.matrix.tolist(), "front_sign": self.front_sign,
+                "report": None if self.report is None else self.report.to_dict()}
 
 
 def _fit_input(object_points: Any, image_points: Any, weights: Any,
