@@ -62,8 +62,6 @@ def shown(text) -> str:
     no stream can encode, as ``\\xNN`` (``caf\\xe9.jpg``), other lone surrogates as
     ``\\uNNNN``."""
     text = os.fspath(text) if isinstance(text, os.PathLike) else str(text)
-    if not any("\ud800" <= c <= "\udfff" for c in text):
-        return text
     return "".join(_escape(c) if "\ud800" <= c <= "\udfff" else c for c in text)
 
 

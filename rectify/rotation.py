@@ -190,10 +190,6 @@ def _active_angle(Q: np.ndarray, axis: int) -> float:
     return float(np.arctan2(Q[k, j] - Q[j, k], Q[j, j] + Q[k, k]))
 
 
-def _active(axis: int, angle: float) -> np.ndarray:
-    return _elementary(axis, angle).T
-
-
 def angles(sequence: str, R) -> tuple[float, ...]:
     """Angles of ``R`` in a sequence of one to three axes, the inverse of :func:`matrix`.
 
@@ -216,7 +212,7 @@ def angles(sequence: str, R) -> tuple[float, ...]:
         # M = Rot_i(a) Rot_j(b): column j of M is e_j turned about e_i by a
         col = M[:, j]
         a = float(np.arctan2(np.cross(np.eye(3)[j], col)[i], col[j]))
-        b = _active_angle(_active(i, a).T @ M, j)
+        b = _active_angle(_elementary(i, a) @ M, j)
         result = (a, b)
     else:
         result = _three_axis_angles(M, *axes)
@@ -248,9 +244,9 @@ def _three_axis_angles(M: np.ndarray, i: int, j: int, last: int) -> tuple[float,
             a = np.arctan2(-s * M[j, k], M[k, k])
     if locked:
         c = 0.0
-        a = _active_angle(M @ _active(j, b).T, i)
+        a = _active_angle(M @ _elementary(j, b), i)
     else:
-        c = _active_angle(_active(j, b).T @ _active(i, a).T @ M, last)
+        c = _active_angle(_elementary(j, b) @ _elementary(i, a) @ M, last)
     return float(a), float(b), float(c)
 
 
