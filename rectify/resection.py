@@ -135,10 +135,6 @@ class CameraEstimate:
         """``R_cv = S C41`` (rows: OpenCV's camera axes), for ``cv2.projectPoints``."""
         return _CV_FROM_PAPER @ self.rotation
 
-    def camera(self) -> Camera:
-        """The paper's :class:`~rectify.camera.Camera` here, ``d = focal_px``."""
-        return Camera(tuple(self.position), self.alpha, self.beta, self.gamma, self.focal_px)
-
     def to_dict(self) -> dict[str, Any]:
         angles = {"alpha": self.alpha, "beta": self.beta, "gamma": self.gamma}
         return {

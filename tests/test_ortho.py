@@ -211,14 +211,14 @@ def test_camera_of_a_level_look_at_photograph(building):
     its angles are those of the paper's Camera.look_at, roll 0."""
     mapping = ProjectiveMapping.from_matrix(building.camera.P)
     est = resection.recover_camera(mapping)
-    seed = Camera.look_at((21.0, -11.0, 1.7), (8.3, 3.2, 4.3))
-    assert est.position == pytest.approx(seed.position, abs=1e-9)
+    paper = Camera.look_at((21.0, -11.0, 1.7), (8.3, 3.2, 4.3))
+    assert est.position == pytest.approx(paper.position, abs=1e-9)
     assert (est.alpha, est.beta, est.gamma) == pytest.approx(
-        (seed.alpha, 0.0, seed.gamma), abs=1e-12)
+        (paper.alpha, 0.0, paper.gamma), abs=1e-12)
     assert est.focal_px == pytest.approx(0.95 * 480)
     assert est.aspect == pytest.approx(1.0)
     assert est.principal_point == pytest.approx((239.5, 179.5))
-    assert est.optical_axis == pytest.approx(seed.matrix[1])
+    assert est.optical_axis == pytest.approx(paper.matrix[1])
 
 
 def test_camera_recovery_with_noisy_points(building):

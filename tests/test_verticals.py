@@ -167,7 +167,7 @@ def files(folder):
 F = 700.0  # focal length of the 800 x 600 scenes, pixels (a 31 mm lens on 36 mm film)
 
 
-def test_scene_is_the_seed_camera():
+def test_scene_is_the_paper_camera():
     """The rendering homography is the paper's projection: compare with Camera.project."""
     rng = np.random.default_rng(1)
     frame = PixelFrame(800, 600, F)
@@ -196,7 +196,7 @@ def to_corrected(H: np.ndarray, pixels: np.ndarray) -> np.ndarray:
     return h[:, :2] / h[:, 2:]
 
 
-def test_homography_is_the_seed_chain():
+def test_homography_is_the_paper_chain():
     frame = PixelFrame(800, 600, F, principal_point=(410.5, 290.25))
     tilt, roll, pan, s, a = 0.3, -0.05, 0.12, 0.8, 0.9
     H = vt.correction_homography(frame, tilt, roll, pan, s, a)
