@@ -59,8 +59,7 @@ HISTORY_DTYPE = np.dtype([("t", "f8"), ("mode", "U1")] + [
 
 
 def _trig(angles, sequence: str, lock: str | None = None):
-    """Sines and cosines of three angles; at a gimbal lock (``lock`` names it: the cosine
-    of the middle angle below ``_LOCK_COSINE``) a DegenerateError."""
+    """Sines and cosines of three angles; DegenerateError at the gimbal lock ``lock`` names."""
     arr = _triple(angles, f"{sequence} angles", "angles").tolist()
     sin, cos = tuple(math.sin(v) for v in arr), tuple(math.cos(v) for v in arr)
     if lock is not None and abs(cos[1]) < _LOCK_COSINE:

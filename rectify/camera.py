@@ -175,10 +175,8 @@ def implicit_matrix(rt, d: float) -> np.ndarray:
     pts, single = _points(rt, 2, "rt", allow_nan=False)
     d = positive(d, "d")
     A = np.zeros((len(pts), 2, 3))
-    A[:, 0, 0] = -1.0
-    A[:, 0, 1] = pts[:, 0] / d
-    A[:, 1, 1] = pts[:, 1] / d
-    A[:, 1, 2] = -1.0
+    A[:, [0, 1], [0, 2]] = -1.0
+    A[:, :, 1] = pts / d
     return A[0] if single else A
 
 

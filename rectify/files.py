@@ -130,8 +130,7 @@ def _stat(path: Path, how=os.lstat) -> os.stat_result | None:
 
 
 def write_error(path: str | os.PathLike, exc: OSError) -> OutputError:
-    """``PATH: cannot write: REASON`` for an OS error writing ``path`` (the target, never a
-    temporary name); the folder for a permission error."""
+    """``PATH: cannot write: REASON`` for an OS error writing ``path`` (never a temporary)."""
     path = Path(path)
     if exc.errno in (errno.EACCES, errno.EPERM):
         return OutputError(f"{path}: cannot write in folder {path.parent} (permission denied)")
@@ -175,8 +174,7 @@ def _folder_stat(path: Path) -> os.stat_result:
         raise OutputError(f"{path}: folder {folder} does not exist") from None
     except OSError as exc:
         if exc.errno in (errno.EACCES, errno.EPERM):
-            raise OutputError(f"{path}: cannot write in folder {folder} (permission "
-                              "denied)") from None
+            raise write_error(path, exc) from None
         raise OutputError(f"{path}: folder {folder}: {exc.strerror}") from None
 
 

@@ -171,8 +171,7 @@ def _reduce_area(pixels: np.ndarray, s: int) -> np.ndarray:
 
 def _check_decoded_size(path: Path, size: tuple[int, int] | None, reduce: int,
                         by_decoder: bool, max_pixels: int | None) -> None:
-    """Refuse an image of stored ``size`` that decodes to more than ``max_pixels`` (a JPEG
-    reduced by its decoder counts reduced)."""
+    """Refuse an image of stored ``size`` that decodes to more than ``max_pixels``."""
     if max_pixels is None or size is None:
         return
     width, height = size

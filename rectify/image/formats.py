@@ -40,8 +40,7 @@ _TIFF_MAX_BYTES = 1 << 32
 
 
 def writable_extensions() -> tuple[str, ...]:
-    """The extensions :func:`rectify.image.codecs.write_image` accepts: ``.webp`` too when
-    OpenCV encodes it."""
+    """The extensions :func:`~rectify.image.codecs.write_image` accepts (``.webp`` if built)."""
     if cv2.haveImageWriter("x.webp"):
         return (*_BASE_EXTENSIONS, ".webp")
     return _BASE_EXTENSIONS
