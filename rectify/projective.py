@@ -33,9 +33,8 @@ Each control point gives two rows of the paper's design matrix ``M``::
 
 ``MᵀWM p = MᵀWq`` is solved by Cholesky in Hartley-normalised frames with corrected
 semi-normal equations, optionally refined by Levenberg-Marquardt and made robust by data
-snooping or RANSAC. No fit returns a NaN or identity matrix: degenerate configurations
-raise :class:`~rectify.errors.DegenerateError` or :class:`~rectify.errors.HorizonError`
-naming the points. Derivations: ``docs/adjustment.md``.
+snooping or RANSAC; a degenerate configuration raises an error naming the points, never a
+NaN or identity matrix. Derivations: ``docs/adjustment.md``.
 
 References
 ----------
@@ -953,18 +952,10 @@ def _paper_form_exists(H: np.ndarray, sol: _Solution, x: np.ndarray) -> np.ndarr
 
 @dataclass(frozen=True, eq=False)
 class ProjectiveMapping:
-    """The paper's projective mapping from object to image (section *Projective Mapping*),
-    ``f = (a0 + aᵀx) / D``, ``h = (b0 + bᵀx) / D``, ``D = 1 + cᵀx``: 8 parameters for 2D
-    object points, 11 for 3D. A value object: equal when matrix and front sign are.
-
-    Parameters
-    ----------
-    matrix : array_like, (3, 3) or (3, 4)
-        ``[[aᵀ, a0], [bᵀ, b0], [cᵀ, 1]]``, ``matrix[2, -1] == 1``.
-    front_sign : {1, -1}
-        Sign of ``1 + cᵀx`` where the mapping is valid.
-    report : AdjustmentReport or None
-        The adjustment of a fitted mapping.
+    """The paper's projective mapping from object to image (section *Projective Mapping*):
+    ``matrix`` (3, 3) or (3, 4) ``[[aᵀ, a0], [bᵀ, b0], [cᵀ, 1]]`` and ``front_sign``, the sign
+    of ``1 + cᵀx`` where it is valid, as in the module docstring; ``report`` is the
+    adjustment of a fitted mapping. A value object: equal when matrix and front sign are.
     """
 
     matrix: np.ndarray
