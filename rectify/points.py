@@ -442,6 +442,8 @@ _NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?", re.ASCII)
 _NON_FINITE = re.compile(r"[+-]?(?:nan|inf|infinity)", re.ASCII | re.IGNORECASE)
 # A number with either decimal mark: what a header-less first row is made of.
 _NUMBER_ANY_MARK = re.compile(r"[+-]?(?:\d+[.,]?\d*|[.,]\d+)(?:[eE][+-]?\d+)?", re.ASCII)
+# The text before the first "#" outside double quotes (an unclosed quote runs to the end).
+_BEFORE_COMMENT = re.compile(r'(?:[^"#]|"[^"]*(?:"|$))*')
 
 
 @dataclass(frozen=True)
@@ -469,7 +471,7 @@ class _Table:
         header_line, header, index, separator = 0, [], {}, ","
         cells_of: list[tuple[int, str, list[str]]] = []
         for number, line in enumerate(lines, start=1):
-            content = _strip_comment(line).strip()
+            content = _BEFORE_COMMENT.match(line).group().strip()
             if not content:
                 continue
             if not header_line:
@@ -700,17 +702,6 @@ _CANONICAL = {"mapx": "mapX", "mapy": "mapY", "sourcex": "sourceX", "sourcey": "
 
 def _case(key: str) -> str:
     return _CANONICAL.get(key, key)
-
-
-def _strip_comment(line: str) -> str:
-    """Drop everything from the first ``#`` that is not inside double quotes."""
-    quoted = False
-    for i, ch in enumerate(line):
-        if ch == '"':
-            quoted = not quoted
-        elif ch == "#" and not quoted:
-            return line[:i]
-    return line
 
 
 def _from_qgis(text: str, negate: bool = False) -> float:
