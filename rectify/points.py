@@ -187,8 +187,7 @@ def _read_csv(path: Path, text: str) -> ControlPoints:
     table = _Table.parse(path, text, _CSV_COLUMNS)
     rows = table.rows
     xyz = ("x", "y", "z") if rows[0].has("z") else ("x", "y")
-    names: list[str] = []
-    first_line: dict[str, int] = {}
+    first_line: dict[str, int] = {}  # the names in order, each with its line
     for k, row in enumerate(rows):
         name = (row.has("name") and row.text("name")) or f"P{k + 1}"
         problem = _name_problem(name)
@@ -198,12 +197,11 @@ def _read_csv(path: Path, text: str) -> ControlPoints:
             raise FileFormatError(f"{row.where('name')}: duplicate name {name!r} (first on line "
                                   f"{first_line[name]})")
         first_line[name] = row.line
-        names.append(name)
     return ControlPoints(
         image=np.array([[row.number("col"), row.number("row")] for row in rows]),
-        object=np.array([[row.number(key) for key in xyz] for row in rows]), names=tuple(names),
+        object=np.array([[row.number(key) for key in xyz] for row in rows]),
         enabled=np.array([row.flag("enabled") if row.has("enabled") else True for row in rows]),
-        crs=table.crs, source=path)
+        names=tuple(first_line), crs=table.crs, source=path)
 
 
 def _read_points(path: Path, text: str) -> ControlPoints:
@@ -242,11 +240,10 @@ def _read_json(path: Path, text: str) -> ControlPoints:
         raise FileFormatError(f"{path}, key 'points': expected a list, got {_json_kind(items)}")
     if not items:
         raise FileFormatError(f"{path}, key 'points': no control points, the list is empty")
-    image, obj, names, enabled = [], [], [], []
-    first_index: dict[str, int] = {}
+    image, obj, enabled = [], [], []
+    first_index: dict[str, int] = {}  # the names in order, each with its position
     for i, item in enumerate(items):
-        name, label = _json_name(path, i, item, first_index)
-        names.append(name)
+        label = _json_name(path, i, item, first_index)
         image.append(_json_numbers(item, "image", (2,), label, "[col, row]"))
         if obj:
             dims, expected = (len(obj[0]),), f"{len(obj[0])} coordinates like points[0]"
@@ -258,7 +255,7 @@ def _read_json(path: Path, text: str) -> ControlPoints:
             raise FileFormatError(f"{label}, key 'enabled': expected true or false, got "
                                   f"{_json_kind(flag)}")
         enabled.append(flag)
-    return ControlPoints(image=np.array(image), object=np.array(obj), names=tuple(names),
+    return ControlPoints(image=np.array(image), object=np.array(obj), names=tuple(first_index),
                          enabled=np.array(enabled, dtype=bool), crs=crs, source=path)
 
 
@@ -282,8 +279,8 @@ def _json_document(path: Path, text: str) -> Any:
                               "coordinates as numbers of ordinary size") from None
 
 
-def _json_name(path: Path, i: int, item: Any, first_index: dict[str, int]) -> tuple[str, str]:
-    """The checked name of ``points[i]`` and the label of the point for messages."""
+def _json_name(path: Path, i: int, item: Any, first_index: dict[str, int]) -> str:
+    """The label of ``points[i]`` for messages, its name checked and added to ``first_index``."""
     if not isinstance(item, dict):
         raise FileFormatError(f"{path}, points[{i}]: expected an object, got {_json_kind(item)}")
     name = item.get("name", f"P{i + 1}")
@@ -298,7 +295,7 @@ def _json_name(path: Path, i: int, item: Any, first_index: dict[str, int]) -> tu
         raise FileFormatError(f"{label}, key 'name': duplicate name {name!r} (first at "
                               f"points[{first_index[name]}])")
     first_index[name] = i
-    return name, label
+    return label
 
 
 # --------------------------------------------------------------------------- writing
