@@ -181,8 +181,7 @@ class Plane:
         if object_points is None:
             raise InputError(f"plane {text!r}: 'mean' needs the control points")
         number = float(_points3(object_points, "object points")[:, "xyz".index(key)].mean())
-        plane = cls.axis(key, number)
-        return Plane(plane.origin, plane.u_axis, plane.v_axis, f"{key}=mean ({number:g})")
+        return dataclasses.replace(cls.axis(key, number), name=f"{key}=mean ({number:g})")
 
     @property
     def normal(self) -> np.ndarray:

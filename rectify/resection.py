@@ -30,8 +30,6 @@ _CV_FROM_PAPER = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
 
 def image_from_object(mapping: ProjectiveMapping) -> np.ndarray:
     """``front_sign · matrix`` (3, 4) of an 11-parameter mapping: third row positive in front."""
-    if not isinstance(mapping, ProjectiveMapping):
-        raise InputError(f"expected a ProjectiveMapping, got {type(mapping).__name__}")
     if mapping.ndim != 3:
         raise InputError(
             "expected the 11-parameter mapping (3D object points), got the 8-parameter one; "
@@ -202,8 +200,6 @@ def camera_mapping(camera: Camera, *, parallel: bool = False,
     :class:`~rectify.camera.PixelFrame` (``focal_px == camera.d`` for a central projection)
     image pixels. Its front is ``v > 0``.
     """
-    if not isinstance(camera, Camera):
-        raise InputError(f"expected a Camera, got {type(camera).__name__}")
     C, a, d = camera.matrix, np.asarray(camera.position), camera.d
     if parallel:
         P = np.array([[*C[0], -C[0] @ a], [*C[2], -C[2] @ a], [0.0, 0.0, 0.0, 1.0]])

@@ -360,16 +360,10 @@ def _refine(grey: np.ndarray, seg: np.ndarray, search: float, samples: int) -> n
     return out
 
 
-class _Edges(NamedTuple):
-    """Edge points across segments (N, K, 2), their strength and validity (N, K)."""
-
-    points: np.ndarray
-    strength: np.ndarray
-    valid: np.ndarray
-
-
-def _edge_points(img: np.ndarray, seg: np.ndarray, search: float, samples: int) -> _Edges:
-    """The sub-pixel edge across each segment at ``samples`` places along it."""
+def _edge_points(img: np.ndarray, seg: np.ndarray, search: float, samples: int
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The sub-pixel edge across each segment at ``samples`` places along it: the points
+    (N, K, 2), their strength and which are valid (N, K)."""
     d = seg[:, 2:] - seg[:, :2]
     e = d / np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-12)[:, None]
     n = np.column_stack([-e[:, 1], e[:, 0]])
@@ -396,7 +390,7 @@ def _edge_points(img: np.ndarray, seg: np.ndarray, search: float, samples: int) 
     offset = off_d[idx] + 0.5 * np.clip(shift, -0.5, 0.5)
     inner = (idx > 0) & (idx < sd.shape[2] - 1)
     strong = peak > np.maximum(2.0, 0.3 * np.median(peak, axis=1, keepdims=True))
-    return _Edges(centres + offset[..., None] * n[:, None, :], peak, inner & strong)
+    return centres + offset[..., None] * n[:, None, :], peak, inner & strong
 
 
 def _fit_lines(edge: np.ndarray, weight: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -421,14 +415,13 @@ def _median(values: np.ndarray, valid: np.ndarray) -> np.ndarray:
 
 def _refine_chunk(img: np.ndarray, seg: np.ndarray, search: float, samples: int
                   ) -> np.ndarray:
-    edges = _edge_points(img, seg, search, samples)
-    valid = edges.valid
-    c, u = _fit_lines(edges.points, np.where(valid, edges.strength, 0.0))
+    points, strength, valid = _edge_points(img, seg, search, samples)
+    c, u = _fit_lines(points, np.where(valid, strength, 0.0))
     normal = np.column_stack([-u[:, 1], u[:, 0]])
-    dist = np.abs(((edges.points - c[:, None, :]) * normal[:, None, :]).sum(axis=2))
+    dist = np.abs(((points - c[:, None, :]) * normal[:, None, :]).sum(axis=2))
     mad = _median(np.abs(dist - _median(dist, valid)[:, None]), valid)
     valid = valid & (dist <= np.maximum(0.5, 3 * 1.4826 * mad)[:, None])
-    c, u = _fit_lines(edges.points, np.where(valid, edges.strength, 0.0))
+    c, u = _fit_lines(points, np.where(valid, strength, 0.0))
     d = seg[:, 2:] - seg[:, :2]
     length = np.hypot(d[:, 0], d[:, 1])
     e = d / np.maximum(length, 1e-12)[:, None]
