@@ -194,3 +194,47 @@ def test_a_mistyped_command_gets_a_suggestion():
     assert r.returncode == 2
     assert r.stderr.strip() == "error: No such command 'wrap'. Did you mean 'warp'? (see " \
         "'rectify --help')"
+
+
+def _index_rows():
+    """(flags, commands) of each row of options.py's index of shared options; a row whose
+    commands cell is empty continues the row above."""
+    lines = opt.__doc__.splitlines()
+    header = next(ln for ln in lines if ln.startswith("option ") and "commands" in ln)
+    column = header.index("commands")
+    body = lines[lines.index(header) + 2:]
+    rows = []
+    for line in body[:next(k for k, ln in enumerate(body) if ln.startswith("===="))]:
+        flags = [f.strip() for f in line[:column].split(",") if f.strip()]
+        commands = [c.strip() for c in line[column:].split(",") if c.strip()]
+        if commands:
+            rows.append((flags, commands))
+        else:
+            rows[-1][0].extend(flags)
+    return rows
+
+
+def test_the_option_index_says_which_command_has_which_option():
+    """Each flag of the index is declared by every command it names, and every flag
+    declared in options.py is in the index."""
+    import click
+    from typer.main import get_command
+
+    from rectify.cli.app import app
+
+    group = get_command(app)
+    ctx = click.Context(group)
+    indexed = set()
+    for flags, commands in _index_rows():
+        for flag in flags:
+            name = flag.split(" ")[0]
+            indexed.add(name.split("/")[0])
+            for command in commands:
+                params = group.get_command(ctx, command).params
+                decls = {d for p in params for d in (*p.opts, p.name.upper())}
+                assert name.split("/")[0] in decls, f"{command} has no {name}"
+    declared = {d for v in vars(opt).values() for meta in getattr(v, "__metadata__", ())
+                for d in (getattr(meta, "default", None), *(getattr(meta, "param_decls", None)
+                                                           or ()))
+                if isinstance(d, str) and d.startswith("--")}
+    assert declared and declared <= indexed, declared - indexed

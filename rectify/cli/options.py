@@ -1,5 +1,19 @@
 """Options shared by two or more commands, each declared once (rasterio's ``rio/options.py``).
 
+=================================================  ==============================
+option                                             commands
+=================================================  ==============================
+POINTS                                             solve, warp
+IMAGE, --report                                    warp, ortho, verticals
+--output/-o (an image)                             warp, ortho
+--resolution/-r, --size, --extent, --world-file    warp, ortho, batch
+--refine, --robust                                 solve, warp, ortho, batch
+--interp, --background, --quality, --max-pixels,   warp, ortho, verticals, batch
+--ignore-exif, --no-antialias, --overwrite
+--focal-px, --focal-mm, --sensor-width-mm,         verticals, batch
+--strength, --aspect, --crop
+=================================================  ==============================
+
 The library checks every value (:class:`rectify.errors.OptionError`, which the app shows
 as a usage error naming the flag); the parsers here convert units only: degrees to
 radians, megapixels to pixels. ``--robust`` and negative ``--background`` values are
