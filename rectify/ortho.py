@@ -64,8 +64,6 @@ EDGE_ON_SINE = 0.01
 NEAR_PLANE = 0.02
 #: Output tile edge of the orthophoto remap: 30 MB a tile, 50 MB with the visibility test.
 DEFAULT_ORTHO_TILE = 512
-#: Source pixels kept around a tile's footprint: more than Lanczos-4's radius.
-_REMAP_MARGIN = 5
 #: Most samples of the occlusion sweep's polar grid (:class:`_Horizon`), 64 MB.
 _HORIZON_SAMPLES = 8_000_000
 
@@ -619,8 +617,8 @@ class _DemLookup:
         sr = S[1, 0] * col + S[1, 1] * row + S[1, 2]
         crop = None
         if inside.any():
-            crop = sampler.crop_around(sc[inside], sr[inside], _REMAP_MARGIN,
-                                       self.source_size)
+            margin = sampler.KERNEL_RADIUS["lanczos"]  # the widest kernel: one crop for all
+            crop = sampler.crop_around(sc[inside], sr[inside], margin, self.source_size)
         return crop, ((x, y, z), terrain, inside, sc, sr)
 
 
