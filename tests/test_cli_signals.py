@@ -13,6 +13,7 @@ import sys
 import time
 from pathlib import Path
 
+import cv2
 import pytest
 
 from rectify.errors import error_text, shown
@@ -35,21 +36,33 @@ def _wait_for(predicate, seconds: float = 60.0) -> bool:
                                                 (signal.SIGHUP, 129, "SIGHUP")])
 def test_a_terminating_signal_while_writing_leaves_no_temporary_file(tmp_path, signum, code,
                                                                      name):
+    """The signal is sent once the temporary output appears. On a loaded machine the
+    write may still finish first: that run must have left the whole image and nothing
+    else, and the test tries again (each outcome is checked; one must be the signal's)."""
     out = tmp_path / "x.png"
-    proc = subprocess.Popen([*CLI, "warp", SAMPLES / "facade.jpg", SAMPLES / "facade.csv",
-                             "-o", out, "--size", "5000"],  # written for about 1.5 s
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        writing = _wait_for(lambda: any(p.name.startswith(".rectify-tmp.")
-                                        for p in tmp_path.iterdir()))
-        assert writing, "the warp never started writing its output"
-        proc.send_signal(signum)
-        _, err = proc.communicate(timeout=60)
-    finally:
-        proc.kill()
-    assert proc.returncode == code
-    assert err.strip().splitlines() == [f"error: terminated ({name})"]
-    assert list(tmp_path.iterdir()) == []
+    for _ in range(5):
+        proc = subprocess.Popen([*CLI, "warp", SAMPLES / "facade.jpg", SAMPLES / "facade.csv",
+                                 "-o", out, "--size", "5000"],  # written for about 1.5 s
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            writing = _wait_for(lambda: any(p.name.startswith(".rectify-tmp.")
+                                            for p in tmp_path.iterdir()))
+            assert writing, "the warp never started writing its output"
+            proc.send_signal(signum)
+            _, err = proc.communicate(timeout=60)
+        finally:
+            proc.kill()
+        assert proc.returncode in (0, code)
+        if out.exists():  # the write won the race: the whole image, and nothing else
+            assert [p.name for p in tmp_path.iterdir()] == ["x.png"]
+            assert cv2.imread(str(out)).shape[1] == 5000
+            out.unlink()
+            continue
+        assert proc.returncode == code
+        assert err.strip().splitlines() == [f"error: terminated ({name})"]
+        assert list(tmp_path.iterdir()) == []
+        return
+    pytest.fail("the signal never arrived while the output was being written")
 
 
 def test_an_ignored_sighup_stays_ignored(tmp_path):
