@@ -10,6 +10,7 @@ Orientation maps stored to displayed pixel coordinates (centres at integers),
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import io
 import math
@@ -187,19 +188,17 @@ def _parse_tiff(read: _Reader) -> tuple[Exif, tuple[str, _Entry] | None, tuple[i
     sub: dict[int, _Entry] = {}
     pointer = _number(read, bo, ifd0.get(_TAG_EXIF_IFD))
     if pointer is not None:
-        try:
+        with contextlib.suppress(*_PARSE_ERRORS):
             sub = _read_ifd(read, bo, int(pointer))
-        except _PARSE_ERRORS:
-            sub = {}
     values = {}
     for name, tag in _SUB_TAGS.items():
         value = _number(read, bo, sub.get(tag))
         values[name] = _positive_int(value) if name in _INT_FIELDS else _positive(value)
     for name, tag in _IFD0_TAGS.items():
         values[name] = _text(read, bo, ifd0.get(tag))
-    orientation = _positive_int(_number(read, bo, ifd0.get(_TAG_ORIENTATION)))
-    values["orientation"] = orientation if orientation is not None and orientation <= 8 else None
     entry = ifd0.get(_TAG_ORIENTATION)
+    orientation = _positive_int(_number(read, bo, entry))
+    values["orientation"] = orientation if orientation is not None and orientation <= 8 else None
     width = _positive_int(_number(read, bo, ifd0.get(_TAG_WIDTH)))
     height = _positive_int(_number(read, bo, ifd0.get(_TAG_LENGTH)))
     size = (width, height) if width and height else None
