@@ -37,10 +37,7 @@ def residual_exaggeration(residuals: np.ndarray, diagonal: float) -> float:
         return 1.0
     raw = 0.05 * diagonal / biggest
     k = 10 ** math.floor(math.log10(raw))
-    for m in (5, 2, 1):
-        if m * k <= raw:
-            return float(m * k)
-    return float(k)
+    return float(next((m * k for m in (5, 2, 1) if m * k <= raw), k))
 
 
 def _pt(p: np.ndarray, s: float) -> tuple[int, int]:

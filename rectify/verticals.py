@@ -151,9 +151,7 @@ def largest_rectangle(polygon) -> tuple[float, float, float, float]:
                          f"{poly.shape}")
     chord = _chords(poly)
     ylo, yhi = float(poly[:, 1].min()), float(poly[:, 1].max())
-    if not yhi > ylo:
-        raise DegenerateError("the valid region of the corrected image has no area")
-    area, y0, y1 = _best_rows(chord, ylo, yhi)
+    area, y0, y1 = _best_rows(chord, ylo, yhi) if yhi > ylo else (0.0, ylo, ylo)
     if area <= 0.0:
         raise DegenerateError("the valid region of the corrected image has no area")
     (l0,), (r0,) = chord(np.array([y0]))
