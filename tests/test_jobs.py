@@ -109,3 +109,23 @@ def test_a_plain_warp_loads_neither_ortho_nor_verticals():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout.split()
     assert out == ["[]", "[]"]
+
+
+def test_a_folder_is_swept_of_old_temporaries_once_per_process(tmp_path, monkeypatch, good):
+    """The first job writing into a folder removes what a killed run left there (older
+    than this process); later jobs into it list it no more: a batch of n images into one
+    folder lists it once, not n times."""
+    import os
+
+    img, pts, _, _ = good
+    monkeypatch.setattr(jobs, "_SWEPT", set())
+    sweeps = _count(monkeypatch, jobs, "remove_leftovers", lambda p, **k: p.parent)
+    (tmp_path / "a").mkdir()
+    left = rectify.files.temporary_name(tmp_path / "a" / "o1.png")  # as a killed run left it
+    left.write_bytes(b"partial")
+    os.utime(left, (rectify.files.RUN_START - 60,) * 2)
+    for name in ("o1.png", "o2.png", "o3.png"):
+        jobs.rectify_file(img, pts, tmp_path / "a" / name, resolution=0.05)
+    jobs.rectify_file(img, pts, tmp_path / "o4.png", resolution=0.05)
+    assert sweeps == [tmp_path / "a", tmp_path]
+    assert not left.exists()

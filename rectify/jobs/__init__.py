@@ -343,6 +343,11 @@ def _same_file(a: Path, b: Path) -> bool:
         return False
 
 
+#: Folders swept of temporary files older than this process (once is enough: what a killed
+#: writer leaves from now on is newer than RUN_START), so a batch lists each folder once.
+_SWEPT: set[str] = set()
+
+
 def write_output(out: str | os.PathLike, pixels: np.ndarray, grid: OutputGrid,
                  options: WarpOptions, *, crs: str | None = None, extras=()
                  ) -> tuple[Path | None, Path | None]:
@@ -353,7 +358,10 @@ def write_output(out: str | os.PathLike, pixels: np.ndarray, grid: OutputGrid,
     _, stale = _georeferencing(out, options, crs)
     _refuse_stale(stale, out, options)
     for one_per_folder in {p.parent: p for p in [out, *(Path(p) for p, _ in extras)]}.values():
-        remove_leftovers(one_per_folder, since=RUN_START, folder=True)
+        folder = os.path.abspath(one_per_folder.parent)
+        if folder not in _SWEPT:
+            remove_leftovers(one_per_folder, since=RUN_START, folder=True)
+            _SWEPT.add(folder)
     world = prj = None
     with OutputSet(options.overwrite) as outputs:
         for path, content in extras:
