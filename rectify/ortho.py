@@ -68,7 +68,6 @@ DEFAULT_ORTHO_TILE = 512
 _HORIZON_SAMPLES = 8_000_000
 
 
-recover_camera = resection.recover_camera  # cli/solve.py imports it from here
 
 
 def _points3(value: Any, name: str) -> np.ndarray:

@@ -33,7 +33,7 @@ from rectify.errors import DegenerateError, InputError, OptionError, OutputError
 from rectify.georef import GeoTransform
 from rectify.image.codecs import DEFAULT_MAX_PIXELS, megapixels
 from rectify.projective import ProjectiveMapping
-from rectify.sampler import INTERPOLATIONS, Source, interpolation_flags, translation  # noqa: F401
+from rectify.sampler import Source, interpolation_flags, translation
 
 __all__ = ["GridOptions", "OutputGrid", "warp_array", "sees_source", "parse_background",
            "reduction_factor", "local_scale", "image_extent", "footprint_meets", "footprint_text"]

@@ -11,16 +11,8 @@ from skimage.transform import warp as sk_warp
 
 from rectify.errors import InputError, OutputError
 from rectify.image.alpha import premultiply, unpremultiply
-from rectify.sampler import Source
-from rectify.warp import (
-    INTERPOLATIONS,
-    OutputGrid,
-    local_scale,
-    parse_background,
-    reduction_factor,
-    translation,
-    warp_array,
-)
+from rectify.sampler import INTERPOLATIONS, Source, translation
+from rectify.warp import OutputGrid, local_scale, parse_background, reduction_factor, warp_array
 
 
 def texture(h, w, channels=3, seed=0, dtype=np.uint8):

@@ -39,7 +39,7 @@ def solve_cli(
     report = solve_report(pts, mapping)
     if pts.dim == 3:
         from rectify.errors import DegenerateError
-        from rectify.ortho import recover_camera
+        from rectify.resection import recover_camera
 
         try:
             report["camera"] = recover_camera(mapping).to_dict()

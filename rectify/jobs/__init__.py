@@ -28,9 +28,9 @@ from rectify.georef import georeferencing_files, world_file_path, write_prj, wri
 from rectify.image.codecs import DEFAULT_MAX_PIXELS, Image, image_size, read_image, write_image
 from rectify.image.formats import check_writable_format
 from rectify.projective import ProjectiveMapping
+from rectify.sampler import INTERPOLATIONS
 from rectify.warp import (
     DEFAULT_TILE,
-    INTERPOLATIONS,
     GridOptions,
     OutputGrid,
     footprint_meets,
