@@ -301,6 +301,8 @@ def parse_background(text: str | None):
         ) from None
     if len(values) not in (1, 3) or not all(math.isfinite(v) for v in values):
         raise InputError(f"background: expected 1 or 3 finite numbers, got {text!r}")
+    if any(v < 0 or str(v).startswith("-") for v in values):  # -0 too: no pixel is negative
+        raise InputError(f"background: expected values of 0 or more, got {text!r}")
     return values
 
 

@@ -488,3 +488,18 @@ def test_sees_source_agrees_with_the_warp():
         assert sees_source(H, shape, bounds=(-0.5, -0.5, 49.5, 39.5)) == expected
         seen += expected
     assert 20 < seen < 180  # both answers were tried
+
+
+@pytest.mark.parametrize("text", ["-1", "-0", "10,-0.5,3"])
+def test_a_negative_background_is_refused_by_the_library(text):
+    """No pixel type holds a negative value; the rule lives in parse_background, which
+    WarpOptions runs when it is made (before any file is read)."""
+    from rectify.errors import OptionError
+    from rectify.jobs import WarpOptions
+
+    with pytest.raises(InputError, match="expected values of 0 or more"):
+        parse_background(text)
+    with pytest.raises(OptionError) as info:
+        WarpOptions(background=text)
+    assert info.value.names == ("background",)
+    assert parse_background("0,0.5,255") == (0.0, 0.5, 255.0)

@@ -16,8 +16,7 @@ IMAGE, --report                                    warp, ortho, verticals
 
 The library checks every value (:class:`rectify.errors.OptionError`, which the app shows
 as a usage error naming the flag); the parsers here convert units only: degrees to
-radians, megapixels to pixels. ``--robust`` and negative ``--background`` values are
-refused here too, before any file is read.
+radians, megapixels to pixels. ``--robust`` names are refused here too, before any file is read.
 """
 
 import functools
@@ -65,13 +64,6 @@ def megapixels(text) -> int:
     return int(value * 1e6)
 
 
-def background(text: str) -> str:
-    """Negative values refused before any file is read (the library checks the rest)."""
-    if any(v.strip().startswith("-") for v in text.split(",")):
-        raise _fail("values of 0 or more", text)
-    return text
-
-
 def robust(text: str) -> str:
     if text not in ("snooping", "ransac"):
         raise _fail("'snooping' or 'ransac'", text)
@@ -103,7 +95,7 @@ Robust = _option(str | None, "--robust", parser=robust, metavar="METHOD", help="
                  "blunders among many control points: 'snooping' (Baarda's data snooping, one "
                  "point at a time) or 'ransac'. Rejected points are listed in the report.")
 Interp = _option(str, "--interp", help="Interpolation: nearest, linear, cubic or lanczos.")
-Background = _option(str | None, "--background", parser=background, metavar="V|R,G,B",
+Background = _option(str | None, "--background", metavar="V|R,G,B",
                      help="Outside the source: 'transparent' (adds alpha; PNG/TIFF), a grey "
                      "value V or a colour R,G,B. Default black.")
 Quality = _option(int | None, "--quality", help="JPEG/WebP quality, 1..100 (default 95).")
