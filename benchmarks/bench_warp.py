@@ -2,8 +2,9 @@
 
 The job: read a 24 MP JPEG (6000 x 4000), one ``warpPerspective`` (bilinear) onto a
 24 MP grid, write a JPEG (quality 95). Each variant runs as its own process, alternating,
-``--repeat`` times; the median wall time and the peak resident memory (``ru_maxrss`` of
-the child) are compared as ratios, which is what a shared, noisy machine can measure.
+``--repeat`` times; the median of the back-to-back pairs' time ratios (and that of the
+fastest runs) and the peak resident memory (``ru_maxrss`` of the child) are compared,
+which is what a shared, noisy machine can measure.
 Also compared: the start-up of ``rectify --help`` against
 ``python -c "import cv2, numpy, typer"``, and optionally scikit-image's ``warp``.
 
@@ -98,10 +99,13 @@ def compare(name_a, cmd_a, name_b, cmd_b, repeat, before=None):
             t.append(dt)
             m.append(rss)
     a, b = statistics.median(ta), statistics.median(tb)
+    # each pair ran back to back, so a pair's ratio cancels most of a shared machine's load
+    paired = statistics.median(y / x for x, y in zip(ta, tb))
     print(f"{name_a:>28}: {a:7.3f} s  {max(ma):7.1f} MiB")
     print(f"{name_b:>28}: {b:7.3f} s  {max(mb):7.1f} MiB")
-    print(f"{'ratio':>28}: {b / a:7.3f} x time, {max(mb) / max(ma):.3f} x memory")
-    return b / a, max(mb) / max(ma)
+    print(f"{'ratio':>28}: {paired:7.3f} x time (median of {repeat} back-to-back pairs; "
+          f"fastest runs {min(tb) / min(ta):.3f} x), {max(mb) / max(ma):.3f} x memory")
+    return paired, max(mb) / max(ma)
 
 
 def main() -> None:
