@@ -138,12 +138,14 @@ def test_out_of_memory_names_only_the_commands_own_options(tmp_path, runner, mon
     assert r.stderr.splitlines() == [f"error: not enough memory for this job{hint}"]
 
 
-def test_ctrl_c_while_a_command_is_loaded_is_one_line():
-    # commands are imported when named: a Ctrl-C then is reported as at any other time
+@pytest.mark.parametrize("module", ["typer", "rectify.cli.warp"])
+def test_ctrl_c_while_the_command_starts_is_one_line(module):
+    """A Ctrl-C during the command's own imports (typer's, or the command module's, which
+    is imported when named) gives the one ``error: interrupted`` line and code 130."""
     script = ("import sys\n"
               "class CtrlC:\n"
               "    def find_spec(self, name, path=None, target=None):\n"
-              "        if name == 'rectify.cli.warp':\n"
+              f"        if name == {module!r}:\n"
               "            raise KeyboardInterrupt\n"
               "sys.meta_path.insert(0, CtrlC())\n"
               "from rectify.cli import main\n"

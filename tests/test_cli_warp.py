@@ -700,22 +700,6 @@ def test_reduced_decode_ends_at_the_full_image_edge(tmp_path):
     assert (out[:, 25:] == 0).all() and (out[25:, :] == 0).all()  # full col/row 101.5 on
 
 
-def test_ctrl_c_while_the_command_starts_is_one_line():
-    """A Ctrl-C during the command's own imports (here: typer's, where Python raises
-    KeyboardInterrupt) gives the one ``error: interrupted`` line and code 130."""
-    script = ("import sys\n"
-              "class CtrlC:\n"
-              "    def find_spec(self, name, path=None, target=None):\n"
-              "        if name == 'typer':\n"
-              "            raise KeyboardInterrupt\n"
-              "sys.meta_path.insert(0, CtrlC())\n"
-              "from rectify.cli import main\n"
-              "main()\n")
-    r = subprocess.run([sys.executable, "-c", script, "warp", "--help"], capture_output=True,
-                       text=True, timeout=60)
-    assert (r.returncode, r.stderr, r.stdout) == (130, "error: interrupted\n", "")
-
-
 # --- nothing lost: outputs appear whole and together, or not at all ---------------------
 
 
