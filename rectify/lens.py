@@ -177,33 +177,43 @@ class Lens:
         Raises :class:`DegenerateError` naming the first point that does not converge in
         ``max_iter`` steps or whose solution lies beyond :attr:`valid_radius`."""
         target = self._normalized(points)
-        scale = np.array([self.fx, self.fy])
-        xy = target.copy()
-        with np.errstate(all="ignore"):
-            for _ in range(max_iter):
-                model, jac = self._model(xy, jacobian=True)
-                error = np.hypot(*((model - target) * scale).T)
-                if (error <= tol).all():
-                    break
-                xy = xy - np.linalg.solve(jac, (model - target)[:, :, None])[:, :, 0]
-            model, jac = self._model(xy, jacobian=True)
-            error = np.hypot(*((model - target) * scale).T)
-        bad = ~(error <= tol)
-        if bad.any():
-            i = int(np.flatnonzero(bad)[0])
-            raise DegenerateError(
-                f"undistort: point {i} at {self._pixels(target[i]).tolist()} px does not "
-                f"converge in {max_iter} iterations (residual {error[i]:.3g} px): it lies "
-                "outside the lens model's valid radius")
+        xy, error, det = self._newton(target, tol, max_iter)
         radius = np.hypot(*xy.T)
-        folded = (radius >= self.valid_radius) | (np.linalg.det(jac) <= 0)
-        if folded.any():
-            i = int(np.flatnonzero(folded)[0])
-            raise DegenerateError(
-                f"undistort: point {i} at {self._pixels(target[i]).tolist()} px undistorts "
-                f"to normalized radius {radius[i]:.6g}, beyond the lens model's valid radius "
-                f"{self.valid_radius:.6g}")
-        return self._pixels(xy)
+        bad = ~(error <= tol) | (radius >= self.valid_radius) | ~(det > 0)
+        if not bad.any():
+            return self._pixels(xy)
+        i = int(np.flatnonzero(bad)[0])
+        where = f"undistort: point {i} at {self._pixels(target[i]).tolist()} px"
+        if not error[i] <= tol:
+            raise DegenerateError(f"{where} does not converge in {max_iter} iterations "
+                                  f"(residual {error[i]:.3g} px): it lies outside the lens "
+                                  "model's valid radius, or needs more iterations")
+        raise DegenerateError(f"{where} undistorts to normalized radius {radius[i]:.6g}, "
+                              "where the lens model folds back (its valid radius is "
+                              f"{self.valid_radius:.6g})")
+
+    def _newton(self, target: np.ndarray, tol: float, max_iter: int):
+        """Newton steps on the points whose residual exceeds ``tol`` pixels; the solutions,
+        their residuals (px) and Jacobian determinants."""
+        xy = target.copy()
+        error = np.full(len(xy), np.inf)
+        det = np.zeros(len(xy))
+        todo = np.arange(len(xy))
+        scale = np.array([self.fx, self.fy])
+        with np.errstate(all="ignore"):
+            for _ in range(max_iter + 1):
+                model, jac = self._model(xy[todo], jacobian=True)
+                diff = model - target[todo]
+                error[todo] = np.hypot(*(diff * scale).T)
+                det[todo] = jac[:, 0, 0] * jac[:, 1, 1] - jac[:, 0, 1] * jac[:, 1, 0]
+                keep = ~(error[todo] <= tol)
+                todo, diff, jac = todo[keep], diff[keep], jac[keep]
+                if not todo.size:
+                    break
+                step = np.stack([jac[:, 1, 1] * diff[:, 0] - jac[:, 0, 1] * diff[:, 1],
+                                 jac[:, 0, 0] * diff[:, 1] - jac[:, 1, 0] * diff[:, 0]], axis=1)
+                xy[todo] -= step / det[todo, None]
+        return xy, error, det
 
     @property
     def valid_radius(self) -> float:

@@ -62,9 +62,17 @@ def test_corners_beyond_the_reach_of_k1_alone_are_refused():
     # at distorted radius 0.79: no ideal point images there
     lens = Lens(**CAMERA, k1=-0.3)
     assert lens.valid_radius == pytest.approx(1 / np.sqrt(0.9), rel=1e-12)
-    with pytest.raises(DegenerateError, match=r"point 3 at \[639.0, 479.0\] px does not "
-                                              "converge"):
+    with pytest.raises(DegenerateError, match=r"point 0 at \[0.0, 0.0\] px undistorts to "
+                                              "normalized radius .* where the lens model "
+                                              r"folds back \(its valid radius is 1.05409\)"):
         lens.undistort(_pixels(n=0))
+
+
+def test_undistort_names_a_point_that_does_not_converge():
+    lens = Lens(**CAMERA, k1=-0.2)
+    with pytest.raises(DegenerateError, match=r"point 1 at \[10.0, 20.0\] px does not "
+                                              r"converge in 1 iterations \(residual .* px\)"):
+        lens.undistort([[322.3, 236.8], [10.0, 20.0]], max_iter=1)
 
 
 def test_opencv_default_iterations_are_too_few_for_strong_distortion():
@@ -81,7 +89,11 @@ def test_undistort_refuses_a_point_far_outside_naming_it():
     lens = Lens(**CAMERA, k1=-0.5)
     far = 3 * np.hypot(640, 480)
     points = np.array([[320.0, 240.0], [322.3 + far, 236.8]])
-    with pytest.raises(DegenerateError, match=r"point 1 at \[.*\] px .*valid radius"):
+    # Newton finds the folded solution on the far side of the centre; it is refused
+    with pytest.raises(DegenerateError, match=r"point 1 at \[2(.*)\] px undistorts to "
+                                              r"normalized radius 2.4.*, where the lens "
+                                              r"model folds back \(its valid radius is "
+                                              r"0.816497\)"):
         lens.undistort(points)
 
 
@@ -92,7 +104,7 @@ def test_undistort_refuses_a_point_between_fold_and_its_image():
     assert lens.valid_radius == pytest.approx(np.sqrt(2 / 3), rel=1e-12)
     peak = np.sqrt(2 / 3) * (1 - 0.5 * 2 / 3)
     inside = [[lens.cx + 0.999 * peak * lens.fx, lens.cy]]
-    assert np.hypot(*((lens.distort(lens.undistort(inside)) - inside)).T) <= 1e-8
+    assert np.hypot(*(lens.distort(lens.undistort(inside)) - inside).T) <= 1e-8
     with pytest.raises(DegenerateError, match="point 0 at"):
         lens.undistort([[lens.cx + 1.001 * peak * lens.fx, lens.cy]])
 
