@@ -37,6 +37,7 @@ import dataclasses
 import json
 import operator
 import os
+import re
 from dataclasses import dataclass
 
 import cv2
@@ -246,8 +247,10 @@ def read_lens(path: str | os.PathLike) -> Lens:
     """The lens of an OpenCV FileStorage (YAML, XML) or JSON calibration file."""
     name = os.fsdecode(path)
     text = read_text(path, "calibration file")
+    if not text.strip():
+        raise FileFormatError(f"{name}: is empty, expected a calibration file")
     try:
-        if text.lstrip().startswith("{"):
+        if text.lstrip().startswith(("{", "[")):
             return _from_json(name, text)
         return _from_filestorage(name, text)
     except FileFormatError:
@@ -287,8 +290,12 @@ def _from_filestorage(name: str, text: str) -> Lens:
     try:
         fs = cv2.FileStorage(text, cv2.FILE_STORAGE_READ | cv2.FILE_STORAGE_MEMORY)
     except (cv2.error, SystemError) as exc:
-        cause = str(exc.__cause__ or exc).strip().splitlines()[-1]
-        raise FileFormatError(f"{name}: not an OpenCV YAML or XML file: {cause}") from None
+        cause = str(exc.__cause__ or exc).strip()
+        found = re.search(r"\((\d+)\): (.*?)'?$", cause)
+        where = f", line {found[1]}: {found[2]}" if found else f": {cause.splitlines()[-1]}"
+        raise FileFormatError(f"{name}: not an OpenCV YAML or XML file{where}") from None
+    if not fs.root().isMap():
+        raise FileFormatError(f"{name}: expected OpenCV YAML or XML nodes, found none")
     nodes = {key.lower(): fs.getNode(key) for key in fs.root().keys()}
 
     def node(*keys):

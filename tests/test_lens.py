@@ -161,6 +161,18 @@ def test_an_opencv_4_yaml_file_reads(tmp_path):
     assert read_lens(path) == Lens(**CAMERA, k1=-0.3, k2=0.08)
 
 
+def test_node_names_are_compared_without_case(tmp_path):
+    # OpenCV's camera_calibration tutorial sample has written Camera_Matrix, image_Width
+    lens = Lens(**CAMERA, k1=-0.1)
+    fs = cv2.FileStorage(str(tmp_path / "tutorial.xml"), cv2.FILE_STORAGE_WRITE)
+    for key, value in [("image_Width", 640), ("image_Height", 480),
+                       ("Camera_Matrix", lens.camera_matrix),
+                       ("Distortion_Coefficients", lens.distortion.reshape(-1, 1))]:
+        fs.write(key, value)
+    fs.release()
+    assert read_lens(tmp_path / "tutorial.xml") == lens
+
+
 def test_json_file_reads_back(tmp_path):
     lens = Lens(**CAMERA, **MODELS["rational"])
     path = tmp_path / "camera.json"
@@ -217,8 +229,19 @@ def test_unreadable_calibration_files(tmp_path):
     with pytest.raises(InputError, match="is a folder, expected a regular calibration file"):
         read_lens(tmp_path)
     (tmp_path / "broken.yml").write_text("%YAML:1.0\n---\na: [1, 2\n")
-    with pytest.raises(FileFormatError, match="broken.yml: not an OpenCV YAML or XML file"):
+    with pytest.raises(FileFormatError, match="broken.yml: not an OpenCV YAML or XML file, "
+                                              "line 3: Missing , between the elements"):
         read_lens(tmp_path / "broken.yml")
+    (tmp_path / "broken.xml").write_text('<?xml version="1.0"?>\n<opencv_storage><a>1</b>')
+    with pytest.raises(FileFormatError, match="broken.xml: not an OpenCV YAML or XML file, "
+                                              "line 2: Mismatched closing tag"):
+        read_lens(tmp_path / "broken.xml")
+    (tmp_path / "header.yml").write_text("%YAML:1.0\n")
+    with pytest.raises(FileFormatError, match="header.yml: expected OpenCV YAML or XML nodes"):
+        read_lens(tmp_path / "header.yml")
+    (tmp_path / "empty.yml").write_text(" \n")
+    with pytest.raises(FileFormatError, match="empty.yml: is empty, expected a calibration"):
+        read_lens(tmp_path / "empty.yml")
     (tmp_path / "broken.json").write_text('{"image_size": [640, 480],')
     with pytest.raises(FileFormatError, match="broken.json, line 1: not JSON"):
         read_lens(tmp_path / "broken.json")
