@@ -136,10 +136,10 @@ class Lens:
         p = np.asarray(points, dtype=float)
         if p.ndim != 2 or p.shape[1] != 2:
             raise InputError(f"expected (N, 2) image points, got {p.shape}")
-        if not np.isfinite(p).all():
-            raise InputError(f"image points: expected finite numbers, got point "
-                             f"{int(np.flatnonzero(~np.isfinite(p).all(axis=1))[0])}: "
-                             f"{p[~np.isfinite(p).all(axis=1)][0].tolist()}")
+        bad = np.flatnonzero(~np.isfinite(p).all(axis=1))
+        if bad.size:
+            raise InputError(f"image points: expected finite numbers, got point {bad[0]}: "
+                             f"{p[bad[0]].tolist()}")
         return (p - (self.cx, self.cy)) / (self.fx, self.fy)
 
     def _pixels(self, xy: np.ndarray) -> np.ndarray:

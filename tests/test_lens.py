@@ -261,3 +261,9 @@ def test_lens_refuses_bad_values(fields, message):
 def test_points_must_be_n_by_2():
     with pytest.raises(InputError, match=r"expected \(N, 2\) image points, got \(4, 3\)"):
         Lens(**CAMERA).distort(np.zeros((4, 3)))
+
+
+def test_points_must_be_finite():
+    with pytest.raises(InputError, match=r"image points: expected finite numbers, got point "
+                                         r"1: \[nan, 2.0\]"):
+        Lens(**CAMERA).undistort([[1.0, 2.0], [np.nan, 2.0]])
