@@ -267,3 +267,26 @@ def test_points_must_be_finite():
     with pytest.raises(InputError, match=r"image points: expected finite numbers, got point "
                                          r"1: \[nan, 2.0\]"):
         Lens(**CAMERA).undistort([[1.0, 2.0], [np.nan, 2.0]])
+
+
+@pytest.mark.parametrize("data, message", [
+    ({"image_size": [640, 480], "camera_matrix": np.eye(3).tolist()},
+     "bad.json: no 'distortion' entry"),
+    ({"image_size": [640], "camera_matrix": np.eye(3).tolist(), "distortion": [0] * 5},
+     r"bad.json: image size: expected two whole numbers, got \[640.0\]"),
+    ({"image_size": [640, 480], "camera_matrix": [[1, 0, "x"], [0, 1, 0], [0, 0, 1]],
+      "distortion": [0] * 5}, "bad.json: image_size, camera_matrix and distortion must be"),
+    ({"image_size": [640, 480], "camera_matrix": np.eye(3).tolist(), "distortion": [0] * 14},
+     "bad.json: distortion: 14 coefficients .* are not supported"),
+])
+def test_bad_json_files(tmp_path, data, message):
+    (tmp_path / "bad.json").write_text(json.dumps(data))
+    with pytest.raises(FileFormatError, match=message):
+        read_lens(tmp_path / "bad.json")
+
+
+def test_a_malformed_file_prints_nothing(tmp_path, capfd):
+    (tmp_path / "broken.yml").write_text("%YAML:1.0\n---\ncamera_matrix: !!opencv-matrix\n  [")
+    with pytest.raises(FileFormatError, match="broken.yml: not an OpenCV YAML or XML file"):
+        read_lens(tmp_path / "broken.yml")
+    assert capfd.readouterr() == ("", "")
