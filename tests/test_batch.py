@@ -1075,7 +1075,7 @@ def test_overwrite_with_a_glob_keeps_the_records_of_the_others(tmp_path, runner)
     assert mtimes(out, ["s2/p2.png", "s2/p3.png"]) == before
 
 
-# --- defects of issue 13 ------------------------------------------------------------------
+# --- plans that overwrite nothing, records read typed, one sweep per folder ---------------------
 
 
 def test_quality_enters_the_fingerprint_of_lossy_outputs_only(tmp_path, runner):
