@@ -9,7 +9,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from rectify.errors import OptionError, OutputError
-from rectify.jobs import GridOptions, VerticalsOptions, WarpOptions, _put, check_background_format
+from rectify.jobs import GridOptions, VerticalsOptions, WarpOptions, check_background_format
 from rectify.warp import parse_background
 
 __all__ = ["FORMATS", "BatchSpec", "check_alpha"]
@@ -57,7 +57,7 @@ class BatchSpec:
 
     def __post_init__(self):
         if self.points is not None:
-            _put(self, "points", Path(self.points))
+            object.__setattr__(self, "points", Path(self.points))
             if self.verticals is not None:
                 raise OptionError(("points", "verticals"),
                                   "give control points or verticals, not both")
@@ -65,13 +65,13 @@ class BatchSpec:
             if str(self.format).lower() not in FORMATS:
                 raise OptionError(("format",), f"expected one of {', '.join(FORMATS)}, "
                                   f"got {self.format!r}")
-            _put(self, "format", str(self.format).lower())
+            object.__setattr__(self, "format", str(self.format).lower())
             check_alpha(self.options, FORMATS[self.format], ("format", "background"))
         grid = GridOptions(self.extent, self.resolution, self.size)
-        _put(self, "grid", grid)
+        object.__setattr__(self, "grid", grid)
         for name in ("extent", "resolution", "size"):  # in the forms the grid checked
-            _put(self, name, getattr(grid, name))
-        _put(self, "corrections", None)
+            object.__setattr__(self, name, getattr(grid, name))
+        object.__setattr__(self, "corrections", None)
         if self.verticals is None:
             if given := self._given(_VERTICALS_OPTIONS):
                 raise OptionError(given, "verticals options do not apply to control points")
@@ -81,7 +81,7 @@ class BatchSpec:
         if self.options.world_file:
             raise OptionError(("world_file",), "verticals mode writes no world file: its "
                               "outputs are not georeferenced")
-        _put(self, "corrections", self._corrections())
+        object.__setattr__(self, "corrections", self._corrections())
 
     def _corrections(self) -> VerticalsOptions:
         if isinstance(self.verticals, str) and self.verticals != "auto":
@@ -96,9 +96,9 @@ class BatchSpec:
             names = ["verticals" if n == "tilt" else n for n in exc.names]
             raise OptionError(names, exc.reason) from None
         if not auto:
-            _put(self, "verticals", corrections.tilt)
+            object.__setattr__(self, "verticals", corrections.tilt)
         for name in fields:
-            _put(self, name, getattr(corrections, name))
+            object.__setattr__(self, name, getattr(corrections, name))
         return corrections
 
     def _given(self, defaults) -> list[str]:

@@ -64,10 +64,6 @@ def __getattr__(name):
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
-def _put(obj, name: str, value) -> None:
-    object.__setattr__(obj, name, value)
-
-
 @dataclass(frozen=True)
 class WarpOptions:
     """Options shared by every command that writes a warped image."""

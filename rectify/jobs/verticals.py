@@ -19,7 +19,7 @@ from rectify.errors import InputError, OptionError
 from rectify.files import write_text
 from rectify.image.codecs import image_size, read_image
 from rectify.image.exif import read_exif
-from rectify.jobs import WarpOptions, WarpResult, _given_or, _put
+from rectify.jobs import WarpOptions, WarpResult, _given_or
 from rectify.verticals import VanishingPoint, corrected_grid, correction_homography, estimate_angles
 from rectify.warp import OutputGrid
 
@@ -53,9 +53,9 @@ class VerticalsOptions:
         strength = as_option(number, self.strength, "strength")
         if not 0.0 <= strength <= 1.0:
             raise OptionError(("strength",), f"expected a value in 0..1, got {strength:g}")
-        _put(self, "strength", strength)
-        _put(self, "aspect", as_option(positive, self.aspect, "aspect"))
-        _put(self, "crop", bool(self.crop))
+        object.__setattr__(self, "strength", strength)
+        object.__setattr__(self, "aspect", as_option(positive, self.aspect, "aspect"))
+        object.__setattr__(self, "crop", bool(self.crop))
         self._check_focal()
 
     def _check_angles(self) -> None:
@@ -71,10 +71,10 @@ class VerticalsOptions:
             if self.pan != "auto":
                 raise OptionError(("pan",), f"expected an angle or 'auto', got {self.pan!r}")
         elif self.pan is not None:
-            _put(self, "pan", as_option(below_right_angle, self.pan, "pan"))
+            object.__setattr__(self, "pan", as_option(below_right_angle, self.pan, "pan"))
         if self.tilt is not None:
-            _put(self, "tilt", as_option(below_right_angle, self.tilt, "tilt"))
-        _put(self, "roll", roll)
+            object.__setattr__(self, "tilt", as_option(below_right_angle, self.tilt, "tilt"))
+        object.__setattr__(self, "roll", roll)
 
     def _check_focal(self) -> None:
         given = [n for n in ("focal_px", "focal_mm", "sensor_width_mm")
@@ -87,7 +87,7 @@ class VerticalsOptions:
                               "--sensor-width-mm go together (a focal length in mm needs the "
                               "sensor width in mm along the image's width)")
         for name in given:
-            _put(self, name, as_option(positive, getattr(self, name), name))
+            object.__setattr__(self, name, as_option(positive, getattr(self, name), name))
 
     @property
     def auto_pan(self) -> bool:
