@@ -35,6 +35,9 @@ SHARED = [
     (["--background", "1,2"], "--background"),
     (["--background", "-1"], "--background"),
     (["--background", "nan"], "--background"),
+    (["--background", "none"], "--background"),
+    (["--background", "alpha"], "--background"),
+    (["--background", "-0"], "--background"),
     (["--max-pixels", "0"], "--max-pixels"),
     (["--max-pixels", "-3"], "--max-pixels"),
     (["--max-pixels", "1e-9"], "--max-pixels"),
@@ -61,6 +64,14 @@ GRID = [
 def test_warp_refuses_bad_option_values(tmp_path, runner, good, args, option):
     img, pts, *_ = good
     usage_error(runner, tmp_path, ["warp", img, pts, "-o", tmp_path / "o.jpg", *args], option)
+
+
+@pytest.mark.parametrize("value", ["none", "alpha"])
+def test_an_ambiguous_background_says_what_to_use(tmp_path, runner, good, value):
+    img, pts, *_ = good
+    line = usage_error(runner, tmp_path, ["warp", img, pts, "-o", tmp_path / "o.png",
+                                          "--background", value], "--background")
+    assert f"'{value}' is ambiguous: use 'transparent' for an alpha channel" in line
 
 
 def test_warp_usage_error_texts(tmp_path, runner, good):
