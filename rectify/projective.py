@@ -73,7 +73,8 @@ import numpy as np
 from rectify.checks import jsonable, positive
 from rectify.errors import DegenerateError, HorizonError, InputError, RectifyError
 
-__all__ = ["BAARDA_CRITICAL", "SNOOPING_ALPHA", "AdjustmentReport", "ProjectiveMapping"]
+__all__ = ["BAARDA_CRITICAL", "SNOOPING_ALPHA", "AdjustmentReport", "ProjectiveMapping",
+           "report_from_jacobian"]
 
 #: Critical value of a standardized residual in data snooping (Baarda 1968): the two-sided
 #: normal quantile at :data:`SNOOPING_ALPHA`, the limit of :attr:`AdjustmentReport.critical`.
@@ -801,20 +802,72 @@ class _Statistics(NamedTuple):
             return cls()
         vv = vn.reshape(-1)
         vv = vv - J @ (Ninv @ (J[win].T @ (sw[win] * vv[win])))
-        ssr = float(sw[win] @ vv[win] ** 2)
-        sigma0_n = math.sqrt(ssr / r)
-        leverage = np.einsum("ij,jk,ik->i", J, Ninv, J)  # diag(J N⁻¹ Jᵀ)
-        qvv = 1.0 / sw + np.where(win, -leverage, leverage)
-        Ji = J.reshape(n_all, 2, -1)
-        Qii = -np.einsum("iak,kl,ibl->iab", Ji, Ninv, Ji)
-        Qii[:, [0, 1], [0, 1]] += 1.0 / w
-        vi = vv.reshape(n_all, 2)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            qvv_pos = np.where(qvv > 0, qvv, np.nan)
-            variance = np.where(inliers, _deleted_variance(Qii, vi, ssr, r), sigma0_n**2)
-            standardized = vi / np.sqrt(variance[:, None] * qvv_pos.reshape(n_all, 2))
-        return cls(sigma0_n, _covariance_to_params(sol, sigma0_n**2 * Ninv),
-                   np.where(win, qvv * sw, np.nan).reshape(n_all, 2), standardized, Qii, vi)
+        stats = _hat_statistics(J, Ninv, vv.reshape(n_all, 2), w, inliers, r)
+        return stats._replace(covariance=_covariance_to_params(sol, stats.covariance))
+
+
+def report_from_jacobian(object_points: Any, image_points: Any, fitted: Any, jacobian: Any, *,
+                         names: Sequence[str] | None = None, weights: Any = None,
+                         robust: str | None = None) -> AdjustmentReport:
+    """The report of any non-linear least-squares fit to image points ended at its minimum
+    (distortion estimated with the mapping, a space resection), as :meth:`ProjectiveMapping.fit`
+    reports its own: ``jacobian`` (N, 2, u) is ``∂fitted/∂params`` there, ``covariance``
+    that of those parameters; the leave-one-out residuals are the geometric
+    ``(I − H_ii)⁻¹ v_i``. DegenerateError when ``JᵀWJ`` is singular."""
+    x = np.asarray(object_points, dtype=float)
+    f = np.asarray(image_points, dtype=float)
+    fitted = np.asarray(fitted, dtype=float)
+    n, u = len(f), np.shape(jacobian)[-1]
+    J = np.asarray(jacobian, dtype=float).reshape(2 * n, u)
+    w = np.ones((n, 2)) if weights is None else np.broadcast_to(
+        np.asarray(weights, dtype=float).reshape(n, -1), (n, 2)).copy()
+    v = f - fitted
+    try:
+        normal = _Cholesky((J.T * w.reshape(-1)) @ J)
+    except _SingularError as exc:
+        raise DegenerateError(f"the adjustment's normal equations are singular (pivot "
+                              f"{exc.index}): the points do not determine its "
+                              f"{u} parameters") from None
+    Ninv = normal.inverse()
+    r = 2 * n - u
+    stats = _hat_statistics(J, Ninv, v, w, np.ones(n, dtype=bool), r)
+    loo = (np.full((n, 2), np.nan) if stats.Qii is None
+           else _leave_one_out_geometric(stats.Qii, v, w))
+    return AdjustmentReport(
+        names=None if names is None else tuple(names), object_points=_readonly(x),
+        image_points=_readonly(f), weights=_readonly(w), fitted=_readonly(fitted),
+        residuals=_readonly(v), inliers=_readonly(np.ones(n, dtype=bool), bool), n_params=u,
+        redundancy=r, rms=float(np.sqrt((v**2).sum(axis=1).mean())),
+        sigma0=stats.sigma0_n, covariance=_readonly(stats.covariance),
+        redundancy_numbers=_readonly(stats.redundancy_numbers),
+        standardized=_readonly(stats.standardized), leave_one_out=_readonly(loo),
+        condition=normal.condition(), refined=True, robust=robust, critical=_critical(r - 2))
+
+
+def _hat_statistics(J: np.ndarray, Ninv: np.ndarray, v: np.ndarray, w: np.ndarray,
+                    inliers: np.ndarray, r: int) -> _Statistics:
+    """σ0, ``σ0² N⁻¹``, redundancy numbers, standardized residuals and the ``Q_ii`` blocks
+    of least-squares residuals ``v`` (N, 2) with Jacobian ``J`` (2N, u) over all points
+    and ``N⁻¹`` over the inliers'."""
+    n_all = len(v)
+    win = np.repeat(inliers, 2)
+    sw = w.reshape(-1)
+    vv = v.reshape(-1)
+    ssr = float(sw[win] @ vv[win] ** 2)
+    if r <= 0:
+        return _Statistics()
+    sigma0 = math.sqrt(ssr / r)
+    leverage = np.einsum("ij,jk,ik->i", J, Ninv, J)  # diag(J N⁻¹ Jᵀ)
+    qvv = 1.0 / sw + np.where(win, -leverage, leverage)
+    Ji = J.reshape(n_all, 2, -1)
+    Qii = -np.einsum("iak,kl,ibl->iab", Ji, Ninv, Ji)
+    Qii[:, [0, 1], [0, 1]] += 1.0 / w
+    with np.errstate(divide="ignore", invalid="ignore"):
+        qvv_pos = np.where(qvv > 0, qvv, np.nan)
+        variance = np.where(inliers, _deleted_variance(Qii, v, ssr, r), sigma0**2)
+        standardized = v / np.sqrt(variance[:, None] * qvv_pos.reshape(n_all, 2))
+    return _Statistics(sigma0, sigma0**2 * Ninv,
+                       np.where(win, qvv * sw, np.nan).reshape(n_all, 2), standardized, Qii, v)
 
 
 def _deleted_variance(Qii: np.ndarray, vi: np.ndarray, ssr: float, r: int) -> np.ndarray:

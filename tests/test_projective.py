@@ -1163,3 +1163,33 @@ def test_solve_refuses_coordinates_beyond_float64_in_one_line(tmp_path, column, 
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith(message), r.stderr
     assert "Traceback" not in r.stdout + r.stderr
+
+
+def test_a_report_from_the_jacobian_is_the_refined_fits_own():
+    # the report of any adjustment ended at its minimum: given the Jacobian of the
+    # 8-parameter model there, it is the one ProjectiveMapping.fit(refine=True) makes
+    from rectify.projective import _model_jacobian, report_from_jacobian
+
+    rng = np.random.default_rng(7)
+    obj = rng.uniform(0, 10, size=(12, 2))
+    true = ProjectiveMapping.from_matrix([[90, -6, 150], [5, -70, 690], [0.01, -0.02, 1]])
+    img = true(obj) + rng.normal(0, 0.5, size=(12, 2))
+    m = ProjectiveMapping.fit(obj, img, refine=True)
+    fitted, _, J = _model_jacobian(m.params, obj)
+    rep = report_from_jacobian(obj, img, fitted.reshape(-1, 2), J.reshape(12, 2, 8))
+    own = m.report
+    assert rep.redundancy == own.redundancy == 16
+    assert rep.sigma0 == pytest.approx(own.sigma0, rel=1e-6)
+    np.testing.assert_allclose(rep.covariance, own.covariance, rtol=1e-5, atol=1e-12)
+    np.testing.assert_allclose(rep.standardized, own.standardized, rtol=1e-5)
+    np.testing.assert_allclose(rep.leave_one_out, own.leave_one_out, rtol=1e-5)
+    assert rep.worst == own.worst
+
+
+def test_a_report_from_a_singular_jacobian_is_refused():
+    from rectify.projective import report_from_jacobian
+
+    J = np.zeros((5, 2, 3))
+    J[:, :, 0] = 1.0
+    with pytest.raises(DegenerateError, match="singular .* its 3 parameters"):
+        report_from_jacobian(np.zeros((5, 2)), np.zeros((5, 2)), np.zeros((5, 2)), J)
