@@ -32,10 +32,12 @@ _MM_PER_UNIT = {2: 25.4, 3: 10.0, 4: 1.0, 5: 0.001}  # EXIF resolution units: in
 
 @dataclasses.dataclass(frozen=True)
 class Exif:
-    """The EXIF values rectify uses (tags in ``_IFD0_TAGS``, ``_SUB_TAGS``); ``None`` where
-    absent or unusable. ``focal_length_35mm`` is that of a 36 × 24 mm frame with the same
-    angle of view; the focal-plane resolutions are pixels per ``focal_plane_resolution_unit``
-    (2 inch, the default, 3 cm, 4 mm, 5 µm) for an image of ``pixel_x/y_dimension`` pixels.
+    """The EXIF values rectify uses (tags in ``_IFD0_TAGS``, ``_SUB_TAGS``,
+    ``_SUB_TEXT_TAGS``); ``None`` where absent or unusable. ``focal_length_35mm`` is that of
+    a 36 × 24 mm frame with the same angle of view; the focal-plane resolutions are pixels
+    per ``focal_plane_resolution_unit`` (2 inch, the default, 3 cm, 4 mm, 5 µm) for an image
+    of ``pixel_x/y_dimension`` pixels; ``lens_make`` and ``lens_model`` are the Exif
+    sub-IFD's LensMake and LensModel (EXIF 2.3), which name an interchangeable lens.
     """
 
     orientation: int | None = None
@@ -48,6 +50,8 @@ class Exif:
     pixel_y_dimension: int | None = None
     make: str | None = None
     model: str | None = None
+    lens_make: str | None = None
+    lens_model: str | None = None
 
     def focal_length_px(self, width: int, height: int) -> float | None:
         """Focal length in pixels for an image of ``width × height``, or ``None``:
@@ -88,6 +92,7 @@ _SUB_TAGS = {"focal_length_mm": 0x920A, "focal_length_35mm": 0xA405,
              "focal_plane_x_resolution": 0xA20E, "focal_plane_y_resolution": 0xA20F,
              "focal_plane_resolution_unit": 0xA210, "pixel_x_dimension": 0xA002,
              "pixel_y_dimension": 0xA003}
+_SUB_TEXT_TAGS = {"lens_make": 0xA433, "lens_model": 0xA434}
 _INT_FIELDS = {"focal_plane_resolution_unit", "pixel_x_dimension", "pixel_y_dimension"}
 _TAG_ORIENTATION, _TAG_EXIF_IFD, _TAG_WIDTH, _TAG_LENGTH = 0x0112, 0x8769, 0x0100, 0x0101
 
@@ -196,6 +201,8 @@ def _parse_tiff(read: _Reader) -> tuple[Exif, tuple[str, _Entry] | None, tuple[i
         values[name] = _positive_int(value) if name in _INT_FIELDS else _positive(value)
     for name, tag in _IFD0_TAGS.items():
         values[name] = _text(read, bo, ifd0.get(tag))
+    for name, tag in _SUB_TEXT_TAGS.items():
+        values[name] = _text(read, bo, sub.get(tag))
     entry = ifd0.get(_TAG_ORIENTATION)
     orientation = _positive_int(_number(read, bo, entry))
     values["orientation"] = orientation if orientation is not None and orientation <= 8 else None
