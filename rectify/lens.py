@@ -228,6 +228,12 @@ class Lens:
         real = roots.real[(abs(roots.imag) <= 1e-12 * abs(roots)) & (roots.real > 0)]
         return float(np.sqrt(real.min())) if real.size else float("inf")
 
+    def jacobian(self, points) -> np.ndarray:
+        """(N, 2, 2): how distorted pixels move with ideal pixels ``points`` (N, 2)."""
+        _, jac = self._model(self._normalized(points), jacobian=True)
+        scale = np.array([self.fx, self.fy])
+        return jac * scale[None, :, None] / scale[None, None, :]
+
     def scaled_to(self, width: int, height: int) -> Lens:
         """The same lens for the calibrated image resized to ``width`` × ``height``
         (each side within a pixel of one common scale): ``f' = f s``,
@@ -238,9 +244,26 @@ class Lens:
             raise InputError(f"image size {target.width}×{target.height} has another aspect "
                              f"than the calibrated {self.width}×{self.height}")
         sx, sy = target.width / self.width, target.height / self.height
-        return dataclasses.replace(
-            self, fx=self.fx * sx, fy=self.fy * sy, cx=(self.cx + 0.5) * sx - 0.5,
-            cy=(self.cy + 0.5) * sy - 0.5, width=target.width, height=target.height)
+        A = np.array([[sx, 0.0, 0.5 * sx - 0.5], [0.0, sy, 0.5 * sy - 0.5], [0.0, 0.0, 1.0]])
+        return self.transformed(A, target.width, target.height)
+
+    def transformed(self, A, width: int, height: int) -> Lens:
+        """The lens of an image whose pixel coordinates are ``A @ [u, v, 1]ᵀ`` of this one's,
+        ``width`` × ``height`` pixels: ``A`` scales each axis, and may flip or swap them
+        (an EXIF orientation, a reduced decode). The tangential terms turn with the axes:
+        the distortion is ``R r² + (r² I + 2 x xᵀ) (p2, p1)ᵀ`` in normalized ``x``."""
+        A = np.asarray(A, dtype=float)
+        lin = A[:2, :2]
+        perm = np.abs(np.sign(lin))
+        if A.shape != (3, 3) or A[2].tolist() != [0.0, 0.0, 1.0] or not (
+                perm.sum(axis=0) == 1).all() or not (perm.sum(axis=1) == 1).all():
+            raise InputError(f"expected an axis-aligned pixel transform, got {A.tolist()}")
+        signs = np.sign(lin)
+        f = np.abs(lin) @ np.array([self.fx, self.fy])
+        c = lin @ np.array([self.cx, self.cy]) + A[:2, 2]
+        p2, p1 = signs @ np.array([self.p2, self.p1])
+        return dataclasses.replace(self, fx=f[0], fy=f[1], cx=c[0], cy=c[1], width=width,
+                                   height=height, p1=p1, p2=p2)
 
 
 def read_lens(path: str | os.PathLike) -> Lens:

@@ -290,3 +290,43 @@ def test_a_malformed_file_prints_nothing(tmp_path, capfd):
     with pytest.raises(FileFormatError, match="broken.yml: not an OpenCV YAML or XML file"):
         read_lens(tmp_path / "broken.yml")
     assert capfd.readouterr() == ("", "")
+
+
+@pytest.mark.parametrize("orientation", range(1, 9))
+def test_a_lens_turned_with_the_exif_orientation_distorts_the_shown_image(orientation):
+    # distorting in the displayed frame = displaying the stored frame's distortion; fx ≠ fy,
+    # p1 ≠ p2 and an off-centre principal point make every swap or sign error visible
+    from rectify.image.exif import orientation_matrix
+
+    lens = Lens(**CAMERA, k1=-0.2, k2=0.05, p1=2e-3, p2=-5e-4)
+    O = orientation_matrix(orientation, 640, 480)
+    size = (480, 640) if orientation >= 5 else (640, 480)
+    shown = lens.transformed(O, *size)
+    ideal = _pixels(n=200, seed=5)
+
+    def apply(points):
+        return points @ O[:2, :2].T + O[:2, 2]
+
+    np.testing.assert_allclose(shown.distort(apply(ideal)), apply(lens.distort(ideal)),
+                               atol=1e-9)
+    assert (shown.width, shown.height) == size
+
+
+def test_a_lens_reduced_with_its_image_keeps_the_pixel_centre_convention():
+    lens = Lens(**CAMERA, k1=-0.2, p1=1e-3)
+    A = np.array([[0.25, 0, -0.375], [0, 0.25, -0.375], [0, 0, 1]])  # (c + 0.5) / 4 - 0.5
+    small = lens.transformed(A, 160, 120)
+    ideal = _pixels(n=100, seed=6)
+    np.testing.assert_allclose(small.distort(ideal * 0.25 - 0.375),
+                               lens.distort(ideal) * 0.25 - 0.375, atol=1e-9)
+    with pytest.raises(InputError, match="axis-aligned"):
+        lens.transformed([[1, 0.1, 0], [0, 1, 0], [0, 0, 1]], 640, 480)
+
+
+def test_the_jacobian_is_that_of_distort():
+    lens = Lens(**CAMERA, **MODELS["rational"])
+    ideal = _pixels(n=50, seed=7)
+    h = 1e-4
+    numeric = np.stack([(lens.distort(ideal + d) - lens.distort(ideal - d)) / (2 * h)
+                        for d in (np.array([h, 0.0]), np.array([0.0, h]))], axis=2)
+    np.testing.assert_allclose(lens.jacobian(ideal), numeric, atol=1e-7)
