@@ -7,23 +7,39 @@ The paper's camera (section *Camera Angles*): ``u = C41 (x − a)``, ``C41 = Y(�
 (*Projective Mapping*) is ``[f, h, 1]ᵀ ∝ P [xᵀ, 1]ᵀ``, ``P = mapping.matrix`` (3, 4),
 ``front_sign · (1 + cᵀx) > 0`` in front. Reference: R. Hartley, A. Zisserman (2004), *Multiple
 View Geometry in Computer Vision*, 2nd ed., 6.2.4, doi:10.1017/CBO9780511811685.
+
+Space resection (:func:`resect`) with a known lens (interior orientation K and distortion,
+:class:`~rectify.lens.Lens`) estimates the exterior orientation only, the 6 parameters
+``p = (x0, y0, z0, α, β, γ)`` (camera position ``a`` and the paper's angles)::
+
+    observed = lens.distort(K [R_cv | −R_cv a] [xᵀ, 1]ᵀ),    R_cv = S C41(α, β, γ)
+
+started by ``cv2.solvePnP`` (SQPnP) on the undistorted points, then Gauss–Newton with
+Marquardt's damping as step control, analytic Jacobian, normal equations by Cholesky
+(docs/ortho.md). References: D. W. Marquardt (1963), doi:10.1137/0111030; G. Terzakis,
+M. Lourakis (2020), A consistently fast and globally optimal solution to the
+perspective-n-point problem, ECCV, doi:10.1007/978-3-030-58452-8_28 (SQPnP).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
+import cv2
 import numpy as np
 
-from rectify import rotation
+from rectify import projective, rotation
 from rectify.camera import Camera, PixelFrame
 from rectify.errors import DegenerateError, InputError
-from rectify.projective import ProjectiveMapping
+from rectify.lens import Lens
+from rectify.projective import AdjustmentReport, ProjectiveMapping
 
 __all__ = ["CameraEstimate", "recover_camera", "camera_mapping", "LineOfSight",
-           "image_from_object", "vector3"]
+           "image_from_object", "vector3", "Resection", "resect", "RESECTION_PARAMETERS"]
 
 _CV_FROM_PAPER = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
 
@@ -182,8 +198,14 @@ def recover_camera(mapping: ProjectiveMapping) -> CameraEstimate:
             "the 11-parameter mapping mirrors the image (det R = −1): no camera with positive "
             "focal lengths takes it; is the object frame left-handed (x east, y north, z up)?"
         )
-    gamma, alpha, beta = rotation.angles(rotation.CAMERA, np.vstack([r1, r3, -r2]))
+    alpha, beta, gamma = _paper_angles(np.vstack([r1, r2, r3]))
     return CameraEstimate(position, alpha, beta, gamma, fx, fy, (cx, cy), skew)
+
+
+def _paper_angles(rotation_cv: np.ndarray) -> tuple[float, float, float]:
+    """``(α, β, γ)`` of ``C41 = Sᵀ R_cv = [r1; r3; −r2]`` (OpenCV's rows r1, r2, r3)."""
+    gamma, alpha, beta = rotation.angles(rotation.CAMERA, _CV_FROM_PAPER.T @ rotation_cv)
+    return alpha, beta, gamma
 
 
 def camera_mapping(camera: Camera, *, parallel: bool = False,
@@ -214,3 +236,285 @@ def camera_mapping(camera: Camera, *, parallel: bool = False,
     if frame is not None:
         P = frame.inverse_matrix @ P
     return ProjectiveMapping.from_matrix(P)
+
+
+# -- Space resection with a known lens --------------------------------------------------
+
+#: The order of the 6 parameters in :func:`resect`'s covariance and Jacobian.
+RESECTION_PARAMETERS = ("x0", "y0", "z0", "alpha", "beta", "gamma")
+#: At gimbal lock (``|cos α|`` below this: looking straight up or down) β and γ turn about
+#: the same axis; the report's covariance is then of small turns about the camera's own
+#: axes u, v, w instead (:data:`_LOCKED_PARAMETERS`).
+_LOCK_COS = 1e-6
+_LOCKED_PARAMETERS = ("x0", "y0", "z0", "omega_u", "omega_v", "omega_w")
+#: Convergence: the last step moves the camera by at most this fraction of the control
+#: points' extent and turns it by at most this many radians.
+RESECTION_TOL = 1e-10
+_MAX_ITER = 100
+_FLAT_TOL = 1e-9  # singular-value ratio of centred points below which they are collinear
+_CROSS = np.array([  # [e_k]×, the cross-product matrices of the unit vectors
+    [[0, 0, 0], [0, 0, -1], [0, 1, 0]],
+    [[0, 0, 1], [0, 0, 0], [-1, 0, 0]],
+    [[0, -1, 0], [1, 0, 0], [0, 0, 0]],
+], dtype=float)
+
+
+@dataclass(frozen=True, eq=False)
+class Resection:
+    """A camera's exterior orientation fitted with a known lens (:func:`resect`).
+
+    ``position`` (3,) is the camera centre ``a`` in object units, ``alpha``, ``beta``,
+    ``gamma`` the paper's angles of ``C41`` (radians), ``lens`` the interior orientation it
+    was fitted with. ``mapping`` is ``K [R_cv | −R_cv a]`` as an 11-parameter
+    :class:`~rectify.projective.ProjectiveMapping` (object → **ideal** pixels; the lens then
+    distorts), its ``report`` the adjustment of the **observed** points, with
+    ``n_params = 6`` and the covariance of :attr:`parameters`.
+    """
+
+    position: np.ndarray
+    alpha: float
+    beta: float
+    gamma: float
+    lens: Lens
+    mapping: ProjectiveMapping
+    iterations: int
+    parameters: tuple[str, ...] = RESECTION_PARAMETERS
+
+    def __post_init__(self) -> None:
+        pos = vector3(self.position, "position").copy()
+        pos.setflags(write=False)
+        object.__setattr__(self, "position", pos)
+
+    @property
+    def rotation(self) -> np.ndarray:
+        """``C41`` (3, 3): rows are the camera axes u (right), v (forward), w (up)."""
+        return rotation.camera_matrix(self.alpha, self.beta, self.gamma)
+
+    @property
+    def camera(self) -> CameraEstimate:
+        """The camera as :func:`recover_camera` gives it, with the lens's K (no skew)."""
+        lens = self.lens
+        return CameraEstimate(self.position, self.alpha, self.beta, self.gamma, lens.fx,
+                              lens.fy, (lens.cx, lens.cy), 0.0)
+
+    @property
+    def report(self) -> AdjustmentReport:
+        return self.mapping.report
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"camera": self.camera.to_dict(), "parameters": list(self.parameters),
+                "iterations": self.iterations}
+
+
+class _Pose:
+    """Points in a frame centred on the control points' centroid, the pose there, and the
+    model ``observed = lens.distort(K [R_cv | −R_cv a] X)`` with its Jacobian."""
+
+    def __init__(self, X: np.ndarray, lens: Lens):
+        self.centroid = X.mean(axis=0)
+        self.X = X - self.centroid
+        self.extent = float(np.sqrt((self.X**2).sum(axis=1).mean()))
+        self.lens = lens
+
+    def camera_points(self, p: np.ndarray) -> np.ndarray:
+        """OpenCV camera coordinates ``R_cv (X − a)`` (N, 3): z is the depth."""
+        R_cv = _CV_FROM_PAPER @ rotation.camera_matrix(*p[3:])
+        return (self.X - p[:3]) @ R_cv.T
+
+    def observed(self, p: np.ndarray, jacobian: bool = False, locked: bool = False):
+        """Modelled observed pixels (N, 2), with ``jacobian`` also ∂/∂p (N, 2, 6); with
+        ``locked`` the last three columns are turns about the camera's axes instead."""
+        lens, c = self.lens, self.camera_points(p)
+        xy = c[:, :2] / c[:, 2:]
+        focal = np.array([lens.fx, lens.fy])
+        if not jacobian:
+            return lens._model(xy) * focal + (lens.cx, lens.cy)
+        xd, dist = lens._model(xy, jacobian=True)
+        inv = 1.0 / c[:, 2]
+        d_xy = np.zeros((len(c), 2, 3))  # ∂(x/z, y/z)/∂c
+        d_xy[:, 0, 0] = d_xy[:, 1, 1] = inv
+        d_xy[:, :, 2] = -xy * inv[:, None]
+        d_c = np.concatenate([np.broadcast_to(-_CV_FROM_PAPER @ rotation.camera_matrix(
+            *p[3:]), (len(c), 3, 3)), self._turns(p, locked)], axis=2)  # ∂c/∂p
+        J = focal[None, :, None] * np.einsum("nab,nbc,ncd->nad", dist, d_xy, d_c)
+        return xd * focal + (lens.cx, lens.cy), J
+
+    def _turns(self, p: np.ndarray, locked: bool) -> np.ndarray:
+        """``S ∂C41/∂θ (X − a)`` (N, 3, 3) for θ = α, β, γ, with ``∂E(θ)/∂θ = −[e]× E(θ)``
+        for each elementary rotation E (or for turns about u, v, w: ``−[e_k]× C41``)."""
+        alpha, beta, gamma = p[3:]
+        Y, X, Z = rotation.y(beta), rotation.x(alpha), rotation.z(gamma)
+        C = Y @ X @ Z
+        if locked:
+            derivs = [-_CROSS[k] @ C for k in range(3)]
+        else:
+            derivs = [Y @ -_CROSS[0] @ X @ Z, -_CROSS[1] @ C, Y @ X @ -_CROSS[2] @ Z]
+        d = self.X - p[:3]
+        return np.stack([d @ (_CV_FROM_PAPER @ D).T for D in derivs], axis=2)
+
+    def scaled_step(self, step: np.ndarray) -> float:
+        """The step's size: camera move over the extent, or turn in radians."""
+        return max(float(np.abs(step[:3]).max()) / self.extent, float(np.abs(step[3:]).max()))
+
+
+def resect(object_points: Any, image_points: Any, lens: Lens, *,
+           names: Sequence[str] | None = None, weights: Any = None) -> Resection:
+    """Space resection: the camera position and the paper's angles from 4 or more control
+    points photographed through a known ``lens``.
+
+    Minimises ``Σ w ‖observed − lens.distort(K [R_cv | −R_cv a] X)‖²`` over
+    ``p = (x0, y0, z0, α, β, γ)`` (module docstring), from ``cv2.solvePnP`` (SQPnP, else
+    EPnP) on ``lens.undistort(image_points)``, by Gauss–Newton steps
+    ``(JᵀWJ + λ diag(JᵀWJ)) δ = JᵀW v`` (λ lowered tenfold after a step that decreases the
+    error, raised tenfold until one does) until a step moves the camera by at most
+    :data:`RESECTION_TOL` of the points' extent and turns it by at most that many radians.
+
+    Parameters
+    ----------
+    object_points : array_like, (N, 3)
+        Object coordinates, N >= 4, not collinear.
+    image_points : array_like, (N, 2)
+        Observed (distorted) ``(col, row)`` in the lens's image.
+    lens : Lens
+        The interior orientation (scaled to the image, :meth:`Lens.scaled_to`).
+    names, weights
+        As for :meth:`ProjectiveMapping.fit`.
+
+    Raises
+    ------
+    InputError
+        Bad shapes, values, names or weights; duplicate object points.
+    DegenerateError
+        Fewer than 4 points, collinear object or image points, points behind the camera,
+        solvePnP failing, a singular adjustment or no convergence.
+    """
+    X, f, w, labels = _resection_input(object_points, image_points, lens, names, weights)
+    pose = _Pose(X, lens)
+    p = _start(pose, f, labels)
+    p, iterations = _adjust(pose, p, f, w)
+    _check_in_front(pose, p, labels, "the adjusted camera")
+    return _result(pose, p, f, w, names, iterations)
+
+
+def _resection_input(object_points, image_points, lens, names, weights):
+    """Points (N, 3), (N, 2), weights (N, 2) and labels, checked."""
+    if not isinstance(lens, Lens):
+        raise InputError(f"lens: expected a rectify.lens.Lens, got {type(lens).__name__}")
+    X = projective._as_points(object_points, "object", (3,))
+    f = projective._as_points(image_points, "image", (2,))
+    if len(f) != len(X):
+        raise InputError(f"got {len(X)} object points but {len(f)} image points")
+    if names is not None:
+        names = tuple(str(s) for s in names)
+        if len(names) != len(X):
+            raise InputError(f"got {len(names)} names for {len(X)} points")
+    labels = projective._Labels(names)
+    w = projective._weights(weights, len(X), labels)
+    projective._check_finite(X, "object", labels)
+    projective._check_finite(f, "image", labels)
+    if len(X) < 4:
+        raise DegenerateError(f"space resection needs at least 4 control points with 3D object "
+                              f"coordinates, got {len(X)}")
+    projective._check_duplicates(X, "object", labels)
+    return X, f, w, labels
+
+
+def _check_spread(points: np.ndarray, what: str, labels) -> None:
+    centred = points - points.mean(axis=0)
+    s = np.linalg.svd(centred, compute_uv=False)
+    if not s[1] > _FLAT_TOL * s[0]:
+        raise DegenerateError(f"the {what} points are all collinear "
+                              f"({labels(range(len(points)))}): space resection needs points "
+                              "spread over a plane or a volume")
+
+
+def _start(pose: _Pose, f: np.ndarray, labels) -> np.ndarray:
+    """``p`` from ``cv2.solvePnP`` (SQPnP, else EPnP) on the undistorted image points."""
+    _check_spread(pose.X, "object", labels)
+    ideal = pose.lens.undistort(f)
+    _check_spread(ideal, "image", labels)
+    K = pose.lens.camera_matrix
+    for flag in (cv2.SOLVEPNP_SQPNP, cv2.SOLVEPNP_EPNP):
+        try:
+            ok, rvec, tvec = cv2.solvePnP(pose.X, ideal, K, None, flags=flag)
+        except cv2.error:
+            continue
+        if ok and np.all(np.isfinite(rvec)) and np.all(np.isfinite(tvec)):
+            R_cv = cv2.Rodrigues(rvec)[0]
+            p = np.array([*(-R_cv.T @ tvec.ravel()), *_paper_angles(R_cv)])
+            _check_in_front(pose, p, labels, "the camera that fits best")
+            return p
+    raise DegenerateError(f"cv2.solvePnP finds no camera pose for {labels(range(len(f)))}: "
+                          "the points do not determine the camera")
+
+
+def _check_in_front(pose: _Pose, p: np.ndarray, labels, which: str) -> None:
+    behind = np.flatnonzero(~(pose.camera_points(p)[:, 2] > 0))
+    if behind.size:
+        raise DegenerateError(f"{labels(behind)} {projective._lie(behind)} behind {which} "
+                              f"(at {(p[:3] + pose.centroid).tolist()}): is a point's object "
+                              "or image position wrong?")
+
+
+def _adjust(pose: _Pose, p: np.ndarray, f: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, int]:
+    """Gauss–Newton with Marquardt's damping from ``p``; the solution and its iterations."""
+    sw = w.reshape(-1)
+
+    def cost(params: np.ndarray) -> float:
+        if not np.all(pose.camera_points(params)[:, 2] > 0):
+            return math.inf
+        return float(sw @ ((f - pose.observed(params)).reshape(-1) ** 2))
+
+    current, lam, step = cost(p), 1e-6, np.full(6, np.inf)
+    for iteration in range(1, _MAX_ITER + 1):
+        locked = abs(math.cos(p[3])) < _LOCK_COS
+        fitted, J = pose.observed(p, jacobian=True, locked=locked)
+        J = J.reshape(-1, 6)
+        JtW = J.T * sw
+        A, g = JtW @ J, JtW @ (f - fitted).reshape(-1)
+        for _ in range(40):
+            try:
+                step = projective._Cholesky(A + lam * np.diag(np.diag(A))).solve(g)
+            except projective._SingularError:
+                lam *= 10.0
+                continue
+            trial = _moved(p, step, locked)
+            new = cost(trial)
+            if new <= current:
+                p, current, lam = trial, new, max(lam / 10.0, 1e-15)
+                break
+            if pose.scaled_step(step) <= RESECTION_TOL:  # at the minimum to rounding
+                return p, iteration
+            lam *= 10.0
+        else:
+            break
+        if pose.scaled_step(step) <= RESECTION_TOL:
+            return p, iteration
+    raise DegenerateError(f"space resection does not converge in {_MAX_ITER} iterations (last "
+                          f"step {pose.scaled_step(step):.3g}, tolerance {RESECTION_TOL:g}): "
+                          "the points hardly determine the camera")
+
+
+def _moved(p: np.ndarray, step: np.ndarray, locked: bool) -> np.ndarray:
+    """``p + step``; at gimbal lock the turns about u, v, w composed onto ``C41``."""
+    if not locked:
+        return p + step
+    turn = rotation.z(step[5]) @ rotation.y(step[4]) @ rotation.x(step[3])
+    C = turn @ rotation.camera_matrix(*p[3:])
+    gamma, alpha, beta = rotation.angles(rotation.CAMERA, C)
+    return np.array([*(p[:3] + step[:3]), alpha, beta, gamma])
+
+
+def _result(pose: _Pose, p: np.ndarray, f: np.ndarray, w: np.ndarray, names,
+            iterations: int) -> Resection:
+    """The :class:`Resection` of the adjusted ``p``, its report from the Jacobian there."""
+    locked = abs(math.cos(p[3])) < _LOCK_COS
+    fitted, J = pose.observed(p, jacobian=True, locked=locked)
+    report = projective.report_from_jacobian(pose.X + pose.centroid, f, fitted, J,
+                                             names=names, weights=w)
+    a = p[:3] + pose.centroid
+    R_cv = _CV_FROM_PAPER @ rotation.camera_matrix(*p[3:])
+    P = pose.lens.camera_matrix @ np.column_stack([R_cv, -R_cv @ a])
+    mapping = dataclasses.replace(ProjectiveMapping.from_matrix(P), report=report)
+    return Resection(a, float(p[3]), float(p[4]), float(p[5]), pose.lens, mapping, iterations,
+                     _LOCKED_PARAMETERS if locked else RESECTION_PARAMETERS)
