@@ -57,7 +57,8 @@ from rectify.warp import DEFAULT_MAX_PIXELS, OutputGrid, apply_homography, megap
 __all__ = ["VanishingPoint", "Estimate", "correction_homography", "corrected_grid",
            "largest_rectangle", "detect_segments", "vertical_vanishing_point",
            "horizontal_vanishing_point", "angles_from_vanishing_point",
-           "pan_from_vanishing_point", "estimate_angles"]
+           "pan_from_vanishing_point", "focal_from_vanishing_points", "convergence",
+           "estimate_focal", "estimate_angles"]
 
 #: Longest side, in pixels, above which segments are detected on a reduced copy.
 DETECT_SIZE = 2048
@@ -78,6 +79,11 @@ MIN_SUPPORT = 0.35
 MAX_SPREAD = 0.4
 #: RANSAC: residual of an inlier, pairs drawn, fewest candidates and inliers.
 _INLIER_ANGLE, _ITERATIONS, _MIN_SEGMENTS = math.radians(1.0), 2000, 8
+#: Plausible focal lengths found from vanishing points, in image diagonals.
+FOCAL_RANGE = (0.3, 5.0)
+#: Least :func:`convergence` of both line families for a focal length from their vanishing
+#: points (parallel lines give 1; docs/verticals.md).
+MIN_CONVERGENCE = 3.0
 
 
 def _check_segments(segments) -> np.ndarray:
@@ -664,15 +670,27 @@ def horizontal_vanishing_point(segments, frame: PixelFrame, *, roll: float = 0.0
                             MAX_SPREAD, seed)
 
 
+def _vector2(value) -> tuple[float, float]:
+    v = np.asarray(value, dtype=np.float64)
+    if v.shape != (2,) or not np.all(np.isfinite(v)):
+        raise InputError(f"principal point: expected finite (col, row), got {np.shape(value)} "
+                         f"{v.tolist()}")
+    return float(v[0]), float(v[1])
+
+
+def _homogeneous(vp) -> np.ndarray:
+    p = vp.point if isinstance(vp, VanishingPoint) else np.asarray(vp, dtype=np.float64)
+    if p.shape != (3,) or not np.all(np.isfinite(p)) or not np.any(p):
+        raise InputError(f"vanishing point: expected a non-zero homogeneous (col, row, w), "
+                         f"got {p.tolist()}")
+    return p / np.linalg.norm(p)
+
+
 def _direction(vp, frame: PixelFrame) -> np.ndarray:
     """Camera-frame unit direction of a VanishingPoint or a homogeneous pixel point."""
     if isinstance(vp, VanishingPoint):
         return vp.direction
-    p = np.asarray(vp, dtype=np.float64)
-    if p.shape != (3,) or not np.all(np.isfinite(p)) or not np.any(p):
-        raise InputError(f"vanishing point: expected a non-zero homogeneous (col, row, w), "
-                         f"got {p.tolist()}")
-    r, t, w = frame.matrix @ p
+    r, t, w = frame.matrix @ _homogeneous(vp)
     v = np.array([r, frame.d * w, t])
     return v / np.linalg.norm(v)
 
@@ -717,26 +735,74 @@ def pan_from_vanishing_point(vp, frame: PixelFrame, tilt: float, roll: float
     return float(math.atan2(h[1], h[0])), float(math.asin(float(np.clip(h[2], -1.0, 1.0))))
 
 
+def focal_from_vanishing_points(v1, v2, principal_point) -> float:
+    """The focal length in pixels that makes the directions of two vanishing points
+    orthogonal (VanishingPoints or homogeneous ``(col, row, w)``), for the principal point
+    ``c = (cx, cy)``.
+
+    The rays ``(r, d, t)`` of the points (module conventions) are orthogonal when
+    ``r1 r2 + d² + t1 t2 = 0`` (the paper's *Angle between two Vectors* at 90°), so
+    ``d² = -(v1 - c) · (v2 - c)`` (B. Caprile and V. Torre, "Using vanishing points for
+    camera calibration", IJCV 4, 1990). Raises DegenerateError when a point is at
+    infinity or ``d² <= 0``.
+    """
+    c = np.asarray(_vector2(principal_point), dtype=np.float64)
+    p1, p2 = (_homogeneous(v) for v in (v1, v2))
+    if min(abs(p1[2]), abs(p2[2])) < 1e-12:
+        raise DegenerateError("a vanishing point at infinity gives no focal length")
+    d2 = -float((p1[:2] / p1[2] - c) @ (p2[:2] / p2[2] - c))
+    if not d2 > 0.0:
+        raise DegenerateError(
+            f"the vanishing points are not of orthogonal directions for any focal length: "
+            f"-(v1 - c)·(v2 - c) = {d2:.6g} px², expected a positive value")
+    return math.sqrt(d2)
+
+
+def convergence(vp: VanishingPoint, segments) -> float:
+    """How much the supporting segments of ``vp`` converge: the length-weighted RMS angle
+    between them and their mean image direction (the best vanishing point at infinity)
+    over their :attr:`~VanishingPoint.spread` about ``vp``. Parallel lines give about 1;
+    lines meeting near the image far more."""
+    seg = _check_segments(segments)[vp.inliers]
+    if not len(seg) or not vp.spread > 0.0:
+        return math.inf if len(seg) else math.nan
+    d = seg[:, 2:] - seg[:, :2]
+    theta, w = np.arctan2(d[:, 1], d[:, 0]), np.hypot(d[:, 0], d[:, 1])
+    # segments have no sense: average the doubled angles
+    mean = 0.5 * math.atan2(np.sum(w * np.sin(2 * theta)), np.sum(w * np.cos(2 * theta)))
+    off = (theta - mean + math.pi / 2) % math.pi - math.pi / 2
+    return float(math.sqrt(np.sum(w * off**2) / np.sum(w)) / vp.spread)
+
+
 @dataclass(frozen=True)
 class Estimate:
     """Angles found by :func:`estimate_angles`, radians (``tilt`` and ``roll`` as given when
-    only the pan was estimated); ``horizontal_elevation`` is 0 when the two estimates agree."""
+    only the pan was estimated); ``horizontal_elevation`` is 0 when the two estimates agree.
+    ``focal_px``: the focal length the angles refer to, the frame's unless
+    ``focal_estimated``; ``focal_note`` says why the frame's was kept when an estimate was
+    asked for."""
 
     tilt: float
     roll: float
     vertical: VanishingPoint | None
     detected: int
+    focal_px: float
     pan: float | None = None
     horizontal: VanishingPoint | None = None
     horizontal_elevation: float | None = None
+    focal_estimated: bool = False
+    focal_note: str | None = None
 
 
 def estimate_angles(pixels: np.ndarray, frame: PixelFrame, *, pan: bool = False,
                     tilt: float | None = None, roll: float | None = None,
-                    detect_size: int = DETECT_SIZE, seed: int = 0) -> Estimate:
+                    focal: bool = False, detect_size: int = DETECT_SIZE, seed: int = 0
+                    ) -> Estimate:
     """Tilt and roll (and with ``pan`` the pan) of the camera that took ``pixels``; with
     ``tilt`` and ``roll`` given (both, and ``pan``), only the pan is estimated, from the
-    segments that do not support the vertical vanishing point."""
+    segments that do not support the vertical vanishing point. With ``focal`` (not with
+    given angles) the focal length too, from the vertical and the horizontal vanishing
+    point (:func:`estimate_focal`), ``frame.focal_px`` where they give none."""
     h, w = np.asarray(pixels).shape[:2]
     if (w, h) != (frame.width, frame.height):
         raise InputError(f"the image is {w} x {h} px but the frame is {frame.width} x "
@@ -744,17 +810,62 @@ def estimate_angles(pixels: np.ndarray, frame: PixelFrame, *, pan: bool = False,
     known = tilt is not None or roll is not None
     if known and (tilt is None or roll is None or not pan):
         raise InputError("known angles: give both tilt and roll, and estimate the pan")
+    if known and focal:
+        raise InputError("known angles: the focal length is estimated only with the angles")
     seg = detect_segments(pixels, detect_size=detect_size)
-    vertical = None
+    vertical, note = None, None
     if known:
         tilt, roll = below_right_angle(tilt, "tilt"), number(roll, "roll")
     else:
         vertical = vertical_vanishing_point(seg, frame, seed=seed)
         tilt, roll = angles_from_vanishing_point(vertical, frame)
+    if focal:
+        found, note = estimate_focal(seg, frame, vertical, roll, seed=seed)
+        if found is not None:  # the vanishing point again, in the frame of its focal length
+            frame = dataclasses.replace(frame, focal_px=found)
+            vertical = vertical_vanishing_point(seg, frame, seed=seed)
+            tilt, roll = angles_from_vanishing_point(vertical, frame)
+    focal_args = {"focal_px": frame.focal_px, "focal_estimated": focal and note is None,
+                  "focal_note": note}
     if not pan:
-        return Estimate(tilt, roll, vertical, len(seg))
+        return Estimate(tilt, roll, vertical, len(seg), **focal_args)
     horizontal = horizontal_vanishing_point(
         seg, frame, roll=roll, exclude=None if vertical is None else vertical.inliers,
         seed=seed)
     eps, elevation = pan_from_vanishing_point(horizontal, frame, tilt, roll)
-    return Estimate(tilt, roll, vertical, len(seg), eps, horizontal, elevation)
+    return Estimate(tilt, roll, vertical, len(seg), pan=eps, horizontal=horizontal,
+                    horizontal_elevation=elevation, **focal_args)
+
+
+def estimate_focal(segments, frame: PixelFrame, vertical: VanishingPoint, roll: float, *,
+                   seed: int = 0) -> tuple[float | None, str | None]:
+    """``(focal_px, None)`` from the ``vertical`` vanishing point (found in ``frame``, with
+    its ``roll``) and the horizontal one of the other segments, or ``(None, why not)``.
+
+    Only when the horizontal vanishing point passes the consensus test of the vertical one,
+    both line families converge (:func:`convergence` at least ``MIN_CONVERGENCE``: a
+    vanishing point near infinity, a façade parallel to the sensor or a level camera, gives
+    no focal length), and the focal length is within ``FOCAL_RANGE`` image diagonals.
+    """
+    seg = _check_segments(segments)
+    try:
+        horizontal = horizontal_vanishing_point(seg, frame, roll=roll,
+                                                exclude=vertical.inliers, seed=seed)
+    except DegenerateError as exc:
+        return None, f"no horizontal vanishing point: {str(exc).split('; give the')[0]}"
+    for kind, vp in (("vertical", vertical), ("horizontal", horizontal)):
+        value = convergence(vp, seg)
+        if not value >= MIN_CONVERGENCE:
+            return None, (f"the {kind} lines are nearly parallel (convergence {value:.2f}, "
+                          f"expected at least {MIN_CONVERGENCE:g})")
+    try:
+        f = focal_from_vanishing_points(vertical, horizontal, frame.principal_point)
+    except DegenerateError as exc:
+        return None, str(exc)
+    diagonal = math.hypot(frame.width, frame.height)
+    lo, hi = FOCAL_RANGE
+    if not lo * diagonal <= f <= hi * diagonal:
+        return None, (f"the vanishing points give a focal length of {f:.6g} px, outside "
+                      f"{lo:g} to {hi:g} image diagonals ({lo * diagonal:.0f} to "
+                      f"{hi * diagonal:.0f} px)")
+    return f, None

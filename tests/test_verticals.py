@@ -402,6 +402,122 @@ def test_pan_estimate_from_horizontal_vanishing_point():
         assert not est.horizontal.inliers[est.vertical.inliers].any()
 
 
+# --------------------------------------------------------------------------- unknown focal length
+
+F_28MM = 28.0 * 1000.0 / math.hypot(36.0, 24.0)  # 28 mm-equivalent on 800 x 600 px: 647.2 px
+
+
+@pytest.fixture(scope="module")
+def turned(tmp_path_factory):
+    """PNGs (no EXIF) of the façade 18° up, -2° roll, turned 15° (both vanishing points
+    exist), and 20° up, 3° roll, square-on (the horizontals stay parallel)."""
+    folder = tmp_path_factory.mktemp("focal")
+    pixels = render(800, 600, F, 18, -2, -15)
+    return {"turned": write(folder / "turned.png", pixels), "pixels": pixels,
+            "square": write(folder / "square.png", render(800, 600, F, 20, 3))}
+
+
+def test_focal_length_from_orthogonal_vanishing_points_inverts_c41():
+    """The vanishing points of C41's first and third columns (a façade horizontal and the
+    vertical) give back the focal length, about an off-centre principal point."""
+    rng = np.random.default_rng(8)
+    for f in (300.0, 700.0, 4000.0):
+        frame = PixelFrame(800, 600, f, principal_point=(410.5, 290.25))
+        for _ in range(10):
+            C = rotation.camera_matrix(rng.uniform(0.1, 0.6) * rng.choice([-1, 1]),
+                                       rng.uniform(-0.1, 0.1), rng.uniform(0.1, 0.6))
+            v1, v2 = (frame.inverse_matrix @ [f * c[0], f * c[2], c[1]]
+                      * rng.choice([-1, 1]) for c in (C[:, 2], C[:, 0]))
+            got = vt.focal_from_vanishing_points(v1, v2, frame.principal_point)
+            assert got == pytest.approx(f, rel=1e-10)
+    # the principal point matters: about the image centre the same points give another f
+    centre = vt.focal_from_vanishing_points(v1, v2, (399.5, 299.5))
+    assert abs(centre - 4000.0) > 1.0
+    with pytest.raises(DegenerateError, match="at infinity"):
+        vt.focal_from_vanishing_points([1.0, 0.0, 0.0], v2, (399.5, 299.5))
+    with pytest.raises(DegenerateError, match=r"not of orthogonal directions .* -\(v1 - c\)"):
+        vt.focal_from_vanishing_points([399.5, -900, 1], [1000, -500, 1], (399.5, 299.5))
+
+
+def facade_lines(cam: Camera, frame: PixelFrame, rng, noise=0.1) -> np.ndarray:
+    """Exact images of 40 façade verticals and 40 horizontals with endpoint noise."""
+    x, z = rng.uniform(-9, 9, (2, 40)), rng.uniform(0, 14, (2, 40))
+    y = np.full(40, FACADE_Y)
+    ends = [np.column_stack(e) for e in ((x[0], y, z[0]), (x[0], y, z[0] + 8),
+                                         (x[1] - 6, y, z[1]), (x[1], y, z[1]))]
+    px = [frame.to_pixels(cam.project(e)) for e in ends]
+    seg = np.vstack([np.hstack(px[:2]), np.hstack(px[2:])])
+    return seg + rng.normal(0, noise, seg.shape)
+
+
+@pytest.mark.parametrize(("tilt", "gamma", "note"), [
+    (20.0, -15.0, None), (-12.0, 25.0, None),
+    (0.0, -15.0, r"the vertical lines are nearly parallel \(convergence \d\.\d\d, expected at "
+                 r"least 3\)"),
+    (20.0, 0.0, "the horizontal lines are nearly parallel"),
+])
+def test_focal_estimate_needs_both_families_to_converge(tilt, gamma, note):
+    """From exact segments: the estimate where both vanishing points are near enough, and
+    none when the camera is level (parallel verticals) or square-on (parallel horizontals)."""
+    rng = np.random.default_rng(9)
+    truth = PixelFrame(800, 600, F)
+    seg = facade_lines(camera(F, tilt, 2.0, gamma, height=8.0), truth, rng)
+    frame = PixelFrame(800, 600, F_28MM)  # the assumption the estimate starts from
+    vertical = vt.vertical_vanishing_point(seg, frame)
+    _, roll = vt.angles_from_vanishing_point(vertical, frame)
+    found, why = vt.estimate_focal(seg, frame, vertical, roll)
+    if note is None:
+        assert why is None and found == pytest.approx(F, rel=0.003)
+        assert vt.convergence(vertical, seg) > 3 and math.isfinite(vt.convergence(vertical, seg))
+    else:
+        assert found is None and re.fullmatch(note + ".*", why), why
+
+
+def test_unknown_focal_length_found_from_the_vanishing_points(turned):
+    """No EXIF, no --focal-px: the turned façade's two vanishing points give its focal
+    length within 1 % (700.1 px measured), and with it the true tilt, roll and pan."""
+    res = correct_file(turned["turned"], None, auto=True, pan="auto", dry_run=True)
+    assert res.focal_source == "vanishing points" and res.focal_note is None
+    assert res.focal_px == pytest.approx(F, rel=0.01)
+    assert (res.tilt_deg, res.roll_deg, math.degrees(res.pan)) == pytest.approx(
+        (18.0, -2.0, 15.0), abs=0.3)
+    doc = res.to_dict()
+    assert doc["focal_source"] == "vanishing points" and doc["focal_px"] == res.focal_px
+    assert doc["focal_note"] is None
+    # the angles refer to the focal length found: as if it had been given
+    given = correct_file(turned["turned"], None, auto=True, pan="auto", dry_run=True,
+                         focal_px=res.focal_px)
+    assert (given.tilt, given.roll, given.pan) == pytest.approx((res.tilt, res.roll, res.pan),
+                                                                abs=1e-9)
+
+
+def test_square_on_facade_assumes_28mm_and_still_straightens(turned, tmp_path):
+    """Square-on, the horizontals meet at infinity: a 28 mm-equivalent focal length is
+    assumed, said so, and the verticals still come out vertical (the tilt found is the one
+    that puts the vanishing point found at infinity, whatever the focal length)."""
+    res = correct_file(turned["square"], tmp_path / "out.png", auto=True,
+                       options=WarpOptions(background="transparent"))
+    assert res.focal_source == "28 mm-equivalent (assumed)"
+    assert res.focal_px == pytest.approx(F_28MM, rel=1e-12)
+    assert res.focal_note.startswith("the horizontal lines are nearly parallel")
+    assert res.to_dict()["focal_note"] == res.focal_note
+    out = read(res.warp.output)
+    assert p90(vertical_deviations(out, out[..., 3])) <= 0.5
+    # given angles and no focal length: the same assumption
+    manual = correct_file(turned["square"], None, tilt=math.radians(20), dry_run=True)
+    assert (manual.focal_px, manual.focal_source) == (res.focal_px, res.focal_source)
+    assert manual.focal_note is None
+
+
+def test_exif_focal_length_wins_over_the_vanishing_points(turned, tmp_path):
+    """7.5 mm at 100 px/mm is 750 px, not the 700 px the vanishing points would give."""
+    jpeg = pillow_jpeg(tmp_path / "exif.jpg", turned["pixels"], focal=(15, 2),
+                       plane_res=(100, 1), unit=4)
+    res = correct_file(jpeg, None, auto=True, dry_run=True)
+    assert (res.focal_px, res.focal_source) == (pytest.approx(750.0), "exif FocalLength")
+    assert res.focal_note is None
+
+
 # --------------------------------------------------------------------------- vanishing points
 
 
@@ -639,10 +755,6 @@ def test_errors_leave_no_output(tmp_path):
     img = write(tmp_path / "f.png", render(800, 600, F, 20, 3))
     out = tmp_path / "out.png"
     cases = [
-        (dict(tilt=0.3), InputError, r"no focal length: give it in pixels \(--focal-px F\), "
-         r"or in mm with the sensor width \(--focal-mm F --sensor-width-mm W\), or use an "
-         r"image whose EXIF has FocalLength with FocalPlaneXResolution, or "
-         r"FocalLengthIn35mmFilm"),
         (dict(tilt=math.radians(90), focal_px=F), InputError, r"tilt: .*\|tilt\| < 90°, got 90°"),
         (dict(tilt=math.radians(-95), focal_px=F), InputError, r"\|tilt\| < 90°, got -95°"),
         (dict(tilt=math.radians(60), focal_px=300.0), HorizonError,

@@ -46,7 +46,9 @@ def verticals_cli(
     Give the camera's --tilt (and --roll, --pan), or --auto to find them from the
     image's lines. The focal length comes from --focal-px, from --focal-mm with
     --sensor-width-mm, or from the EXIF (FocalLength with FocalPlaneXResolution, or
-    FocalLengthIn35mmFilm). The output is in the corrected viewplane's pixels: at the
+    FocalLengthIn35mmFilm); without any, --auto estimates it from the vertical and the
+    horizontal vanishing point where both exist, else a 28 mm-equivalent focal length is
+    assumed (and said so). The output is in the corrected viewplane's pixels: at the
     image centre the horizontal scale is kept (without --pan) and the vertical scale
     grows by 1/cos(tilt) at full --strength (6.4 % at 20°); --aspect cos(tilt)
     restores it. The angles found are printed on stderr.
@@ -66,6 +68,8 @@ def verticals_cli(
                        for name in names)
     g, found = result.grid, (("vertical", result.vertical), ("horizontal", result.horizontal))
     lines = [f"{angles}; focal length {result.focal_px:.1f} px ({result.focal_source})",
+             *([] if result.focal_note is None
+               else [f"no focal length from the image: {result.focal_note}"]),
              *(f"{kind} lines: {vp.n_inliers} of {vp.n_candidates} near-{kind} segments "
                f"support the vanishing point, spread {_deg(vp.spread)}"
                for kind, vp in found if vp is not None),

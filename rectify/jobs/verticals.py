@@ -34,7 +34,8 @@ class VerticalsOptions:
     ``pan`` ε: None (not corrected), an angle, or ``"auto"``. ``strength`` (0..1): the
     fraction of the tilted-viewplane angles applied; ``aspect`` (> 0) scales the output's
     vertical axis. The focal length: ``focal_px``, or ``focal_mm`` with ``sensor_width_mm``
-    (along the image's width), or none (the EXIF).
+    (along the image's width), or none: the EXIF's, else with ``auto`` the one of the
+    vanishing points, else 28 mm-equivalent.
     """
 
     tilt: float | None = None
@@ -99,7 +100,8 @@ class VerticalsResult:
     """What :func:`correct_file` did, angles in radians: ``image_size`` (width, height) as
     shown, the angles used (pan 0 when not corrected) and ``estimated`` their names found in
     the image, ``homography`` ``image_from_corrected``, the fields of the
-    :class:`rectify.verticals.Estimate`; ``warp`` None for a dry run."""
+    :class:`rectify.verticals.Estimate` (``focal_note``: why a focal length was assumed
+    rather than found in the image); ``warp`` None for a dry run."""
 
     image: Path
     image_size: tuple[int, int]
@@ -118,6 +120,7 @@ class VerticalsResult:
     vertical: VanishingPoint | None = None
     horizontal: VanishingPoint | None = None
     horizontal_elevation: float | None = None
+    focal_note: str | None = None
     warp: WarpResult | None = None
 
     @property
@@ -151,6 +154,7 @@ class VerticalsResult:
             "epsilon_deg": math.degrees(self.strength * self.pan),
             "focal_px": self.focal_px,
             "focal_source": self.focal_source,
+            "focal_note": self.focal_note,
             "strength": self.strength,
             "aspect": self.aspect,
             "crop": self.crop,
@@ -170,10 +174,17 @@ class VerticalsResult:
         return json.dumps(self.to_dict(), indent=2) + "\n"
 
 
+#: Where the focal length comes from when neither the options nor the EXIF give it.
+FOCAL_ASSUMED, FOCAL_FROM_VANISHING_POINTS = "28 mm-equivalent (assumed)", "vanishing points"
+#: The focal length assumed, 35 mm-equivalent (darktable's ashift assumes 28 mm too).
+ASSUMED_FOCAL_35MM = 28.0
+
+
 def _focal_length(image_path: str | os.PathLike, width: int, height: int,
-                 verticals: VerticalsOptions) -> tuple[float, str]:
-    """The focal length in pixels and its source: ``focal_px``, ``focal_mm``, else the EXIF
-    (:meth:`rectify.image.exif.Exif.focal_length_px`)."""
+                  verticals: VerticalsOptions) -> tuple[float, str]:
+    """The focal length in pixels and its source: ``focal_px``, ``focal_mm``, the EXIF
+    (:meth:`rectify.image.exif.Exif.focal_length_px`), else 28 mm-equivalent
+    (:data:`FOCAL_ASSUMED`)."""
     v = verticals
     if v.focal_px is not None:
         return PixelFrame(width, height, v.focal_px).focal_px, "focal_px"
@@ -183,11 +194,8 @@ def _focal_length(image_path: str | os.PathLike, width: int, height: int,
     exif = read_exif(image_path)
     found = exif.focal_length_px(width, height)
     if found is None:
-        raise InputError(
-            f"{image_path}: no focal length: give it in pixels (--focal-px F), or in mm with "
-            "the sensor width (--focal-mm F --sensor-width-mm W), or use an image whose EXIF "
-            "has FocalLength with FocalPlaneXResolution, or FocalLengthIn35mmFilm"
-        )
+        return (PixelFrame.from_focal_35mm(width, height, ASSUMED_FOCAL_35MM).focal_px,
+                FOCAL_ASSUMED)
     direct = dataclasses.replace(exif, focal_length_35mm=None).focal_length_px(width, height)
     return float(found), ("exif FocalLength" if direct is not None
                           else "exif FocalLengthIn35mmFilm")
@@ -217,7 +225,11 @@ def correct_file(image_path: str | os.PathLike, out: str | os.PathLike | None,
         image = read_image(image_path, ignore_exif=options.ignore_exif,
                            max_pixels=options.max_pixels)
         given = {} if v.auto else {"tilt": v.tilt, "roll": v.roll}
-        found = estimate_angles(image.pixels, frame, pan=v.auto_pan, **given)
+        found = estimate_angles(image.pixels, frame, pan=v.auto_pan,
+                                focal=v.auto and f_source == FOCAL_ASSUMED, **given)
+        if found.focal_estimated:
+            f_px, f_source = found.focal_px, FOCAL_FROM_VANISHING_POINTS
+            frame = dataclasses.replace(frame, focal_px=f_px)
     tilt, roll = (found.tilt, found.roll) if v.auto else (v.tilt, v.roll)
     pan = found.pan if v.auto_pan else (v.pan or 0.0)
     H = correction_homography(frame, tilt, roll, pan, v.strength, v.aspect)
@@ -230,7 +242,8 @@ def correct_file(image_path: str | os.PathLike, out: str | os.PathLike | None,
         aspect=v.aspect, crop=v.crop, homography=H, grid=grid,
         **({} if found is None else {
             "detected": found.detected, "vertical": found.vertical,
-            "horizontal": found.horizontal, "horizontal_elevation": found.horizontal_elevation}),
+            "horizontal": found.horizontal, "horizontal_elevation": found.horizontal_elevation,
+            "focal_note": found.focal_note}),
     )
     if dry_run:
         if report is not None:
