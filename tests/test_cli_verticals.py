@@ -176,9 +176,6 @@ def test_output_required_without_dry_run(tmp_path, runner, facade):
 @pytest.mark.parametrize(
     ("args", "message"),
     [
-        (("--tilt", "20"), "error: {img}: no focal length: give it in pixels (--focal-px F), "
-         "or in mm with the sensor width (--focal-mm F --sensor-width-mm W), or use an image "
-         "whose EXIF has FocalLength with FocalPlaneXResolution, or FocalLengthIn35mmFilm"),
         (("--tilt", "60", "--focal-px", "300"),
          "error: the correction's horizon crosses the image 173 px from its centre, so the "
          "corrected image would fold"),
@@ -190,6 +187,32 @@ def test_errors_exit_1_with_one_line(tmp_path, runner, facade, args, message):
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith(message.format(img=facade))
     assert files(tmp_path) == ["facade.png"]
+
+
+def test_unknown_focal_length_is_found_or_assumed_and_said(tmp_path, runner, facade):
+    """No focal length given nor in the file: the turned façade's vanishing points give it
+    (700 px rendered); the square-on façade (and given angles) get 28 mm-equivalent,
+    800 x 600 px · 28 / 43.27 mm = 647.2 px, with the reason on its own line."""
+    turned = write(tmp_path / "turned.png", render(800, 600, F, 18, -2, gamma_deg=-15))
+    rep = tmp_path / "turned.json"
+    r = invoke(runner, "verticals", turned, "--auto", "--dry-run", "--report", rep)
+    assert r.exit_code == 0, r.stderr
+    doc = json.loads(rep.read_text())
+    assert doc["focal_source"] == "vanishing points" and doc["focal_note"] is None
+    assert doc["focal_px"] == pytest.approx(F, rel=0.01)
+    assert f"; focal length {doc['focal_px']:.1f} px (vanishing points)\n" in r.stderr
+    assert "no focal length from the image" not in r.stderr
+    r = invoke(runner, "verticals", facade, "--auto", "--dry-run")
+    assert r.exit_code == 0, r.stderr
+    lines = r.stderr.splitlines()
+    assert lines[0].endswith("; focal length 647.2 px (28 mm-equivalent (assumed))"), lines
+    assert lines[1].startswith("no focal length from the image: the horizontal lines are "
+                               "nearly parallel (convergence "), lines
+    r = invoke(runner, "verticals", facade, "-o", tmp_path / "out.png", "--tilt", "20")
+    assert r.exit_code == 0, r.stderr
+    assert r.stderr.startswith("tilt 20.000° (given), roll 0.000° (given); focal length "
+                               "647.2 px (28 mm-equivalent (assumed))\nwrote "), r.stderr
+    assert files(tmp_path) == ["facade.png", "out.png", "turned.json", "turned.png"]
 
 
 def test_too_few_lines_exit_1(tmp_path, runner):
