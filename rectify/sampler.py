@@ -21,7 +21,8 @@ from rectify.errors import InputError
 from rectify.image.alpha import full_scale, premultiply, unpremultiply
 
 __all__ = ["INTERPOLATIONS", "SHRT_MAX", "Source", "plan_tiles", "interpolation_flags",
-           "crop_around", "sample_homography", "sample_points", "translation"]
+           "crop_around", "sample_homography", "sample_points", "sample_maps",
+           "translation"]
 
 SHRT_MAX = 32767
 INTERPOLATIONS = {
@@ -189,14 +190,23 @@ def sample_homography(dst: np.ndarray, sample: np.ndarray, M: np.ndarray, flags:
 
 
 def sample_points(dst: np.ndarray, source: Source, crop: Crop, src_x: np.ndarray,
-                  src_y: np.ndarray, keep: np.ndarray, interp: str) -> None:
-    """Sample ``source`` at ``(src_x, src_y)`` (one per ``dst`` pixel) where ``keep``, the
-    fill elsewhere; edge pixels replicated past the crop."""
+                  src_y: np.ndarray, keep: np.ndarray | None, interp: str) -> None:
+    """Sample ``source`` at ``(src_x, src_y)`` (one per ``dst`` pixel) where ``keep`` (None:
+    everywhere), the fill elsewhere; edge pixels replicated past the crop."""
     x0, y0 = crop[:2]
-    mapx = np.where(keep, src_x - x0, _OUTSIDE).astype(np.float32)
-    mapy = np.where(keep, src_y - y0, _OUTSIDE).astype(np.float32)
+    sample_maps(dst, source, crop, (src_x - x0).astype(np.float32),
+                (src_y - y0).astype(np.float32), keep, interp)
+
+
+def sample_maps(dst: np.ndarray, source: Source, crop: Crop, mapx: np.ndarray,
+                mapy: np.ndarray, keep: np.ndarray | None, interp: str) -> None:
+    """:func:`sample_points` with float32 maps relative to the crop, which it may change."""
+    if keep is not None:
+        mapx[~keep] = _OUTSIDE
+        mapy[~keep] = _OUTSIDE
     map1, map2 = cv2.convertMaps(mapx, mapy, cv2.CV_16SC2, nninterpolation=interp == "nearest")
     res = cv2.remap(source.crop(crop), map1, map2, interpolation_flags(interp),
                     dst=None if source.premultiplied else dst, borderMode=cv2.BORDER_REPLICATE)
     _into(dst, res, source.premultiplied)
-    dst[~keep] = source.fill
+    if keep is not None:
+        dst[~keep] = source.fill

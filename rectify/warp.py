@@ -32,6 +32,7 @@ from rectify.checks import as_option, positive
 from rectify.errors import DegenerateError, InputError, OptionError, OutputError
 from rectify.georef import GeoTransform
 from rectify.image.codecs import DEFAULT_MAX_PIXELS, megapixels
+from rectify.lens import Lens
 from rectify.projective import ProjectiveMapping
 from rectify.sampler import Source, interpolation_flags, translation
 
@@ -39,6 +40,8 @@ __all__ = ["GridOptions", "OutputGrid", "warp_array", "sees_source", "parse_back
            "reduction_factor", "local_scale", "image_extent", "footprint_meets", "footprint_text"]
 
 DEFAULT_TILE = 8192
+#: Output tile edge through a lens: two float32 maps of 4 MB each per tile.
+LENS_TILE = 1024
 #: Grids beyond this many pixels are refused before their size is even counted exactly.
 _ABSURD_PIXELS = 1e15
 #: Output rows whose spans :func:`sees_source` computes at a time.
@@ -263,19 +266,26 @@ def power_of_two(limit: float, max_factor: int = 8) -> int:
 
 
 def reduction_factor(image_from_grid: np.ndarray, shape: tuple[int, int], max_factor: int = 8,
-                     valid_sign: float = 1.0) -> int:
+                     valid_sign: float = 1.0, lens: Lens | None = None) -> int:
     """Power-of-two source reduction that avoids aliasing without blurring any output part:
     the largest power of two ``<= s_min``, the smallest singular value of the Jacobian
-    ``J = (A - p cᵀ) / w`` (``H = [[A, b], [cᵀ, d]]``, ``p`` the image point) over a 9x9
-    lattice of output points on the valid side. The finest-sampled parts set it."""
+    ``J = (A - p cᵀ) / w`` (``H = [[A, b], [cᵀ, d]]``, ``p`` the image point; times the
+    lens's at ``p``) over a 9x9 lattice of output points on the valid side. The
+    finest-sampled parts set it."""
     h, w = shape
     jj, ii = np.meshgrid(np.linspace(0, w - 1, 9), np.linspace(0, h - 1, 9))
     img, weight = apply_homography(image_from_grid, np.column_stack([jj.ravel(), ii.ravel()]))
     ok = weight * valid_sign > 0
+    if lens is not None:
+        with np.errstate(invalid="ignore"):
+            ok &= np.hypot((img[:, 0] - lens.cx) / lens.fx,
+                           (img[:, 1] - lens.cy) / lens.fy) < lens.valid_radius
     if not ok.any():
         return 1
     A, c = image_from_grid[:2, :2], image_from_grid[2, :2]
     J = (A[None] - img[ok][:, :, None] * c[None, None, :]) / weight[ok][:, None, None]
+    if lens is not None:
+        J = lens.jacobian(img[ok]) @ J
     s_min = float(np.min(np.linalg.svd(J, compute_uv=False)[:, -1]))
     return power_of_two(s_min * (1 + 1e-9), max_factor)
 
@@ -593,12 +603,94 @@ class _HomographyPlan:
         _fill_outside(block, *spans, rects, self.fill_block)
 
 
+class _LensPlan:
+    """A warp through a lens, tile by tile: output pixel → ideal image (``H``) → distorted
+    image (the lens) as one float32 map per tile, from ``cv2.initUndistortRectifyMap`` with
+    ``(K⁻¹ H)⁻¹`` as its new camera matrix; pixels beyond the horizon, beyond the lens's
+    valid radius or whose centre maps outside the source's ``bounds`` show the fill."""
+
+    def __init__(self, H, lens, source: Source, bounds, valid_sign: float, interp: str):
+        self.H, self.source, self.sign, self.interp = H, source, float(valid_sign), interp
+        self.K, self.dist = lens.camera_matrix, lens.distortion
+        self.K_inv = np.linalg.inv(self.K)
+        self.radius = lens.valid_radius
+        self.bounds = bounds
+        self.margin = sampler.KERNEL_RADIUS[interp]
+        left, top, right, bottom = bounds
+        src_w, src_h = source.size
+        self.box = (max(0, math.floor(left + 0.5)), max(0, math.floor(top + 0.5)),
+                    min(src_w, math.ceil(right - 0.5) + 1), min(src_h, math.ceil(bottom - 0.5) + 1))
+
+    def crop_of(self, t) -> tuple:
+        """The tile's crop (None: background only) and its maps with the pixels to keep
+        (None: all)."""
+        r0, r1, c0, c1 = t
+        rows, cols = r1 - r0, c1 - c0
+        N = self.K_inv @ self.H @ translation(c0, r0)  # tile pixel → normalized ideal ray
+        corners = np.array([[0, 0, 1], [cols - 1, 0, 1], [cols - 1, rows - 1, 1],
+                            [0, rows - 1, 1]], dtype=np.float64) @ N.T
+        w = corners[:, 2] * self.sign
+        if np.all(w <= 0):
+            return None, None
+        keep = None
+        j, i = np.arange(cols, dtype=np.float64), np.arange(rows, dtype=np.float64)[:, None]
+        if not np.all(w > 0):
+            keep = (N[2, 0] * j + N[2, 1] * i + N[2, 2]) * self.sign > 0
+        # the tile's ideal image is a convex quadrilateral: its farthest point is a corner
+        if keep is not None or np.hypot(*(corners[:, :2] / corners[:, 2:]).T).max() >= self.radius:
+            with np.errstate(divide="ignore", invalid="ignore"):
+                z = N[2, 0] * j + N[2, 1] * i + N[2, 2]
+                r2 = (((N[0, 0] * j + N[0, 1] * i + N[0, 2]) / z) ** 2
+                      + ((N[1, 0] * j + N[1, 1] * i + N[1, 2]) / z) ** 2)
+            near = r2 < self.radius ** 2
+            keep = near if keep is None else keep & near
+        mapx, mapy = cv2.initUndistortRectifyMap(self.K, self.dist, None, np.linalg.inv(N),
+                                                 (cols, rows), cv2.CV_32FC1)
+        keep, span = self._inside(mapx, mapy, keep)
+        if span is None:
+            return None, None
+        (xmin, xmax), (ymin, ymax) = span
+        m, (xa, ya, xb, yb) = self.margin, self.box
+        crop = (max(xa, math.floor(xmin) - m), max(ya, math.floor(ymin) - m),
+                min(xb, math.ceil(xmax) + m + 1), min(yb, math.ceil(ymax) + m + 1))
+        if crop[2] <= crop[0] or crop[3] <= crop[1]:
+            return None, None
+        return crop, (mapx, mapy, keep)
+
+    def _inside(self, mapx, mapy, keep):
+        """``keep`` with the pixels mapped outside the bounds removed, and the span of the
+        kept map values ``((xmin, xmax), (ymin, ymax))`` (None: nothing kept)."""
+        def span(mask):
+            if mask is not None and not mask.any():
+                return None
+            m8 = None if mask is None else mask.view(np.uint8)
+            return tuple(cv2.minMaxLoc(a, m8)[:2] for a in (mapx, mapy))
+
+        found = span(keep)
+        left, top, right, bottom = self.bounds
+        if found is None or (found[0][0] >= left and found[0][1] <= right
+                             and found[1][0] >= top and found[1][1] <= bottom):
+            return keep, found
+        with np.errstate(invalid="ignore"):
+            inside = (mapx >= left) & (mapx <= right) & (mapy >= top) & (mapy <= bottom)
+        keep = inside if keep is None else keep & inside
+        return keep, span(keep)
+
+    def sample(self, block: np.ndarray, t, crop, item) -> None:
+        mapx, mapy, keep = item
+        mapx -= crop[0]
+        mapy -= crop[1]
+        sampler.sample_maps(block, self.source, crop, mapx, mapy, keep, self.interp)
+
+
 def warp_array(src: np.ndarray, image_from_grid: np.ndarray, shape: tuple[int, int], *,
                interp: str = "linear", background=None, valid_sign: float = 1.0,
                tile: int = DEFAULT_TILE,
-               source_bounds: tuple[float, float, float, float] | None = None) -> np.ndarray:
+               source_bounds: tuple[float, float, float, float] | None = None,
+               lens: Lens | None = None) -> np.ndarray:
     """Sample ``src`` at ``image_from_grid @ [j, i, 1]`` for every output pixel of ``shape``
-    (rows, cols), in ``src``'s dtype (BGRA with a ``"transparent"`` background).
+    (rows, cols), in ``src``'s dtype (BGRA with a ``"transparent"`` background); with a
+    ``lens``, that point is ideal (pinhole) and the lens distorts it first.
 
     Parameters
     ----------
@@ -608,6 +700,7 @@ def warp_array(src: np.ndarray, image_from_grid: np.ndarray, shape: tuple[int, i
     tile : output tile edge (at most 1024 when crops are prepared)
     source_bounds : (left, top, right, bottom), what counts as source instead of the
         pixel edges (e.g. the full image's edges in a reduced decode)
+    lens : the source's lens, at its pixel size (tiles of at most :data:`LENS_TILE`)
     """
     interpolation_flags(interp)  # the name is checked first
     H = _check_homography(image_from_grid)
@@ -618,12 +711,18 @@ def warp_array(src: np.ndarray, image_from_grid: np.ndarray, shape: tuple[int, i
         raise InputError(f"tile: expected a positive number of pixels, got {tile}")
     if source.prepared:
         tile = min(tile, sampler.PREPARED_TILE)
-    plan = _HomographyPlan(H, source, bounds, valid_sign, interp, min(tile, max(out_h, out_w)))
+    if lens is not None:
+        tile = min(tile, LENS_TILE)
+        plan = _LensPlan(H, lens, source, bounds, valid_sign, interp)
+    else:
+        plan = _HomographyPlan(H, source, bounds, valid_sign, interp,
+                               min(tile, max(out_h, out_w)))
+    fill_row = source.fill_row(min(tile, out_w))
     out = source.output((out_h, out_w))
     for t, crop, item in sampler.plan_tiles((out_h, out_w), tile, plan.crop_of):
         block = out[t[0]:t[1], t[2]:t[3]]
         if crop is None:
-            block[...] = plan.fill_row[:t[3] - t[2]]
+            block[...] = fill_row[:t[3] - t[2]]
         else:
             plan.sample(block, t, crop, item)
     return out
