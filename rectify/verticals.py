@@ -52,13 +52,14 @@ from rectify import rotation
 from rectify.camera import PixelFrame, TiltedViewplane, unroll_matrix
 from rectify.checks import below_right_angle, number, positive
 from rectify.errors import DegenerateError, HorizonError, InputError, OutputError
+from rectify.lens import Lens
 from rectify.warp import DEFAULT_MAX_PIXELS, OutputGrid, apply_homography, megapixels
 
 __all__ = ["VanishingPoint", "Estimate", "correction_homography", "corrected_grid",
            "largest_rectangle", "detect_segments", "vertical_vanishing_point",
            "horizontal_vanishing_point", "angles_from_vanishing_point",
            "pan_from_vanishing_point", "focal_from_vanishing_points", "convergence",
-           "estimate_focal", "estimate_angles"]
+           "estimate_focal", "estimate_angles", "lens_frame", "undistort_segments"]
 
 #: Longest side, in pixels, above which segments are detected on a reduced copy.
 DETECT_SIZE = 2048
@@ -66,6 +67,9 @@ DETECT_SIZE = 2048
 #: Inset of the source's pixel-centre rectangle for ``crop``, so that no interpolation
 #: kernel reaches the background (OpenCV's cubic and Lanczos-4 kernels span 4 and 8 taps).
 _CROP_INSET = {"nearest": 0.0, "linear": 0.0, "cubic": 2.0, "lanczos": 4.0}
+
+#: Points per side of the source's outline through a lens (undistorted, it is curved).
+_OUTLINE_SAMPLES = 32
 
 #: LSD's own resampling scale (its default; the LSD paper's choice against staircase edges).
 _LSD_SCALE = 0.8
@@ -121,6 +125,47 @@ def correction_homography(frame: PixelFrame, tilt: float, roll: float = 0.0, pan
     tilted = TiltedViewplane(-s * tilt, s * pan, frame.d)
     scale = np.diag([1.0, 1.0 / a, 1.0])
     return frame.inverse_matrix @ unroll_matrix(roll).T @ tilted.inverse_matrix @ scale
+
+
+def lens_frame(lens: Lens) -> tuple[PixelFrame, np.ndarray]:
+    """The frame in which the verticals of a camera with ``lens`` are found and corrected,
+    and ``ideal_from_frame`` (3, 3), to the lens's ideal (undistorted) image.
+
+    The frame has square pixels at the focal length ``fx`` about the principal point
+    ``(cx, cy)``: its rows are the ideal image's scaled by ``fx/fy`` about ``cy``, so that
+    ``(r, fx, t)`` is the ray of the normalized point ``(x, y)`` as ``fx (x, 1, -y)``.
+    """
+    if not isinstance(lens, Lens):
+        raise InputError(f"lens: expected a rectify.lens.Lens, got {type(lens).__name__}")
+    frame = PixelFrame(lens.width, lens.height, lens.fx, (lens.cx, lens.cy))
+    k = lens.fy / lens.fx
+    return frame, np.array([[1.0, 0.0, 0.0], [0.0, k, lens.cy * (1.0 - k)], [0.0, 0.0, 1.0]])
+
+
+def _to_frame(lens: Lens, points: np.ndarray) -> np.ndarray:
+    """Distorted image points (N, 2) → :func:`lens_frame` pixels."""
+    ideal = lens.undistort(points)
+    return np.column_stack([ideal[:, 0], lens.cy + (lens.fx / lens.fy) * (ideal[:, 1] - lens.cy)])
+
+
+def undistort_segments(segments, lens: Lens) -> np.ndarray:
+    """Segments (N, 4) of the distorted image with their ends in :func:`lens_frame`
+    pixels. A curved edge is found as short segments, each nearly straight, whose ends lie
+    on the edge: undistorted, they lie on its straight image."""
+    seg = _check_segments(segments)
+    return _to_frame(lens, seg.reshape(-1, 2)).reshape(-1, 4)
+
+
+def _outline(frame: PixelFrame, lo: float, lens: Lens | None) -> np.ndarray:
+    """The rectangle ``lo .. size - 1 - lo`` of the source in ``frame`` pixels: its corners,
+    or through a ``lens`` :data:`_OUTLINE_SAMPLES` points a side, undistorted."""
+    corners = _corners(frame.width, frame.height, lo)
+    if lens is None:
+        return corners
+    t = np.arange(_OUTLINE_SAMPLES)[:, None] / _OUTLINE_SAMPLES
+    sides = [a + t * (b - a) for a, b in zip(corners, np.roll(corners, -1, axis=0),
+                                             strict=True)]
+    return _to_frame(lens, np.vstack(sides))
 
 
 def _corners(width: float, height: float, lo: float) -> np.ndarray:
@@ -199,18 +244,22 @@ def _refuse_size(size: tuple[int, int] | None, max_pixels: float) -> None:
 
 
 def corrected_grid(image_from_corrected: np.ndarray, frame: PixelFrame, *, crop: bool = False,
-                   interp: str = "linear", max_pixels: float = DEFAULT_MAX_PIXELS
-                   ) -> OutputGrid:
+                   interp: str = "linear", max_pixels: float = DEFAULT_MAX_PIXELS,
+                   lens: Lens | None = None) -> OutputGrid:
     """The output grid of a correction, one corrected-plane unit per pixel: the corrected
     source's bounding box, or with ``crop`` the largest rectangle sampling inside the source
     clear of the ``interp`` kernel. HorizonError where ``D <= 0`` at a corner (a fold) or
     ``E <= 0`` in the grid; OutputError above ``max_pixels``.
+
+    With ``lens`` (``frame`` its :func:`lens_frame`) the source's outline is the undistorted
+    one, curved: the crop is then the largest rectangle in its convex hull, shrunk about
+    its centre until no point of the outline lies inside.
     """
     H = np.asarray(image_from_corrected, dtype=np.float64)
     corrected_from_image = np.linalg.inv(H)
-    quad = _unfolded_corners(corrected_from_image, frame)
+    quad = _unfolded_outline(corrected_from_image, frame, lens)
     if crop:
-        left, top, nx, ny = _cropped_box(corrected_from_image, frame, interp, max_pixels)
+        left, top, nx, ny = _cropped_box(corrected_from_image, frame, interp, max_pixels, lens)
     else:
         if not np.all(np.isfinite(quad)):
             _refuse_size(None, max_pixels)
@@ -231,11 +280,11 @@ def corrected_grid(image_from_corrected: np.ndarray, frame: PixelFrame, *, crop:
     return OutputGrid(left, top, 1.0, nx, ny)
 
 
-def _unfolded_corners(corrected_from_image: np.ndarray, frame: PixelFrame) -> np.ndarray:
-    """The source's pixel-edge corners on the corrected plane, or a HorizonError when the
-    horizon crosses the source (a corner's weight ``1/E <= 0``)."""
-    quad, weight = apply_homography(corrected_from_image,
-                                    _corners(frame.width, frame.height, -0.5))
+def _unfolded_outline(corrected_from_image: np.ndarray, frame: PixelFrame,
+                      lens: Lens | None) -> np.ndarray:
+    """The source's pixel-edge outline (:func:`_outline`) on the corrected plane, or a
+    HorizonError when the horizon crosses the source (a weight ``1/E <= 0``)."""
+    quad, weight = apply_homography(corrected_from_image, _outline(frame, -0.5, lens))
     if np.all(weight > 0.0):
         return quad
     line = corrected_from_image[2]
@@ -249,21 +298,33 @@ def _unfolded_corners(corrected_from_image: np.ndarray, frame: PixelFrame) -> np
 
 
 def _cropped_box(corrected_from_image: np.ndarray, frame: PixelFrame, interp: str,
-                 max_pixels: float) -> tuple[float, float, int, int]:
+                 max_pixels: float, lens: Lens | None) -> tuple[float, float, int, int]:
     """``(left, top, nx, ny)``: the largest rectangle in the corrected, kernel-inset
     pixel-centre rectangle of the source, centred on whole pixels."""
     w_img, h_img = frame.width, frame.height
     inset = _CROP_INSET.get(interp, 0.0)
     if 2 * inset >= min(w_img, h_img) - 1:
         raise DegenerateError(f"the image ({w_img} x {h_img} px) is too small to crop")
-    valid, _ = apply_homography(corrected_from_image, _corners(w_img, h_img, inset))
+    valid, _ = apply_homography(corrected_from_image, _outline(frame, inset, lens))
     if not np.all(np.isfinite(valid)):
         _refuse_size(None, max_pixels)
-    x0, y0, x1, y1 = largest_rectangle(valid)
+    x0, y0, x1, y1 = largest_rectangle(valid) if lens is None else _inscribed(valid)
     nx, ny = math.floor(x1 - x0 + 1e-9) + 1, math.floor(y1 - y0 + 1e-9) + 1
     left = x0 + 0.5 * ((x1 - x0) - (nx - 1)) - 0.5
     top = y1 - 0.5 * ((y1 - y0) - (ny - 1)) + 0.5
     return left, top, nx, ny
+
+
+def _inscribed(outline: np.ndarray) -> tuple[float, float, float, float]:
+    """A rectangle inside a closed outline (N, 2) that need not be convex: the largest one
+    in its convex hull, scaled about its centre to leave every outline point outside."""
+    hull = cv2.convexHull(outline.astype(np.float32), returnPoints=False).ravel()
+    x0, y0, x1, y1 = largest_rectangle(outline[hull])
+    centre, half = np.array([x0 + x1, y0 + y1]) / 2, np.array([x1 - x0, y1 - y0]) / 2
+    reach = np.max(np.abs(outline - centre) / half, axis=1)  # < 1: inside the rectangle
+    scale = min(1.0, float(reach.min())) * (1 - 1e-9)
+    (x0, y0), (x1, y1) = centre - scale * half, centre + scale * half
+    return float(x0), float(y0), float(x1), float(y1)
 
 
 # --------------------------------------------------------------------------- segments
@@ -796,13 +857,14 @@ class Estimate:
 
 def estimate_angles(pixels: np.ndarray, frame: PixelFrame, *, pan: bool = False,
                     tilt: float | None = None, roll: float | None = None,
-                    focal: bool = False, detect_size: int = DETECT_SIZE, seed: int = 0
-                    ) -> Estimate:
+                    focal: bool = False, lens: Lens | None = None,
+                    detect_size: int = DETECT_SIZE, seed: int = 0) -> Estimate:
     """Tilt and roll (and with ``pan`` the pan) of the camera that took ``pixels``; with
     ``tilt`` and ``roll`` given (both, and ``pan``), only the pan is estimated, from the
     segments that do not support the vertical vanishing point. With ``focal`` (not with
     given angles) the focal length too, from the vertical and the horizontal vanishing
-    point (:func:`estimate_focal`), ``frame.focal_px`` where they give none."""
+    point (:func:`estimate_focal`), ``frame.focal_px`` where they give none. With the
+    camera's ``lens`` (``frame`` its :func:`lens_frame`) the segments are undistorted."""
     h, w = np.asarray(pixels).shape[:2]
     if (w, h) != (frame.width, frame.height):
         raise InputError(f"the image is {w} x {h} px but the frame is {frame.width} x "
@@ -810,9 +872,13 @@ def estimate_angles(pixels: np.ndarray, frame: PixelFrame, *, pan: bool = False,
     known = tilt is not None or roll is not None
     if known and (tilt is None or roll is None or not pan):
         raise InputError("known angles: give both tilt and roll, and estimate the pan")
-    if known and focal:
-        raise InputError("known angles: the focal length is estimated only with the angles")
+    if focal and (known or lens is not None):
+        raise InputError("the focal length is estimated only with the angles, without a lens")
+    if lens is not None and frame != lens_frame(lens)[0]:
+        raise InputError(f"the frame {frame} is not the lens's {lens_frame(lens)[0]}")
     seg = detect_segments(pixels, detect_size=detect_size)
+    if lens is not None:
+        seg = undistort_segments(seg, lens)
     vertical, note = None, None
     if known:
         tilt, roll = below_right_angle(tilt, "tilt"), number(roll, "roll")

@@ -20,7 +20,14 @@ from rectify.files import write_text
 from rectify.image.codecs import image_size, read_image
 from rectify.image.exif import read_exif
 from rectify.jobs import WarpOptions, WarpResult, _given_or
-from rectify.verticals import VanishingPoint, corrected_grid, correction_homography, estimate_angles
+from rectify.lens import Lens
+from rectify.verticals import (
+    VanishingPoint,
+    corrected_grid,
+    correction_homography,
+    estimate_angles,
+    lens_frame,
+)
 from rectify.warp import OutputGrid
 
 __all__ = ["VerticalsOptions", "VerticalsResult", "correct_file"]
@@ -99,9 +106,9 @@ class VerticalsOptions:
 class VerticalsResult:
     """What :func:`correct_file` did, angles in radians: ``image_size`` (width, height) as
     shown, the angles used (pan 0 when not corrected) and ``estimated`` their names found in
-    the image, ``homography`` ``image_from_corrected``, the fields of the
-    :class:`rectify.verticals.Estimate` (``focal_note``: why a focal length was assumed
-    rather than found in the image); ``warp`` None for a dry run."""
+    the image, ``homography`` ``image_from_corrected`` (to the ideal image with a camera),
+    the fields of the :class:`rectify.verticals.Estimate` (``focal_note``: why a focal
+    length was assumed rather than found in the image); ``warp`` None for a dry run."""
 
     image: Path
     image_size: tuple[int, int]
@@ -201,16 +208,41 @@ def _focal_length(image_path: str | os.PathLike, width: int, height: int,
                           else "exif FocalLengthIn35mmFilm")
 
 
+def _correction_frame(image_path: Path, width: int, height: int, verticals: VerticalsOptions,
+                      camera: Lens | None) -> tuple[PixelFrame, np.ndarray, str]:
+    """The frame the correction is found and made in, ``ideal_from_frame`` (the identity
+    without a camera) and the focal length's source (:func:`_focal_length`, or ``camera``:
+    :func:`rectify.verticals.lens_frame`)."""
+    if camera is None:
+        f_px, source = _focal_length(image_path, width, height, verticals)
+        return PixelFrame(width, height, f_px), np.eye(3), source
+    given = [n for n in ("focal_px", "focal_mm", "sensor_width_mm")
+             if getattr(verticals, n) is not None]
+    if given:
+        raise OptionError((*given, "camera"), "the camera gives the focal length: give a "
+                          "camera or a focal length, not both")
+    if not isinstance(camera, Lens):
+        raise InputError(f"camera: expected a rectify.lens.Lens, got {type(camera).__name__}")
+    if (camera.width, camera.height) != (width, height):
+        raise InputError(f"{image_path}: the image is {width} x {height} px as shown, but the "
+                         f"camera is for {camera.width} x {camera.height} px")
+    frame, ideal_from_frame = lens_frame(camera)
+    return frame, ideal_from_frame, "camera"
+
+
 def correct_file(image_path: str | os.PathLike, out: str | os.PathLike | None,
                  verticals: VerticalsOptions | None = None, *,
                  options: WarpOptions = WarpOptions(),
                  report: str | os.PathLike | None = None, dry_run: bool = False,
-                 **verticals_args) -> VerticalsResult:
+                 camera: Lens | None = None, **verticals_args) -> VerticalsResult:
     """Correct the converging verticals of an image file (``rectify verticals``).
 
     The angles are given or estimated (:func:`rectify.verticals.estimate_angles`) on the
     image decoded once for the estimate and the warp; the image and its ``report``
     (:meth:`VerticalsResult.to_dict`, also on a ``dry_run``) are written both or neither.
+    ``camera``: the lens at the image's size as shown; the focal length is its ``fx``,
+    the correction is about its principal point, found on undistorted segments and
+    resampled through the lens (``homography`` then maps to the ideal image).
     ``verticals_args``: the fields of :class:`VerticalsOptions` in place of ``verticals``."""
     v = _given_or(VerticalsOptions, verticals, verticals_args, "verticals")
     image_path = Path(image_path)
@@ -218,29 +250,28 @@ def correct_file(image_path: str | os.PathLike, out: str | os.PathLike | None,
         raise InputError("expected an output image (or a dry run)")
     jobs.check_output(image_path, None if dry_run else out, options, extras=(report,))
     width, height = image_size(image_path, ignore_exif=options.ignore_exif)
-    f_px, f_source = _focal_length(image_path, width, height, v)
-    frame = PixelFrame(width, height, f_px)
+    frame, ideal_from_frame, f_source = _correction_frame(image_path, width, height, v, camera)
     image = found = None
     if v.auto or v.auto_pan:
         image = read_image(image_path, ignore_exif=options.ignore_exif,
                            max_pixels=options.max_pixels)
         given = {} if v.auto else {"tilt": v.tilt, "roll": v.roll}
-        found = estimate_angles(image.pixels, frame, pan=v.auto_pan,
+        found = estimate_angles(image.pixels, frame, pan=v.auto_pan, lens=camera,
                                 focal=v.auto and f_source == FOCAL_ASSUMED, **given)
         if found.focal_estimated:
-            f_px, f_source = found.focal_px, FOCAL_FROM_VANISHING_POINTS
-            frame = dataclasses.replace(frame, focal_px=f_px)
+            frame = dataclasses.replace(frame, focal_px=found.focal_px)
+            f_source = FOCAL_FROM_VANISHING_POINTS
     tilt, roll = (found.tilt, found.roll) if v.auto else (v.tilt, v.roll)
     pan = found.pan if v.auto_pan else (v.pan or 0.0)
     H = correction_homography(frame, tilt, roll, pan, v.strength, v.aspect)
     grid = corrected_grid(H, frame, crop=v.crop, interp=options.interp,
-                          max_pixels=options.max_pixels)
+                          max_pixels=options.max_pixels, lens=camera)
     estimated = ("tilt", "roll") * v.auto + ("pan",) * v.auto_pan
     result = VerticalsResult(
         image=image_path, image_size=(width, height), tilt=tilt, roll=roll, pan=pan,
-        estimated=estimated, focal_px=f_px, focal_source=f_source, strength=v.strength,
-        aspect=v.aspect, crop=v.crop, homography=H, grid=grid,
-        **({} if found is None else {
+        estimated=estimated, focal_px=frame.focal_px, focal_source=f_source,
+        strength=v.strength, aspect=v.aspect, crop=v.crop, homography=ideal_from_frame @ H,
+        grid=grid, **({} if found is None else {
             "detected": found.detected, "vertical": found.vertical,
             "horizontal": found.horizontal, "horizontal_elevation": found.horizontal_elevation,
             "focal_note": found.focal_note}),
@@ -249,7 +280,9 @@ def correct_file(image_path: str | os.PathLike, out: str | os.PathLike | None,
         if report is not None:
             write_text(report, result.to_json(), overwrite=options.overwrite)
         return result
-    pixels, result.warp = jobs.warp_pixels(image or image_path, H, grid, out, options)
+    pixels, result.warp = jobs.warp_pixels(image or image_path, result.homography, grid, out,
+                                           options, **({} if camera is None
+                                                       else {"lens": camera}))
     del image
     extras = [] if report is None else [(report, result.to_json())]
     jobs.write_output(out, pixels, grid, options, extras=extras)  # image and report together
