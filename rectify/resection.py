@@ -321,36 +321,45 @@ class _Pose:
         R_cv = _CV_FROM_PAPER @ rotation.camera_matrix(*p[3:])
         return (self.X - p[:3]) @ R_cv.T
 
+    def cost(self, p: np.ndarray, f: np.ndarray, sw: np.ndarray) -> float:
+        """``Σ w ‖f − observed(p)‖²``, ``inf`` when a point is not in front of the camera."""
+        c = self.camera_points(p)
+        if not np.all(c[:, 2] > 0):
+            return math.inf
+        return float(sw @ ((f - self._pixels(c)).reshape(-1) ** 2))
+
+    def _pixels(self, c: np.ndarray) -> np.ndarray:
+        lens = self.lens
+        return lens._model(c[:, :2] / c[:, 2:]) * (lens.fx, lens.fy) + (lens.cx, lens.cy)
+
     def observed(self, p: np.ndarray, jacobian: bool = False, locked: bool = False):
         """Modelled observed pixels (N, 2), with ``jacobian`` also ∂/∂p (N, 2, 6); with
         ``locked`` the last three columns are turns about the camera's axes instead."""
-        lens, c = self.lens, self.camera_points(p)
-        xy = c[:, :2] / c[:, 2:]
-        focal = np.array([lens.fx, lens.fy])
         if not jacobian:
-            return lens._model(xy) * focal + (lens.cx, lens.cy)
+            return self._pixels(self.camera_points(p))
+        lens, d = self.lens, self.X - p[:3]
+        Y, X, Z = rotation.y(p[4]), rotation.x(p[3]), rotation.z(p[5])
+        C = Y @ X @ Z
+        c = d @ (_CV_FROM_PAPER @ C).T
+        xy = c[:, :2] / c[:, 2:]
         xd, dist = lens._model(xy, jacobian=True)
         inv = 1.0 / c[:, 2]
         d_xy = np.zeros((len(c), 2, 3))  # ∂(x/z, y/z)/∂c
         d_xy[:, 0, 0] = d_xy[:, 1, 1] = inv
         d_xy[:, :, 2] = -xy * inv[:, None]
-        d_c = np.concatenate([np.broadcast_to(-_CV_FROM_PAPER @ rotation.camera_matrix(
-            *p[3:]), (len(c), 3, 3)), self._turns(p, locked)], axis=2)  # ∂c/∂p
+        # ∂C41/∂θ with ∂E(θ)/∂θ = −[e]× E(θ) for each elementary rotation E, or for turns
+        # about the camera's axes u, v, w −[e_k]× C41
+        if locked:
+            turns = [-_CROSS[k] @ C for k in range(3)]
+        else:
+            turns = [Y @ -_CROSS[0] @ X @ Z, -_CROSS[1] @ C, Y @ X @ -_CROSS[2] @ Z]
+        d_c = np.empty((len(c), 3, 6))  # ∂c/∂p
+        d_c[:, :, :3] = -_CV_FROM_PAPER @ C
+        for k, D in enumerate(turns):
+            d_c[:, :, 3 + k] = d @ (_CV_FROM_PAPER @ D).T
+        focal = np.array([lens.fx, lens.fy])
         J = focal[None, :, None] * np.einsum("nab,nbc,ncd->nad", dist, d_xy, d_c)
         return xd * focal + (lens.cx, lens.cy), J
-
-    def _turns(self, p: np.ndarray, locked: bool) -> np.ndarray:
-        """``S ∂C41/∂θ (X − a)`` (N, 3, 3) for θ = α, β, γ, with ``∂E(θ)/∂θ = −[e]× E(θ)``
-        for each elementary rotation E (or for turns about u, v, w: ``−[e_k]× C41``)."""
-        alpha, beta, gamma = p[3:]
-        Y, X, Z = rotation.y(beta), rotation.x(alpha), rotation.z(gamma)
-        C = Y @ X @ Z
-        if locked:
-            derivs = [-_CROSS[k] @ C for k in range(3)]
-        else:
-            derivs = [Y @ -_CROSS[0] @ X @ Z, -_CROSS[1] @ C, Y @ X @ -_CROSS[2] @ Z]
-        d = self.X - p[:3]
-        return np.stack([d @ (_CV_FROM_PAPER @ D).T for D in derivs], axis=2)
 
     def scaled_step(self, step: np.ndarray) -> float:
         """The step's size: camera move over the extent, or turn in radians."""
@@ -431,7 +440,7 @@ def _check_spread(points: np.ndarray, what: str, labels) -> None:
 def _start(pose: _Pose, f: np.ndarray, labels) -> np.ndarray:
     """``p`` from ``cv2.solvePnP`` (SQPnP, else EPnP) on the undistorted image points."""
     _check_spread(pose.X, "object", labels)
-    ideal = pose.lens.undistort(f)
+    ideal = pose.lens.undistort(f) if pose.lens.distortion.any() else f
     _check_spread(ideal, "image", labels)
     K = pose.lens.camera_matrix
     for flag in (cv2.SOLVEPNP_SQPNP, cv2.SOLVEPNP_EPNP):
@@ -459,13 +468,7 @@ def _check_in_front(pose: _Pose, p: np.ndarray, labels, which: str) -> None:
 def _adjust(pose: _Pose, p: np.ndarray, f: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, int]:
     """Gauss–Newton with Marquardt's damping from ``p``; the solution and its iterations."""
     sw = w.reshape(-1)
-
-    def cost(params: np.ndarray) -> float:
-        if not np.all(pose.camera_points(params)[:, 2] > 0):
-            return math.inf
-        return float(sw @ ((f - pose.observed(params)).reshape(-1) ** 2))
-
-    current, lam, step = cost(p), 1e-6, np.full(6, np.inf)
+    current, lam, step = pose.cost(p, f, sw), 1e-6, np.full(6, np.inf)
     for iteration in range(1, _MAX_ITER + 1):
         locked = abs(math.cos(p[3])) < _LOCK_COS
         fitted, J = pose.observed(p, jacobian=True, locked=locked)
@@ -479,7 +482,7 @@ def _adjust(pose: _Pose, p: np.ndarray, f: np.ndarray, w: np.ndarray) -> tuple[n
                 lam *= 10.0
                 continue
             trial = _moved(p, step, locked)
-            new = cost(trial)
+            new = pose.cost(trial, f, sw)
             if new <= current:
                 p, current, lam = trial, new, max(lam / 10.0, 1e-15)
                 break
