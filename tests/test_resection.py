@@ -97,6 +97,11 @@ def test_noise_free_building_gives_the_camera():
     assert cam["position"] == pytest.approx(TRUE_POSITION.tolist(), abs=1e-9 * size)
     assert (cam["fx"], cam["fy"], cam["principal_point"]) == (1500.0, 1520.0, [655.3, 470.8])
     assert res.to_dict()["camera"]["gamma_deg"] == pytest.approx(math.degrees(0.62))
+    # the DLT's decomposition of the mapping gives the camera back
+    back = resection.recover_camera(res.mapping)
+    assert back.position == pytest.approx(res.position, abs=1e-9 * size)
+    assert (back.alpha, back.beta, back.gamma, back.fx, back.fy) == pytest.approx(
+        (*TRUE_ANGLES, LENS.fx, LENS.fy), abs=1e-8)
     # OpenCV's independent solution on the same data is the same camera
     position, R_cv = opencv_pose(X, img)
     assert np.abs(position - TRUE_POSITION).max() <= 1e-6 * size
@@ -146,6 +151,20 @@ def test_asymmetric_camera_in_the_papers_pixels():
     ahead = position + 20.0 * axis + (0.0, 0.0, 1.0)  # above the axis: above the centre
     col, row = res.mapping(ahead[None, :])[0]
     assert row < lens.cy and abs(col - lens.cx) < 0.2 * lens.width
+
+
+@pytest.mark.parametrize("points", [[0, 14, 16, 22], [0, 2, 12, 14]],
+                         ids=["in space", "on the facade"])
+def test_four_points_are_enough(points):
+    X = building_points()[points]
+    res = resection.resect(X, observe(X, TRUE_POSITION, TRUE_ANGLES), LENS)
+    assert res.position == pytest.approx(TRUE_POSITION, abs=1e-9)
+    assert (res.alpha, res.beta, res.gamma) == pytest.approx(TRUE_ANGLES, abs=1e-9)
+    assert res.report.redundancy == 2
+    # the mapping's front is in front of the camera
+    axis = res.camera.optical_axis
+    ahead_behind = np.array([TRUE_POSITION + 5.0 * axis, TRUE_POSITION - 5.0 * axis])
+    assert res.mapping.beyond_horizon(ahead_behind).tolist() == [False, True]
 
 
 def test_jacobian_matches_central_differences():
