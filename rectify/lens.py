@@ -171,20 +171,35 @@ class Lens:
         """Ideal (pinhole) pixel points (N, 2) → where this lens images them."""
         return self._pixels(self._model(self._normalized(points)))
 
-    def undistort(self, points, tol: float = 1e-10, max_iter: int = 100) -> np.ndarray:
+    def distort_within(self, points) -> np.ndarray:
+        """:meth:`distort`, NaN for NaN points and those beyond :attr:`valid_radius` (where
+        the model folds back and images a point where it does not appear)."""
+        p = np.asarray(points, dtype=float)
+        out = np.full_like(p, np.nan)
+        with np.errstate(invalid="ignore"):
+            ok = np.hypot((p[:, 0] - self.cx) / self.fx,
+                          (p[:, 1] - self.cy) / self.fy) < self.valid_radius
+        out[ok] = self.distort(p[ok])
+        return out
+
+    def undistort(self, points, tol: float = 1e-10, max_iter: int = 100, *,
+                  names=None, strict: bool = True) -> np.ndarray:
         """Distorted pixel points (N, 2) → ideal pixel points, by Newton's method until
         ``distort`` of the result is within ``tol`` pixels of ``points``.
 
-        Raises :class:`DegenerateError` naming the first point that does not converge in
-        ``max_iter`` steps or whose solution lies beyond :attr:`valid_radius`."""
+        Raises :class:`DegenerateError` naming the first point (by ``names`` if given) that
+        does not converge in ``max_iter`` steps or whose solution lies beyond
+        :attr:`valid_radius`; NaN for such points instead unless ``strict``."""
         target = self._normalized(points)
         xy, error, det = self._newton(target, tol, max_iter)
         radius = np.hypot(*xy.T)
         bad = ~(error <= tol) | (radius >= self.valid_radius) | ~(det > 0)
-        if not bad.any():
+        if not bad.any() or not strict:
+            xy[bad] = np.nan
             return self._pixels(xy)
         i = int(np.flatnonzero(bad)[0])
-        where = f"undistort: point {i} at {self._pixels(target[i]).tolist()} px"
+        name = i if names is None else names[i]
+        where = f"undistort: point {name} at {self._pixels(target[i]).tolist()} px"
         if not error[i] <= tol:
             raise DegenerateError(f"{where} does not converge in {max_iter} iterations "
                                   f"(residual {error[i]:.3g} px): it lies outside the lens "

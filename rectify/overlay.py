@@ -15,6 +15,7 @@ import cv2
 import numpy as np
 
 from rectify.image.codecs import DEFAULT_MAX_PIXELS, image_size, read_image
+from rectify.lens import Lens
 from rectify.points import ControlPoints
 from rectify.projective import ProjectiveMapping
 from rectify.warp import OutputGrid, rectangle_ring
@@ -48,10 +49,12 @@ def _pt(p: np.ndarray, s: float) -> tuple[int, int]:
 
 def overlay_pixels(image_path: str | os.PathLike, pts: ControlPoints, mapping: ProjectiveMapping,
                    grid: OutputGrid, *, ignore_exif: bool = False, valid_sign: float = 1.0,
-                   max_pixels: int | None = DEFAULT_MAX_PIXELS) -> tuple[np.ndarray, float]:
+                   max_pixels: int | None = DEFAULT_MAX_PIXELS, lens: Lens | None = None
+                   ) -> tuple[np.ndarray, float]:
     """The check picture and the exaggeration used: the source as 8-bit BGR, reduced to at
     most 3000 pixels on its long side (by 8 at most), with the control points, their
-    residuals and the outline of ``grid``."""
+    residuals and the outline of ``grid``; with a ``lens``, ``mapping`` maps onto ideal
+    pixels and the lens distorts them."""
     probe = image_size(image_path, ignore_exif=ignore_exif)
     factor = 1
     while max(probe) / factor > _MAX_SIDE and factor < 8:
@@ -60,28 +63,31 @@ def overlay_pixels(image_path: str | os.PathLike, pts: ControlPoints, mapping: P
     canvas = _to_bgr8(img.pixels)
     s = float(img.scale)
     thick = max(1, round(max(canvas.shape[:2]) / 800))
-    _draw_outline(canvas, mapping.matrix, grid, valid_sign, s, thick)
-    scale = _draw_points(canvas, pts, mapping, s, thick,
+    _draw_outline(canvas, mapping.matrix, grid, valid_sign, s, thick, lens)
+    fitted = mapping(pts.object)
+    fitted = fitted if lens is None else lens.distort_within(fitted)
+    scale = _draw_points(canvas, pts, fitted, mapping.rms, s, thick,
                          math.hypot(*img.pixels.shape[:2]) * s)
     return canvas, scale
 
 
 def _draw_outline(canvas: np.ndarray, H: np.ndarray, grid: OutputGrid, valid_sign: float,
-                  s: float, thick: int) -> None:
+                  s: float, thick: int, lens: Lens | None) -> None:
     """The grid's outline, its edges sampled so that a cut at the horizon stays visible."""
     hom = rectangle_ring(*grid.extent, 200) @ H[:, :2].T + H[:, 2]
     ok = hom[:, 2] * valid_sign > 0
     img_ring = hom[:, :2] / np.where(ok, hom[:, 2], 1.0)[:, None]
+    img_ring = img_ring if lens is None else lens.distort_within(img_ring)
+    ok &= np.all(np.isfinite(img_ring), axis=1)
     poly = [_pt(p, s) for p, good in zip(img_ring, ok) if good and np.all(np.abs(p) < 1e7)]
     if len(poly) > 1:
         cv2.polylines(canvas, [np.array(poly, dtype=np.int32)], True, OUTLINE, thick,
                       cv2.LINE_AA, _SHIFT)
 
 
-def _draw_points(canvas: np.ndarray, pts: ControlPoints, mapping: ProjectiveMapping,
+def _draw_points(canvas: np.ndarray, pts: ControlPoints, fitted: np.ndarray, rms: float,
                  s: float, thick: int, diagonal: float) -> float:
     """The points, their names and residuals, and the legend; returns the exaggeration."""
-    fitted = mapping(pts.object)
     residuals = pts.image - fitted
     finite = np.all(np.isfinite(residuals), axis=1)
     scale = residual_exaggeration(residuals[pts.enabled & finite], diagonal)
@@ -97,7 +103,7 @@ def _draw_points(canvas: np.ndarray, pts: ControlPoints, mapping: ProjectiveMapp
         label = (np.asarray(obs) + 0.5) / s - 0.5 + radius / (1 << _SHIFT) + 2
         cv2.putText(canvas, name, (int(label[0]), int(label[1])), cv2.FONT_HERSHEY_SIMPLEX,
                     font, colour, thick, cv2.LINE_AA)
-    text = f"residuals x{scale:g}   rms {mapping.rms:.3g} px"
+    text = f"residuals x{scale:g}   rms {rms:.3g} px"
     for colour, width in (((0, 0, 0), thick + 2), ((255, 255, 255), thick)):
         cv2.putText(canvas, text, (10, int(30 * font + 10)), cv2.FONT_HERSHEY_SIMPLEX, font,
                     colour, width, cv2.LINE_AA)

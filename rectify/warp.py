@@ -37,7 +37,8 @@ from rectify.projective import ProjectiveMapping
 from rectify.sampler import Source, interpolation_flags, translation
 
 __all__ = ["GridOptions", "OutputGrid", "warp_array", "sees_source", "parse_background",
-           "reduction_factor", "local_scale", "image_extent", "footprint_meets", "footprint_text"]
+           "reduction_factor", "local_scale", "image_extent", "footprint_meets", "footprint_text",
+           "source_ring", "ideal_bounds", "LENS_TILE"]
 
 DEFAULT_TILE = 8192
 #: Output tile edge through a lens: two float32 maps of 4 MB each per tile.
@@ -417,11 +418,30 @@ def _cover(first: np.ndarray, last: np.ndarray) -> list[tuple[int, int, int, int
 # --------------------------------------------------------------------------- footprint queries
 
 
+def source_ring(image_size: tuple[int, int], lens: Lens | None = None) -> np.ndarray:
+    """The pixel-edge border of a ``(width, height)`` image, 65 points a side; with a
+    ``lens``, on the ideal image (the points it cannot undistort left out)."""
+    width, height = image_size
+    ring = rectangle_ring(-0.5, -0.5, width - 0.5, height - 0.5, 65)
+    if lens is None:
+        return ring
+    ideal = lens.undistort(ring, strict=False)
+    return ideal[np.all(np.isfinite(ideal), axis=1)]
+
+
+def ideal_bounds(image_size: tuple[int, int], lens: Lens | None = None) -> tuple[float, ...]:
+    """(left, top, right, bottom) bounding the image's pixel edges, on the ideal image."""
+    ring = source_ring(image_size, lens)
+    (left, top), (right, bottom) = ring.min(axis=0), ring.max(axis=0)
+    return (float(left), float(top), float(right), float(bottom))
+
+
 def image_extent(mapping: ProjectiveMapping, image_size: tuple[int, int], valid_sign: float,
-                 limit: tuple[float, float, float, float]) -> tuple[float, float, float, float]:
+                 limit: tuple[float, float, float, float], lens: Lens | None = None
+                 ) -> tuple[float, float, float, float]:
     """Object extent of the source footprint (border points on the valid side), clipped to
     ``limit``: towards the horizon the footprint grows without bound."""
-    obj, _ = _border_on_object(mapping.matrix, image_size, valid_sign)
+    obj, _ = _border_on_object(mapping.matrix, source_ring(image_size, lens), valid_sign)
     if not len(obj):
         raise DegenerateError("the whole image lies beyond the mapping's horizon")
     lo, hi = obj.min(axis=0), obj.max(axis=0)
@@ -433,35 +453,35 @@ def image_extent(mapping: ProjectiveMapping, image_size: tuple[int, int], valid_
 
 
 def footprint_meets(mapping: ProjectiveMapping, image_size: tuple[int, int],
-                    extent: tuple[float, float, float, float]) -> bool:
-    """Whether ``extent`` overlaps the image's footprint, both convex in object coordinates."""
-    width, height = image_size
+                    extent: tuple[float, float, float, float], lens: Lens | None = None) -> bool:
+    """Whether ``extent`` overlaps the image's footprint, both convex in object coordinates
+    (with a ``lens``, the footprint of the ideal image's bounding box)."""
     g = _footprint_constraints(np.asarray(mapping.matrix, dtype=np.float64),
-                               (-0.5, -0.5, width - 0.5, height - 0.5), mapping.front_sign)
+                               ideal_bounds(image_size, lens), mapping.front_sign)
     xmin, ymin, xmax, ymax = (float(v) for v in extent)
     box = np.array([[xmin, ymin], [xmax, ymin], [xmax, ymax], [xmin, ymax]])
     return len(_clip_polygon(box, g)) > 0
 
 
-def _border_on_object(H: np.ndarray, image_size: tuple[int, int],
+def _border_on_object(H: np.ndarray, ring: np.ndarray,
                       valid_sign: float) -> tuple[np.ndarray, bool]:
-    """The image border (65 points a side) on the object plane of the object-to-image
-    homography ``H``: the points on the valid side, and whether that is all of them."""
+    """The image border ``ring`` (:func:`source_ring`) on the object plane of the
+    object-to-image homography ``H``: the points on the valid side, and whether that is all."""
     H = np.asarray(H, dtype=np.float64)
     try:
         Hinv = np.linalg.inv(H)
     except np.linalg.LinAlgError:
         return np.empty((0, 2)), False
-    width, height = image_size
-    obj, _ = apply_homography(Hinv, rectangle_ring(-0.5, -0.5, width - 0.5, height - 0.5, 65))
+    obj, _ = apply_homography(Hinv, ring)
     w = obj @ H[2, :2] + H[2, 2]
     ok = (w * valid_sign > 0) & np.all(np.isfinite(obj), axis=1)
     return obj[ok], bool(ok.all())
 
 
-def footprint_text(H: np.ndarray, image_size: tuple[int, int], valid_sign: float) -> str:
+def footprint_text(H: np.ndarray, image_size: tuple[int, int], valid_sign: float,
+                   lens: Lens | None = None) -> str:
     """The footprint's bounds for a message, ``" (x … to …, y … to …)"``."""
-    obj, whole = _border_on_object(H, image_size, valid_sign)
+    obj, whole = _border_on_object(H, source_ring(image_size, lens), valid_sign)
     if not len(obj):
         return " (the whole image lies beyond the horizon)"
     lo, hi = obj.min(axis=0), obj.max(axis=0)

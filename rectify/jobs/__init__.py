@@ -27,6 +27,8 @@ from rectify.files import RUN_START, OutputSet, check_distinct, check_writable, 
 from rectify.georef import georeferencing_files, world_file_path, write_prj, write_world_file
 from rectify.image.codecs import DEFAULT_MAX_PIXELS, Image, image_size, read_image, write_image
 from rectify.image.formats import check_writable_format
+from rectify.jobs.lenses import camera_lens, check_lens_options, fit_with_lens
+from rectify.lens import Lens
 from rectify.projective import ProjectiveMapping
 from rectify.sampler import INTERPOLATIONS
 from rectify.warp import (
@@ -35,6 +37,7 @@ from rectify.warp import (
     OutputGrid,
     footprint_meets,
     footprint_text,
+    ideal_bounds,
     image_extent,
     local_scale,
     parse_background,
@@ -150,13 +153,18 @@ def fit_points(pts: points_io.ControlPoints, *, refine: bool = False,
     )
 
 
-def solve_report(pts: points_io.ControlPoints, mapping: ProjectiveMapping) -> dict:
+def solve_report(pts: points_io.ControlPoints, mapping: ProjectiveMapping, *,
+                 lens: Lens | None = None, extra: dict | None = None) -> dict:
     """The adjustment of ``mapping`` to ``pts`` as plain data (``rectify solve --json``):
-    ``points`` in file order with the file's ``index``, disabled ones as check points."""
+    ``points`` in file order with the file's ``index``, disabled ones as check points
+    (observed minus ``lens.distort`` of the mapping's ideal point with a ``lens``), and
+    ``extra`` (what a fit with a lens adds: ``camera``, ``distortion``)."""
     doc = mapping.to_dict()
     rep = doc["report"]
     by_name = {p["name"]: p for p in rep["points"]}
     fitted_all = mapping(pts.object)
+    if lens is not None:
+        fitted_all = lens.distort_within(fitted_all)
     points = []
     for i, name in enumerate(pts.names):
         if pts.enabled[i]:
@@ -184,6 +192,7 @@ def solve_report(pts: points_io.ControlPoints, mapping: ProjectiveMapping) -> di
         "worst": None if rep["worst"] is None else {
             **rep["worst"], "index": pts.names.index(rep["worst"]["name"])},
         "points": points,
+        **(extra or {}),
     }
 
 
@@ -192,9 +201,10 @@ def _none_if_nan(v: np.ndarray):
 
 
 def report_text(pts: points_io.ControlPoints, mapping: ProjectiveMapping,
-                result: WarpResult) -> str:
+                result: WarpResult, *, lens: Lens | None = None, extra: dict | None = None
+                ) -> str:
     """The ``--report`` JSON: the adjustment (:func:`solve_report`) and what the warp did."""
-    doc = {"adjustment": solve_report(pts, mapping), **result.to_dict()}
+    doc = {"adjustment": solve_report(pts, mapping, lens=lens, extra=extra), **result.to_dict()}
     return json.dumps(doc, indent=2) + "\n"
 
 
@@ -207,7 +217,7 @@ def _default_resolution(mapping: ProjectiveMapping, object_points: np.ndarray) -
 
 
 def _plan_grid(mapping: ProjectiveMapping, pts: points_io.ControlPoints, spec: GridOptions,
-               image_size: tuple[int, int] | None) -> OutputGrid:
+               image_size: tuple[int, int] | None, lens: Lens | None = None) -> OutputGrid:
     """The output grid of ``rectify warp``; ``"image"``: the footprint clipped to the
     points' box grown 4 times its size each way."""
     obj = pts.used().object[:, :2]
@@ -218,14 +228,14 @@ def _plan_grid(mapping: ProjectiveMapping, pts: points_io.ControlPoints, spec: G
     elif spec.extent == "image":
         dx, dy = box[2] - box[0], box[3] - box[1]
         limit = (box[0] - 4 * dx, box[1] - 4 * dy, box[2] + 4 * dx, box[3] + 4 * dy)
-        ext = image_extent(mapping, image_size, float(mapping.front_sign), limit)
+        ext = image_extent(mapping, image_size, float(mapping.front_sign), limit, lens)
     else:
         ext = spec.extent
-        if not footprint_meets(mapping, image_size, ext):
+        if not footprint_meets(mapping, image_size, ext, lens):
             raise InputError(
                 f"--extent {','.join(f'{v:g}' for v in ext)} lies outside the image's "
                 f"footprint on the object plane"
-                f"{footprint_text(mapping.matrix, image_size, mapping.front_sign)}: the "
+                f"{footprint_text(mapping.matrix, image_size, mapping.front_sign, lens)}: the "
                 "output would be background only")
     if spec.size is not None:
         return OutputGrid.from_size(ext, *spec.size)
@@ -378,17 +388,18 @@ def write_output(out: str | os.PathLike, pixels: np.ndarray, grid: OutputGrid,
 
 
 def _check_footprint(object_to_image: np.ndarray, grid: OutputGrid,
-                     image_size: tuple[int, int], valid_sign: float) -> None:
-    """Refuse a grid none of whose pixels the image reaches (:func:`sees_source`)."""
-    width, height = image_size
+                     image_size: tuple[int, int], valid_sign: float,
+                     lens: Lens | None = None) -> None:
+    """Refuse a grid none of whose pixels the image reaches (:func:`sees_source`; through a
+    lens, the box of its ideal image)."""
     if sees_source(object_to_image @ grid.object_from_grid, (grid.height, grid.width),
-                   valid_sign=valid_sign, bounds=(-0.5, -0.5, width - 0.5, height - 0.5)):
+                   valid_sign=valid_sign, bounds=ideal_bounds(image_size, lens)):
         return
     x0, y0, x1, y1 = grid.extent
     raise DegenerateError(
         f"no output pixel falls inside the image: the output (x {x0:.6g} to {x1:.6g}, "
         f"y {y0:.6g} to {y1:.6g}) lies outside the image's footprint"
-        f"{footprint_text(object_to_image, image_size, valid_sign)} and would be "
+        f"{footprint_text(object_to_image, image_size, valid_sign, lens)} and would be "
         "background only")
 
 
@@ -403,7 +414,7 @@ def _result(kind, out, grid: OutputGrid, img: Image, options: WarpOptions, crs, 
 
 def warp_pixels(source: str | os.PathLike | Image, object_to_image: np.ndarray,
                 grid: OutputGrid, out: str | os.PathLike, options: WarpOptions = WarpOptions(),
-                *, valid_sign: float = 1.0, crs: str | None = None
+                *, valid_sign: float = 1.0, crs: str | None = None, lens: Lens | None = None
                 ) -> tuple[np.ndarray, WarpResult]:
     """Warp an image file or decoded :class:`~rectify.image.codecs.Image` onto ``grid``,
     for :func:`write_output` to write to ``out``; the source is decoded reduced by a power
@@ -416,12 +427,12 @@ def warp_pixels(source: str | os.PathLike | Image, object_to_image: np.ndarray,
     object_to_image = np.asarray(object_to_image, dtype=np.float64)
     size = image.full_size if image is not None else image_size(
         image_path, ignore_exif=options.ignore_exif)
-    _check_footprint(object_to_image, grid, size, valid_sign)
+    _check_footprint(object_to_image, grid, size, valid_sign, lens)
     image_from_grid = object_to_image @ grid.object_from_grid
     factor = 1
     if options.antialias and options.interp != "nearest":
         factor = reduction_factor(image_from_grid, (grid.height, grid.width),
-                                  valid_sign=valid_sign)
+                                  valid_sign=valid_sign, lens=lens)
     if image is None or image.scale != factor:
         image = read_image(image_path, ignore_exif=options.ignore_exif, reduce=factor,
                            max_pixels=options.max_pixels)
@@ -439,21 +450,25 @@ def warp_pixels(source: str | os.PathLike | Image, object_to_image: np.ndarray,
         image.pixels, image.reduced_from_full @ image_from_grid, (grid.height, grid.width),
         interp=options.interp, background=background, valid_sign=valid_sign,
         tile=options.tile, source_bounds=(lo[0], lo[1], hi[0], hi[1]),
+        lens=None if lens is None else lens.transformed(image.reduced_from_full, image.width,
+                                                         image.height),
     )
     return pixels, _result(WarpResult, out, grid, image, options, crs)
 
 
 def warp_file(image_path: str | os.PathLike, object_to_image: np.ndarray, grid: OutputGrid,
               out: str | os.PathLike, options: WarpOptions = WarpOptions(), *,
-              valid_sign: float = 1.0, crs: str | None = None) -> WarpResult:
+              valid_sign: float = 1.0, crs: str | None = None,
+              lens: Lens | None = None) -> WarpResult:
     """Warp an image file onto ``grid`` and write it atomically to ``out``.
 
-    ``object_to_image``: the (3, 3) homography ``[col, row, 1]ᵀ ∝ H @ [x, y, 1]ᵀ``;
+    ``object_to_image``: the (3, 3) homography ``[col, row, 1]ᵀ ∝ H @ [x, y, 1]ᵀ``, onto
+    ideal pixels that ``lens`` (at the image's full size, as shown) distorts if given;
     ``valid_sign``: the sign of its weight on the valid side of its horizon; ``crs``: the
     text of a ``.prj`` beside the world file."""
     check_output(image_path, out, options, crs=crs, shape=(grid.height, grid.width))
     pixels, result = warp_pixels(image_path, object_to_image, grid, out, options,
-                                 valid_sign=valid_sign, crs=crs)
+                                 valid_sign=valid_sign, crs=crs, lens=lens)
     write_output(out, pixels, grid, options, crs=crs)
     return result
 
@@ -462,10 +477,14 @@ def rectify_file(image_path: str | os.PathLike, points_path: str | os.PathLike,
                  out: str | os.PathLike, grid: GridOptions | None = None, *,
                  options: WarpOptions = WarpOptions(), refine: bool = False,
                  robust: str | None = None, report: str | os.PathLike | None = None,
-                 overlay: str | os.PathLike | None = None, **grid_args) -> PointsResult:
+                 overlay: str | os.PathLike | None = None, camera=None,
+                 estimate_distortion: str | None = None, **grid_args) -> PointsResult:
     """Rectify an image onto the object plane of its 2D control points (``rectify warp``);
-    a QGIS ``.points`` file sets ``options.ignore_exif``."""
+    a QGIS ``.points`` file sets ``options.ignore_exif``. ``camera``: a calibration file,
+    a :class:`~rectify.lens.Lens` or ``"auto"`` (:func:`.lenses.camera_lens`);
+    ``estimate_distortion``: ``"k1"`` or ``"k1,k2"`` (:func:`.lenses.fit_with_lens`)."""
     grid = _given_or(GridOptions, grid, grid_args, "grid", extent="points").without_dem()
+    estimate = check_lens_options(estimate_distortion, robust)
     pts = points_io.read(points_path)
     if pts.dim != 2:
         raise InputError(
@@ -476,23 +495,27 @@ def rectify_file(image_path: str | os.PathLike, points_path: str | os.PathLike,
         options = replace(options, ignore_exif=True)
     check_output(image_path, out, options, inputs=(points_path,), extras=(report, overlay),
                  images=(overlay,), crs=pts.crs)
-    mapping = fit_points(pts, refine=refine, robust=robust)
-    sign = float(mapping.front_sign)
+    lens = camera_lens(camera, image_path, ignore_exif=options.ignore_exif)
     size = None
-    if grid.extent != "points":  # "image" and numbers are planned with the image's size
+    if grid.extent != "points" or lens is not None or estimate is not None:
         size = image_size(image_path, ignore_exif=options.ignore_exif)
-    out_grid = _plan_grid(mapping, pts, grid, size)
+    fit = fit_with_lens(pts, lens, estimate=estimate, image_size=size, refine=refine,
+                        robust=robust)
+    mapping, lens = fit.mapping, fit.lens
+    sign = float(mapping.front_sign)
+    out_grid = _plan_grid(mapping, pts, grid, size, lens)
     pixels, warped = warp_pixels(image_path, mapping.matrix, out_grid, out, options,
-                                 valid_sign=sign, crs=pts.crs)
+                                 valid_sign=sign, crs=pts.crs, lens=lens)
     result = PointsResult(**vars(warped), points=Path(points_path), rms=float(mapping.rms),
                           qgis_rows=pts.qgis_rows)
-    extras = [] if report is None else [(report, report_text(pts, mapping, result))]
+    extras = [] if report is None else [
+        (report, report_text(pts, mapping, result, lens=lens, extra=fit.report))]
     if overlay is not None:
         from rectify.overlay import overlay_pixels
 
         picture, _ = overlay_pixels(image_path, pts, mapping, out_grid,
                                     ignore_exif=options.ignore_exif, valid_sign=sign,
-                                    max_pixels=options.max_pixels)
+                                    max_pixels=options.max_pixels, lens=lens)
         extras.append((overlay, picture))
     write_output(out, pixels, out_grid, options, crs=pts.crs, extras=extras)
     return result
