@@ -24,6 +24,7 @@ from rectify import verticals as vt
 from rectify.camera import Camera, PixelFrame, TiltedViewplane, unroll_matrix
 from rectify.errors import DegenerateError, HorizonError, InputError, OutputError
 from rectify.jobs import WarpOptions, correct_file
+from rectify.lens import Lens
 
 # --------------------------------------------------------------------------- the scene
 
@@ -516,6 +517,114 @@ def test_exif_focal_length_wins_over_the_vanishing_points(turned, tmp_path):
     res = correct_file(jpeg, None, auto=True, dry_run=True)
     assert (res.focal_px, res.focal_source) == (pytest.approx(750.0), "exif FocalLength")
     assert res.focal_note is None
+
+
+# --------------------------------------------------------------------------- a known camera
+
+#: A camera with barrel distortion, non-square pixels and an off-centre principal point.
+LENS = Lens(fx=700.0, fy=707.0, cx=380.0, cy=320.0, width=800, height=600, k1=-0.22, k2=0.05,
+            p1=0.001, p2=-0.0015)
+_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-12)
+
+
+def render_through(lens: Lens, tilt_deg: float, roll_deg: float, supersample: int = 2,
+                   step: int = 4) -> np.ndarray:
+    """The façade photographed by :func:`camera` through ``lens``, independently of
+    rectify's lens code: each pixel of the distorted image (at ``supersample`` times the
+    size) is undistorted by ``cv2.undistortPoints`` to the normalized ``(x, y)``, whose ray
+    is ``C41ᵀ (x, 1, -y)``, met with the façade. The texel maps are computed every
+    ``step`` big pixels, at ``step (k - 1) + (step - 1)/2``, which ``cv2.resize`` by ``step``
+    interpolates to big pixel ``j + step``."""
+    s = supersample
+    W, H = lens.width * s, lens.height * s
+    K = np.array([[lens.fx * s, 0, (lens.cx + 0.5) * s - 0.5],
+                  [0, lens.fy * s, (lens.cy + 0.5) * s - 0.5], [0, 0, 1]])
+    nx, ny = W // step + 2, H // step + 2
+    at = [step * (np.arange(n) - 1) + (step - 1) / 2 for n in (nx, ny)]
+    pts = np.stack(np.meshgrid(*at), axis=-1).reshape(-1, 1, 2)
+    xy = cv2.undistortPoints(pts, K, lens.distortion, None, None, None, _CRITERIA)[:, 0]
+    cam = camera(F, tilt_deg, roll_deg)
+    ray = np.column_stack([xy[:, 0], np.ones(len(xy)), -xy[:, 1]]) @ cam.matrix
+    a = np.asarray(cam.position)
+    t = (FACADE_Y - a[1]) / ray[:, 1]
+    x0, _, _, z1 = TEX_EXTENT
+    texel = ((a[0] + t * ray[:, 0] - x0) / TEX_RES - 0.5,
+             (z1 - a[2] - t * ray[:, 2]) / TEX_RES - 0.5)
+    maps = [cv2.resize(m.reshape(ny, nx), (nx * step, ny * step), interpolation=cv2.INTER_LINEAR)
+            [step:step + H, step:step + W].astype(np.float32) for m in texel]
+    big = cv2.remap(facade_texture(), *maps, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    return cv2.resize(big, (lens.width, lens.height), interpolation=cv2.INTER_AREA)
+
+
+@pytest.fixture(scope="module")
+def through_lens(tmp_path_factory):
+    """The façade 20° up, 3° roll through :data:`LENS`, as a PNG."""
+    return write(tmp_path_factory.mktemp("lens") / "lens.png", render_through(LENS, 20, 3))
+
+
+def test_renderer_through_a_pinhole_is_the_scene():
+    pinhole = Lens(fx=F, fy=F, cx=399.5, cy=299.5, width=800, height=600)
+    diff = np.abs(render_through(pinhole, 20, 3, supersample=1).astype(float)
+                  - render(800, 600, F, 20, 3, supersample=1).astype(float))
+    assert diff.mean() < 0.05 and np.percentile(diff, 99.9) <= 1
+
+
+def test_segments_are_undistorted_into_the_lens_frame():
+    """Ends go to ``(cx + fx x, cy + fx y)`` with ``(x, y)`` OpenCV's normalized ideal point:
+    square pixels at fx, rows scaled by fx/fy (a swap of fx and fy, or of the axes, fails)."""
+    rng = np.random.default_rng(10)
+    seg = rng.uniform([0, 0, 0, 0], [799, 599, 799, 599], (50, 4))
+    got = vt.undistort_segments(seg, LENS).reshape(-1, 2)
+    xy = cv2.undistortPoints(seg.reshape(-1, 1, 2), LENS.camera_matrix, LENS.distortion, None,
+                             None, None, _CRITERIA)[:, 0]
+    np.testing.assert_allclose(got, LENS.fx * xy + (LENS.cx, LENS.cy), atol=1e-6)
+    frame, ideal_from_frame = vt.lens_frame(LENS)
+    assert (frame.focal_px, frame.principal_point) == (700.0, (380.0, 320.0))
+    ideal = np.column_stack([got, np.ones(len(got))]) @ ideal_from_frame.T
+    np.testing.assert_allclose(ideal[:, :2], LENS.undistort(seg.reshape(-1, 2)), atol=1e-9)
+
+
+def test_known_camera_corrects_about_its_principal_point(through_lens):
+    """Through the lens the curved edges break into short segments that, undistorted, meet
+    in one vanishing point (spread 0.15° measured) and give the true angles; taken as a
+    pinhole at the same focal length they do not agree (spread 0.51°: refused)."""
+    res = correct_file(through_lens, None, auto=True, dry_run=True, camera=LENS)
+    assert (res.focal_px, res.focal_source) == (700.0, "camera")
+    assert (res.tilt_deg, res.roll_deg) == pytest.approx((20.0, 3.0), abs=0.1)
+    assert math.degrees(res.vertical.spread) < 0.25
+    centre = res.homography @ [0.0, 0.0, 1.0]  # the corrected origin is the principal point
+    np.testing.assert_allclose(centre[:2] / centre[2], (380.0, 320.0), atol=1e-9)
+    with pytest.raises(DegenerateError, match=NO_CONSENSUS):
+        correct_file(through_lens, None, auto=True, dry_run=True, focal_px=LENS.fx)
+    # the grid holds the undistorted outline (OpenCV's), the crop lies inside it
+    edge = np.linspace(-0.5, 799.5, 200)
+    outline = np.vstack([np.column_stack([edge, np.full(200, y)]) for y in (-0.5, 599.5)]
+                        + [np.column_stack([np.full(200, x), edge * 0.75]) for x in (-0.5, 799.5)])
+    ideal = cv2.undistortPoints(outline[:, None], LENS.camera_matrix, LENS.distortion, None,
+                                None, LENS.camera_matrix, _CRITERIA)[:, 0]
+    plane = to_corrected(res.homography, ideal)
+    x0, y0, x1, y1 = res.grid.extent
+    assert np.all((plane >= [x0 - 1e-6, y0 - 1e-6]) & (plane <= [x1 + 1e-6, y1 + 1e-6]))
+    crop = correct_file(through_lens, None, tilt=res.tilt, roll=res.roll, dry_run=True,
+                        camera=LENS, crop=True).grid
+
+    def sampled(scale):  # where the crop's border pixel centres, scaled about its centre, sample
+        cols, rows = np.arange(crop.width), np.arange(crop.height)
+        border = np.vstack([np.column_stack([cols, np.full(len(cols), r)])
+                            for r in (0, crop.height - 1)]
+                           + [np.column_stack([np.full(len(rows), c), rows])
+                              for c in (0, crop.width - 1)])
+        centre = np.array([crop.width - 1, crop.height - 1]) / 2
+        grid = (border - centre) * scale + centre
+        xy = grid * [1, -1] + [crop.xmin + 0.5, crop.ymax - 0.5]
+        h = np.column_stack([xy, np.ones(len(xy))]) @ res.homography.T
+        return LENS.distort(h[:, :2] / h[:, 2:])
+
+    def inside(p):
+        return np.all((p >= -1e-6) & (p <= [799 + 1e-6, 599 + 1e-6]), axis=1)
+
+    assert inside(sampled(1.0)).all() and not inside(sampled(1.02)).all()
+    assert crop.width * crop.height > 0.5 * 800 * 600
 
 
 # --------------------------------------------------------------------------- vanishing points
