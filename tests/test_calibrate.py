@@ -18,8 +18,8 @@ import pytest
 from conftest import invoke
 
 from rectify.errors import InputError
-from rectify.jobs.calibrate import Calibration, calibrate_files, find_board
-from rectify.lens import read_lens
+from rectify.jobs.calibrate import Calibration, calibrate_files, find_board, frame_fold
+from rectify.lens import Lens, read_lens
 
 WIDTH, HEIGHT = 800, 600
 # fx != fy and cx, cy off-centre, so that a swap of the axes cannot pass
@@ -209,6 +209,7 @@ def test_distances_and_tilts_are_the_rendered_poses(scene, tmp_path):
     out = tmp_path / "camera.json"
     got = calibrate_files(scene["views"], board=(9, 6), square=SQUARE, output=out)
     assert isinstance(got, Calibration) and got.output == out and got.without_board == ()
+    assert got.fold is None
     centre = np.array([(BOARD[0] - 1) / 2, (BOARD[1] - 1) / 2, 0.0]) * SQUARE
     for view, (rvec, tvec) in zip(got.views, scene["poses"]):
         camera_from_board = cv2.Rodrigues(rvec)[0]
@@ -272,6 +273,21 @@ def test_views_are_their_stored_pixels_in_any_format(scene, tmp_path, runner):
     assert lens.fx == pytest.approx(K_TRUE[0, 0], rel=0.005)
 
 
+def test_a_lens_that_folds_back_inside_the_frame_is_found():
+    """The principal point (600, 150) of an 800 x 600 frame: the bottom-left corner is the
+    farthest (normalized radius 1.07, the top-left 0.88); with k1 = −0.157 the model's
+    distorted radius peaks at 0.97, so only pixels near (0, 599) cannot be undistorted."""
+    lens = Lens(fx=700, fy=704, cx=600, cy=150, width=800, height=600, k1=-0.157)
+    assert frame_fold(lens) == (0.0, 599.0)
+    assert frame_fold(Lens(700, 704, 412.3, 291.6, 800, 600, k1=-0.2, k2=0.05)) is None
+
+
+def test_help_says_the_views_are_the_stored_pixels(runner):
+    r = invoke(runner, "calibrate", "--help")
+    assert r.exit_code == 0
+    assert "EXIF orientation not applied" in " ".join(r.stdout.split())
+
+
 # -- refusals -----------------------------------------------------------------------------
 
 def one_error_line(result, code: int = 1) -> str:
@@ -317,6 +333,15 @@ def test_an_existing_output_is_refused_before_any_work(scene, tmp_path, runner):
                "--overwrite")
     assert r.exit_code == 0, r.stderr
     assert read_lens(out).fx == pytest.approx(K_TRUE[0, 0], rel=0.01)
+
+
+def test_an_output_that_is_no_calibration_format_is_refused_first(tmp_path, runner):
+    out = tmp_path / "camera.png"
+    line = one_error_line(invoke(runner, "calibrate", *grey_views(tmp_path, 3), "--board",
+                                 "9x6", "-o", out))
+    assert line == (f"error: {out}: cannot write .png as a calibration file: expected one of "
+                    ".yml, .yaml, .xml, .json")
+    assert not out.exists()
 
 
 @pytest.mark.parametrize(("option", "value", "says"), [

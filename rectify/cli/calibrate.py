@@ -44,7 +44,8 @@ def calibrate_cli(
     EXIF orientation not applied: a lens belongs to the sensor. Show the board tilted by
     20-45 degrees in several directions, filling much of the frame, corners included.
     Printed: per view the RMS reprojection error (px), the distance to the board's
-    centre (in the unit of --square) and the board's tilt; then the lens.
+    centre (in the unit of --square) and the board's tilt; then the lens, and a warning
+    when it cannot undistort the whole frame.
     """
     from rectify.jobs.calibrate import calibrate_files
 
@@ -61,4 +62,8 @@ def calibrate_cli(
         coefficients]))
     if result.without_board:
         typer.echo(f"no board found in: {', '.join(map(str, result.without_board))}", err=True)
+    if result.fold is not None:
+        typer.echo(f"warning: the lens model folds back before pixel ({result.fold[0]:g}, "
+                   f"{result.fold[1]:g}) of the frame, which it cannot undistort: add views "
+                   "with the board near the frame's corners", err=True)
     typer.echo(f"wrote {result.output}", err=True)

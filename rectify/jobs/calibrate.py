@@ -27,18 +27,23 @@ import cv2
 import numpy as np
 
 from rectify.checks import as_option, positive
-from rectify.errors import DegenerateError, InputError, OptionError
+from rectify.errors import DegenerateError, InputError, OptionError, OutputError
 from rectify.files import check_distinct, check_writable, write_text
 from rectify.image.codecs import image_size, read_image
 from rectify.lens import Lens, write_lens
 
-__all__ = ["View", "Calibration", "check_board", "calibrate_files", "find_board", "write_camera"]
+__all__ = ["View", "Calibration", "check_board", "calibrate_files", "find_board", "frame_fold",
+           "write_camera"]
 
 #: Views larger than this on their long side are searched for the board reduced to it;
 #: the corners are then refined at full resolution.
 DETECT_SIZE = 1280
 #: Views with a board needed for a calibration (OpenCV needs 3 for Zhang's closed form).
 MIN_VIEWS = 3
+
+#: Calibration file formats by extension.
+FORMATS = {".yml": "OpenCV YAML", ".yaml": "OpenCV YAML", ".xml": "OpenCV XML",
+           ".json": "JSON"}
 
 _FIND_FLAGS = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE | \
     cv2.CALIB_CB_FAST_CHECK
@@ -62,13 +67,15 @@ class View:
 class Calibration:
     """What :func:`calibrate_files` found: the ``lens``, the overall RMS reprojection error
     ``rms`` (px, over all corners), the ``views`` with a board in the order given, the
-    views ``without_board``, and the ``output`` written (or None)."""
+    views ``without_board``, the ``output`` written (or None), and ``fold``: None, or the
+    first pixel of the frame's border that the lens cannot undistort (:func:`frame_fold`)."""
 
     lens: Lens
     rms: float
     views: tuple[View, ...]
     without_board: tuple[Path, ...]
     output: Path | None = None
+    fold: tuple[float, float] | None = None
 
 
 def check_board(board, square) -> tuple[tuple[int, int], float]:
@@ -190,7 +197,7 @@ def calibrate_files(paths: Sequence[str | os.PathLike], *, board=(9, 6), square:
     board, square = check_board(board, square)
     if output is not None:
         check_distinct(paths, [output])
-        output = check_writable(output, overwrite)
+        output = _check_output(output, overwrite)
     views, size = _check_views(paths)
     found, corners = [], []
     for view in views:
@@ -209,17 +216,56 @@ def calibrate_files(paths: Sequence[str | os.PathLike], *, board=(9, 6), square:
     if output is not None:
         write_camera(output, lens, overwrite=overwrite)
     views = tuple(View(view, *errors) for view, errors in zip(found, per_view))
-    return Calibration(lens=lens, rms=rms, views=views, without_board=without, output=output)
+    return Calibration(lens=lens, rms=rms, views=views, without_board=without, output=output,
+                       fold=frame_fold(lens))
+
+
+def _check_output(path: str | os.PathLike, overwrite: bool) -> Path:
+    path = check_writable(path, overwrite)
+    if path.suffix.lower() not in FORMATS:
+        raise OutputError(f"{path}: cannot write {path.suffix or 'a file without extension'}"
+                          f" as a calibration file: expected one of {', '.join(FORMATS)}")
+    return path
 
 
 def write_camera(path: str | os.PathLike, lens: Lens, overwrite: bool = False) -> Path:
-    """Write ``lens`` atomically: the JSON form of :mod:`rectify.lens` for ``.json``, else
-    :func:`~rectify.lens.write_lens` (OpenCV FileStorage XML for ``.xml``, else YAML)."""
-    if os.fsdecode(path).lower().endswith(".json"):
+    """Write ``lens`` atomically in the format of its extension (:data:`FORMATS`): the
+    JSON form of :mod:`rectify.lens`, or :func:`~rectify.lens.write_lens`'s OpenCV
+    FileStorage."""
+    path = _check_output(path, overwrite)
+    if path.suffix.lower() == ".json":
         doc = {"image_size": [lens.width, lens.height],
                "camera_matrix": lens.camera_matrix.tolist(),
                "distortion": lens.distortion.tolist()}
         write_text(path, json.dumps(doc, indent=2) + "\n", overwrite=overwrite)
     else:
         write_lens(path, lens, overwrite=overwrite)
-    return Path(path)
+    return path
+
+
+def frame_fold(lens: Lens, step: int = 8) -> tuple[float, float] | None:
+    """The first pixel on the border of the calibrated frame, every ``step`` pixels and
+    its corners, that ``lens`` cannot undistort (its model folds back before it), or None.
+
+    Views whose boards never reach the frame's corners leave ``k2``, ``k3`` free to bend
+    the model there; a warp through the lens would then refuse those pixels."""
+    w, h = lens.width - 1, lens.height - 1
+    cols = np.unique(np.append(np.arange(0, w, step), w))
+    rows = np.unique(np.append(np.arange(0, h, step), h))
+    border = np.concatenate([np.column_stack([cols, np.zeros_like(cols)]),
+                             np.column_stack([cols, np.full_like(cols, h)]),
+                             np.column_stack([np.zeros_like(rows), rows]),
+                             np.column_stack([np.full_like(rows, w), rows])]).astype(float)
+    lo, hi = 0, len(border)  # border[:lo] undistorts; border[lo:hi] holds a refused point
+    try:
+        lens.undistort(border)
+        return None
+    except DegenerateError:
+        while hi - lo > 1:  # bisection: a few calls instead of one a point
+            mid = (lo + hi) // 2
+            try:
+                lens.undistort(border[lo:mid])
+                lo = mid
+            except DegenerateError:
+                hi = mid
+    return float(border[lo, 0]), float(border[lo, 1])
