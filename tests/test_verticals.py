@@ -627,6 +627,18 @@ def test_known_camera_corrects_about_its_principal_point(through_lens):
     assert crop.width * crop.height > 0.5 * 800 * 600
 
 
+def test_known_camera_warp_resamples_through_the_lens(through_lens, tmp_path):
+    """The warp goes output → ideal image → lens → source: the cropped output is opaque
+    throughout and its verticals straight (p90 0.15° measured; the same angles warped as a
+    pinhole leave 2.5°)."""
+    res = correct_file(through_lens, tmp_path / "out.png", auto=True, camera=LENS, crop=True,
+                       options=WarpOptions(background="transparent"))
+    out = read(res.warp.output)
+    assert out.shape[:2] == (res.grid.height, res.grid.width)
+    assert np.all(out[..., 3] == 255)
+    assert p90(vertical_deviations(out, out[..., 3])) <= 0.25
+
+
 # --------------------------------------------------------------------------- vanishing points
 
 

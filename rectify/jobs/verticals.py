@@ -281,8 +281,7 @@ def correct_file(image_path: str | os.PathLike, out: str | os.PathLike | None,
             write_text(report, result.to_json(), overwrite=options.overwrite)
         return result
     pixels, result.warp = jobs.warp_pixels(image or image_path, result.homography, grid, out,
-                                           options, **({} if camera is None
-                                                       else {"lens": camera}))
+                                           options, lens=camera)
     del image
     extras = [] if report is None else [(report, result.to_json())]
     jobs.write_output(out, pixels, grid, options, extras=extras)  # image and report together
