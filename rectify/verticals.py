@@ -20,6 +20,10 @@ Conventions
   **roll** (positive: the scene turned counter-clockwise in the image), γ the azimuth.
 - **Corrected plane** ``(x, y) = (f, aspect · h)``: the paper's tilted viewplane ``(f, h)``
   (*Non-Orthogonal Projection*), x right, y up, one unit per output pixel.
+- **Lens frame** (a known camera, :func:`lens_frame`): the lens's ideal (undistorted) image
+  with its rows scaled by ``fx/fy`` about ``cy``, square pixels at ``d = fx`` about
+  ``(cx, cy)``. Segments are undistorted into it; the correction ends in it, and
+  ``ideal_from_frame`` then the lens's ``distort`` lead on to the source.
 
 The correction, output to source (inverse mapping)::
 
