@@ -32,13 +32,20 @@ the sensor, whose diagonal is 43.27 mm / crop), with ``crop`` lensfun's crop fac
 camera body; without an EXIF FocalLength, ``f_mm = FocalLengthIn35mmFilm / crop``.
 
 Conversion: with ``t = tan θ`` of a ray at angle ``θ`` off the axis, lensfun images it at the
-distorted radius ``f_L t P(f_L t / s)`` pixels and OpenCV at ``fx t (1 + k1 t² + k2 t⁴ + k3 t⁶)``.
-``fx, fx k1, fx k2, fx k3`` are fitted by linear least squares at 513 values of ``t`` from 0
-to the ray lensfun images at the image corner farthest from ``c`` (so ``fx`` absorbs
-poly3's and ptlens's scale ``P(0)``). poly3 and poly5 convert exactly; ptlens's odd powers
-of ``ρ`` do not, and the largest difference of the two distorted radii over that range
-(pixels at the image's scale) is :attr:`Profile.max_error_px`. A conversion worse than
-``max_error_px`` (0.5 px by default) is refused.
+distorted radius ``f_L t P(f_L t / s)`` pixels and OpenCV at
+``fx t (1 + k1 t² + k2 t⁴ + k3 t⁶) / (1 + k4 t² + k5 t⁴ + k6 t⁶)``, radially about ``c``
+(``fx = fy``, ``(cx, cy) = c``, no tangential terms). The coefficients are fitted at 513
+values of ``t`` from 0 to the ray lensfun images at the image corner farthest from ``c``,
+towards the smallest largest error (:func:`_fit`); ``fx`` absorbs poly3's and ptlens's scale
+``P(0)``. poly3 and poly5 convert exactly with k1, k2, k3; ptlens's odd powers of ``ρ`` do
+not, and when k1, k2, k3 leave more than :data:`POLYNOMIAL_FIT_PX` the rational k4, k5, k6
+are added. Measured at 24 MP (6000 × 4000; 5200 × 3900 for 4:3 profiles) on every third
+calibration of each rectilinear lens in lensfun 0.3.4 (2045 ptlens): largest error median
+0.02 px, 90th percentile 0.1 px, above 0.5 px for 15 (0.7 %); k1–k3 alone by plain least
+squares, all 4780 ptlens: median 0.4 px, 90th percentile 1.9 px, 44 % above 0.5 px.
+The largest difference of the two distorted radii over that range (pixels at the image's
+scale, 2049 values of ``t``) is :attr:`Profile.max_error_px`; a conversion worse than
+``max_error_px`` (:data:`MAX_ERROR_PX`, 0.5 px, by default) is refused.
 
 References: lensfun, https://lensfun.github.io/manual/latest/ ("Lens distortion models");
 H. Dersch, Panorama Tools (ptlens); OpenCV calib3d documentation.
