@@ -41,9 +41,8 @@ DETECT_SIZE = 1280
 #: Views with a board needed for a calibration (OpenCV needs 3 for Zhang's closed form).
 MIN_VIEWS = 3
 
-#: Calibration file formats by extension.
-FORMATS = {".yml": "OpenCV YAML", ".yaml": "OpenCV YAML", ".xml": "OpenCV XML",
-           ".json": "JSON"}
+#: The extensions of calibration files: OpenCV FileStorage YAML (two), XML; JSON.
+FORMATS = (".yml", ".yaml", ".xml", ".json")
 
 _FIND_FLAGS = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE | \
     cv2.CALIB_CB_FAST_CHECK
@@ -110,7 +109,8 @@ def find_board(grey: np.ndarray, board: tuple[int, int]) -> np.ndarray | None:
 
     An image longer than :data:`DETECT_SIZE` is searched reduced (pixel centres kept:
     ``c_full = (c + 0.5)·s − 0.5``); the corners are refined at full resolution in a window
-    of about 0.4 of the smallest corner spacing, so that no neighbour corner enters it."""
+    reaching 0.4 of the smallest corner spacing (at most 11 px) on each side, so that no
+    neighbouring corner enters it."""
     height, width = grey.shape
     scale = max(width, height) / DETECT_SIZE
     if scale > 1:
@@ -199,25 +199,24 @@ def calibrate_files(paths: Sequence[str | os.PathLike], *, board=(9, 6), square:
         check_distinct(paths, [output])
         output = _check_output(output, overwrite)
     views, size = _check_views(paths)
-    found, corners = [], []
+    found, corners, without = [], [], []
     for view in views:
-        grey = _grey8(read_image(view, ignore_exif=True).pixels)
-        points = find_board(grey, board)
-        if points is not None:
+        points = find_board(_grey8(read_image(view, ignore_exif=True).pixels), board)
+        if points is None:
+            without.append(view)
+        else:
             found.append(view)
             corners.append(points)
-    without = tuple(v for v in views if v not in found)
-    if len(found) < MIN_VIEWS:
-        none_in = f"; none in: {', '.join(map(str, without))}" if without else ""
+    if len(found) < MIN_VIEWS:  # then some of the MIN_VIEWS or more views had none
         raise InputError(f"a board of {board[0]}x{board[1]} inner corners found in "
-                         f"{len(found)} of {len(views)} views, at least {MIN_VIEWS} needed"
-                         f"{none_in}")
+                         f"{len(found)} of {len(views)} views, at least {MIN_VIEWS} needed; "
+                         f"none in: {', '.join(map(str, without))}")
     rms, lens, per_view = _adjust([_board_points(board, square)] * len(found), corners, size)
     if output is not None:
         write_camera(output, lens, overwrite=overwrite)
-    views = tuple(View(view, *errors) for view, errors in zip(found, per_view))
-    return Calibration(lens=lens, rms=rms, views=views, without_board=without, output=output,
-                       fold=frame_fold(lens))
+    views = tuple(View(path, *errors) for path, errors in zip(found, per_view))
+    return Calibration(lens=lens, rms=rms, views=views, without_board=tuple(without),
+                       output=output, fold=frame_fold(lens))
 
 
 def _check_output(path: str | os.PathLike, overwrite: bool) -> Path:
