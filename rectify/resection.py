@@ -15,10 +15,12 @@ Space resection (:func:`resect`) with a known lens (interior orientation K and d
     observed = lens.distort(K [R_cv | −R_cv a] [xᵀ, 1]ᵀ),    R_cv = S C41(α, β, γ)
 
 started by ``cv2.solvePnP`` (SQPnP) on the undistorted points, then Gauss–Newton with
-Marquardt's damping as step control, analytic Jacobian, normal equations by Cholesky
-(docs/ortho.md). References: D. W. Marquardt (1963), doi:10.1137/0111030; G. Terzakis,
-M. Lourakis (2020), A consistently fast and globally optimal solution to the
-perspective-n-point problem, ECCV, doi:10.1007/978-3-030-58452-8_28 (SQPnP).
+Marquardt's damping as step control, analytic Jacobian, normal equations by Cholesky; the
+steps turn ``C41`` about the camera's own axes (no gimbal lock looking straight down), the
+result and its covariance are in the paper's angles (docs/ortho.md). References: D. W.
+Marquardt (1963), doi:10.1137/0111030; G. Terzakis, M. Lourakis (2020), A consistently fast
+and globally optimal solution to the perspective-n-point problem, ECCV,
+doi:10.1007/978-3-030-58452-8_28 (SQPnP).
 """
 
 from __future__ import annotations
@@ -39,7 +41,8 @@ from rectify.lens import Lens
 from rectify.projective import AdjustmentReport, ProjectiveMapping
 
 __all__ = ["CameraEstimate", "recover_camera", "camera_mapping", "LineOfSight",
-           "image_from_object", "vector3", "Resection", "resect", "RESECTION_PARAMETERS"]
+           "image_from_object", "vector3", "Resection", "resect", "RESECTION_PARAMETERS",
+           "LOCKED_PARAMETERS"]
 
 _CV_FROM_PAPER = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
 
@@ -242,11 +245,12 @@ def camera_mapping(camera: Camera, *, parallel: bool = False,
 
 #: The order of the 6 parameters in :func:`resect`'s covariance and Jacobian.
 RESECTION_PARAMETERS = ("x0", "y0", "z0", "alpha", "beta", "gamma")
-#: At gimbal lock (``|cos α|`` below this: looking straight up or down) β and γ turn about
-#: the same axis; the report's covariance is then of small turns about the camera's own
-#: axes u, v, w instead (:data:`_LOCKED_PARAMETERS`).
-_LOCK_COS = 1e-6
-_LOCKED_PARAMETERS = ("x0", "y0", "z0", "omega_u", "omega_v", "omega_w")
+#: Near gimbal lock (``|cos α|`` below this, within 0.006° of looking straight up or down)
+#: β and γ turn about nearly the same axis and their covariance is lost to rounding; the
+#: report's covariance is then of small turns about the camera's own axes u, v, w
+#: (:data:`LOCKED_PARAMETERS`).
+_LOCK_COS = 1e-4
+LOCKED_PARAMETERS = ("x0", "y0", "z0", "omega_u", "omega_v", "omega_w")
 #: Convergence: the last step moves the camera by at most this fraction of the control
 #: points' extent and turns it by at most this many radians.
 RESECTION_TOL = 1e-10
@@ -311,6 +315,7 @@ class _Pose:
     model ``observed = lens.distort(K [R_cv | −R_cv a] X)`` with its Jacobian."""
 
     def __init__(self, X: np.ndarray, lens: Lens):
+        self.object_points = X
         self.centroid = X.mean(axis=0)
         self.X = X - self.centroid
         self.extent = float(np.sqrt((self.X**2).sum(axis=1).mean()))
@@ -332,9 +337,10 @@ class _Pose:
         lens = self.lens
         return lens._model(c[:, :2] / c[:, 2:]) * (lens.fx, lens.fy) + (lens.cx, lens.cy)
 
-    def observed(self, p: np.ndarray, jacobian: bool = False, locked: bool = False):
+    def observed(self, p: np.ndarray, jacobian: bool = False, turns: bool = False):
         """Modelled observed pixels (N, 2), with ``jacobian`` also ∂/∂p (N, 2, 6); with
-        ``locked`` the last three columns are turns about the camera's axes instead."""
+        ``turns`` the last three columns are for turns about the camera's axes u, v, w
+        (:func:`_turned`) instead of α, β, γ."""
         if not jacobian:
             return self._pixels(self.camera_points(p))
         lens, d = self.lens, self.X - p[:3]
@@ -349,13 +355,13 @@ class _Pose:
         d_xy[:, :, 2] = -xy * inv[:, None]
         # ∂C41/∂θ with ∂E(θ)/∂θ = −[e]× E(θ) for each elementary rotation E, or for turns
         # about the camera's axes u, v, w −[e_k]× C41
-        if locked:
-            turns = [-_CROSS[k] @ C for k in range(3)]
+        if turns:
+            d_rotation = [-_CROSS[k] @ C for k in range(3)]
         else:
-            turns = [Y @ -_CROSS[0] @ X @ Z, -_CROSS[1] @ C, Y @ X @ -_CROSS[2] @ Z]
+            d_rotation = [Y @ -_CROSS[0] @ X @ Z, -_CROSS[1] @ C, Y @ X @ -_CROSS[2] @ Z]
         d_c = np.empty((len(c), 3, 6))  # ∂c/∂p
         d_c[:, :, :3] = -_CV_FROM_PAPER @ C
-        for k, D in enumerate(turns):
+        for k, D in enumerate(d_rotation):
             d_c[:, :, 3 + k] = d @ (_CV_FROM_PAPER @ D).T
         focal = np.array([lens.fx, lens.fy])
         J = focal[None, :, None] * np.einsum("nab,nbc,ncd->nad", dist, d_xy, d_c)
@@ -375,8 +381,11 @@ def resect(object_points: Any, image_points: Any, lens: Lens, *,
     ``p = (x0, y0, z0, α, β, γ)`` (module docstring), from ``cv2.solvePnP`` (SQPnP, else
     EPnP) on ``lens.undistort(image_points)``, by Gauss–Newton steps
     ``(JᵀWJ + λ diag(JᵀWJ)) δ = JᵀW v`` (λ lowered tenfold after a step that decreases the
-    error, raised tenfold until one does) until a step moves the camera by at most
-    :data:`RESECTION_TOL` of the points' extent and turns it by at most that many radians.
+    error, raised tenfold until one does) of the position and of turns about the camera's
+    axes u, v, w, until the undamped step ``(JᵀWJ)⁻¹ JᵀW v`` moves the camera by at most
+    :data:`RESECTION_TOL` of the points' RMS extent and turns it by at most that many
+    radians. The report's covariance is of :attr:`Resection.parameters`: the paper's angles,
+    or within 0.006° of looking straight up or down the turns (:data:`LOCKED_PARAMETERS`).
 
     Parameters
     ----------
@@ -466,45 +475,44 @@ def _check_in_front(pose: _Pose, p: np.ndarray, labels, which: str) -> None:
 
 
 def _adjust(pose: _Pose, p: np.ndarray, f: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, int]:
-    """Gauss–Newton with Marquardt's damping from ``p``; the solution and its iterations."""
+    """Gauss–Newton with Marquardt's damping from ``p``, in steps of the position and turns
+    about the camera's axes (:func:`_turned`: no gimbal lock); the solution and its number
+    of iterations. Converged when the undamped step is within :data:`RESECTION_TOL`."""
     sw = w.reshape(-1)
-    current, lam, step = pose.cost(p, f, sw), 1e-6, np.full(6, np.inf)
+    current, lam = pose.cost(p, f, sw), 1e-6
     for iteration in range(1, _MAX_ITER + 1):
-        locked = abs(math.cos(p[3])) < _LOCK_COS
-        fitted, J = pose.observed(p, jacobian=True, locked=locked)
+        fitted, J = pose.observed(p, jacobian=True, turns=True)
         J = J.reshape(-1, 6)
         JtW = J.T * sw
         A, g = JtW @ J, JtW @ (f - fitted).reshape(-1)
-        for _ in range(40):
-            try:
-                step = projective._Cholesky(A + lam * np.diag(np.diag(A))).solve(g)
-            except projective._SingularError:
-                lam *= 10.0
-                continue
-            trial = _moved(p, step, locked)
+        try:
+            newton = projective._Cholesky(A).solve(g)
+        except projective._SingularError as exc:
+            raise DegenerateError(f"the normal equations of the space resection are singular "
+                                  f"(pivot {exc.index}): the points do not determine the "
+                                  "camera") from None
+        if pose.scaled_step(newton) <= RESECTION_TOL:
+            trial = _turned(p, newton)
+            return (trial if pose.cost(trial, f, sw) <= current else p), iteration
+        while lam < 1e16:
+            trial = _turned(p, projective._Cholesky(A + lam * np.diag(np.diag(A))).solve(g))
             new = pose.cost(trial, f, sw)
             if new <= current:
                 p, current, lam = trial, new, max(lam / 10.0, 1e-15)
                 break
-            if pose.scaled_step(step) <= RESECTION_TOL:  # at the minimum to rounding
-                return p, iteration
             lam *= 10.0
-        else:
-            break
-        if pose.scaled_step(step) <= RESECTION_TOL:
+        else:  # no step lowers the error: at its minimum to rounding
             return p, iteration
     raise DegenerateError(f"space resection does not converge in {_MAX_ITER} iterations (last "
-                          f"step {pose.scaled_step(step):.3g}, tolerance {RESECTION_TOL:g}): "
+                          f"step {pose.scaled_step(newton):.3g}, tolerance {RESECTION_TOL:g}): "
                           "the points hardly determine the camera")
 
 
-def _moved(p: np.ndarray, step: np.ndarray, locked: bool) -> np.ndarray:
-    """``p + step``; at gimbal lock the turns about u, v, w composed onto ``C41``."""
-    if not locked:
-        return p + step
+def _turned(p: np.ndarray, step: np.ndarray) -> np.ndarray:
+    """``p`` moved by ``step[:3]`` and turned by ``step[3:]`` about the camera's axes u, v, w
+    (``C41 ← Z(ω_w) Y(ω_v) X(ω_u) C41``), as the paper's angles again."""
     turn = rotation.z(step[5]) @ rotation.y(step[4]) @ rotation.x(step[3])
-    C = turn @ rotation.camera_matrix(*p[3:])
-    gamma, alpha, beta = rotation.angles(rotation.CAMERA, C)
+    gamma, alpha, beta = rotation.angles(rotation.CAMERA, turn @ rotation.camera_matrix(*p[3:]))
     return np.array([*(p[:3] + step[:3]), alpha, beta, gamma])
 
 
@@ -512,12 +520,12 @@ def _result(pose: _Pose, p: np.ndarray, f: np.ndarray, w: np.ndarray, names,
             iterations: int) -> Resection:
     """The :class:`Resection` of the adjusted ``p``, its report from the Jacobian there."""
     locked = abs(math.cos(p[3])) < _LOCK_COS
-    fitted, J = pose.observed(p, jacobian=True, locked=locked)
-    report = projective.report_from_jacobian(pose.X + pose.centroid, f, fitted, J,
+    fitted, J = pose.observed(p, jacobian=True, turns=locked)
+    report = projective.report_from_jacobian(pose.object_points, f, fitted, J,
                                              names=names, weights=w)
     a = p[:3] + pose.centroid
     R_cv = _CV_FROM_PAPER @ rotation.camera_matrix(*p[3:])
     P = pose.lens.camera_matrix @ np.column_stack([R_cv, -R_cv @ a])
     mapping = dataclasses.replace(ProjectiveMapping.from_matrix(P), report=report)
     return Resection(a, float(p[3]), float(p[4]), float(p[5]), pose.lens, mapping, iterations,
-                     _LOCKED_PARAMETERS if locked else RESECTION_PARAMETERS)
+                     LOCKED_PARAMETERS if locked else RESECTION_PARAMETERS)

@@ -58,6 +58,14 @@ def observe(X, position, angles, lens=LENS):
     return img.reshape(-1, 2)
 
 
+def paper_observe(X, position, angles, lens=LENS):
+    """Observed pixels by the paper's relation ``u = C41 (x − a)``, col = cx + fx u/v,
+    row = cy − fy w/v, then the lens (which test_lens checks against OpenCV): no
+    rotation vector, which loses digits near a half turn (a camera looking down)."""
+    u, v, w = c41(*angles) @ (X - position).T
+    return lens.distort(np.column_stack([lens.cx + lens.fx * u / v, lens.cy - lens.fy * w / v]))
+
+
 TRUE_POSITION = np.array([32.0, -30.0, 4.5])
 TRUE_ANGLES = (0.08, -0.05, 0.62)  # α (up), β (roll), γ (azimuth: looking north-west)
 
@@ -139,9 +147,7 @@ def test_asymmetric_camera_in_the_papers_pixels():
     position = np.array([-3.0, -25.0, 8.0])
     angles = (-0.21, 0.13, -0.35)  # looking down, rolled clockwise, turned east
     X = building_points()
-    u, v, w = (c41(*angles) @ (X - position).T)
-    img = np.column_stack([lens.cx + lens.fx * u / v, lens.cy - lens.fy * w / v])
-    res = resection.resect(X, img, lens)
+    res = resection.resect(X, paper_observe(X, position, angles, lens), lens)
     assert res.position == pytest.approx(position, abs=1e-9)
     assert (res.alpha, res.beta, res.gamma) == pytest.approx(angles, abs=1e-9)
     assert res.rotation == pytest.approx(c41(*angles), abs=1e-12)
@@ -168,36 +174,42 @@ def test_four_points_are_enough(points):
 
 
 def test_jacobian_matches_central_differences():
+    """The analytic Jacobian, in the paper's angles and in turns about the camera's axes."""
     X = building_points()
     pose = resection._Pose(X, LENS)
-    for angles, locked in ((TRUE_ANGLES, False), ((-math.pi / 2, 0.0, 0.3), True)):
+    for angles, turns in ((TRUE_ANGLES, False), (TRUE_ANGLES, True),
+                          ((-math.pi / 2, 0.0, 0.3), True)):
         p = np.array([*(TRUE_POSITION - pose.centroid), *angles])
-        _, J = pose.observed(p, jacobian=True, locked=locked)
+        _, J = pose.observed(p, jacobian=True, turns=turns)
+        moved = resection._turned if turns else np.add
         numeric = np.empty_like(J)
         for k in range(6):
             h = 1e-6 * (pose.extent if k < 3 else 1.0)
             step = np.zeros(6)
             step[k] = h
-            numeric[:, :, k] = (pose.observed(resection._moved(p, step, locked))
-                                - pose.observed(resection._moved(p, -step, locked))) / (2 * h)
+            numeric[:, :, k] = (pose.observed(moved(p, step))
+                                - pose.observed(moved(p, -step))) / (2 * h)
         assert np.abs(J - numeric).max() <= 1e-7 * np.abs(J).max()
 
 
-def test_nadir_camera_at_gimbal_lock():
-    """Looking straight down (α = −π/2) β and γ turn about one axis: the camera is still
-    found, its covariance of turns about the camera's axes."""
+@pytest.mark.parametrize("off_nadir", [0.0, 1e-9, 1e-6, 1e-3])
+def test_nadir_camera_at_gimbal_lock(off_nadir):
+    """Looking (nearly) straight down, α → −π/2, β and γ turn about (nearly) one axis: the
+    camera is still found, and its covariance is of turns about the camera's axes."""
     X = building_points()
     position = np.array([10.0, 5.0, 60.0])
-    angles = (-math.pi / 2, 0.0, 0.3)
-    img = observe(X, position, angles)
-    rng = np.random.default_rng(2)
-    for noise in (0.0, 0.3):
-        res = resection.resect(X, img + rng.normal(0.0, noise, img.shape), LENS)
-        tol = 1e-9 if noise == 0 else 0.2
-        assert res.position == pytest.approx(position, abs=tol)
-        assert res.rotation == pytest.approx(c41(*angles), abs=1e-9 if noise == 0 else 3e-3)
-        assert res.report.covariance.shape == (6, 6)
-    assert resection.resect(X, img, LENS).parameters[3:] == ("omega_u", "omega_v", "omega_w")
+    angles = (-math.pi / 2 + off_nadir, 0.02, 0.3)
+    img = paper_observe(X, position, angles)
+    res = resection.resect(X, img, LENS)
+    assert res.position == pytest.approx(position, abs=1e-9 * 60.0)
+    assert res.rotation == pytest.approx(c41(*angles), abs=1e-10)
+    locked = ("omega_u", "omega_v", "omega_w")
+    assert (res.parameters[3:] == locked) == (off_nadir < 1e-4)
+    noisy = resection.resect(X, img + np.random.default_rng(2).normal(0.0, 0.3, img.shape),
+                             LENS)
+    assert noisy.position == pytest.approx(position, abs=0.2)
+    assert noisy.rotation == pytest.approx(c41(*angles), abs=3e-3)
+    assert np.all(np.isfinite(noisy.report.covariance))
 
 
 def test_report_statistics_match_the_noise():
@@ -268,7 +280,7 @@ def _ortho_psnr(scene, plane, mapping, margin=15):
 
 def test_orthophoto_from_5_points_beats_the_dlt_from_8(facade):
     """0.5 px noise: the resection's façade from 5 of the points is closer to the truth than
-    the DLT's from all 8 on average over 20 seeds (one seed's gain scatters by ±2.2 dB)."""
+    the DLT's from all 8 on average over 20 seeds (one seed's gain scatters by ±2.3 dB)."""
     scene, plane, true = facade
     assert _ortho_psnr(scene, plane, true) > 50.0  # the rendering itself
     clean = true(FACADE_POINTS)
