@@ -52,6 +52,7 @@ from rectify import resection, sampler, warp
 from rectify.errors import DegenerateError, FileFormatError, InputError
 from rectify.georef import GeoTransform, read_world_file
 from rectify.image.codecs import DEFAULT_MAX_PIXELS, read_image
+from rectify.lens import Lens
 from rectify.projective import ProjectiveMapping
 from rectify.warp import GridOptions, OutputGrid
 
@@ -596,6 +597,7 @@ class _DemLookup:
     grid: OutputGrid
     image_size: tuple[int, int]
     source_size: tuple[int, int]
+    lens: Lens | None = None  # distorts P's ideal image points
 
     def crop_of(self, t) -> tuple:
         r0, r1, c0, c1 = t
@@ -610,6 +612,11 @@ class _DemLookup:
         with np.errstate(divide="ignore", invalid="ignore"):
             col = (P[0, 0] * x + P[0, 1] * y + P[0, 2] * zz + P[0, 3]) / w
             row = (P[1, 0] * x + P[1, 1] * y + P[1, 2] * zz + P[1, 3]) / w
+        if self.lens is not None:
+            seen = terrain & (w > 0)
+            col, row = np.where(seen, col, np.nan), np.where(seen, row, np.nan)
+            d = self.lens.distort_within(np.column_stack([col.ravel(), row.ravel()]))
+            col, row = d[:, 0].reshape(col.shape), d[:, 1].reshape(row.shape)
         # a hard image edge, as in warp_array: only points inside the pixel edges sample
         inside = terrain & (w > 0) & warp.in_image(col, row, self.image_size)
         sc = S[0, 0] * col + S[0, 1] * row + S[0, 2]
@@ -638,14 +645,17 @@ def orthorectify_array(src: np.ndarray, mapping: ProjectiveMapping, dem: Dem, gr
                        *, source_from_image: np.ndarray | None = None,
                        image_size: tuple[int, int] | None = None, interp: str = "linear",
                        background: Any = None, visibility: bool = True,
-                       tile: int = DEFAULT_ORTHO_TILE) -> tuple[np.ndarray, OrthoStats]:
+                       tile: int = DEFAULT_ORTHO_TILE, lens: Lens | None = None
+                       ) -> tuple[np.ndarray, OrthoStats]:
     """Orthophoto of ``src`` over ``dem`` on ``grid``, and its :class:`OrthoStats`.
 
     Output pixel ``(i, j)`` at ``(x, y) = grid.transform(j, i)`` is lifted to
     ``X = (x, y, Z(x, y))`` and sampled at the paper's ``col = (a0 + aᵀX) / D``,
     ``row = (b0 + bᵀX) / D``, ``D = 1 + cᵀX``, valid where ``front_sign · D > 0``; other
     pixels, and with ``visibility`` those the terrain hides, are background.
-    ``source_from_image`` maps the full image (``image_size``) to ``src`` (a reduced decode).
+    ``source_from_image`` maps the full image (``image_size``) to ``src`` (a reduced decode);
+    with a ``lens`` (at the full image's size) the mapping's points are ideal, and the lens
+    distorts them.
     """
     sampler.interpolation_flags(interp)
     if isinstance(background, str):
@@ -657,7 +667,7 @@ def orthorectify_array(src: np.ndarray, mapping: ProjectiveMapping, dem: Dem, gr
     if not 1 <= int(tile) < sampler.SHRT_MAX:
         raise InputError(f"tile: expected 1 to {sampler.SHRT_MAX - 1} pixels, got {tile}")
     source = sampler.Source.of(src, background)
-    lookup = _DemLookup(P, S, dem, grid, tuple(image_size or source.size), source.size)
+    lookup = _DemLookup(P, S, dem, grid, tuple(image_size or source.size), source.size, lens)
     horizon = _Horizon(dem, resection.LineOfSight.of(mapping)) if visibility else None
     out = source.output((grid.height, grid.width))
     stats = OrthoStats(pixels=grid.pixels)

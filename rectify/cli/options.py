@@ -12,6 +12,8 @@ IMAGE, --report                                    warp, ortho, verticals
 --ignore-exif, --no-antialias, --overwrite
 --focal-px, --focal-mm, --sensor-width-mm,         verticals, batch
 --strength, --aspect, --crop
+--camera                                           solve, warp, ortho, verticals, batch
+--estimate-distortion                              solve, warp, batch
 =================================================  ==============================
 
 The library checks every value (:class:`rectify.errors.OptionError`, which the app shows
@@ -70,6 +72,14 @@ def robust(text: str) -> str:
     return text
 
 
+def estimate(text: str) -> str:
+    """``k1`` or ``k1,k2``."""
+    value = ",".join(t.strip() for t in str(text).lower().split(","))
+    if value not in ("k1", "k1,k2"):
+        raise _fail("k1 or k1,k2", text)
+    return value
+
+
 def _option(kind, *decls: str, help: str, **kw):
     return Annotated[kind, typer.Option(*decls, help=help, **kw)]
 
@@ -122,6 +132,18 @@ Strength = _option(float, "--strength", help="Fraction of the tilt (and pan) cor
 Aspect = _option(float, "--aspect", help="Scale of the output's vertical axis (> 0); below 1 "
                  "compensates the apparent stretch of tall façades, cos(tilt) restores the "
                  "vertical scale at the centre.")
+Camera = _option(str | None, "--camera", metavar="FILE|auto", show_default=False,
+                 help="The lens: an OpenCV calibration file (YAML/XML as `rectify calibrate` "
+                 "or OpenCV's tools write it, or JSON), scaled to the photo's size and turned "
+                 "with its EXIF orientation; 'auto' looks up the EXIF camera and lens in "
+                 "lensfun's profiles (pip install 'rectify[lens]'). The warp samples through "
+                 "the lens once; 3D points give a space resection (6 parameters, 4+ points).")
+EstimateDistortion = _option(str | None, "--estimate-distortion", parser=estimate,
+                             metavar="k1|k1,k2", show_default=False,
+                             help="Estimate radial distortion with the mapping from the "
+                             "control points (about the principal point of --camera, else the "
+                             "image centre); the report gives each term with its σ and its "
+                             "correlation with the mapping.")
 Crop = _option(bool, "--crop", help="Keep the largest axis-aligned rectangle of valid pixels.")
 
 

@@ -50,6 +50,7 @@ def ortho_cli(
     report: opt.Report = None,
     refine: opt.Refine = False,
     robust: opt.Robust = None,
+    camera: opt.Camera = None,
     *, grid, options,
 ) -> None:
     """Rectify IMAGE with 3D control points onto a plane (--plane) or a terrain (--dem).
@@ -63,7 +64,7 @@ def ortho_cli(
 
     if (plane is None) == (dem is None):
         raise typer.BadParameter("give exactly one of --plane and --dem", param_hint="--plane")
-    common = dict(options=options, refine=refine, robust=robust, report=report)
+    common = dict(options=options, refine=refine, robust=robust, report=report, camera=camera)
     if plane is not None:
         for name, given in (("--nodata", nodata is not None), ("--no-visibility", no_visibility)):
             if given:

@@ -2,6 +2,7 @@
 
 import json
 import math
+from pathlib import Path
 from typing import Annotated
 
 import typer
@@ -22,6 +23,12 @@ def solve_cli(
     as_json: Annotated[bool, typer.Option("--json", help="Print the report as JSON.")] = False,
     refine: opt.Refine = False,
     robust: opt.Robust = None,
+    image: Annotated[Path | None, typer.Option(
+        "--image", show_default=False, help="The photograph, for its size and EXIF "
+        "orientation (only the header is read): needed by --camera and "
+        "--estimate-distortion.")] = None,
+    camera: opt.Camera = None,
+    estimate_distortion: opt.EstimateDistortion = None,
 ) -> None:
     """Fit the 8-parameter (2D object points) or 11-parameter (3D) mapping and report it.
 
@@ -29,22 +36,13 @@ def solve_cli(
     leave-one-out error (the point predicted from all the others), and a flag on a
     suspected blunder (standardized residual above the critical value: Student's t at a
     significance of 0.001, 5.96 with 8 points on a plane, tending to 3.29 with many).
-    Disabled points are shown as independent check points.
+    Disabled points are shown as independent check points. With --camera, 2D points are
+    fitted undistorted (residuals in ideal pixels) and 3D points by space resection.
     """
-    from rectify import points as points_io
-    from rectify.jobs import fit_points, solve_report
+    from rectify.jobs import solve_file
 
-    pts = points_io.read(points)
-    mapping = fit_points(pts, refine=refine, robust=robust)
-    report = solve_report(pts, mapping)
-    if pts.dim == 3:
-        from rectify.errors import DegenerateError
-        from rectify.resection import recover_camera
-
-        try:
-            report["camera"] = recover_camera(mapping).to_dict()
-        except DegenerateError as exc:  # an affine or mirrored mapping has no camera
-            report["camera"] = {"error": str(exc)}
+    report = solve_file(points, image=image, camera=camera,
+                        estimate_distortion=estimate_distortion, refine=refine, robust=robust)
     if as_json:
         typer.echo(json.dumps(report, indent=2))
         return
@@ -80,6 +78,18 @@ def _camera_lines(cam: dict) -> list[str]:
             f"principal point ({cx:.2f}, {cy:.2f}), skew {cam['skew']:.3g}"]
 
 
+def _distortion_lines(dist: dict) -> list[str]:
+    norm = dist["normalisation"]
+    (cx, cy), (fx, fy) = norm["principal_point"], norm["radius_px"]
+    lines = [f"{name} {t['value']:.6g} ± {t['sigma']:.2g} (multiple correlation with the "
+             f"mapping {t['correlation']:.3f})" for name, t in dist["terms"].items()]
+    if dist.get("k1_k2_correlation") is not None:
+        lines.append(f"correlation k1-k2 {dist['k1_k2_correlation']:.3f}")
+    lines.append(f"radial distortion about ({cx:.2f}, {cy:.2f}), r = 1 at {fx:.1f} x "
+                 f"{fy:.1f} px ({norm['source']})")
+    return lines
+
+
 def _print_table(rep: dict) -> None:
     # plain text, columns as wide as their widest cell: thousands of points print at once
     # (a rich table takes seconds per thousand rows); the title is never wrapped
@@ -97,6 +107,8 @@ def _print_table(rep: dict) -> None:
              f"leave-one-out RMS {_fmt(rep['leave_one_out_rms'], '.4g')} px"]
     if rep["qgis_rows"]:
         lines.append(f"QGIS file with {rep['qgis_rows']} source rows")
+    if rep.get("distortion") is not None:
+        lines += _distortion_lines(rep["distortion"])
     if rep.get("camera") is not None:
         lines += _camera_lines(rep["camera"])
     typer.echo("\n".join(lines))

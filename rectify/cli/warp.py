@@ -22,6 +22,8 @@ def warp_cli(
         "the rectified area outlined (PNG/JPEG).", show_default=False)] = None,
     refine: opt.Refine = False,
     robust: opt.Robust = None,
+    camera: opt.Camera = None,
+    estimate_distortion: opt.EstimateDistortion = None,
     *, grid, options,
 ) -> None:
     """Rectify IMAGE onto the plane of its control points (façade metres, map units).
@@ -34,4 +36,5 @@ def warp_cli(
     from rectify.jobs import rectify_file
 
     wrote(rectify_file(image, points, output, grid, options=options, refine=refine,
-                       robust=robust, report=report, overlay=overlay))
+                       robust=robust, report=report, overlay=overlay, camera=camera,
+                       estimate_distortion=estimate_distortion))

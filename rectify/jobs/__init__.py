@@ -49,7 +49,8 @@ from rectify.warp import (
 __all__ = [
     "WarpOptions", "GridOptions", "VerticalsOptions",
     "WarpResult", "PointsResult", "PlaneResult", "OrthoResult", "VerticalsResult",
-    "fit_points", "solve_report", "report_text", "check_output", "check_background_format",
+    "fit_points", "solve_file", "solve_report", "report_text", "check_output",
+    "check_background_format",
     "georeference_files", "warp_pixels", "write_output", "warp_file", "rectify_file",
     "rectify_plane", "orthorectify", "correct_file",
 ]
@@ -178,7 +179,7 @@ def solve_report(pts: points_io.ControlPoints, mapping: ProjectiveMapping, *,
             }
         points.append({**entry, "index": i})
     return {
-        "model": f"{doc['n_params']}-parameter",
+        "model": _model_name(doc["n_params"], extra or {}),
         "points_file": _path_or_none(pts.source),
         "crs": pts.crs,
         "qgis_rows": pts.qgis_rows,
@@ -194,6 +195,42 @@ def solve_report(pts: points_io.ControlPoints, mapping: ProjectiveMapping, *,
         "points": points,
         **(extra or {}),
     }
+
+
+def _model_name(n_params: int, extra: dict) -> str:
+    if "resection" in extra:
+        return "space resection (6 parameters, known camera)"
+    if "distortion" in extra:
+        terms = list(extra["distortion"]["terms"])
+        return f"{n_params}-parameter with {', '.join(terms)}"
+    return f"{n_params}-parameter"
+
+
+def solve_file(points_path: str | os.PathLike, *, image: str | os.PathLike | None = None,
+               camera=None, estimate_distortion: str | None = None, refine: bool = False,
+               robust: str | None = None) -> dict:
+    """The report of ``rectify solve``: :func:`solve_report` of the fit, with the camera
+    recovered from an 11-parameter mapping. ``camera`` and ``estimate_distortion`` (as for
+    :func:`rectify_file`) need the ``image`` for its size (only its header is read)."""
+    estimate = check_lens_options(estimate_distortion, robust)
+    if image is None and (camera is not None or estimate is not None):
+        raise OptionError(("image",), "--camera and --estimate-distortion need the image's "
+                          "size: give the photograph with --image (only its header is read)")
+    pts = points_io.read(points_path)
+    ignore = pts.qgis_rows is not None  # QGIS points refer to the stored pixels
+    lens = camera_lens(camera, image, ignore_exif=ignore)
+    size = None if image is None else image_size(image, ignore_exif=ignore)
+    fit = fit_with_lens(pts, lens, estimate=estimate, image_size=size, refine=refine,
+                        robust=robust)
+    report = solve_report(pts, fit.mapping, lens=fit.lens, extra=fit.report)
+    if pts.dim == 3 and "camera" not in report:
+        from rectify.resection import recover_camera
+
+        try:
+            report["camera"] = recover_camera(fit.mapping).to_dict()
+        except DegenerateError as exc:  # an affine or mirrored mapping has no camera
+            report["camera"] = {"error": str(exc)}
+    return report
 
 
 def _none_if_nan(v: np.ndarray):

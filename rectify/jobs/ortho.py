@@ -16,7 +16,8 @@ from rectify import points as points_io
 from rectify.errors import DegenerateError, InputError
 from rectify.georef import world_file_path
 from rectify.image.codecs import image_size, read_image
-from rectify.jobs import GridOptions, WarpOptions, WarpResult, _given_or, _result, fit_points
+from rectify.jobs import GridOptions, WarpOptions, WarpResult, _given_or, _result
+from rectify.jobs.lenses import LensFit, camera_lens, fit_with_lens
 from rectify.ortho import Dem, OrthoStats, Plane
 from rectify.projective import ProjectiveMapping
 from rectify.resection import CameraEstimate, recover_camera
@@ -67,33 +68,43 @@ class OrthoResult(_SceneResult):
                 "visibility": self.visibility}
 
 
-def _read_3d_points(points_path: str | os.PathLike, refine: bool, robust: str | None):
+def _read_3d_points(points_path: str | os.PathLike):
     pts = points_io.read(points_path)
     if pts.dim != 3:
         raise InputError(
             f"{points_path}: the control points have 2D object coordinates; `rectify ortho` "
             "needs 3D points (x, y, z columns); for one plane with 2D points use `rectify warp`"
         )
-    return pts, fit_points(pts, refine=refine, robust=robust)
+    return pts
+
+
+def _fit(pts, image_path, camera, options: WarpOptions, refine: bool, robust: str | None):
+    """The 11-parameter DLT, or with a ``camera`` a space resection."""
+    lens = camera_lens(camera, image_path, ignore_exif=options.ignore_exif)
+    return fit_with_lens(pts, lens, refine=refine, robust=robust)
 
 
 def rectify_plane(image_path: str | os.PathLike, points_path: str | os.PathLike,
                   out: str | os.PathLike, *, plane: Plane | str,
                   grid: GridOptions | None = None, options: WarpOptions = WarpOptions(),
                   refine: bool = False, robust: str | None = None,
-                  report: str | os.PathLike | None = None, **grid_args) -> PlaneResult:
+                  report: str | os.PathLike | None = None, camera=None,
+                  **grid_args) -> PlaneResult:
     """Rectify a photograph onto one plane of a 3D scene (``rectify ortho --plane``).
 
     The output is in plane coordinates (x = u, y = v); a ``.prj`` is written only for
     planes ``z = C``, whose (u, v) are map coordinates. ``plane``: a
-    :class:`~rectify.ortho.Plane` or its text (:meth:`~rectify.ortho.Plane.parse`)."""
+    :class:`~rectify.ortho.Plane` or its text (:meth:`~rectify.ortho.Plane.parse`);
+    ``camera`` as for :func:`rectify.jobs.rectify_file` (a space resection)."""
     spec = _given_or(GridOptions, grid, grid_args, "grid", extent="points").without_dem()
-    pts, mapping = _read_3d_points(points_path, refine, robust)
+    pts = _read_3d_points(points_path)
     used = pts.used().object
     if isinstance(plane, str):
         plane = ortho.Plane.parse(plane, used)
     crs = pts.crs if plane.is_map else None
     jobs.check_output(image_path, out, options, inputs=(points_path,), extras=(report,), crs=crs)
+    fit = _fit(pts, image_path, camera, options, refine, robust)
+    mapping = fit.mapping
     size = image_size(image_path, ignore_exif=options.ignore_exif)
     # the plane is looked at where the control points show it: on it, or projected onto it
     near = ortho.near_plane(plane, used)
@@ -103,17 +114,19 @@ def rectify_plane(image_path: str | os.PathLike, points_path: str | os.PathLike,
     H = ortho.plane_homography(mapping, plane)
     ortho.check_plane_seen(H, mapping.front_sign, out_grid, size, plane.name)
     pixels, warped = jobs.warp_pixels(image_path, H, out_grid, out, options,
-                                 valid_sign=float(mapping.front_sign), crs=crs)
+                                      valid_sign=float(mapping.front_sign), crs=crs,
+                                      lens=fit.lens)
     result = PlaneResult(**vars(warped), points=Path(points_path), plane=plane,
                          view_angle=angle, extent_from=info["extent_from"],
                          points_on_plane=info["points_on_plane"],
                          camera=_camera_or_none(mapping))
-    return _finish(result, pixels, pts, mapping, report, options, crs)
+    return _finish(result, pixels, pts, fit, report, options, crs)
 
 
-def _finish(result, pixels: np.ndarray, pts, mapping: ProjectiveMapping, report,
-            options: WarpOptions, crs: str | None):
-    extras = [] if report is None else [(report, jobs.report_text(pts, mapping, result))]
+def _finish(result, pixels: np.ndarray, pts, fit: LensFit, report, options: WarpOptions,
+            crs: str | None):
+    extras = [] if report is None else [(report, jobs.report_text(
+        pts, fit.mapping, result, lens=fit.lens, extra=fit.report))]
     jobs.write_output(result.output, pixels, result.grid, options, crs=crs, extras=extras)
     return result
 
@@ -130,14 +143,16 @@ def orthorectify(image_path: str | os.PathLike, points_path: str | os.PathLike,
                  grid: GridOptions | None = None, *, options: WarpOptions = WarpOptions(),
                  nodata: float | None = None, visibility: bool = True, refine: bool = False,
                  robust: str | None = None, report: str | os.PathLike | None = None,
-                 tile: int | None = None, **grid_args) -> OrthoResult:
+                 tile: int | None = None, camera=None, **grid_args) -> OrthoResult:
     """Orthorectify a photograph over a DEM (``rectify ortho --dem``, read by
     :meth:`~rectify.ortho.Dem.read`); ``visibility`` makes what the terrain hides from the
     camera background; the others as :func:`rectify_plane`."""
     spec = _given_or(GridOptions, grid, grid_args, "grid", extent=None)
-    pts, mapping = _read_3d_points(points_path, refine, robust)
+    pts = _read_3d_points(points_path)
     jobs.check_output(image_path, out, options, extras=(report,), crs=pts.crs,
-                 inputs=(points_path, dem_path, world_file_path(dem_path)))
+                      inputs=(points_path, dem_path, world_file_path(dem_path)))
+    fit = _fit(pts, image_path, camera, options, refine, robust)
+    mapping = fit.mapping
     dem = ortho.Dem.read(dem_path, nodata=nodata, max_pixels=options.max_pixels)
     size = image_size(image_path, ignore_exif=options.ignore_exif)
     out_grid = ortho.plan_dem_grid(dem, mapping, pts.used().object, spec, image_size=size)
@@ -152,6 +167,7 @@ def orthorectify(image_path: str | os.PathLike, points_path: str | os.PathLike,
         img.pixels, mapping, dem, out_grid, source_from_image=img.reduced_from_full,
         image_size=size, interp=options.interp, background=parse_background(options.background),
         visibility=visibility, tile=ortho.DEFAULT_ORTHO_TILE if tile is None else tile,
+        lens=fit.lens,
     )
     if stats.seen == 0:
         raise DegenerateError(
@@ -163,6 +179,6 @@ def orthorectify(image_path: str | os.PathLike, points_path: str | os.PathLike,
     result = _result(OrthoResult, out, out_grid, img, options, pts.crs, points=Path(points_path),
                      dem=dem, pixels=stats, visibility=visibility,
                      camera=_camera_or_none(mapping))
-    return _finish(result, pixels, pts, mapping, report, options, pts.crs)
+    return _finish(result, pixels, pts, fit, report, options, pts.crs)
 
 
