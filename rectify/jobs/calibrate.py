@@ -109,7 +109,7 @@ def find_board(grey: np.ndarray, board: tuple[int, int]) -> np.ndarray | None:
 
     An image longer than :data:`DETECT_SIZE` is searched reduced (pixel centres kept:
     ``c_full = (c + 0.5)·s − 0.5``); the corners are refined at full resolution in a window
-    reaching 0.4 of the smallest corner spacing (at most 11 px) on each side, so that no
+    reaching 0.4 of the smallest corner spacing (at most 100 px) on each side, so that no
     neighbouring corner enters it."""
     height, width = grey.shape
     scale = max(width, height) / DETECT_SIZE
@@ -127,7 +127,7 @@ def find_board(grey: np.ndarray, board: tuple[int, int]) -> np.ndarray | None:
     grid = corners.reshape(board[1], board[0], 2)
     spacing = min(np.hypot(*np.diff(grid, axis=0).reshape(-1, 2).T).min(),
                   np.hypot(*np.diff(grid, axis=1).reshape(-1, 2).T).min())
-    half = int(np.clip(0.4 * spacing, 2, 11))
+    half = int(np.clip(0.4 * spacing, 2, 100))
     cv2.cornerSubPix(grey, corners, (half, half), (-1, -1), _SUBPIX)
     return corners.astype(np.float64)
 
@@ -140,8 +140,10 @@ def _check_views(paths: Sequence) -> tuple[list[Path], tuple[int, int]]:
                          f"{len(views)}")
     seen: dict[Path, Path] = {}
     for view in views:
-        if seen.setdefault(view.resolve(), view) is not view:
-            raise InputError(f"{view}: is given twice (as {seen[view.resolve()]})")
+        first = seen.setdefault(view.resolve(), view)
+        if first is not view:
+            also = "" if first == view else f" (also as {first})"
+            raise InputError(f"{view}: is given twice{also}")
     size = image_size(views[0], ignore_exif=True)
     for view in views[1:]:
         other = image_size(view, ignore_exif=True)
