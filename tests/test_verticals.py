@@ -22,7 +22,7 @@ from PIL import TiffImagePlugin
 from rectify import rotation
 from rectify import verticals as vt
 from rectify.camera import Camera, PixelFrame, TiltedViewplane, unroll_matrix
-from rectify.errors import DegenerateError, HorizonError, InputError, OutputError
+from rectify.errors import DegenerateError, HorizonError, InputError, OptionError, OutputError
 from rectify.jobs import WarpOptions, correct_file
 from rectify.lens import Lens
 
@@ -625,6 +625,17 @@ def test_known_camera_corrects_about_its_principal_point(through_lens):
 
     assert inside(sampled(1.0)).all() and not inside(sampled(1.02)).all()
     assert crop.width * crop.height > 0.5 * 800 * 600
+
+
+def test_known_camera_refusals(through_lens, tmp_path):
+    """A camera gives the focal length (no second one), and must be at the image's size."""
+    with pytest.raises(OptionError, match=r"^focal_px, camera: the camera gives the focal "):
+        correct_file(through_lens, None, tilt=0.3, focal_px=F, camera=LENS, dry_run=True)
+    half = LENS.scaled_to(400, 300)
+    with pytest.raises(InputError, match=r"lens.png: the image is 800 x 600 px as shown, but "
+                                         r"the camera is for 400 x 300 px"):
+        correct_file(through_lens, tmp_path / "out.png", tilt=0.3, camera=half)
+    assert files(tmp_path) == []
 
 
 def test_known_camera_warp_resamples_through_the_lens(through_lens, tmp_path):
