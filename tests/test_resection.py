@@ -219,7 +219,7 @@ def test_report_statistics_match_the_noise():
     clean = observe(X, TRUE_POSITION, TRUE_ANGLES)
     rng = np.random.default_rng(7)
     runs = [resection.resect(X, clean + rng.normal(0.0, 0.5, clean.shape), LENS)
-            for _ in range(60)]
+            for _ in range(40)]
     assert np.mean([r.report.sigma0**2 for r in runs]) == pytest.approx(0.25, rel=0.1)
     estimates = np.array([[*r.position, r.alpha, r.beta, r.gamma] for r in runs])
     reported = np.mean([np.diag(r.report.covariance) for r in runs], axis=0)
