@@ -155,7 +155,8 @@ def profile_from_exif(exif: Exif, width: int, height: int, *, name: str,
     wm, hm = max(width - 1, 1), max(height - 1, 1)
     norm_px = math.hypot(wm, hm) / (2 * math.sqrt(1 + aspect * aspect)) * crop / found.crop_factor
     centre = (wm / 2 + found.center_x * min(wm, hm) / 2, hm / 2 + found.center_y * min(wm, hm) / 2)
-    camera_name = f"{camera.maker} {camera.model}"
+    camera_name = (camera.model if camera.model.lower().startswith(camera.maker.lower())
+                   else f"{camera.maker} {camera.model}")
     try:
         lens, error = brown_from_lensfun(model, terms, width=width, height=height,
                                          centre=centre, focal_px=focal_px, norm_px=norm_px)
