@@ -247,16 +247,17 @@ def test_corners_are_found_at_the_rendered_positions(scene):
 
 
 def test_views_are_their_stored_pixels_in_any_format(scene, tmp_path, runner):
-    """A JPEG tagged with EXIF orientation 6 is calibrated as stored (shown turned, it
+    """JPEGs tagged with EXIF orientation 6 are calibrated as stored (shown turned, they
     would be 600 x 800 and refused); 16-bit colour and BGRA views are found too."""
     from PIL import Image
 
     views = list(scene["views"][:6])
-    pil = Image.fromarray(cv2.imread(str(views[0]), cv2.IMREAD_GRAYSCALE))
     exif = Image.Exif()
     exif[0x0112] = 6
-    views[0] = tmp_path / "turned.jpg"
-    pil.save(views[0], quality=98, exif=exif)
+    for k in (0, 3):  # the first view and another: both sizes are the stored ones
+        pil = Image.fromarray(cv2.imread(str(views[k]), cv2.IMREAD_GRAYSCALE))
+        views[k] = tmp_path / f"turned{k}.jpg"
+        pil.save(views[k], quality=98, exif=exif)
     grey = cv2.imread(str(views[1]), cv2.IMREAD_GRAYSCALE)
     views[1] = tmp_path / "deep.png"
     cv2.imwrite(str(views[1]), cv2.cvtColor(grey, cv2.COLOR_GRAY2BGR).astype(np.uint16) * 257)
