@@ -451,25 +451,32 @@ def facade_lines(cam: Camera, frame: PixelFrame, rng, noise=0.1) -> np.ndarray:
     return seg + rng.normal(0, noise, seg.shape)
 
 
-@pytest.mark.parametrize(("tilt", "gamma", "note"), [
-    (20.0, -15.0, None), (-12.0, 25.0, None),
-    (0.0, -15.0, r"the vertical lines are nearly parallel \(convergence \d\.\d\d, expected at "
-                 r"least 3\)"),
-    (20.0, 0.0, "the horizontal lines are nearly parallel"),
+@pytest.mark.parametrize(("f", "tilt", "gamma", "note"), [
+    (F, 20.0, -15.0, None), (F, -12.0, 25.0, None),
+    (F, 0.0, -15.0, r"the vertical lines are nearly parallel \(convergence \d\.\d\d, "
+                    r"expected at least 3\)"),
+    (F, 20.0, 0.0, "the horizontal lines are nearly parallel"),
+    (6000.0, 30.0, 30.0, r"the vanishing points give a focal length of 599\d\.\d+ px, outside 0.3 "
+                         r"to 5 image diagonals \(300 to 5000 px\)"),
+    (F, 20.0, None, r"no horizontal vanishing point: found 0 near-horizontal line segments, "
+                    r"expected at least 8 to locate their vanishing point$"),
 ])
-def test_focal_estimate_needs_both_families_to_converge(tilt, gamma, note):
+def test_focal_estimate_needs_both_families_to_converge(f, tilt, gamma, note):
     """From exact segments: the estimate where both vanishing points are near enough, and
-    none when the camera is level (parallel verticals) or square-on (parallel horizontals)."""
+    none when the camera is level (parallel verticals) or square-on (parallel horizontals),
+    the focal length is implausible (7.2 diagonals) or there are no horizontals."""
     rng = np.random.default_rng(9)
-    truth = PixelFrame(800, 600, F)
-    seg = facade_lines(camera(F, tilt, 2.0, gamma, height=8.0), truth, rng)
+    truth = PixelFrame(800, 600, f)
+    seg = facade_lines(camera(f, tilt, 2.0, gamma or 0.0, height=8.0), truth, rng)
+    if gamma is None:
+        seg = seg[:40]
     frame = PixelFrame(800, 600, F_28MM)  # the assumption the estimate starts from
     vertical = vt.vertical_vanishing_point(seg, frame)
     _, roll = vt.angles_from_vanishing_point(vertical, frame)
     found, why = vt.estimate_focal(seg, frame, vertical, roll)
     if note is None:
-        assert why is None and found == pytest.approx(F, rel=0.003)
-        assert vt.convergence(vertical, seg) > 3 and math.isfinite(vt.convergence(vertical, seg))
+        assert why is None and found == pytest.approx(f, rel=0.003)
+        assert 3 < vt.convergence(vertical, seg) < math.inf
     else:
         assert found is None and re.fullmatch(note + ".*", why), why
 
