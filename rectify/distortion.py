@@ -28,7 +28,9 @@ Hartley-normalised frames (Hartley 1997); the analytic Jacobian is the chain
 ``∂observed/∂ideal · ∂ideal/∂p`` (the lens's and the paper's), with ``∂/∂k_j = F (x, y)
 r^(2j)/den``, ``F = diag(fx, fy)``. Normal equations are solved by the Jacobi-scaled
 Cholesky factorisation of :mod:`rectify.projective`. Converged when the Gauss–Newton step
-moves the modelled points by at most ``STEP_TOL`` times ``hypot(W, H)/2`` (RMS); else
+moves the modelled points by at most ``STEP_TOL`` times ``hypot(W, H)/2`` (RMS), or by at
+most 1e-4 of the RMS residual when a step no longer decreases the cost (the decrease is
+lost in its rounding); else
 :class:`~rectify.errors.DegenerateError`. The report (residuals, σ0, redundancy
 ``2N − u − k``, standardized and leave-one-out residuals, covariance of ``(p, k)``) is the
 joint adjustment's, from its Jacobian at the solution. Derivations and the refusals:
@@ -68,6 +70,7 @@ from rectify.projective import (
     _model,
     _model_jacobian,
     _params_from_matrix,
+    _project,
     _SingularError,
     report_from_jacobian,
 )
@@ -87,11 +90,14 @@ MIN_RADIUS_FRACTION = 0.25
 #: variance inflation ``1/(1 − ρ²)`` exceeds 100 and the term is not determinable.
 MAX_CORRELATION = 0.995
 #: Convergence: the Gauss–Newton step moves the modelled points (RMS) by at most this
-#: fraction of half the image diagonal.
-STEP_TOL = 1e-10
+#: fraction of half the image diagonal; or, when a step fails to decrease the cost
+#: (noisy points: the decrease is lost in the cost's rounding), by at most ``_NEAR`` of the
+#: RMS residual, where the parameters are within about ``_NEAR √N`` of their standard
+#: deviations from the minimum.
+STEP_TOL = 1e-12
+_NEAR = 1e-4
 _MAX_ITER = 100
 _HORIZON_TOL = 1e-12
-_TERMS = ("k1", "k2")
 
 
 @dataclass(frozen=True)
@@ -273,42 +279,45 @@ class _Problem:
         fn, D = _model(theta[: self.u], self.xn)
         return self.img.centroid + fn / self.img.scale, D
 
-    def cost(self, theta: np.ndarray) -> float:
-        """``Σ w ‖observed − model‖²``; inf where a point reaches the horizon or the lens's
-        valid radius (the model folds there): no step that does is taken, so the solution
-        has every point in front of the horizon and inside the valid radius, as the start
-        (undistorted by the fixed lens, which refuses points beyond its own) has."""
+    def modelled(self, theta: np.ndarray) -> np.ndarray | None:
+        """The modelled observed pixels; None where a point reaches the horizon or the
+        lens's valid radius (the model folds there): no step that does is taken, so the
+        solution has every point in front of the horizon and inside the valid radius, as
+        the start (undistorted by the fixed lens, which refuses points beyond its own) has."""
         ideal, D = self.ideal(theta)
         lens = self.lens(theta[self.u:])
         if not np.all(D > _HORIZON_TOL):
-            return math.inf
+            return None
         if not np.hypot(*lens._normalized(ideal).T).max() < lens.valid_radius:
-            return math.inf
-        return float(self.w.reshape(-1) @ ((self.f - lens.distort(ideal)) ** 2).reshape(-1))
+            return None
+        return lens.distort(ideal)
 
-    def residuals_jacobian(self, p_jac: np.ndarray, ideal: np.ndarray, lens: Lens):
-        """Observed minus modelled (N, 2), and the Jacobian (N, 2, u + k) of the model with
-        respect to the parameters whose ideal-pixel Jacobian is ``p_jac`` (2N, u), and the
-        terms."""
+    def decrease(self, old: np.ndarray, new: np.ndarray) -> float:
+        """The decrease of ``Σ w ‖observed − model‖²`` from model ``old`` to ``new``, as
+        ``Σ w (new − old)(2 observed − old − new)``: exact to the rounding of the change,
+        where a difference of the two sums would lose it in theirs (about ε times the
+        pixel coordinates times the residuals)."""
+        return float(self.w.reshape(-1) @ ((new - old) * (2 * self.f - old - new)).reshape(-1))
+
+    def linearized(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Observed minus modelled (2N,) and the Jacobian (2N, u + k) of the model: the
+        lens's ``F J_d F⁻¹`` (pixels) times the paper's ``∂ideal/∂p'``, and
+        ``∂/∂k_j = F (x, y) r^(2j) / den``."""
+        _, _, p_jac = _model_jacobian(theta[: self.u], self.xn)
+        ideal, _ = self.ideal(theta)
+        lens = self.lens(theta[self.u:])
         xy = lens._normalized(ideal)
         xd, jd = lens._model(xy, jacobian=True)
-        modelled = lens._pixels(xd)
-        jd_px = jd * self.scale[None, :, None] / self.scale[None, None, :]  # F J F⁻¹
+        jd_px = jd * self.scale[None, :, None] / self.scale[None, None, :]
         n = len(xy)
-        J = np.empty((n, 2, p_jac.shape[1] + len(self.terms)))
-        J[:, :, : p_jac.shape[1]] = np.einsum("iab,ibk->iak", jd_px, p_jac.reshape(n, 2, -1))
+        J = np.empty((n, 2, self.u + len(self.terms)))
+        J[:, :, : self.u] = np.einsum("iab,ibk->iak", jd_px,
+                                      p_jac.reshape(n, 2, -1) / self.img.scale)
         s = (xy**2).sum(axis=1)
         den = 1 + s * (lens.k4 + s * (lens.k5 + s * lens.k6))
         for j in range(len(self.terms)):
-            J[:, :, p_jac.shape[1] + j] = xy * self.scale * (s ** (j + 1) / den)[:, None]
-        return self.f - modelled, modelled, J
-
-    def linearized(self, theta: np.ndarray):
-        """Residuals and Jacobian (2N, u + k) in the normalised parametrisation."""
-        _, _, jac = _model_jacobian(theta[: self.u], self.xn)
-        ideal, _ = self.ideal(theta)
-        e, _, J = self.residuals_jacobian(jac / self.img.scale, ideal, self.lens(theta[self.u:]))
-        return e.reshape(-1), J.reshape(len(e) * 2, -1)
+            J[:, :, self.u + j] = xy * self.scale * (s ** (j + 1) / den)[:, None]
+        return (self.f - lens._pixels(xd)).reshape(-1), J.reshape(2 * n, -1)
 
     def normal(self, J: np.ndarray) -> _Cholesky:
         try:
@@ -321,9 +330,10 @@ class _Problem:
 
     def solve(self, theta: np.ndarray) -> tuple[np.ndarray, int]:
         """Levenberg–Marquardt until the Gauss–Newton step moves the model by at most
-        ``tol`` pixels (RMS)."""
+        ``tol`` pixels (RMS), or by at most ``_NEAR`` of the RMS residual and the step fails
+        to decrease the cost."""
         sw = self.w.reshape(-1)
-        current, lam = self.cost(theta), 1e-3
+        current, lam = self.modelled(theta), 1e-3
         for iteration in range(_MAX_ITER):
             e, J = self.linearized(theta)
             normal = self.normal(J)
@@ -331,16 +341,21 @@ class _Problem:
             moved = float(np.sqrt(((J @ normal.solve(g)) ** 2).sum() / len(self.x)))
             if moved <= self.tol:
                 return theta, iteration
+            # so near the minimum the cost's decrease (~ moved²) is lost in its rounding
+            # (~ ε × pixel coordinates × residuals): a step that fails there ends
+            near = moved <= _NEAR * math.sqrt(float(e @ e) / len(self.x))
             A = (J.T * sw) @ J
             while True:
                 try:
                     step = _Cholesky(A + lam * np.diag(np.diag(A))).solve(g)
-                    new = self.cost(theta + step)
+                    new = self.modelled(theta + step)
                 except _SingularError:
-                    new = math.inf
-                if new < current:
+                    new = None
+                if new is not None and self.decrease(current, new) > 0:
                     theta, current, lam = theta + step, new, max(lam / 10, 1e-12)
                     break
+                if near:
+                    return theta, iteration
                 lam *= 10
                 if lam > 1e16:
                     raise DegenerateError(
@@ -353,20 +368,38 @@ class _Problem:
             f"{_MAX_ITER} iterations (last step {moved:.3g} px, tolerance {self.tol:.3g} px)")
 
     def result(self, theta: np.ndarray, iterations: int, names, centred: bool) -> DistortionFit:
+        """The fit at ``theta``: the paper's matrix, and the report of the joint adjustment
+        from the normalised Jacobian (well conditioned also for object coordinates of UTM
+        magnitude; the hat-matrix statistics do not depend on the parametrisation) with
+        the covariance propagated to the paper's parameters and the terms."""
         k = theta[self.u:]
         lens = self.lens(k)
         matrix, front_sign = self._paper_matrix(theta)
-        params = _params_from_matrix(matrix)
-        ideal, _, p_jac = _model_jacobian(params, self.x)
+        ideal, _ = _project(matrix, self.x)
+        modelled = lens.distort(ideal)
         _, J_n = self.linearized(theta)
         correlations, k1_k2 = self._correlations(J_n)
-        _, modelled, J = self.residuals_jacobian(p_jac, ideal, lens)
-        report = report_from_jacobian(self.x, self.f, modelled, J, names=names, weights=self.w)
-        sigma = np.sqrt(np.diag(report.covariance)[self.u:])
+        report = report_from_jacobian(self.x, self.f, modelled, J_n.reshape(len(self.x), 2, -1),
+                                      names=names, weights=self.w)
+        to_paper = np.eye(len(theta))
+        to_paper[: self.u, : self.u] = self._paper_jacobian(theta)
+        covariance = to_paper @ report.covariance @ to_paper.T
+        covariance.setflags(write=False)
+        report = dataclasses.replace(report, covariance=covariance)
+        sigma = np.sqrt(np.diag(covariance)[self.u:])
         estimates = tuple(TermEstimate(t, float(v), float(s), float(c)) for t, v, s, c
                           in zip(self.terms, k, sigma, correlations))
         mapping = ProjectiveMapping(matrix, front_sign, report)
         return DistortionFit(lens, mapping, estimates, k1_k2, iterations, centred)
+
+    def _paper_jacobian(self, theta: np.ndarray) -> np.ndarray:
+        """``∂p/∂p'`` for ``p = params(G) / G[2, -1]``, ``G(p') = T_img⁻¹ H'(p') T_obj``
+        linear in ``p'`` (``docs/adjustment.md``, the covariance of the paper's parameters)."""
+        Ti, To = self.img.inverse_matrix(), self.obj.matrix()
+        G = Ti @ _matrix_from_params(theta[: self.u], self.d) @ To
+        p = _params_from_matrix(G) / G[2, -1]
+        dG = Ti @ _matrix_from_params(np.eye(self.u), self.d, last=0.0) @ To  # ∂G/∂p'_j
+        return ((_params_from_matrix(dG) - dG[:, 2, -1, None] * p) / G[2, -1]).T
 
     def _paper_matrix(self, theta: np.ndarray) -> tuple[np.ndarray, int]:
         """``image_from_object = T_img⁻¹ H' T_obj`` in the paper's form and its front sign."""

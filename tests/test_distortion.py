@@ -131,35 +131,73 @@ def test_the_11_parameter_mapping_with_k1_on_a_building():
 
 
 def _reference(obj, img, terms, lens):
-    """scipy's least_squares on the model written out here: the paper's mapping of its
-    parameters (aᵀ, bᵀ, cᵀ, a0, b0), then OpenCV's distortion (cv2.projectPoints)."""
+    """scipy's least_squares on the model written out here (the paper's mapping of its
+    parameters (aᵀ, bᵀ, cᵀ, a0, b0), then OpenCV's distortion, cv2.projectPoints); at its
+    solution, from central differences: each term's σ and multiple correlation with the
+    mapping's parameters, and the correlation of k1 and k2."""
     d = obj.shape[1]
+    u = 3 * d + 2
 
     def model(theta):
         a, b, c = theta[:d], theta[d:2 * d], theta[2 * d:3 * d]
         a0, b0 = theta[3 * d], theta[3 * d + 1]
         den = 1 + obj @ c
         ideal = np.column_stack([(a0 + obj @ a) / den, (b0 + obj @ b) / den])
-        coeffs = dataclasses.replace(lens, **dict(zip(terms, theta[3 * d + 2:])))
+        coeffs = dataclasses.replace(lens, **dict(zip(terms, theta[u:])))
         rays = np.column_stack([(ideal - (lens.cx, lens.cy)) / (lens.fx, lens.fy),
                                 np.ones(len(ideal))])
         return cv2.projectPoints(rays, np.zeros(3), np.zeros(3), lens.camera_matrix,
-                                 coeffs.distortion)[0][:, 0]
+                                 coeffs.distortion)[0][:, 0].ravel()
 
-    start = np.concatenate([ProjectiveMapping.fit(obj, img).params, np.zeros(len(terms))])
-    found = least_squares(lambda t: (model(t) - img).ravel(), start, method="lm",
-                          x_scale="jac", xtol=1e-15, ftol=1e-15, gtol=1e-15)
-    return found.x
+    plain = ProjectiveMapping.fit(obj, lens.undistort(img))
+    start = np.concatenate([plain.params, np.zeros(len(terms))])
+    theta = least_squares(lambda t: model(t) - img.ravel(), start, method="lm",
+                          x_scale="jac", xtol=1e-15, ftol=1e-15, gtol=1e-15).x
+    steps = 1e-5 * np.maximum(np.abs(theta), 1e-3)
+    J = np.column_stack([(model(theta + h) - model(theta - h)) / (2 * h[j])
+                         for j, h in enumerate(np.diag(steps))])
+    N = J.T @ J
+    scale = 1 / np.sqrt(np.diag(N))
+    Ninv = np.linalg.inv(N * np.outer(scale, scale)) * np.outer(scale, scale)
+    e = model(theta) - img.ravel()
+    sigma0 = math.sqrt(e @ e / (len(e) - len(theta)))
+    sigma = sigma0 * np.sqrt(np.diag(Ninv)[u:])
+    rho = []
+    for j in range(len(terms)):
+        keep = [*range(u), u + j]
+        sub = N[np.ix_(keep, keep)]
+        s = 1 / np.sqrt(np.diag(sub))
+        inv_kk = (np.linalg.inv(sub * np.outer(s, s)) * np.outer(s, s))[-1, -1]
+        rho.append(math.sqrt(1 - 1 / (N[u + j, u + j] * inv_kk)))
+    k1_k2 = Ninv[u, u + 1] / math.sqrt(Ninv[u, u] * Ninv[u + 1, u + 1]) if len(terms) > 1 else None
+    return theta, sigma, rho, k1_k2
+
+
+REFERENCE_LENSES = {
+    "image centre": Lens(fx=HALF_DIAGONAL, fy=HALF_DIAGONAL, cx=CENTRE[0], cy=CENTRE[1],
+                         width=W, height=H, k2=0.04),
+    "camera": Lens(fx=1900.0, fy=1700.0, cx=1130.0, cy=640.0, width=W, height=H, k2=0.03,
+                   p1=3e-4, p2=-5e-4, k4=0.02),
+}
 
 
 @pytest.mark.parametrize("terms", [("k1",), ("k1", "k2")])
-def test_the_same_solution_as_scipy_least_squares(terms):
-    obj, img = facade_points(lambda p: brown(p, -0.2, 0.04), n=25, seed=3)
-    lens = Lens(fx=HALF_DIAGONAL, fy=HALF_DIAGONAL, cx=CENTRE[0], cy=CENTRE[1], width=W,
-                height=H)
-    fit = fit_distortion(obj, img, (W, H), terms=terms)
+@pytest.mark.parametrize("normalisation", REFERENCE_LENSES)
+def test_the_same_solution_as_scipy_least_squares(normalisation, terms):
+    truth = dataclasses.replace(REFERENCE_LENSES[normalisation], k1=-0.2)
+    obj, img = facade_points(truth.distort, n=25, seed=3)
+    # without a lens only the estimated terms distort; with one its other terms are fixed
+    lens = None if normalisation == "image centre" else truth
+    fixed = dataclasses.replace(truth, **dict.fromkeys(("k1", "k2") if lens is None else terms,
+                                                       0.0))
+    fit = fit_distortion(obj, img, (W, H), terms=terms, lens=lens)
+    theta, sigma, rho, k1_k2 = _reference(obj, img, terms, fixed)
     ours = np.concatenate([fit.mapping.params, [t.value for t in fit.terms]])
-    np.testing.assert_allclose(ours, _reference(obj, img, terms, lens), rtol=1e-6)
+    np.testing.assert_allclose(ours, theta, rtol=1e-6)
+    np.testing.assert_allclose([t.sigma for t in fit.terms], sigma, rtol=1e-4)
+    np.testing.assert_allclose([t.correlation for t in fit.terms], rho, rtol=1e-6)
+    if k1_k2 is not None:
+        assert fit.k1_k2_correlation == pytest.approx(k1_k2, rel=1e-5)
 
 
 # -- Conventions: principal point, fx ≠ fy, distort not undistort -----------------------
