@@ -133,8 +133,8 @@ def test_the_11_parameter_mapping_with_k1_on_a_building():
 def _reference(obj, img, terms, lens):
     """scipy's least_squares on the model written out here (the paper's mapping of its
     parameters (aᵀ, bᵀ, cᵀ, a0, b0), then OpenCV's distortion, cv2.projectPoints); at its
-    solution, from central differences: each term's σ and multiple correlation with the
-    mapping's parameters, and the correlation of k1 and k2."""
+    solution, from central differences: the covariance of all parameters, each term's
+    multiple correlation with the mapping's parameters, and the correlation of k1 and k2."""
     d = obj.shape[1]
     u = 3 * d + 2
 
@@ -161,7 +161,6 @@ def _reference(obj, img, terms, lens):
     Ninv = np.linalg.inv(N * np.outer(scale, scale)) * np.outer(scale, scale)
     e = model(theta) - img.ravel()
     sigma0 = math.sqrt(e @ e / (len(e) - len(theta)))
-    sigma = sigma0 * np.sqrt(np.diag(Ninv)[u:])
     rho = []
     for j in range(len(terms)):
         keep = [*range(u), u + j]
@@ -170,7 +169,7 @@ def _reference(obj, img, terms, lens):
         inv_kk = (np.linalg.inv(sub * np.outer(s, s)) * np.outer(s, s))[-1, -1]
         rho.append(math.sqrt(1 - 1 / (N[u + j, u + j] * inv_kk)))
     k1_k2 = Ninv[u, u + 1] / math.sqrt(Ninv[u, u] * Ninv[u + 1, u + 1]) if len(terms) > 1 else None
-    return theta, sigma, rho, k1_k2
+    return theta, sigma0**2 * Ninv, rho, k1_k2
 
 
 REFERENCE_LENSES = {
@@ -191,10 +190,14 @@ def test_the_same_solution_as_scipy_least_squares(normalisation, terms):
     fixed = dataclasses.replace(truth, **dict.fromkeys(("k1", "k2") if lens is None else terms,
                                                        0.0))
     fit = fit_distortion(obj, img, (W, H), terms=terms, lens=lens)
-    theta, sigma, rho, k1_k2 = _reference(obj, img, terms, fixed)
+    theta, covariance, rho, k1_k2 = _reference(obj, img, terms, fixed)
     ours = np.concatenate([fit.mapping.params, [t.value for t in fit.terms]])
     np.testing.assert_allclose(ours, theta, rtol=1e-6)
-    np.testing.assert_allclose([t.sigma for t in fit.terms], sigma, rtol=1e-4)
+    sigma = np.sqrt(np.diag(covariance))
+    np.testing.assert_allclose([t.sigma for t in fit.terms], sigma[8:], rtol=1e-4)
+    np.testing.assert_allclose(np.sqrt(np.diag(fit.mapping.report.covariance)), sigma, rtol=1e-4)
+    np.testing.assert_allclose(fit.mapping.report.covariance / np.outer(sigma, sigma),
+                               covariance / np.outer(sigma, sigma), atol=1e-5)
     np.testing.assert_allclose([t.correlation for t in fit.terms], rho, rtol=1e-6)
     if k1_k2 is not None:
         assert fit.k1_k2_correlation == pytest.approx(k1_k2, rel=1e-5)
@@ -254,6 +257,18 @@ def test_a_lens_calibrated_at_another_size_is_scaled():
     assert fit.terms[0].value == pytest.approx(-0.2, rel=0.05)
 
 
+def test_object_coordinates_of_utm_magnitude_give_the_same_terms():
+    # a map in UTM metres: the paper's parameters are then badly scaled, the adjustment
+    # in normalised frames is not
+    obj, img = facade_points(lambda p: brown(p, -0.2), n=30, seed=13)
+    local = fit_distortion(obj, img, (W, H))
+    utm = fit_distortion(obj * 10 + (512_345.0, 5_412_345.0), img, (W, H))
+    assert utm.terms[0].value == pytest.approx(local.terms[0].value, rel=1e-9)
+    assert utm.terms[0].sigma == pytest.approx(local.terms[0].sigma, rel=1e-6)
+    assert utm.mapping.sigma0 == pytest.approx(local.mapping.sigma0, rel=1e-6)
+    np.testing.assert_allclose(utm.mapping.residuals, local.mapping.residuals, atol=1e-6)
+
+
 # -- The result as data ----------------------------------------------------------------
 
 
@@ -288,8 +303,8 @@ def test_weights_scale_sigma0_not_the_solution():
 @pytest.mark.parametrize(("terms", "needed"), [("k1", 8), ("k1,k2", 8)])
 def test_too_few_points_are_refused(terms, needed):
     obj, img = facade_points(lambda p: brown(p, -0.1), n=needed, seed=9)
-    fit_distortion(obj, img, (W, H), terms=terms)  # the minimum is enough
-    assert fit_distortion(obj, img, (W, H), terms=terms).mapping.redundancy >= MIN_REDUNDANCY
+    fit = fit_distortion(obj, img, (W, H), terms=terms)  # the minimum is enough
+    assert fit.mapping.redundancy in (MIN_REDUNDANCY, MIN_REDUNDANCY + 1)
     with pytest.raises(DegenerateError, match=f"{terms} with the 8-parameter mapping needs a "
                        f"redundancy .* at least {needed} control points; got {needed - 1}"):
         fit_distortion(obj[1:], img[1:], (W, H), terms=terms)
