@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 
 import cv2
 import numpy as np
@@ -18,7 +19,13 @@ import pytest
 from conftest import invoke
 
 from rectify.errors import InputError
-from rectify.jobs.calibrate import Calibration, calibrate_files, find_board, frame_fold
+from rectify.jobs.calibrate import (
+    PARAMETERS,
+    Calibration,
+    calibrate_files,
+    find_board,
+    frame_fold,
+)
 from rectify.lens import Lens, read_lens
 
 WIDTH, HEIGHT = 800, 600
@@ -186,9 +193,10 @@ def test_the_file_reads_back_with_opencv_and_rectify(calibrated):
     assert size == (WIDTH, HEIGHT) and d.size == 5
     assert np.array_equal(k, lens.camera_matrix)
     assert np.array_equal(d.ravel(), lens.distortion)
-    printed = result.stdout
-    assert f"fx {lens.fx:.3f}  fy {lens.fy:.3f}  cx {lens.cx:.3f}  cy {lens.cy:.3f} px" in printed
-    assert f"k1 {lens.k1:.6g}  k2 {lens.k2:.6g}  p1 {lens.p1:.6g}" in printed
+    printed = dict(re.findall(r"(\w+) (\S+) ± \S+", result.stdout))
+    assert list(printed) == list(PARAMETERS)
+    assert all(printed[n] == f"{getattr(lens, n):.3f}" for n in ("fx", "fy", "cx", "cy"))
+    assert all(printed[n] == f"{getattr(lens, n):.6g}" for n in ("k1", "k2", "p1", "p2", "k3"))
 
 
 def test_each_view_is_reported_and_the_grey_one_named(calibrated, scene):
@@ -203,11 +211,17 @@ def test_each_view_is_reported_and_the_grey_one_named(calibrated, scene):
                                           f"wrote {out}"]
 
 
-def test_distances_and_tilts_are_the_rendered_poses(scene, tmp_path):
+@pytest.fixture(scope="module")
+def from_library(scene):
+    """:func:`calibrate_files` over the views, written as JSON: result and file."""
+    out = scene["folder"] / "camera.json"
+    return calibrate_files(scene["views"], board=(9, 6), square=SQUARE, output=out), out
+
+
+def test_distances_and_tilts_are_the_rendered_poses(from_library, scene):
     """In the unit of ``square``: the board's centre from the projection centre, and its
-    tilt, as rendered. Written as JSON, which rectify reads back."""
-    out = tmp_path / "camera.json"
-    got = calibrate_files(scene["views"], board=(9, 6), square=SQUARE, output=out)
+    tilt, as rendered."""
+    got, out = from_library
     assert isinstance(got, Calibration) and got.output == out and got.without_board == ()
     assert got.fold is None
     centre = np.array([(BOARD[0] - 1) / 2, (BOARD[1] - 1) / 2, 0.0]) * SQUARE
@@ -217,10 +231,35 @@ def test_distances_and_tilts_are_the_rendered_poses(scene, tmp_path):
         assert view.distance == pytest.approx(distance, rel=0.002)
         assert math.degrees(view.tilt) == pytest.approx(
             math.degrees(math.acos(camera_from_board[2, 2])), abs=0.2)
-    assert json.loads(out.read_text())["image_size"] == [WIDTH, HEIGHT]
-    assert read_lens(out) == got.lens
     rms = np.sqrt(np.mean([v.rms ** 2 for v in got.views]))  # same corners in every view
     assert got.rms == pytest.approx(rms, rel=1e-4)
+
+
+def test_the_json_file_reads_back(from_library):
+    got, out = from_library
+    doc = json.loads(out.read_text())
+    assert doc["image_size"] == [WIDTH, HEIGHT] and len(doc["distortion"]) == 5
+    assert read_lens(out) == got.lens
+
+
+def test_the_standard_deviations_bracket_the_truth(from_library, scene):
+    """The truth within 4 σ of fx, fy, cx, cy and k1 (errors of 0.04, 0.004, 0.17, 0.13 px
+    and 5e-5 against σ of 0.13, 0.13, 0.2, 0.13 px and 0.002 when written): a distortion
+    coefficient's σ given to a focal length would fail. Three copies of one view leave
+    the lens far less determined than three views from different sides."""
+    got, _ = from_library
+    truth = {"fx": K_TRUE[0, 0], "fy": K_TRUE[1, 1], "cx": K_TRUE[0, 2], "cy": K_TRUE[1, 2],
+             "k1": D_TRUE[0]}
+    sigma = dict(zip(PARAMETERS, got.sigma))
+    for name, value in truth.items():
+        assert 0 < sigma[name] and abs(getattr(got.lens, name) - value) < 4 * sigma[name], name
+    folder = scene["folder"]
+    copies = [folder / f"copy{k}.png" for k in range(3)]
+    for copy in copies:
+        copy.write_bytes(scene["views"][0].read_bytes())
+    one_side = calibrate_files(copies, board=BOARD).sigma[0]
+    three_sides = calibrate_files(scene["views"][:3], board=BOARD).sigma[0]
+    assert one_side > 10 * three_sides
 
 
 def test_the_rendering_rays_are_opencvs(scene):

@@ -40,26 +40,27 @@ def calibrate_cli(
     Each view is searched for the board's inner corners (OpenCV's findChessboardCorners,
     on a reduced copy of a large view, then cornerSubPix at full resolution); the views
     with a board, at least 3, determine fx, fy, cx, cy and OpenCV's five distortion
-    coefficients k1 k2 p1 p2 k3 (calibrateCamera). The views are read as stored, the
-    EXIF orientation not applied: a lens belongs to the sensor. Show the board tilted by
+    coefficients k1 k2 p1 p2 k3 (calibrateCamera), each printed ± its standard deviation.
+    The views are read as stored, the EXIF orientation not applied: a lens belongs to
+    the sensor. Show the board tilted by
     20-45 degrees in several directions, filling much of the frame, corners included.
     Printed: per view the RMS reprojection error (px), the distance to the board's
     centre (in the unit of --square) and the board's tilt; then the lens, and a warning
     when it cannot undistort the whole frame.
     """
-    from rectify.jobs.calibrate import calibrate_files
+    from rectify.jobs.calibrate import PARAMETERS, calibrate_files
 
     result = calibrate_files(images, board=board, square=square, output=output,
                              overwrite=overwrite)
     lens = result.lens
-    coefficients = "  ".join(f"{n} {getattr(lens, n):.6g}" for n in ("k1", "k2", "p1", "p2",
-                                                                    "k3"))
+    value = {name: f"{name} {getattr(lens, name):{spec}} ± {sigma:.2g}" for name, sigma, spec
+             in zip(PARAMETERS, result.sigma, [".3f"] * 4 + [".6g"] * 5)}
     typer.echo("\n".join([
         *_table(result),
         f"{len(result.views)} views with a board, RMS {result.rms:.3f} px "
         f"({lens.width} x {lens.height} px)",
-        f"fx {lens.fx:.3f}  fy {lens.fy:.3f}  cx {lens.cx:.3f}  cy {lens.cy:.3f} px",
-        coefficients]))
+        "  ".join(value[n] for n in PARAMETERS[:4]) + " px",
+        "  ".join(value[n] for n in PARAMETERS[4:])]))
     if result.without_board:
         typer.echo(f"no board found in: {', '.join(map(str, result.without_board))}", err=True)
     if result.fold is not None:

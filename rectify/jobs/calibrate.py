@@ -32,8 +32,8 @@ from rectify.files import check_distinct, check_writable, write_text
 from rectify.image.codecs import image_size, read_image
 from rectify.lens import Lens, write_lens
 
-__all__ = ["View", "Calibration", "check_board", "calibrate_files", "find_board", "frame_fold",
-           "write_camera"]
+__all__ = ["View", "Calibration", "PARAMETERS", "check_board", "calibrate_files", "find_board",
+           "frame_fold", "write_camera"]
 
 #: Views larger than this on their long side are searched for the board reduced to it;
 #: the corners are then refined at full resolution.
@@ -41,6 +41,8 @@ DETECT_SIZE = 1280
 #: Views with a board needed for a calibration (OpenCV needs 3 for Zhang's closed form).
 MIN_VIEWS = 3
 
+#: The lens parameters :attr:`Calibration.sigma` gives, in its order.
+PARAMETERS = ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3")
 #: The extensions of calibration files: OpenCV FileStorage YAML (two), XML; JSON.
 FORMATS = (".yml", ".yaml", ".xml", ".json")
 
@@ -64,12 +66,15 @@ class View:
 
 @dataclass(frozen=True)
 class Calibration:
-    """What :func:`calibrate_files` found: the ``lens``, the overall RMS reprojection error
-    ``rms`` (px, over all corners), the ``views`` with a board in the order given, the
-    views ``without_board``, the ``output`` written (or None), and ``fold``: None, or the
-    first pixel of the frame's border that the lens cannot undistort (:func:`frame_fold`)."""
+    """What :func:`calibrate_files` found: the ``lens``, the standard deviations ``sigma`` of
+    its :data:`PARAMETERS` (OpenCV's, from the adjustment's covariance scaled by the
+    residuals), the overall RMS reprojection error ``rms`` (px, over all corners), the
+    ``views`` with a board in the order given, the views ``without_board``, the ``output``
+    written (or None), and ``fold``: None, or the first pixel of the frame's border that
+    the lens cannot undistort (:func:`frame_fold`)."""
 
     lens: Lens
+    sigma: tuple[float, ...]
     rms: float
     views: tuple[View, ...]
     without_board: tuple[Path, ...]
@@ -160,14 +165,14 @@ def _board_points(board: tuple[int, int], square: float) -> np.ndarray:
     return np.column_stack([j.ravel(), i.ravel(), np.zeros(cols * rows)]) * square
 
 
-def _adjust(objects, corners, size) -> tuple[float, Lens, list[tuple[float, float, float]]]:
-    """``calibrateCamera`` over the views: overall RMS, lens, and per view its RMS (px),
-    distance and tilt (:class:`View`)."""
+def _adjust(objects, corners, size):
+    """``calibrateCamera`` over the views: the overall RMS, the lens, the σ of its
+    :data:`PARAMETERS`, and per view its RMS (px), distance and tilt (:class:`View`)."""
     obj = [o.astype(np.float32) for o in objects]
     img = [c.astype(np.float32).reshape(-1, 1, 2) for c in corners]
     try:
-        rms, k, d, rvecs, tvecs = cv2.calibrateCamera(obj, img, size, None, None,
-                                                      criteria=_ADJUST)
+        rms, k, d, rvecs, tvecs, sigma, _, _ = cv2.calibrateCameraExtended(
+            obj, img, size, None, None, criteria=_ADJUST)
     except cv2.error as exc:
         raise DegenerateError(f"the calibration failed: {str(exc).strip().splitlines()[-1]}"
                               ) from None
@@ -182,7 +187,9 @@ def _adjust(objects, corners, size) -> tuple[float, Lens, list[tuple[float, floa
         tilt = np.arccos(min(1.0, abs(camera_from_board[2, 2])))  # board normal vs the axis
         per_view.append((float(np.sqrt(np.mean(np.sum((projected - c) ** 2, axis=1)))),
                          float(np.linalg.norm(centre)), float(tilt)))
-    return float(rms), Lens.from_opencv(k, d.ravel()[:5], size), per_view
+    # OpenCV's order: fx fy cx cy k1 k2 p1 p2 k3, then the coefficients it did not fit
+    return (float(rms), Lens.from_opencv(k, d.ravel()[:5], size),
+            tuple(float(v) for v in sigma.ravel()[:len(PARAMETERS)]), per_view)
 
 
 def calibrate_files(paths: Sequence[str | os.PathLike], *, board=(9, 6), square: float = 1.0,
@@ -213,11 +220,11 @@ def calibrate_files(paths: Sequence[str | os.PathLike], *, board=(9, 6), square:
         raise InputError(f"a board of {board[0]}x{board[1]} inner corners found in "
                          f"{len(found)} of {len(views)} views, at least {MIN_VIEWS} needed; "
                          f"none in: {', '.join(map(str, without))}")
-    rms, lens, per_view = _adjust([_board_points(board, square)] * len(found), corners, size)
+    rms, lens, sigma, per_view = _adjust([_board_points(board, square)] * len(found), corners, size)
     if output is not None:
         write_camera(output, lens, overwrite=overwrite)
     views = tuple(View(path, *errors) for path, errors in zip(found, per_view))
-    return Calibration(lens=lens, rms=rms, views=views, without_board=tuple(without),
+    return Calibration(lens=lens, sigma=sigma, rms=rms, views=views, without_board=tuple(without),
                        output=output, fold=frame_fold(lens))
 
 
