@@ -34,6 +34,7 @@ A. E. Conrady, "Decentred lens-systems", MNRAS 79, 1919.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import operator
 import os
@@ -231,7 +232,7 @@ class Lens:
                 xy[todo] -= step / det[todo, None]
         return xy, error, det
 
-    @property
+    @functools.cached_property
     def valid_radius(self) -> float:
         """The normalized radius ``r`` where the radial model first folds back
         (``d(r R)/dr = 0``) or its denominator vanishes; ``inf`` if never."""

@@ -10,6 +10,8 @@ from pathlib import Path
 
 from rectify.errors import OptionError, OutputError
 from rectify.jobs import GridOptions, VerticalsOptions, WarpOptions, check_background_format
+from rectify.jobs.lenses import check_lens_options
+from rectify.lens import Lens, read_lens
 from rectify.warp import parse_background
 
 __all__ = ["FORMATS", "BatchSpec", "check_alpha"]
@@ -18,7 +20,7 @@ __all__ = ["FORMATS", "BatchSpec", "check_alpha"]
 FORMATS = {"png": ".png", "jpg": ".jpg", "tif": ".tif"}
 _LOSSY = (".jpg", ".jpeg", ".webp")  # the formats whose bytes ``quality`` decides
 _POINTS_OPTIONS = (("extent", "points"), ("resolution", None), ("size", None),
-                   ("refine", False), ("robust", None))
+                   ("refine", False), ("robust", None), ("estimate_distortion", None))
 _VERTICALS_OPTIONS = (("focal_px", None), ("focal_mm", None), ("sensor_width_mm", None),
                       ("strength", 1.0), ("aspect", 1.0), ("crop", False))
 
@@ -32,6 +34,8 @@ class BatchSpec:
     ``verticals``: correct converging verticals instead, ``"auto"`` or the camera's tilt in
     radians. The grid options are checked as :attr:`grid`, the corrections' as
     :attr:`corrections`. ``format`` (png, jpg, tif; any case): default the input's own.
+    ``camera``: a calibration file, read once as :attr:`lens`, or ``"auto"`` (each image's
+    lensfun profile); ``estimate_distortion``: ``"k1"`` or ``"k1,k2"`` per image.
     A bad value, or options that conflict or do not apply to the mode: :class:`OptionError`.
     """
 
@@ -50,8 +54,11 @@ class BatchSpec:
     crop: bool = False
     options: WarpOptions = WarpOptions()
     format: str | None = None
+    camera: Path | str | None = None
+    estimate_distortion: str | None = None
 
     grid: GridOptions = dataclasses.field(init=False, repr=False, compare=False)
+    lens: Lens | str | None = dataclasses.field(init=False, repr=False, compare=False)
     corrections: VerticalsOptions | None = dataclasses.field(init=False, repr=False,
                                                              compare=False)
 
@@ -67,6 +74,12 @@ class BatchSpec:
                                   f"got {self.format!r}")
             object.__setattr__(self, "format", str(self.format).lower())
             check_alpha(self.options, FORMATS[self.format], ("format", "background"))
+        object.__setattr__(self, "estimate_distortion",
+                           check_lens_options(self.estimate_distortion, self.robust))
+        lens = self.camera
+        if lens is not None and str(lens) != "auto":
+            lens = read_lens(lens)
+        object.__setattr__(self, "lens", lens)
         grid = GridOptions(self.extent, self.resolution, self.size)
         object.__setattr__(self, "grid", grid)
         for name in ("extent", "resolution", "size"):  # in the forms the grid checked
@@ -123,9 +136,18 @@ class BatchSpec:
             warp["quality"] = None
         extent = self.extent if isinstance(self.extent, str) else [float(v) for v in self.extent]
         fields = {name: getattr(self, name) for name, _ in _POINTS_OPTIONS + _VERTICALS_OPTIONS}
+        lens = {}  # only when given: the digests of earlier summaries stay as they were
+        if self.estimate_distortion is None:
+            del fields["estimate_distortion"]
+        if isinstance(self.lens, str):
+            lens = {"camera": self.lens}
+        elif self.lens is not None:
+            lens = {"camera": {"size": [self.lens.width, self.lens.height],
+                               "camera_matrix": self.lens.camera_matrix.tolist(),
+                               "distortion": self.lens.distortion.tolist()}}
         return {"mode": self.mode, "verticals": self.verticals, **fields, "extent": extent,
                 "size": None if self.size is None else list(self.size),
-                "format": self.format, "warp": warp}
+                "format": self.format, "warp": warp, **lens}
 
     def digest(self, suffix: str | None = None) -> str:
         """SHA-256 (hex) of :meth:`normalized` as canonical JSON."""

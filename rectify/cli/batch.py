@@ -60,7 +60,8 @@ def batch_cli(
     max_pixels: opt.MaxPixels = 500.0, ignore_exif: opt.IgnoreExif = False,
     no_antialias: opt.NoAntialias = False, workers: Workers = None,
     scheduler: Scheduler = None, resume: Resume = False, quiet: Quiet = False,
-    overwrite: opt.Overwrite = False, *, correction,
+    overwrite: opt.Overwrite = False, camera: opt.Camera = None,
+    estimate_distortion: opt.EstimateDistortion = None, *, correction,
 ) -> None:
     """Rectify every image of INPUT_DIR into OUTPUT_DIR, in parallel.
 
@@ -94,7 +95,8 @@ def batch_cli(
         world_file=world_file)
     spec = BatchSpec(
         points=points, verticals=verticals, extent=extent or "points", resolution=resolution,
-        size=size, refine=refine, robust=robust, options=options, format=format, **correction)
+        size=size, refine=refine, robust=robust, options=options, format=format,
+        camera=camera, estimate_distortion=estimate_distortion, **correction)
     _run(input_dir, output, spec, glob=glob, resume=resume, workers=workers,
          scheduler=scheduler, quiet=quiet)
 
