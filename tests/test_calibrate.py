@@ -2,9 +2,10 @@
 
 Each view is rendered per supersample (4 x 4 a pixel): the distorted sample is undistorted
 by OpenCV (``cv2.undistortPoints`` iterated to 1e-12, an implementation independent of
-rectify's), the ray is cut with the board plane, and the sample takes the colour of the
-square it hits; the box average of the samples antialiases the edges so that corners are
-found to a small fraction of a pixel.
+rectify's, on pixels two apart and linear in between: within 0.002 px, checked), the ray
+is cut with the board plane, and the sample takes the colour of the square it hits; the
+box average of the samples antialiases the edges so that corners are found to a small
+fraction of a pixel.
 """
 
 from __future__ import annotations
@@ -203,7 +204,7 @@ def test_each_view_is_reported_and_the_grey_one_named(calibrated, scene):
     result, out = calibrated
     assert result.exit_code == 0, result.stderr
     lines = result.stdout.splitlines()
-    rows = {line.split()[0]: line.split()[1:] for line in lines[1:N_VIEWS + 1]}
+    rows = {row[0]: row[1:] for row in (line.rsplit(None, 3) for line in lines[1:N_VIEWS + 1])}
     assert sorted(rows) == sorted(str(v) for v in scene["views"])
     assert all(0 < float(r[0]) < 0.2 for r in rows.values())  # RMS px
     assert f"{N_VIEWS} views with a board, RMS 0." in lines[N_VIEWS + 1]
