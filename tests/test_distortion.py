@@ -175,7 +175,7 @@ def _reference(obj, img, terms, lens):
 REFERENCE_LENSES = {
     "image centre": Lens(fx=HALF_DIAGONAL, fy=HALF_DIAGONAL, cx=CENTRE[0], cy=CENTRE[1],
                          width=W, height=H, k2=0.04),
-    "camera": Lens(fx=1900.0, fy=1700.0, cx=1130.0, cy=640.0, width=W, height=H, k2=0.03,
+    "camera": Lens(fx=1900.0, fy=1700.0, cx=1130.0, cy=640.0, width=W, height=H, k2=0.15,
                    p1=3e-4, p2=-5e-4, k4=0.02),
 }
 
@@ -194,6 +194,8 @@ def test_the_same_solution_as_scipy_least_squares(normalisation, terms):
     ours = np.concatenate([fit.mapping.params, [t.value for t in fit.terms]])
     np.testing.assert_allclose(ours, theta, rtol=1e-6)
     sigma = np.sqrt(np.diag(covariance))
+    # both minimisers stop within about 1e-6 σ of the minimum
+    assert np.all(np.abs(ours - theta) <= 1e-4 * sigma)
     np.testing.assert_allclose([t.sigma for t in fit.terms], sigma[8:], rtol=1e-4)
     np.testing.assert_allclose(np.sqrt(np.diag(fit.mapping.report.covariance)), sigma, rtol=1e-4)
     np.testing.assert_allclose(fit.mapping.report.covariance / np.outer(sigma, sigma),
