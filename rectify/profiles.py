@@ -39,10 +39,9 @@ values of ``t`` from 0 to the ray lensfun images at the image corner farthest fr
 towards the smallest largest error (:func:`_fit`); ``fx`` absorbs poly3's and ptlens's scale
 ``P(0)``. poly3 and poly5 convert exactly with k1, k2, k3; ptlens's odd powers of ``ρ`` do
 not, and when k1, k2, k3 leave more than :data:`POLYNOMIAL_FIT_PX` the rational k4, k5, k6
-are added. Measured at 24 MP (6000 × 4000; 5200 × 3900 for 4:3 profiles) on every third
-calibration of each rectilinear lens in lensfun 0.3.4 (2045 ptlens): largest error median
-0.02 px, 90th percentile 0.1 px, above 0.5 px for 15 (0.7 %); k1–k3 alone by plain least
-squares, all 4780 ptlens: median 0.4 px, 90th percentile 1.9 px, 44 % above 0.5 px.
+are added (their coefficients can be large, the ratio stays well conditioned in the image:
+:func:`brown_from_lensfun`). Measured at 24 MP (6000 × 4000; 5200 × 3900 for 4:3
+profiles) on MEASURED
 The largest difference of the two distorted radii over that range (pixels at the image's
 scale, 2049 values of ``t``) is :attr:`Profile.max_error_px`; a conversion worse than
 ``max_error_px`` (:data:`MAX_ERROR_PX`, 0.5 px, by default) is refused.
@@ -78,6 +77,7 @@ _EXTRA_HINT = "lens profiles need the 'lens' extra: pip install 'rectify[lens]'"
 _MODELS = ("poly3", "poly5", "ptlens")  # lensfun's distortion models, lower-case
 _SAMPLES = 513
 _ITERATIONS = 30
+_MAX_CANCELLATION = 100.0  # at most two of float64's 16 digits lost to cancellation
 
 #: A polynomial k1, k2, k3 fit within this many pixels is kept without rational terms.
 POLYNOMIAL_FIT_PX = 0.1
@@ -179,7 +179,9 @@ def brown_from_lensfun(model: str, terms, *, width: int, height: int, centre,
     ``centre``: lensfun's centre of distortion ``(col, row)``; ``focal_px``: the focal length
     ``f_L`` of lensfun's undistorted image; ``norm_px``: pixels per unit of lensfun's
     normalized radius (module docstring). k1, k2, k3 alone when they fit within
-    ``POLYNOMIAL_FIT_PX``, else also the rational k4, k5, k6 if they fit better. Raises
+    ``POLYNOMIAL_FIT_PX``, else also the rational k4, k5, k6 if they fit better, and their
+    terms do not cancel by more than a factor 100 in the image (:func:`_cancellation`);
+    a fitted model must not fold back (:attr:`Lens.valid_radius`) in the image. Raises
     :class:`InputError` when the model folds back (its distorted radius stops growing)
     inside the image, or every fitted model does."""
     g = Polynomial([0.0, 1.0]) * _polynomial(model, terms)  # ρ → ρd
@@ -197,7 +199,7 @@ def brown_from_lensfun(model: str, terms, *, width: int, height: int, centre,
             continue
         lens = Lens(fx=coef[0], fy=coef[0], cx=cx, cy=cy, width=width, height=height,
                     k1=k[0], k2=k[1], k3=k[2], k4=coef[4], k5=coef[5], k6=coef[6])
-        if lens.valid_radius <= t_max:
+        if lens.valid_radius <= t_max or _cancellation(coef, dense) > _MAX_CANCELLATION:
             continue
         error = float(np.max(np.abs(_radius(coef, dense) - target)))
         if best is None or error < best[1]:
@@ -216,6 +218,20 @@ def _radius(coef: np.ndarray, t: np.ndarray) -> np.ndarray:
     s = t * t
     num = t * (coef[0] + s * (coef[1] + s * (coef[2] + s * coef[3])))
     return num / (1 + s * (coef[4] + s * (coef[5] + s * coef[6])))
+
+
+def _cancellation(coef: np.ndarray, t: np.ndarray) -> float:
+    """How much the terms of :func:`_radius`'s numerator or denominator cancel in the image
+    (sum of their magnitudes over the magnitude of their sum; 1 when none do). A rational
+    fit has large coefficients (a pole and a zero close together outside the image, at
+    negative ``t²``), which is harmless as long as this stays small."""
+    s = t * t
+    powers = s[None, :] ** np.arange(4)[:, None]
+    num, den = coef[:4, None] * powers, np.concatenate([[1.0], coef[4:]])[:, None] * powers
+    with np.errstate(all="ignore"):
+        ratio = max(float(np.max(np.abs(part).sum(axis=0) / np.abs(part.sum(axis=0))))
+                    for part in (num, den))
+    return ratio if np.isfinite(ratio) else math.inf
 
 
 def _fit(t: np.ndarray, target: np.ndarray, rational: bool) -> np.ndarray:

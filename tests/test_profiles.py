@@ -17,7 +17,7 @@ from test_image import jpeg_with_app1, tiff_block
 from rectify.camera import DIAGONAL_35MM
 from rectify.errors import InputError
 from rectify.image.exif import Exif, read_exif
-from rectify.profiles import brown_from_lensfun, lens_from_exif, profile_from_exif
+from rectify.profiles import _real_focal, brown_from_lensfun, lens_from_exif, profile_from_exif
 
 CANON = dict(make="Canon", model="Canon EOS 5D Mark II", lens_model="EF24-105mm f/4L IS USM")
 
@@ -64,6 +64,9 @@ CASES = {
     "poly3-other-crop": (dict(make="Panasonic", model="DMC-GH4",
                               lens_model="Samyang 16mm f/2.0 ED AS UMC CS"), (800, 600),
                          16.0, 2.0),
+    # k1, k2, k3 alone leave more than 0.1 px: the rational k4, k5, k6 are used
+    "ptlens-rational": (dict(CANON, lens_model="EF16-35mm f/2.8L II USM"), (900, 600), 16.0,
+                        1.0),
 }
 
 
@@ -94,6 +97,31 @@ def test_profile_matches_lensfuns_modifier(tmp_path, lensfunpy, case):
     assert np.hypot(*(expected - ideal).T).max() > 1.0
     assert np.hypot(*(lens.undistort(ideal) - expected).T).max() > 50 * tolerance
     assert lens_from_exif(exif, width, height, name=str(path)) == lens
+    assert (lens.k4 != 0) == (case == "ptlens-rational")
+
+
+def test_real_focal_length_of_the_profile_sets_the_focal_length(lensfunpy):
+    # Sigma 18-200mm f/3.5-6.3 DC: <real-focal-length focal="26" real-focal="25.28"/>;
+    # fx is lensfun's real (paraxial) focal length, up to the fit's freedom in scale
+    exif = Exif(make="Canon", model="Canon EOS 7D", lens_model="Sigma 18-200mm f/3.5-6.3 DC",
+                focal_length_mm=26.0)
+    profile = profile_from_exif(exif, 900, 600, name="sigma.jpg")
+    mm_to_px = math.hypot(900, 600) * profile.crop_factor / DIAGONAL_35MM
+    assert profile.lens.fx / mm_to_px == pytest.approx(25.28, rel=5e-3)
+    assert profile.lens.fx / mm_to_px != pytest.approx(26.0, rel=5e-3)
+    assert "Sigma 18-200mm f/3.5-6.3 DC at 26 mm on Canon EOS 7D (ptlens" in profile.describe()
+
+
+def test_real_focal_interpolation_is_lensfuns_hermite_spline():
+    points = ((10.0, 9.0), (20.0, 19.5), (30.0, 29.0), (40.0, 40.5))
+    assert _real_focal((), 20.0) is None
+    assert _real_focal(points, 20.0) == 19.5
+    assert (_real_focal(points, 5.0), _real_focal(points, 45.0)) == (9.0, 40.5)
+    # t = 0.5 between 20 and 30, tangents (29 − 9) / 2 and (40.5 − 19.5) / 2:
+    # (y2 + y3) / 2 + (m2 − m3) / 8
+    assert _real_focal(points, 25.0) == pytest.approx((19.5 + 29.0) / 2 + (10.0 - 10.5) / 8)
+    linear = tuple((f, 0.9 * f + 1.0) for f in (10.0, 20.0, 30.0, 40.0))
+    assert _real_focal(linear, 27.0) == pytest.approx(0.9 * 27.0 + 1.0)
 
 
 def test_poly3_converts_exactly_in_closed_form():
