@@ -30,17 +30,17 @@ W, H = 2000, 1500
 NOISE = 0.3  # px, per coordinate
 HALF_DIAGONAL = math.hypot(W, H) / 2
 CENTRE = np.array([(W - 1) / 2, (H - 1) / 2])
-# a façade 20 m × 15 m seen obliquely, filling the image
+# a façade of about 25 m × 20 m seen obliquely, filling the image
 FACADE = ProjectiveMapping.from_matrix([[95.0, 8.0, 90.0], [3.0, -88.0, 1420.0],
                                         [0.004, 0.0015, 1.0]])
 
 
-def brown(ideal, k1, k2=0.0, cx=CENTRE[0], cy=CENTRE[1], fx=HALF_DIAGONAL, fy=HALF_DIAGONAL):
-    """Radial distortion of ideal pixels, written out: ``u' = cx + fx x (1 + k1 r² + k2 r⁴)``."""
-    x, y = (ideal[:, 0] - cx) / fx, (ideal[:, 1] - cy) / fy
-    s = x * x + y * y
-    radial = 1 + k1 * s + k2 * s * s
-    return np.column_stack([cx + fx * x * radial, cy + fy * y * radial])
+def brown(ideal, k1, k2=0.0):
+    """Radial distortion of ideal pixels about the image centre, normalised by the half
+    diagonal, written out: ``u' = cx + f x (1 + k1 r² + k2 r⁴)``."""
+    x, y = (ideal - CENTRE).T / HALF_DIAGONAL
+    radial = 1 + k1 * (x * x + y * y) + k2 * (x * x + y * y) ** 2
+    return CENTRE + HALF_DIAGONAL * np.column_stack([x * radial, y * radial])
 
 
 def facade_points(distort, n=40, seed=1, reach=1.0):
