@@ -41,7 +41,10 @@ towards the smallest largest error (:func:`_fit`); ``fx`` absorbs poly3's and pt
 not, and when k1, k2, k3 leave more than :data:`POLYNOMIAL_FIT_PX` the rational k4, k5, k6
 are added (their coefficients can be large, the ratio stays well conditioned in the image:
 :func:`brown_from_lensfun`). Measured at 24 MP (6000 × 4000; 5200 × 3900 for 4:3
-profiles) on MEASURED
+profiles) on 872 ptlens calibrations of lensfun 0.3.4's rectilinear lenses (every eighth):
+one folds back in the image; of the other 871 (607 rational) the largest error has median
+0.02 px, 90th percentile 0.1 px, and exceeds 0.5 px for 8 (0.9 %). With k1–k3 alone, 37 %
+exceed 0.5 px (44 % of all 4780 by plain least squares, median 0.4 px).
 The largest difference of the two distorted radii over that range (pixels at the image's
 scale, 2049 values of ``t``) is :attr:`Profile.max_error_px`; a conversion worse than
 ``max_error_px`` (:data:`MAX_ERROR_PX`, 0.5 px, by default) is refused.
