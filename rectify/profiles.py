@@ -380,10 +380,10 @@ def _aspect(element) -> float:
 
 
 def _find_camera(db, exif: Exif, where: str):
-    for loose in (False, True):
-        cameras = db.find_cameras(exif.make, exif.model, loose_search=loose)
-        if cameras:
-            return cameras[0]
+    # no loose search: it takes "iPhone 6" for an "iPhone XS", of another crop factor
+    cameras = db.find_cameras(exif.make, exif.model)
+    if cameras:
+        return cameras[0]
     raise InputError(f"{where}: no lensfun camera profile matches EXIF make {exif.make!r}, "
                      f"model {exif.model!r} (lens {exif.lens_model!r})")
 

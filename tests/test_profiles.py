@@ -162,6 +162,22 @@ def test_no_matching_profile_names_make_model_and_lens(lensfunpy, fields, words)
         assert word in message
 
 
+def test_ambiguous_fisheye_and_fixed_lenses(lensfunpy):
+    gh4 = dict(make="Panasonic", model="DMC-GH4", focal_length_mm=14.0)
+    with pytest.raises(InputError, match=r"'LUMIX G 14/F2\.5' .*matches several lensfun lens "
+                       r"profiles equally well: 'Lumix G 14mm f/2\.5 Asph\.', 'Lumix G 14mm"):
+        lens_from_exif(Exif(lens_model="LUMIX G 14/F2.5", **gh4), 800, 600, name="p.jpg")
+    fisheye = Exif(**dict(gh4, lens_model="Samyang 8mm f/3.5 Fish-Eye CS", focal_length_mm=8.0))
+    with pytest.raises(InputError, match="FISHEYE.* lens, expected a rectilinear lens"):
+        lens_from_exif(fisheye, 800, 600, name="p.jpg")
+    with pytest.raises(InputError, match=r"names no lens \(LensModel\) and lensfun has \d+ "):
+        lens_from_exif(Exif(**gh4), 800, 600, name="p.jpg")
+    # a compact camera's built-in lens needs no LensModel
+    compact = Exif(make="Canon", model="Canon PowerShot G12", focal_length_mm=6.1)
+    profile = profile_from_exif(compact, 800, 600, name="g12.jpg")
+    assert profile.lens_name.startswith("Canon PowerShot G12") and profile.model == "poly5"
+
+
 def test_missing_exif_values_are_named(lensfunpy):
     with pytest.raises(InputError, match=r"shot\.jpg: EXIF has no focal length"):
         lens_from_exif(Exif(**CANON), 900, 600, name="shot.jpg")
