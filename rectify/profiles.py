@@ -9,8 +9,9 @@ lensfunpy is read, so a result depends on the installed lensfunpy version alone.
 Pixel coordinates are ``(col, row)``, pixel centres at integers, origin at the centre of
 the top-left pixel, as in :mod:`rectify.lens`; lensfun's modifier uses the same frame.
 
-lensfun's conventions (lensfun 0.3.4, which lensfunpy 1.18 bundles: ``lfModifier``'s
-constructor in ``libs/lensfun/modifier.cpp``, the models in ``mod-coord.cpp``), for an image
+lensfun's conventions (lensfun 0.3.4, which lensfunpy 1.18 bundles, as 0.3.3 in lensfunpy
+1.15: ``lfModifier``'s constructor in ``libs/lensfun/modifier.cpp``, the models in
+``mod-coord.cpp``; the tests check them against lensfunpy's modifier), for an image
 of ``W × H`` pixels taken with a camera of crop factor ``crop``:
 
 - the centre of distortion is ``c = ((W−1)/2 + Cx m/2, (H−1)/2 + Cy m/2)``,
@@ -107,9 +108,11 @@ class Profile:
         """One line for a report."""
         names = {"poly3": ("k1",), "poly5": ("k1", "k2"), "ptlens": ("a", "b", "c")}[self.model]
         terms = ", ".join(f"{n}={v:.6g}" for n, v in zip(names, self.terms))
+        used = ("k1", "k2", "k3", "k4", "k5", "k6") if self.lens.k4 or self.lens.k5 or \
+            self.lens.k6 else ("k1", "k2", "k3")
+        opencv = " ".join(f"{n}={getattr(self.lens, n):.6g}" for n in used)
         return (f"lensfun profile {self.lens_name} at {self.focal_mm:g} mm on {self.camera} "
-                f"({self.model} {terms}): OpenCV k1={self.lens.k1:.6g} k2={self.lens.k2:.6g} "
-                f"k3={self.lens.k3:.6g}, f={self.lens.fx:.2f} px, within "
+                f"({self.model} {terms}): OpenCV {opencv}, f={self.lens.fx:.2f} px, within "
                 f"{self.max_error_px:.2g} px")
 
 
@@ -150,16 +153,14 @@ def profile_from_exif(exif: Exif, width: int, height: int, *, name: str,
         raise InputError(f"{where}: lensfun profile {found.model!r} has {kind}, expected a "
                          "rectilinear lens with a poly3, poly5 or ptlens calibration")
     terms = tuple(float(v) for v in calib.terms[:{"poly3": 1, "poly5": 2}.get(model, 3)])
-    aspect, real_focals = extras.get(_lens_key(found), (1.5, ()))
-    mm_to_px = math.hypot(width, height) * crop / DIAGONAL_35MM
-    p0 = float(_polynomial(model, terms)(0.0))
+    if _lens_key(found) not in extras:
+        raise InputError(f"{where}: lensfun profile {found.model!r} is not in the database "
+                         "files lensfunpy bundles; its aspect ratio is unknown")
+    aspect, real_focals = extras[_lens_key(found)]
+    centre, norm_px = _normalization(found, crop, aspect, width, height)
     real = _real_focal(real_focals, focal)
-    focal_px = (real / p0 if real else focal) * mm_to_px
-    wm, hm = max(width - 1, 1), max(height - 1, 1)
-    norm_px = math.hypot(wm, hm) / (2 * math.sqrt(1 + aspect * aspect)) * crop / found.crop_factor
-    centre = (wm / 2 + found.center_x * min(wm, hm) / 2, hm / 2 + found.center_y * min(wm, hm) / 2)
-    camera_name = (camera.model if camera.model.lower().startswith(camera.maker.lower())
-                   else f"{camera.maker} {camera.model}")
+    p0 = float(_polynomial(model, terms)(0.0))
+    focal_px = (real / p0 if real else focal) * math.hypot(width, height) * crop / DIAGONAL_35MM
     try:
         lens, error = brown_from_lensfun(model, terms, width=width, height=height,
                                          centre=centre, focal_px=focal_px, norm_px=norm_px)
@@ -168,9 +169,22 @@ def profile_from_exif(exif: Exif, width: int, height: int, *, name: str,
                          f"{exc}") from None
     if not error <= max_error_px:
         raise InputError(f"{where}: lensfun profile {found.model!r} at {focal:g} mm ({model}) "
-                         f"differs from its nearest OpenCV k1, k2, k3 model by up to "
+                         f"differs from its nearest OpenCV model (k1 to k6) by up to "
                          f"{error:.2g} px at {width}×{height}, more than {max_error_px:g} px")
+    camera_name = (camera.model if camera.model.lower().startswith(camera.maker.lower())
+                   else f"{camera.maker} {camera.model}")
     return Profile(lens, camera_name, found.model, model, terms, focal, crop, error)
+
+
+def _normalization(lens, crop: float, aspect: float, width: int, height: int):
+    """lensfun's centre of distortion ``(col, row)`` and pixels per normalized unit for an
+    image of ``width × height`` from a camera of crop factor ``crop`` (module docstring;
+    ``lfModifier::lfModifier``, which measures sizes between the outer pixel centres)."""
+    wm, hm = max(width - 1, 1), max(height - 1, 1)
+    half_short = min(wm, hm) / 2
+    centre = (wm / 2 + lens.center_x * half_short, hm / 2 + lens.center_y * half_short)
+    norm_px = math.hypot(wm, hm) / (2 * math.sqrt(1 + aspect * aspect)) * crop / lens.crop_factor
+    return centre, norm_px
 
 
 def brown_from_lensfun(model: str, terms, *, width: int, height: int, centre,

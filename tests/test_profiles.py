@@ -97,7 +97,7 @@ def test_profile_matches_lensfuns_modifier(tmp_path, lensfunpy, case):
     assert np.hypot(*(expected - ideal).T).max() > 1.0
     assert np.hypot(*(lens.undistort(ideal) - expected).T).max() > 50 * tolerance
     assert lens_from_exif(exif, width, height, name=str(path)) == lens
-    assert (lens.k4 != 0) == (case == "ptlens-rational")
+    assert (lens.k4 != 0) == ("k4=" in profile.describe()) == (case == "ptlens-rational")
 
 
 def test_real_focal_length_of_the_profile_sets_the_focal_length(lensfunpy):
@@ -110,6 +110,16 @@ def test_real_focal_length_of_the_profile_sets_the_focal_length(lensfunpy):
     assert profile.lens.fx / mm_to_px == pytest.approx(25.28, rel=5e-3)
     assert profile.lens.fx / mm_to_px != pytest.approx(26.0, rel=5e-3)
     assert "Sigma 18-200mm f/3.5-6.3 DC at 26 mm on Canon EOS 7D (ptlens" in profile.describe()
+
+
+def test_every_lens_of_the_database_has_its_aspect_ratio_read(lensfunpy):
+    from rectify.profiles import _database, _lens_key
+
+    db, extras = _database()
+    assert len(db.lenses) > 1000
+    assert [lens.model for lens in db.lenses if _lens_key(lens) not in extras] == []
+    ratios = {aspect for aspect, _ in extras.values()}
+    assert {1.5, 4 / 3, 16 / 9, 1.0} <= ratios
 
 
 def test_real_focal_interpolation_is_lensfuns_hermite_spline():
