@@ -14,6 +14,7 @@ IMAGE, --report                                    warp, ortho, verticals
 --strength, --aspect, --crop
 --camera                                           solve, warp, ortho, verticals, batch
 --estimate-distortion                              solve, warp, batch
+--overwrite                                        calibrate
 =================================================  ==============================
 
 The library checks every value (:class:`rectify.errors.OptionError`, which the app shows

@@ -39,6 +39,7 @@ def verticals_cli(
     dry_run: Annotated[bool, typer.Option(
         "--dry-run", help="Print the angles and output size, write no image.")] = False,
     report: opt.Report = None,
+    camera: opt.Camera = None,
     *, correction, options,
 ) -> None:
     """Correct the converging verticals of IMAGE with the paper's tilted viewplane.
@@ -60,8 +61,11 @@ def verticals_cli(
                                  param_hint="--output")
     verticals = VerticalsOptions(tilt=tilt, roll=0.0 if roll is None else roll, pan=pan,
                                  auto=auto, **correction)
+    from rectify.jobs.lenses import camera_lens
+
+    lens = camera_lens(camera, image, ignore_exif=options.ignore_exif)
     result = correct_file(image, output, verticals, options=options, report=report,
-                          dry_run=dry_run)
+                          dry_run=dry_run, camera=lens)
     names = ("tilt", "roll") if pan is None else ("tilt", "roll", "pan")
     angles = ", ".join(f"{name} {_deg(getattr(result, name))} "
                        f"({'estimated' if name in result.estimated else 'given'})"
