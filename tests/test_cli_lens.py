@@ -1,0 +1,207 @@
+"""Photographs through a distorted camera, rendered here point by point (cv2.undistortPoints
+inverts the lens): rectified with the true --camera, their straight edges come out straight
+and the façade as close to the truth as from a pinhole rendering; --estimate-distortion
+finds k1; bad calibration files are one error line and no output."""
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+from conftest import invoke
+
+W, H = 1200, 900
+RES = 0.0125  # 960 x 720 output over the 12 m x 9 m façade
+FACADE = np.array([[0, 0], [12, 0], [12, 9], [0, 9]], float)
+IDEAL = np.array([[110, 810], [1090, 840], [1035, 90], [165, 60]], float)
+HOMOGRAPHY = cv2.getPerspectiveTransform(FACADE.astype(np.float32),
+                                         IDEAL.astype(np.float32)).astype(float)
+WINDOWS = [(1.0 + 2.8 * c, 2.6 + 2.8 * c, 0.9 + 2.7 * r, 2.7 + 2.7 * r)
+           for c in range(4) for r in range(3)]
+EDGE = 0.08  # m: the width of a window's smooth edge
+K = np.array([[1050.0, 0, 604.3], [0, 1043.0, 447.2], [0, 0, 1]])
+LENSES = {"barrel": [-0.3, 0.09, 8e-4, -6e-4, 0.0], "pincushion": [0.1, 0.0, 0.0, 0.0, 0.0]}
+CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12)
+
+
+def _step(t):
+    """0 → 1 across [-EDGE/2, EDGE/2], smooth and symmetric: edges at exact positions."""
+    s = np.clip(t / EDGE + 0.5, 0.0, 1.0)
+    return s * s * (3 - 2 * s)
+
+
+def texture(x, y):
+    t = np.zeros_like(x)
+    for x0, x1, y0, y1 in WINDOWS:
+        t += (_step(x - x0) - _step(x - x1)) * (_step(y - y0) - _step(y - y1))
+    return 210.0 - 160.0 * t
+
+
+def render(dist):
+    jj, ii = np.meshgrid(np.arange(W, dtype=float), np.arange(H, dtype=float))
+    pix = np.stack([jj.ravel(), ii.ravel()], 1)
+    if dist is not None:
+        pix = cv2.undistortPoints(pix[:, None], K, np.array(dist), P=K, criteria=CRITERIA)[:, 0]
+    p = np.column_stack([pix, np.ones(len(pix))]) @ np.linalg.inv(HOMOGRAPHY).T
+    xy = p[:, :2] / p[:, 2:]
+    return np.round(texture(xy[:, 0], xy[:, 1])).astype(np.uint8).reshape(H, W)
+
+
+def observed(obj, dist):
+    p = np.column_stack([obj, np.ones(len(obj))]) @ HOMOGRAPHY.T
+    rays = np.column_stack([p[:, :2] / p[:, 2:], np.ones(len(p))]) @ np.linalg.inv(K).T
+    if dist is None:
+        return (rays @ K.T)[:, :2]
+    return cv2.projectPoints(rays, np.zeros(3), np.zeros(3), K, np.array(dist))[0][:, 0]
+
+
+def write_points(path, obj, img):
+    path.write_text("col,row,x,y\n" + "".join(
+        f"{float(c)!r},{float(r)!r},{float(x)!r},{float(y)!r}\n"
+        for (c, r), (x, y) in zip(img, obj)))
+
+
+def write_camera(path, dist, camera=K, size=(W, H)):
+    fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_WRITE)
+    fs.write("image_width", size[0])
+    fs.write("image_height", size[1])
+    fs.write("camera_matrix", camera)
+    fs.write("distortion_coefficients", np.array(dist, float).reshape(-1, 1))
+    fs.release()
+
+
+CORNERS = np.array([[x, y] for x0, x1, y0, y1 in WINDOWS for x, y in ((x0, y0), (x1, y1))])
+
+
+@pytest.fixture(scope="module")
+def shots(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("lens")
+    for name, dist in (("pinhole", None), *LENSES.items()):
+        cv2.imwrite(str(folder / f"{name}.png"), render(dist))
+        write_points(folder / f"{name}.csv", CORNERS, observed(CORNERS, dist))
+        if dist is not None:
+            write_camera(folder / f"{name}.yml", dist)
+    return folder
+
+
+def truth():
+    jj, ii = np.meshgrid(np.arange(12 / RES), np.arange(9 / RES))
+    return texture((jj + 0.5) * RES, 9 - (ii + 0.5) * RES)
+
+
+def psnr(a, b):
+    return 10 * np.log10(255.0**2 / np.mean((a.astype(float) - b) ** 2))
+
+
+def straightness(img):
+    """p90 deviation (px) from straight of the window edges LSD finds: along each edge its
+    sub-pixel position (gradient centroid) row by row, a line fitted per edge, residuals
+    averaged over 16-pixel runs (the deviation, not the pixel noise)."""
+    g = img.astype(float)
+    lines = {}
+    for x1, y1, x2, y2 in cv2.createLineSegmentDetector().detect(img)[0].reshape(-1, 4):
+        if np.hypot(x2 - x1, y2 - y1) < 40:
+            continue
+        vertical = abs(x2 - x1) < abs(y2 - y1)
+        across = (x1 + x2) / 2 if vertical else (y1 + y2) / 2
+        a = g if vertical else g.T
+        c = int(round(across))
+        for k in range(int(min(y1, y2) if vertical else min(x1, x2)) + 8,
+                       int(max(y1, y2) if vertical else max(x1, x2)) - 8):
+            prof = np.abs(np.diff(a[k, c - 6:c + 7]))
+            at = c - 5.5 + (prof * np.arange(12)).sum() / prof.sum()
+            lines.setdefault((vertical, round(across / 4)), []).append((k, at))
+    dev = []
+    for p in lines.values():
+        p = np.array(sorted(p))
+        if len(p) >= 64:
+            r = p[:, 1] - np.polyval(np.polyfit(p[:, 0], p[:, 1], 1), p[:, 0])
+            dev.append(np.abs(r[: len(r) // 16 * 16].reshape(-1, 16).mean(axis=1)))
+    assert len(dev) >= 10, f"only {len(dev)} edges found"
+    return float(np.percentile(np.concatenate(dev), 90))
+
+
+def rectified(runner, shots, tmp_path, name, *extra):
+    out = tmp_path / f"{name}{len(extra)}.png"
+    r = invoke(runner, "warp", str(shots / f"{name}.png"), str(shots / f"{name}.csv"), "-o",
+               str(out), "--extent", "0,0,12,9", "-r", str(RES), *extra)
+    assert r.exit_code == 0, r.stderr
+    return cv2.imread(str(out), cv2.IMREAD_GRAYSCALE)
+
+
+#: Pixels of this output per pixel of a 24 MP one (6000 x 4000) over the same façade.
+TO_24MP = np.sqrt(24e6 / (12 / RES * 9 / RES))
+
+
+#: How far below the pinhole rendering's PSNR the corrected one may be: barrel distortion
+#: samples the façade's outer parts at down to 0.73 of the pinhole's density (the loss is
+#: the photograph's: 0.38 dB with lanczos, 1.1 dB with linear measured), pincushion above it.
+PSNR_MARGIN = {"barrel": 1.2, "pincushion": 0.3}
+
+
+@pytest.mark.parametrize("lens", LENSES)
+def test_the_true_camera_makes_curved_edges_straight(runner, shots, tmp_path, lens):
+    pinhole = rectified(runner, shots, tmp_path, "pinhole")
+    plain = rectified(runner, shots, tmp_path, lens)
+    fixed = rectified(runner, shots, tmp_path, lens, "--camera", str(shots / f"{lens}.yml"))
+    bent, straight = straightness(plain) * TO_24MP, straightness(fixed) * TO_24MP
+    assert bent > 1.0, f"the uncorrected edges deviate by only {bent:.3f} px at 24 MP"
+    assert straight <= 0.1, f"p90 deviation {straight:.3f} px at 24 MP (uncorrected {bent:.2f})"
+    t = truth()
+    assert psnr(fixed, t) >= psnr(pinhole, t) - PSNR_MARGIN[lens], (psnr(fixed, t),
+                                                                   psnr(pinhole, t))
+
+
+def test_estimated_k1_is_found_and_the_residuals_fall_to_the_noise(runner, shots, tmp_path):
+    # 24 window corners with 0.3 px of noise, k1 alone in the truth
+    rng = np.random.default_rng(3)
+    dist = [-0.2, 0.0, 0.0, 0.0, 0.0]
+    seen = observed(CORNERS, dist) + rng.normal(0, 0.3, size=CORNERS.shape)
+    points = tmp_path / "k1.csv"
+    write_points(points, CORNERS, seen)
+    image = tmp_path / "k1.png"
+    cv2.imwrite(str(image), np.zeros((H, W), np.uint8))
+    r = invoke(runner, "solve", str(points), "--image", str(image), "--json",
+               "--estimate-distortion", "k1")
+    assert r.exit_code == 0, r.stderr
+    doc = json.loads(r.stdout)
+    # without --camera, about the image centre with r = 1 at half the diagonal: the true
+    # k1 r² is the same displacement, k1 (d/fx)(d/fy) in that normalisation (the principal
+    # point is 4.8 px and 2.8 px from the centre: within the tolerance)
+    k1 = doc["distortion"]["terms"]["k1"]["value"]
+    half = np.hypot(W, H) / 2
+    expected = dist[0] * (half / K[0, 0]) * (half / K[1, 1])
+    assert abs(k1 - expected) <= 0.05 * abs(expected), (k1, expected)
+    assert doc["sigma0"] == pytest.approx(0.3, rel=0.15)
+    assert "with k1" in doc["model"]
+
+
+@pytest.mark.parametrize("how, message", [
+    ("missing", "no distortion_coefficients or dist_coeffs node"),
+    ("zeros", "camera_matrix: expected fx, fy > 0, got a matrix of zeros"),
+    ("aspect", "has another aspect than the calibrated 1200×600"),
+    ("divergent", "undistort: point"),
+])
+def test_bad_calibrations_are_one_error_line_and_no_output(runner, shots, tmp_path, how,
+                                                           message):
+    cam = tmp_path / "cam.yml"
+    if how == "missing":
+        fs = cv2.FileStorage(str(cam), cv2.FILE_STORAGE_WRITE)
+        fs.write("image_width", W)
+        fs.write("image_height", H)
+        fs.write("camera_matrix", K)
+        fs.release()
+    elif how == "zeros":
+        write_camera(cam, LENSES["barrel"], camera=np.zeros((3, 3)))
+    elif how == "aspect":
+        write_camera(cam, LENSES["barrel"], size=(W, 600))
+    else:  # k1 = -0.6 folds back inside the frame: corner points cannot be undistorted
+        write_camera(cam, [-0.6, 0, 0, 0, 0], camera=np.diag([500.0, 500.0, 1.0])
+                     + [[0, 0, 599.5], [0, 0, 449.5], [0, 0, 0]])
+    out = tmp_path / "out.png"
+    r = invoke(runner, "warp", str(shots / "barrel.png"), str(shots / "barrel.csv"), "-o",
+               str(out), "--camera", str(cam))
+    lines = r.stderr.strip().splitlines()
+    assert r.exit_code == 1 and len(lines) == 1 and lines[0].startswith("error: "), r.stderr
+    assert message in lines[0], lines[0]
+    assert not out.exists() and "Traceback" not in r.stderr
