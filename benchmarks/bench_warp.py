@@ -5,8 +5,10 @@ The job: read a 24 MP JPEG (6000 x 4000), one ``warpPerspective`` (bilinear) ont
 ``--repeat`` times; the median of the back-to-back pairs' time ratios (and that of the
 fastest runs) and the peak resident memory (``ru_maxrss`` of the child) are compared,
 which is what a shared, noisy machine can measure.
-Also compared: the start-up of ``rectify --help`` against
-``python -c "import cv2, numpy, typer"``, and optionally scikit-image's ``warp``.
+Also compared: the same warp with ``--camera`` (a lens with k1 = −0.1, k2, tangential
+terms: one remap per tile through the lens) against the warp without it; the start-up of
+``rectify --help`` against ``python -c "import cv2, numpy, typer"``; and optionally
+scikit-image's ``warp``.
 
 Run: ``python benchmarks/bench_warp.py [--repeat 5] [--skimage]``.
 """
@@ -45,6 +47,12 @@ def make_inputs(folder: Path) -> None:
     obj = np.array([[1, 1], [11, 1], [11, 7], [1, 7], [6, 4], [3, 5.5]], dtype=float)
     p = np.column_stack([obj, np.ones(len(obj))]) @ IMAGE_FROM_OBJECT.T
     im = p[:, :2] / p[:, 2:]
+    fs = cv2.FileStorage(str(folder / "camera.yml"), cv2.FILE_STORAGE_WRITE)
+    fs.write("image_width", W)
+    fs.write("image_height", H)
+    fs.write("camera_matrix", np.array([[5200.0, 0, 3010.3], [0, 5190.0, 1994.1], [0, 0, 1]]))
+    fs.write("distortion_coefficients", np.array([[-0.1], [0.02], [4e-4], [-3e-4], [0.0]]))
+    fs.release()
     pts = folder / "pts.csv"
     pts.write_text("col,row,x,y\n" + "".join(
         f"{c!r},{r!r},{x!r},{y!r}\n" for (c, r), (x, y) in zip(im.tolist(), obj.tolist())))
@@ -146,6 +154,9 @@ def main() -> None:
         compare("bare OpenCV", [exe, "-c", bare_script(src, out_bare)], "rectify warp", ours,
                 args.repeat)
         subprocess.run([exe, __file__, "--diff", str(out_bare), str(out_ours)], check=True)
+        print()
+        compare("rectify warp", ours, "rectify warp --camera",
+                ours + ["--camera", str(folder / "camera.yml")], args.repeat)
         print()
         compare("import cv2, numpy, typer", [exe, "-c", "import cv2, numpy, typer"],
                 "rectify --help", rectify + ["--help"], max(args.repeat, 10))

@@ -24,6 +24,12 @@ JOBS = {
     "facade": ("samples/facade.jpg", [
         ["warp", "samples/facade.jpg", "samples/facade.csv", "-o", "{out}/facade.png",
          "--extent", "-0.5,-0.5,12.5,9.5", "--resolution", "0.01"]], ["facade.png"], "h"),
+    "lens": ("samples/facade_lens.jpg", [
+        ["warp", "samples/facade_lens.jpg", "samples/facade_lens.csv", "-o", "{out}/bent.png",
+         "--extent", "-0.5,-0.5,12.5,9.5", "--resolution", "0.01"],
+        ["warp", "samples/facade_lens.jpg", "samples/facade_lens.csv", "-o",
+         "{out}/straight.png", "--extent", "-0.5,-0.5,12.5,9.5", "--resolution", "0.01",
+         "--camera", "samples/facade_lens.yml"]], ["bent.png", "straight.png"], "h"),
     "map": ("samples/map_scan.jpg", [
         ["warp", "samples/map_scan.jpg", "samples/map.points", "-o", "{out}/map.png",
          "--extent", "499650,5399650,503350,5402350", "--resolution", "2.5"]], ["map.png"], "h"),

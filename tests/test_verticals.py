@@ -7,6 +7,7 @@ its near-vertical line segments (OpenCV's LSD run directly, not the module's det
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import json
 import math
@@ -635,13 +636,18 @@ def test_known_camera_corrects_about_its_principal_point(through_lens):
 
 
 def test_known_camera_refusals(through_lens, tmp_path):
-    """A camera gives the focal length (no second one), and must be at the image's size."""
+    """A camera gives the focal length (no second one), and must have the image's aspect
+    (a calibration at another size is scaled to it)."""
     with pytest.raises(OptionError, match=r"^focal_px, camera: the camera gives the focal "):
         correct_file(through_lens, None, tilt=0.3, focal_px=F, camera=LENS, dry_run=True)
     half = LENS.scaled_to(400, 300)
-    with pytest.raises(InputError, match=r"lens.png: the image is 800 x 600 px as shown, but "
-                                         r"the camera is for 400 x 300 px"):
-        correct_file(through_lens, tmp_path / "out.png", tilt=0.3, camera=half)
+    a = correct_file(through_lens, None, tilt=0.3, camera=half, dry_run=True)
+    b = correct_file(through_lens, None, tilt=0.3, camera=LENS, dry_run=True)
+    np.testing.assert_allclose(a.homography, b.homography, rtol=1e-9, atol=1e-9)
+    square = dataclasses.replace(LENS, width=400, height=400)
+    with pytest.raises(InputError, match=r"lens.png: image size 800×600 has another aspect "
+                                         r"than the calibrated 400×400"):
+        correct_file(through_lens, tmp_path / "out.png", tilt=0.3, camera=square)
     assert files(tmp_path) == []
 
 

@@ -28,7 +28,6 @@ from rectify.files import (
 )
 from rectify.georef import world_file_path
 from rectify.jobs import correct_file, georeference_files, rectify_file
-from rectify.jobs.lenses import camera_lens
 
 __all__ = ["Job", "fingerprint", "run_job", "file_states", "remove_leftovers_of",
            "remove_scratch_leftovers"]
@@ -180,9 +179,8 @@ def _rectify(job: Job) -> dict:
     """The single-image library call of a job; the record fields it sets."""
     spec, options = job.spec, job.spec.options_for(job.output)
     if spec.mode == "verticals":
-        lens = camera_lens(spec.lens, job.input, ignore_exif=options.ignore_exif)
         result = correct_file(job.input, job.output, spec.corrections, options=options,
-                              camera=lens)
+                              camera=spec.lens)
         fields = {"verticals": jsonable({
             "mode": "auto" if result.estimated else "manual", "tilt_deg": result.tilt_deg,
             "roll_deg": result.roll_deg, "focal_px": result.focal_px,

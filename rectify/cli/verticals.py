@@ -61,11 +61,8 @@ def verticals_cli(
                                  param_hint="--output")
     verticals = VerticalsOptions(tilt=tilt, roll=0.0 if roll is None else roll, pan=pan,
                                  auto=auto, **correction)
-    from rectify.jobs.lenses import camera_lens
-
-    lens = camera_lens(camera, image, ignore_exif=options.ignore_exif)
     result = correct_file(image, output, verticals, options=options, report=report,
-                          dry_run=dry_run, camera=lens)
+                          dry_run=dry_run, camera=camera)
     names = ("tilt", "roll") if pan is None else ("tilt", "roll", "pan")
     angles = ", ".join(f"{name} {_deg(getattr(result, name))} "
                        f"({'estimated' if name in result.estimated else 'given'})"

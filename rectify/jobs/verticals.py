@@ -20,6 +20,7 @@ from rectify.files import write_text
 from rectify.image.codecs import image_size, read_image
 from rectify.image.exif import read_exif
 from rectify.jobs import WarpOptions, WarpResult, _given_or
+from rectify.jobs.lenses import camera_lens
 from rectify.lens import Lens
 from rectify.verticals import (
     VanishingPoint,
@@ -221,11 +222,6 @@ def _correction_frame(image_path: Path, width: int, height: int, verticals: Vert
     if given:
         raise OptionError((*given, "camera"), "the camera gives the focal length: give a "
                           "camera or a focal length, not both")
-    if not isinstance(camera, Lens):
-        raise InputError(f"camera: expected a rectify.lens.Lens, got {type(camera).__name__}")
-    if (camera.width, camera.height) != (width, height):
-        raise InputError(f"{image_path}: the image is {width} x {height} px as shown, but the "
-                         f"camera is for {camera.width} x {camera.height} px")
     frame, ideal_from_frame = lens_frame(camera)
     return frame, ideal_from_frame, "camera"
 
@@ -234,13 +230,14 @@ def correct_file(image_path: str | os.PathLike, out: str | os.PathLike | None,
                  verticals: VerticalsOptions | None = None, *,
                  options: WarpOptions = WarpOptions(),
                  report: str | os.PathLike | None = None, dry_run: bool = False,
-                 camera: Lens | None = None, **verticals_args) -> VerticalsResult:
+                 camera=None, **verticals_args) -> VerticalsResult:
     """Correct the converging verticals of an image file (``rectify verticals``).
 
     The angles are given or estimated (:func:`rectify.verticals.estimate_angles`) on the
     image decoded once for the estimate and the warp; the image and its ``report``
     (:meth:`VerticalsResult.to_dict`, also on a ``dry_run``) are written both or neither.
-    ``camera``: the lens at the image's size as shown; the focal length is its ``fx``,
+    ``camera``: as for :func:`rectify.jobs.rectify_file` (:func:`.lenses.camera_lens`
+    gives the lens of the image as shown); the focal length is its ``fx``,
     the correction is about its principal point, found on undistorted segments and
     resampled through the lens (``homography`` then maps to the ideal image).
     ``verticals_args``: the fields of :class:`VerticalsOptions` in place of ``verticals``."""
@@ -250,6 +247,7 @@ def correct_file(image_path: str | os.PathLike, out: str | os.PathLike | None,
         raise InputError("expected an output image (or a dry run)")
     jobs.check_output(image_path, None if dry_run else out, options, extras=(report,))
     width, height = image_size(image_path, ignore_exif=options.ignore_exif)
+    camera = camera_lens(camera, image_path, ignore_exif=options.ignore_exif)
     frame, ideal_from_frame, f_source = _correction_frame(image_path, width, height, v, camera)
     image = found = None
     if v.auto or v.auto_pan:
