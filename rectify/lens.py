@@ -123,6 +123,12 @@ class Lens:
         return cls(fx=k[0, 0], fy=k[1, 1], cx=k[0, 2], cy=k[1, 2], width=width, height=height,
                    **dict(zip(_COEFFS, d.tolist(), strict=False)))
 
+    def to_dict(self) -> dict:
+        """The JSON calibration form (module docstring)."""
+        return {"image_size": [self.width, self.height],
+                "camera_matrix": self.camera_matrix.tolist(),
+                "distortion": self.distortion.tolist()}
+
     @property
     def camera_matrix(self) -> np.ndarray:
         return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])

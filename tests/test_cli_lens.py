@@ -205,3 +205,57 @@ def test_bad_calibrations_are_one_error_line_and_no_output(runner, shots, tmp_pa
     assert r.exit_code == 1 and len(lines) == 1 and lines[0].startswith("error: "), r.stderr
     assert message in lines[0], lines[0]
     assert not out.exists() and "Traceback" not in r.stderr
+
+
+BUILDING_CAMERA = {"image_size": [960, 720], "distortion": [0, 0, 0, 0, 0],
+                   "camera_matrix": [[912.0, 0, 479.5], [0, 912.0, 359.5], [0, 0, 1]]}
+
+
+def test_a_known_camera_gives_a_space_resection(runner, tmp_path):
+    # samples/ortho_building.jpg: a pinhole at (21, -11, 1.7) m, f = 912 px (make_ortho_samples)
+    cam = tmp_path / "building.json"
+    cam.write_text(json.dumps(BUILDING_CAMERA))
+    pts, image = "samples/ortho_building.csv", "samples/ortho_building.jpg"
+    r = invoke(runner, "solve", pts, "--image", image, "--camera", str(cam), "--json")
+    assert r.exit_code == 0, r.stderr
+    doc = json.loads(r.stdout)
+    assert doc["model"].startswith("space resection") and doc["n_params"] == 6
+    assert doc["redundancy"] == 2 * doc["n_points"] - 6
+    assert np.allclose(doc["camera"]["position"], [21.0, -11.0, 1.7], atol=0.05)
+    outs = [tmp_path / "dlt.png", tmp_path / "resection.png"]
+    for out, extra in zip(outs, ([], ["--camera", str(cam)])):
+        r = invoke(runner, "ortho", image, pts, "-o", str(out), "--plane", "y=0",
+                   "--resolution", "0.04", *extra)
+        assert r.exit_code == 0, r.stderr
+    a, b = (cv2.imread(str(p)).astype(float) for p in outs)
+    assert a.shape == b.shape and np.abs(a - b).mean() < 3.0
+
+
+def test_camera_auto_finds_the_lensfun_profile(runner, tmp_path):
+    from test_profiles import CANON, jpeg_with_exif
+
+    image = jpeg_with_exif(tmp_path / "canon.jpg", 900, 600, **CANON, focal=30.0)
+    points = tmp_path / "p.csv"
+    write_points(points, FACADE, [[100, 500], [800, 520], [780, 80], [120, 90]])
+    r = invoke(runner, "warp", str(image), str(points), "-o", str(tmp_path / "out.png"),
+               "--size", "120", "--camera", "auto", "--report", str(tmp_path / "r.json"))
+    assert r.exit_code == 0, r.stderr
+    lens = json.loads((tmp_path / "r.json").read_text())["adjustment"]["lens"]
+    assert lens["image_size"] == [900, 600] and lens["distortion"][0] != 0
+    plain = jpeg_with_exif(tmp_path / "zork.jpg", 900, 600, make="Canon",
+                           model="Canon EOS 5D Mark II", lens_model="Zork 13mm f/9", focal=30.0)
+    r = invoke(runner, "warp", str(plain), str(points), "-o", str(tmp_path / "z.png"),
+               "--camera", "auto")
+    assert r.exit_code == 1 and "Zork 13mm f/9" in r.stderr and not (tmp_path / "z.png").exists()
+
+
+def test_batch_with_a_camera(runner, shots, tmp_path):
+    src = tmp_path / "in"
+    src.mkdir()
+    (src / "a.png").write_bytes((shots / "barrel.png").read_bytes())
+    (src / "a.csv").write_text((shots / "barrel.csv").read_text())
+    out = tmp_path / "out"
+    r = invoke(runner, "batch", str(src), "-o", str(out), "--camera",
+               str(shots / "barrel.yml"), "--extent", "0,0,12,9", "-r", str(RES), "-j", "1")
+    assert r.exit_code == 0, r.stderr
+    assert straightness(cv2.imread(str(out / "a.png"), cv2.IMREAD_GRAYSCALE)) * TO_24MP <= 0.1

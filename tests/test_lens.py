@@ -330,3 +330,10 @@ def test_the_jacobian_is_that_of_distort():
     numeric = np.stack([(lens.distort(ideal + d) - lens.distort(ideal - d)) / (2 * h)
                         for d in (np.array([h, 0.0]), np.array([0.0, h]))], axis=2)
     np.testing.assert_allclose(lens.jacobian(ideal), numeric, atol=1e-7)
+
+
+def test_to_dict_is_the_json_calibration_form(tmp_path):
+    lens = Lens(**CAMERA, **MODELS["rational"])
+    path = tmp_path / "lens.json"
+    path.write_text(json.dumps(lens.to_dict()))
+    assert read_lens(path) == lens

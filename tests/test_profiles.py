@@ -24,7 +24,9 @@ CANON = dict(make="Canon", model="Canon EOS 5D Mark II", lens_model="EF24-105mm 
 
 @pytest.fixture(scope="module")
 def lensfunpy():
-    return pytest.importorskip("lensfunpy")
+    import lensfunpy  # the test extra installs it: never skipped
+
+    return lensfunpy
 
 
 def jpeg_with_exif(path, width, height, make, model, lens_model=None, focal=None):

@@ -111,9 +111,10 @@ def fit_with_lens(pts: points_io.ControlPoints, lens: Lens | None, *,
                               "--robust without --camera lists them)")
         res = resect(used.object, used.image, lens, names=used.names)
         return LensFit(res.mapping, lens, {"camera": res.camera.to_dict(),
-                                           "resection": res.to_dict()})
+                                           "resection": res.to_dict(), "lens": lens.to_dict()})
     ideal = lens.undistort(used.image, names=used.names)
     mapping = ProjectiveMapping.fit(used.object, ideal, names=used.names, refine=refine,
                                     robust=robust)
-    return LensFit(mapping, lens, {"residuals": "ideal (undistorted) pixels"})
+    return LensFit(mapping, lens, {"lens": lens.to_dict(),
+                                   "residuals": "ideal (undistorted) pixels"})
 
