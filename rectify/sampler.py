@@ -21,7 +21,7 @@ from rectify.errors import InputError
 from rectify.image.alpha import full_scale, premultiply, unpremultiply
 
 __all__ = ["INTERPOLATIONS", "SHRT_MAX", "Source", "plan_tiles", "interpolation_flags",
-           "crop_around", "sample_homography", "sample_points", "sample_maps",
+           "crop_around", "sample_homography", "sample_points", "sample_maps", "sample_fixed",
            "translation"]
 
 SHRT_MAX = 32767
@@ -205,8 +205,15 @@ def sample_maps(dst: np.ndarray, source: Source, crop: Crop, mapx: np.ndarray,
         mapx[~keep] = _OUTSIDE
         mapy[~keep] = _OUTSIDE
     map1, map2 = cv2.convertMaps(mapx, mapy, cv2.CV_16SC2, nninterpolation=interp == "nearest")
+    sample_fixed(dst, source, crop, map1, map2, interp)
+    if keep is not None:
+        dst[~keep] = source.fill
+
+
+def sample_fixed(dst: np.ndarray, source: Source, crop: Crop, map1: np.ndarray,
+                 map2: np.ndarray, interp: str) -> None:
+    """:func:`sample_maps` with OpenCV's fixed-point maps (``CV_16SC2`` and its 1/32-pixel
+    table indices), every pixel kept."""
     res = cv2.remap(source.crop(crop), map1, map2, interpolation_flags(interp),
                     dst=None if source.premultiplied else dst, borderMode=cv2.BORDER_REPLICATE)
     _into(dst, res, source.premultiplied)
-    if keep is not None:
-        dst[~keep] = source.fill

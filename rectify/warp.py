@@ -630,7 +630,8 @@ class _LensPlan:
     valid radius or whose centre maps outside the source's ``bounds`` show the fill."""
 
     def __init__(self, H, lens, source: Source, bounds, valid_sign: float, interp: str):
-        self.H, self.source, self.sign, self.interp = H, source, float(valid_sign), interp
+        self.H, self.lens, self.source, self.sign = H, lens, source, float(valid_sign)
+        self.interp = interp
         self.K, self.dist = lens.camera_matrix, lens.distortion
         self.K_inv = np.linalg.inv(self.K)
         self.radius = lens.valid_radius
@@ -642,8 +643,9 @@ class _LensPlan:
                     min(src_w, math.ceil(right - 0.5) + 1), min(src_h, math.ceil(bottom - 0.5) + 1))
 
     def crop_of(self, t) -> tuple:
-        """The tile's crop (None: background only) and its maps with the pixels to keep
-        (None: all)."""
+        """The tile's crop (None: background only) and how to sample it: the ray matrix
+        ``N`` of a tile wholly inside the source (:meth:`_inner`), else its float maps with
+        the pixels to keep (None: all)."""
         r0, r1, c0, c1 = t
         rows, cols = r1 - r0, c1 - c0
         N = self.K_inv @ self.H @ translation(c0, r0)  # tile pixel → normalized ideal ray
@@ -652,30 +654,50 @@ class _LensPlan:
         w = corners[:, 2] * self.sign
         if np.all(w <= 0):
             return None, None
+        # the tile's ideal image is a convex quadrilateral: its farthest point is a corner
+        near = np.all(w > 0) and np.hypot(*(corners[:, :2] / corners[:, 2:]).T).max() < self.radius
+        inner = self._inner(N, rows, cols) if near and self.interp != "nearest" else None
+        if inner is not None:
+            return inner, N
         keep = None
         j, i = np.arange(cols, dtype=np.float64), np.arange(rows, dtype=np.float64)[:, None]
         if not np.all(w > 0):
             keep = (N[2, 0] * j + N[2, 1] * i + N[2, 2]) * self.sign > 0
-        # the tile's ideal image is a convex quadrilateral: its farthest point is a corner
-        if keep is not None or np.hypot(*(corners[:, :2] / corners[:, 2:]).T).max() >= self.radius:
+        if not near:
             with np.errstate(divide="ignore", invalid="ignore"):
                 z = N[2, 0] * j + N[2, 1] * i + N[2, 2]
                 r2 = (((N[0, 0] * j + N[0, 1] * i + N[0, 2]) / z) ** 2
                       + ((N[1, 0] * j + N[1, 1] * i + N[1, 2]) / z) ** 2)
-            near = r2 < self.radius ** 2
-            keep = near if keep is None else keep & near
+            keep = r2 < self.radius ** 2 if keep is None else keep & (r2 < self.radius ** 2)
         mapx, mapy = cv2.initUndistortRectifyMap(self.K, self.dist, None, np.linalg.inv(N),
                                                  (cols, rows), cv2.CV_32FC1)
         keep, span = self._inside(mapx, mapy, keep)
         if span is None:
             return None, None
-        (xmin, xmax), (ymin, ymax) = span
+        crop = self._crop(*span)
+        return (None, None) if crop is None else (crop, (mapx, mapy, keep))
+
+    def _inner(self, N, rows: int, cols: int):
+        """The crop of a tile whose border (17 points a side) the lens images at least a
+        pixel inside the source bounds, None otherwise: within the valid radius the lens
+        maps the tile one to one, so its image lies inside the image of its border."""
+        t = np.linspace(0.0, 1.0, 17)[:, None]
+        a, b = np.array([cols - 1.0, 0.0]), np.array([0.0, rows - 1.0])
+        ring = np.vstack([t * a, a + t * b, b + t * a, t * b])
+        h = ring @ N[:, :2].T + N[:, 2]
+        d = self.lens.distort((h[:, :2] / h[:, 2:]) @ self.K[:2, :2].T + self.K[:2, 2])
+        (xmin, ymin), (xmax, ymax) = d.min(axis=0), d.max(axis=0)
+        left, top, right, bottom = self.bounds
+        if not (xmin >= left + 1 and xmax <= right - 1 and ymin >= top + 1
+                and ymax <= bottom - 1):
+            return None
+        return self._crop((xmin - 1, xmax + 1), (ymin - 1, ymax + 1))
+
+    def _crop(self, xs, ys):
         m, (xa, ya, xb, yb) = self.margin, self.box
-        crop = (max(xa, math.floor(xmin) - m), max(ya, math.floor(ymin) - m),
-                min(xb, math.ceil(xmax) + m + 1), min(yb, math.ceil(ymax) + m + 1))
-        if crop[2] <= crop[0] or crop[3] <= crop[1]:
-            return None, None
-        return crop, (mapx, mapy, keep)
+        crop = (max(xa, math.floor(xs[0]) - m), max(ya, math.floor(ys[0]) - m),
+                min(xb, math.ceil(xs[1]) + m + 1), min(yb, math.ceil(ys[1]) + m + 1))
+        return None if crop[2] <= crop[0] or crop[3] <= crop[1] else crop
 
     def _inside(self, mapx, mapy, keep):
         """``keep`` with the pixels mapped outside the bounds removed, and the span of the
@@ -697,6 +719,13 @@ class _LensPlan:
         return keep, span(keep)
 
     def sample(self, block: np.ndarray, t, crop, item) -> None:
+        if isinstance(item, np.ndarray):  # inside the source: fixed-point maps at once
+            K = self.K.copy()
+            K[:2, 2] -= crop[:2]
+            map1, map2 = cv2.initUndistortRectifyMap(K, self.dist, None, np.linalg.inv(item),
+                                                     block.shape[1::-1], cv2.CV_16SC2)
+            sampler.sample_fixed(block, self.source, crop, map1, map2, self.interp)
+            return
         mapx, mapy, keep = item
         mapx -= crop[0]
         mapy -= crop[1]
