@@ -31,9 +31,11 @@ def _step(t):
 
 
 def texture(x, y):
+    sx = {e: _step(x - e) for w in WINDOWS for e in w[:2]}  # each edge once
+    sy = {e: _step(y - e) for w in WINDOWS for e in w[2:]}
     t = np.zeros_like(x)
     for x0, x1, y0, y1 in WINDOWS:
-        t += (_step(x - x0) - _step(x - x1)) * (_step(y - y0) - _step(y - y1))
+        t += (sx[x0] - sx[x1]) * (sy[y0] - sy[y1])
     return 210.0 - 160.0 * t
 
 
@@ -259,3 +261,59 @@ def test_batch_with_a_camera(runner, shots, tmp_path):
                str(shots / "barrel.yml"), "--extent", "0,0,12,9", "-r", str(RES), "-j", "1")
     assert r.exit_code == 0, r.stderr
     assert straightness(cv2.imread(str(out / "a.png"), cv2.IMREAD_GRAYSCALE)) * TO_24MP <= 0.1
+
+
+def test_warp_estimates_k1_and_straightens(runner, shots, tmp_path):
+    # the pincushion shot has k1 alone: estimated from its 24 noise-free window corners
+    # about the principal point of a camera file without distortion (about the image
+    # centre instead, 4.8 px and 2.8 px off, the edges keep 0.13 px at 24 MP)
+    cam = tmp_path / "pinhole.yml"
+    write_camera(cam, [0, 0, 0, 0, 0])
+    report = tmp_path / "r.json"
+    fixed = rectified(runner, shots, tmp_path, "pincushion", "--camera", str(cam),
+                      "--estimate-distortion", "k1", "--report", str(report))
+    assert straightness(fixed) * TO_24MP <= 0.1
+    k1 = json.loads(report.read_text())["adjustment"]["distortion"]["terms"]["k1"]["value"]
+    assert k1 == pytest.approx(LENSES["pincushion"][0], rel=0.05)
+
+
+def test_a_camera_calibrated_in_landscape_for_a_portrait_photograph(runner, shots, tmp_path):
+    # stored as the sensor saw it (turned a quarter), shown upright by EXIF orientation 6;
+    # the calibration is of the stored frame, the points of the image as shown
+    from PIL import Image as PILImage
+
+    from rectify.image.exif import orientation_matrix
+    from rectify.lens import read_lens
+
+    shown = cv2.imread(str(shots / "barrel.png"), cv2.IMREAD_GRAYSCALE)
+    stored = np.ascontiguousarray(np.rot90(shown, 1))  # orientation 6 turns it back
+    exif = PILImage.Exif()
+    exif[0x0112] = 6
+    photo = tmp_path / "portrait.png"
+    PILImage.fromarray(stored).save(photo, exif=exif)
+    to_shown = orientation_matrix(6, stored.shape[1], stored.shape[0])
+    lens = read_lens(shots / "barrel.yml").transformed(np.linalg.inv(to_shown),
+                                                       stored.shape[1], stored.shape[0])
+    cam = tmp_path / "landscape.json"
+    cam.write_text(json.dumps(lens.to_dict()))
+    out = tmp_path / "out.png"
+    r = invoke(runner, "warp", str(photo), str(shots / "barrel.csv"), "-o", str(out),
+               "--extent", "0,0,12,9", "-r", str(RES), "--camera", str(cam))
+    assert r.exit_code == 0, r.stderr
+    assert straightness(cv2.imread(str(out), cv2.IMREAD_GRAYSCALE)) * TO_24MP <= 0.1
+
+
+@pytest.mark.parametrize("args, flags", [
+    (["--estimate-distortion", "k3"], ["--estimate-distortion"]),
+    (["--estimate-distortion", "k1", "--robust", "ransac"], ["--robust", "--estimate-distortion"]),
+])
+def test_lens_option_usage_errors(runner, shots, tmp_path, args, flags):
+    r = invoke(runner, "warp", str(shots / "barrel.png"), str(shots / "barrel.csv"), "-o",
+               str(tmp_path / "o.png"), *args)
+    assert r.exit_code == 2 and all(f in r.stderr for f in flags), r.stderr
+    assert not (tmp_path / "o.png").exists()
+
+
+def test_solve_needs_the_image_for_a_camera(runner, shots):
+    r = invoke(runner, "solve", str(shots / "barrel.csv"), "--camera", str(shots / "barrel.yml"))
+    assert r.exit_code == 2 and "--image" in r.stderr, r.stderr
