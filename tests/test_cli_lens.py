@@ -317,3 +317,27 @@ def test_lens_option_usage_errors(runner, shots, tmp_path, args, flags):
 def test_solve_needs_the_image_for_a_camera(runner, shots):
     r = invoke(runner, "solve", str(shots / "barrel.csv"), "--camera", str(shots / "barrel.yml"))
     assert r.exit_code == 2 and "--image" in r.stderr, r.stderr
+
+
+def test_verticals_takes_the_camera(runner, shots, tmp_path):
+    # the façade shot through the barrel lens, square-on: the focal length is the camera's
+    r = invoke(runner, "verticals", str(shots / "barrel.png"), "--auto", "--dry-run",
+               "--camera", str(shots / "barrel.yml"))
+    assert r.exit_code == 0, r.stderr
+    assert "focal length 1050.0 px (camera)" in r.stdout + r.stderr
+
+
+def test_batch_spec_reads_the_camera_once_and_checks_the_estimate(shots):
+    from rectify.batch import BatchSpec
+    from rectify.errors import FileFormatError, OptionError
+
+    spec = BatchSpec(camera=shots / "barrel.yml", estimate_distortion="K1")
+    assert spec.lens.k1 == LENSES["barrel"][0] and spec.estimate_distortion == "k1"
+    assert spec.digest() != BatchSpec(camera=shots / "pincushion.yml").digest()
+    assert BatchSpec().digest() == BatchSpec(camera=None).digest()
+    with pytest.raises(OptionError, match="robust"):
+        BatchSpec(estimate_distortion="k1", robust="ransac")
+    with pytest.raises(OptionError, match="do not apply to verticals"):
+        BatchSpec(verticals="auto", estimate_distortion="k1")
+    with pytest.raises(FileFormatError, match="barrel.png"):
+        BatchSpec(camera=shots / "barrel.png")
