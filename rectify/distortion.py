@@ -269,7 +269,7 @@ class _Problem:
 
     def start(self, names) -> np.ndarray:
         """The linear fit to the points undistorted by the fixed lens, terms 0."""
-        ideal = self.base.undistort(self.f)
+        ideal = self.base.undistort(self.f, names=names)
         m = ProjectiveMapping.fit(self.x, ideal, self.w, names=names)
         H = self.img.matrix() @ m.matrix @ self.obj.inverse_matrix()
         return np.concatenate([_params_from_matrix(H / H[2, -1]), np.zeros(len(self.terms))])

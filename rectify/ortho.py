@@ -271,13 +271,15 @@ def near_plane(plane: Plane, obj: np.ndarray) -> np.ndarray:
 
 def plan_plane_grid(mapping: ProjectiveMapping, plane: Plane, object_points: Any,
                     grid: GridOptions = GridOptions(), *,
-                    image_size: tuple[int, int] | None = None) -> tuple[OutputGrid, dict]:
+                    image_size: tuple[int, int] | None = None,
+                    lens: Lens | None = None) -> tuple[OutputGrid, dict]:
     """The output grid of a plane rectification (x = u, y = v), and
     ``{"extent_from": …, "points_on_plane": n}``.
 
     ``"points"``: the box of the control points on the plane (all points when fewer than
     three span an area there); ``"image"``: the footprint clipped to that box grown 4 times
     each way. The default resolution is 1 / the median local scale at the box's points.
+    With a ``lens``, ``mapping`` maps onto its ideal image (:func:`rectify.warp.source_ring`).
     """
     obj = _points3(object_points, "object points")
     H = plane_homography(mapping, plane)
@@ -292,7 +294,7 @@ def plan_plane_grid(mapping: ProjectiveMapping, plane: Plane, object_points: Any
     ext = _named_extent(extent, {
         "points": lambda: _area_box(box_uv, f"on plane {plane.name}"),
         "image": lambda: _plane_footprint(H, mapping.front_sign, box_uv, _box(box_uv),
-                                          _needs(image_size))})
+                                          _needs(image_size), lens)})
     kind = extent if isinstance(extent, str) else "given"
     info = {"extent_from": source if kind == "points" else kind,
             "points_on_plane": int(near.sum())}
@@ -333,7 +335,7 @@ def _needs(image_size):
     return image_size
 
 
-def _plane_footprint(H: np.ndarray, sign: int, box_uv: np.ndarray, box, image_size):
+def _plane_footprint(H: np.ndarray, sign: int, box_uv: np.ndarray, box, image_size, lens):
     """The image's footprint on the plane (:func:`rectify.warp.image_extent`), about the
     points' centroid: the paper's form ``1 + cᵀx`` needs an origin off the horizon."""
     m = box_uv.mean(axis=0)
@@ -341,15 +343,16 @@ def _plane_footprint(H: np.ndarray, sign: int, box_uv: np.ndarray, box, image_si
     dx, dy = box[2] - box[0], box[3] - box[1]
     limit = (box[0] - 4 * dx - m[0], box[1] - 4 * dy - m[1],
              box[2] + 4 * dx - m[0], box[3] + 4 * dy - m[1])
-    e = warp.image_extent(shifted, image_size, float(shifted.front_sign), limit)
+    e = warp.image_extent(shifted, image_size, float(shifted.front_sign), limit, lens)
     return (e[0] + m[0], e[1] + m[1], e[2] + m[0], e[3] + m[1])
 
 
-def check_plane_seen(H: np.ndarray, sign: int, grid: OutputGrid, image_size, name: str):
-    """Raise unless some pixel of ``grid`` shows the image (:func:`rectify.warp.sees_source`)."""
-    width, height = image_size
+def check_plane_seen(H: np.ndarray, sign: int, grid: OutputGrid, image_size, name: str,
+                     lens: Lens | None = None):
+    """Raise unless some pixel of ``grid`` shows the image (:func:`rectify.warp.sees_source`;
+    through a ``lens``, the box of its ideal image)."""
     if not warp.sees_source(H @ grid.object_from_grid, (grid.height, grid.width),
-                            bounds=(-0.5, -0.5, width - 0.5, height - 0.5), valid_sign=sign):
+                            bounds=warp.ideal_bounds(image_size, lens), valid_sign=sign):
         raise DegenerateError(
             f"the output extent {', '.join(f'{v:g}' for v in grid.extent)} on plane {name} "
             "lies outside what the camera saw: no part of it is in the image, the output "
@@ -684,9 +687,11 @@ def orthorectify_array(src: np.ndarray, mapping: ProjectiveMapping, dem: Dem, gr
 
 def plan_dem_grid(dem: Dem, mapping: ProjectiveMapping, object_points: Any,
                   grid: GridOptions = GridOptions(extent=None), *,
-                  image_size: tuple[int, int] | None = None) -> OutputGrid:
+                  image_size: tuple[int, int] | None = None,
+                  lens: Lens | None = None) -> OutputGrid:
     """The orthophoto grid in (x, y) over ``extent``: ``None``/``"dem"`` (the DEM's own grid
-    without resolution or size), ``"points"``, ``"image"`` (posts seen) or pixel edges."""
+    without resolution or size), ``"points"``, ``"image"`` (posts seen, through ``lens``) or
+    pixel edges."""
     resolution, size = grid.resolution, grid.size
     extent = "dem" if grid.extent is None else grid.extent
     if isinstance(extent, str) and extent == "dem" and resolution is None and size is None:
@@ -694,13 +699,14 @@ def plan_dem_grid(dem: Dem, mapping: ProjectiveMapping, object_points: Any,
     ext = _named_extent(extent, {
         "dem": dem.extent,
         "points": lambda: _area_box(_points3(object_points, "object points")[:, :2], "in (x, y)"),
-        "image": lambda: _dem_footprint(dem, mapping, _needs(image_size))})
+        "image": lambda: _dem_footprint(dem, mapping, _needs(image_size), lens)})
     if size is not None:
         return OutputGrid.from_size(ext, size[0], size[1])
     return OutputGrid.from_resolution(ext, dem.spacing if resolution is None else resolution)
 
 
-def _dem_footprint(dem: Dem, mapping: ProjectiveMapping, image_size) -> tuple:
+def _dem_footprint(dem: Dem, mapping: ProjectiveMapping, image_size,
+                   lens: Lens | None = None) -> tuple:
     """The box of the posts seen in the image (at most 257 x 257), grown by a post, clipped
     to the DEM's extent."""
     h, w = dem.shape
@@ -711,7 +717,7 @@ def _dem_footprint(dem: Dem, mapping: ProjectiveMapping, image_size) -> tuple:
     x, y = dem.transform(cc, rr)
     ok = np.isfinite(z)
     X = np.column_stack([x[ok], y[ok], z[ok]])
-    fh = mapping(X)
+    fh = _observed(mapping(X), lens)
     seen = warp.in_image(fh[:, 0], fh[:, 1], image_size)
     if not seen.any():
         raise DegenerateError("the DEM lies outside what the camera saw: no post is in the image")
@@ -721,34 +727,44 @@ def _dem_footprint(dem: Dem, mapping: ProjectiveMapping, image_size) -> tuple:
     return (max(lo[0], e[0]), max(lo[1], e[1]), min(hi[0], e[2]), min(hi[1], e[3]))
 
 
-def _lifted(mapping: ProjectiveMapping, dem: Dem, grid: OutputGrid, j, i) -> np.ndarray:
+def _observed(ideal: np.ndarray, lens: Lens | None) -> np.ndarray:
+    """Where ``lens`` images ideal image points (NaN beyond its valid radius)."""
+    return ideal if lens is None else lens.distort_within(ideal)
+
+
+def _lifted(mapping: ProjectiveMapping, dem: Dem, grid: OutputGrid, j, i,
+            lens: Lens | None = None) -> np.ndarray:
     """Image points of output pixel centres ``(j, i)`` lifted onto the terrain."""
     x, y = grid.transform(j, i)
-    return mapping(np.column_stack([x, y, dem.sample(x, y)]))
+    return _observed(mapping(np.column_stack([x, y, dem.sample(x, y)])), lens)
 
 
-def dem_reduction(mapping: ProjectiveMapping, dem: Dem, grid: OutputGrid) -> int:
+def dem_reduction(mapping: ProjectiveMapping, dem: Dem, grid: OutputGrid,
+                  lens: Lens | None = None) -> int:
     """Power-of-two source reduction, ``<= s_min / 1.5`` with the local scale ``√|det J|`` by
-    one-pixel differences over the terrain (9 x 9 lattice)."""
+    one-pixel differences over the terrain (9 x 9 lattice; through ``lens`` if given)."""
     jj, ii = np.meshgrid(np.linspace(0, max(grid.width - 2, 0), 9),
                          np.linspace(0, max(grid.height - 2, 0), 9))
     j, i = jj.ravel(), ii.ravel()
-    p0 = _lifted(mapping, dem, grid, j, i)
-    a, b = _lifted(mapping, dem, grid, j + 1, i) - p0, _lifted(mapping, dem, grid, j, i + 1) - p0
+    p0 = _lifted(mapping, dem, grid, j, i, lens)
+    a = _lifted(mapping, dem, grid, j + 1, i, lens) - p0
+    b = _lifted(mapping, dem, grid, j, i + 1, lens) - p0
     s = np.sqrt(np.abs(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]))
     s = s[np.isfinite(s)]
     return warp.power_of_two(float(s.min()) / 1.5) if s.size else 1
 
 
-def check_dem_seen(dem: Dem, mapping: ProjectiveMapping, grid: OutputGrid, image_size):
+def check_dem_seen(dem: Dem, mapping: ProjectiveMapping, grid: OutputGrid, image_size,
+                   lens: Lens | None = None):
     """Refuse an orthophoto grid none of whose 65 x 65 lattice points, lifted onto the
-    terrain, maps into the image and which the box of the posts seen misses."""
+    terrain, maps into the image (through ``lens``) and which the box of the posts seen
+    misses."""
     jj, ii = np.meshgrid(np.linspace(0, grid.width - 1, 65), np.linspace(0, grid.height - 1, 65))
-    fh = _lifted(mapping, dem, grid, jj.ravel(), ii.ravel())
+    fh = _lifted(mapping, dem, grid, jj.ravel(), ii.ravel(), lens)
     if np.any(warp.in_image(fh[:, 0], fh[:, 1], image_size)):
         return
     with contextlib.suppress(DegenerateError):  # no post in the image
-        seen = _dem_footprint(dem, mapping, image_size)
+        seen = _dem_footprint(dem, mapping, image_size, lens)
         pad = max(1.0, (max(dem.shape) - 1) / 256) * dem.spacing  # the lattice step
         if (seen[0] - pad < grid.xmax and seen[2] + pad > grid.xmin
                 and seen[1] - pad < grid.ymax and seen[3] + pad > grid.ymin):

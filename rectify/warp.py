@@ -426,7 +426,13 @@ def source_ring(image_size: tuple[int, int], lens: Lens | None = None) -> np.nda
     if lens is None:
         return ring
     ideal = lens.undistort(ring, strict=False)
-    return ideal[np.all(np.isfinite(ideal), axis=1)]
+    ideal = ideal[np.all(np.isfinite(ideal), axis=1)]
+    if not len(ideal):
+        raise DegenerateError(
+            f"the lens model cannot undistort any point of the {width} x {height} image's "
+            f"border: its valid radius ({lens.valid_radius:.4g}, where it folds back) lies "
+            "inside the frame; check the calibration's distortion coefficients")
+    return ideal
 
 
 def ideal_bounds(image_size: tuple[int, int], lens: Lens | None = None) -> tuple[float, ...]:

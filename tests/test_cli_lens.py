@@ -333,7 +333,8 @@ def test_batch_spec_reads_the_camera_once_and_checks_the_estimate(shots):
 
     spec = BatchSpec(camera=shots / "barrel.yml", estimate_distortion="K1")
     assert spec.lens.k1 == LENSES["barrel"][0] and spec.estimate_distortion == "k1"
-    assert spec.digest() != BatchSpec(camera=shots / "pincushion.yml").digest()
+    assert (BatchSpec(camera=shots / "barrel.yml").digest()
+            != BatchSpec(camera=shots / "pincushion.yml").digest())
     assert BatchSpec().digest() == BatchSpec(camera=None).digest()
     with pytest.raises(OptionError, match="robust"):
         BatchSpec(estimate_distortion="k1", robust="ransac")
@@ -341,3 +342,57 @@ def test_batch_spec_reads_the_camera_once_and_checks_the_estimate(shots):
         BatchSpec(verticals="auto", estimate_distortion="k1")
     with pytest.raises(FileFormatError, match="barrel.png"):
         BatchSpec(camera=shots / "barrel.png")
+
+
+def test_a_space_resection_needs_only_four_points(runner, tmp_path):
+    cam = tmp_path / "building.json"
+    cam.write_text(json.dumps(BUILDING_CAMERA))
+    rows = open("samples/ortho_building.csv").read().splitlines()
+    pts = tmp_path / "five.csv"
+    pts.write_text("\n".join(rows[:6]) + "\n")  # S1..S5: five points on the south façade
+    r = invoke(runner, "solve", str(pts), "--image", "samples/ortho_building.jpg", "--camera",
+               str(cam), "--json")
+    assert r.exit_code == 0, r.stderr
+    assert json.loads(r.stdout)["redundancy"] == 4
+    out = tmp_path / "south.png"
+    r = invoke(runner, "ortho", "samples/ortho_building.jpg", str(pts), "-o", str(out),
+               "--plane", "y=0", "--resolution", "0.05", "--camera", str(cam))
+    assert r.exit_code == 0 and out.exists(), r.stderr
+    pts.write_text("\n".join(rows[:4]) + "\n")
+    r = invoke(runner, "solve", str(pts), "--image", "samples/ortho_building.jpg", "--camera",
+               str(cam))
+    assert r.exit_code == 1 and "the space resection (a known camera) needs at least 4" in r.stderr
+
+
+def test_a_lens_that_folds_back_inside_the_whole_border_is_refused(runner, tmp_path):
+    # valid radius 0.745 at fx = 300: no point of a 640 x 480 frame's border undistorts
+    image = tmp_path / "grey.png"
+    cv2.imwrite(str(image), np.full((480, 640), 128, np.uint8))
+    points = tmp_path / "p.csv"
+    write_points(points, FACADE, [[300, 220], [340, 222], [338, 258], [302, 256]])
+    cam = tmp_path / "strong.yml"
+    write_camera(cam, [-0.6, 0, 0, 0, 0], camera=np.array([[300.0, 0, 319.5],
+                                                           [0, 300.0, 239.5], [0, 0, 1]]),
+                 size=(640, 480))
+    out = tmp_path / "out.png"
+    r = invoke(runner, "warp", str(image), str(points), "-o", str(out), "--camera", str(cam))
+    lines = r.stderr.strip().splitlines()
+    assert r.exit_code == 1 and len(lines) == 1 and "valid radius (0.7454" in lines[0], r.stderr
+    assert not out.exists()
+
+
+def test_an_orthophoto_over_a_dem_with_a_known_camera(runner, tmp_path):
+    # samples/ortho_hill.jpg (800 x 600): a pinhole with f = 0.9 x its width at the centre
+    # (make_ortho_samples); the calibration is given at half that size, and scaled
+    cam = tmp_path / "hill.json"
+    cam.write_text(json.dumps({"image_size": [400, 300], "distortion": [0, 0, 0, 0, 0],
+                               "camera_matrix": [[360.0, 0, 199.5], [0, 360.0, 149.5],
+                                                 [0, 0, 1]]}))
+    outs = [tmp_path / "dlt.png", tmp_path / "resection.png"]
+    for out, extra in zip(outs, ([], ["--camera", str(cam)])):
+        r = invoke(runner, "ortho", "samples/ortho_hill.jpg", "samples/ortho_hill.csv", "--dem",
+                   "samples/ortho_hill_dem.tif", "-o", str(out), "--resolution", "1", *extra)
+        assert r.exit_code == 0, r.stderr
+    a, b = (cv2.imread(str(p)).astype(float) for p in outs)
+    both = (a.sum(axis=2) > 0) & (b.sum(axis=2) > 0)
+    assert both.mean() > 0.3 and np.abs(a - b)[both].mean() < 4.0

@@ -158,13 +158,15 @@ def solve_report(pts: points_io.ControlPoints, mapping: ProjectiveMapping, *,
                  lens: Lens | None = None, extra: dict | None = None) -> dict:
     """The adjustment of ``mapping`` to ``pts`` as plain data (``rectify solve --json``):
     ``points`` in file order with the file's ``index``, disabled ones as check points
-    (observed minus ``lens.distort`` of the mapping's ideal point with a ``lens``), and
+    (in the frame of the fit's residuals with a ``lens``: ideal or observed pixels), and
     ``extra`` (what a fit with a lens adds: ``camera``, ``distortion``)."""
     doc = mapping.to_dict()
     rep = doc["report"]
     by_name = {p["name"]: p for p in rep["points"]}
-    fitted_all = mapping(pts.object)
-    if lens is not None:
+    fitted_all, observed = mapping(pts.object), pts.image
+    if lens is not None and (extra or {}).get("residuals", "").startswith("ideal"):
+        observed = lens.undistort(pts.image, strict=False)  # the frame the fit is in
+    elif lens is not None:
         fitted_all = lens.distort_within(fitted_all)
     points = []
     for i, name in enumerate(pts.names):
@@ -174,7 +176,7 @@ def solve_report(pts: points_io.ControlPoints, mapping: ProjectiveMapping, *,
             entry = {
                 "name": name, "object": pts.object[i].tolist(), "image": pts.image[i].tolist(),
                 "fitted": _none_if_nan(fitted_all[i]),
-                "residual": _none_if_nan(pts.image[i] - fitted_all[i]),
+                "residual": _none_if_nan(observed[i] - fitted_all[i]),
                 "enabled": False, "rejected": False,
             }
         points.append({**entry, "index": i})

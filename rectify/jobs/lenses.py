@@ -62,7 +62,8 @@ def camera_lens(camera: Any, image_path: str | os.PathLike, *,
     try:
         lens = lens.scaled_to(*stored)
     except InputError as exc:
-        raise InputError(f"{image_path}: {exc} of {camera}") from None
+        source = "the camera" if isinstance(camera, Lens) else camera
+        raise InputError(f"{image_path}: {exc} of {source}") from None
     orientation = 1 if ignore_exif else (exif.orientation or 1)
     if orientation == 1:
         return lens
@@ -94,7 +95,10 @@ def fit_with_lens(pts: points_io.ControlPoints, lens: Lens | None, *,
     if lens is None and estimate is None:
         return LensFit(fit_points(pts, refine=refine, robust=robust))
     used = pts.used()
-    used.require(4 if pts.dim == 2 else 6)
+    if pts.dim == 3 and estimate is None:
+        used.require(4, "the space resection (a known camera)")
+    else:
+        used.require(4 if pts.dim == 2 else 6)
     if estimate is not None:
         from rectify.distortion import fit_distortion
 

@@ -110,9 +110,10 @@ def rectify_plane(image_path: str | os.PathLike, points_path: str | os.PathLike,
     near = ortho.near_plane(plane, used)
     angle = ortho.check_plane_view(
         mapping, plane, plane.to_plane(used[near] if near.sum() >= 3 else used).mean(axis=0))
-    out_grid, info = ortho.plan_plane_grid(mapping, plane, used, spec, image_size=size)
+    out_grid, info = ortho.plan_plane_grid(mapping, plane, used, spec, image_size=size,
+                                           lens=fit.lens)
     H = ortho.plane_homography(mapping, plane)
-    ortho.check_plane_seen(H, mapping.front_sign, out_grid, size, plane.name)
+    ortho.check_plane_seen(H, mapping.front_sign, out_grid, size, plane.name, fit.lens)
     pixels, warped = jobs.warp_pixels(image_path, H, out_grid, out, options,
                                       valid_sign=float(mapping.front_sign), crs=crs,
                                       lens=fit.lens)
@@ -155,12 +156,13 @@ def orthorectify(image_path: str | os.PathLike, points_path: str | os.PathLike,
     mapping = fit.mapping
     dem = ortho.Dem.read(dem_path, nodata=nodata, max_pixels=options.max_pixels)
     size = image_size(image_path, ignore_exif=options.ignore_exif)
-    out_grid = ortho.plan_dem_grid(dem, mapping, pts.used().object, spec, image_size=size)
+    out_grid = ortho.plan_dem_grid(dem, mapping, pts.used().object, spec, image_size=size,
+                                   lens=fit.lens)
     out_grid.check_size(options.max_pixels)
-    ortho.check_dem_seen(dem, mapping, out_grid, size)
+    ortho.check_dem_seen(dem, mapping, out_grid, size, fit.lens)
     factor = 1
     if options.antialias and options.interp != "nearest":
-        factor = ortho.dem_reduction(mapping, dem, out_grid)
+        factor = ortho.dem_reduction(mapping, dem, out_grid, fit.lens)
     img = read_image(image_path, ignore_exif=options.ignore_exif, reduce=factor,
                      max_pixels=options.max_pixels)
     pixels, stats = ortho.orthorectify_array(
