@@ -152,6 +152,16 @@ def test_the_true_camera_makes_curved_edges_straight(runner, shots, tmp_path, le
     t = truth()
     assert psnr(fixed, t) >= psnr(pinhole, t) - PSNR_MARGIN[lens], (psnr(fixed, t),
                                                                    psnr(pinhole, t))
+    # resampling once beats undistorting first (cv2.undistort), then warping the pinhole
+    # image: 4.5 dB (barrel) and 5.2 dB (pincushion) measured
+    photo = cv2.imread(str(shots / f"{lens}.png"), cv2.IMREAD_GRAYSCALE)
+    cv2.imwrite(str(tmp_path / "undistorted.png"), cv2.undistort(photo, K, np.array(LENSES[lens])))
+    out = tmp_path / "two_steps.png"
+    r = invoke(runner, "warp", str(tmp_path / "undistorted.png"), str(shots / "pinhole.csv"),
+               "-o", str(out), "--extent", "0,0,12,9", "-r", str(RES))
+    assert r.exit_code == 0, r.stderr
+    two_steps = psnr(cv2.imread(str(out), cv2.IMREAD_GRAYSCALE), t)
+    assert psnr(fixed, t) >= two_steps + 3.0, (psnr(fixed, t), two_steps)
 
 
 def test_estimated_k1_is_found_and_the_residuals_fall_to_the_noise(runner, shots, tmp_path):
