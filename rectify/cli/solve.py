@@ -107,6 +107,8 @@ def _print_table(rep: dict) -> None:
              f"leave-one-out RMS {_fmt(rep['leave_one_out_rms'], '.4g')} px"]
     if rep["qgis_rows"]:
         lines.append(f"QGIS file with {rep['qgis_rows']} source rows")
+    if rep.get("residuals"):  # a known lens, 2D points: fitted undistorted
+        lines.append(f"through the camera's lens: residuals in {rep['residuals']}")
     if rep.get("distortion") is not None:
         lines += _distortion_lines(rep["distortion"])
     if rep.get("camera") is not None:
