@@ -45,7 +45,7 @@ def render(dist):
     if dist is not None:
         pix = cv2.undistortPoints(pix[:, None], K, np.array(dist), P=K, criteria=CRITERIA)[:, 0]
     p = np.column_stack([pix, np.ones(len(pix))]) @ np.linalg.inv(HOMOGRAPHY).T
-    xy = p[:, :2] / p[:, 2:]
+    xy = (p[:, :2] / p[:, 2:]).astype(np.float32)  # 1e-6 m: 1e-4 output pixels, 3x faster
     return np.round(texture(xy[:, 0], xy[:, 1])).astype(np.uint8).reshape(H, W)
 
 
