@@ -406,3 +406,42 @@ def test_an_orthophoto_over_a_dem_with_a_known_camera(runner, tmp_path):
     a, b = (cv2.imread(str(p)).astype(float) for p in outs)
     both = (a.sum(axis=2) > 0) & (b.sum(axis=2) > 0)
     assert both.mean() > 0.3 and np.abs(a - b)[both].mean() < 4.0
+
+
+def test_snooping_finds_a_blunder_while_k1_is_estimated(runner, shots, tmp_path):
+    rng = np.random.default_rng(5)
+    dist = [-0.2, 0.0, 0.0, 0.0, 0.0]
+    seen = observed(CORNERS, dist) + rng.normal(0, 0.3, size=CORNERS.shape)
+    seen[7] += (4.0, -3.0)  # a 5 px blunder at the eighth window corner
+    points = tmp_path / "blunder.csv"
+    write_points(points, CORNERS, seen)
+    image = tmp_path / "k1.png"
+    cv2.imwrite(str(image), np.zeros((H, W), np.uint8))
+    args = ["solve", str(points), "--image", str(image), "--json", "--estimate-distortion", "k1"]
+    plain = json.loads(invoke(runner, *args).stdout)
+    r = invoke(runner, *args, "--robust", "snooping")
+    assert r.exit_code == 0, r.stderr
+    doc = json.loads(r.stdout)
+    name = doc["points"][7]["name"]
+    assert doc["rejected"] == [name] and doc["robust"] == "snooping"
+    assert doc["points"][7]["rejected"] and np.hypot(*doc["points"][7]["residual"]) > 4
+    assert doc["sigma0"] == pytest.approx(0.3, rel=0.2) and plain["sigma0"] > 0.6
+    assert doc["n_points"] == 23
+
+
+def test_snooping_a_space_resection(runner, tmp_path):
+    cam = tmp_path / "building.json"
+    cam.write_text(json.dumps(BUILDING_CAMERA))
+    rows = open("samples/ortho_building.csv").read().splitlines()
+    name, col, row, *rest = rows[3].split(",")
+    rows[3] = ",".join([name, str(float(col) + 6.0), row, *rest])  # a 6 px blunder
+    pts = tmp_path / "blunder.csv"
+    pts.write_text("\n".join(rows) + "\n")
+    r = invoke(runner, "solve", str(pts), "--image", "samples/ortho_building.jpg", "--camera",
+               str(cam), "--json", "--robust", "snooping")
+    assert r.exit_code == 0, r.stderr
+    doc = json.loads(r.stdout)
+    assert doc["rejected"] == [name] and doc["model"].startswith("space resection")
+    r = invoke(runner, "solve", str(pts), "--image", "samples/ortho_building.jpg", "--camera",
+               str(cam), "--robust", "ransac")
+    assert r.exit_code == 2 and "snooping" in r.stderr

@@ -170,14 +170,14 @@ def solve_report(pts: points_io.ControlPoints, mapping: ProjectiveMapping, *,
         fitted_all = lens.distort_within(fitted_all)
     points = []
     for i, name in enumerate(pts.names):
-        if pts.enabled[i]:
+        if pts.enabled[i] and name in by_name:
             entry = {**by_name[name], "enabled": True}
-        else:
+        else:  # disabled, or rejected by snooping a fit with a lens (not in its report)
             entry = {
                 "name": name, "object": pts.object[i].tolist(), "image": pts.image[i].tolist(),
                 "fitted": _none_if_nan(fitted_all[i]),
                 "residual": _none_if_nan(observed[i] - fitted_all[i]),
-                "enabled": False, "rejected": False,
+                "enabled": bool(pts.enabled[i]), "rejected": bool(pts.enabled[i]),
             }
         points.append({**entry, "index": i})
     return {

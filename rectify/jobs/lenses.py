@@ -13,11 +13,14 @@ estimated with it (:func:`rectify.distortion.fit_distortion`).
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from rectify import points as points_io
-from rectify.errors import InputError, OptionError
+from rectify.errors import DegenerateError, InputError, OptionError
 from rectify.image.codecs import image_size
 from rectify.image.exif import orientation_matrix, read_exif
 from rectify.lens import Lens, read_lens
@@ -29,16 +32,17 @@ _ESTIMATES = ("k1", "k1,k2")
 
 
 def check_lens_options(estimate: str | None, robust: str | None) -> str | None:
-    """``estimate`` as ``"k1"`` or ``"k1,k2"`` (None: none), refused with ``robust``."""
+    """``estimate`` as ``"k1"`` or ``"k1,k2"`` (None: none); with it only the robust
+    ``"snooping"`` (RANSAC's minimal samples do not determine the distortion)."""
     if estimate is None:
         return None
     text = ",".join(t.strip() for t in str(estimate).lower().split(","))
     if text not in _ESTIMATES:
         raise OptionError(("estimate_distortion",), f"expected k1 or k1,k2, got {estimate!r}")
-    if robust is not None:
-        raise OptionError(("robust", "estimate_distortion"), "a robust fit does not combine "
-                          "with estimated distortion: remove the blunders first (rectify "
-                          "solve --robust lists them)")
+    if robust == "ransac":
+        raise OptionError(("robust", "estimate_distortion"), "RANSAC does not combine with "
+                          "estimated distortion (its minimal samples do not determine it): "
+                          "use --robust snooping")
     return text
 
 
@@ -99,26 +103,58 @@ def fit_with_lens(pts: points_io.ControlPoints, lens: Lens | None, *,
         used.require(4, "the space resection (a known camera)")
     else:
         used.require(4 if pts.dim == 2 else 6)
-    if estimate is not None:
-        from rectify.distortion import fit_distortion
+    if pts.dim == 2 and estimate is None:
+        ideal = lens.undistort(used.image, names=used.names)
+        mapping = ProjectiveMapping.fit(used.object, ideal, names=used.names, refine=refine,
+                                        robust=robust)
+        return LensFit(mapping, lens, {"lens": lens.to_dict(),
+                                       "residuals": "ideal (undistorted) pixels"})
+    if robust == "ransac":
+        raise OptionError(("robust", "camera"), "RANSAC does not combine with a space "
+                          "resection: use --robust snooping")
+    fit = _nonlinear(used, lens, estimate, image_size)
+    if robust is None:
+        return fit(np.ones(len(used.names), dtype=bool))
+    return _snooped(fit, used)
 
-        fit = fit_distortion(used.object, used.image, image_size, terms=estimate, lens=lens,
-                             names=used.names)
-        extra = {k: v for k, v in fit.to_dict().items() if k != "mapping"}
-        return LensFit(fit.mapping, fit.lens, {"distortion": extra})
-    if pts.dim == 3:
+
+def _nonlinear(used: points_io.ControlPoints, lens: Lens | None, estimate: str | None,
+               image_size) -> Callable[[np.ndarray], LensFit]:
+    """The fit of a subset (a mask) of ``used``: distortion estimated with the mapping, or
+    a space resection."""
+    def fit(keep: np.ndarray) -> LensFit:
+        obj, img = used.object[keep], used.image[keep]
+        names = tuple(n for n, k in zip(used.names, keep) if k)
+        if estimate is not None:
+            from rectify.distortion import fit_distortion
+
+            found = fit_distortion(obj, img, image_size, terms=estimate, lens=lens, names=names)
+            extra = {k: v for k, v in found.to_dict().items() if k != "mapping"}
+            return LensFit(found.mapping, found.lens, {"distortion": extra})
         from rectify.resection import resect
 
-        if robust is not None:
-            raise OptionError(("robust", "camera"), "a robust fit does not combine with a "
-                              "space resection yet: remove the blunders first (rectify solve "
-                              "--robust without --camera lists them)")
-        res = resect(used.object, used.image, lens, names=used.names)
+        res = resect(obj, img, lens, names=names)
         return LensFit(res.mapping, lens, {"camera": res.camera.to_dict(),
                                            "resection": res.to_dict(), "lens": lens.to_dict()})
-    ideal = lens.undistort(used.image, names=used.names)
-    mapping = ProjectiveMapping.fit(used.object, ideal, names=used.names, refine=refine,
-                                    robust=robust)
-    return LensFit(mapping, lens, {"lens": lens.to_dict(),
-                                   "residuals": "ideal (undistorted) pixels"})
+    return fit
 
+
+def _snooped(fit: Callable[[np.ndarray], LensFit], used: points_io.ControlPoints) -> LensFit:
+    """Baarda's data snooping on a non-linear adjustment: the point of largest
+    standardized residual is dropped and the rest refitted while it exceeds the critical
+    value and the rest still fit (:meth:`ProjectiveMapping.fit`'s ``"snooping"``)."""
+    keep = np.ones(len(used.names), dtype=bool)
+    found = fit(keep)
+    while True:
+        rep = found.mapping.report
+        if rep.worst is None or not rep.worst_exceeds:
+            break
+        trial = keep.copy()
+        trial[np.flatnonzero(keep)[rep.worst]] = False
+        try:
+            found, keep = fit(trial), trial
+        except DegenerateError:  # too few left to test further
+            break
+    rejected = [n for n, k in zip(used.names, keep) if not k]
+    return LensFit(found.mapping, found.lens, {**found.report, "rejected": rejected,
+                                               "robust": "snooping"})
