@@ -110,7 +110,7 @@ def fit_with_lens(pts: points_io.ControlPoints, lens: Lens | None, *,
         return LensFit(mapping, lens, {"lens": lens.to_dict(),
                                        "residuals": "ideal (undistorted) pixels"})
     if robust == "ransac":
-        raise OptionError(("robust", "camera"), "RANSAC does not combine with a space "
+        raise OptionError(("robust", "camera"), "RANSAC is not available for a space "
                           "resection: use --robust snooping")
     fit = _nonlinear(used, lens, estimate, image_size)
     if robust is None:
