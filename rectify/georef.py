@@ -18,9 +18,11 @@ from __future__ import annotations
 
 import math
 import os
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from xml.sax.saxutils import escape as xml_escape
 
 import numpy as np
 
@@ -28,7 +30,7 @@ from rectify.errors import DegenerateError, FileFormatError, InputError
 from rectify.files import OutputSet, read_text, write_text
 
 __all__ = ["GeoTransform", "world_file_path", "georeferencing_files", "write_world_file",
-           "read_world_file", "write_prj"]
+           "read_world_file", "write_prj", "Crs", "parse_crs", "GEOGRAPHIC_EPSG", "aux_xml"]
 
 _WORLD_ORDER = "ADBECF"
 
@@ -268,3 +270,182 @@ def write_prj(image_path: str | os.PathLike, wkt: str, *, overwrite: bool = Fals
         raise InputError(f"prj: expected WKT text, got {wkt!r}")
     return write_text(Path(image_path).with_suffix(".prj"), wkt.strip() + "\n", overwrite,
                       outputs)
+
+
+# --- coordinate reference systems ---------------------------------------------------------
+
+#: Geographic 2D CRSs (latitude and longitude on a datum) whose bare EPSG code is known to be
+#: geographic: the datums maps are most often drawn on. Any other bare code is not guessed.
+GEOGRAPHIC_EPSG = frozenset({
+    4326,  # WGS 84
+    4258,  # ETRS89
+    4269,  # NAD83
+    4267,  # NAD27
+    4283,  # GDA94
+    7844,  # GDA2020
+    4230,  # ED50
+    4277,  # OSGB36
+    4314,  # DHDN
+    4674,  # SIRGAS 2000
+    4490,  # CGCS2000
+    4612,  # JGD2000
+    6668,  # JGD2011
+    4167,  # NZGD2000
+    4617,  # NAD83(CSRS)
+})
+
+_GEOGRAPHIC_ROOTS = {"GEOGCS", "GEOGCRS", "GEOGRAPHICCRS"}
+_PROJECTED_ROOTS = {"PROJCS", "PROJCRS", "PROJECTEDCRS"}
+_GEODETIC_ROOTS = {"GEODCRS", "GEODETICCRS", "GEOCCS", "BASEGEODCRS"}
+_OTHER_ROOTS = {"COMPD_CS", "VERT_CS", "LOCAL_CS", "FITTED_CS", "COMPOUNDCRS", "VERTCRS",
+                "VERTICALCRS", "ENGCRS", "ENGINEERINGCRS", "BOUNDCRS", "DERIVEDPROJCRS"}
+_EPSG = re.compile(r"\s*EPSG\s*:\s*(\S*)\s*", re.IGNORECASE)
+
+
+@dataclass(frozen=True)
+class Crs:
+    """A coordinate reference system as given: an EPSG code, a WKT, or both.
+
+    ``epsg`` comes only from the WKT's own top-level authority (``AUTHORITY["EPSG",…]`` of
+    WKT1, ``ID["EPSG",…]`` of WKT2) or an ``EPSG:N`` string, never from a nested datum's or
+    base CRS's. ``geographic`` is True for a geographic (latitude, longitude) CRS, False for a
+    projected one, None when unknown: from the WKT's root keyword, and for a bare code True
+    only for the codes in :data:`GEOGRAPHIC_EPSG` (None otherwise).
+    """
+
+    epsg: int | None
+    wkt: str | None
+    geographic: bool | None
+
+    def __str__(self) -> str:
+        return f"EPSG:{self.epsg}" if self.epsg is not None else _first_words(self.wkt or "")
+
+
+def _first_words(text: str, n: int = 60) -> str:
+    text = " ".join(text.split())
+    return text if len(text) <= n else text[:n] + "…"
+
+
+def parse_crs(text: str | os.PathLike) -> Crs:
+    """A :class:`Crs` from ``"EPSG:N"`` (any case), a WKT1 or WKT2 string, or the path of a
+    ``.prj`` file holding a WKT; ``InputError`` naming the value otherwise."""
+    if isinstance(text, os.PathLike) or (isinstance(text, str) and
+                                         text.strip().lower().endswith(".prj")):
+        path = Path(text)
+        return _parse_text(read_text(path, ".prj file").strip(), f"{path}: ")
+    if not isinstance(text, str):
+        raise InputError(f"CRS: expected EPSG:N, a WKT or a .prj file, got {text!r}")
+    return _parse_text(text.strip(), "")
+
+
+def _parse_text(text: str, where: str) -> Crs:
+    match = _EPSG.fullmatch(text)
+    if match:
+        digits = match.group(1)
+        if not digits.isascii() or not digits.isdigit() or not 0 < int(digits) < 2**31:
+            raise InputError(f"{where}CRS {text!r}: expected EPSG:N with N a positive whole "
+                             "number")
+        code = int(digits)
+        return Crs(code, None, True if code in GEOGRAPHIC_EPSG else None)
+    if "[" not in text and "(" not in text:
+        raise InputError(f"{where}CRS {_first_words(text)!r}: expected EPSG:N, a WKT or a "
+                         ".prj file")
+    root, children = _wkt_root(text, where)
+    keyword = root.upper()
+    if keyword in _GEOGRAPHIC_ROOTS:
+        geographic = True
+    elif keyword in _PROJECTED_ROOTS:
+        geographic = False
+    elif keyword in _GEODETIC_ROOTS:
+        geographic = _geodetic_is_geographic(children)
+    elif keyword in _OTHER_ROOTS:
+        geographic = None
+    else:
+        raise InputError(f"{where}CRS WKT: unknown root keyword {root!r} in "
+                         f"{_first_words(text)!r}")
+    return Crs(_authority_code(children), text, geographic)
+
+
+_WKT_TOKEN = re.compile(r'\s*(?:("(?:[^"]|"")*")|([\[\(])|([\]\)])|(,)|([^\s,\[\]\(\)"]+))')
+
+
+def _wkt_tree(text: str, where: str):
+    """``(keyword, [children])`` of a WKT, a child being such a pair, a quoted string (its
+    quotes kept) or a bare word or number; ``InputError`` for brackets that do not balance."""
+    stack: list[tuple[str, list]] = [("", [])]
+    pos, last_word = 0, None
+    while pos < len(text):
+        m = _WKT_TOKEN.match(text, pos)
+        if m is None or m.end() == pos:
+            if text[pos:].strip():
+                raise InputError(f"{where}CRS WKT: cannot read {text[pos:pos + 20]!r} at "
+                                 f"character {pos + 1}")
+            break
+        pos = m.end()
+        quoted, opening, closing, _comma, word = m.groups()
+        if opening:
+            if last_word is None:
+                raise InputError(f"{where}CRS WKT: a bracket without a keyword at "
+                                 f"character {m.start(2) + 1}")
+            stack[-1][1].pop()
+            stack.append((last_word, []))
+        elif closing:
+            if len(stack) == 1:
+                raise InputError(f"{where}CRS WKT: unbalanced brackets (an extra "
+                                 f"{closing!r} at character {m.start(3) + 1})")
+            node = stack.pop()
+            stack[-1][1].append(node)
+        elif quoted or word:
+            stack[-1][1].append(quoted or word)
+        last_word = word
+    if len(stack) != 1:
+        raise InputError(f"{where}CRS WKT: unbalanced brackets ({len(stack) - 1} not closed)")
+    return stack[0][1]
+
+
+def _wkt_root(text: str, where: str) -> tuple[str, list]:
+    top = _wkt_tree(text, where)
+    if len(top) != 1 or not isinstance(top[0], tuple):
+        raise InputError(f"{where}CRS WKT: expected one KEYWORD[...] node, got "
+                         f"{_first_words(text)!r}")
+    return top[0]
+
+
+def _unquote(value) -> str:
+    return value[1:-1].replace('""', '"') if isinstance(value, str) and value[:1] == '"' \
+        else str(value)
+
+
+def _authority_code(children: list) -> int | None:
+    """The EPSG code of a root node's own ``AUTHORITY`` or ``ID`` child, None without one."""
+    for child in children:
+        if isinstance(child, tuple) and child[0].upper() in ("AUTHORITY", "ID") and \
+                len(child[1]) >= 2 and _unquote(child[1][0]).upper() == "EPSG":
+            code = _unquote(child[1][1]).strip()
+            if code.isascii() and code.isdigit() and 0 < int(code) < 2**31:
+                return int(code)
+    return None
+
+
+def _geodetic_is_geographic(children: list) -> bool | None:
+    """A WKT2 geodetic CRS is geographic with an ellipsoidal coordinate system."""
+    for child in children:
+        if isinstance(child, tuple) and child[0].upper() == "CS" and child[1]:
+            kind = _unquote(child[1][0]).lower()
+            return True if kind == "ellipsoidal" else False if kind == "cartesian" else None
+    return None
+
+
+def aux_xml(crs: Crs) -> str:
+    """GDAL's PAM sidecar (``x.png.aux.xml``) holding the CRS: its WKT, or ``EPSG:N`` when
+    only the code is known (GDAL reads the ``SRS`` element as user input, which takes both).
+
+    No ``dataAxisToSRSAxisMapping`` attribute: without one GDAL takes the traditional GIS
+    order (x is easting or longitude, as in our world files) for any CRS, where ``"1,2"``
+    would put latitude first for EPSG:4326 (gcore/gdalpamdataset.cpp, ``XMLInit``).
+    """
+    text = crs.wkt if crs.wkt is not None else (
+        f"EPSG:{crs.epsg}" if crs.epsg is not None else None)
+    if text is None:
+        raise InputError("aux.xml: the CRS has neither a WKT nor an EPSG code")
+    return f"<PAMDataset>\n  <SRS>{xml_escape(text)}</SRS>\n</PAMDataset>\n"
