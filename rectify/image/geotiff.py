@@ -43,8 +43,8 @@ OVERVIEW_THRESHOLD = 2048
 MODEL_PIXEL_SCALE, MODEL_TIEPOINT, MODEL_TRANSFORMATION = 33550, 33922, 34264
 GEO_KEY_DIRECTORY, GEO_DOUBLE_PARAMS, GEO_ASCII_PARAMS, GDAL_NODATA = 34735, 34736, 34737, 42113
 # GeoKeys and their values
-GT_MODEL_TYPE, GT_RASTER_TYPE, GT_CITATION = 1024, 1025, 1026
-GEOGRAPHIC_TYPE, PROJECTED_CS_TYPE = 2048, 3072
+GT_MODEL_TYPE, GT_RASTER_TYPE, GT_CITATION, GEOG_CITATION = 1024, 1025, 1026, 2049
+GEOGRAPHIC_TYPE, PROJECTED_CS_TYPE, PCS_CITATION = 2048, 3072, 3073
 MODEL_PROJECTED, MODEL_GEOGRAPHIC = 1, 2
 PIXEL_IS_AREA, PIXEL_IS_POINT = 1, 2
 USER_DEFINED = 32767
@@ -57,31 +57,30 @@ _TIFF_DTYPES = tuple(np.dtype(t) for t in (np.uint8, np.uint16, np.int16, np.int
 def geokey_directory(crs: Crs | None) -> tuple[list[int], str | None]:
     """The GeoKeyDirectoryTag's shorts and the GeoAsciiParamsTag's text (or None).
 
-    GTModelType is 2 for a geographic CRS, else 1 (a code not known to be geographic is
-    taken as projected, what maps are drawn in); GTRasterType 1 (PixelIsArea). An EPSG code
-    goes in GeographicType (2048) or ProjectedCSType (3072); without one the CRS is
-    user-defined (32767) and its WKT the citation ``ESRI PE String = WKT``, which GDAL reads.
-    Without a CRS only the raster type is written.
+    With an EPSG code: GTModelType 2 for a geographic CRS, else 1 (a code not known to be
+    geographic is taken as projected, what maps are drawn in), GTRasterType 1
+    (PixelIsArea), and the code in GeographicType (2048) or ProjectedCSType (3072). Without
+    one: GTModelType user-defined (32767) and the WKT in PCSCitation (3073) as ``ESRI PE
+    String = WKT``, which GDAL reads as the whole CRS for a user-defined model type
+    (frmts/gtiff/gt_wkt_srs.cpp). Without a CRS: no directory, ``([], None)``.
     """
     keys: list[tuple[int, int, int, int]] = []  # id, location, count, value or offset
     ascii_params = None
     if crs is None:
-        keys.append((GT_RASTER_TYPE, 0, 1, PIXEL_IS_AREA))
-    else:
+        return [], None
+    keys.append((GT_RASTER_TYPE, 0, 1, PIXEL_IS_AREA))
+    if crs.epsg is not None and crs.epsg < USER_DEFINED:
         geographic = bool(crs.geographic)
         keys.append((GT_MODEL_TYPE, 0, 1, MODEL_GEOGRAPHIC if geographic else MODEL_PROJECTED))
-        keys.append((GT_RASTER_TYPE, 0, 1, PIXEL_IS_AREA))
-        type_key = GEOGRAPHIC_TYPE if geographic else PROJECTED_CS_TYPE
-        if crs.epsg is not None and crs.epsg < USER_DEFINED:
-            keys.append((type_key, 0, 1, crs.epsg))
-        elif crs.wkt is not None:
-            # '|' ends an ASCII parameter; a WKT holds none outside its quoted names
-            ascii_params = ESRI_PE + " ".join(crs.wkt.split()).replace("|", "/") + "|"
-            keys.append((GT_CITATION, GEO_ASCII_PARAMS, len(ascii_params), 0))
-            keys.append((type_key, 0, 1, USER_DEFINED))
-        else:
-            raise InputError(f"GeoTIFF: EPSG code {crs.epsg} does not fit a GeoKey (below "
-                             f"{USER_DEFINED}) and no WKT is known")
+        keys.append((GEOGRAPHIC_TYPE if geographic else PROJECTED_CS_TYPE, 0, 1, crs.epsg))
+    elif crs.wkt is not None:
+        # '|' ends an ASCII parameter; a WKT holds none outside its quoted names
+        ascii_params = ESRI_PE + " ".join(crs.wkt.split()).replace("|", "/") + "|"
+        keys.append((GT_MODEL_TYPE, 0, 1, USER_DEFINED))
+        keys.append((PCS_CITATION, GEO_ASCII_PARAMS, len(ascii_params.encode()), 0))
+    else:
+        raise InputError(f"GeoTIFF: EPSG code {crs.epsg} does not fit a GeoKey (below "
+                         f"{USER_DEFINED}) and no WKT is known")
     keys.sort()
     directory = [1, 1, 0, len(keys)]
     for key in keys:
@@ -202,10 +201,12 @@ def write_geotiff(path: str | os.PathLike, pixels: np.ndarray, transform: GeoTra
         raise OutputError(f"{path}: the transform {transform} collapses the pixel grid")
     data = _file_order(pixels)
     directory, ascii_params = geokey_directory(crs)
-    tags = [*transform_tags(transform), (GEO_KEY_DIRECTORY, "H", len(directory),
-                                         tuple(directory))]
+    tags = transform_tags(transform)
+    if directory:
+        tags.append((GEO_KEY_DIRECTORY, "H", len(directory), tuple(directory)))
     if ascii_params is not None:
-        tags.append((GEO_ASCII_PARAMS, "s", 0, ascii_params))
+        # as bytes: tifffile takes only 7-bit text, a WKT2 may hold '°' (GDAL reads UTF-8)
+        tags.append((GEO_ASCII_PARAMS, "s", 0, ascii_params.encode() + b"\0"))
     if nodata is not None:
         tags.append((GDAL_NODATA, "s", 0, _nodata_text(float(nodata), pixels.dtype)))
     levels = _overviews(data, tile, nodata) if overviews else []
@@ -283,15 +284,15 @@ def _geokeys(path: Path, tags: dict) -> dict[int, int | str | float]:
     if len(shorts) < 4 or shorts[0] != 1 or len(shorts) < 4 + 4 * shorts[3]:
         raise InputError(f"{bad}: header {shorts[:4]} for {len(shorts)} values")
     doubles = _numbers(path, tags, GEO_DOUBLE_PARAMS, "GeoDoubleParams") or []
-    text = tags.get(GEO_ASCII_PARAMS, "")
-    text = text if isinstance(text, str) else ""
+    raw = tags.get(GEO_ASCII_PARAMS, b"")
+    raw = raw.encode("utf-8", "surrogateescape") if isinstance(raw, str) else bytes(raw)
     keys: dict[int, int | str | float] = {}
     for i in range(shorts[3]):
         key, location, count, value = shorts[4 + 4 * i: 8 + 4 * i]
         if location == 0:
             keys[key] = value
-        elif location == GEO_ASCII_PARAMS and value + count <= len(text) + 1:
-            keys[key] = text[value: value + count].rstrip("|\x00")
+        elif location == GEO_ASCII_PARAMS and value + count <= len(raw) + 1:
+            keys[key] = raw[value: value + count].decode("utf-8", "replace").rstrip("|\x00")
         elif location == GEO_DOUBLE_PARAMS and value + count <= len(doubles):
             keys[key] = doubles[value] if count == 1 else tuple(doubles[value: value + count])
         else:
@@ -334,12 +335,13 @@ def _crs(path: Path, keys: dict) -> Crs | None:
         code = keys.get(key)
         if isinstance(code, int) and 0 < code < USER_DEFINED:
             return Crs(code, None, key == GEOGRAPHIC_TYPE)
-    citation = keys.get(GT_CITATION)
-    if isinstance(citation, str) and citation.startswith(ESRI_PE):
-        try:
-            return parse_crs(citation[len(ESRI_PE):])
-        except InputError as exc:
-            raise InputError(f"{path}: the GeoTIFF's WKT citation: {exc}") from None
+    for key in (PCS_CITATION, GT_CITATION, GEOG_CITATION):
+        citation = keys.get(key)
+        if isinstance(citation, str) and citation.startswith(ESRI_PE):
+            try:
+                return parse_crs(citation[len(ESRI_PE):])
+            except InputError as exc:
+                raise InputError(f"{path}: the GeoTIFF's WKT citation: {exc}") from None
     return None
 
 
