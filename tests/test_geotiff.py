@@ -14,6 +14,7 @@ from rectify.georef import (
     parse_crs,
     write_world_file,
 )
+from rectify.image import geotiff
 from rectify.image.geotiff import read_georeferencing, write_geotiff
 
 rasterio = pytest.importorskip("rasterio")
@@ -280,3 +281,26 @@ def test_aux_xml_escapes_the_wkt():
     assert "a &amp; &lt;b&gt;" in text and text.startswith("<PAMDataset>")
     with pytest.raises(InputError):
         aux_xml(Crs(None, None, None))
+
+
+def test_lzw_and_jpeg_without_imagecodecs_say_what_to_install(tmp_path, monkeypatch):
+    monkeypatch.setattr(geotiff, "_has_imagecodecs", lambda: False)
+    for compress in ("lzw", "jpeg"):
+        with pytest.raises(OptionError, match="imagecodecs"):
+            write_geotiff(tmp_path / "map.tif", bgr_ramp(), NORTH_UP, None, compress=compress)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_dem_with_nodata_round_trip_and_projected_code_outside_the_table(tmp_path):
+    path = tmp_path / "dem.tif"
+    heights = np.arange(2100 * 40, dtype=np.int16).reshape(40, 2100) % 3000
+    heights[:, 1::2] = -32768  # every other post missing: an averaged overview would mix them
+    write_geotiff(path, heights, NORTH_UP, parse_crs("EPSG:3857"), nodata=-32768)
+    with rasterio.open(path) as src:
+        assert src.crs.to_epsg() == 3857 and src.nodata == -32768 and src.dtypes == ("int16",)
+        np.testing.assert_array_equal(src.read(1), heights)
+        assert src.overviews(1) == [2, 4, 8, 16]
+        reduced = src.read(1, out_shape=(20, 1050))
+    assert np.isin(reduced, heights[:, ::2]).all()  # posts picked, never averaged with -32768
+    transform, crs, nodata = read_georeferencing(path)
+    assert transform == NORTH_UP and crs == Crs(3857, None, False) and nodata == -32768.0

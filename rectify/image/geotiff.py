@@ -142,6 +142,9 @@ def _has_imagecodecs() -> bool:
 def _file_order(pixels: np.ndarray) -> np.ndarray:
     """RGB(A) from BGR(A); grey as it is."""
     if pixels.ndim == 3:
+        if pixels.dtype in (np.uint8, np.uint16, np.float32):  # OpenCV's: 10x numpy's speed
+            code = cv2.COLOR_BGR2RGB if pixels.shape[2] == 3 else cv2.COLOR_BGRA2RGBA
+            return cv2.cvtColor(np.ascontiguousarray(pixels), code)
         order = [2, 1, 0] if pixels.shape[2] == 3 else [2, 1, 0, 3]
         return np.ascontiguousarray(pixels[:, :, order])
     return np.ascontiguousarray(pixels)
@@ -214,7 +217,9 @@ def write_geotiff(path: str | os.PathLike, pixels: np.ndarray, transform: GeoTra
                    planarconfig="contig", tile=(tile, tile),
                    compression=None if compress == "none" else compress,
                    extrasamples=(2,) if data.ndim == 3 and data.shape[2] == 4
-                   else None, metadata=None)
+                   else None, metadata=None,
+                   # zlib and libjpeg release the GIL: tiles compress in parallel
+                   maxworkers=min(os.cpu_count() or 1, 8))
     size = sum(level.nbytes for level in (data, *levels))
     with OutputSet(overwrite) if outputs is None else contextlib.nullcontext(outputs) as into:
         tmp = into.new(path)
@@ -225,6 +230,8 @@ def write_geotiff(path: str | os.PathLike, pixels: np.ndarray, transform: GeoTra
                     tif.write(level, subfiletype=1, **options)
         except OSError as exc:
             raise write_error(path, exc) from None
+        except (ValueError, KeyError) as exc:  # what tifffile raises for what it cannot encode
+            raise OutputError(f"{path}: tifffile could not write the GeoTIFF: {exc}") from None
     return path
 
 
