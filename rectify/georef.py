@@ -1,4 +1,5 @@
-"""Georeferencing: the affine pixel-to-map transform, ESRI world files and ``.prj`` files.
+"""Georeferencing: the affine pixel-to-map transform, ESRI world files, ``.prj`` files,
+coordinate reference systems and GDAL's PAM sidecar (``.aux.xml``).
 
 Conventions
 -----------
@@ -10,6 +11,8 @@ Conventions
 - GDAL's geotransform ``(c0, a, b, f0, d, e)`` and an output grid's extent refer to pixel
   **corners**; :meth:`GeoTransform.from_gdal`, :meth:`GeoTransform.to_gdal` and
   :meth:`GeoTransform.from_grid` are the only places that shift by half a pixel.
+- A CRS (:class:`Crs`) is what the user or the file gave: an EPSG code and or a WKT
+  (OGC 01-009 WKT1, ISO 19162 WKT2). No code is ever inferred from a name or a datum.
 
 The class follows the ``affine`` package (https://github.com/rasterio/affine).
 """
@@ -328,7 +331,13 @@ def _first_words(text: str, n: int = 60) -> str:
 
 def parse_crs(text: str | os.PathLike) -> Crs:
     """A :class:`Crs` from ``"EPSG:N"`` (any case), a WKT1 or WKT2 string, or the path of a
-    ``.prj`` file holding a WKT; ``InputError`` naming the value otherwise."""
+    ``.prj`` file holding a WKT; ``InputError`` naming the value otherwise.
+
+    >>> parse_crs("epsg:4326")
+    Crs(epsg=4326, wkt=None, geographic=True)
+    >>> parse_crs('PROJCS["x",GEOGCS["WGS 84",AUTHORITY["EPSG","4326"]]]').epsg is None
+    True
+    """
     if isinstance(text, os.PathLike) or (isinstance(text, str) and
                                          text.strip().lower().endswith(".prj")):
         path = Path(text)

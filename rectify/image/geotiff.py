@@ -160,7 +160,8 @@ def _halve(pixels: np.ndarray, nodata: float | None) -> np.ndarray:
         return np.ascontiguousarray(pixels[::2, ::2])
     if h2 * 2 != h or w2 * 2 != w:
         pixels = cv2.copyMakeBorder(pixels, 0, h2 * 2 - h, 0, w2 * 2 - w, cv2.BORDER_REPLICATE)
-    if pixels.ndim == 3 and pixels.shape[2] == 4 and pixels.dtype in (np.uint8, np.uint16):
+    if pixels.ndim == 3 and pixels.shape[2] == 4 and pixels.dtype in (np.uint8, np.uint16,
+                                                                      np.float32):
         return unpremultiply(cv2.resize(premultiply(pixels), (w2, h2),
                                         interpolation=cv2.INTER_AREA), dtype=pixels.dtype)
     if pixels.dtype in (np.int32, np.float64):  # types cv2.resize's INTER_AREA refuses
@@ -177,8 +178,6 @@ def _overviews(pixels: np.ndarray, tile: int, nodata: float | None) -> list[np.n
     level = pixels
     while max(level.shape[:2]) > tile:
         level = _halve(level, nodata)
-        if level.ndim == 3 and pixels.ndim == 3 and level.shape[2] != pixels.shape[2]:
-            level = level.reshape(*level.shape[:2], pixels.shape[2])
         levels.append(level)
     return levels
 
