@@ -382,6 +382,7 @@ def _wkt_tree(text: str, where: str):
     """``(keyword, [children])`` of a WKT, a child being such a pair, a quoted string (its
     quotes kept) or a bare word or number; ``InputError`` for brackets that do not balance."""
     stack: list[tuple[str, list]] = [("", [])]
+    closers = [""]  # the bracket each open node expects
     pos, last_word = 0, None
     while pos < len(text):
         m = _WKT_TOKEN.match(text, pos)
@@ -398,10 +399,12 @@ def _wkt_tree(text: str, where: str):
                                  f"character {m.start(2) + 1}")
             stack[-1][1].pop()
             stack.append((last_word, []))
+            closers.append("]" if opening == "[" else ")")
         elif closing:
-            if len(stack) == 1:
-                raise InputError(f"{where}CRS WKT: unbalanced brackets (an extra "
+            if closing != closers[-1]:
+                raise InputError(f"{where}CRS WKT: unbalanced brackets (an unexpected "
                                  f"{closing!r} at character {m.start(3) + 1})")
+            closers.pop()
             node = stack.pop()
             stack[-1][1].append(node)
         elif quoted or word:

@@ -81,6 +81,7 @@ def test_parse_crs_geographic_wkt_and_prj_file(tmp_path):
 @pytest.mark.parametrize("text, message", [
     ("EPSG:abc", "'EPSG:abc'"), ("EPSG:0", "'EPSG:0'"), ("EPSG:", "EPSG"),
     ('PROJCS["x",GEOGCS["y"]', "unbalanced"), ('PROJCS["x"]]', "unbalanced"),
+    ('PROJCS["x",GEOGCS["y")]', "unexpected '\\)' at character 22"),
     ('FOO["x"]', "'FOO'"), ("hello", "'hello'"),
 ])
 def test_parse_crs_errors_name_the_value(text, message):
