@@ -3,7 +3,9 @@ sidecars (rectify.georef), read back with rasterio (GDAL) as the independent ref
 
 import numpy as np
 import pytest
+import rasterio  # the test extra installs it: never skipped
 import tifffile
+from rasterio.crs import CRS
 
 from rectify.errors import InputError, OptionError, OutputError
 from rectify.georef import (
@@ -16,9 +18,6 @@ from rectify.georef import (
 )
 from rectify.image import geotiff
 from rectify.image.geotiff import read_georeferencing, write_geotiff
-
-rasterio = pytest.importorskip("rasterio")
-from rasterio.crs import CRS  # noqa: E402
 
 # unequal pixel sizes and a corner off the half-pixel grid: x/y or centre/corner swaps show
 NORTH_UP = GeoTransform.from_grid(500_123.25, 5_200_456.75, 0.5, 0.25)
@@ -171,8 +170,6 @@ def test_overviews_for_a_large_output_only(tmp_path):
 
 @pytest.mark.parametrize("compress", ["lzw", "jpeg", "none"])
 def test_other_compressions(tmp_path, compress):
-    if compress != "none":
-        pytest.importorskip("imagecodecs")
     path = tmp_path / "map.tif"
     pixels = bgr_ramp()
     write_geotiff(path, pixels, NORTH_UP, parse_crs("EPSG:32633"), compress=compress)
