@@ -47,11 +47,14 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import tifffile
 
 from rectify import resection, sampler, warp
 from rectify.errors import DegenerateError, FileFormatError, InputError
-from rectify.georef import GeoTransform, read_world_file
+from rectify.files import check_regular_file
+from rectify.georef import Crs, GeoTransform, parse_crs, read_world_file
 from rectify.image.codecs import DEFAULT_MAX_PIXELS, read_image
+from rectify.image.geotiff import read_georeferencing
 from rectify.lens import Lens
 from rectify.projective import ProjectiveMapping
 from rectify.warp import GridOptions, OutputGrid
@@ -363,11 +366,18 @@ def check_plane_seen(H: np.ndarray, sign: int, grid: OutputGrid, image_size, nam
 # --------------------------------------------------------------------------- DEM
 
 
+#: Sample types of a DEM TIFF; all become float32 elevations (:meth:`Dem.read`).
+DEM_DTYPES = tuple(np.dtype(t) for t in (np.uint8, np.int8, np.uint16, np.int16, np.uint32,
+                                         np.int32, np.float32, np.float64))
+_TIFF_MAGIC = (b"II*\x00", b"MM\x00*", b"II+\x00", b"MM\x00+")
+
+
 @dataclass(frozen=True, eq=False)
 class Dem:
     """A gridded elevation model: posts ``Z[row, col]`` (read-only float32, NaN: no data) at
-    ``transform(col, row)`` (``world`` = A, D, B, E, C, F). Between posts the terrain is
-    bilinear, with ``(col, row) = (j + a, i + b)``, ``0 <= a, b < 1``::
+    ``transform(col, row)`` (``world`` = A, D, B, E, C, F), in the coordinate reference
+    system ``crs`` (None: not known). Between posts the terrain is bilinear, with
+    ``(col, row) = (j + a, i + b)``, ``0 <= a, b < 1``::
 
         Z = (1 − a)(1 − b) Z[i, j] + a (1 − b) Z[i, j+1] + (1 − a) b Z[i+1, j] + a b Z[i+1, j+1]
 
@@ -377,6 +387,7 @@ class Dem:
     elevation: np.ndarray
     world: tuple[float, float, float, float, float, float]
     source: Path | None = None
+    crs: Crs | None = None
     transform: GeoTransform = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -407,24 +418,43 @@ class Dem:
     @classmethod
     def read(cls, path: str | os.PathLike, *, nodata: float | None = None,
              max_pixels: int | None = DEFAULT_MAX_PIXELS) -> Dem:
-        """A single-band elevation raster and its world file; ``nodata`` marks posts without
-        data (as NaN does); ``max_pixels`` is checked on the header."""
+        """A single-band elevation raster, georeferenced by its GeoTIFF tags or else its
+        world file.
+
+        - A TIFF (tiled or in strips, any compression tifffile and imagecodecs decode) of
+          :data:`DEM_DTYPES` samples; other formats as :func:`~rectify.image.codecs.read_image`
+          reads them. ``max_pixels`` is checked on the header, before decoding.
+        - Elevations become float32: whole numbers up to 2²⁴ (16 777 216) are exact, so int8,
+          int16, uint16 samples are kept exactly and int32/uint32 ones up to that magnitude;
+          float64 is rounded to 24 significant bits (under 1 mm below 8 192 m).
+        - Georeferencing: the GeoTIFF's tie point and pixel scale or ModelTransformation
+          (PixelIsArea or PixelIsPoint, :func:`~rectify.image.geotiff.read_georeferencing`)
+          and its CRS; without GeoTIFF tags, the world file (``.tfw``, ...) and, when one
+          is beside it, the CRS of the ``.prj`` of the same name.
+        - No data: NaN posts, and the posts equal to ``nodata`` when given, else to the
+          file's GDAL_NODATA tag. ``nodata`` replaces the tag (as GDAL's ``-srcnodata``):
+          it corrects a wrong tag, whose value is then an elevation like any other.
+        """
         path = Path(path)
-        img = read_image(path, ignore_exif=True, max_pixels=max_pixels)
-        if img.channels != 1:
-            raise InputError(f"{path}: expected a single-band elevation raster, got "
-                             f"{img.channels} channels")
-        try:
-            world = read_world_file(path).to_world_file()
-        except InputError as exc:
-            if isinstance(exc, FileFormatError):
-                raise
-            detail = str(exc).removeprefix(f"{path}: ")
-            raise InputError(f"{path}: the DEM has no georeferencing: {detail}") from None
-        z = img.pixels.astype(np.float32)
-        if nodata is not None:
-            z[z == np.float32(nodata)] = np.nan
-        return cls(z, world, path)
+        check_regular_file(path, "DEM")
+        if _is_tiff(path):
+            raw = _read_dem_tiff(path, max_pixels)
+            transform, crs, file_nodata = read_georeferencing(path)
+        else:
+            img = read_image(path, ignore_exif=True, max_pixels=max_pixels)
+            if img.channels != 1:
+                raise InputError(f"{path}: expected a single-band elevation raster, got "
+                                 f"{img.channels} channels")
+            raw, transform, crs, file_nodata = img.pixels, None, None, None
+        if transform is None:
+            transform = _dem_world_file(path)
+            crs = _prj_beside(path)
+        mark = file_nodata if nodata is None else float(nodata)
+        z = raw.astype(np.float32)
+        if mark is not None and not math.isnan(mark):
+            # compared in the samples' own type: float32(GDAL_NODATA) for float32 samples
+            z[raw == (raw.dtype.type(mark) if raw.dtype.kind == "f" else mark)] = np.nan
+        return cls(z, transform.to_world_file(), path, crs)
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -492,7 +522,56 @@ class Dem:
         lo, hi = self.z_range
         return {"source": None if self.source is None else str(self.source),
                 "shape": list(self.shape), "world_file": list(self.world),
-                "z_range": [lo, hi]}
+                "crs": None if self.crs is None else str(self.crs), "z_range": [lo, hi]}
+
+
+def _is_tiff(path: Path) -> bool:
+    with open(path, "rb") as f:
+        return f.read(4) in _TIFF_MAGIC
+
+
+def _read_dem_tiff(path: Path, max_pixels: int | None) -> np.ndarray:
+    """The first image of a TIFF as ``(H, W)`` samples, its header checked first."""
+    try:
+        with tifffile.TiffFile(path) as tif:
+            page = tif.pages.first
+            height, width = int(page.imagelength), int(page.imagewidth)
+            if max_pixels is not None and width * height > max_pixels:
+                raise InputError(
+                    f"{path}: the DEM is {width} x {height} posts by its header "
+                    f"({width * height / 1e6:.1f} MP), more than the limit of "
+                    f"{max_pixels / 1e6:.1f} MP on pixels decoded; raise --max-pixels to "
+                    "read it")
+            if page.samplesperpixel != 1:
+                raise InputError(f"{path}: expected a single-band elevation raster, got "
+                                 f"{page.samplesperpixel} channels")
+            if page.dtype not in DEM_DTYPES:
+                raise InputError(f"{path}: unsupported DEM sample type {page.dtype}: expected "
+                                 f"{', '.join(d.name for d in DEM_DTYPES)}")
+            raw = page.asarray()
+    except InputError:
+        raise
+    except (tifffile.TiffFileError, ValueError, OSError, RuntimeError, KeyError) as exc:
+        raise InputError(f"{path}: cannot decode the DEM TIFF ({exc})") from None
+    if raw.size != width * height:
+        raise InputError(f"{path}: expected {height} x {width} DEM posts, decoded shape "
+                         f"{raw.shape}")
+    return raw.reshape(height, width)
+
+
+def _dem_world_file(path: Path) -> GeoTransform:
+    try:
+        return read_world_file(path)
+    except InputError as exc:
+        if isinstance(exc, FileFormatError):
+            raise
+        detail = str(exc).removeprefix(f"{path}: ")
+        raise InputError(f"{path}: the DEM has no georeferencing: {detail}") from None
+
+
+def _prj_beside(path: Path) -> Crs | None:
+    prj = path.with_suffix(".prj")
+    return parse_crs(prj) if prj.is_file() else None
 
 
 @dataclass
