@@ -56,6 +56,7 @@ __all__ = [
 ]
 
 _ALPHA_FORMATS = (".png", ".tif", ".tiff", ".webp")
+_GEOTIFF = (".tif", ".tiff")
 
 _LAZY = {name: module for module, names in (
     ("ortho", ("PlaneResult", "OrthoResult", "rectify_plane", "orthorectify")),
@@ -398,7 +399,10 @@ def write_output(out: str | os.PathLike, pixels: np.ndarray, grid: OutputGrid,
                  ) -> tuple[Path | None, Path | None]:
     """Write a warped image, its world file and ``.prj`` if asked for, and the ``extras``
     (``(path, content)``: text, bytes or pixels), all or none of them (the image last),
-    removing stale georeferencing files; returns the world file and ``.prj`` written."""
+    removing stale georeferencing files; returns the world file and ``.prj`` written.
+    A ``.tif`` output with a ``crs`` is a GeoTIFF: tiled, deflate-compressed, with
+    overviews beyond 2048 pixels, its transform and CRS inside
+    (:func:`rectify.image.geotiff.write_geotiff`)."""
     out = Path(out)
     _, stale = _georeferencing(out, options, crs)
     _refuse_stale(stale, out, options)
@@ -420,7 +424,13 @@ def write_output(out: str | os.PathLike, pixels: np.ndarray, grid: OutputGrid,
             world = write_world_file(out, grid.world_file, outputs=outputs)
             if crs:
                 prj = write_prj(out, crs, outputs=outputs)
-        write_image(out, pixels, quality=options.quality, outputs=outputs)
+        if crs and out.suffix.lower() in _GEOTIFF:
+            from rectify.georef import parse_crs
+            from rectify.image.geotiff import write_geotiff
+
+            write_geotiff(out, pixels, grid.transform, parse_crs(crs), outputs=outputs)
+        else:
+            write_image(out, pixels, quality=options.quality, outputs=outputs)
         for path in stale:
             outputs.remove(path)
     return world, prj
