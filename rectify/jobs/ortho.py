@@ -4,6 +4,7 @@ or over a DEM (:func:`orthorectify`); conventions of :mod:`rectify.jobs` and
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 from dataclasses import dataclass
@@ -14,7 +15,7 @@ import numpy as np
 from rectify import jobs, ortho
 from rectify import points as points_io
 from rectify.errors import DegenerateError, InputError
-from rectify.georef import world_file_path
+from rectify.georef import parse_crs, world_file_path
 from rectify.image.codecs import image_size, read_image
 from rectify.jobs import GridOptions, WarpOptions, WarpResult, _given_or, _result
 from rectify.jobs.lenses import LensFit, camera_lens, fit_with_lens
@@ -68,8 +69,12 @@ class OrthoResult(_SceneResult):
                 "visibility": self.visibility}
 
 
-def _read_3d_points(points_path: str | os.PathLike):
+def _read_3d_points(points_path: str | os.PathLike, crs=None):
+    """The 3D control points, their CRS replaced by ``crs`` (:func:`rectify.jobs.crs_text`)."""
+    crs = None if crs is None else jobs.crs_text(crs)
     pts = points_io.read(points_path)
+    if crs is not None:
+        pts = dataclasses.replace(pts, crs=crs)
     if pts.dim != 3:
         raise InputError(
             f"{points_path}: the control points have 2D object coordinates; `rectify ortho` "
@@ -88,16 +93,16 @@ def rectify_plane(image_path: str | os.PathLike, points_path: str | os.PathLike,
                   out: str | os.PathLike, *, plane: Plane | str,
                   grid: GridOptions | None = None, options: WarpOptions = WarpOptions(),
                   refine: bool = False, robust: str | None = None,
-                  report: str | os.PathLike | None = None, camera=None,
+                  report: str | os.PathLike | None = None, camera=None, crs=None,
                   **grid_args) -> PlaneResult:
     """Rectify a photograph onto one plane of a 3D scene (``rectify ortho --plane``).
 
     The output is in plane coordinates (x = u, y = v); a ``.prj`` is written only for
     planes ``z = C``, whose (u, v) are map coordinates. ``plane``: a
     :class:`~rectify.ortho.Plane` or its text (:meth:`~rectify.ortho.Plane.parse`);
-    ``camera`` as for :func:`rectify.jobs.rectify_file` (a space resection)."""
+    ``camera`` and ``crs`` as for :func:`rectify.jobs.rectify_file` (a space resection)."""
     spec = _given_or(GridOptions, grid, grid_args, "grid", extent="points").without_dem()
-    pts = _read_3d_points(points_path)
+    pts = _read_3d_points(points_path, crs)
     used = pts.used().object
     if isinstance(plane, str):
         plane = ortho.Plane.parse(plane, used)
@@ -139,22 +144,40 @@ def _camera_or_none(mapping: ProjectiveMapping) -> CameraEstimate | None:
         return None
 
 
+def _check_same_crs(dem: Dem, points_crs: str | None) -> None:
+    """``InputError`` when the DEM's and the points' EPSG codes differ: the heights would be
+    looked up at the wrong places. A points CRS that does not parse is not compared here."""
+    if dem.crs is None or dem.crs.epsg is None or points_crs is None:
+        return
+    try:
+        theirs = parse_crs(points_crs)
+    except InputError:
+        return
+    if theirs.epsg is not None and theirs.epsg != dem.crs.epsg:
+        raise InputError(f"{dem.source}: the DEM is in EPSG:{dem.crs.epsg} but the control "
+                         f"points are in EPSG:{theirs.epsg}; reproject one of them")
+
+
 def orthorectify(image_path: str | os.PathLike, points_path: str | os.PathLike,
                  dem_path: str | os.PathLike, out: str | os.PathLike,
                  grid: GridOptions | None = None, *, options: WarpOptions = WarpOptions(),
                  nodata: float | None = None, visibility: bool = True, refine: bool = False,
                  robust: str | None = None, report: str | os.PathLike | None = None,
-                 tile: int | None = None, camera=None, **grid_args) -> OrthoResult:
+                 tile: int | None = None, camera=None, crs=None,
+                 **grid_args) -> OrthoResult:
     """Orthorectify a photograph over a DEM (``rectify ortho --dem``, read by
     :meth:`~rectify.ortho.Dem.read`); ``visibility`` makes what the terrain hides from the
-    camera background; the others as :func:`rectify_plane`."""
+    camera background; the others as :func:`rectify_plane`. A DEM and control points whose
+    CRSs have different EPSG codes are an ``InputError``; where either has no CRS, or its
+    CRS no EPSG code (a WKT without an authority), they are not compared."""
     spec = _given_or(GridOptions, grid, grid_args, "grid", extent=None)
-    pts = _read_3d_points(points_path)
+    pts = _read_3d_points(points_path, crs)
     jobs.check_output(image_path, out, options, extras=(report,), crs=pts.crs,
                       inputs=(points_path, dem_path, world_file_path(dem_path)))
     fit = _fit(pts, image_path, camera, options, refine, robust)
     mapping = fit.mapping
     dem = ortho.Dem.read(dem_path, nodata=nodata, max_pixels=options.max_pixels)
+    _check_same_crs(dem, pts.crs)
     size = image_size(image_path, ignore_exif=options.ignore_exif)
     out_grid = ortho.plan_dem_grid(dem, mapping, pts.used().object, spec, image_size=size,
                                    lens=fit.lens)
