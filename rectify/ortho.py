@@ -53,7 +53,7 @@ from rectify import resection, sampler, warp
 from rectify.errors import DegenerateError, FileFormatError, InputError
 from rectify.files import check_regular_file
 from rectify.georef import Crs, GeoTransform, parse_crs, read_world_file
-from rectify.image.codecs import DEFAULT_MAX_PIXELS, read_image
+from rectify.image.codecs import DEFAULT_MAX_PIXELS, megapixels, read_image
 from rectify.image.geotiff import read_georeferencing
 from rectify.lens import Lens
 from rectify.projective import ProjectiveMapping
@@ -537,10 +537,11 @@ def _read_dem_tiff(path: Path, max_pixels: int | None) -> np.ndarray:
             page = tif.pages.first
             height, width = int(page.imagelength), int(page.imagewidth)
             if max_pixels is not None and width * height > max_pixels:
+                # read_image's words, for every DEM format alike
                 raise InputError(
-                    f"{path}: the DEM is {width} x {height} posts by its header "
-                    f"({width * height / 1e6:.1f} MP), more than the limit of "
-                    f"{max_pixels / 1e6:.1f} MP on pixels decoded; raise --max-pixels to "
+                    f"{path}: the image is {width} x {height} pixels by its header "
+                    f"({megapixels(width * height)} MP), more than the limit of "
+                    f"{megapixels(max_pixels)} MP on pixels decoded; raise --max-pixels to "
                     "read it")
             if page.samplesperpixel != 1:
                 raise InputError(f"{path}: expected a single-band elevation raster, got "

@@ -163,7 +163,7 @@ def test_dem_geotiff_refusals(tmp_path, monkeypatch):
         raise AssertionError("decoded")
 
     monkeypatch.setattr(tifffile.TiffPage, "asarray", no_decoding)
-    with pytest.raises(InputError, match=r"one\.tif: the DEM is 4 x 3 posts .* --max-pixels"):
+    with pytest.raises(InputError, match=r"one\.tif: the image is 4 x 3 pixels .* --max-pixels"):
         ortho.Dem.read(one, max_pixels=11)
 
 
