@@ -175,9 +175,21 @@ def test_geotiff_without_georeferencing_is_one_error(tmp_path, runner, hill):
     _failed(_ortho(runner, pts, bare, out), out, "bare.tif", "no georeferencing")
 
 
-def test_dem_in_another_crs_than_the_points_is_one_error(tmp_path, runner, hill):
-    d, heights, world, _, _, _ = hill
-    dem = _write_rasterio(tmp_path / "dem33.tif", heights, world, nodata=NODATA)
+UTM33_WKT = ('PROJCS["WGS 84 / UTM zone 33N",GEOGCS["WGS 84",AUTHORITY["EPSG","4326"]],'
+             'UNIT["metre",1],AUTHORITY["EPSG","32633"]]')
+
+
+@pytest.mark.parametrize("how", ["geotiff", "world file and prj"])
+def test_dem_in_another_crs_than_the_points_is_one_error(tmp_path, runner, hill, how):
+    _, heights, world, _, _, _ = hill
+    if how == "geotiff":
+        dem = _write_rasterio(tmp_path / "dem33.tif", heights, world, nodata=NODATA)
+    else:
+        dem = tmp_path / "dem33.tif"
+        cv2.imwrite(str(dem), heights.astype(np.float32))
+        georef.write_world_file(dem, world)
+        dem.with_suffix(".prj").write_text(UTM33_WKT + "\n")
+    assert ortho.Dem.read(dem).crs.epsg == 32633
     pts = tmp_path / "pts32.csv"
     pts.write_text("#CRS: EPSG:32632\n" + (SAMPLES / "ortho_hill.csv").read_text())
     out = tmp_path / "out.png"
