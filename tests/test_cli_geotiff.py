@@ -43,3 +43,33 @@ def test_a_facade_without_a_crs_stays_a_plain_tiff(runner, tmp_path):
     assert r.exit_code == 0, r.stderr
     with rasterio.open(out) as src:
         assert src.crs is None
+
+
+def test_crs_overrides_the_points_own(runner, tmp_path):
+    out = tmp_path / "map.tif"
+    r = invoke(runner, "warp", MAP[0], MAP[1], "-o", str(out), *MAP[2:], "--crs", "EPSG:32632")
+    assert r.exit_code == 0, r.stderr
+    with rasterio.open(out) as src:
+        assert src.crs.to_epsg() == 32632
+    # a bare EPSG code has no WKT for a .prj: the world file alone is written
+    assert (tmp_path / "map.tfw").exists() and not (tmp_path / "map.prj").exists()
+
+
+def test_crs_from_a_prj_file_writes_its_wkt(runner, tmp_path):
+    wkt = open("samples/map.points").readline().removeprefix("#CRS:").strip()
+    prj = tmp_path / "utm.prj"
+    prj.write_text(wkt)
+    out = tmp_path / "facade.png"
+    r = invoke(runner, "warp", "samples/facade.jpg", "samples/facade.csv", "-o", str(out),
+               "--resolution", "0.05", "--world-file", "--crs", str(prj))
+    assert r.exit_code == 0, r.stderr
+    assert (tmp_path / "facade.prj").read_text().strip() == wkt
+
+
+@pytest.mark.parametrize("value", ["EPSG:abc", "EPSG:0", 'PROJCS["x",GEOGCS["y"]', "metres"])
+def test_an_unreadable_crs_is_a_usage_error(runner, tmp_path, value):
+    out = tmp_path / "map.tif"
+    r = invoke(runner, "warp", MAP[0], MAP[1], "-o", str(out), *MAP[2:], "--crs", value)
+    lines = r.stderr.strip().splitlines()
+    assert r.exit_code == 2 and len(lines) == 1 and "--crs" in lines[0], r.stderr
+    assert list(tmp_path.iterdir()) == []

@@ -189,7 +189,7 @@ def _rectify(job: Job) -> dict:
     else:
         warp = rectify_file(job.input, job.points, job.output, spec.grid, options=options,
                             refine=spec.refine, robust=spec.robust, camera=spec.lens,
-                            estimate_distortion=spec.estimate_distortion)
+                            estimate_distortion=spec.estimate_distortion, crs=spec.crs)
         fields = {"rms": jsonable(warp.rms)}
     folder = Path(job.output_relative).parent
     files = [job.output_relative] + [(folder / Path(p).name).as_posix()

@@ -9,7 +9,13 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from rectify.errors import OptionError, OutputError
-from rectify.jobs import GridOptions, VerticalsOptions, WarpOptions, check_background_format
+from rectify.jobs import (
+    GridOptions,
+    VerticalsOptions,
+    WarpOptions,
+    check_background_format,
+    crs_text,
+)
 from rectify.jobs.lenses import check_lens_options
 from rectify.lens import Lens, read_lens
 from rectify.warp import parse_background
@@ -20,7 +26,8 @@ __all__ = ["FORMATS", "BatchSpec", "check_alpha"]
 FORMATS = {"png": ".png", "jpg": ".jpg", "tif": ".tif"}
 _LOSSY = (".jpg", ".jpeg", ".webp")  # the formats whose bytes ``quality`` decides
 _POINTS_OPTIONS = (("extent", "points"), ("resolution", None), ("size", None),
-                   ("refine", False), ("robust", None), ("estimate_distortion", None))
+                   ("refine", False), ("robust", None), ("estimate_distortion", None),
+                   ("crs", None))
 _VERTICALS_OPTIONS = (("focal_px", None), ("focal_mm", None), ("sensor_width_mm", None),
                       ("strength", 1.0), ("aspect", 1.0), ("crop", False))
 
@@ -35,7 +42,8 @@ class BatchSpec:
     radians. The grid options are checked as :attr:`grid`, the corrections' as
     :attr:`corrections`. ``format`` (png, jpg, tif; any case): default the input's own.
     ``camera``: a calibration file, read once as :attr:`lens`, or ``"auto"`` (each image's
-    lensfun profile); ``estimate_distortion``: ``"k1"`` or ``"k1,k2"`` per image.
+    lensfun profile); ``estimate_distortion``: ``"k1"`` or ``"k1,k2"`` per image; ``crs``
+    (``"EPSG:N"``, a WKT or a ``.prj`` file) overrides each points file's own.
     A bad value, or options that conflict or do not apply to the mode: :class:`OptionError`.
     """
 
@@ -56,6 +64,7 @@ class BatchSpec:
     format: str | None = None
     camera: Path | str | None = None
     estimate_distortion: str | None = None
+    crs: str | None = None
 
     grid: GridOptions = dataclasses.field(init=False, repr=False, compare=False)
     lens: Lens | str | None = dataclasses.field(init=False, repr=False, compare=False)
@@ -80,6 +89,8 @@ class BatchSpec:
         if lens is not None and str(lens) != "auto":
             lens = read_lens(lens)
         object.__setattr__(self, "lens", lens)
+        if self.crs is not None:
+            object.__setattr__(self, "crs", crs_text(self.crs))
         grid = GridOptions(self.extent, self.resolution, self.size)
         object.__setattr__(self, "grid", grid)
         for name in ("extent", "resolution", "size"):  # in the forms the grid checked
@@ -137,8 +148,9 @@ class BatchSpec:
         extent = self.extent if isinstance(self.extent, str) else [float(v) for v in self.extent]
         fields = {name: getattr(self, name) for name, _ in _POINTS_OPTIONS + _VERTICALS_OPTIONS}
         lens = {}  # only when given: the digests of earlier summaries stay as they were
-        if self.estimate_distortion is None:
-            del fields["estimate_distortion"]
+        for name in ("estimate_distortion", "crs"):
+            if fields[name] is None:
+                del fields[name]
         if isinstance(self.lens, str):
             lens = {"camera": self.lens}
         elif self.lens is not None:

@@ -61,7 +61,8 @@ def batch_cli(
     no_antialias: opt.NoAntialias = False, workers: Workers = None,
     scheduler: Scheduler = None, resume: Resume = False, quiet: Quiet = False,
     overwrite: opt.Overwrite = False, camera: opt.Camera = None,
-    estimate_distortion: opt.EstimateDistortion = None, *, correction,
+    estimate_distortion: opt.EstimateDistortion = None, crs: opt.CrsOption = None,
+    *, correction,
 ) -> None:
     """Rectify every image of INPUT_DIR into OUTPUT_DIR, in parallel.
 
@@ -96,7 +97,7 @@ def batch_cli(
     spec = BatchSpec(
         points=points, verticals=verticals, extent=extent or "points", resolution=resolution,
         size=size, refine=refine, robust=robust, options=options, format=format,
-        camera=camera, estimate_distortion=estimate_distortion, **correction)
+        camera=camera, estimate_distortion=estimate_distortion, crs=crs, **correction)
     _run(input_dir, output, spec, glob=glob, resume=resume, workers=workers,
          scheduler=scheduler, quiet=quiet)
 

@@ -15,6 +15,7 @@ IMAGE, --report                                    warp, ortho, verticals
 --camera                                           solve, warp, ortho, verticals, batch
 --estimate-distortion                              solve, warp, batch
 --overwrite                                        calibrate
+--crs                                              warp, ortho, batch
 =================================================  ==============================
 
 The library checks every value (:class:`rectify.errors.OptionError`, which the app shows
@@ -145,6 +146,10 @@ EstimateDistortion = _option(str | None, "--estimate-distortion", parser=estimat
                              "control points (about the principal point of --camera, else the "
                              "image centre); the report gives each term with its σ and its "
                              "correlation with the mapping.")
+CrsOption = _option(str | None, "--crs", metavar="EPSG:N|WKT|FILE.prj", show_default=False,
+                    help="The output's coordinate reference system, overriding the control "
+                    "points' (a QGIS .points file's #CRS: line): written into a .tif output "
+                    "(GeoTIFF) and, with --world-file, as a .prj when it has a WKT.")
 Crop = _option(bool, "--crop", help="Keep the largest axis-aligned rectangle of valid pixels.")
 
 

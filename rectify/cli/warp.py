@@ -24,6 +24,7 @@ def warp_cli(
     robust: opt.Robust = None,
     camera: opt.Camera = None,
     estimate_distortion: opt.EstimateDistortion = None,
+    crs: opt.CrsOption = None,
     *, grid, options,
 ) -> None:
     """Rectify IMAGE onto the plane of its control points (façade metres, map units).
@@ -37,4 +38,4 @@ def warp_cli(
 
     wrote(rectify_file(image, points, output, grid, options=options, refine=refine,
                        robust=robust, report=report, overlay=overlay, camera=camera,
-                       estimate_distortion=estimate_distortion))
+                       estimate_distortion=estimate_distortion, crs=crs))

@@ -49,7 +49,7 @@ from rectify.warp import (
 __all__ = [
     "WarpOptions", "GridOptions", "VerticalsOptions",
     "WarpResult", "PointsResult", "PlaneResult", "OrthoResult", "VerticalsResult",
-    "fit_points", "solve_file", "solve_report", "report_text", "check_output",
+    "fit_points", "solve_file", "solve_report", "report_text", "check_output", "crs_text",
     "check_background_format",
     "georeference_files", "warp_pixels", "write_output", "warp_file", "rectify_file",
     "rectify_plane", "orthorectify", "correct_file",
@@ -359,6 +359,7 @@ def georeference_files(out: str | os.PathLike, options: WarpOptions, crs: str | 
     but ``x.wld`` and ``x.prj`` while another image ``x.EXT`` beside owns them."""
     out = Path(out)
     prjs = [out.with_suffix(".prj"), out.with_suffix(".PRJ")]
+    crs = _wkt(crs)  # a bare EPSG code makes no .prj
     if options.world_file:
         written = [world_file_path(out), *prjs[:1 if crs else 0]]
         stale = [] if crs else prjs
@@ -387,6 +388,38 @@ def _same_file(a: Path, b: Path) -> bool:
         return os.path.samefile(a, b)
     except OSError:
         return False
+
+
+def crs_text(crs) -> str:
+    """The text a job carries for ``--crs`` (``"EPSG:N"``, a WKT or a ``.prj`` file): the
+    WKT when there is one, else ``"EPSG:N"``; an :class:`OptionError` on ``crs`` if it
+    cannot be read."""
+    from rectify.georef import parse_crs
+
+    try:
+        found = parse_crs(crs)
+    except InputError as exc:
+        raise OptionError(("crs",), str(exc)) from None
+    return found.wkt if found.wkt is not None else f"EPSG:{found.epsg}"
+
+
+def _parsed_crs(crs: str | None):
+    """The :class:`~rectify.georef.Crs` of a job's CRS text, None without one or when it
+    is not EPSG:N or WKT (then a .tif output stays a plain TIFF, as before GeoTIFFs)."""
+    if not crs:
+        return None
+    from rectify.georef import parse_crs
+
+    try:
+        return parse_crs(crs)
+    except InputError:
+        return None
+
+
+def _wkt(crs: str | None) -> str | None:
+    """The WKT of a job's CRS text, which a ``.prj`` holds (none for a bare EPSG code)."""
+    found = _parsed_crs(crs)
+    return crs if crs and (found is None or found.wkt is not None) else None
 
 
 #: Folders swept of temporary files older than this process (once is enough: what a killed
@@ -422,13 +455,13 @@ def write_output(out: str | os.PathLike, pixels: np.ndarray, grid: OutputGrid,
                 write_image(path, content, outputs=outputs)
         if options.world_file:
             world = write_world_file(out, grid.world_file, outputs=outputs)
-            if crs:
+            if _wkt(crs):
                 prj = write_prj(out, crs, outputs=outputs)
-        if crs and out.suffix.lower() in _GEOTIFF:
-            from rectify.georef import parse_crs
+        geo = _parsed_crs(crs) if out.suffix.lower() in _GEOTIFF else None
+        if geo is not None:
             from rectify.image.geotiff import write_geotiff
 
-            write_geotiff(out, pixels, grid.transform, parse_crs(crs), outputs=outputs)
+            write_geotiff(out, pixels, grid.transform, geo, outputs=outputs)
         else:
             write_image(out, pixels, quality=options.quality, outputs=outputs)
         for path in stale:
@@ -527,14 +560,19 @@ def rectify_file(image_path: str | os.PathLike, points_path: str | os.PathLike,
                  options: WarpOptions = WarpOptions(), refine: bool = False,
                  robust: str | None = None, report: str | os.PathLike | None = None,
                  overlay: str | os.PathLike | None = None, camera=None,
-                 estimate_distortion: str | None = None, **grid_args) -> PointsResult:
+                 estimate_distortion: str | None = None, crs=None,
+                 **grid_args) -> PointsResult:
     """Rectify an image onto the object plane of its 2D control points (``rectify warp``);
     a QGIS ``.points`` file sets ``options.ignore_exif``. ``camera``: a calibration file,
     a :class:`~rectify.lens.Lens` or ``"auto"`` (:func:`.lenses.camera_lens`);
-    ``estimate_distortion``: ``"k1"`` or ``"k1,k2"`` (:func:`.lenses.fit_with_lens`)."""
+    ``estimate_distortion``: ``"k1"`` or ``"k1,k2"`` (:func:`.lenses.fit_with_lens`);
+    ``crs`` (``"EPSG:N"``, a WKT or a ``.prj`` file) overrides the points' own."""
     grid = _given_or(GridOptions, grid, grid_args, "grid", extent="points").without_dem()
     estimate = check_lens_options(estimate_distortion, robust)
+    crs = None if crs is None else crs_text(crs)
     pts = points_io.read(points_path)
+    if crs is not None:
+        pts = replace(pts, crs=crs)
     if pts.dim != 2:
         raise InputError(
             f"{points_path}: the control points have 3D object coordinates; use "
