@@ -73,3 +73,13 @@ def test_an_unreadable_crs_is_a_usage_error(runner, tmp_path, value):
     lines = r.stderr.strip().splitlines()
     assert r.exit_code == 2 and len(lines) == 1 and "--crs" in lines[0], r.stderr
     assert list(tmp_path.iterdir()) == []
+
+
+def test_an_orthophoto_takes_the_crs(runner, tmp_path):
+    out = tmp_path / "hill.tif"
+    r = invoke(runner, "ortho", "samples/ortho_hill.jpg", "samples/ortho_hill.csv", "--dem",
+               "samples/ortho_hill_dem.tif", "-o", str(out), "--resolution", "2", "--crs",
+               "EPSG:25832")
+    assert r.exit_code == 0, r.stderr
+    with rasterio.open(out) as src:
+        assert src.crs.to_epsg() == 25832 and src.transform.a == 2.0

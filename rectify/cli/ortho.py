@@ -51,6 +51,7 @@ def ortho_cli(
     refine: opt.Refine = False,
     robust: opt.Robust = None,
     camera: opt.Camera = None,
+    crs: opt.CrsOption = None,
     *, grid, options,
 ) -> None:
     """Rectify IMAGE with 3D control points onto a plane (--plane) or a terrain (--dem).
@@ -64,7 +65,8 @@ def ortho_cli(
 
     if (plane is None) == (dem is None):
         raise typer.BadParameter("give exactly one of --plane and --dem", param_hint="--plane")
-    common = dict(options=options, refine=refine, robust=robust, report=report, camera=camera)
+    common = dict(options=options, refine=refine, robust=robust, report=report, camera=camera,
+                  crs=crs)
     if plane is not None:
         for name, given in (("--nodata", nodata is not None), ("--no-visibility", no_visibility)):
             if given:
