@@ -51,8 +51,7 @@ def test_crs_overrides_the_points_own(runner, tmp_path):
     assert r.exit_code == 0, r.stderr
     with rasterio.open(out) as src:
         assert src.crs.to_epsg() == 32632
-    # a bare EPSG code has no WKT for a .prj: the world file alone is written
-    assert (tmp_path / "map.tfw").exists() and not (tmp_path / "map.prj").exists()
+    assert (tmp_path / "map.prj").read_text().strip() == "EPSG:32632"  # as given
 
 
 def test_crs_from_a_prj_file_writes_its_wkt(runner, tmp_path):

@@ -149,7 +149,7 @@ EstimateDistortion = _option(str | None, "--estimate-distortion", parser=estimat
 CrsOption = _option(str | None, "--crs", metavar="EPSG:N|WKT|FILE.prj", show_default=False,
                     help="The output's coordinate reference system, overriding the control "
                     "points' (a QGIS .points file's #CRS: line): written into a .tif output "
-                    "(GeoTIFF) and, with --world-file, as a .prj when it has a WKT.")
+                    "(GeoTIFF) and, with --world-file, into the .prj.")
 Crop = _option(bool, "--crop", help="Keep the largest axis-aligned rectangle of valid pixels.")
 
 

@@ -359,7 +359,6 @@ def georeference_files(out: str | os.PathLike, options: WarpOptions, crs: str | 
     but ``x.wld`` and ``x.prj`` while another image ``x.EXT`` beside owns them."""
     out = Path(out)
     prjs = [out.with_suffix(".prj"), out.with_suffix(".PRJ")]
-    crs = _wkt(crs)  # a bare EPSG code makes no .prj
     if options.world_file:
         written = [world_file_path(out), *prjs[:1 if crs else 0]]
         stale = [] if crs else prjs
@@ -416,12 +415,6 @@ def _parsed_crs(crs: str | None):
         return None
 
 
-def _wkt(crs: str | None) -> str | None:
-    """The WKT of a job's CRS text, which a ``.prj`` holds (none for a bare EPSG code)."""
-    found = _parsed_crs(crs)
-    return crs if crs and (found is None or found.wkt is not None) else None
-
-
 #: Folders swept of temporary files older than this process (once is enough: what a killed
 #: writer leaves from now on is newer than RUN_START), so a batch lists each folder once.
 _SWEPT: set[str] = set()
@@ -455,7 +448,7 @@ def write_output(out: str | os.PathLike, pixels: np.ndarray, grid: OutputGrid,
                 write_image(path, content, outputs=outputs)
         if options.world_file:
             world = write_world_file(out, grid.world_file, outputs=outputs)
-            if _wkt(crs):
+            if crs:
                 prj = write_prj(out, crs, outputs=outputs)
         geo = _parsed_crs(crs) if out.suffix.lower() in _GEOTIFF else None
         if geo is not None:
