@@ -38,8 +38,9 @@ def ortho_cli(
         "X,Y,Z:X,Y,Z:X,Y,Z (origin, a point along +u, a point on the +v side), e.g. "
         "0,0,0:1,0,0:0,0,1.")] = None,
     dem: Annotated[Path | None, typer.Option(
-        "--dem", help="Orthorectify over this single-band elevation raster (float32 TIFF) "
-        "with its world file (.tfw).", show_default=False)] = None,
+        "--dem", help="Orthorectify over this single-band elevation raster: a GeoTIFF with "
+        "its own georeferencing (any integer or float samples, GDAL_NODATA, tiled and "
+        "compressed), or a TIFF with its world file (.tfw).", show_default=False)] = None,
     nodata: Annotated[float | None, typer.Option(
         "--nodata", help="With --dem, the DEM value meaning no data (NaN always does).",
         show_default=False)] = None,
