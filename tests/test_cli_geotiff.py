@@ -82,3 +82,16 @@ def test_an_orthophoto_takes_the_crs(runner, tmp_path):
     assert r.exit_code == 0, r.stderr
     with rasterio.open(out) as src:
         assert src.crs.to_epsg() == 25832 and src.transform.a == 2.0
+
+
+def test_batch_spec_takes_the_crs():
+    from rectify.batch import BatchSpec
+    from rectify.errors import OptionError
+
+    spec = BatchSpec(crs="epsg:32632")
+    assert spec.crs == "EPSG:32632" and spec.digest() != BatchSpec().digest()
+    assert BatchSpec().digest() == BatchSpec(crs=None).digest()  # earlier summaries unchanged
+    with pytest.raises(OptionError, match="crs"):
+        BatchSpec(crs="EPSG:abc")
+    with pytest.raises(OptionError, match="do not apply to verticals"):
+        BatchSpec(verticals="auto", crs="EPSG:32632")
