@@ -178,14 +178,19 @@ class Lens:
         """Ideal (pinhole) pixel points (N, 2) → where this lens images them."""
         return self._pixels(self._model(self._normalized(points)))
 
+    def reaches(self, points) -> np.ndarray:
+        """Which ideal pixel points (N, 2) lie within :attr:`valid_radius` (False for NaN)."""
+        p = np.asarray(points, dtype=float)
+        with np.errstate(invalid="ignore"):
+            return np.hypot((p[:, 0] - self.cx) / self.fx,
+                            (p[:, 1] - self.cy) / self.fy) < self.valid_radius
+
     def distort_within(self, points) -> np.ndarray:
         """:meth:`distort`, NaN for NaN points and those beyond :attr:`valid_radius` (where
         the model folds back and images a point where it does not appear)."""
         p = np.asarray(points, dtype=float)
         out = np.full_like(p, np.nan)
-        with np.errstate(invalid="ignore"):
-            ok = np.hypot((p[:, 0] - self.cx) / self.fx,
-                          (p[:, 1] - self.cy) / self.fy) < self.valid_radius
+        ok = self.reaches(p)
         out[ok] = self.distort(p[ok])
         return out
 

@@ -278,9 +278,7 @@ def reduction_factor(image_from_grid: np.ndarray, shape: tuple[int, int], max_fa
     img, weight = apply_homography(image_from_grid, np.column_stack([jj.ravel(), ii.ravel()]))
     ok = weight * valid_sign > 0
     if lens is not None:
-        with np.errstate(invalid="ignore"):
-            ok &= np.hypot((img[:, 0] - lens.cx) / lens.fx,
-                           (img[:, 1] - lens.cy) / lens.fy) < lens.valid_radius
+        ok &= lens.reaches(img)
     if not ok.any():
         return 1
     A, c = image_from_grid[:2, :2], image_from_grid[2, :2]
@@ -542,6 +540,14 @@ def _check_bounds(source_bounds, size: tuple[int, int]) -> tuple[float, ...]:
     return bounds
 
 
+def _source_box(bounds, size: tuple[int, int]) -> tuple[int, int, int, int]:
+    """The source pixels ``(x0, y0, x1, y1)`` the ``bounds`` reach into: a kernel wholly
+    outside them reads only the border."""
+    left, top, right, bottom = bounds
+    return (max(0, math.floor(left + 0.5)), max(0, math.floor(top + 0.5)),
+            min(size[0], math.ceil(right - 0.5) + 1), min(size[1], math.ceil(bottom - 0.5) + 1))
+
+
 class _HomographyPlan:
     """The footprint of one warp, cut tile by tile: crops, row spans, and the sampling."""
 
@@ -555,10 +561,7 @@ class _HomographyPlan:
                                             self.sign)
         self.shrunk = _footprint_constraints(H, (left + m, top + m, right - m, bottom - m),
                                              self.sign)
-        # the pixels the bounds reach into: a kernel wholly outside reads only the border
-        src_w, src_h = source.size
-        self.box = (max(0, math.floor(left + 0.5)), max(0, math.floor(top + 0.5)),
-                    min(src_w, math.ceil(right - 0.5) + 1), min(src_h, math.ceil(bottom - 0.5) + 1))
+        self.box = _source_box(bounds, source.size)
         self.fill_row = source.fill_row(tile)
         self.fill_block = np.broadcast_to(self.fill_row, (tile,) + self.fill_row.shape)
 
@@ -643,10 +646,7 @@ class _LensPlan:
         self.radius = lens.valid_radius
         self.bounds = bounds
         self.margin = sampler.KERNEL_RADIUS[interp]
-        left, top, right, bottom = bounds
-        src_w, src_h = source.size
-        self.box = (max(0, math.floor(left + 0.5)), max(0, math.floor(top + 0.5)),
-                    min(src_w, math.ceil(right - 0.5) + 1), min(src_h, math.ceil(bottom - 0.5) + 1))
+        self.box = _source_box(bounds, source.size)
 
     def crop_of(self, t) -> tuple:
         """The tile's crop (None: background only) and how to sample it: the ray matrix

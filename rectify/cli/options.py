@@ -74,14 +74,6 @@ def robust(text: str) -> str:
     return text
 
 
-def estimate(text: str) -> str:
-    """``k1`` or ``k1,k2``."""
-    value = ",".join(t.strip() for t in str(text).lower().split(","))
-    if value not in ("k1", "k1,k2"):
-        raise _fail("k1 or k1,k2", text)
-    return value
-
-
 def _option(kind, *decls: str, help: str, **kw):
     return Annotated[kind, typer.Option(*decls, help=help, **kw)]
 
@@ -140,7 +132,7 @@ Camera = _option(str | None, "--camera", metavar="FILE|auto", show_default=False
                  "with its EXIF orientation; 'auto' looks up the EXIF camera and lens in "
                  "lensfun's profiles (pip install 'rectify[lens]'). The warp samples through "
                  "the lens once; 3D points give a space resection (6 parameters, 4+ points).")
-EstimateDistortion = _option(str | None, "--estimate-distortion", parser=estimate,
+EstimateDistortion = _option(str | None, "--estimate-distortion",
                              metavar="k1|k1,k2", show_default=False,
                              help="Estimate radial distortion with the mapping from the "
                              "control points (about the principal point of --camera, else the "
