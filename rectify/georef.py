@@ -13,6 +13,10 @@ Conventions
   :meth:`GeoTransform.from_grid` are the only places that shift by half a pixel.
 - A CRS (:class:`Crs`) is what the user or the file gave: an EPSG code and or a WKT
   (OGC 01-009 WKT1, ISO 19162 WKT2). No code is ever inferred from a name or a datum.
+- A bare ``EPSG:N`` is looked up in the EPSG dataset's table of CRS codes by kind
+  (:mod:`rectify.epsg_codes`, generated from PROJ's ``proj.db`` by
+  ``tools/make_epsg_table.py``; no GDAL or PROJ at run time): it must be a projected or
+  geographic 2D CRS, and the table says which. A WKT's own code is not checked against it.
 
 The class follows the ``affine`` package (https://github.com/rasterio/affine).
 """
@@ -22,18 +26,22 @@ from __future__ import annotations
 import math
 import os
 import re
+from bisect import bisect_right
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import cache
 from pathlib import Path
 from xml.sax.saxutils import escape as xml_escape
 
 import numpy as np
 
+from rectify.epsg_codes import EPSG_VERSION, RUNS
 from rectify.errors import DegenerateError, FileFormatError, InputError
 from rectify.files import OutputSet, read_text, write_text
 
 __all__ = ["GeoTransform", "world_file_path", "georeferencing_files", "write_world_file",
-           "read_world_file", "write_prj", "Crs", "parse_crs", "GEOGRAPHIC_EPSG", "aux_xml"]
+           "read_world_file", "write_prj", "Crs", "parse_crs", "epsg_kind", "EPSG_VERSION",
+           "MAP_KINDS", "aux_xml"]
 
 _WORLD_ORDER = "ADBECF"
 
@@ -277,25 +285,37 @@ def write_prj(image_path: str | os.PathLike, wkt: str, *, overwrite: bool = Fals
 
 # --- coordinate reference systems ---------------------------------------------------------
 
-#: Geographic 2D CRSs (latitude and longitude on a datum) whose bare EPSG code is known to be
-#: geographic: the datums maps are most often drawn on. Any other bare code is not guessed.
-GEOGRAPHIC_EPSG = frozenset({
-    4326,  # WGS 84
-    4258,  # ETRS89
-    4269,  # NAD83
-    4267,  # NAD27
-    4283,  # GDA94
-    7844,  # GDA2020
-    4230,  # ED50
-    4277,  # OSGB36
-    4314,  # DHDN
-    4674,  # SIRGAS 2000
-    4490,  # CGCS2000
-    4612,  # JGD2000
-    6668,  # JGD2011
-    4167,  # NZGD2000
-    4617,  # NAD83(CSRS)
-})
+#: The kinds of EPSG CRS a map raster can be in: its pixels lie on a 2D horizontal grid.
+MAP_KINDS = ("projected", "geographic 2D")
+
+
+@cache
+def _epsg_runs() -> tuple[list[int], list[int], list[str]]:
+    """The starts, ends and kinds of every run of :data:`rectify.epsg_codes.RUNS`, by start
+    (runs of different kinds never overlap: a code names one CRS)."""
+    spans = []
+    for kind, text in RUNS.items():
+        for run in text.split():
+            start, _, end = run.partition("-")
+            spans.append((int(start), int(end or start), kind))
+    spans.sort()
+    return [s[0] for s in spans], [s[1] for s in spans], [s[2] for s in spans]
+
+
+def epsg_kind(code: int) -> str | None:
+    """The kind of the CRS with EPSG code ``code`` in the EPSG dataset
+    (:data:`EPSG_VERSION`, deprecated codes included): ``"projected"``, ``"geographic 2D"``,
+    ``"geographic 3D"``, ``"projected 3D"``, ``"geocentric"``, ``"vertical"``, ``"compound"``
+    or ``"engineering"``; None when no CRS of the dataset has that code (a datum's, an
+    ellipsoid's or a transformation's code is not a CRS's).
+
+    >>> epsg_kind(4152), epsg_kind(25832), epsg_kind(5703), epsg_kind(999999)
+    ('geographic 2D', 'projected', 'vertical', None)
+    """
+    starts, ends, kinds = _epsg_runs()
+    i = bisect_right(starts, code) - 1
+    return kinds[i] if i >= 0 and code <= ends[i] else None
+
 
 _GEOGRAPHIC_ROOTS = {"GEOGCS", "GEOGCRS", "GEOGRAPHICCRS"}
 _PROJECTED_ROOTS = {"PROJCS", "PROJCRS", "PROJECTEDCRS"}
@@ -312,8 +332,9 @@ class Crs:
     ``epsg`` comes only from the WKT's own top-level authority (``AUTHORITY["EPSG",…]`` of
     WKT1, ``ID["EPSG",…]`` of WKT2) or an ``EPSG:N`` string, never from a nested datum's or
     base CRS's. ``geographic`` is True for a geographic (latitude, longitude) CRS, False for a
-    projected one, None when unknown: from the WKT's root keyword, and for a bare code True
-    only for the codes in :data:`GEOGRAPHIC_EPSG` (None otherwise).
+    projected one, None when unknown: from the WKT's root keyword (a WKT's code is not looked
+    up: the WKT is the authority), and for a bare code from the EPSG dataset
+    (:func:`epsg_kind`), where :func:`parse_crs` takes only projected and geographic 2D codes.
     """
 
     epsg: int | None
@@ -333,8 +354,17 @@ def parse_crs(text: str | os.PathLike) -> Crs:
     """A :class:`Crs` from ``"EPSG:N"`` (any case), a WKT1 or WKT2 string, or the path of a
     ``.prj`` file holding a WKT; ``InputError`` naming the value otherwise.
 
+    ``N`` must be a projected or geographic 2D CRS of the EPSG dataset (:func:`epsg_kind`),
+    which also says whether it is geographic; a WKT is read as it is, its code kept unchecked.
+
     >>> parse_crs("epsg:4326")
     Crs(epsg=4326, wkt=None, geographic=True)
+    >>> parse_crs("EPSG:25832").geographic
+    False
+    >>> parse_crs("EPSG:5703")  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    rectify.errors.InputError: EPSG:5703 is a vertical CRS; a map raster needs a projected ...
     >>> parse_crs('PROJCS["x",GEOGCS["WGS 84",AUTHORITY["EPSG","4326"]]]').epsg is None
     True
     """
@@ -354,8 +384,7 @@ def _parse_text(text: str, where: str) -> Crs:
         if not digits.isascii() or not digits.isdigit() or not 0 < int(digits) < 2**31:
             raise InputError(f"{where}CRS {text!r}: expected EPSG:N with N a positive whole "
                              "number")
-        code = int(digits)
-        return Crs(code, None, True if code in GEOGRAPHIC_EPSG else None)
+        return _epsg_crs(int(digits), where)
     if "[" not in text and "(" not in text:
         raise InputError(f"{where}CRS {_first_words(text)!r}: expected EPSG:N, a WKT or a "
                          ".prj file")
@@ -373,6 +402,19 @@ def _parse_text(text: str, where: str) -> Crs:
         raise InputError(f"{where}CRS WKT: unknown root keyword {root!r} in "
                          f"{_first_words(text)!r}")
     return Crs(_authority_code(children), text, geographic)
+
+
+def _epsg_crs(code: int, where: str) -> Crs:
+    """The :class:`Crs` of a bare EPSG code: ``InputError`` for a code that is no CRS in the
+    dataset, or one a map raster cannot be in (vertical, compound, geocentric, 3D…)."""
+    kind = epsg_kind(code)
+    if kind is None:
+        raise InputError(f"{where}EPSG:{code} is not a CRS in the EPSG dataset {EPSG_VERSION}")
+    if kind not in MAP_KINDS:
+        article = "an" if kind[0] in "aeiou" else "a"
+        raise InputError(f"{where}EPSG:{code} is {article} {kind} CRS; a map raster needs a "
+                         "projected or geographic 2D CRS")
+    return Crs(code, None, kind == "geographic 2D")
 
 
 _WKT_TOKEN = re.compile(r'\s*(?:("(?:[^"]|"")*")|([\[\(])|([\]\)])|(,)|([^\s,\[\]\(\)"]+))')

@@ -9,7 +9,6 @@ from rasterio.crs import CRS
 
 from rectify.errors import InputError, OptionError, OutputError
 from rectify.georef import (
-    GEOGRAPHIC_EPSG,
     Crs,
     GeoTransform,
     aux_xml,
@@ -51,13 +50,9 @@ def without_top_authority(wkt):
 
 
 def test_parse_crs_epsg_strings():
-    assert parse_crs("EPSG:32633") == Crs(32633, None, None)
+    assert parse_crs("EPSG:32633") == Crs(32633, None, False)
     assert parse_crs(" epsg : 4326 ") == Crs(4326, None, True)
-    assert parse_crs("Epsg:3857").geographic is None  # not in the table: not guessed
-
-
-def test_geographic_table_agrees_with_gdal():
-    assert all(CRS.from_epsg(code).is_geographic for code in GEOGRAPHIC_EPSG)
+    assert parse_crs("Epsg:3857").geographic is False  # every code's kind is known (test_epsg)
 
 
 @pytest.mark.parametrize("wkt", [WKT1_UTM, WKT2_UTM], ids=["wkt1", "wkt2"])
@@ -79,6 +74,7 @@ def test_parse_crs_geographic_wkt_and_prj_file(tmp_path):
 
 @pytest.mark.parametrize("text, message", [
     ("EPSG:abc", "'EPSG:abc'"), ("EPSG:0", "'EPSG:0'"), ("EPSG:", "EPSG"),
+    ("EPSG:999999", "EPSG:999999 is not a CRS"), ("EPSG:5703", "EPSG:5703 is a vertical CRS"),
     ('PROJCS["x",GEOGCS["y"]', "unbalanced"), ('PROJCS["x"]]', "unbalanced"),
     ('PROJCS["x",GEOGCS["y")]', "unexpected '\\)' at character 22"),
     ('FOO["x"]', "'FOO'"), ("hello", "'hello'"),

@@ -1,0 +1,146 @@
+"""Write ``rectify/epsg_codes.py``: every EPSG-authority CRS code in PROJ's database, by kind.
+
+Usage: ``python tools/make_epsg_table.py [PROJ_DB] [-o OUT]``. ``PROJ_DB`` defaults to the
+``proj.db`` that rasterio ships (``rasterio/proj_data/proj.db``); ``OUT`` to
+``rectify/epsg_codes.py`` beside this folder. The database is opened read-only with
+sqlite3: rasterio need not import, and nothing else is needed at run time.
+
+The kinds are PROJ's own (the ``type`` column of its ``crs_view``): ``geographic 2D``,
+``projected``, ``geographic 3D``, ``geocentric``, ``vertical``, ``compound`` and
+``engineering``, except that a geographic or projected CRS is 2D or 3D by the number of
+axes of its coordinate system (``projected 3D`` is a kind of its own). Deprecated codes are
+included: files written years ago carry them. The output is a pure function of the
+database (codes sorted, no date of writing), so the same proj.db gives the same module byte
+for byte.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import sqlite3
+import sys
+import textwrap
+from pathlib import Path
+
+OUT = Path(__file__).resolve().parent.parent / "rectify" / "epsg_codes.py"
+KINDS = ("geographic 2D", "projected", "geographic 3D", "projected 3D", "geocentric",
+         "vertical", "compound", "engineering")
+# A geodetic or projected CRS's dimension is its coordinate system's number of axes. PROJ
+# types every projected CRS "projected", and its type column can disagree with the axes
+# (EPSG:8449, deprecated, is typed geographic 2D with a 3D ellipsoidal coordinate system)
+AXES = """SELECT c.code, (SELECT count(*) FROM axis a WHERE a.coordinate_system_auth_name =
+    c.coordinate_system_auth_name AND a.coordinate_system_code = c.coordinate_system_code)
+    FROM {table} c WHERE c.auth_name = 'EPSG'"""
+TERMS = "https://epsg.org/terms-of-use.html"
+WIDTH = 88  # of a run string's line, inside the 100 of the project's line length
+
+
+def default_db() -> Path:
+    """rasterio's proj.db, found without importing rasterio (and so GDAL)."""
+    spec = importlib.util.find_spec("rasterio")
+    if spec is None or spec.origin is None:
+        raise SystemExit("rasterio is not installed: give the path of a proj.db")
+    return Path(spec.origin).parent / "proj_data" / "proj.db"
+
+
+def read_db(path: Path) -> tuple[dict[str, str], dict[str, list[int]]]:
+    """The ``metadata`` table and the EPSG CRS codes by kind (sorted)."""
+    if not path.is_file():
+        raise SystemExit(f"{path}: no such file")
+    with sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro", uri=True) as db:
+        metadata = dict(db.execute("SELECT key, value FROM metadata"))
+        rows = db.execute("SELECT type, code FROM crs_view WHERE auth_name = 'EPSG'").fetchall()
+        axes = dict(db.execute(AXES.format(table="geodetic_crs")).fetchall()
+                    + db.execute(AXES.format(table="projected_crs")).fetchall())
+    codes: dict[str, list[int]] = {kind: [] for kind in KINDS}
+    for kind, code in rows:
+        if not str(code).isdigit():
+            raise SystemExit(f"{path}: EPSG code {code!r} is not a whole number")
+        kind = _dimensioned(kind, axes.get(code), path, code)
+        if kind not in codes:
+            raise SystemExit(f"{path}: EPSG:{code} has a CRS type {kind!r} this script does "
+                             f"not know (known: {', '.join(KINDS)})")
+        codes[kind].append(int(code))
+    everything = [c for kind in KINDS for c in codes[kind]]
+    if len(set(everything)) != len(everything):
+        raise SystemExit(f"{path}: an EPSG code names CRSs of two kinds")
+    if "EPSG.VERSION" not in metadata:
+        raise SystemExit(f"{path}: the metadata table has no EPSG.VERSION")
+    return metadata, {kind: sorted(c) for kind, c in codes.items()}
+
+
+def _dimensioned(kind: str, axes: int | None, path: Path, code: str) -> str:
+    """A geographic or projected CRS's kind by its number of axes, other kinds as they are."""
+    if kind not in ("geographic 2D", "geographic 3D", "projected"):
+        return kind
+    if axes not in (2, 3):
+        raise SystemExit(f"{path}: EPSG:{code} ({kind}) has a coordinate system of {axes} "
+                         "axes")
+    if kind == "projected":
+        return "projected" if axes == 2 else "projected 3D"
+    return f"geographic {axes}D"
+
+
+def runs(codes: list[int]) -> str:
+    """``"3819 3821-3824 …"``: the sorted codes as single codes and inclusive runs."""
+    spans: list[list[int]] = []
+    for code in codes:
+        if spans and spans[-1][1] == code - 1:
+            spans[-1][1] = code
+        else:
+            spans.append([code, code])
+    return " ".join(f"{a}-{b}" if b > a else f"{a}" for a, b in spans)
+
+
+def module_text(metadata: dict[str, str], codes: dict[str, list[int]]) -> str:
+    version, date = metadata["EPSG.VERSION"], metadata.get("EPSG.DATE", "undated")
+    total = sum(len(c) for c in codes.values())
+    lines = [
+        f'"""Generated by tools/make_epsg_table.py from PROJ\'s proj.db, EPSG dataset '
+        f'{version}: do not edit.',
+        "",
+        f"Derived from the EPSG Geodetic Parameter Dataset {version} ({date}), owned by IOGP, "
+        "and",
+        f"used under its terms of use ({TERMS}).",
+        "",
+        f"The {total} CRS codes of the EPSG authority, deprecated ones included, by kind (PROJ's",
+        "CRS types, 2D or 3D by their axes); each kind's codes ascending, as space-separated",
+        "single codes and inclusive ``start-end`` runs. A code in no kind is not a CRS of the",
+        "dataset.",
+        '"""',
+        "",
+        f'EPSG_VERSION = "{version}"',
+        f'EPSG_DATE = "{date}"',
+        "",
+        "RUNS = {",
+    ]
+    for kind in KINDS:
+        lines.append(f'    "{kind}": (  # {len(codes[kind])} codes')
+        pieces = textwrap.wrap(runs(codes[kind]), WIDTH, break_long_words=False,
+                               break_on_hyphens=False)
+        for n, piece in enumerate(pieces):
+            tail = "" if n == len(pieces) - 1 else " "
+            lines.append(f'        "{piece}{tail}"')
+        if not pieces:
+            lines.append('        ""')
+        lines.append("    ),")
+    lines.append("}")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("proj_db", nargs="?", type=Path, help="PROJ's proj.db (default: "
+                        "the one rasterio ships)")
+    parser.add_argument("-o", "--out", type=Path, default=OUT, help=f"default: {OUT}")
+    args = parser.parse_args(argv)
+    metadata, codes = read_db(args.proj_db or default_db())
+    args.out.write_text(module_text(metadata, codes), encoding="utf-8", newline="\n")
+    sizes = ", ".join(f"{len(c)} {kind}" for kind, c in codes.items())
+    print(f"{args.out}: EPSG {metadata['EPSG.VERSION']}, {sizes}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
