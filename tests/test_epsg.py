@@ -20,6 +20,7 @@ from rectify.georef import EPSG_VERSION, MAP_KINDS, Crs, epsg_kind, parse_crs
 ROOT = Path(__file__).resolve().parent.parent
 PROJ_DB = Path(rasterio.__file__).parent / "proj_data" / "proj.db"
 SAMPLE = 300
+DENSE = 11_000  # from 2000 (the first) to it, two codes in three are CRSs
 
 
 def codes_of(kind):
@@ -88,9 +89,12 @@ def gdal_has_epsg_crs(code):
 
 
 def test_codes_not_in_the_table_are_no_epsg_crs_for_gdal():
+    # all of them where the CRS codes are dense (a kind missing from the table shows), and a
+    # sample of the sparse rest
     rng = random.Random(4)
-    codes = [c for c in rng.sample(range(1, 100_000), 2 * SAMPLE) if c not in ALL][:SAMPLE]
-    assert len(codes) == SAMPLE
+    sparse = [c for c in rng.sample(range(DENSE, 100_000), 2 * SAMPLE) if c not in ALL]
+    codes = [c for c in range(1, DENSE) if c not in ALL] + sparse[:SAMPLE]
+    assert len(sparse) >= SAMPLE
     known = [c for c in codes if gdal_has_epsg_crs(c)]
     assert not known, f"GDAL knows EPSG:{known} that the table lacks"
     for code in codes[:20]:
