@@ -12,7 +12,7 @@ import pytest
 import rectify
 
 PACKAGE = Path(rectify.__file__).parent
-TIERS = {"jobs": 1, "pipeline": 1, "batch": 2, "cli": 3, "__main__": 3}
+TIERS = {"jobs": 1, "pipeline": 1, "batch": 2, "pick": 2, "cli": 3, "__main__": 3}
 TIER_NAMES = ["maths", "jobs", "batch", "cli"]
 
 

@@ -25,7 +25,7 @@ from rectify.errors import OptionError, RectifyError, error_text, shown
 from rectify.interrupts import Terminated, raise_on_termination
 
 #: The commands, each in the module ``rectify.cli.<name>``.
-COMMANDS = ("batch", "calibrate", "ortho", "solve", "verticals", "warp")
+COMMANDS = ("batch", "calibrate", "ortho", "pick", "solve", "verticals", "warp")
 
 _GRID_HINT = " (try a coarser --resolution, a smaller --size or --extent)"
 #: What ``error: not enough memory`` suggests, by command: only that command's options.

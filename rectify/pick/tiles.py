@@ -1,0 +1,155 @@
+"""The picture the page shows: a downscaled overview and tiles of a pyramid over the image.
+
+Conventions
+-----------
+- Image coordinates as :mod:`rectify.image.codecs`: ``(col, row)``, pixel centres at
+  integers, y down, the image **as shown** (EXIF orientation applied) unless
+  ``ignore_exif`` (QGIS ``.points`` files refer to the stored pixels).
+- Level ``L`` of the pyramid has scale ``s = 2**L``: its pixel ``k`` is the box average of
+  full-resolution pixels ``s·k … s·k + s - 1`` (the reduction of
+  :func:`~rectify.image.codecs.read_image`), so its edges lie at full-resolution pixel edges
+  ``s·k - 0.5``. A tile ``(col, row)`` of a level holds its pixels
+  ``TILE·col … TILE·col + TILE - 1`` across, and as many down; edge tiles are smaller.
+- The overview is :func:`~rectify.image.codecs.read_image` reduced by a power of two
+  (its ``reduced_from_full`` places it exactly, whatever the orientation).
+
+Only the full-resolution image and the overview are held in memory (about 1.02 times the
+decoded image); a tile is cut and reduced when asked for. The full image is decoded in a
+background thread, so that the overview is there at once.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from rectify.errors import InputError
+from rectify.image.alpha import full_scale, premultiply, unpremultiply
+from rectify.image.codecs import DEFAULT_MAX_PIXELS, Image, read_image
+
+__all__ = ["TILE", "OVERVIEW_SIDE", "TileSource", "display_bytes"]
+
+#: Side of a tile, in pixels of its level.
+TILE = 256
+#: The overview is the image reduced by the smallest power of two (up to 8) that brings its
+#: longer side to at most this many pixels.
+OVERVIEW_SIDE = 1024
+_MAX_LEVEL = 3  # scales 1 to 8, as read_image's reductions
+_JPEG_QUALITY = 90
+
+
+def display_bytes(pixels: np.ndarray, fmt: str = ".jpg") -> bytes:
+    """``pixels`` (grey, BGR or BGRA; uint8, uint16 or float32) encoded for a browser as
+    8 bits: JPEG, or PNG where there is alpha or ``fmt`` is ``".png"``."""
+    if pixels.dtype != np.uint8:
+        scale = 255.0 / full_scale(pixels.dtype)
+        pixels = np.clip(pixels.astype(np.float32) * scale + 0.5, 0, 255).astype(np.uint8)
+    if pixels.ndim == 3 and pixels.shape[2] == 4:
+        fmt = ".png"
+    params = [cv2.IMWRITE_JPEG_QUALITY, _JPEG_QUALITY] if fmt == ".jpg" else [
+        cv2.IMWRITE_PNG_COMPRESSION, 1]
+    ok, data = cv2.imencode(fmt, np.ascontiguousarray(pixels), params)
+    if not ok:  # pragma: no cover - OpenCV encodes any 8-bit grey, BGR or BGRA array
+        raise InputError(f"cannot encode a {pixels.shape} tile as {fmt}")
+    return data.tobytes()
+
+
+def _box_reduce(pixels: np.ndarray, s: int) -> np.ndarray:
+    """Box-average ``s × s`` blocks from the top-left corner, edge pixels repeated
+    (premultiplied with alpha): the reduction of :func:`read_image`'s other formats."""
+    if s == 1:
+        return pixels
+    h, w = pixels.shape[:2]
+    h_r, w_r = -(-h // s), -(-w // s)
+    if h_r * s != h or w_r * s != w:
+        pixels = cv2.copyMakeBorder(pixels, 0, h_r * s - h, 0, w_r * s - w,
+                                    cv2.BORDER_REPLICATE)
+    if pixels.ndim == 3 and pixels.shape[2] == 4:
+        reduced = cv2.resize(premultiply(pixels), (w_r, h_r), interpolation=cv2.INTER_AREA)
+        return unpremultiply(reduced, dtype=pixels.dtype)
+    return cv2.resize(pixels, (w_r, h_r), interpolation=cv2.INTER_AREA)
+
+
+def _overview_scale(width: int, height: int) -> int:
+    scale = 1
+    while max(width, height) > OVERVIEW_SIDE * scale and scale < 8:
+        scale *= 2
+    return scale
+
+
+class TileSource:
+    """An image file served as an overview and tiles (module notes).
+
+    ``path``: the image; ``size``: its displayed full ``(width, height)`` (from the header);
+    ``ignore_exif``: the stored pixel order; ``max_pixels`` as :func:`read_image`.
+    """
+
+    def __init__(self, path: str | os.PathLike, size: tuple[int, int], *,
+                 ignore_exif: bool = False, max_pixels: int | None = DEFAULT_MAX_PIXELS):
+        self.path = Path(path)
+        self.ignore_exif = ignore_exif
+        self.max_pixels = max_pixels
+        self.size = size
+        self.overview: Image = read_image(path, ignore_exif=ignore_exif,
+                                          reduce=_overview_scale(*size), max_pixels=max_pixels)
+        self._overview_bytes = display_bytes(self.overview.pixels)
+        self._full: Image | None = None
+        self._failure: Exception | None = None
+        self._decoded = threading.Event()
+        threading.Thread(target=self._decode, name="rectify-pick-decode", daemon=True).start()
+
+    def _decode(self) -> None:
+        try:
+            self._full = read_image(self.path, ignore_exif=self.ignore_exif,
+                                    max_pixels=self.max_pixels)
+        except Exception as exc:  # noqa: BLE001 - raised again to each tile request
+            self._failure = exc
+        finally:
+            self._decoded.set()
+
+    def full(self, timeout: float | None = None) -> Image:
+        """The full-resolution image, once decoded (the decoder's error, if it failed)."""
+        if not self._decoded.wait(timeout):
+            raise TimeoutError(f"{self.path}: still decoding")
+        if self._failure is not None:
+            raise self._failure
+        return self._full
+
+    @property
+    def levels(self) -> int:
+        """Number of pyramid levels served as tiles: scales 1, 2, … up to 8."""
+        return _MAX_LEVEL + 1
+
+    def describe(self) -> dict:
+        """What the page needs to place the overview and ask for tiles."""
+        ov = self.overview
+        full_from_reduced = np.linalg.inv(ov.reduced_from_full)
+        # the reduced image's top-left pixel edge (-0.5, -0.5), in full-resolution edges
+        corner = full_from_reduced @ np.array([-0.5, -0.5, 1.0])
+        return {"tile": TILE, "levels": self.levels,
+                "overview": {"width": ov.width, "height": ov.height, "scale": ov.scale,
+                             "origin": [float(corner[0] + 0.5), float(corner[1] + 0.5)]}}
+
+    def overview_bytes(self) -> bytes:
+        """The overview, encoded (:func:`display_bytes`)."""
+        return self._overview_bytes
+
+    def tile(self, level: int, col: int, row: int) -> bytes:
+        """Tile ``(col, row)`` of ``level`` encoded (:func:`display_bytes`); InputError for
+        a level or tile outside the pyramid."""
+        if not 0 <= level <= _MAX_LEVEL:
+            raise InputError(f"tile level {level}: expected 0 to {_MAX_LEVEL}")
+        s = 2 ** level
+        width, height = self.size
+        cols, rows = -(-width // (s * TILE)), -(-height // (s * TILE))
+        if not (0 <= col < cols and 0 <= row < rows):
+            raise InputError(f"tile ({col}, {row}) of level {level}: expected col 0 to "
+                             f"{cols - 1} and row 0 to {rows - 1}")
+        pixels = self.full(timeout=120).pixels
+        span = s * TILE
+        block = pixels[row * span:(row + 1) * span, col * span:(col + 1) * span]
+        return display_bytes(_box_reduce(block, s))

@@ -1,0 +1,389 @@
+"""The pick page's JSON API, over HTTP against a real server on 127.0.0.1 (port 0).
+
+The fit report must be ``rectify solve --json``'s, the preview ``rectify warp``'s pixels,
+tiles the image's own pixels in the displayed frame; tokens, paths and bodies are checked.
+"""
+
+import http.client
+import json
+import os
+import re
+import shutil
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from rectify import points as points_io
+from rectify.cli.app import app
+from rectify.pick import MAX_BODY, PickServer, PickSession
+
+SAMPLES = Path(__file__).resolve().parent.parent / "samples"
+
+
+class Client:
+    def __init__(self, server: PickServer):
+        self.port, self.token = server.port, server.token
+
+    def request(self, method, path, body=None, *, token=True, raw=None, headers=None):
+        conn = http.client.HTTPConnection("127.0.0.1", self.port, timeout=30)
+        head = dict(headers or {})
+        if token is True:
+            head["X-Rectify-Token"] = self.token
+        elif token:
+            head["X-Rectify-Token"] = token
+        data = raw if raw is not None else (None if body is None else json.dumps(body).encode())
+        try:
+            conn.request(method, path, body=data, headers=head)
+            resp = conn.getresponse()
+            content = resp.read()
+        finally:
+            conn.close()
+        return resp.status, resp.getheader("Content-Type", ""), content
+
+    def json(self, method, path, body=None, **kw):
+        status, kind, content = self.request(method, path, body, **kw)
+        assert kind.startswith("application/json"), (status, kind, content[:200])
+        return status, json.loads(content)
+
+
+@pytest.fixture(scope="module")
+def folder(tmp_path_factory):
+    root = tmp_path_factory.mktemp("pick")
+    for name in ("facade.jpg", "facade.csv"):
+        shutil.copy(SAMPLES / name, root / name)
+    return root
+
+
+@pytest.fixture(scope="module")
+def served(folder):
+    server = PickServer(PickSession(folder / "facade.jpg", folder / "facade.csv", root=folder))
+    server.start()
+    yield server, Client(server)
+    server.shutdown()
+    server.server_close()
+
+
+@pytest.fixture()
+def client(served):
+    return served[1]
+
+
+def csv_points(folder) -> list[dict]:
+    pts = points_io.read(folder / "facade.csv")
+    return [{"name": n, "image": ij.tolist(), "object": xy.tolist(), "enabled": bool(e)}
+            for n, ij, xy, e in zip(pts.names, pts.image, pts.object, pts.enabled)]
+
+
+def solve_json(path: Path, cwd: Path) -> dict:
+    from typer.testing import CliRunner
+
+    old = os.getcwd()
+    os.chdir(cwd)
+    try:
+        result = CliRunner().invoke(app, ["solve", "--json", str(path)])
+    finally:
+        os.chdir(old)
+    assert result.exit_code == 0, result.output
+    return json.loads(result.stdout)
+
+
+def keeps_serving(client):
+    status, state = client.json("GET", "/api/state")
+    assert status == 200 and state["image"]["width"] == 1600
+
+
+# ---------------------------------------------------------------------- token, binding
+
+
+def test_every_request_needs_the_token(served):
+    server, client = served
+    assert server.server_address[0] == "127.0.0.1"
+    for path in ("/", "/api/state", "/static/pick.js", "/api/overview",
+                 "/api/tile?level=0&col=0&row=0", "/api/preview?width=64"):
+        assert client.request("GET", path, token=False)[0] == 403, path
+        assert client.request("GET", path, token="wrong")[0] == 403, path
+    assert client.request("PUT", "/api/points", {"points": []}, token=False)[0] == 403
+    assert client.request("POST", "/api/save", {"path": "x.csv"}, token=False)[0] == 403
+    assert client.request("GET", f"/api/state?token={server.token}", token=False)[0] == 200
+    status, kind, page = client.request("GET", f"/?token={server.token}", token=False)
+    assert status == 200 and kind.startswith("text/html")
+    assert f"static/pick.js?token={server.token}".encode() in page
+    assert client.request("GET", "/api/nothing")[0] == 404
+    assert client.request("POST", "/api/state", {})[0] == 405
+
+
+def test_state_is_the_image_and_its_points(client, folder):
+    status, state = client.json("GET", "/api/state")
+    assert status == 200
+    assert (state["image"]["width"], state["image"]["height"]) == (1600, 1200)
+    # 1600 px across: an overview reduced 2 times, tiles at scales 1 to 8
+    assert state["image"]["overview"] == {"width": 800, "height": 600, "scale": 2,
+                                          "origin": [0.0, 0.0]}
+    assert state["folder"] == str(folder.resolve()) and state["output"] == "facade.csv"
+
+
+# ---------------------------------------------------------------------- the fit
+
+
+def test_put_points_answers_the_solve_report(client, folder):
+    status, report = client.json("PUT", "/api/points", {"points": csv_points(folder)})
+    assert status == 200
+    expected = solve_json(Path("facade.csv"), folder)
+    assert report.pop("points_file") == "facade.csv"
+    expected.pop("points_file")
+    assert report == expected
+    status, state = client.json("GET", "/api/state")
+    assert state["points"] == csv_points(folder)
+    assert state["report"]["rms"] == expected["rms"]
+
+
+def test_a_point_without_object_coordinates_is_kept_out_of_the_fit(client, folder):
+    points = csv_points(folder) + [{"name": "new", "image": [10.0, 20.0], "object": None}]
+    status, report = client.json("PUT", "/api/points", {"points": points})
+    assert status == 200
+    assert [p["name"] for p in report["points"]] == [p["name"] for p in points[:-1]]
+    _, state = client.json("GET", "/api/state")
+    assert state["points"][-1] == {"name": "new", "image": [10.0, 20.0], "object": None,
+                                   "enabled": True}
+    status, doc = client.json("POST", "/api/save", {"path": "pending.csv"})
+    assert status == 400 and "new" in doc["error"] and "object coordinates" in doc["error"]
+    assert not (folder / "pending.csv").exists()
+
+
+def test_too_few_points_are_kept_and_answered_422(client, folder):
+    status, doc = client.json("PUT", "/api/points", {"points": csv_points(folder)[:3]})
+    assert status == 422 and "needs at least 4" in doc["error"]
+    _, state = client.json("GET", "/api/state")
+    assert len(state["points"]) == 3 and "error" in state["report"]
+    status, doc = client.json("GET", "/api/preview?width=64")
+    assert status == 422
+    assert client.json("PUT", "/api/points", {"points": []})[0] == 422
+
+
+# ---------------------------------------------------------------------- bodies
+
+
+@pytest.mark.parametrize("raw, message", [
+    (b'{"points": [', "invalid JSON"),
+    (b"\xff\xfe", "UTF-8"),
+    (b'{"points": "all"}', "a list, got a string"),
+    (b'[1, 2]', "a list, got a list"),
+    (b'{"points": [{"name": "A", "image": "here", "object": [1, 2]}]}', "'image'"),
+    (b'{"points": [{"name": "A", "image": [1, 2], "object": [1, "2"]}]}', "'object'"),
+    (b'{"points": [{"name": "A", "image": [1, 2], "object": [1, 2], "enabled": 1}]}',
+     "'enabled'"),
+    (b'{"points": [{"name": "A", "image": [1, 2], "object": [1, 2]}, '
+     b'{"name": "A", "image": [3, 4], "object": [5, 6]}]}', "duplicate name"),
+    (b'{"points": [{"name": "A", "image": [1, 2], "object": [1, 2]}, '
+     b'{"name": "B", "image": [3, 4], "object": [5, 6, 7]}]}', "points[1]"),
+    (b'{"points": [{"image": [NaN, 2], "object": [1, 2]}]}', "'image'"),
+])
+def test_malformed_bodies_are_400s_and_the_server_keeps_serving(client, raw, message):
+    status, doc = client.json("PUT", "/api/points", raw=raw)
+    assert status == 400 and message in doc["error"], doc
+    keeps_serving(client)
+
+
+def test_a_10_mb_body_is_a_400(client):
+    raw = b'{"points": [' + b" " * (10 << 20) + b"]}"
+    status, doc = client.json("PUT", "/api/points", raw=raw)
+    assert status == 400 and f"{MAX_BODY:,}" in doc["error"]
+    keeps_serving(client)
+
+
+def test_a_body_without_length_and_bad_save_bodies_are_400s(client, served):
+    server = served[0]
+    conn = http.client.HTTPConnection("127.0.0.1", server.port, timeout=30)
+    conn.putrequest("PUT", "/api/points")
+    conn.putheader("X-Rectify-Token", server.token)
+    conn.endheaders()
+    resp = conn.getresponse()
+    assert resp.status == 400 and b"Content-Length" in resp.read()
+    conn.close()
+    for body in ({"path": 3}, {"path": "a.csv", "overwrite": "yes"}, {"where": "a.csv"}, [1]):
+        assert client.json("POST", "/api/save", body)[0] == 400, body
+    for query in ("width=abc", "width=2", "width=99999"):
+        assert client.json("GET", f"/api/preview?{query}")[0] == 400, query
+    keeps_serving(client)
+
+
+# ---------------------------------------------------------------------- folder
+
+
+@pytest.fixture(scope="module")
+def outside(tmp_path_factory, folder):
+    other = tmp_path_factory.mktemp("outside")
+    shutil.copy(folder / "facade.csv", other / "secret.csv")
+    (folder / "link_out").symlink_to(other, target_is_directory=True)
+    (folder / "link_file.csv").symlink_to(other / "secret.csv")
+    return other
+
+
+@pytest.mark.parametrize("name", ["../x.csv", "sub/../../x.csv", "..\\x.csv", "{outside}/x.csv",
+                                  "link_out/x.csv", "link_file.csv", "/etc/x.csv", "a\0.csv"])
+def test_saving_outside_the_folder_is_refused(client, outside, name):
+    client.json("PUT", "/api/points", {"points": _points_of(outside)})
+    status, doc = client.json("POST", "/api/save", {"path": name.format(outside=outside),
+                                                    "overwrite": True})
+    assert status == 403, doc
+    assert not (outside / "x.csv").exists()
+    assert (outside / "secret.csv").read_text().startswith("name,col,row")
+
+
+def _points_of(outside):
+    pts = points_io.read(outside / "secret.csv")
+    return [{"name": n, "image": ij.tolist(), "object": xy.tolist()}
+            for n, ij, xy in zip(pts.names, pts.image, pts.object)]
+
+
+@pytest.mark.parametrize("name", ["../outside/secret.csv", "{outside}/secret.csv",
+                                  "link_out/secret.csv", "link_file.csv"])
+def test_loading_outside_the_folder_is_refused(client, outside, name):
+    status, doc = client.json("POST", "/api/load", {"path": name.format(outside=outside)})
+    assert status == 403, doc
+    status, doc = client.json("POST", "/api/survey", {"path": name.format(outside=outside)})
+    assert status == 403, doc
+
+
+def test_save_writes_each_format_and_asks_before_replacing(client, folder):
+    client.json("PUT", "/api/points", {"points": csv_points(folder)})
+    expected = points_io.read(folder / "facade.csv")
+    for name in ("saved.points", "saved.json", str(folder / "sub_saved.csv")):
+        status, doc = client.json("POST", "/api/save", {"path": name})
+        assert status == 200, doc
+        back = points_io.read(folder / Path(name).name)
+        np.testing.assert_array_equal(back.image, expected.image)
+        np.testing.assert_array_equal(back.object, expected.object)
+        if not name.endswith(".points"):  # .points files hold no names
+            assert back.names == expected.names
+    before = (folder / "facade.csv").read_bytes()
+    status, doc = client.json("POST", "/api/save", {"path": "facade.csv"})
+    assert status == 409 and doc["exists"] is True
+    assert (folder / "facade.csv").read_bytes() == before
+    assert client.json("POST", "/api/save", {"path": "facade.csv", "overwrite": True})[0] == 200
+    # a file this session wrote is replaced without asking again
+    assert client.json("POST", "/api/save", {"path": "saved.points"})[0] == 200
+    replaced = points_io.read(folder / "facade.csv")
+    assert replaced.names == expected.names
+    np.testing.assert_array_equal(replaced.image, expected.image)
+
+
+def test_load_and_survey_inside_the_folder(client, folder):
+    status, state = client.json("POST", "/api/load", {"path": "saved.points"})
+    assert status == 200 and [p["name"] for p in state["points"]][:2] == ["P1", "P2"]
+    (folder / "survey.csv").write_text("# surveyed\nName;X;Y\nD-BL;5,3;0,15\nG1-BL;1,2;1,0\n")
+    status, doc = client.json("POST", "/api/survey", {"path": "survey.csv"})
+    assert status == 200 and doc == {"coordinates": {"D-BL": [5.3, 0.15], "G1-BL": [1.2, 1.0]}}
+    status, doc = client.json("POST", "/api/survey", {"text": "name,x,y,z\nA,1,2,3\n"})
+    assert doc == {"coordinates": {"A": [1.0, 2.0, 3.0]}}
+    status, doc = client.json("POST", "/api/survey", {"text": "name,x\nA,1\n"})
+    assert status == 400 and "y" in doc["error"]
+    assert client.json("POST", "/api/load", {"path": "nothing.csv"})[0] == 400
+
+
+# ---------------------------------------------------------------------- pixels
+
+
+def _decoded(content: bytes) -> np.ndarray:
+    return cv2.imdecode(np.frombuffer(content, np.uint8), cv2.IMREAD_UNCHANGED)
+
+
+def test_preview_is_the_warp_of_rectify_warp(client, folder, tmp_path):
+    from rectify.jobs import rectify_file
+
+    client.json("PUT", "/api/points", {"points": csv_points(folder)})
+    status, kind, content = client.request("GET", "/api/preview?width=240")
+    assert status == 200 and kind == "image/png"
+    preview = _decoded(content)
+    rectify_file(folder / "facade.jpg", folder / "facade.csv", tmp_path / "warp.png",
+                 size=(240, None))
+    warped = cv2.imread(str(tmp_path / "warp.png"), cv2.IMREAD_UNCHANGED)
+    assert preview.shape == warped.shape and preview.shape[1] == 240
+    assert np.abs(preview.astype(int) - warped.astype(int)).max() <= 1
+
+
+def test_tiles_are_the_image_pixels(client):
+    full = cv2.imread(str(SAMPLES / "facade.jpg"))
+    status, kind, content = client.request("GET", "/api/overview")
+    assert status == 200 and _decoded(content).shape == (600, 800, 3)
+    # level 0, tile (1, 2): full pixels cols 256..511, rows 512..767; JPEG within a few levels
+    tile = _decoded(client.request("GET", "/api/tile?level=0&col=1&row=2")[2]).astype(float)
+    assert tile.shape == (256, 256, 3)
+    assert np.abs(tile - full[512:768, 256:512]).mean() < 3
+    # the last column and row are smaller: 1600 = 6·256 + 64, 1200 = 4·256 + 176
+    assert _decoded(client.request("GET", "/api/tile?level=0&col=6&row=4")[2]).shape == (
+        176, 64, 3)
+    # level 1 pixel k is the mean of full pixels 2k, 2k+1 (not shifted by half a pixel)
+    tile = _decoded(client.request("GET", "/api/tile?level=1&col=0&row=1")[2]).astype(float)
+    mean = full[512:1024, 0:512].reshape(256, 2, 256, 2, 3).mean(axis=(1, 3))
+    assert np.abs(tile - mean).mean() < 3
+    shifted = full[513:1025, 1:513].reshape(256, 2, 256, 2, 3).mean(axis=(1, 3))
+    assert np.abs(tile - mean).mean() < np.abs(tile - shifted).mean()
+    for query in ("level=0&col=7&row=0", "level=4&col=0&row=0", "level=0&col=-1&row=0",
+                  "level=0&col=x&row=0", "level=0&row=0"):
+        assert client.request("GET", f"/api/tile?{query}")[0] == 400, query
+
+
+def test_an_exif_rotated_photo_is_shown_as_a_viewer_shows_it(tmp_path):
+    from PIL import Image as PILImage
+
+    stored = np.zeros((40, 60, 3), np.uint8)
+    stored[5, 50] = (255, 255, 255)
+    exif = PILImage.Exif()
+    exif[0x0112] = 6  # rotate 90° clockwise to display
+    PILImage.fromarray(stored).save(tmp_path / "rot.jpg", exif=exif.tobytes(), quality=100)
+    session = PickSession(tmp_path / "rot.jpg", root=tmp_path)
+    assert session.size == (40, 60)  # displayed: 40 wide, 60 high
+    shown = cv2.imdecode(np.frombuffer(session.tiles.tile(0, 0, 0), np.uint8),
+                         cv2.IMREAD_GRAYSCALE)
+    # stored (col 50, row 5) is displayed at col = 40 - 1 - 5 = 34, row = 50
+    assert np.unravel_index(np.argmax(shown), shown.shape) == (50, 34)
+    rows = [{"name": f"P{i}", "image": ij, "object": xy} for i, (ij, xy) in enumerate(
+        [([2, 3], [0, 0]), ([35, 4], [1, 0]), ([36, 55], [1, 1]), ([3, 50], [0, 1])])]
+    session.set_points({"points": rows})
+    with pytest.raises(Exception, match="EXIF orientation 6"):
+        session.save("rot.points")
+    session.save("rot.csv")
+    assert points_io.read(tmp_path / "rot.csv").image[1].tolist() == [35.0, 4.0]
+
+
+# ---------------------------------------------------------------------- the command
+
+
+def test_the_command_prints_its_address_and_stops_on_ctrl_c(folder):
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "rectify", "pick", "facade.jpg", "facade.csv", "-o", "out.json",
+         "--no-browser"], cwd=folder, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+        text=True)
+    try:
+        line = proc.stdout.readline()
+        found = re.fullmatch(r"open http://127\.0\.0\.1:(\d+)/\?token=([\w-]+)\n", line)
+        assert found, line
+        conn = http.client.HTTPConnection("127.0.0.1", int(found[1]), timeout=30)
+        conn.request("GET", f"/api/state?token={found[2]}")
+        resp = conn.getresponse()
+        state = json.loads(resp.read())
+        conn.close()
+        assert resp.status == 200 and state["output"] == "out.json"
+        assert len(state["points"]) == 8
+    finally:
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=30)
+    assert proc.returncode == 0, err
+    assert "stopped" in err and "Traceback" not in err
+
+
+def test_the_command_refuses_an_output_outside_the_folder(folder, runner):
+    old = os.getcwd()
+    os.chdir(folder)
+    try:
+        result = runner.invoke(app, ["pick", "facade.jpg", "-o", "../out.csv", "--no-browser"])
+    finally:
+        os.chdir(old)
+    assert result.exit_code == 1
+    assert result.stderr.startswith("error: ../out.csv: '..' is not allowed")
