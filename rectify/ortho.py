@@ -456,6 +456,17 @@ class Dem:
             z[raw == (raw.dtype.type(mark) if raw.dtype.kind == "f" else mark)] = np.nan
         return cls(z, transform.to_world_file(), path, crs)
 
+    @staticmethod
+    def read_crs(path: str | os.PathLike) -> Crs | None:
+        """The CRS :meth:`read` finds for a DEM, from its header or ``.prj`` only."""
+        path = Path(path)
+        check_regular_file(path, "DEM")
+        if _is_tiff(path):
+            transform, crs, _ = read_georeferencing(path)
+            if transform is not None:
+                return crs
+        return _prj_beside(path)
+
     @property
     def shape(self) -> tuple[int, int]:
         return self.elevation.shape

@@ -195,3 +195,15 @@ def test_dem_in_another_crs_than_the_points_is_one_error(tmp_path, runner, hill,
     out = tmp_path / "out.png"
     _failed(_ortho(runner, pts, dem, out), out, "dem33.tif", "the DEM is in EPSG:32633",
             "the control points are in EPSG:32632", "reproject")
+
+
+def test_an_orthophoto_is_in_the_dems_crs_when_the_points_have_none(tmp_path, runner, hill):
+    _, _, _, gdal, _, _ = hill
+    tif, png = tmp_path / "geo.tif", tmp_path / "plain.png"  # each with its own .prj
+    for out in (tif, png):
+        r = _ortho(runner, SAMPLES / "ortho_hill.csv", gdal, out, "--world-file")
+        assert r.exit_code == 0, r.stderr
+    for out in (tif, png):
+        with rasterio.open(out) as src:
+            assert src.crs.to_epsg() == 32633, out  # GeoKeys, and GDAL's .aux.xml for PNG
+    assert (tmp_path / "plain.prj").read_text().strip() == "EPSG:32633"

@@ -168,7 +168,7 @@ def _remove_replaceable(job: Job) -> None:
 
 def remove_leftovers_of(job: Job) -> None:
     """Remove the temporary files beside the job's outputs that no live writer holds."""
-    paths = [job.output]
+    paths = [job.output, job.output.with_name(job.output.name + ".aux.xml")]
     if job.spec.options.world_file:
         paths += [world_file_path(job.output), job.output.with_suffix(".prj")]
     for path in paths:
@@ -193,7 +193,8 @@ def _rectify(job: Job) -> dict:
         fields = {"rms": jsonable(warp.rms)}
     folder = Path(job.output_relative).parent
     files = [job.output_relative] + [(folder / Path(p).name).as_posix()
-                                     for p in (warp.world_file, warp.prj) if p is not None]
+                                     for p in (warp.world_file, warp.prj, warp.aux_xml)
+                                     if p is not None]
     return {**fields, "size": [warp.grid.width, warp.grid.height],
             "resolution": warp.grid.res, "files": files}
 

@@ -83,6 +83,9 @@ class BatchSpec:
                                   f"got {self.format!r}")
             object.__setattr__(self, "format", str(self.format).lower())
             check_alpha(self.options, FORMATS[self.format], ("format", "background"))
+        for name in ("compress", "cog"):
+            if getattr(self.options, name) not in (None, False) and self.format != "tif":
+                raise OptionError((name, "format"), "applies to TIFF outputs: add --format tif")
         object.__setattr__(self, "estimate_distortion",
                            check_lens_options(self.estimate_distortion, self.robust))
         lens = self.camera
@@ -141,9 +144,12 @@ class BatchSpec:
         bytes enter the fingerprint) and ``overwrite`` are left out."""
         warp = dataclasses.asdict(self.options)
         del warp["overwrite"]
+        for name, default in (("compress", None), ("cog", False)):  # as for the CRS below
+            if warp[name] == default:
+                del warp[name]
         background = parse_background(self.options.background)
         warp["background"] = list(background) if isinstance(background, tuple) else background
-        if suffix is not None and suffix.lower() not in _LOSSY:
+        if suffix is not None and not self._lossy(suffix):
             warp["quality"] = None
         extent = self.extent if isinstance(self.extent, str) else [float(v) for v in self.extent]
         fields = {name: getattr(self, name) for name, _ in _POINTS_OPTIONS + _VERTICALS_OPTIONS}
@@ -167,10 +173,16 @@ class BatchSpec:
         return hashlib.sha256(text.encode()).hexdigest()
 
     def options_for(self, output: Path) -> WarpOptions:
-        """The warp options of one output: ``quality`` only for JPEG and WebP files."""
-        if self.options.quality is not None and output.suffix.lower() not in _LOSSY:
+        """The warp options of one output: ``quality`` only for JPEG and WebP files (and
+        JPEG-compressed TIFFs)."""
+        if self.options.quality is not None and not self._lossy(output.suffix):
             return dataclasses.replace(self.options, quality=None)
         return self.options
+
+    def _lossy(self, suffix: str) -> bool:
+        """Whether ``quality`` decides the bytes of an output with this suffix."""
+        return suffix.lower() in _LOSSY or (self.options.compress == "jpeg"
+                                            and suffix.lower() in (".tif", ".tiff"))
 
 
 def check_alpha(options: WarpOptions, suffix: str, names: tuple[str, ...],

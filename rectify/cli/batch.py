@@ -56,6 +56,7 @@ def batch_cli(
     glob: Glob = None, format: Format = None, resolution: opt.Resolution = None,
     size: opt.Size = None, extent: opt.Extent = None, interp: opt.Interp = "linear",
     background: opt.Background = None, world_file: opt.WorldFile = False,
+    compress: opt.Compress = None, cog: opt.Cog = False,
     refine: opt.Refine = False, robust: opt.Robust = None, quality: opt.Quality = None,
     max_pixels: opt.MaxPixels = 500.0, ignore_exif: opt.IgnoreExif = False,
     no_antialias: opt.NoAntialias = False, workers: Workers = None,
@@ -93,7 +94,7 @@ def batch_cli(
     options = WarpOptions(
         interp=interp, background=background, max_pixels=max_pixels, quality=quality,
         ignore_exif=ignore_exif, overwrite=overwrite, antialias=not no_antialias,
-        world_file=world_file)
+        world_file=world_file, compress=compress, cog=cog)
     spec = BatchSpec(
         points=points, verticals=verticals, extent=extent or "points", resolution=resolution,
         size=size, refine=refine, robust=robust, options=options, format=format,

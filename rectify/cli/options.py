@@ -15,7 +15,7 @@ IMAGE, --report                                    warp, ortho, verticals
 --camera                                           solve, warp, ortho, verticals, batch
 --estimate-distortion                              solve, warp, batch
 --overwrite                                        calibrate
---crs                                              warp, ortho, batch
+--crs, --compress, --cog                           warp, ortho, batch
 =================================================  ==============================
 
 The library checks every value (:class:`rectify.errors.OptionError`, which the app shows
@@ -102,7 +102,8 @@ Interp = _option(str, "--interp", help="Interpolation: nearest, linear, cubic or
 Background = _option(str | None, "--background", metavar="V|R,G,B",
                      help="Outside the source: 'transparent' (adds alpha; PNG/TIFF), a grey "
                      "value V or a colour R,G,B. Default black.")
-Quality = _option(int | None, "--quality", help="JPEG/WebP quality, 1..100 (default 95).")
+Quality = _option(int | None, "--quality", help="JPEG/WebP quality, 1..100 (default 95; also "
+                  "a .tif's with --compress jpeg).")
 MaxPixels = _option(int, "--max-pixels", parser=megapixels, metavar="MP", help="Refuse "
                     "outputs larger than this many megapixels, and source images (DEMs too) "
                     "that would decode to more (a JPEG counts as decoded reduced).")
@@ -114,7 +115,13 @@ NoAntialias = _option(bool, "--no-antialias", help="Do not pre-reduce the source
                       "output is much coarser.")
 Overwrite = _option(bool, "--overwrite", help="Replace existing output files.")
 WorldFile = _option(bool, "--world-file", help="Write an ESRI world file beside the output "
-                    "(.pgw/.jgw/.tfw), and a .prj when the points carry a CRS.")
+                    "(.pgw/.jgw/.tfw) and, when the output has a CRS, a .prj and the "
+                    ".aux.xml that GDAL and QGIS read it from.")
+Compress = _option(str | None, "--compress", metavar="deflate|lzw|jpeg|none",
+                   show_default=False, help="Compression of a .tif output (default deflate; "
+                   "jpeg: 8-bit without alpha, at --quality).")
+Cog = _option(bool, "--cog", help="Write a .tif output as a cloud-optimised GeoTIFF through "
+              "GDAL (pip install 'rectify[geo]').")
 FocalPx = _option(float | None, "--focal-px", help="Focal length in pixels (default: from "
                   "the EXIF).")
 FocalMm = _option(float | None, "--focal-mm", help="Focal length in mm (with "
@@ -140,8 +147,9 @@ EstimateDistortion = _option(str | None, "--estimate-distortion",
                              "correlation with the mapping.")
 CrsOption = _option(str | None, "--crs", metavar="EPSG:N|WKT|FILE.prj", show_default=False,
                     help="The output's coordinate reference system, overriding the control "
-                    "points' (a QGIS .points file's #CRS: line): written into a .tif output "
-                    "(GeoTIFF) and, with --world-file, into the .prj.")
+                    "points' (a QGIS .points file's #CRS: line) and, for ortho --dem, the "
+                    "DEM's: written into a .tif output (GeoTIFF) and, with --world-file, "
+                    "into the .prj and .aux.xml.")
 Crop = _option(bool, "--crop", help="Keep the largest axis-aligned rectangle of valid pixels.")
 
 
@@ -184,8 +192,9 @@ _WARP = (("interp", Interp, "linear"), ("background", Background, None),
 
 
 #: The flags of the library's ``WarpOptions``, passed as ``options``; ``image_options``
-#: without ``--world-file``.
-warp_options = _collect("options", _warp_options, _WARP + (("world_file", WorldFile, False),))
+#: without ``--world-file``, ``--compress`` and ``--cog``.
+warp_options = _collect("options", _warp_options, _WARP + (
+    ("world_file", WorldFile, False), ("compress", Compress, None), ("cog", Cog, False)))
 image_options = _collect("options", _warp_options, _WARP)
 
 

@@ -4,7 +4,7 @@
 extension    pixel types; channels           quality  longest side, px
 ===========  ==============================  =======  ==================
 .png         uint8, uint16; 1, 3, 4          —        1 000 000
-.tif, .tiff  uint8, uint16, float32; all     —        —
+.tif, .tiff  uint8, uint16, float32; all     jpeg¹    —
 .jpg, .jpeg  uint8; 1, 3                     1–100    65 500
 .webp        uint8; 3, 4 (if OpenCV has it)  1–100    16 383
 ===========  ==============================  =======  ==================
@@ -13,6 +13,9 @@ Side limits are libpng's default user limits (applied when writing too), libjpeg
 ``JPEG_MAX_DIMENSION`` and libwebp's ``WEBP_MAX_DIMENSION``. OpenCV writes classic TIFF
 (32-bit offsets) and float32 TIFF uncompressed, so float32 pixel data of 4 GiB or more
 is refused. Extensions compare case-insensitively; channels are 1 grey, 3 BGR, 4 BGRA.
+
+¹ A TIFF's compression (:data:`TIFF_COMPRESSIONS`) is chosen for ``.tif`` only; JPEG
+compression holds 8-bit grey or BGR and takes a quality.
 """
 
 from __future__ import annotations
@@ -26,7 +29,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from rectify.errors import InputError, OutputError
+from rectify.errors import InputError, OptionError, OutputError
 from rectify.image.alpha import _DTYPE_NAMES, _FULL_SCALE
 
 __all__ = ["writable_extensions", "check_writable_format", "encoder_params"]
@@ -37,6 +40,9 @@ _FORMAT_NAMES = {".png": "PNG", ".jpg": "JPEG", ".jpeg": "JPEG", ".tif": "TIFF",
                  ".tiff": "TIFF", ".webp": "WebP"}
 _MAX_SIDE = {".jpg": 65500, ".jpeg": 65500, ".webp": 16383, ".png": 1_000_000}
 _TIFF_MAX_BYTES = 1 << 32
+_TIFF = (".tif", ".tiff")
+#: What a TIFF written by :mod:`rectify.image.geotiff` may be compressed with.
+TIFF_COMPRESSIONS = ("deflate", "lzw", "jpeg", "none")
 
 
 def writable_extensions() -> tuple[str, ...]:
@@ -97,11 +103,26 @@ def _check_shape(path: Path, shape) -> tuple[int, int]:
     return height, width
 
 
+def _check_compression(path: Path, ext: str, dtype: np.dtype | None, channels: int | None,
+                       compress: str, what: str) -> None:
+    if compress not in TIFF_COMPRESSIONS:
+        raise OptionError(("compress",), f"expected one of {', '.join(TIFF_COMPRESSIONS)}, "
+                          f"got {compress!r}")
+    if ext not in _TIFF:
+        raise OptionError(("compress",), f"{path}: compression applies to .tif outputs, not "
+                          f"{ext}")
+    if compress == "jpeg" and ((dtype is not None and dtype != np.uint8) or channels == 4):
+        raise OptionError(("compress",), f"{path}: JPEG compression holds 8-bit grey or "
+                          f"colour without alpha, got {what}: use deflate")
+
+
 def _check_content(path: Path, ext: str, dtype: np.dtype | None, channels: int | None,
-                   quality, what: str) -> None:
-    """Pixel type, channels and quality against what the format holds."""
+                   quality, what: str, compress: str | None = None) -> None:
+    """Pixel type, channels, quality and compression against what the format holds."""
     name = _FORMAT_NAMES[ext]
-    if ext in _JPEG or ext == ".webp":
+    if compress is not None:
+        _check_compression(path, ext, dtype, channels, compress, what)
+    if ext in _JPEG or ext == ".webp" or compress == "jpeg":
         if dtype is not None and dtype != np.uint8:
             other = ".tif" if dtype.kind == "f" else ".png or .tif"
             raise OutputError(f"{path}: {name} holds 8-bit pixels only, got {what}: use {other}")
@@ -110,7 +131,8 @@ def _check_content(path: Path, ext: str, dtype: np.dtype | None, channels: int |
                                     or not 1 <= quality <= 100):
             raise OutputError(f"{path}: quality must be an integer 1 to 100, got {quality!r}")
     elif quality is not None:
-        raise OutputError(f"{path}: quality applies to .jpg, .jpeg and .webp only, not {ext}")
+        raise OutputError(f"{path}: quality applies to .jpg, .jpeg, .webp and JPEG-compressed "
+                          f".tif only, not {ext}")
     if ext in _JPEG and channels == 4:
         raise OutputError(f"{path}: JPEG has no alpha channel, got {what}: use .png or "
                           ".tif, or drop the alpha")
@@ -143,9 +165,11 @@ def check_writable_format(
     dtype: np.dtype | type | str | None = None,
     channels: int | None = None,
     quality: int | None = None,
+    compress: str | None = None,
 ) -> Path:
     """``path``, or :class:`OutputError` saying what to use instead for an image the format
-    of its extension cannot hold unchanged (the module table; ``None``: acceptable).
+    of its extension cannot hold unchanged (the module table; ``None``: acceptable), and
+    :class:`OptionError` for a ``compress`` it does not take.
 
     ``shape`` is ``(height, width)``; the file system is not looked at.
     """
@@ -156,7 +180,7 @@ def check_writable_format(
     shape = None if shape is None else _check_shape(path, shape)
     kind = None if channels is None else {1: "grey", 3: "BGR", 4: "BGRA"}[channels]
     what = " ".join(str(v) for v in (kind, dtype) if v is not None)
-    _check_content(path, ext, dtype, channels, quality, what)
+    _check_content(path, ext, dtype, channels, quality, what, compress)
     if shape is not None:
         _check_size(path, ext, shape, dtype, channels, what)
     return path

@@ -31,11 +31,11 @@ from rectify.errors import InputError, OptionError, OutputError
 from rectify.files import OutputSet, check_regular_file, write_error
 from rectify.georef import Crs, GeoTransform, parse_crs
 from rectify.image.alpha import premultiply, unpremultiply
+from rectify.image.formats import TIFF_COMPRESSIONS as COMPRESSIONS
 
 __all__ = ["COMPRESSIONS", "geokey_directory", "transform_tags", "write_geotiff",
            "read_georeferencing"]
 
-COMPRESSIONS = ("deflate", "lzw", "jpeg", "none")
 #: Overviews are written when the larger side exceeds this, down to one tile.
 OVERVIEW_THRESHOLD = 2048
 
@@ -182,28 +182,31 @@ def _overviews(pixels: np.ndarray, tile: int, nodata: float | None) -> list[np.n
     return levels
 
 
-def write_geotiff(path: str | os.PathLike, pixels: np.ndarray, transform: GeoTransform,
-                  crs: Crs | None, *, compress: str = "deflate", tile: int = 256,
-                  overviews: bool = True, nodata: float | None = None,
+def write_geotiff(path: str | os.PathLike, pixels: np.ndarray, transform: GeoTransform | None,
+                  crs: Crs | None, *, compress: str = "deflate", quality: int | None = None,
+                  tile: int = 256, overviews: bool = True, nodata: float | None = None,
                   overwrite: bool = False, outputs: OutputSet | None = None) -> Path:
     """Write a tiled, compressed GeoTIFF atomically, or into ``outputs`` (its
     ``overwrite`` applies); ``OutputError`` or ``OptionError`` when it cannot be written.
 
     ``transform`` maps pixel centres (module notes) and ``crs`` is written as GeoKeys
-    (:func:`geokey_directory`); ``nodata`` as GDAL_NODATA; overviews when the larger side
-    exceeds :data:`OVERVIEW_THRESHOLD` pixels and ``overviews``. ``compress``: deflate
-    (zlib), lzw or jpeg (8-bit grey or RGB; these two need imagecodecs) or none.
+    (:func:`geokey_directory`); both None: a plain tiled TIFF. ``nodata`` as GDAL_NODATA;
+    overviews when the larger side exceeds :data:`OVERVIEW_THRESHOLD` pixels and
+    ``overviews``. ``compress``: deflate (zlib), lzw or jpeg (8-bit grey or RGB, at
+    ``quality``, default 95; these two need imagecodecs) or none.
     """
     path = Path(path)
     pixels = np.asarray(pixels)
     _check_options(path, pixels, compress, tile, nodata)
-    if not isinstance(transform, GeoTransform):
+    if transform is None and crs is not None:
+        raise InputError(f"{path}: a CRS needs a transform to place the pixels")
+    if transform is not None and not isinstance(transform, GeoTransform):
         raise InputError(f"{path}: expected a GeoTransform, got {transform!r}")
-    if transform.determinant == 0.0:
+    if transform is not None and transform.determinant == 0.0:
         raise OutputError(f"{path}: the transform {transform} collapses the pixel grid")
     data = _file_order(pixels)
     directory, ascii_params = geokey_directory(crs)
-    tags = transform_tags(transform)
+    tags = [] if transform is None else transform_tags(transform)
     if directory:
         tags.append((GEO_KEY_DIRECTORY, "H", len(directory), tuple(directory)))
     if ascii_params is not None:
@@ -215,6 +218,8 @@ def write_geotiff(path: str | os.PathLike, pixels: np.ndarray, transform: GeoTra
     options = dict(photometric="rgb" if data.ndim == 3 else "minisblack",
                    planarconfig="contig", tile=(tile, tile),
                    compression=None if compress == "none" else compress,
+                   compressionargs={"level": 95 if quality is None else int(quality)}
+                   if compress == "jpeg" else None,
                    extrasamples=(2,) if data.ndim == 3 and data.shape[2] == 4
                    else None, metadata=None,
                    # zlib and libjpeg release the GIL: tiles compress in parallel

@@ -12,6 +12,7 @@ QGIS ``.points`` file to the stored pixels (GDAL ignores the orientation).
 from __future__ import annotations
 
 import importlib
+import importlib.util
 import json
 import math
 import os
@@ -26,7 +27,7 @@ from rectify.errors import DegenerateError, InputError, OptionError, OutputError
 from rectify.files import RUN_START, OutputSet, check_distinct, check_writable, remove_leftovers
 from rectify.georef import georeferencing_files, world_file_path, write_prj, write_world_file
 from rectify.image.codecs import DEFAULT_MAX_PIXELS, Image, image_size, read_image, write_image
-from rectify.image.formats import check_writable_format
+from rectify.image.formats import TIFF_COMPRESSIONS, check_writable_format
 from rectify.jobs.lenses import camera_lens, check_lens_options, fit_with_lens
 from rectify.lens import Lens
 from rectify.projective import ProjectiveMapping
@@ -71,7 +72,13 @@ def __getattr__(name):
 
 @dataclass(frozen=True)
 class WarpOptions:
-    """Options shared by every command that writes a warped image."""
+    """Options shared by every command that writes a warped image.
+
+    ``compress`` and ``cog`` apply to ``.tif`` outputs: the compression
+    (:data:`~rectify.image.formats.TIFF_COMPRESSIONS`; default deflate for a GeoTIFF,
+    OpenCV's LZW for a TIFF without a CRS) and a cloud-optimised GeoTIFF written through
+    rasterio (:func:`rectify.image.cog.write_cog`, extra ``geo``).
+    """
 
     interp: str = "linear"
     background: str | None = None
@@ -82,6 +89,8 @@ class WarpOptions:
     world_file: bool = False
     antialias: bool = True
     tile: int = DEFAULT_TILE
+    compress: str | None = None
+    cog: bool = False
 
     def __post_init__(self):
         if self.interp not in INTERPOLATIONS:
@@ -93,6 +102,9 @@ class WarpOptions:
                               f"expected a positive number, got {self.max_pixels}")
         if self.quality is not None and not 1 <= self.quality <= 100:
             raise OptionError(("quality",), f"expected 1..100, got {self.quality}")
+        if self.compress is not None and self.compress not in TIFF_COMPRESSIONS:
+            raise OptionError(("compress",), f"expected one of {', '.join(TIFF_COMPRESSIONS)}, "
+                              f"got {self.compress!r}")
 
 
 def _given_or(kind: type, given, args: dict, name: str, **defaults):
@@ -119,13 +131,14 @@ class WarpResult:
     orientation: int
     world_file: Path | None = None
     prj: Path | None = None
+    aux_xml: Path | None = None
 
     def to_dict(self) -> dict:
         return {"output": str(self.output), "grid": self.grid.to_dict(),
                 "source_reduction": self.reduction, "source_shape": list(self.source_shape),
                 "exif_orientation": self.orientation,
                 "world_file": _path_or_none(self.world_file), "prj": _path_or_none(self.prj),
-                **self._fields()}
+                "aux_xml": _path_or_none(self.aux_xml), **self._fields()}
 
     def _fields(self) -> dict:
         return {}
@@ -292,6 +305,8 @@ def check_output(image_path: str | os.PathLike, out: str | os.PathLike | None,
     extras = [Path(p) for p in extras if p is not None]
     for path in ([] if out is None else [Path(out)]) + extras:
         check_writable(path, options.overwrite)
+    if out is not None:
+        _writable_crs(out, options, crs)
     written, stale = ([], []) if out is None else _georeferencing(out, options, crs)
     if out is not None:
         _check_not_the_inputs_own(image_path, out, [*written, *stale])
@@ -301,11 +316,23 @@ def check_output(image_path: str | os.PathLike, out: str | os.PathLike | None,
         check_writable(path, options.overwrite)
     _refuse_stale(stale, out, options)
     if out is not None:
-        check_writable_format(out, shape=shape, quality=options.quality)
+        check_writable_format(out, shape=shape, quality=options.quality,
+                              compress=options.compress)
         check_background_format(out, options)
+        _check_cog(out, options)
     for path in images:
         if path is not None:
             check_writable_format(path)
+
+
+def _check_cog(out, options: WarpOptions) -> None:
+    if not options.cog:
+        return
+    if Path(out).suffix.lower() not in _GEOTIFF:
+        raise OptionError(("cog",), f"{out}: a cloud-optimised GeoTIFF is named .tif or .tiff")
+    if importlib.util.find_spec("rasterio") is None:
+        raise OptionError(("cog",), "needs rasterio (GDAL's COG driver): pip install "
+                          "'rectify[geo]'")
 
 
 def check_background_format(out: str | os.PathLike, options: WarpOptions) -> None:
@@ -354,16 +381,25 @@ def georeference_files(out: str | os.PathLike, options: WarpOptions, crs: str | 
                        ) -> tuple[list[Path], list[Path]]:
     """The files beside an output image that georeference it: ``(written, stale)``.
 
-    ``written``: the world file and, with a ``crs``, ``x.prj`` (with ``options.world_file``).
-    ``stale``: the other files readers would take for the new image's (existing or not),
-    but ``x.wld`` and ``x.prj`` while another image ``x.EXT`` beside owns them."""
+    ``written``: with ``options.world_file`` the world file and, with a ``crs``, ``x.prj``
+    and GDAL's ``x.png.aux.xml`` holding the CRS (GDAL ignores a ``.prj`` beside a
+    raster); for a ``.tif`` with a CRS that has no EPSG code, its ``.aux.xml`` too (the
+    WKT as given, beside the GeoTIFF's GeoKeys). ``stale``: the other files readers would
+    take for the new image's (existing or not), but ``x.wld`` and ``x.prj`` while another
+    image ``x.EXT`` beside owns them."""
     out = Path(out)
     prjs = [out.with_suffix(".prj"), out.with_suffix(".PRJ")]
+    aux = [out.with_name(out.name + ".aux.xml")]
     if options.world_file:
         written = [world_file_path(out), *prjs[:1 if crs else 0]]
         stale = [] if crs else prjs
     else:
         written, stale = [], [*georeferencing_files(out), *prjs]
+    tiff = out.suffix.lower() in _GEOTIFF
+    if crs and ((options.world_file and not tiff) or (tiff and _parsed_crs(crs).epsg is None)):
+        written += aux
+    else:
+        stale += aux
     stale = [p for p in dict.fromkeys(stale) if p not in written]
     shared = {out.with_suffix(".wld"), out.with_suffix(".WLD"), *prjs}
     if any(p in shared for p in stale) and _another_image(out):
@@ -402,17 +438,23 @@ def crs_text(crs) -> str:
     return found.wkt if found.wkt is not None else f"EPSG:{found.epsg}"
 
 
-def _parsed_crs(crs: str | None):
-    """The :class:`~rectify.georef.Crs` of a job's CRS text, None without one or when it
-    is not EPSG:N or WKT (then a .tif output stays a plain TIFF, as before GeoTIFFs)."""
-    if not crs:
-        return None
+def _parsed_crs(crs: str):
+    """The :class:`~rectify.georef.Crs` of a job's CRS text; ``InputError`` if unreadable."""
     from rectify.georef import parse_crs
 
+    return parse_crs(crs)
+
+
+def _writable_crs(out, options: WarpOptions, crs: str | None) -> None:
+    """Refuse a CRS that cannot be written where the output holds one: in a ``.tif``
+    (GeoKeys) or, with a world file, in GDAL's ``.aux.xml``."""
+    if not crs or not (options.world_file or Path(out).suffix.lower() in _GEOTIFF):
+        return
     try:
-        return parse_crs(crs)
-    except InputError:
-        return None
+        _parsed_crs(crs)
+    except InputError as exc:
+        raise InputError(f"the CRS of the control points cannot be written into {out}'s "
+                         f"georeferencing: {exc} (give one with --crs)") from None
 
 
 #: Folders swept of temporary files older than this process (once is enough: what a killed
@@ -423,14 +465,15 @@ _SWEPT: set[str] = set()
 def write_output(out: str | os.PathLike, pixels: np.ndarray, grid: OutputGrid,
                  options: WarpOptions, *, crs: str | None = None, extras=()
                  ) -> tuple[Path | None, Path | None]:
-    """Write a warped image, its world file and ``.prj`` if asked for, and the ``extras``
-    (``(path, content)``: text, bytes or pixels), all or none of them (the image last),
-    removing stale georeferencing files; returns the world file and ``.prj`` written.
-    A ``.tif`` output with a ``crs`` is a GeoTIFF: tiled, deflate-compressed, with
-    overviews beyond 2048 pixels, its transform and CRS inside
-    (:func:`rectify.image.geotiff.write_geotiff`)."""
+    """Write a warped image, the files that georeference it (:func:`georeference_files`)
+    and the ``extras`` (``(path, content)``: text, bytes or pixels), all or none of them
+    (the image last), removing stale georeferencing files; returns the world file and
+    ``.prj`` written. A ``.tif`` output with a ``crs`` is a GeoTIFF: tiled, compressed
+    (``options.compress``, default deflate), with overviews beyond 2048 pixels, its
+    transform and CRS inside (:func:`rectify.image.geotiff.write_geotiff`); with
+    ``options.cog`` a cloud-optimised GeoTIFF (:func:`rectify.image.cog.write_cog`)."""
     out = Path(out)
-    _, stale = _georeferencing(out, options, crs)
+    written, stale = _georeferencing(out, options, crs)
     _refuse_stale(stale, out, options)
     for one_per_folder in {p.parent: p for p in [out, *(Path(p) for p, _ in extras)]}.values():
         folder = os.path.abspath(one_per_folder.parent)
@@ -450,16 +493,33 @@ def write_output(out: str | os.PathLike, pixels: np.ndarray, grid: OutputGrid,
             world = write_world_file(out, grid.world_file, outputs=outputs)
             if crs:
                 prj = write_prj(out, crs, outputs=outputs)
-        geo = _parsed_crs(crs) if out.suffix.lower() in _GEOTIFF else None
-        if geo is not None:
-            from rectify.image.geotiff import write_geotiff
+        if any(p.name.endswith(".aux.xml") for p in written):
+            from rectify.georef import aux_xml
 
-            write_geotiff(out, pixels, grid.transform, geo, outputs=outputs)
-        else:
-            write_image(out, pixels, quality=options.quality, outputs=outputs)
+            outputs.write_text(out.with_name(out.name + ".aux.xml"), aux_xml(_parsed_crs(crs)))
+        _write_image(out, pixels, grid, options, crs, outputs)
         for path in stale:
             outputs.remove(path)
     return world, prj
+
+
+def _write_image(out: Path, pixels: np.ndarray, grid: OutputGrid, options: WarpOptions,
+                 crs: str | None, outputs: OutputSet) -> None:
+    """The output image: a COG, a GeoTIFF, a tiled TIFF (``compress``) or as OpenCV writes
+    it."""
+    geo = _parsed_crs(crs) if crs and out.suffix.lower() in _GEOTIFF else None
+    kind = {"compress": options.compress or "deflate", "quality": options.quality,
+            "outputs": outputs}
+    if options.cog:
+        from rectify.image.cog import write_cog
+
+        write_cog(out, pixels, grid.transform, geo, **kind)
+    elif geo is not None or options.compress is not None:
+        from rectify.image.geotiff import write_geotiff
+
+        write_geotiff(out, pixels, None if geo is None else grid.transform, geo, **kind)
+    else:
+        write_image(out, pixels, quality=options.quality, outputs=outputs)
 
 
 def _check_footprint(object_to_image: np.ndarray, grid: OutputGrid,
@@ -479,12 +539,14 @@ def _check_footprint(object_to_image: np.ndarray, grid: OutputGrid,
 
 
 def _result(kind, out, grid: OutputGrid, img: Image, options: WarpOptions, crs, **fields):
-    """A result of ``kind`` naming the world file and ``.prj`` that will be written."""
+    """A result of ``kind`` naming the georeferencing files that will be written."""
     written, _ = georeference_files(out, options, crs)
+    by_kind = {p.suffix.lower() if p.suffix.lower() in (".prj", ".xml") else "world": p
+               for p in written}
     return kind(output=Path(out), grid=grid, reduction=img.scale,
                 source_shape=tuple(img.pixels.shape), orientation=img.orientation,
-                world_file=written[0] if written else None,
-                prj=written[1] if len(written) > 1 else None, **fields)
+                world_file=by_kind.get("world"), prj=by_kind.get(".prj"),
+                aux_xml=by_kind.get(".xml"), **fields)
 
 
 def warp_pixels(source: str | os.PathLike | Image, object_to_image: np.ndarray,
@@ -498,7 +560,8 @@ def warp_pixels(source: str | os.PathLike | Image, object_to_image: np.ndarray,
     image = source if isinstance(source, Image) else None
     image_path = Path(source.path) if image is not None else Path(source)
     grid.check_size(options.max_pixels)
-    check_writable_format(out, shape=(grid.height, grid.width), quality=options.quality)
+    check_writable_format(out, shape=(grid.height, grid.width), quality=options.quality,
+                          compress=options.compress)
     object_to_image = np.asarray(object_to_image, dtype=np.float64)
     size = image.full_size if image is not None else image_size(
         image_path, ignore_exif=options.ignore_exif)
@@ -515,7 +578,7 @@ def warp_pixels(source: str | os.PathLike | Image, object_to_image: np.ndarray,
     # the warp adds alpha (grey becomes BGRA) for a transparent background
     channels = 4 if background == "transparent" else image.channels
     check_writable_format(out, shape=(grid.height, grid.width), dtype=image.pixels.dtype,
-                          channels=channels, quality=options.quality)
+                          channels=channels, quality=options.quality, compress=options.compress)
     # a reduced decode rounds its size up: the source ends at the full image's edge
     full_w, full_h = image.full_size
     edges = np.array([[-0.5, -0.5, 1.0], [full_w - 0.5, full_h - 0.5, 1.0]])

@@ -169,9 +169,14 @@ def orthorectify(image_path: str | os.PathLike, points_path: str | os.PathLike,
     :meth:`~rectify.ortho.Dem.read`); ``visibility`` makes what the terrain hides from the
     camera background; the others as :func:`rectify_plane`. A DEM and control points whose
     CRSs have different EPSG codes are an ``InputError``; where either has no CRS, or its
-    CRS no EPSG code (a WKT without an authority), they are not compared."""
+    CRS no EPSG code (a WKT without an authority), they are not compared. The output is in
+    the points' CRS (``crs`` if given), else in the DEM's."""
     spec = _given_or(GridOptions, grid, grid_args, "grid", extent=None)
     pts = _read_3d_points(points_path, crs)
+    if pts.crs is None:  # the output is in the DEM's CRS
+        found = ortho.Dem.read_crs(dem_path)
+        if found is not None:
+            pts = dataclasses.replace(pts, crs=found.wkt or f"EPSG:{found.epsg}")
     jobs.check_output(image_path, out, options, extras=(report,), crs=pts.crs,
                       inputs=(points_path, dem_path, world_file_path(dem_path)))
     fit = _fit(pts, image_path, camera, options, refine, robust)
