@@ -564,7 +564,8 @@ def _read_dem_tiff(path: Path, max_pixels: int | None) -> np.ndarray:
     except InputError:
         raise
     except (tifffile.TiffFileError, ValueError, OSError, RuntimeError, KeyError) as exc:
-        raise InputError(f"{path}: cannot decode the DEM TIFF ({exc})") from None
+        extra = "; pip install 'rectify[geo]'" if "imagecodecs" in str(exc) else ""
+        raise InputError(f"{path}: cannot decode the DEM TIFF ({exc}{extra})") from None
     if raw.size != width * height:
         raise InputError(f"{path}: expected {height} x {width} DEM posts, decoded shape "
                          f"{raw.shape}")

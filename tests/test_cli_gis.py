@@ -195,3 +195,27 @@ def test_batch_writes_geotiffs_with_their_sidecars_listed(runner, tmp_path):
     assert set(record["files"]) == {"a.tif", "a.tfw", "a.prj"}  # no .aux.xml: GeoKeys
     r = invoke(runner, "batch", src, "-o", tmp_path / "out2", "--compress", "lzw", "--quiet")
     assert "--format tif" in _one_error(r, 2)
+
+
+def test_cog_output_is_a_valid_cloud_optimised_geotiff(runner, tmp_path):
+    from rio_cogeo.cogeo import cog_validate
+
+    out = tmp_path / "map.tif"
+    r = invoke(runner, "warp", *MAP[:2], "-o", out, *MAP[2:-1], "2.5", "--cog", "--world-file")
+    assert r.exit_code == 0, r.stderr
+    valid, errors, warnings = cog_validate(str(out))
+    assert valid and not errors and not warnings, (errors, warnings)
+    with rasterio.open(out) as src:
+        assert src.crs.to_epsg() == 25832 and src.overviews(1)  # 1480 x 1080 px
+        got = tuple(src.transform)[:6]
+    expected = _corner_transform(_world(tmp_path / "map.tfw"))
+    assert np.allclose(got, expected, rtol=1e-9, atol=0), (got, expected)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["map.prj", "map.tfw", "map.tif"]
+
+
+def test_cog_without_the_geo_extra_names_it(runner, tmp_path, monkeypatch):
+    monkeypatch.setitem(__import__("sys").modules, "rasterio", None)  # as if not installed
+    r = invoke(runner, "warp", *MAP[:2], "-o", tmp_path / "map.tif", *MAP[2:], "--cog")
+    line = _one_error(r, 2)
+    assert "--cog" in line and "rectify[geo]" in line, line
+    assert list(tmp_path.iterdir()) == []

@@ -4,6 +4,9 @@ of the same heights."""
 
 from __future__ import annotations
 
+import re
+import subprocess
+import sys
 from pathlib import Path
 
 import cv2
@@ -207,3 +210,17 @@ def test_an_orthophoto_is_in_the_dems_crs_when_the_points_have_none(tmp_path, ru
         with rasterio.open(out) as src:
             assert src.crs.to_epsg() == 32633, out  # GeoKeys, and GDAL's .aux.xml for PNG
     assert (tmp_path / "plain.prj").read_text().strip() == "EPSG:32633"
+
+
+def test_an_lzw_dem_without_imagecodecs_names_the_extra(tmp_path):
+    dem = tmp_path / "lzw.tif"
+    tifffile.imwrite(dem, np.arange(64, dtype=np.int16).reshape(8, 8), compression="lzw")
+    georef.write_world_file(dem, (1.0, 0.0, 0.0, -1.0, 0.0, 0.0))
+    # a fresh process: tifffile looks for imagecodecs once, when imported
+    code = ("import sys; sys.modules['imagecodecs'] = None\n"
+            "from rectify import ortho\n"
+            f"ortho.Dem.read({str(dem)!r})")
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert run.returncode == 1
+    assert re.search(r"InputError: .*lzw\.tif: cannot decode .*imagecodecs.*rectify\[geo\]",
+                     run.stderr), run.stderr[-500:]

@@ -118,8 +118,8 @@ def _check_options(path: Path, pixels: np.ndarray, compress: str, tile: int,
         raise OptionError(("compress",), "JPEG holds 8-bit grey or RGB only, no alpha and no "
                                          f"{pixels.dtype}: use deflate")
     if compress in ("lzw", "jpeg") and not _has_imagecodecs():
-        raise OptionError(("compress",), f"{compress} needs the imagecodecs package (pip "
-                                         "install imagecodecs); deflate needs nothing more")
+        raise OptionError(("compress",), f"{compress} needs the imagecodecs package: pip "
+                                         "install 'rectify[geo]' (deflate needs nothing more)")
     if isinstance(tile, bool) or not isinstance(tile, int) or tile < 16 or tile % 16:
         raise OptionError(("tile",), f"expected a multiple of 16 pixels, got {tile!r}")
     if nodata is not None:

@@ -12,7 +12,6 @@ QGIS ``.points`` file to the stored pixels (GDAL ignores the orientation).
 from __future__ import annotations
 
 import importlib
-import importlib.util
 import json
 import math
 import os
@@ -330,9 +329,11 @@ def _check_cog(out, options: WarpOptions) -> None:
         return
     if Path(out).suffix.lower() not in _GEOTIFF:
         raise OptionError(("cog",), f"{out}: a cloud-optimised GeoTIFF is named .tif or .tiff")
-    if importlib.util.find_spec("rasterio") is None:
+    try:
+        import rasterio  # noqa: F401
+    except ImportError:
         raise OptionError(("cog",), "needs rasterio (GDAL's COG driver): pip install "
-                          "'rectify[geo]'")
+                          "'rectify[geo]'") from None
 
 
 def check_background_format(out: str | os.PathLike, options: WarpOptions) -> None:
@@ -508,16 +509,17 @@ def _write_image(out: Path, pixels: np.ndarray, grid: OutputGrid, options: WarpO
     """The output image: a COG, a GeoTIFF, a tiled TIFF (``compress``) or as OpenCV writes
     it."""
     geo = _parsed_crs(crs) if crs and out.suffix.lower() in _GEOTIFF else None
+    transform = None if geo is None else grid.transform  # georeferenced with a CRS only
     kind = {"compress": options.compress or "deflate", "quality": options.quality,
             "outputs": outputs}
     if options.cog:
         from rectify.image.cog import write_cog
 
-        write_cog(out, pixels, grid.transform, geo, **kind)
+        write_cog(out, pixels, transform, geo, **kind)
     elif geo is not None or options.compress is not None:
         from rectify.image.geotiff import write_geotiff
 
-        write_geotiff(out, pixels, None if geo is None else grid.transform, geo, **kind)
+        write_geotiff(out, pixels, transform, geo, **kind)
     else:
         write_image(out, pixels, quality=options.quality, outputs=outputs)
 
