@@ -31,7 +31,6 @@ import tempfile
 import warnings
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from rectify.errors import InputError, OptionError, OutputError
@@ -155,12 +154,11 @@ def _profile(rasterio, path: Path, pixels: np.ndarray, transform: GeoTransform |
 
 
 def _bands(pixels: np.ndarray) -> tuple[list[np.ndarray], list[str]]:
-    """The file's bands (contiguous planes, RGB(A) order) and their colour interpretations."""
+    """The file's bands (views, RGB(A) order) and their colour interpretations."""
     if pixels.ndim == 2:
-        return [np.ascontiguousarray(pixels)], ["gray"]
-    planes = cv2.split(np.ascontiguousarray(pixels))  # B, G, R(, A)
-    names = ["red", "green", "blue", "alpha"][:len(planes)]
-    return [planes[2], planes[1], planes[0], *planes[3:]], names
+        return [pixels], ["gray"]
+    order = [2, 1, 0, 3][:pixels.shape[2]]  # from B, G, R(, A)
+    return [pixels[:, :, k] for k in order], ["red", "green", "blue", "alpha"][:len(order)]
 
 
 def write_cog(path: str | os.PathLike, pixels: np.ndarray, transform: GeoTransform | None,
@@ -221,8 +219,8 @@ def _create_copy(rasterio, tmp: Path, path: Path, bands: list[np.ndarray],
                 with rasterio.Env(CPL_TMPDIR=scratch, GDAL_PAM_ENABLED="NO",
                                   GDAL_NUM_THREADS=profile["num_threads"]):
                     with rasterio.open(tmp, "w", **profile) as dst:
-                        for index, band in enumerate(bands, 1):
-                            dst.write(band, index)
+                        for index, band in enumerate(bands, 1):  # one copy at a time
+                            dst.write(np.ascontiguousarray(band), index)
                         dst.colorinterp = [ColorInterp[name] for name in names]
         except OSError as exc:
             if isinstance(exc, rasterio.errors.RasterioError):
