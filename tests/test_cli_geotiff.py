@@ -65,7 +65,8 @@ def test_crs_from_a_prj_file_writes_its_wkt(runner, tmp_path):
     assert (tmp_path / "facade.prj").read_text().strip() == wkt
 
 
-@pytest.mark.parametrize("value", ["EPSG:abc", "EPSG:0", 'PROJCS["x",GEOGCS["y"]', "metres"])
+@pytest.mark.parametrize("value", ["EPSG:abc", "EPSG:0", "EPSG:999999", "EPSG:5703",
+                                   'PROJCS["x",GEOGCS["y"]', "metres"])
 def test_an_unreadable_crs_is_a_usage_error(runner, tmp_path, value):
     out = tmp_path / "map.tif"
     r = invoke(runner, "warp", MAP[0], MAP[1], "-o", str(out), *MAP[2:], "--crs", value)
@@ -95,3 +96,15 @@ def test_batch_spec_takes_the_crs():
         BatchSpec(crs="EPSG:abc")
     with pytest.raises(OptionError, match="do not apply to verticals"):
         BatchSpec(verticals="auto", crs="EPSG:32632")
+
+
+def test_a_points_crs_that_cannot_be_written_is_one_error(runner, tmp_path):
+    pts = tmp_path / "map.points"
+    lines = open(MAP[1]).read().splitlines()
+    pts.write_text("\n".join(["#CRS: EPSG:999999", *lines[1:]]) + "\n")
+    out = tmp_path / "map.tif"
+    r = invoke(runner, "warp", MAP[0], pts, "-o", str(out), *MAP[2:])
+    lines = r.stderr.strip().splitlines()
+    assert r.exit_code == 1 and len(lines) == 1, r.stderr
+    assert "EPSG:999999 is not a CRS" in lines[0] and "--crs" in lines[0], lines[0]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["map.points"]
