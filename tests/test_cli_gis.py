@@ -179,11 +179,16 @@ def test_a_wkt_without_a_code_goes_into_the_geotiff_and_its_aux_xml(runner, tmp_
     assert read_georeferencing(out)[1].epsg is None  # no code in the GeoKeys
 
 
-def test_batch_writes_geotiffs_with_their_sidecars_listed(runner, tmp_path):
+def _batch_input(tmp_path):
     src = tmp_path / "in"
     src.mkdir()
     shutil.copy("samples/map_scan.jpg", src / "a.jpg")
     shutil.copy("samples/map.points", src / "a.points")
+    return src
+
+
+def test_batch_writes_geotiffs_with_their_sidecars_listed(runner, tmp_path):
+    src = _batch_input(tmp_path)
     out = tmp_path / "out"
     r = invoke(runner, "batch", src, "-o", out, "--format", "tif", "--compress", "lzw",
                "--world-file", "--resolution", "10", "--quiet")
@@ -219,3 +224,21 @@ def test_cog_without_the_geo_extra_names_it(runner, tmp_path, monkeypatch):
     line = _one_error(r, 2)
     assert "--cog" in line and "rectify[geo]" in line, line
     assert list(tmp_path.iterdir()) == []
+
+
+def test_batch_resumes_and_removes_png_sidecars(runner, tmp_path):
+    src, out = _batch_input(tmp_path), tmp_path / "out"
+    args = ["batch", src, "-o", out, "--format", "png", "--resolution", "10", "--quiet"]
+    assert invoke(runner, *args, "--world-file").exit_code == 0
+    sidecars = {"a.png", "a.pgw", "a.prj", "a.png.aux.xml"}
+    (record,) = json.loads((out / "rectify-batch.json").read_text())["images"]
+    assert set(record["files"]) == sidecars
+    r = invoke(runner, *args, "--world-file", "--resume")
+    assert r.exit_code == 0, r.stderr
+    (record,) = json.loads((out / "rectify-batch.json").read_text())["images"]
+    assert record["status"] == "skipped"
+    with rasterio.open(out / "a.png") as png:
+        assert png.crs.to_epsg() == 25832
+    r = invoke(runner, *args, "--overwrite")  # without --world-file: the sidecars go
+    assert r.exit_code == 0, r.stderr
+    assert {p.name for p in out.iterdir()} == {"a.png", "rectify-batch.json"}
