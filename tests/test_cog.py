@@ -284,3 +284,13 @@ def test_without_rasterio_names_the_extra(tmp_path, monkeypatch):
         write_cog(tmp_path / "map.tif", bgr_ramp(), NORTH_UP, UTM33)
     assert caught.value.names == ("cog",)
     assert folder_names(tmp_path) == []
+
+
+def test_gdal_without_the_cog_driver(tmp_path, monkeypatch):
+    def no_driver(*args, **kwargs):
+        raise rasterio.errors.DriverRegistrationError("unrecognized driver: COG")
+
+    monkeypatch.setattr(rasterio, "open", no_driver)
+    with pytest.raises(OptionError, match=r"cog: GDAL .* has no COG driver"):
+        write_cog(tmp_path / "map.tif", bgr_ramp(), NORTH_UP, UTM33)
+    assert folder_names(tmp_path) == []

@@ -222,6 +222,10 @@ def _create_copy(rasterio, tmp: Path, path: Path, bands: list[np.ndarray],
                         for index, band in enumerate(bands, 1):  # one copy at a time
                             dst.write(np.ascontiguousarray(band), index)
                         dst.colorinterp = [ColorInterp[name] for name in names]
+        except rasterio.errors.DriverRegistrationError:
+            raise OptionError(("cog",), f"GDAL {rasterio.__gdal_version__} has no COG driver "
+                                        "(GDAL 3.1 and later have one): pip install --upgrade "
+                                        "rasterio") from None
         except OSError as exc:
             if isinstance(exc, rasterio.errors.RasterioError):
                 raise _gdal_error(tmp, path, exc) from None
