@@ -10,6 +10,7 @@ Conventions
   :func:`~rectify.image.codecs.read_image`), so its edges lie at full-resolution pixel edges
   ``s·k - 0.5``. A tile ``(col, row)`` of a level holds its pixels
   ``TILE·col … TILE·col + TILE - 1`` across, and as many down; edge tiles are smaller.
+  Level 0 tiles are PNG (the pixels themselves, to pick on), the others JPEG.
 - The overview is :func:`~rectify.image.codecs.read_image` reduced by a power of two
   (its ``reduced_from_full`` places it exactly, whatever the orientation).
 
@@ -152,4 +153,5 @@ class TileSource:
         pixels = self.full(timeout=120).pixels
         span = s * TILE
         block = pixels[row * span:(row + 1) * span, col * span:(col + 1) * span]
-        return display_bytes(_box_reduce(block, s))
+        # full-resolution tiles are lossless, for picking on the pixels themselves
+        return display_bytes(_box_reduce(block, s), ".png" if level == 0 else ".jpg")
