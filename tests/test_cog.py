@@ -105,6 +105,20 @@ def test_overviews_are_area_averages(tmp_path):
     assert np.abs(level - mean).max() <= 0.5 + 1e-9
 
 
+def test_transparent_pixels_stay_out_of_overviews(tmp_path):
+    """Left half transparent white, right half opaque black, the edge inside a 2 x 2 block:
+    the overview keeps that block black and opaque (no white fringe)."""
+    pixels = np.zeros((600, 800, 4), np.uint8)
+    pixels[:, :401, :3] = 255
+    pixels[:, 401:, 3] = 255
+    out = write_cog(tmp_path / "a.tif", pixels, NORTH_UP, UTM33)
+    with rasterio.open(out, overview_level=0) as half:
+        level = half.read()
+    assert level.shape == (4, 300, 400)
+    assert tuple(level[:, 0, 200]) == (0, 0, 0, 255)
+    assert level[3, :, :200].max() == 0 and level[3, :, 201:].min() == 255
+
+
 def test_known_map_point_lands_on_its_pixel(tmp_path):
     """Pixel (col 37, row 81) is marked; its centre's map coordinates, looked up by GDAL,
     fall on its centre (to 0.01 px) and read back the mark."""

@@ -14,8 +14,10 @@ Conventions
 - Overviews are what the COG driver makes (``OVERVIEWS=AUTO``: halving while the image is
   larger than one 512-pixel tile) with AVERAGE resampling: each overview pixel is the mean
   of the pixels it covers, the area average that :mod:`.geotiff` uses too, without the
-  ringing of the driver's default CUBIC; GDAL leaves no-data and alpha-masked pixels out of
-  the mean.
+  ringing of the driver's default CUBIC. GDAL leaves no-data pixels and pixels of alpha 0
+  out of the mean, colour and alpha alike (half transparent, half opaque averages to
+  opaque: no fringe of the colour under transparency); other alpha values are averaged as
+  they are, colours not weighted by alpha (where :mod:`.geotiff` premultiplies).
 
 References: GDAL's COG driver (https://gdal.org/drivers/raster/cog.html) and its
 ``frmts/gtiff/cogdriver.cpp``, which puts its temporary overview file beside the output
