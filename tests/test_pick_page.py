@@ -83,7 +83,8 @@ def grid(tmp_path_factory):
 def wait(driver, script="return window.pick && window.pick.idle()", timeout=15):
     from selenium.webdriver.support.ui import WebDriverWait
 
-    return WebDriverWait(driver, timeout).until(lambda d: d.execute_script(script))
+    return WebDriverWait(driver, timeout, poll_frequency=0.02).until(
+        lambda d: d.execute_script(script))
 
 
 def open_page(driver, server):
