@@ -85,6 +85,7 @@ def _int_param(query: dict, name: str, default: int | None = None) -> int:
 
 class _Handler(BaseHTTPRequestHandler):
     protocol_version = "HTTP/1.1"  # keep-alive: the page asks for many tiles
+    disable_nagle_algorithm = True  # headers and body leave at once, no delayed-ACK wait
     server: PickServer
 
     def log_message(self, format, *args):  # noqa: A002 - the base class's name

@@ -1,0 +1,184 @@
+"""How the pick page's server keeps up on a 24 MP photograph.
+
+A synthetic 6000 x 4000 JPEG (quality 90, seeded texture) in a temporary folder, served by
+``rectify.pick`` in a child process as ``rectify pick`` serves it; every request over
+loopback with keep-alive, as a browser sends them. Measured:
+
+- start-up: from starting the process until it printed its address (imports, the header,
+  the overview's reduced decode);
+- first view: from then until the page, its script and style, ``/api/state`` and the
+  overview have all been answered (what the page needs to show the image);
+- full resolution: until the first level-0 tile is answered (the background decode);
+- tiles: ``--tiles`` random tiles of each level 0 to 3 (each tile once), p50 and p95;
+- edits: ``PUT /api/points`` with 12 points (the fit report), and ``GET /api/preview``
+  at 512 px, p50 and p95 of ``--edits`` each;
+- memory: the server's resident set (``VmRSS``) and peak (``VmHWM``) after all this,
+  against the decoded image's bytes (6000 · 4000 · 3), and the same for an idle
+  interpreter that imported the same modules (the baseline).
+
+Linux (``/proc``). Run: ``python benchmarks/bench_pick.py [--tiles 200] [--edits 30]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import http.client
+import json
+import random
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+W, H = 6000, 4000
+SERVER = """
+import sys
+from rectify.pick import open_session
+server = open_session(sys.argv[1], output="picked.csv", root=sys.argv[2])
+print(server.url, flush=True)
+server.serve_forever()
+"""
+BASELINE = """
+import sys
+import rectify.pick, rectify.jobs, rectify.jobs.lenses, rectify.warp, cv2, numpy
+print("ready", flush=True)
+sys.stdin.read()
+"""
+
+
+def make_photo(path: Path) -> None:
+    import cv2
+    import numpy as np
+
+    rng = np.random.default_rng(24)
+    small = rng.integers(0, 256, (H // 50, W // 50, 3), dtype=np.uint8)
+    texture = cv2.resize(small, (W, H), interpolation=cv2.INTER_CUBIC)
+    noise = rng.normal(0, 12, (H, W, 1)).astype(np.float32)
+    pixels = np.clip(texture.astype(np.float32) + noise, 0, 255).astype(np.uint8)
+    cv2.imwrite(str(path), pixels, [cv2.IMWRITE_JPEG_QUALITY, 90])
+
+
+def memory(pid: int) -> dict[str, int]:
+    fields = {}
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        key, _, value = line.partition(":")
+        if key in ("VmRSS", "VmHWM"):
+            fields[key] = int(value.split()[0]) * 1024
+    return fields
+
+
+class Client:
+    def __init__(self, port: int, token: str):
+        self.conn = http.client.HTTPConnection("127.0.0.1", port, timeout=120)
+        self.token = token
+
+    def get(self, path: str, method: str = "GET", body=None) -> tuple[int, bytes, float]:
+        start = time.perf_counter()
+        data = None if body is None else json.dumps(body).encode()
+        self.conn.request(method, path, body=data, headers={"X-Rectify-Token": self.token})
+        resp = self.conn.getresponse()
+        content = resp.read()
+        return resp.status, content, time.perf_counter() - start
+
+
+def percentiles(times: list[float]) -> str:
+    ms = sorted(t * 1000 for t in times)
+    p95 = ms[min(len(ms) - 1, round(0.95 * (len(ms) - 1)))]
+    return f"p50 {statistics.median(ms):7.1f} ms  p95 {p95:7.1f} ms  (n={len(ms)})"
+
+
+def edit_points() -> list[dict]:
+    """12 points of a façade 12 m x 8 m seen obliquely, 1 px of seeded noise."""
+    rng = random.Random(7)
+    pts = []
+    for k in range(12):
+        x, y = 1 + (k % 4) * 3.3, 1 + (k // 4) * 3.0
+        w = 1 + 0.02 * x
+        col, row = (400 + 420 * x) / w + rng.gauss(0, 1), (3600 - 410 * y) / w + rng.gauss(0, 1)
+        pts.append({"name": f"P{k + 1}", "image": [col, row], "object": [x, y]})
+    return pts
+
+
+def first_view(client: Client) -> tuple[float, dict]:
+    start = time.perf_counter()
+    _, page, _ = client.get("/")
+    assert b"pick.js" in page
+    client.get("/static/pick.js")
+    client.get("/static/pick.css")
+    _, state, _ = client.get("/api/state")
+    status, overview, _ = client.get("/api/overview")
+    assert status == 200 and len(overview) > 1000
+    return time.perf_counter() - start, json.loads(state)
+
+
+def tiles(client: Client, count: int) -> dict[int, list[float]]:
+    rng = random.Random(1)
+    times = {}
+    for level in range(4):
+        span = 256 * 2 ** level
+        cells = [(c, r) for c in range(-(-W // span)) for r in range(-(-H // span))]
+        chosen = rng.sample(cells, min(count, len(cells)))
+        times[level] = []
+        for col, row in chosen:
+            status, _, t = client.get(f"/api/tile?level={level}&col={col}&row={row}")
+            assert status == 200
+            times[level].append(t)
+    return times
+
+
+def baseline_memory() -> dict[str, int]:
+    proc = subprocess.Popen([sys.executable, "-c", BASELINE], stdin=subprocess.PIPE,
+                            stdout=subprocess.PIPE, text=True)
+    proc.stdout.readline()
+    mem = memory(proc.pid)
+    proc.communicate("")
+    return mem
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--tiles", type=int, default=200, help="tiles per level")
+    parser.add_argument("--edits", type=int, default=30, help="fits and previews")
+    args = parser.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        photo = Path(tmp) / "photo.jpg"
+        make_photo(photo)
+        print(f"photo: {W} x {H} JPEG, {photo.stat().st_size / 1e6:.1f} MB")
+        started = time.perf_counter()
+        proc = subprocess.Popen([sys.executable, "-c", SERVER, str(photo), tmp],
+                                stdout=subprocess.PIPE, text=True)
+        try:
+            url = proc.stdout.readline().strip()
+            up = time.perf_counter() - started
+            port = int(url.split(":")[2].split("/")[0])
+            client = Client(port, url.split("token=")[1])
+            view, state = first_view(client)
+            _, _, full = client.get("/api/tile?level=0&col=0&row=0")
+            full += view
+            print(f"start-up until the address is printed: {up * 1000:7.1f} ms")
+            print(f"first view (page, script, style, state, overview "
+                  f"{state['image']['overview']['width']} px): {view * 1000:7.1f} ms")
+            print(f"first full-resolution tile after the first view: {full * 1000:7.1f} ms")
+            for level, times in tiles(client, args.tiles).items():
+                print(f"tiles level {level} (scale {2 ** level}): {percentiles(times)}")
+            body = {"points": edit_points()}
+            fits = [client.get("/api/points", "PUT", body)[2] for _ in range(args.edits)]
+            print(f"PUT /api/points, 12 points: {percentiles(fits)}")
+            previews = [client.get("/api/preview?width=512")[2] for _ in range(args.edits)]
+            print(f"GET /api/preview?width=512: {percentiles(previews)}")
+            mem, base = memory(proc.pid), baseline_memory()
+        finally:
+            proc.terminate()
+            proc.wait()
+    decoded = W * H * 3
+    print(f"decoded image: {decoded / 2**20:.1f} MiB")
+    print(f"server RSS {mem['VmRSS'] / 2**20:.1f} MiB, peak {mem['VmHWM'] / 2**20:.1f} MiB "
+          f"= {mem['VmHWM'] / decoded:.2f} x the decoded image")
+    print(f"baseline (same imports, no image) RSS {base['VmRSS'] / 2**20:.1f} MiB; server "
+          f"peak above it {(mem['VmHWM'] - base['VmRSS']) / decoded:.2f} x the decoded image")
+
+
+if __name__ == "__main__":
+    main()
