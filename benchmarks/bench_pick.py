@@ -12,9 +12,11 @@ loopback with keep-alive, as a browser sends them. Measured:
 - tiles: ``--tiles`` random tiles of each level 0 to 3 (each tile once), p50 and p95;
 - edits: ``PUT /api/points`` with 12 points (the fit report), and ``GET /api/preview``
   at 512 px, p50 and p95 of ``--edits`` each;
-- memory: the server's resident set (``VmRSS``) and peak (``VmHWM``) after all this,
-  against the decoded image's bytes (6000 · 4000 · 3), and the same for an idle
-  interpreter that imported the same modules (the baseline).
+- memory: the server's resident set (``VmRSS``) after each stage and its peak
+  (``VmHWM``), against the decoded image's bytes (6000 · 4000 · 3), and the same for a
+  server of a 600 x 400 photo after the same kinds of requests (the baseline: the
+  interpreter and the code without the image). The full image is decoded by a child
+  process (``rectify/pick/tiles.py``), whose own peak is not the server's.
 
 Linux (``/proc``). Run: ``python benchmarks/bench_pick.py [--tiles 200] [--edits 30]``.
 """
@@ -40,22 +42,14 @@ server = open_session(sys.argv[1], output="picked.csv", root=sys.argv[2])
 print(server.url, flush=True)
 server.serve_forever()
 """
-BASELINE = """
-import sys
-import rectify.pick, rectify.jobs, rectify.jobs.lenses, rectify.warp, cv2, numpy
-print("ready", flush=True)
-sys.stdin.read()
-"""
-
-
-def make_photo(path: Path) -> None:
+def make_photo(path: Path, w: int = W, h: int = H) -> None:
     import cv2
     import numpy as np
 
     rng = np.random.default_rng(24)
-    small = rng.integers(0, 256, (H // 50, W // 50, 3), dtype=np.uint8)
-    texture = cv2.resize(small, (W, H), interpolation=cv2.INTER_CUBIC)
-    noise = rng.normal(0, 12, (H, W, 1)).astype(np.float32)
+    small = rng.integers(0, 256, (h // 50, w // 50, 3), dtype=np.uint8)
+    texture = cv2.resize(small, (w, h), interpolation=cv2.INTER_CUBIC)
+    noise = rng.normal(0, 12, (h, w, 1)).astype(np.float32)
     pixels = np.clip(texture.astype(np.float32) + noise, 0, 255).astype(np.uint8)
     cv2.imwrite(str(path), pixels, [cv2.IMWRITE_JPEG_QUALITY, 90])
 
@@ -128,13 +122,33 @@ def tiles(client: Client, count: int) -> dict[int, list[float]]:
     return times
 
 
-def baseline_memory() -> dict[str, int]:
-    proc = subprocess.Popen([sys.executable, "-c", BASELINE], stdin=subprocess.PIPE,
+def start(photo: Path, folder: str) -> tuple[subprocess.Popen, Client, float]:
+    started = time.perf_counter()
+    proc = subprocess.Popen([sys.executable, "-c", SERVER, str(photo), folder],
                             stdout=subprocess.PIPE, text=True)
-    proc.stdout.readline()
-    mem = memory(proc.pid)
-    proc.communicate("")
-    return mem
+    url = proc.stdout.readline().strip()
+    port = int(url.split(":")[2].split("/")[0])
+    return proc, Client(port, url.split("token=")[1]), time.perf_counter() - started
+
+
+def baseline_memory(folder: Path, edits: int) -> dict[str, int]:
+    """The server's memory on a 0.24 MP photo after the same kinds of requests: the
+    interpreter and the code, without the image."""
+    photo = folder / "small.jpg"
+    make_photo(photo, 600, 400)
+    proc, client, _ = start(photo, str(folder))
+    try:
+        first_view(client)
+        client.get("/api/tile?level=0&col=0&row=0")
+        for _ in range(edits):
+            client.get("/api/points", "PUT", {"points": [
+                {**p, "image": [p["image"][0] / 10, p["image"][1] / 10]}
+                for p in edit_points()]})
+            client.get("/api/preview?width=512")
+        return memory(proc.pid)
+    finally:
+        proc.terminate()
+        proc.wait()
 
 
 def main() -> None:
@@ -146,38 +160,39 @@ def main() -> None:
         photo = Path(tmp) / "photo.jpg"
         make_photo(photo)
         print(f"photo: {W} x {H} JPEG, {photo.stat().st_size / 1e6:.1f} MB")
-        started = time.perf_counter()
-        proc = subprocess.Popen([sys.executable, "-c", SERVER, str(photo), tmp],
-                                stdout=subprocess.PIPE, text=True)
+        proc, client, up = start(photo, tmp)
         try:
-            url = proc.stdout.readline().strip()
-            up = time.perf_counter() - started
-            port = int(url.split(":")[2].split("/")[0])
-            client = Client(port, url.split("token=")[1])
             view, state = first_view(client)
             _, _, full = client.get("/api/tile?level=0&col=0&row=0")
             full += view
             print(f"start-up until the address is printed: {up * 1000:7.1f} ms")
             print(f"first view (page, script, style, state, overview "
                   f"{state['image']['overview']['width']} px): {view * 1000:7.1f} ms")
-            print(f"first full-resolution tile after the first view: {full * 1000:7.1f} ms")
+            print(f"first full-resolution tile, from the page's opening: {full * 1000:7.1f} ms")
+            stages = {"first view": memory(proc.pid)}
             for level, times in tiles(client, args.tiles).items():
                 print(f"tiles level {level} (scale {2 ** level}): {percentiles(times)}")
+            stages["tiles"] = memory(proc.pid)
             body = {"points": edit_points()}
             fits = [client.get("/api/points", "PUT", body)[2] for _ in range(args.edits)]
             print(f"PUT /api/points, 12 points: {percentiles(fits)}")
+            stages["fits"] = memory(proc.pid)
             previews = [client.get("/api/preview?width=512")[2] for _ in range(args.edits)]
             print(f"GET /api/preview?width=512: {percentiles(previews)}")
-            mem, base = memory(proc.pid), baseline_memory()
+            stages["previews"] = mem = memory(proc.pid)
+            base = baseline_memory(Path(tmp), args.edits)
         finally:
             proc.terminate()
             proc.wait()
     decoded = W * H * 3
+    print("server RSS after " + ", ".join(f"{k} {v['VmRSS'] / 2**20:.1f} MiB"
+                                          for k, v in stages.items()))
     print(f"decoded image: {decoded / 2**20:.1f} MiB")
     print(f"server RSS {mem['VmRSS'] / 2**20:.1f} MiB, peak {mem['VmHWM'] / 2**20:.1f} MiB "
           f"= {mem['VmHWM'] / decoded:.2f} x the decoded image")
-    print(f"baseline (same imports, no image) RSS {base['VmRSS'] / 2**20:.1f} MiB; server "
-          f"peak above it {(mem['VmHWM'] - base['VmRSS']) / decoded:.2f} x the decoded image")
+    print(f"baseline (a 600 x 400 photo, the same requests) RSS {base['VmRSS'] / 2**20:.1f} "
+          f"MiB, peak {base['VmHWM'] / 2**20:.1f} MiB; server peak above the baseline's "
+          f"{(mem['VmHWM'] - base['VmHWM']) / decoded:.2f} x the decoded image")
 
 
 if __name__ == "__main__":

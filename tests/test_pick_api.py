@@ -387,3 +387,19 @@ def test_the_command_refuses_an_output_outside_the_folder(folder, runner):
         os.chdir(old)
     assert result.exit_code == 1
     assert result.stderr.startswith("error: ../out.csv: '..' is not allowed")
+
+
+def test_a_large_image_is_decoded_apart_into_the_same_pixels(tmp_path):
+    from rectify.pick.tiles import TileSource
+
+    before = set(os.listdir("/dev/shm")) if os.path.isdir("/dev/shm") else set()
+    here = TileSource(SAMPLES / "facade.jpg", (1600, 1200))
+    apart = TileSource(SAMPLES / "facade.jpg", (1600, 1200), separate_decode=0)
+    assert apart.separate and not here.separate
+    full = apart.full(timeout=60).pixels
+    assert not full.flags.writeable
+    np.testing.assert_array_equal(full, here.full(timeout=60).pixels)
+    assert apart.tile(0, 3, 2) == here.tile(0, 3, 2)
+    if os.path.isdir("/dev/shm"):  # the hand-over file is gone once mapped
+        assert not {n for n in set(os.listdir("/dev/shm")) - before
+                    if n.startswith("rectify-pick-")}

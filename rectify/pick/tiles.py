@@ -15,13 +15,20 @@ Conventions
   (its ``reduced_from_full`` places it exactly, whatever the orientation).
 
 Only the full-resolution image and the overview are held in memory (about 1.02 times the
-decoded image); a tile is cut and reduced when asked for. The full image is decoded in a
-background thread, so that the overview is there at once.
+decoded image); a tile is cut and reduced when asked for. The full image is decoded in the
+background, so that the overview is there at once: from :data:`SEPARATE_DECODE` pixels on
+by :func:`read_image` in a child process that hands the pixels over as a ``.npy`` file in
+shared memory (``/dev/shm``), mapped here read-only and unlinked at once, because OpenCV's
+decoder holds a second full-size buffer while it decodes (its peak is twice the image) and
+a long-running server would keep that peak as its own.
 """
 
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
+import tempfile
 import threading
 from pathlib import Path
 
@@ -32,14 +39,18 @@ from rectify.errors import InputError
 from rectify.image.alpha import full_scale, premultiply, unpremultiply
 from rectify.image.codecs import DEFAULT_MAX_PIXELS, Image, read_image
 
-__all__ = ["TILE", "OVERVIEW_SIDE", "TileSource", "display_bytes"]
+__all__ = ["TILE", "OVERVIEW_SIDE", "SEPARATE_DECODE", "TileSource", "display_bytes"]
 
 #: Side of a tile, in pixels of its level.
 TILE = 256
 #: The overview is the image reduced by the smallest power of two (up to 8) that brings its
 #: longer side to at most this many pixels.
 OVERVIEW_SIDE = 1024
+#: Images of at least this many pixels are decoded in a child process (module notes).
+SEPARATE_DECODE = 8_000_000
 _MAX_LEVEL = 3  # scales 1 to 8, as read_image's reductions
+_CHILD = ("import sys; from rectify.pick.tiles import _decode_main; "
+          "sys.exit(_decode_main(sys.argv[1:]))")
 _JPEG_QUALITY = 90
 
 
@@ -90,8 +101,10 @@ class TileSource:
     """
 
     def __init__(self, path: str | os.PathLike, size: tuple[int, int], *,
-                 ignore_exif: bool = False, max_pixels: int | None = DEFAULT_MAX_PIXELS):
+                 ignore_exif: bool = False, max_pixels: int | None = DEFAULT_MAX_PIXELS,
+                 separate_decode: int = SEPARATE_DECODE):
         self.path = Path(path)
+        self.separate = size[0] * size[1] >= separate_decode
         self.ignore_exif = ignore_exif
         self.max_pixels = max_pixels
         self.size = size
@@ -105,8 +118,15 @@ class TileSource:
 
     def _decode(self) -> None:
         try:
-            self._full = read_image(self.path, ignore_exif=self.ignore_exif,
-                                    max_pixels=self.max_pixels)
+            if self.separate:
+                ov = self.overview
+                self._full = Image(pixels=_decode_apart(self.path, self.ignore_exif,
+                                                        self.max_pixels),
+                                   path=self.path, exif=ov.exif, orientation=ov.orientation,
+                                   scale=1, full_size=ov.full_size)
+            else:
+                self._full = read_image(self.path, ignore_exif=self.ignore_exif,
+                                        max_pixels=self.max_pixels)
         except Exception as exc:  # noqa: BLE001 - raised again to each tile request
             self._failure = exc
         finally:
@@ -155,3 +175,40 @@ class TileSource:
         block = pixels[row * span:(row + 1) * span, col * span:(col + 1) * span]
         # full-resolution tiles are lossless, for picking on the pixels themselves
         return display_bytes(_box_reduce(block, s), ".png" if level == 0 else ".jpg")
+
+
+def _decode_apart(path: Path, ignore_exif: bool, max_pixels: int | None) -> np.ndarray:
+    """:func:`read_image`'s full-resolution pixels, decoded by a child process (module
+    notes), as a read-only array mapped from a file that is already unlinked."""
+    folder = "/dev/shm" if os.path.isdir("/dev/shm") else None
+    fd, name = tempfile.mkstemp(prefix="rectify-pick-", suffix=".npy", dir=folder)
+    os.close(fd)
+    try:
+        done = subprocess.run(
+            [sys.executable, "-c", _CHILD, os.fspath(path), name,
+             "1" if ignore_exif else "0", str(max_pixels or 0)],
+            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+            check=False)
+        if done.returncode != 0:
+            why = done.stderr.decode(errors="replace").strip().splitlines()
+            raise InputError(why[-1] if why else f"{path}: the decoder failed "
+                             f"(exit {done.returncode})")
+        return np.load(name, mmap_mode="r")
+    finally:
+        os.unlink(name)
+
+
+def _decode_main(argv: list[str]) -> int:
+    """The child of :func:`_decode_apart`: ``PATH OUT.npy IGNORE_EXIF MAX_PIXELS``."""
+    from rectify.errors import error_text
+
+    path, out, ignore, limit = argv
+    try:
+        image = read_image(path, ignore_exif=ignore == "1", max_pixels=int(limit) or None)
+        with open(out, "wb") as f:
+            np.save(f, image.pixels, allow_pickle=False)
+    except Exception as exc:  # noqa: BLE001 - one line for the parent's error
+        print(error_text(exc), file=sys.stderr)
+        return 1
+    return 0
+
