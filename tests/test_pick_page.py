@@ -44,6 +44,7 @@ def driver():
                 f"--window-size={WINDOW[0]},{WINDOW[1]}", "--force-device-scale-factor=1",
                 "--disable-extensions", "--no-first-run"):
         options.add_argument(arg)
+    # the driver's path is given: Selenium Manager, which would look for one online, never runs
     browser = webdriver.Chrome(options=options,
                                service=Service(_find("chromedriver", "chromium.chromedriver")))
     browser.set_window_size(*WINDOW)

@@ -72,12 +72,13 @@
   }
 
   function refreshPreview() {
-    if (!S.report) { $("preview").removeAttribute("src"); return; }
+    if (!S.report) { $("preview").hidden = true; return; }
     if (S.previewBusy) { S.previewAgain = true; return; }
     S.previewBusy = true;
     const img = $("preview"), wrap = $("preview-wrap");
     const width = Math.max(16, Math.min(2048, Math.round(wrap.clientWidth * devicePixelRatio)));
     const done = () => {
+      img.hidden = !S.report;
       S.previewBusy = false;
       S.previewShown += 1;
       if (S.previewAgain) { S.previewAgain = false; refreshPreview(); }
@@ -263,11 +264,17 @@
     lctx.setTransform(dpr, 0, 0, dpr, 0, 0);
     loupe.classList.toggle("off", !S.mouse);
     $("loupe-text").classList.toggle("off", !S.mouse);
-    if (!S.mouse) return;
+    if (!S.mouse) { S.loupeMissing = 0; return; }
+    // in the corner across from the pointer, never over what it points at
+    const [sx, sy] = screenAt(...S.mouse), [w, h] = size();
+    for (const el of [loupe, $("loupe-text")]) {
+      el.classList.toggle("right", sx < w / 2);
+      el.classList.toggle("top", sy > h / 2);
+    }
     const zoom = Math.max(8, S.view.zoom * 4);
     const [col, row] = S.mouse;
     const view = { zoom, u0: col + 0.5 - LOUPE / 2 / zoom, v0: row + 0.5 - LOUPE / 2 / zoom };
-    drawImage(lctx, view, LOUPE, LOUPE);
+    S.loupeMissing = drawImage(lctx, view, LOUPE, LOUPE);
     drawPoints(lctx, view, false);
     const m = LOUPE / 2;
     lctx.strokeStyle = "rgba(255,0,0,.9)";
@@ -649,11 +656,11 @@
 
   // For tests and the curious: the state, the view, and whether all is settled.
   window.pick = {
-    S, imageAt, screenAt, fit,
+    S, imageAt, screenAt, fit, select,
     setView(zoom, u0, v0) { S.view = { zoom, u0, v0 }; draw(); },
     idle() {
       return Boolean(S.ready) && !S.syncing && S.answered === S.edits && !S.previewBusy &&
-        S.missing === 0 && !drawPending;
+        S.missing === 0 && !S.loupeMissing && !drawPending;
     },
   };
 })();
