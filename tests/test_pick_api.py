@@ -403,3 +403,11 @@ def test_a_large_image_is_decoded_apart_into_the_same_pixels(tmp_path):
     if os.path.isdir("/dev/shm"):  # the hand-over file is gone once mapped
         assert not {n for n in set(os.listdir("/dev/shm")) - before
                     if n.startswith("rectify-pick-")}
+
+
+def test_points_outside_the_folder_save_by_their_name_inside(tmp_path):
+    session = PickSession(SAMPLES / "facade.jpg", SAMPLES / "facade.csv", root=tmp_path)
+    assert session.output == tmp_path.resolve() / "facade.csv"
+    assert session.state()["output"] == "facade.csv" and len(session.state()["points"]) == 8
+    with pytest.raises(Exception, match="outside the folder"):
+        PickSession(SAMPLES / "facade.jpg", output=SAMPLES / "x.csv", root=tmp_path)

@@ -44,6 +44,14 @@ class Folder:
             raise PathRefused(f"{text}: is a symbolic link; write to a plain file name")
         return real if not writing else path
 
+    def contains(self, path) -> bool:
+        """Whether :meth:`resolve` accepts ``path`` for writing."""
+        try:
+            self.resolve(os.fspath(path), writing=True)
+        except InputError:
+            return False
+        return True
+
     def shown(self, path: Path) -> str:
         """``path`` relative to the folder, as the page shows it."""
         try:

@@ -119,8 +119,9 @@ class PickSession:
 
     ``image``: the photograph or scan; ``points``: a control-point file to start from
     (anywhere); ``output``: where saving goes by default (inside ``root``; default the
-    ``points`` file, else the image's name with ``.csv``); ``root``: the only folder the
-    page reads and writes (default the current one). Thread-safe.
+    ``points`` file if it is inside, else its name or the image's name with ``.csv`` in
+    ``root``); ``root``: the only folder the page reads and writes (default the current
+    one). Thread-safe.
     """
 
     def __init__(self, image: str | os.PathLike, points: str | os.PathLike | None = None, *,
@@ -129,8 +130,10 @@ class PickSession:
         self.folder = Folder(root)
         self.image_path = Path(image)
         start = None if points is None else points_io.read(points)
-        if output is None:
-            output = points if points is not None else self.image_path.with_suffix(".csv").name
+        if output is None and points is not None:  # beside the points, or by their name
+            output = points if self.folder.contains(points) else Path(points).name
+        elif output is None:
+            output = self.image_path.with_suffix(".csv").name
         self.output = self.folder.resolve(os.fspath(output), writing=True)
         # QGIS files refer to the stored pixels, every other format to the image as shown
         qgis = start.qgis_rows is not None if start else self.output.suffix.lower() == ".points"
