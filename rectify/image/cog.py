@@ -40,7 +40,7 @@ from rectify.files import OutputSet, write_error
 from rectify.georef import Crs, GeoTransform, aux_xml
 from rectify.image.geotiff import COMPRESSIONS
 
-__all__ = ["write_cog", "OVERVIEW_RESAMPLING", "BLOCK_SIZE"]
+__all__ = ["write_cog", "rasterio_module", "OVERVIEW_RESAMPLING", "BLOCK_SIZE"]
 
 #: How the COG driver computes overviews (module notes).
 OVERVIEW_RESAMPLING = "AVERAGE"
@@ -51,7 +51,7 @@ _DTYPES = tuple(np.dtype(t) for t in (np.uint8, np.uint16, np.float32))
 _INSTALL = "pip install 'rectify[geo]'"
 
 
-def _rasterio():
+def rasterio_module():
     """The rasterio module, or ``OptionError`` naming the extra that installs it."""
     try:
         import rasterio
@@ -180,7 +180,7 @@ def write_cog(path: str | os.PathLike, pixels: np.ndarray, transform: GeoTransfo
     ``OptionError`` without rasterio (naming the ``geo`` extra) and for bad options,
     ``OutputError`` naming the file when it cannot be written; nothing is left behind.
     """
-    rasterio = _rasterio()
+    rasterio = rasterio_module()
     path = Path(path)
     pixels = np.asarray(pixels)
     _check_pixels(path, pixels)

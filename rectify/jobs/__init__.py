@@ -329,11 +329,9 @@ def _check_cog(out, options: WarpOptions) -> None:
         return
     if Path(out).suffix.lower() not in _GEOTIFF:
         raise OptionError(("cog",), f"{out}: a cloud-optimised GeoTIFF is named .tif or .tiff")
-    try:
-        import rasterio  # noqa: F401
-    except ImportError:
-        raise OptionError(("cog",), "needs rasterio (GDAL's COG driver): pip install "
-                          "'rectify[geo]'") from None
+    from rectify.image.cog import rasterio_module
+
+    rasterio_module()  # installed, before any work
 
 
 def check_background_format(out: str | os.PathLike, options: WarpOptions) -> None:
