@@ -12,11 +12,10 @@ Run: ``python benchmarks/bench_cog.py [--repeat 3]`` (rasterio: the geo or test 
 from __future__ import annotations
 
 import argparse
-import statistics
 import tempfile
 from pathlib import Path
 
-from bench_geotiff import MAKE, H, W, run
+from bench_geotiff import MAKE, H, W, compare, run
 
 WRITE = """
 import numpy as np
@@ -38,22 +37,8 @@ def main() -> None:
         jobs = {name: WRITE.format(module=module, function=name, src=src,
                                    out=str(Path(tmp) / f"{name}.tif"))
                 for name, module in (("write_geotiff", "geotiff"), ("write_cog", "cog"))}
-        times = {name: [] for name in jobs}
-        memory = {name: [] for name in jobs}
-        for _ in range(args.repeat):
-            for name, code in jobs.items():
-                dt, rss = run(code)
-                times[name].append(dt)
-                memory[name].append(rss)
-        (a, ta), (b, tb) = times.items()
-        print(f"job: {W}x{H} RGB uint8, deflate, overviews; {args.repeat} runs each "
-              "(process wall time, imports included)")
-        for name in jobs:
-            print(f"{name:>24}: {statistics.median(times[name]):7.3f} s  "
-                  f"{max(memory[name]):7.1f} MiB")
-        paired = statistics.median(y / x for x, y in zip(ta, tb))
-        print(f"{'ratio':>24}: {paired:7.3f} x time (median of back-to-back pairs), "
-              f"{max(memory[b]) / max(memory[a]):.3f} x memory")
+        compare(jobs, args.repeat, f"{W}x{H} RGB uint8, deflate, overviews (process wall "
+                "time, imports included)")
 
 
 if __name__ == "__main__":

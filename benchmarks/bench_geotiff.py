@@ -64,6 +64,27 @@ def run(code: str) -> tuple[float, float]:
     return time.perf_counter() - t0, usage.ru_maxrss / 1024.0
 
 
+def compare(jobs: dict[str, str], repeat: int, title: str) -> None:
+    """Run each job's code in its own process, alternating, ``repeat`` times; print the
+    median times, peak memory, and the second job's median ratio of back-to-back pairs."""
+    times = {name: [] for name in jobs}
+    memory = {name: [] for name in jobs}
+    for _ in range(repeat):
+        for name, code in jobs.items():
+            dt, rss = run(code)
+            times[name].append(dt)
+            memory[name].append(rss)
+    (a, ta), (b, tb) = times.items()
+    print(f"job: {title}; {repeat} runs each")
+    for name in jobs:
+        print(f"{name:>24}: {statistics.median(times[name]):7.3f} s  "
+              f"{max(memory[name]):7.1f} MiB")
+    paired = [y / x for x, y in zip(ta, tb)]
+    print(f"{'ratio':>24}: {statistics.median(paired):7.3f} x time (median of back-to-back "
+          f"pairs; fastest runs {min(tb) / min(ta):.3f} x), "
+          f"{max(memory[b]) / max(memory[a]):.3f} x memory")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=5)
@@ -74,23 +95,8 @@ def main() -> None:
         jobs = {"rasterio (GDAL)": RASTERIO.format(src=src, out=str(Path(tmp) / "gdal.tif"),
                                                    W=W, H=H),
                 "rectify write_geotiff": OURS.format(src=src, out=str(Path(tmp) / "ours.tif"))}
-        times = {name: [] for name in jobs}
-        memory = {name: [] for name in jobs}
-        for _ in range(args.repeat):
-            for name, code in jobs.items():
-                dt, rss = run(code)
-                times[name].append(dt)
-                memory[name].append(rss)
-        (a, ta), (b, tb) = times.items()
-        print(f"job: {W}x{H} RGB uint8 → GeoTIFF, deflate, 256-px tiles, overviews; "
-              f"{args.repeat} runs each")
-        for name in jobs:
-            print(f"{name:>24}: {statistics.median(times[name]):7.3f} s  "
-                  f"{max(memory[name]):7.1f} MiB")
-        paired = statistics.median(y / x for x, y in zip(ta, tb))
-        print(f"{'ratio':>24}: {paired:7.3f} x time (median of back-to-back pairs; fastest "
-              f"runs {min(tb) / min(ta):.3f} x), "
-              f"{max(memory[b]) / max(memory[a]):.3f} x memory")
+        compare(jobs, args.repeat, f"{W}x{H} RGB uint8 → GeoTIFF, deflate, 256-px tiles, "
+                "overviews")
 
 
 if __name__ == "__main__":

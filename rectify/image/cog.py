@@ -38,7 +38,7 @@ import numpy as np
 from rectify.errors import InputError, OptionError, OutputError
 from rectify.files import OutputSet, write_error
 from rectify.georef import Crs, GeoTransform, aux_xml
-from rectify.image.geotiff import COMPRESSIONS
+from rectify.image.geotiff import check_compression, check_pixels
 
 __all__ = ["write_cog", "rasterio_module", "OVERVIEW_RESAMPLING", "BLOCK_SIZE"]
 
@@ -62,26 +62,8 @@ def rasterio_module():
     return rasterio
 
 
-def _check_pixels(path: Path, pixels: np.ndarray) -> None:
-    if not (pixels.ndim == 2 or (pixels.ndim == 3 and pixels.shape[2] in (3, 4))):
-        raise OutputError(f"{path}: cannot write an array of shape {pixels.shape}: expected "
-                          "(H, W), (H, W, 3) or (H, W, 4)")
-    if pixels.dtype not in _DTYPES or pixels.size == 0:
-        raise OutputError(f"{path}: cannot write {pixels.dtype} pixels of shape "
-                          f"{pixels.shape} as a cloud-optimised GeoTIFF: expected uint8, "
-                          "uint16 or float32")
-    if path.suffix.lower() not in (".tif", ".tiff"):
-        raise OutputError(f"{path}: a cloud-optimised GeoTIFF is named .tif or .tiff")
-
-
 def _check_options(pixels: np.ndarray, compress: str, quality, nodata) -> None:
-    if compress not in COMPRESSIONS:
-        raise OptionError(("compress",), f"expected one of {', '.join(COMPRESSIONS)}, got "
-                                         f"{compress!r}")
-    alpha = pixels.ndim == 3 and pixels.shape[2] == 4
-    if compress == "jpeg" and (pixels.dtype != np.uint8 or alpha):
-        raise OptionError(("compress",), "JPEG holds 8-bit grey or RGB only, no alpha and no "
-                                         f"{pixels.dtype}: use deflate")
+    check_compression(pixels, compress)
     if quality is not None:
         if compress != "jpeg":
             raise OptionError(("quality",), f"applies to jpeg compression only, not {compress}")
@@ -183,7 +165,7 @@ def write_cog(path: str | os.PathLike, pixels: np.ndarray, transform: GeoTransfo
     rasterio = rasterio_module()
     path = Path(path)
     pixels = np.asarray(pixels)
-    _check_pixels(path, pixels)
+    check_pixels(path, pixels, _DTYPES, "a cloud-optimised GeoTIFF")
     _check_options(pixels, compress, quality, nodata)
     profile = _profile(rasterio, path, pixels, transform, crs, compress, quality, nodata)
     bands, names = _bands(pixels)

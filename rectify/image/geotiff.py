@@ -34,7 +34,7 @@ from rectify.image.alpha import premultiply, unpremultiply
 from rectify.image.formats import TIFF_COMPRESSIONS as COMPRESSIONS
 
 __all__ = ["COMPRESSIONS", "geokey_directory", "transform_tags", "write_geotiff",
-           "read_georeferencing"]
+           "read_georeferencing", "check_pixels", "check_compression"]
 
 #: Overviews are written when the larger side exceeds this, down to one tile.
 OVERVIEW_THRESHOLD = 2048
@@ -99,17 +99,23 @@ def transform_tags(transform: GeoTransform) -> list[tuple[int, str, int, tuple]]
     return [(MODEL_TRANSFORMATION, "d", 16, matrix)]
 
 
-def _check_options(path: Path, pixels: np.ndarray, compress: str, tile: int,
-                   nodata: float | None) -> None:
+def check_pixels(path: Path, pixels: np.ndarray, dtypes, kind: str) -> None:
+    """``OutputError`` unless ``pixels`` are grey, BGR or BGRA of one of ``dtypes`` and
+    ``path`` a ``.tif``; ``kind`` names the file type in the message."""
     if not (pixels.ndim == 2 or (pixels.ndim == 3 and pixels.shape[2] in (3, 4))):
         raise OutputError(f"{path}: cannot write an array of shape {pixels.shape}: expected "
                           "(H, W), (H, W, 3) or (H, W, 4)")
-    if pixels.dtype not in _TIFF_DTYPES or pixels.size == 0:
+    if pixels.dtype not in dtypes or pixels.size == 0:
+        names = ", ".join(np.dtype(d).name for d in dtypes)
         raise OutputError(f"{path}: cannot write {pixels.dtype} pixels of shape "
-                          f"{pixels.shape} as GeoTIFF: expected uint8, uint16, int16, int32, "
-                          "float32 or float64")
+                          f"{pixels.shape} as {kind}: expected {names}")
     if path.suffix.lower() not in (".tif", ".tiff"):
-        raise OutputError(f"{path}: a GeoTIFF is named .tif or .tiff")
+        raise OutputError(f"{path}: {kind} is named .tif or .tiff")
+
+
+def check_compression(pixels: np.ndarray, compress: str) -> None:
+    """``OptionError`` for a compression not in :data:`COMPRESSIONS` or JPEG of pixels it
+    cannot hold."""
     if compress not in COMPRESSIONS:
         raise OptionError(("compress",), f"expected one of {', '.join(COMPRESSIONS)}, got "
                                          f"{compress!r}")
@@ -117,6 +123,12 @@ def _check_options(path: Path, pixels: np.ndarray, compress: str, tile: int,
                                and pixels.shape[2] == 4):
         raise OptionError(("compress",), "JPEG holds 8-bit grey or RGB only, no alpha and no "
                                          f"{pixels.dtype}: use deflate")
+
+
+def _check_options(path: Path, pixels: np.ndarray, compress: str, tile: int,
+                   nodata: float | None) -> None:
+    check_pixels(path, pixels, _TIFF_DTYPES, "a GeoTIFF")
+    check_compression(pixels, compress)
     if compress in ("lzw", "jpeg") and not _has_imagecodecs():
         raise OptionError(("compress",), f"{compress} needs the imagecodecs package: pip "
                                          "install 'rectify[geo]' (deflate needs nothing more)")
