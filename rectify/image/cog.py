@@ -38,7 +38,7 @@ import numpy as np
 from rectify.errors import InputError, OptionError, OutputError
 from rectify.files import OutputSet, write_error
 from rectify.georef import Crs, GeoTransform, aux_xml
-from rectify.image.geotiff import check_compression, check_pixels
+from rectify.image.geotiff import check_compression, check_pixels, check_placement
 
 __all__ = ["write_cog", "rasterio_module", "OVERVIEW_RESAMPLING", "BLOCK_SIZE"]
 
@@ -115,12 +115,7 @@ def _profile(rasterio, path: Path, pixels: np.ndarray, transform: GeoTransform |
              crs: Crs | None, compress: str, quality: int | None,
              nodata: float | None) -> dict:
     """``rasterio.open`` keywords: the grid and the COG driver's creation options."""
-    if transform is None and crs is not None:
-        raise InputError(f"{path}: a CRS needs a transform to place the pixels")
-    if transform is not None and not isinstance(transform, GeoTransform):
-        raise InputError(f"{path}: expected a GeoTransform, got {transform!r}")
-    if transform is not None and transform.determinant == 0.0:
-        raise OutputError(f"{path}: the transform {transform} collapses the pixel grid")
+    check_placement(path, transform, crs)
     threads = str(min(os.cpu_count() or 1, 8))
     profile = dict(driver="COG", width=pixels.shape[1], height=pixels.shape[0],
                    count=1 if pixels.ndim == 2 else pixels.shape[2], dtype=pixels.dtype.name,

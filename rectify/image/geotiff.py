@@ -34,7 +34,7 @@ from rectify.image.alpha import premultiply, unpremultiply
 from rectify.image.formats import TIFF_COMPRESSIONS as COMPRESSIONS
 
 __all__ = ["COMPRESSIONS", "geokey_directory", "transform_tags", "write_geotiff",
-           "read_georeferencing", "check_pixels", "check_compression"]
+           "read_georeferencing", "check_pixels", "check_compression", "check_placement"]
 
 #: Overviews are written when the larger side exceeds this, down to one tile.
 OVERVIEW_THRESHOLD = 2048
@@ -125,6 +125,16 @@ def check_compression(pixels: np.ndarray, compress: str) -> None:
                                          f"{pixels.dtype}: use deflate")
 
 
+def check_placement(path: Path, transform: GeoTransform | None, crs: Crs | None) -> None:
+    """Refuse a CRS without a transform, and a transform that collapses the grid."""
+    if transform is None and crs is not None:
+        raise InputError(f"{path}: a CRS needs a transform to place the pixels")
+    if transform is not None and not isinstance(transform, GeoTransform):
+        raise InputError(f"{path}: expected a GeoTransform, got {transform!r}")
+    if transform is not None and transform.determinant == 0.0:
+        raise OutputError(f"{path}: the transform {transform} collapses the pixel grid")
+
+
 def _check_options(path: Path, pixels: np.ndarray, compress: str, tile: int,
                    nodata: float | None) -> None:
     check_pixels(path, pixels, _TIFF_DTYPES, "a GeoTIFF")
@@ -210,12 +220,7 @@ def write_geotiff(path: str | os.PathLike, pixels: np.ndarray, transform: GeoTra
     path = Path(path)
     pixels = np.asarray(pixels)
     _check_options(path, pixels, compress, tile, nodata)
-    if transform is None and crs is not None:
-        raise InputError(f"{path}: a CRS needs a transform to place the pixels")
-    if transform is not None and not isinstance(transform, GeoTransform):
-        raise InputError(f"{path}: expected a GeoTransform, got {transform!r}")
-    if transform is not None and transform.determinant == 0.0:
-        raise OutputError(f"{path}: the transform {transform} collapses the pixel grid")
+    check_placement(path, transform, crs)
     data = _file_order(pixels)
     directory, ascii_params = geokey_directory(crs)
     tags = [] if transform is None else transform_tags(transform)
