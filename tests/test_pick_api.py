@@ -411,3 +411,15 @@ def test_points_outside_the_folder_save_by_their_name_inside(tmp_path):
     assert session.state()["output"] == "facade.csv" and len(session.state()["points"]) == 8
     with pytest.raises(Exception, match="outside the folder"):
         PickSession(SAMPLES / "facade.jpg", output=SAMPLES / "x.csv", root=tmp_path)
+
+
+def test_a_port_in_use_is_one_error(served, folder, runner):
+    old = os.getcwd()
+    os.chdir(folder)
+    try:
+        result = runner.invoke(app, ["pick", "facade.jpg", "--port", str(served[0].port),
+                                     "--no-browser"])
+    finally:
+        os.chdir(old)
+    assert result.exit_code == 1
+    assert result.stderr.startswith(f"error: cannot serve on 127.0.0.1:{served[0].port}: ")

@@ -53,7 +53,10 @@ class PickServer(ThreadingHTTPServer):
     def __init__(self, session: PickSession, port: int = 0, token: str | None = None):
         self.session = session
         self.token = token or secrets.token_urlsafe(24)
-        super().__init__((HOST, port), _Handler)
+        try:
+            super().__init__((HOST, port), _Handler)
+        except OSError as exc:  # the port is taken, or not ours to bind
+            raise InputError(f"cannot serve on {HOST}:{port}: {exc.strerror or exc}") from None
 
     @property
     def port(self) -> int:

@@ -35,6 +35,8 @@ __all__ = ["PickSession", "NoFit", "Exists", "MAX_POINTS", "PREVIEW_WIDTHS"]
 
 #: Most control points a session holds.
 MAX_POINTS = 10_000
+#: A reduced decode for the preview is kept if at most this many bytes (as 8-bit RGB).
+KEEP_REDUCED = 16 << 20
 #: Preview widths accepted, in pixels.
 PREVIEW_WIDTHS = (16, 2048)
 
@@ -223,12 +225,15 @@ class PickSession:
         return display_bytes(pixels, ".png")
 
     def _decoded(self, factor: int) -> Image | Path:
-        """The image as decoded at ``factor`` for the warp: kept when a sixteenth of the full
-        image or smaller, the full one once decoded, else the file (read by the warp)."""
+        """The image as decoded at ``factor`` for the warp: the full one, or a reduced one
+        kept when at most :data:`KEEP_REDUCED` bytes or a sixteenth of the full image, else
+        the file (read by the warp each time)."""
         if factor == 1:
             return self.tiles.full(timeout=120)
+        width, height = self.size
+        keep = factor >= 4 or width * height * 3 // factor ** 2 <= KEEP_REDUCED
         with self._lock:
-            if factor not in self._reduced and factor >= 4:
+            if factor not in self._reduced and keep:
                 self._reduced[factor] = read_image(self.image_path, ignore_exif=self.ignore_exif,
                                                    reduce=factor, max_pixels=self.max_pixels)
             return self._reduced.get(factor, self.image_path)
