@@ -423,3 +423,25 @@ def test_a_port_in_use_is_one_error(served, folder, runner):
         os.chdir(old)
     assert result.exit_code == 1
     assert result.stderr.startswith(f"error: cannot serve on 127.0.0.1:{served[0].port}: ")
+
+
+def test_3d_points_answer_the_11_parameter_report_and_no_preview(tmp_path):
+    shutil.copy(SAMPLES / "ortho_building.csv", tmp_path / "building.csv")
+    server = PickServer(PickSession(SAMPLES / "ortho_building.jpg", root=tmp_path))
+    server.start()
+    try:
+        client = Client(server)
+        pts = points_io.read(tmp_path / "building.csv")
+        body = {"points": [{"name": n, "image": ij.tolist(), "object": xyz.tolist()}
+                           for n, ij, xyz in zip(pts.names, pts.image, pts.object)]}
+        status, report = client.json("PUT", "/api/points", body)
+        assert status == 200 and report["model"] == "11-parameter"
+        expected = solve_json(Path("building.csv"), tmp_path)
+        assert report.pop("points_file") == "ortho_building.csv"  # the default save path
+        expected.pop("points_file")
+        assert report == expected and "focal_px" in report["camera"]  # the camera recovered
+        status, doc = client.json("GET", "/api/preview?width=64")
+        assert status == 422 and "2D object points" in doc["error"]
+    finally:
+        server.shutdown()
+        server.server_close()

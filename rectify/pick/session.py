@@ -78,8 +78,9 @@ def parse_points(doc, where: str = "request") -> tuple[list[dict], points_io.Con
     checked = [item if item.get("object") is not None else {**item, "object": stand_in}
                for item in items]
     pts = points_io._read_json(Path(where), json.dumps({"points": checked}))
+    has_object = set(measured)
     rows = [{"name": pts.names[i], "image": pts.image[i].tolist(),
-             "object": pts.object[i].tolist() if i in set(measured) else None,
+             "object": pts.object[i].tolist() if i in has_object else None,
              "enabled": bool(pts.enabled[i])} for i in range(pts.n)]
     if not measured:
         return rows, None
