@@ -12,6 +12,9 @@ loopback with keep-alive, as a browser sends them. Measured:
 - tiles: ``--tiles`` random tiles of each level 0 to 3 (each tile once), p50 and p95;
 - edits: ``PUT /api/points`` with 12 points (the fit report), and ``GET /api/preview``
   at 512 px, p50 and p95 of ``--edits`` each;
+- in headless Chromium, when selenium and Debian's chromium and chromium-driver are
+  there: from the navigation until the overview is drawn and until the first view has
+  settled (``pick.idle()``), and from a jump to pixels 1:1 until those tiles are drawn;
 - memory: the server's resident set (``VmRSS``) after each stage and its peak
   (``VmHWM``), against the decoded image's bytes (6000 · 4000 · 3), and the same for a
   server of a 600 x 400 photo after the same kinds of requests (the baseline: the
@@ -67,6 +70,7 @@ class Client:
     def __init__(self, port: int, token: str):
         self.conn = http.client.HTTPConnection("127.0.0.1", port, timeout=120)
         self.token = token
+        self.url = f"http://127.0.0.1:{port}/?token={token}"
 
     def get(self, path: str, method: str = "GET", body=None) -> tuple[int, bytes, float]:
         start = time.perf_counter()
@@ -151,6 +155,45 @@ def baseline_memory(folder: Path, edits: int) -> dict[str, int]:
         proc.wait()
 
 
+def browser_view(url: str) -> dict[str, float] | None:
+    """In headless Chromium (if selenium, chromium and chromedriver are there): from the
+    navigation to the overview drawn, to the whole first view settled, and from a jump to
+    pixels 1:1 in the middle of the photo until its full-resolution tiles are drawn."""
+    import shutil
+
+    try:
+        from selenium import webdriver
+        from selenium.webdriver.chrome.service import Service
+        from selenium.webdriver.support.ui import WebDriverWait
+    except ImportError:
+        return None
+    browser, driver = shutil.which("chromium"), shutil.which("chromedriver")
+    if not (browser and driver):
+        return None
+    options = webdriver.ChromeOptions()
+    options.binary_location = browser
+    for arg in ("--headless=new", "--no-sandbox", "--disable-gpu", "--window-size=1200,760",
+                "--force-device-scale-factor=1"):
+        options.add_argument(arg)
+    page = webdriver.Chrome(options=options, service=Service(driver))
+    until = WebDriverWait(page, 30, poll_frequency=0.005).until
+    try:
+        page.get("about:blank")
+        start = time.perf_counter()
+        page.get(url)
+        until(lambda d: d.execute_script("return !!(window.pick && window.pick.S.ready)"))
+        drawn = time.perf_counter() - start
+        until(lambda d: d.execute_script("return window.pick.idle()"))
+        settled = time.perf_counter() - start
+        start = time.perf_counter()
+        page.execute_script(f"pick.setView(1, {W / 2 - 360}, {H / 2 - 280})")
+        until(lambda d: d.execute_script("return window.pick.idle()"))
+        return {"overview drawn": drawn, "first view settled": settled,
+                "1:1 tiles drawn": time.perf_counter() - start}
+    finally:
+        page.quit()
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--tiles", type=int, default=200, help="tiles per level")
@@ -180,10 +223,16 @@ def main() -> None:
             previews = [client.get("/api/preview?width=512")[2] for _ in range(args.edits)]
             print(f"GET /api/preview?width=512: {percentiles(previews)}")
             stages["previews"] = mem = memory(proc.pid)
+            seen = browser_view(client.url)
             base = baseline_memory(Path(tmp), args.edits)
         finally:
             proc.terminate()
             proc.wait()
+    if seen is None:
+        print("in the browser: not measured (needs selenium, chromium and chromedriver)")
+    else:
+        print("in headless Chromium: " + ", ".join(f"{k} {v * 1000:.0f} ms"
+                                                   for k, v in seen.items()))
     decoded = W * H * 3
     print("server RSS after " + ", ".join(f"{k} {v['VmRSS'] / 2**20:.1f} MiB"
                                           for k, v in stages.items()))

@@ -31,6 +31,7 @@ def pick_cli(
     image as shown (EXIF orientation applied), those of QGIS .points files to the stored
     pixels, as `rectify warp` reads them.
     """
+    import threading
     import webbrowser
 
     from rectify.pick import open_session
@@ -38,8 +39,8 @@ def pick_cli(
     server = open_session(image, points, output=output, port=port)
     typer.echo(f"open {server.url}")
     typer.echo("serving on 127.0.0.1 only; Ctrl-C stops", err=True)
-    if not no_browser:
-        webbrowser.open(server.url)
+    if not no_browser:  # in a thread: a console browser must not hold up the server
+        threading.Thread(target=webbrowser.open, args=(server.url,), daemon=True).start()
     try:
         server.serve_forever()
     except KeyboardInterrupt:
