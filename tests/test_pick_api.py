@@ -445,3 +445,15 @@ def test_3d_points_answer_the_11_parameter_report_and_no_preview(tmp_path):
     finally:
         server.shutdown()
         server.server_close()
+
+
+def test_if_the_decoding_child_fails_the_image_is_decoded_here(monkeypatch):
+    from rectify.pick import tiles
+
+    def fails(*args):
+        raise OSError("no room")
+
+    monkeypatch.setattr(tiles, "_decode_apart", fails)
+    source = tiles.TileSource(SAMPLES / "facade.jpg", (1600, 1200), separate_decode=0)
+    full = source.full(timeout=60).pixels
+    assert full.flags.writeable and full.shape == (1200, 1600, 3)

@@ -20,11 +20,13 @@ background, so that the overview is there at once: from :data:`SEPARATE_DECODE` 
 by :func:`read_image` in a child process that hands the pixels over as a ``.npy`` file in
 shared memory (``/dev/shm``), mapped here read-only and unlinked at once, because OpenCV's
 decoder holds a second full-size buffer while it decodes (its peak is twice the image) and
-a long-running server would keep that peak as its own.
+a long-running server would keep that peak as its own. Should the child fail, the image
+is decoded here (the same pixels, or the same error).
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
 import subprocess
 import sys
@@ -118,15 +120,19 @@ class TileSource:
 
     def _decode(self) -> None:
         try:
+            pixels = None
             if self.separate:
-                ov = self.overview
-                self._full = Image(pixels=_decode_apart(self.path, self.ignore_exif,
-                                                        self.max_pixels),
-                                   path=self.path, exif=ov.exif, orientation=ov.orientation,
-                                   scale=1, full_size=ov.full_size)
-            else:
+                with contextlib.suppress(Exception):  # else here: the same pixels, or error
+                    pixels = _decode_apart(self.path, self.ignore_exif, self.max_pixels,
+                                           self.size)
+            if pixels is None:
                 self._full = read_image(self.path, ignore_exif=self.ignore_exif,
                                         max_pixels=self.max_pixels)
+            else:
+                ov = self.overview
+                self._full = Image(pixels=pixels, path=self.path, exif=ov.exif,
+                                   orientation=ov.orientation, scale=1,
+                                   full_size=ov.full_size)
         except Exception as exc:  # noqa: BLE001 - raised again to each tile request
             self._failure = exc
         finally:
@@ -177,10 +183,16 @@ class TileSource:
         return display_bytes(_box_reduce(block, s), ".png" if level == 0 else ".jpg")
 
 
-def _decode_apart(path: Path, ignore_exif: bool, max_pixels: int | None) -> np.ndarray:
+def _decode_apart(path: Path, ignore_exif: bool, max_pixels: int | None,
+                  size: tuple[int, int]) -> np.ndarray:
     """:func:`read_image`'s full-resolution pixels, decoded by a child process (module
-    notes), as a read-only array mapped from a file that is already unlinked."""
-    folder = "/dev/shm" if os.path.isdir("/dev/shm") else None
+    notes), as a read-only array mapped from a file that is already unlinked; in the
+    temporary folder when ``/dev/shm`` has no room for ``size`` at 8 bytes a pixel."""
+    folder = None
+    with contextlib.suppress(OSError):
+        shm = os.statvfs("/dev/shm")
+        if shm.f_bavail * shm.f_frsize > 8 * size[0] * size[1]:
+            folder = "/dev/shm"
     fd, name = tempfile.mkstemp(prefix="rectify-pick-", suffix=".npy", dir=folder)
     os.close(fd)
     try:
