@@ -457,3 +457,28 @@ def test_if_the_decoding_child_fails_the_image_is_decoded_here(monkeypatch):
     source = tiles.TileSource(SAMPLES / "facade.jpg", (1600, 1200), separate_decode=0)
     full = source.full(timeout=60).pixels
     assert full.flags.writeable and full.shape == (1200, 1600, 3)
+
+
+def test_the_page_is_not_framed_and_runs_only_its_own_script(served):
+    conn = http.client.HTTPConnection("127.0.0.1", served[0].port, timeout=30)
+    conn.request("GET", "/", headers={"X-Rectify-Token": served[0].token})
+    resp = conn.getresponse()
+    resp.read()
+    conn.close()
+    assert "frame-ancestors 'none'" in resp.getheader("Content-Security-Policy")
+    assert resp.getheader("X-Frame-Options") == "DENY"
+
+
+@pytest.mark.parametrize("dtype, channels", [(np.uint16, 3), (np.float32, 1), (np.uint8, 4)])
+def test_tiles_of_other_pixel_types_are_8_bit(dtype, channels):
+    from rectify.pick.tiles import display_bytes
+
+    top = {np.uint16: 65535, np.float32: 1.0, np.uint8: 255}[dtype]
+    ramp = (np.linspace(0, 1, 64)[None, :] * top).astype(dtype).repeat(8, axis=0)
+    pixels = ramp if channels == 1 else np.dstack([ramp] * channels)
+    data = display_bytes(pixels)
+    shown = _decoded(data)
+    shown = shown if shown.ndim == 2 else shown[..., 0]
+    assert data.startswith(b"\x89PNG") == (channels == 4)  # alpha: PNG, else JPEG
+    assert shown.dtype == np.uint8 and abs(int(shown.max()) - 255) <= 2
+    assert int(shown.min()) <= 2

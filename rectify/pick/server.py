@@ -30,6 +30,9 @@ HOST = "127.0.0.1"
 MAX_BODY = 1 << 20
 _DRAIN = 64 << 20  # a larger body is not read: the connection is closed after the answer
 _STATIC = ("index.html", "pick.js", "pick.css")
+#: The page runs its own script and style only, and no other site may frame it.
+_CSP = ("default-src 'self'; img-src 'self' data:; connect-src 'self'; "
+        "frame-ancestors 'none'; base-uri 'none'; form-action 'none'")
 
 
 def _static(name: str) -> bytes:
@@ -103,6 +106,9 @@ class _Handler(BaseHTTPRequestHandler):
         self.send_header("Cache-Control", "private, max-age=3600" if cache else "no-store")
         self.send_header("X-Content-Type-Options", "nosniff")
         self.send_header("Referrer-Policy", "no-referrer")
+        self.send_header("X-Frame-Options", "DENY")
+        if kind.startswith("text/html"):
+            self.send_header("Content-Security-Policy", _CSP)
         if self.close_connection:
             self.send_header("Connection", "close")
         self.end_headers()
