@@ -272,7 +272,7 @@ def _image_kind(data: bytes) -> str:
 
 _ROUTES = {
     ("GET", "/"): _Handler._page,
-    **{("GET", f"/static/{name}"): _Handler._asset for name in _STATIC},
+    **{("GET", f"/static/{name}"): _Handler._asset for name in _STATIC[1:]},
     ("GET", "/api/state"): _Handler._state,
     ("PUT", "/api/points"): _Handler._points,
     ("GET", "/api/overview"): _Handler._overview,
