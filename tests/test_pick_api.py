@@ -125,6 +125,8 @@ def test_state_is_the_image_and_its_points(client, folder):
     assert state["image"]["overview"] == {"width": 800, "height": 600, "scale": 2,
                                           "origin": [0.0, 0.0]}
     assert state["folder"] == str(folder.resolve()) and state["output"] == "facade.csv"
+    assert state["points"] == csv_points(folder)  # as loaded at the start
+    assert state["report"]["rms"] == pytest.approx(0.3295, abs=1e-4)
 
 
 # ---------------------------------------------------------------------- the fit
