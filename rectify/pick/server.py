@@ -71,7 +71,8 @@ class PickServer(ThreadingHTTPServer):
 
     def start(self) -> threading.Thread:
         """Serve in a daemon thread (stop with :meth:`shutdown`, then :meth:`server_close`)."""
-        thread = threading.Thread(target=self.serve_forever, name="rectify-pick", daemon=True)
+        thread = threading.Thread(target=self.serve_forever, kwargs={"poll_interval": 0.05},
+                                  name="rectify-pick", daemon=True)
         thread.start()
         return thread
 
