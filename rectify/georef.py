@@ -31,7 +31,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
-from xml.sax.saxutils import escape as xml_escape
 
 import numpy as np
 
@@ -502,4 +501,6 @@ def aux_xml(crs: Crs) -> str:
         f"EPSG:{crs.epsg}" if crs.epsg is not None else None)
     if text is None:
         raise InputError("aux.xml: the CRS has neither a WKT nor an EPSG code")
-    return f"<PAMDataset>\n  <SRS>{xml_escape(text)}</SRS>\n</PAMDataset>\n"
+    # escaped by hand: xml.sax.saxutils imports urllib.request, 70 ms of every start-up
+    text = text.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
+    return f"<PAMDataset>\n  <SRS>{text}</SRS>\n</PAMDataset>\n"

@@ -831,6 +831,24 @@ def test_reading_an_image_imports_no_pillow_scipy_or_scikit_image(tmp_path):
     assert (p.returncode, p.stdout.strip()) == (0, "[]"), p.stderr
 
 
+def test_a_warp_imports_nothing_it_does_not_need(tmp_path):
+    """The whole ``rectify warp`` of a map with a world file (.aux.xml too): no Pillow,
+    SciPy or scikit-image (+200 and +380 ms a start), and not urllib's network stack
+    (ssl, email: +70 ms, pulled in by xml.sax.saxutils)."""
+    root = pathlib.Path(__file__).parents[1]
+    heavy = {"PIL", "scipy", "skimage", "ssl", "email", "urllib.request", "http.client"}
+    code = ("import atexit, sys; from rectify.cli import main\n"
+            f"atexit.register(lambda: print(sorted({heavy!r} & set(sys.modules))))\n"
+            "main(sys.argv[1:])")
+    args = ["warp", root / "samples/map_scan.jpg", root / "samples/map.points", "-o",
+            tmp_path / "map.png", "--extent", "499650,5399650,503350,5402350",
+            "--resolution", "25", "--world-file"]
+    p = subprocess.run([sys.executable, "-c", code, *map(str, args)], capture_output=True,
+                       text=True, timeout=120)
+    assert (p.returncode, p.stdout.strip()) == (0, "[]"), (p.stdout, p.stderr)
+    assert (tmp_path / "map.png.aux.xml").is_file()
+
+
 def test_names_that_are_not_utf8_are_read_and_written(tmp_path):
     # in a child process: OpenCV crashes the process when it is handed such a name
     p = subprocess.run([sys.executable, "-c", NON_UTF8_SCRIPT, str(tmp_path)],
