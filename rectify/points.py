@@ -41,7 +41,8 @@ from numpy.typing import ArrayLike
 from rectify.errors import FileFormatError, InputError, OutputError
 from rectify.files import read_text, write_text
 
-__all__ = ["ControlPoints", "SUFFIXES", "read", "write"]
+__all__ = ["ControlPoints", "SUFFIXES", "read", "write", "parse_json", "read_survey",
+           "json_kind"]
 
 #: File extensions understood by :func:`read` and :func:`write`.
 SUFFIXES = (".csv", ".json", ".points")
@@ -226,18 +227,33 @@ def _read_points(path: Path, text: str) -> ControlPoints:
         qgis_rows="positive" if positive else "negative")
 
 
+def parse_json(text: str, where: str | os.PathLike) -> ControlPoints:
+    """Control points from the text of a JSON points file, as :func:`read` reads one;
+    messages name ``where``."""
+    return _read_json(Path(where), text)
+
+
+def read_survey(text: str, where: str | os.PathLike) -> dict[str, list[float]]:
+    """Object coordinates by name, ``{name: [x, y(, z)]}``, from the text of a CSV of
+    surveyed points (columns ``name,x,y[,z]``, read as the ``.csv`` points format is);
+    messages name ``where`` and the line."""
+    table = _Table.parse(Path(where), text, _SURVEY_COLUMNS)
+    xyz = ("x", "y", "z") if table.rows and table.rows[0].has("z") else ("x", "y")
+    return {row.text("name"): [row.number(k) for k in xyz] for row in table.rows}
+
+
 def _read_json(path: Path, text: str) -> ControlPoints:
     doc = _json_document(path, text)
     if not isinstance(doc, dict) or "points" not in doc:
         raise FileFormatError(f'{path}: expected a JSON object with a "points" list, got '
-                              f"{_json_kind(doc)}")
+                              f"{json_kind(doc)}")
     crs = doc.get("crs")
     if crs is not None and not isinstance(crs, str):
         raise FileFormatError(f"{path}, key 'crs': expected a string or null, got "
-                              f"{_json_kind(crs)}")
+                              f"{json_kind(crs)}")
     items = doc["points"]
     if not isinstance(items, list):
-        raise FileFormatError(f"{path}, key 'points': expected a list, got {_json_kind(items)}")
+        raise FileFormatError(f"{path}, key 'points': expected a list, got {json_kind(items)}")
     if not items:
         raise FileFormatError(f"{path}, key 'points': no control points, the list is empty")
     image, obj, enabled = [], [], []
@@ -253,7 +269,7 @@ def _read_json(path: Path, text: str) -> ControlPoints:
         flag = item.get("enabled", True)
         if not isinstance(flag, bool):
             raise FileFormatError(f"{label}, key 'enabled': expected true or false, got "
-                                  f"{_json_kind(flag)}")
+                                  f"{json_kind(flag)}")
         enabled.append(flag)
     return ControlPoints(image=np.array(image), object=np.array(obj), names=tuple(first_index),
                          enabled=np.array(enabled, dtype=bool), crs=crs, source=path)
@@ -282,11 +298,11 @@ def _json_document(path: Path, text: str) -> Any:
 def _json_name(path: Path, i: int, item: Any, first_index: dict[str, int]) -> str:
     """The label of ``points[i]`` for messages, its name checked and added to ``first_index``."""
     if not isinstance(item, dict):
-        raise FileFormatError(f"{path}, points[{i}]: expected an object, got {_json_kind(item)}")
+        raise FileFormatError(f"{path}, points[{i}]: expected an object, got {json_kind(item)}")
     name = item.get("name", f"P{i + 1}")
     label = f"{path}, points[{i}]"
     if not isinstance(name, str):
-        raise FileFormatError(f"{label}, key 'name': expected a string, got {_json_kind(name)}")
+        raise FileFormatError(f"{label}, key 'name': expected a string, got {json_kind(name)}")
     problem = _name_problem(name)
     if problem:
         raise FileFormatError(f"{label}, key 'name': {problem}")
@@ -426,6 +442,8 @@ class _Columns:
 _CSV_COLUMNS = _Columns(required=("col", "row", "x", "y"), optional=("z", "name", "enabled"),
                         aliases={"enable": "enabled"},  # QGIS's spelling
                         numbers=("col", "row", "x", "y", "z"), semicolons=True)
+_SURVEY_COLUMNS = _Columns(required=("name", "x", "y"), optional=("z",), aliases={},
+                           numbers=("x", "y", "z"), semicolons=True)
 _POINTS_COLUMNS = _Columns(
     required=("mapx", "mapy", "sourcex", "sourcey"), optional=("enable", "dx", "dy", "residual"),
     aliases={"pixelx": "sourcex", "pixely": "sourcey", "enabled": "enable"},  # QGIS 2
@@ -815,7 +833,8 @@ def _json_numbers(item: dict[str, Any], key: str, sizes: tuple[int, ...], label:
     return numbers
 
 
-def _json_kind(value: object) -> str:
+def json_kind(value: object) -> str:
+    """How a JSON value is named in messages: "an object", "a list", "null", …"""
     kinds: dict[type, str] = {dict: "an object", list: "a list", str: "a string",
                               bool: "a boolean", int: "a number", float: "a number",
                               type(None): "null"}

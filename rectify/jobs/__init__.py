@@ -49,7 +49,8 @@ from rectify.warp import (
 __all__ = [
     "WarpOptions", "GridOptions", "VerticalsOptions",
     "WarpResult", "PointsResult", "PlaneResult", "OrthoResult", "VerticalsResult",
-    "fit_points", "solve_file", "solve_report", "report_text", "check_output", "crs_text",
+    "fit_points", "solve_points", "solve_file", "solve_report", "report_text", "plan_grid",
+    "check_output", "crs_text",
     "check_background_format",
     "georeference_files", "warp_pixels", "write_output", "warp_file", "rectify_file",
     "rectify_plane", "orthorectify", "correct_file",
@@ -224,9 +225,9 @@ def _model_name(n_params: int, extra: dict) -> str:
 def solve_file(points_path: str | os.PathLike, *, image: str | os.PathLike | None = None,
                camera=None, estimate_distortion: str | None = None, refine: bool = False,
                robust: str | None = None) -> dict:
-    """The report of ``rectify solve``: :func:`solve_report` of the fit, with the camera
-    recovered from an 11-parameter mapping. ``camera`` and ``estimate_distortion`` (as for
-    :func:`rectify_file`) need the ``image`` for its size (only its header is read)."""
+    """The report of ``rectify solve`` on a points file (:func:`solve_points`). ``camera``
+    and ``estimate_distortion`` (as for :func:`rectify_file`) need the ``image`` for its
+    size (only its header is read)."""
     estimate = check_lens_options(estimate_distortion, robust)
     if image is None and (camera is not None or estimate is not None):
         raise OptionError(("image",), "--camera and --estimate-distortion need the image's "
@@ -235,7 +236,18 @@ def solve_file(points_path: str | os.PathLike, *, image: str | os.PathLike | Non
     ignore = pts.qgis_rows is not None  # QGIS points refer to the stored pixels
     lens = camera_lens(camera, image, ignore_exif=ignore)
     size = None if image is None else image_size(image, ignore_exif=ignore)
-    fit = fit_with_lens(pts, lens, estimate=estimate, image_size=size, refine=refine,
+    report, _ = solve_points(pts, lens, estimate=estimate, image_size=size, refine=refine,
+                             robust=robust)
+    return report
+
+
+def solve_points(pts: points_io.ControlPoints, lens: Lens | None = None, *,
+                 estimate: str | None = None, image_size: tuple[int, int] | None = None,
+                 refine: bool = False, robust: str | None = None):
+    """The report of ``rectify solve`` for ``pts`` (:func:`solve_report` of
+    :func:`.lenses.fit_with_lens`, with the camera recovered from an 11-parameter mapping)
+    and the fit."""
+    fit = fit_with_lens(pts, lens, estimate=estimate, image_size=image_size, refine=refine,
                         robust=robust)
     report = solve_report(pts, fit.mapping, lens=fit.lens, extra=fit.report)
     if pts.dim == 3 and "camera" not in report:
@@ -245,7 +257,7 @@ def solve_file(points_path: str | os.PathLike, *, image: str | os.PathLike | Non
             report["camera"] = recover_camera(fit.mapping).to_dict()
         except DegenerateError as exc:  # an affine or mirrored mapping has no camera
             report["camera"] = {"error": str(exc)}
-    return report
+    return report, fit
 
 
 def _none_if_nan(v: np.ndarray):
@@ -268,7 +280,7 @@ def _default_resolution(mapping: ProjectiveMapping, object_points: np.ndarray) -
     return res
 
 
-def _plan_grid(mapping: ProjectiveMapping, pts: points_io.ControlPoints, spec: GridOptions,
+def plan_grid(mapping: ProjectiveMapping, pts: points_io.ControlPoints, spec: GridOptions,
                image_size: tuple[int, int] | None, lens: Lens | None = None) -> OutputGrid:
     """The output grid of ``rectify warp``; ``"image"``: the footprint clipped to the
     points' box grown 4 times its size each way."""
@@ -646,7 +658,7 @@ def rectify_file(image_path: str | os.PathLike, points_path: str | os.PathLike,
                         robust=robust)
     mapping, lens = fit.mapping, fit.lens
     sign = float(mapping.front_sign)
-    out_grid = _plan_grid(mapping, pts, grid, size, lens)
+    out_grid = plan_grid(mapping, pts, grid, size, lens)
     pixels, warped = warp_pixels(image_path, mapping.matrix, out_grid, out, options,
                                  valid_sign=sign, crs=pts.crs, lens=lens)
     result = PointsResult(**vars(warped), points=Path(points_path), rms=float(mapping.rms),

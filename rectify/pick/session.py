@@ -8,9 +8,9 @@ Conventions
   orientation applied) unless the session reads or writes QGIS ``.points`` files, which
   refer to the stored pixels (as ``rectify warp`` reads them). A point just placed may
   have ``"object": null``: it is kept but takes no part in the fit until measured.
-- The fit is the library's: :func:`rectify.jobs.solve_report` of
-  :func:`rectify.jobs.lenses.fit_with_lens`, the report ``rectify solve --json`` prints.
-- The preview is ``rectify warp``'s own path: the grid of :func:`rectify.jobs._plan_grid`
+- The fit is the library's: :func:`rectify.jobs.solve_points`, the report ``rectify solve
+  --json`` prints.
+- The preview is ``rectify warp``'s own path: the grid of :func:`rectify.jobs.plan_grid`
   (extent of the points, ``width`` pixels across) warped by :func:`rectify.jobs.warp_pixels`
   from a decode reduced as the warp itself would reduce it.
 """
@@ -30,6 +30,7 @@ from rectify.errors import DegenerateError, InputError, OutputError
 from rectify.image.codecs import DEFAULT_MAX_PIXELS, Image, image_size, read_image
 from rectify.pick.folder import Folder
 from rectify.pick.tiles import TileSource, display_bytes
+from rectify.points import json_kind
 
 __all__ = ["PickSession", "NoFit", "Exists", "MAX_POINTS", "PREVIEW_WIDTHS"]
 
@@ -40,10 +41,6 @@ KEEP_REDUCED = 16 << 20
 #: Preview widths accepted, in pixels.
 PREVIEW_WIDTHS = (16, 2048)
 
-_SURVEY_COLUMNS = points_io._Columns(required=("name", "x", "y"), optional=("z",), aliases={},
-                                     numbers=("x", "y", "z"), semicolons=True)
-
-
 class NoFit(InputError):
     """The points determine no mapping yet (too few, degenerate, not measured)."""
 
@@ -52,23 +49,19 @@ class Exists(OutputError):
     """The file to save exists, and the page has not confirmed replacing it."""
 
 
-def _kind(value) -> str:
-    return points_io._json_kind(value)
-
-
 def parse_points(doc, where: str = "request") -> tuple[list[dict], points_io.ControlPoints | None]:
     """The points of a request ``{"points": [...]}``, checked as the JSON file format checks
     them (messages name ``where`` and ``points[i]``): every point as plain data, and the
     measured ones (``object`` not null) as ControlPoints (None when there are none)."""
     if not isinstance(doc, dict) or not isinstance(doc.get("points"), list):
-        got = _kind(doc.get("points")) if isinstance(doc, dict) else _kind(doc)
+        got = json_kind(doc.get("points") if isinstance(doc, dict) else doc)
         raise InputError(f'{where}: expected {{"points": [...]}}, a list, got {got}')
     items = doc["points"]
     if len(items) > MAX_POINTS:
         raise InputError(f"{where}: {len(items)} points, at most {MAX_POINTS}")
     for i, item in enumerate(items):
         if not isinstance(item, dict):
-            raise InputError(f"{where}, points[{i}]: expected an object, got {_kind(item)}")
+            raise InputError(f"{where}, points[{i}]: expected an object, got {json_kind(item)}")
     measured = [i for i, item in enumerate(items) if item.get("object") is not None]
     if not items:
         return [], None
@@ -77,7 +70,7 @@ def parse_points(doc, where: str = "request") -> tuple[list[dict], points_io.Con
     stand_in = items[measured[0]]["object"] if measured else [0.0, 0.0]
     checked = [item if item.get("object") is not None else {**item, "object": stand_in}
                for item in items]
-    pts = points_io._read_json(Path(where), json.dumps({"points": checked}))
+    pts = points_io.parse_json(json.dumps({"points": checked}), where)
     has_object = set(measured)
     rows = [{"name": pts.names[i], "image": pts.image[i].tolist(),
              "object": pts.object[i].tolist() if i in has_object else None,
@@ -99,21 +92,12 @@ def points_rows(pts: points_io.ControlPoints) -> list[dict]:
 def solve_points(pts: points_io.ControlPoints) -> tuple[dict, object]:
     """The ``rectify solve --json`` report of ``pts`` (no lens) and its mapping;
     :class:`NoFit` when there is none."""
-    from rectify.jobs import solve_report
-    from rectify.jobs.lenses import fit_with_lens
+    from rectify.jobs import solve_points as solve
 
     try:
-        fit = fit_with_lens(pts, None)
+        report, fit = solve(pts)
     except (InputError, DegenerateError) as exc:
         raise NoFit(str(exc)) from None
-    report = solve_report(pts, fit.mapping, lens=fit.lens, extra=fit.report)
-    if pts.dim == 3 and "camera" not in report:
-        from rectify.resection import recover_camera
-
-        try:
-            report["camera"] = recover_camera(fit.mapping).to_dict()
-        except DegenerateError as exc:  # an affine or mirrored mapping has no camera
-            report["camera"] = {"error": str(exc)}
     return report, fit.mapping
 
 
@@ -203,7 +187,7 @@ class PickSession:
 
     def preview(self, width: int) -> bytes:
         """The rectified image as PNG, ``width`` pixels across (:data:`PREVIEW_WIDTHS`)."""
-        from rectify.jobs import WarpOptions, _plan_grid, warp_pixels
+        from rectify.jobs import WarpOptions, plan_grid, warp_pixels
         from rectify.warp import GridOptions, reduction_factor
 
         lo, hi = PREVIEW_WIDTHS
@@ -215,7 +199,7 @@ class PickSession:
             mapping, pts = self._mapping, self._pts.used()
         if pts.dim != 2:
             raise NoFit("the preview rectifies onto a plane: it needs 2D object points")
-        grid = _plan_grid(mapping, pts, GridOptions(extent="points", size=(width, None)),
+        grid = plan_grid(mapping, pts, GridOptions(extent="points", size=(width, None)),
                           self.size)
         options = WarpOptions(ignore_exif=self.ignore_exif, max_pixels=self.max_pixels)
         sign = float(mapping.front_sign)
@@ -223,6 +207,7 @@ class PickSession:
                                   (grid.height, grid.width), valid_sign=sign)
         pixels, _ = warp_pixels(self._decoded(factor), mapping.matrix, grid, "preview.png",
                                 options, valid_sign=sign)
+        _release_freed_memory()
         return display_bytes(pixels, ".png")
 
     def _decoded(self, factor: int) -> Image | Path:
@@ -296,12 +281,18 @@ class PickSession:
             from rectify.files import read_text
             text = read_text(where, "CSV of surveyed points")
         elif not isinstance(text, str):
-            raise InputError(f'"text": expected a string, got {_kind(text)}')
+            raise InputError(f'"text": expected a string, got {json_kind(text)}')
         else:
             where = Path("surveyed points")
-        table = points_io._Table.parse(where, text, _SURVEY_COLUMNS)
-        xyz = ("x", "y", "z") if table.rows and table.rows[0].has("z") else ("x", "y")
-        coords = {}
-        for row in table.rows:
-            coords[row.text("name")] = [row.number(k) for k in xyz]
-        return {"coordinates": coords}
+        return {"coordinates": points_io.read_survey(text, where)}
+
+
+def _release_freed_memory() -> None:
+    """Hand the heap that a preview's decode freed back to the system (glibc's
+    ``malloc_trim``): the server's resident memory stays near the image it holds."""
+    try:
+        import ctypes
+
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
+    except (OSError, AttributeError):  # not glibc
+        pass
