@@ -33,7 +33,8 @@ from rectify.image.capture import CORRUPT, quiet_opencv
 from rectify.image.exif import Exif, _Probe, _probe, apply_orientation, orientation_matrix
 from rectify.image.formats import check_writable_format, encoder_params
 
-__all__ = ["Image", "read_image", "image_size", "write_image", "DEFAULT_MAX_PIXELS", "megapixels"]
+__all__ = ["Image", "read_image", "image_size", "write_image", "reduce_area", "DEFAULT_MAX_PIXELS",
+           "megapixels"]
 
 REDUCTIONS = (1, 2, 4, 8)  # the factors read_image accepts
 
@@ -156,8 +157,11 @@ def _check_pixels(pixels: np.ndarray, path: Path) -> np.ndarray:
     return pixels
 
 
-def _reduce_area(pixels: np.ndarray, s: int) -> np.ndarray:
-    """Box-average ``s × s`` blocks from the top-left corner, edge pixels repeated."""
+def reduce_area(pixels: np.ndarray, s: int) -> np.ndarray:
+    """Box-average ``s × s`` blocks from the top-left corner, edge pixels repeated
+    (premultiplied with alpha): how :func:`read_image` reduces formats other than JPEG."""
+    if s == 1:
+        return pixels
     h, w = pixels.shape[:2]
     h_r, w_r = -(-h // s), -(-w // s)
     if h_r * s != h or w_r * s != w:
@@ -207,7 +211,7 @@ def _decode_full(path: Path, probe: _Probe, reduce: int,
     stored_full = (pixels.shape[1], pixels.shape[0])
     if probe.size is None:  # a format whose header the parser does not read
         _check_decoded_size(path, stored_full, 1, False, max_pixels)
-    return (_reduce_area(pixels, reduce) if reduce > 1 else pixels), stored_full
+    return reduce_area(pixels, reduce), stored_full
 
 
 def _header(path: Path) -> _Probe:

@@ -38,8 +38,8 @@ import cv2
 import numpy as np
 
 from rectify.errors import InputError
-from rectify.image.alpha import full_scale, premultiply, unpremultiply
-from rectify.image.codecs import DEFAULT_MAX_PIXELS, Image, read_image
+from rectify.image.alpha import full_scale
+from rectify.image.codecs import DEFAULT_MAX_PIXELS, Image, read_image, reduce_area
 
 __all__ = ["TILE", "OVERVIEW_SIDE", "SEPARATE_DECODE", "TileSource", "display_bytes"]
 
@@ -70,22 +70,6 @@ def display_bytes(pixels: np.ndarray, fmt: str = ".jpg") -> bytes:
     if not ok:  # pragma: no cover - OpenCV encodes any 8-bit grey, BGR or BGRA array
         raise InputError(f"cannot encode a {pixels.shape} tile as {fmt}")
     return data.tobytes()
-
-
-def _box_reduce(pixels: np.ndarray, s: int) -> np.ndarray:
-    """Box-average ``s × s`` blocks from the top-left corner, edge pixels repeated
-    (premultiplied with alpha): the reduction of :func:`read_image`'s other formats."""
-    if s == 1:
-        return pixels
-    h, w = pixels.shape[:2]
-    h_r, w_r = -(-h // s), -(-w // s)
-    if h_r * s != h or w_r * s != w:
-        pixels = cv2.copyMakeBorder(pixels, 0, h_r * s - h, 0, w_r * s - w,
-                                    cv2.BORDER_REPLICATE)
-    if pixels.ndim == 3 and pixels.shape[2] == 4:
-        reduced = cv2.resize(premultiply(pixels), (w_r, h_r), interpolation=cv2.INTER_AREA)
-        return unpremultiply(reduced, dtype=pixels.dtype)
-    return cv2.resize(pixels, (w_r, h_r), interpolation=cv2.INTER_AREA)
 
 
 def _overview_scale(width: int, height: int) -> int:
@@ -180,7 +164,7 @@ class TileSource:
         span = s * TILE
         block = pixels[row * span:(row + 1) * span, col * span:(col + 1) * span]
         # full-resolution tiles are lossless, for picking on the pixels themselves
-        return display_bytes(_box_reduce(block, s), ".png" if level == 0 else ".jpg")
+        return display_bytes(reduce_area(block, s), ".png" if level == 0 else ".jpg")
 
 
 def _decode_apart(path: Path, ignore_exif: bool, max_pixels: int | None,
