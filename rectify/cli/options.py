@@ -4,7 +4,8 @@
 option                                             commands
 =================================================  ==============================
 POINTS                                             solve, warp
-IMAGE, --report                                    warp, ortho, verticals
+IMAGE                                              warp, ortho, verticals, pick
+--report                                           warp, ortho, verticals
 --output/-o (an image)                             warp, ortho
 --resolution/-r, --size, --extent, --world-file    warp, ortho, batch
 --refine, --robust                                 solve, warp, ortho, batch
