@@ -309,6 +309,31 @@ def test_preview_is_the_warp_of_rectify_warp(client, folder, tmp_path):
     assert np.abs(preview.astype(int) - warped.astype(int)).max() <= 1
 
 
+def test_preview_of_a_large_image_reduces_the_image_it_holds(folder, tmp_path, monkeypatch):
+    """A large image's preview is reduced from the pixels the server holds, not decoded
+    again: for a PNG, whose reduced decode is that same area average, exactly warp's."""
+    from rectify.jobs import rectify_file
+
+    png = tmp_path / "facade.png"
+    cv2.imwrite(str(png), cv2.imread(str(folder / "facade.jpg")))
+    session = PickSession(png, root=tmp_path)
+    session.tiles.separate = True  # as for 8 MP and more
+    session.set_points({"points": csv_points(folder)})
+    assert session.tiles.overview.scale == 2  # kept: a reduction by 2 is the overview
+    import rectify.jobs
+
+    for width in (240, 120):  # the warp reduces these by 2 and by 4
+        with monkeypatch.context() as m:  # no decode: the image the server holds
+            m.setattr(rectify.jobs, "read_image", None)
+            preview = _decoded(session.preview(width))
+        out = tmp_path / f"warp{width}.png"
+        rectify_file(png, folder / "facade.csv", out, size=(width, None))
+        warped = cv2.imread(str(out), cv2.IMREAD_UNCHANGED)
+        assert preview.shape == warped.shape
+        assert np.abs(preview.astype(int) - warped.astype(int)).max() <= 1, width
+    assert list(session._reduced) == [2]  # nothing decoded or kept besides these two
+
+
 def test_tiles_are_the_image_pixels(client):
     full = cv2.imread(str(SAMPLES / "facade.jpg"))
     status, kind, content = client.request("GET", "/api/overview")

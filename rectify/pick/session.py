@@ -12,7 +12,11 @@ Conventions
   --json`` prints.
 - The preview is ``rectify warp``'s own path: the grid of :func:`rectify.jobs.plan_grid`
   (extent of the points, ``width`` pixels across) warped by :func:`rectify.jobs.warp_pixels`
-  from a decode reduced as the warp itself would reduce it.
+  from a decode reduced as the warp itself would reduce it; for a large image (decoded
+  apart, :attr:`~rectify.pick.tiles.TileSource.separate`) reduced instead from the pixels
+  the server holds (:func:`~rectify.image.codecs.reduce_area`, ``read_image``'s reduction
+  of formats other than JPEG): a second decode would hold the file and a reduced copy
+  besides the image, and the server's memory would pass twice the image.
 """
 
 from __future__ import annotations
@@ -27,7 +31,7 @@ import numpy as np
 
 from rectify import points as points_io
 from rectify.errors import DegenerateError, InputError, OutputError
-from rectify.image.codecs import DEFAULT_MAX_PIXELS, Image, image_size, read_image
+from rectify.image.codecs import DEFAULT_MAX_PIXELS, Image, image_size, read_image, reduce_area
 from rectify.pick.folder import Folder
 from rectify.pick.tiles import TileSource, display_bytes
 from rectify.points import json_kind
@@ -181,7 +185,9 @@ class PickSession:
         rows, pts = parse_points(doc)
         with self._lock:
             self._set(rows, pts)
-            return self._report()
+            report = self._report()
+        _release_freed_memory()
+        return report
 
     # ------------------------------------------------------------------ preview
 
@@ -211,11 +217,19 @@ class PickSession:
         return display_bytes(pixels, ".png")
 
     def _decoded(self, factor: int) -> Image | Path:
-        """The image as decoded at ``factor`` for the warp: the full one, or a reduced one
-        kept when at most :data:`KEEP_REDUCED` bytes or a sixteenth of the full image, else
-        the file (read by the warp each time)."""
+        """The image as decoded at ``factor`` for the warp: the full one, the overview, a
+        reduction of the full one for a large image (module notes), or a reduced decode kept
+        when at most :data:`KEEP_REDUCED` bytes or a sixteenth of the full image, else the
+        file (read by the warp each time)."""
         if factor == 1:
             return self.tiles.full(timeout=120)
+        with self._lock:
+            if factor in self._reduced:
+                return self._reduced[factor]
+        if self.tiles.separate:
+            full = self.tiles.full(timeout=120)
+            return dataclasses.replace(full, pixels=reduce_area(full.pixels, factor),
+                                       scale=factor)
         width, height = self.size
         keep = factor >= 4 or width * height * 3 // factor ** 2 <= KEEP_REDUCED
         with self._lock:
@@ -288,7 +302,7 @@ class PickSession:
 
 
 def _release_freed_memory() -> None:
-    """Hand the heap that a preview's decode freed back to the system (glibc's
+    """Hand the heap that a fit or a preview freed back to the system (glibc's
     ``malloc_trim``): the server's resident memory stays near the image it holds."""
     try:
         import ctypes
