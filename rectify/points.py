@@ -239,7 +239,15 @@ def read_survey(text: str, where: str | os.PathLike) -> dict[str, list[float]]:
     messages name ``where`` and the line."""
     table = _Table.parse(Path(where), text, _SURVEY_COLUMNS)
     xyz = ("x", "y", "z") if table.rows and table.rows[0].has("z") else ("x", "y")
-    return {row.text("name"): [row.number(k) for k in xyz] for row in table.rows}
+    found: dict[str, list[float]] = {}
+    lines: dict[str, int] = {}
+    for row in table.rows:
+        name = row.text("name")
+        if name in lines:
+            raise FileFormatError(f"{where}, line {row.line}: the name {name!r} again (line "
+                                  f"{lines[name]}): each surveyed point once")
+        found[name], lines[name] = [row.number(k) for k in xyz], row.line
+    return found
 
 
 def _read_json(path: Path, text: str) -> ControlPoints:

@@ -242,3 +242,13 @@ def test_batch_resumes_and_removes_png_sidecars(runner, tmp_path):
     r = invoke(runner, *args, "--overwrite")  # without --world-file: the sidecars go
     assert r.exit_code == 0, r.stderr
     assert {p.name for p in out.iterdir()} == {"a.png", "rectify-batch.json"}
+
+
+def test_batch_cog_without_the_geo_extra_is_refused_before_any_image(monkeypatch):
+    from rectify.batch import BatchSpec
+    from rectify.errors import OptionError
+    from rectify.jobs import WarpOptions
+
+    monkeypatch.setitem(__import__("sys").modules, "rasterio", None)  # as if not installed
+    with pytest.raises(OptionError, match=r"rectify\[geo\]"):
+        BatchSpec(format="tif", options=WarpOptions(cog=True))

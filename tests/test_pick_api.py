@@ -10,6 +10,7 @@ import os
 import re
 import shutil
 import signal
+import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -268,11 +269,17 @@ def test_save_writes_each_format_and_asks_before_replacing(client, folder):
     assert status == 409 and doc["exists"] is True
     assert (folder / "facade.csv").read_bytes() == before
     assert client.json("POST", "/api/save", {"path": "facade.csv", "overwrite": True})[0] == 200
-    # a file this session wrote is replaced without asking again
-    assert client.json("POST", "/api/save", {"path": "saved.points"})[0] == 200
     replaced = points_io.read(folder / "facade.csv")
     assert replaced.names == expected.names
     np.testing.assert_array_equal(replaced.image, expected.image)
+    # a file this session wrote is replaced without asking again, with the points as now
+    moved = csv_points(folder)
+    moved[0]["image"] = [moved[0]["image"][0] + 1.5, moved[0]["image"][1]]
+    client.json("PUT", "/api/points", {"points": moved})
+    assert client.json("POST", "/api/save", {"path": "saved.points"})[0] == 200
+    again = points_io.read(folder / "saved.points")
+    np.testing.assert_allclose(again.image[0], expected.image[0] + [1.5, 0], atol=1e-6)
+    client.json("PUT", "/api/points", {"points": csv_points(folder)})
 
 
 def test_load_and_survey_inside_the_folder(client, folder):
@@ -403,6 +410,61 @@ def test_the_command_prints_its_address_and_stops_on_ctrl_c(folder):
         out, err = proc.communicate(timeout=30)
     assert proc.returncode == 0, err
     assert "stopped" in err and "Traceback" not in err
+
+
+def test_the_command_stops_whole_while_a_large_image_decodes(tmp_path):
+    """Stopped at once, by Ctrl-C, SIGTERM or a port in use, while the 8 MP image is being
+    decoded in a child process: the exit code and one line of every command, and nothing
+    left in /dev/shm (a thread torn down inside OpenCV would abort the process instead)."""
+    small = np.random.default_rng(3).integers(0, 256, (50, 66, 3), dtype=np.uint8)
+    cv2.imwrite(str(tmp_path / "big.jpg"), cv2.resize(small, (3300, 2500)))
+    shm = Path("/dev/shm")
+    before = set(shm.iterdir()) if shm.is_dir() else set()
+    command = [sys.executable, "-m", "rectify", "pick", "big.jpg", "--no-browser"]
+    for sig, code, last in ((signal.SIGINT, 0, "stopped"),
+                            (signal.SIGTERM, 143, "error: terminated (SIGTERM)")):
+        proc = subprocess.Popen(command, cwd=tmp_path, stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True)
+        assert proc.stdout.readline().startswith("open http://127.0.0.1:")
+        proc.send_signal(sig)
+        _, err = proc.communicate(timeout=60)
+        assert (proc.returncode, err.strip().splitlines()[-1]) == (code, last), err
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        done = subprocess.run([*command, "--port", str(taken.getsockname()[1])], cwd=tmp_path,
+                              capture_output=True, text=True, timeout=60)
+    assert done.returncode == 1 and done.stderr.count("\n") == 1, done.stderr
+    assert "Address already in use" in done.stderr
+    assert (set(shm.iterdir()) if shm.is_dir() else set()) <= before
+
+
+def test_a_file_replaced_since_the_session_saved_it_is_asked_for_again(tmp_path, folder):
+    from rectify.pick.session import Exists
+
+    shutil.copy(folder / "facade.jpg", tmp_path)
+    session = PickSession(tmp_path / "facade.jpg", folder / "facade.csv", root=tmp_path)
+    session.save("mine.csv")
+    session.save("mine.csv")  # its own file, unchanged: replaced without asking
+    (tmp_path / "other.csv").write_text("the user's own\n")
+    os.replace(tmp_path / "other.csv", tmp_path / "mine.csv")
+    with pytest.raises(Exists, match="mine.csv: exists already"):
+        session.save("mine.csv")
+    assert (tmp_path / "mine.csv").read_text() == "the user's own\n"
+    session.save("mine.csv", overwrite=True)
+    assert points_io.read(tmp_path / "mine.csv").n == 8
+
+
+@pytest.mark.parametrize("target", ["outside", "inside"])
+def test_points_read_through_a_link_are_saved_beside_the_image(tmp_path, folder, target):
+    root = tmp_path / "work"
+    root.mkdir()
+    shutil.copy(folder / "facade.jpg", root)
+    real = (tmp_path if target == "outside" else root) / "real.csv"
+    shutil.copy(folder / "facade.csv", real)
+    (root / "link.csv").symlink_to(real)
+    session = PickSession(root / "facade.jpg", root / "link.csv", root=root)
+    assert session.output == root / "facade.csv" and len(session.state()["points"]) == 8
 
 
 def test_the_command_refuses_an_output_outside_the_folder(folder, runner):

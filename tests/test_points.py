@@ -1146,3 +1146,10 @@ def test_garbled_files_parse_or_raise_an_input_error_naming_the_file(tmp_path):
             outcomes["parsed"] += 1
     # the garbling leaves some files readable, and the rest are refused
     assert outcomes["parsed"] > 20 and outcomes["refused"] > 600, outcomes
+
+
+def test_surveyed_points_are_read_by_name_each_once():
+    assert points.read_survey("name;x;y\nA;1,5;2\nB;3;4\n", "s.csv") == {
+        "A": [1.5, 2.0], "B": [3.0, 4.0]}
+    with pytest.raises(FileFormatError, match=r"s\.csv, line 3: the name 'A' again \(line 2\)"):
+        points.read_survey("name,x,y\nA,1,2\nA,3,4\n", "s.csv")

@@ -86,6 +86,10 @@ class BatchSpec:
         for name in ("compress", "cog"):
             if getattr(self.options, name) not in (None, False) and self.format != "tif":
                 raise OptionError((name, "format"), "applies to TIFF outputs: add --format tif")
+        if self.options.cog:
+            from rectify.image.cog import rasterio_module
+
+            rasterio_module()  # installed: checked once, not image by image
         object.__setattr__(self, "estimate_distortion",
                            check_lens_options(self.estimate_distortion, self.robust))
         lens = self.camera

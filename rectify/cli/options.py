@@ -148,9 +148,9 @@ EstimateDistortion = _option(str | None, "--estimate-distortion",
                              "correlation with the mapping.")
 CrsOption = _option(str | None, "--crs", metavar="EPSG:N|WKT|FILE.prj", show_default=False,
                     help="The output's coordinate reference system, overriding the control "
-                    "points' (a QGIS .points file's #CRS: line) and, for ortho --dem, the "
-                    "DEM's: written into a .tif output (GeoTIFF) and, with --world-file, "
-                    "into the .prj and .aux.xml.")
+                    "points' (a QGIS .points file's #CRS: line; ortho --dem takes the DEM's "
+                    "when neither gives one): written into a .tif output (GeoTIFF) and, with "
+                    "--world-file, into the .prj and .aux.xml.")
 Crop = _option(bool, "--crop", help="Keep the largest axis-aligned rectangle of valid pixels.")
 
 

@@ -34,16 +34,20 @@ def pick_cli(
     import threading
     import webbrowser
 
+    from rectify.interrupts import Terminated
     from rectify.pick import open_session
 
     server = open_session(image, points, output=output, port=port)
-    typer.echo(f"open {server.url}")
-    typer.echo("serving on 127.0.0.1 only; Ctrl-C stops", err=True)
-    if not no_browser:  # in a thread: a console browser must not hold up the server
-        threading.Thread(target=webbrowser.open, args=(server.url,), daemon=True).start()
     try:
+        typer.echo(f"open {server.url}")
+        typer.echo("serving on 127.0.0.1 only; Ctrl-C stops", err=True)
+        if not no_browser:  # in a thread: a console browser must not hold up the server
+            threading.Thread(target=webbrowser.open, args=(server.url,), daemon=True).start()
         server.serve_forever()
+    except Terminated:  # SIGTERM, SIGHUP: exit 143, 129 as every command does
+        raise
     except KeyboardInterrupt:
         typer.echo("stopped", err=True)
     finally:
         server.server_close()
+        server.session.tiles.wait()

@@ -464,8 +464,9 @@ def _writable_crs(out, options: WarpOptions, crs: str | None) -> None:
     try:
         _parsed_crs(crs)
     except InputError as exc:
-        raise InputError(f"the CRS of the control points cannot be written into {out}'s "
-                         f"georeferencing: {exc} (give one with --crs)") from None
+        raise InputError(f"the output's CRS (of the control points or the DEM) cannot be "
+                         f"written into {out}'s georeferencing: {exc} (give one with --crs)"
+                         ) from None
 
 
 #: Folders swept of temporary files older than this process (once is enough: what a killed

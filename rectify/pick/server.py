@@ -59,6 +59,7 @@ class PickServer(ThreadingHTTPServer):
         try:
             super().__init__((HOST, port), _Handler)
         except OSError as exc:  # the port is taken, or not ours to bind
+            session.tiles.wait()  # the background decode ends before the error does
             raise InputError(f"cannot serve on {HOST}:{port}: {exc.strerror or exc}") from None
 
     @property
@@ -92,6 +93,7 @@ def _int_param(query: dict, name: str, default: int | None = None) -> int:
 
 class _Handler(BaseHTTPRequestHandler):
     protocol_version = "HTTP/1.1"  # keep-alive: the page asks for many tiles
+    timeout = 60  # a stalled or idle connection gives its thread back
     disable_nagle_algorithm = True  # headers and body leave at once, no delayed-ACK wait
     server: PickServer
 

@@ -32,7 +32,7 @@ import numpy as np
 from rectify import points as points_io
 from rectify.errors import DegenerateError, InputError, OutputError
 from rectify.image.codecs import DEFAULT_MAX_PIXELS, Image, image_size, read_image, reduce_area
-from rectify.pick.folder import Folder
+from rectify.pick.folder import Folder, PathRefused
 from rectify.pick.tiles import TileSource, display_bytes
 from rectify.points import json_kind
 
@@ -121,11 +121,7 @@ class PickSession:
         self.folder = Folder(root)
         self.image_path = Path(image)
         start = None if points is None else points_io.read(points)
-        if output is None and points is not None:  # beside the points, or by their name
-            output = points if self.folder.contains(points) else Path(points).name
-        elif output is None:
-            output = self.image_path.with_suffix(".csv").name
-        self.output = self.folder.resolve(os.fspath(output), writing=True)
+        self.output = self._output(output, points)
         # QGIS files refer to the stored pixels, every other format to the image as shown
         qgis = start.qgis_rows is not None if start else self.output.suffix.lower() == ".points"
         self.ignore_exif = qgis
@@ -137,11 +133,26 @@ class PickSession:
         self._rows: list[dict] = []
         self._pts: points_io.ControlPoints | None = None
         self._mapping = None
-        self._written: set[Path] = set()  # files this session wrote: replaced without asking
+        # files this session wrote, by their state then: replaced without asking while unchanged
+        self._written: dict[Path, tuple] = {}
         self.crs = None if start is None else start.crs
         self.version = 0
         if start is not None:
             self._set(points_rows(start), start)
+
+    def _output(self, output, points) -> Path:
+        """Where the page saves by default: ``output``, else the points file when it can be
+        written in the folder, else its name or the image's with ``.csv`` in the folder."""
+        if output is not None:
+            return self.folder.resolve(os.fspath(output), writing=True)
+        names = [] if points is None else [points, Path(points).name]
+        for name in [*names, self.image_path.with_suffix(".csv").name]:
+            try:
+                return self.folder.resolve(os.fspath(name), writing=True)
+            except PathRefused:  # a link, or outside: the next one
+                continue
+        raise PathRefused(f"{self.image_path.with_suffix('.csv').name}: cannot be saved in "
+                          f"{self.folder.root}; give -o")
 
     # ------------------------------------------------------------------ state
 
@@ -254,12 +265,12 @@ class PickSession:
         if pts is None:
             raise InputError(f"{self.folder.shown(target)}: no control points to save")
         self._check_frame(target)
-        mine = target in self._written
+        mine = target in self._written and self._written[target] == _file_state(target)
         if os.path.lexists(target) and not (overwrite or mine):
             raise Exists(f"{self.folder.shown(target)}: exists already")
         points_io.write(dataclasses.replace(pts, crs=self.crs), target,
                         overwrite=overwrite or mine)
-        self._written.add(target)
+        self._written[target] = _file_state(target)
         self.output = target
         return {"saved": self.folder.shown(target), "points": len(rows)}
 
@@ -310,3 +321,12 @@ def _release_freed_memory() -> None:
         ctypes.CDLL("libc.so.6").malloc_trim(0)
     except (OSError, AttributeError):  # not glibc
         pass
+
+
+def _file_state(path: Path) -> tuple | None:
+    """``(device, inode, size, mtime_ns)`` of a file, None when there is none."""
+    try:
+        st = os.stat(path)
+    except OSError:
+        return None
+    return st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns

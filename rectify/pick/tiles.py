@@ -100,7 +100,10 @@ class TileSource:
         self._full: Image | None = None
         self._failure: Exception | None = None
         self._decoded = threading.Event()
-        threading.Thread(target=self._decode, name="rectify-pick-decode", daemon=True).start()
+        # not a daemon: the interpreter waits for it before it exits, so that no thread is
+        # torn down inside OpenCV (which aborts the process) and the child's file is removed
+        self._thread = threading.Thread(target=self._decode, name="rectify-pick-decode")
+        self._thread.start()
 
     def _decode(self) -> None:
         try:
@@ -121,6 +124,10 @@ class TileSource:
             self._failure = exc
         finally:
             self._decoded.set()
+
+    def wait(self) -> None:
+        """Wait for the background decode to end, whether it succeeded or not."""
+        self._thread.join()
 
     def full(self, timeout: float | None = None) -> Image:
         """The full-resolution image, once decoded (the decoder's error, if it failed)."""
