@@ -12,33 +12,19 @@ Run: ``python benchmarks/bench_cog.py [--repeat 3]`` (rasterio: the geo or test 
 from __future__ import annotations
 
 import argparse
-import tempfile
-from pathlib import Path
 
-from bench_geotiff import MAKE, H, W, compare, run
-
-WRITE = """
-import numpy as np
-from rectify.georef import GeoTransform, parse_crs
-from rectify.image.{module} import {function}
-pixels = np.load({src!r})
-{function}({out!r}, pixels, GeoTransform.from_grid(500000.0, 5400000.0, 0.5),
-           parse_crs("EPSG:25832"), overwrite=True)
-"""
+from bench_geotiff import WRITE, H, W, bench
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=3)
     args = ap.parse_args()
-    with tempfile.TemporaryDirectory() as tmp:
-        src = str(Path(tmp) / "pixels.npy")
-        run(MAKE.format(out=src))
-        jobs = {name: WRITE.format(module=module, function=name, src=src,
-                                   out=str(Path(tmp) / f"{name}.tif"))
-                for name, module in (("write_geotiff", "geotiff"), ("write_cog", "cog"))}
-        compare(jobs, args.repeat, f"{W}x{H} RGB uint8, deflate, overviews (process wall "
-                "time, imports included)")
+    bench(lambda tmp, src: {
+        name: WRITE.format(module=module, function=name, src=src, out=str(tmp / f"{name}.tif"))
+        for name, module in (("write_geotiff", "geotiff"), ("write_cog", "cog"))},
+        args.repeat, f"{W}x{H} RGB uint8, deflate, overviews (process wall time, imports "
+        "included)")
 
 
 if __name__ == "__main__":

@@ -28,13 +28,14 @@ rng = np.random.default_rng(0)
 small = (rng.random(({H} // 16, {W} // 16, 3)) * 255).astype(np.uint8)
 np.save({{out!r}}, cv2.resize(small, ({W}, {H}), interpolation=cv2.INTER_CUBIC))
 """
-OURS = """
+#: One of our writers (``module``, ``function``) on the job, with its defaults.
+WRITE = """
 import numpy as np
 from rectify.georef import GeoTransform, parse_crs
-from rectify.image.geotiff import write_geotiff
+from rectify.image.{module} import {function}
 pixels = np.load({src!r})
-write_geotiff({out!r}, pixels, GeoTransform.from_grid(500000.0, 5400000.0, 0.5),
-              parse_crs("EPSG:25832"), overwrite=True)
+{function}({out!r}, pixels, GeoTransform.from_grid(500000.0, 5400000.0, 0.5),
+           parse_crs("EPSG:25832"), overwrite=True)
 """
 RASTERIO = """
 import numpy as np, rasterio
@@ -85,18 +86,24 @@ def compare(jobs: dict[str, str], repeat: int, title: str) -> None:
           f"{max(memory[b]) / max(memory[a]):.3f} x memory")
 
 
+def bench(jobs, repeat: int, title: str) -> None:
+    """Make the job's pixels in a temporary folder, then :func:`compare` the codes that
+    ``jobs(folder, pixels_path)`` gives."""
+    with tempfile.TemporaryDirectory() as tmp:
+        src = str(Path(tmp) / "pixels.npy")
+        run(MAKE.format(out=src))
+        compare(jobs(Path(tmp), src), repeat, title)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=5)
     args = ap.parse_args()
-    with tempfile.TemporaryDirectory() as tmp:
-        src = str(Path(tmp) / "pixels.npy")
-        run(MAKE.format(out=src))
-        jobs = {"rasterio (GDAL)": RASTERIO.format(src=src, out=str(Path(tmp) / "gdal.tif"),
-                                                   W=W, H=H),
-                "rectify write_geotiff": OURS.format(src=src, out=str(Path(tmp) / "ours.tif"))}
-        compare(jobs, args.repeat, f"{W}x{H} RGB uint8 → GeoTIFF, deflate, 256-px tiles, "
-                "overviews")
+    bench(lambda tmp, src: {
+        "rasterio (GDAL)": RASTERIO.format(src=src, out=str(tmp / "gdal.tif"), W=W, H=H),
+        "rectify write_geotiff": WRITE.format(module="geotiff", function="write_geotiff",
+                                              src=src, out=str(tmp / "ours.tif"))},
+        args.repeat, f"{W}x{H} RGB uint8 → GeoTIFF, deflate, 256-px tiles, overviews")
 
 
 if __name__ == "__main__":
