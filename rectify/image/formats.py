@@ -103,17 +103,18 @@ def _check_shape(path: Path, shape) -> tuple[int, int]:
     return height, width
 
 
-def _check_compression(path: Path, ext: str, dtype: np.dtype | None, channels: int | None,
-                       compress: str, what: str) -> None:
+def check_tiff_compression(compress: str, dtype=None, channels: int | None = None) -> None:
+    """``OptionError`` for a compression not in :data:`TIFF_COMPRESSIONS`, or JPEG of
+    pixels it cannot hold (``dtype`` and ``channels`` when known)."""
     if compress not in TIFF_COMPRESSIONS:
         raise OptionError(("compress",), f"expected one of {', '.join(TIFF_COMPRESSIONS)}, "
                           f"got {compress!r}")
-    if ext not in _TIFF:
-        raise OptionError(("compress",), f"{path}: compression applies to .tif outputs, not "
-                          f"{ext}")
+    dtype = None if dtype is None else np.dtype(dtype)
     if compress == "jpeg" and ((dtype is not None and dtype != np.uint8) or channels == 4):
-        raise OptionError(("compress",), f"{path}: JPEG compression holds 8-bit grey or "
-                          f"colour without alpha, got {what}: use deflate")
+        kind = {1: "grey", 3: "BGR", 4: "BGRA"}.get(channels)
+        what = " ".join(str(v) for v in (kind, dtype) if v is not None)
+        raise OptionError(("compress",), f"JPEG holds 8-bit grey or colour without alpha, got "
+                          f"{what}: use deflate")
 
 
 def _check_content(path: Path, ext: str, dtype: np.dtype | None, channels: int | None,
@@ -121,7 +122,11 @@ def _check_content(path: Path, ext: str, dtype: np.dtype | None, channels: int |
     """Pixel type, channels, quality and compression against what the format holds."""
     name = _FORMAT_NAMES[ext]
     if compress is not None:
-        _check_compression(path, ext, dtype, channels, compress, what)
+        if compress not in TIFF_COMPRESSIONS or ext in _TIFF:
+            check_tiff_compression(compress, dtype, channels)
+        else:
+            raise OptionError(("compress",), f"{path}: compression applies to .tif outputs, "
+                              f"not {ext}")
     if ext in _JPEG or ext == ".webp" or compress == "jpeg":
         if dtype is not None and dtype != np.uint8:
             other = ".tif" if dtype.kind == "f" else ".png or .tif"

@@ -32,6 +32,7 @@ from rectify.files import OutputSet, check_regular_file, write_error
 from rectify.georef import Crs, GeoTransform, parse_crs
 from rectify.image.alpha import premultiply, unpremultiply
 from rectify.image.formats import TIFF_COMPRESSIONS as COMPRESSIONS
+from rectify.image.formats import check_tiff_compression
 
 __all__ = ["COMPRESSIONS", "geokey_directory", "transform_tags", "write_geotiff",
            "read_georeferencing", "check_pixels", "check_compression", "check_placement"]
@@ -114,15 +115,9 @@ def check_pixels(path: Path, pixels: np.ndarray, dtypes, kind: str) -> None:
 
 
 def check_compression(pixels: np.ndarray, compress: str) -> None:
-    """``OptionError`` for a compression not in :data:`COMPRESSIONS` or JPEG of pixels it
-    cannot hold."""
-    if compress not in COMPRESSIONS:
-        raise OptionError(("compress",), f"expected one of {', '.join(COMPRESSIONS)}, got "
-                                         f"{compress!r}")
-    if compress == "jpeg" and (pixels.dtype != np.uint8 or pixels.ndim == 3
-                               and pixels.shape[2] == 4):
-        raise OptionError(("compress",), "JPEG holds 8-bit grey or RGB only, no alpha and no "
-                                         f"{pixels.dtype}: use deflate")
+    """``OptionError`` for a compression these pixels cannot be written with
+    (:func:`~rectify.image.formats.check_tiff_compression`)."""
+    check_tiff_compression(compress, pixels.dtype, 1 if pixels.ndim == 2 else pixels.shape[2])
 
 
 def check_placement(path: Path, transform: GeoTransform | None, crs: Crs | None) -> None:

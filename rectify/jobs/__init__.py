@@ -26,7 +26,7 @@ from rectify.errors import DegenerateError, InputError, OptionError, OutputError
 from rectify.files import RUN_START, OutputSet, check_distinct, check_writable, remove_leftovers
 from rectify.georef import georeferencing_files, world_file_path, write_prj, write_world_file
 from rectify.image.codecs import DEFAULT_MAX_PIXELS, Image, image_size, read_image, write_image
-from rectify.image.formats import TIFF_COMPRESSIONS, check_writable_format
+from rectify.image.formats import check_tiff_compression, check_writable_format
 from rectify.jobs.lenses import camera_lens, check_lens_options, fit_with_lens
 from rectify.lens import Lens
 from rectify.projective import ProjectiveMapping
@@ -102,9 +102,8 @@ class WarpOptions:
                               f"expected a positive number, got {self.max_pixels}")
         if self.quality is not None and not 1 <= self.quality <= 100:
             raise OptionError(("quality",), f"expected 1..100, got {self.quality}")
-        if self.compress is not None and self.compress not in TIFF_COMPRESSIONS:
-            raise OptionError(("compress",), f"expected one of {', '.join(TIFF_COMPRESSIONS)}, "
-                              f"got {self.compress!r}")
+        if self.compress is not None:
+            check_tiff_compression(self.compress)
 
 
 def _given_or(kind: type, given, args: dict, name: str, **defaults):
