@@ -39,8 +39,8 @@ from rectify.errors import DegenerateError, FileFormatError, InputError
 from rectify.files import OutputSet, read_text, write_text
 
 __all__ = ["GeoTransform", "world_file_path", "georeferencing_files", "write_world_file",
-           "read_world_file", "write_prj", "Crs", "parse_crs", "epsg_kind", "EPSG_VERSION",
-           "MAP_KINDS", "aux_xml"]
+           "read_world_file", "write_prj", "aux_xml_path", "Crs", "parse_crs", "epsg_kind",
+           "EPSG_VERSION", "MAP_KINDS", "aux_xml"]
 
 _WORLD_ORDER = "ADBECF"
 
@@ -198,6 +198,12 @@ def world_file_path(image_path: str | os.PathLike) -> Path:
         return path.with_name(path.name + ".wld")
     w = "W" if ext[1:].isupper() else "w"
     return path.with_suffix("." + ext[1] + ext[-1] + w)
+
+
+def aux_xml_path(image_path: str | os.PathLike) -> Path:
+    """GDAL's PAM sidecar of an image: its whole name and ``.aux.xml`` (``x.png.aux.xml``)."""
+    path = Path(image_path)
+    return path.with_name(path.name + ".aux.xml")
 
 
 def georeferencing_files(image_path: str | os.PathLike) -> list[Path]:

@@ -26,7 +26,7 @@ from rectify.files import (
     temporary_name,
     try_lock,
 )
-from rectify.georef import world_file_path
+from rectify.georef import aux_xml_path, world_file_path
 from rectify.jobs import correct_file, georeference_files, rectify_file
 
 __all__ = ["Job", "fingerprint", "run_job", "file_states", "remove_leftovers_of",
@@ -168,7 +168,7 @@ def _remove_replaceable(job: Job) -> None:
 
 def remove_leftovers_of(job: Job) -> None:
     """Remove the temporary files beside the job's outputs that no live writer holds."""
-    paths = [job.output, job.output.with_name(job.output.name + ".aux.xml")]
+    paths = [job.output, aux_xml_path(job.output)]
     if job.spec.options.world_file:
         paths += [world_file_path(job.output), job.output.with_suffix(".prj")]
     for path in paths:

@@ -37,7 +37,7 @@ import numpy as np
 
 from rectify.errors import InputError, OptionError, OutputError
 from rectify.files import OutputSet, write_error
-from rectify.georef import Crs, GeoTransform, aux_xml
+from rectify.georef import Crs, GeoTransform, aux_xml, aux_xml_path
 from rectify.image.geotiff import check_compression, check_pixels, check_placement
 
 __all__ = ["write_cog", "rasterio_module", "OVERVIEW_RESAMPLING", "BLOCK_SIZE"]
@@ -175,7 +175,7 @@ def write_cog(path: str | os.PathLike, pixels: np.ndarray, transform: GeoTransfo
 def _sidecar(path: Path, crs: Crs | None, into: OutputSet) -> None:
     """``PATH.aux.xml`` for a CRS without EPSG code; else refuse or remove an old one, which
     GDAL would read as this file's georeferencing."""
-    aux = path.with_name(path.name + ".aux.xml")
+    aux = aux_xml_path(path)
     if crs is not None and crs.epsg is None:
         into.write_text(aux, aux_xml(crs))
     elif os.path.lexists(aux):

@@ -24,7 +24,15 @@ from rectify import points as points_io
 from rectify.checks import as_option
 from rectify.errors import DegenerateError, InputError, OptionError, OutputError
 from rectify.files import RUN_START, OutputSet, check_distinct, check_writable, remove_leftovers
-from rectify.georef import georeferencing_files, world_file_path, write_prj, write_world_file
+from rectify.georef import (
+    aux_xml,
+    aux_xml_path,
+    georeferencing_files,
+    parse_crs,
+    world_file_path,
+    write_prj,
+    write_world_file,
+)
 from rectify.image.codecs import DEFAULT_MAX_PIXELS, Image, image_size, read_image, write_image
 from rectify.image.formats import check_tiff_compression, check_writable_format
 from rectify.jobs.lenses import camera_lens, check_lens_options, fit_with_lens
@@ -399,14 +407,14 @@ def georeference_files(out: str | os.PathLike, options: WarpOptions, crs: str | 
     image ``x.EXT`` beside owns them."""
     out = Path(out)
     prjs = [out.with_suffix(".prj"), out.with_suffix(".PRJ")]
-    aux = [out.with_name(out.name + ".aux.xml")]
+    aux = [aux_xml_path(out)]
     if options.world_file:
         written = [world_file_path(out), *prjs[:1 if crs else 0]]
         stale = [] if crs else prjs
     else:
         written, stale = [], [*georeferencing_files(out), *prjs]
     tiff = out.suffix.lower() in _GEOTIFF
-    if crs and ((options.world_file and not tiff) or (tiff and _parsed_crs(crs).epsg is None)):
+    if crs and ((options.world_file and not tiff) or (tiff and parse_crs(crs).epsg is None)):
         written += aux
     else:
         stale += aux
@@ -439,20 +447,11 @@ def crs_text(crs) -> str:
     """The text a job carries for ``--crs`` (``"EPSG:N"``, a WKT or a ``.prj`` file): the
     WKT when there is one, else ``"EPSG:N"``; an :class:`OptionError` on ``crs`` if it
     cannot be read."""
-    from rectify.georef import parse_crs
-
     try:
         found = parse_crs(crs)
     except InputError as exc:
         raise OptionError(("crs",), str(exc)) from None
     return found.wkt if found.wkt is not None else f"EPSG:{found.epsg}"
-
-
-def _parsed_crs(crs: str):
-    """The :class:`~rectify.georef.Crs` of a job's CRS text; ``InputError`` if unreadable."""
-    from rectify.georef import parse_crs
-
-    return parse_crs(crs)
 
 
 def _writable_crs(out, options: WarpOptions, crs: str | None) -> None:
@@ -461,7 +460,7 @@ def _writable_crs(out, options: WarpOptions, crs: str | None) -> None:
     if not crs or not (options.world_file or Path(out).suffix.lower() in _GEOTIFF):
         return
     try:
-        _parsed_crs(crs)
+        parse_crs(crs)
     except InputError as exc:
         raise InputError(f"the output's CRS (of the control points or the DEM) cannot be "
                          f"written into {out}'s georeferencing: {exc} (give one with --crs)"
@@ -504,10 +503,8 @@ def write_output(out: str | os.PathLike, pixels: np.ndarray, grid: OutputGrid,
             world = write_world_file(out, grid.world_file, outputs=outputs)
             if crs:
                 prj = write_prj(out, crs, outputs=outputs)
-        if any(p.name.endswith(".aux.xml") for p in written):
-            from rectify.georef import aux_xml
-
-            outputs.write_text(out.with_name(out.name + ".aux.xml"), aux_xml(_parsed_crs(crs)))
+        if aux_xml_path(out) in written:
+            outputs.write_text(aux_xml_path(out), aux_xml(parse_crs(crs)))
         _write_image(out, pixels, grid, options, crs, outputs)
         for path in stale:
             outputs.remove(path)
@@ -518,7 +515,7 @@ def _write_image(out: Path, pixels: np.ndarray, grid: OutputGrid, options: WarpO
                  crs: str | None, outputs: OutputSet) -> None:
     """The output image: a COG, a GeoTIFF, a tiled TIFF (``compress``) or as OpenCV writes
     it."""
-    geo = _parsed_crs(crs) if crs and out.suffix.lower() in _GEOTIFF else None
+    geo = parse_crs(crs) if crs and out.suffix.lower() in _GEOTIFF else None
     transform = None if geo is None else grid.transform  # georeferenced with a CRS only
     kind = {"compress": options.compress or "deflate", "quality": options.quality,
             "outputs": outputs}
