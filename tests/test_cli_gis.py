@@ -200,6 +200,7 @@ def test_batch_writes_geotiffs_with_their_sidecars_listed(runner, tmp_path):
     assert set(record["files"]) == {"a.tif", "a.tfw", "a.prj"}  # no .aux.xml: GeoKeys
     r = invoke(runner, "batch", src, "-o", tmp_path / "out2", "--compress", "lzw", "--quiet")
     assert "--format tif" in _one_error(r, 2)
+    assert not (tmp_path / "out2").exists()
 
 
 def test_cog_output_is_a_valid_cloud_optimised_geotiff(runner, tmp_path):
