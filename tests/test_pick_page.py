@@ -8,6 +8,7 @@ drawn, no request to the server unanswered), never for a time.
 import json
 import os
 import shutil
+import tempfile
 from pathlib import Path
 
 import cv2
@@ -31,6 +32,21 @@ def _find(*names):
     pytest.fail(f"{' or '.join(names)} not found: {INSTALL}", pytrace=False)
 
 
+def _browser_env() -> tuple[dict, str | None]:
+    """The environment of the driver and the browser, and the folder made for it (or None).
+    Chromium puts Unix sockets in TMPDIR, and a socket's path must fit in 108 bytes: a long
+    TMPDIR is replaced by a new folder in a short temporary folder of the system's."""
+    if len(tempfile.gettempdir()) <= 48:
+        return dict(os.environ), None
+    base = next((d for d in ("/tmp", "/var/tmp", "/dev/shm")
+                 if os.path.isdir(d) and os.access(d, os.W_OK)), None)
+    if base is None:
+        pytest.fail(f"TMPDIR {tempfile.gettempdir()!r} is too long for Chromium's sockets and "
+                    "no short temporary folder is writable", pytrace=False)
+    short = tempfile.mkdtemp(prefix="rectify-chromium-", dir=base)
+    return {**os.environ, "TMPDIR": short}, short
+
+
 @pytest.fixture(scope="module")
 def driver():
     try:
@@ -45,11 +61,16 @@ def driver():
                 "--disable-extensions", "--no-first-run"):
         options.add_argument(arg)
     # the driver's path is given: Selenium Manager, which would look for one online, never runs
-    browser = webdriver.Chrome(options=options,
-                               service=Service(_find("chromedriver", "chromium.chromedriver")))
-    browser.set_window_size(*WINDOW)
-    yield browser
-    browser.quit()
+    env, short = _browser_env()
+    try:
+        browser = webdriver.Chrome(options=options, service=Service(
+            _find("chromedriver", "chromium.chromedriver"), env=env))
+        browser.set_window_size(*WINDOW)
+        yield browser
+        browser.quit()
+    finally:
+        if short is not None:
+            shutil.rmtree(short, ignore_errors=True)
 
 
 def _serve(session):
